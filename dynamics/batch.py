@@ -1,0 +1,57 @@
+"""Batched numerical evaluation of CasADi functions over numpy arrays.
+
+The stiffness model and the hybrid inverse kinematics are written once, as CasADi expressions
+(so the NLP gets exact derivatives), and evaluated numerically for many configurations at a
+time through ``Function.map`` in fixed-size chunks (maps are cached per chunk size).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+
+class Batched:
+    """Evaluate a CasADi function with column-vector inputs on (N, n_i) numpy arrays.
+
+    Each input i of ``fun`` must be a dense column (n_i x 1); each output a dense matrix
+    (r x c), returned as an (N, r, c) array (or (N, r) when c == 1).
+    """
+
+    def __init__(self, fun: ca.Function, chunk: int = 256):
+        self.fun = fun
+        self.chunk = chunk
+        self._maps: dict[int, ca.Function] = {}
+        self.out_shapes = [(fun.size1_out(k), fun.size2_out(k)) for k in range(fun.n_out())]
+        self.in_sizes = [fun.size1_in(k) for k in range(fun.n_in())]
+
+    def _map(self, n: int) -> ca.Function:
+        if n not in self._maps:
+            self._maps[n] = self.fun.map(n, "serial")
+        return self._maps[n]
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        arrs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
+        n = max(a.shape[0] for a in arrs)
+        for a, m in zip(arrs, self.in_sizes):
+            if a.shape[1] != m:
+                raise ValueError(f"input of width {a.shape[1]} where {m} expected")
+        arrs = [np.broadcast_to(a, (n, a.shape[1])) for a in arrs]
+        # Small batches get a map of their own size; larger ones run in padded full chunks.
+        size = n if n <= 16 else self.chunk
+        f = self._map(size)
+        outs = [np.empty((n, r, c)) for r, c in self.out_shapes]
+        for start in range(0, n, size):
+            m = min(size, n - start)
+            cols = []
+            for a in arrs:
+                blk = a[start:start + m]
+                if m < size:
+                    blk = np.concatenate([blk, np.repeat(blk[-1:], size - m, axis=0)])
+                cols.append(blk.T)
+            res = f(*cols)
+            res = res if isinstance(res, (list, tuple)) else [res]
+            for k, (r, c) in enumerate(self.out_shapes):
+                # a mapped r x c output is r x (c*size): evaluation e owns columns e*c..e*c+c-1
+                blk = res[k].full().reshape(r, size, c)[:, :m, :]
+                outs[k][start:start + m] = blk.transpose(1, 0, 2)
+        return [o if c > 1 else o[..., 0] for o, (r, c) in zip(outs, self.out_shapes)]

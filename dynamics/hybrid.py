@@ -1,0 +1,127 @@
+"""Hybrid robot kinematics: tool pose + redundant serial joints -> six leg lengths.
+
+The serial chain (carriage) places the Stewart base frame X4; the tool pose fixes the
+end-effector frame X5 through the tool mount; the Stewart's closed-form inverse kinematics
+(thesis Eq. 37) then gives the legs. Written once as CasADi expressions
+(:func:`hybrid_ik_casadi`, used by the stiffness model and the NLP) and evaluated numerically in
+batches by :class:`HybridKinematics`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from dynamics.batch import Batched
+from dynamics.description import RobotDescription
+from dynamics.kinematics import build_model, serial_fk_casadi
+from dynamics.spatial import rpy_to_matrix
+
+
+class UnreachableError(ValueError):
+    """A pose that cannot be reached with the given redundant joints."""
+
+
+def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:
+    """CasADi expressions of the hybrid inverse kinematics for one configuration.
+
+    q: serial joints (n x 1); p_tool (3 x 1) [m] and R_tool (3 x 3) tool pose in the global frame.
+    Returns a dict with, in the base frame X4 unless said otherwise:
+      R4, p4        Stewart base pose in the global frame (serial FK)
+      R45, p45      end-effector frame X5 relative to X4
+      r (3x6), L (6x1), s (3x6)   leg vectors, lengths, unit vectors (Eq. 37)
+      rb_tool (3x6) vectors from the tool point to the upper joints (moment arms about the TCP)
+      p_tool4 (3x1) tool point in X4
+      axes, origins joint axes and origins of the serial joints, global frame
+    """
+    R4, p4, axes, origins = serial_fk_casadi(robot, q)
+    st = robot.stewart
+    tool = robot.tool
+    R5t = ca.DM(rpy_to_matrix(tool.rpy))
+    p5t = ca.DM(np.asarray(tool.origin, float))
+    R5 = R_tool @ R5t.T
+    p5 = p_tool - R5 @ p5t
+    R45 = R4.T @ R5
+    p45 = R4.T @ (p5 - p4)
+    A = ca.DM(st.a.T)  # 3x6
+    B = ca.DM(st.b.T)
+    RB = R45 @ B
+    r = ca.repmat(p45, 1, 6) + RB - A
+    L = ca.sqrt(ca.sum1(r * r)).T
+    s = r / ca.repmat(L.T, 3, 1)
+    p_tool4 = R4.T @ (p_tool - p4)
+    rb_tool = ca.repmat(p45 - p_tool4, 1, 6) + RB
+    return dict(R4=R4, p4=p4, R45=R45, p45=p45, r=r, L=L, s=s, rb_tool=rb_tool,
+                p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
+
+
+def stewart_singularity_measure_casadi(ik: dict, scale: float):
+    """det of the Stewart kinematic Jacobian J_x (Eq. 40) with the rotation columns scaled
+    by a length ``scale`` [m] so the measure is dimensionless; it vanishes at singularities."""
+    s = ik["s"]
+    rows = []
+    for i in range(6):
+        si = s[:, i]
+        rows.append(ca.horzcat(si.T, ca.cross(ik["RB"][:, i], si).T / scale))
+    return ca.det(ca.vertcat(*rows))
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Batched hybrid IK result; arrays have a leading batch dimension N."""
+
+    legs: np.ndarray  # (N, 6) leg lengths [m]
+    stroke_margin: np.ndarray  # (N, 6) distance to the nearer stroke end [m] (< 0: outside)
+    reachable: np.ndarray  # (N,) bool: every leg within its stroke
+    reasons: list  # (N,) '' or a sentence naming the leg(s)
+
+
+class HybridKinematics:
+    """Numerical hybrid kinematics of a robot description (batched through CasADi)."""
+
+    def __init__(self, robot: RobotDescription):
+        self.robot = robot
+        self.serial = build_model(robot)
+        n = robot.n_serial
+        q = ca.SX.sym("q", n)
+        pt = ca.SX.sym("p_tool", 3)
+        Rv = ca.SX.sym("R_tool", 9)
+        ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
+        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik["L"]]))
+
+    @cached_property
+    def leg_range(self) -> tuple[float, float]:
+        leg = self.robot.stewart.leg
+        return leg.length_min, leg.length_max
+
+    def legs(self, q, p_tool, R_tool) -> np.ndarray:
+        """Leg lengths (N, 6) for serial joints q (N, n) and tool poses p (N,3), R (N,3,3)."""
+        R = np.asarray(R_tool, float).reshape(-1, 3, 3)
+        Rv = R.transpose(0, 2, 1).reshape(-1, 9)  # column-major for CasADi
+        return self._ik(q, p_tool, Rv)[0]
+
+    def inverse(self, q, p_tool, R_tool, margin: float = 0.0) -> IKResult:
+        """Hybrid IK with stroke checks; ``margin`` [m] is kept clear of both stroke ends."""
+        L = self.legs(q, p_tool, R_tool)
+        lo, hi = self.leg_range
+        m = np.minimum(L - lo, hi - L)
+        ok = np.all(m >= margin, axis=1) & np.all(np.isfinite(L), axis=1)
+        reasons = []
+        for k in range(len(L)):
+            if ok[k]:
+                reasons.append("")
+                continue
+            bad = [f"leg {i + 1} length {L[k, i]:.4f} m outside [{lo + margin:.4f}, {hi - margin:.4f}] m"
+                   for i in range(6) if not m[k, i] >= margin]
+            reasons.append("; ".join(bad))
+        return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
+
+    def check(self, q, p_tool, R_tool, margin: float = 0.0) -> np.ndarray:
+        """Leg lengths for one configuration; raises UnreachableError naming the legs."""
+        res = self.inverse(np.atleast_2d(q), np.atleast_2d(p_tool), np.asarray(R_tool).reshape(1, 3, 3), margin)
+        if not res.reachable[0]:
+            raise UnreachableError(f"pose not reachable with joints {np.round(np.atleast_2d(q)[0], 6).tolist()}: "
+                                   f"{res.reasons[0]}")
+        return res.legs[0]

@@ -1,0 +1,74 @@
+"""Spatial helpers over numpy arrays: rotations, roll-pitch-yaw, skew matrices.
+
+Conventions (used everywhere in stiffplan):
+- Angles in rad, lengths in m.
+- Roll-pitch-yaw (thesis section 3.3.2, "Roll-Pitch-Yaw angles in the global frame"):
+  fixed-axis X-Y-Z, R = Rz(yaw) @ Ry(pitch) @ Rx(roll).
+- All functions accept a leading batch shape: rpy (..., 3) -> R (..., 3, 3).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def rot_x(a):
+    """Rotation about x by angle a [rad]; a may be an array (...,) -> (..., 3, 3)."""
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], -2)
+
+
+def rot_y(a):
+    """Rotation about y by angle a [rad] -> (..., 3, 3)."""
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
+
+
+def rot_z(a):
+    """Rotation about z by angle a [rad] -> (..., 3, 3)."""
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    o, z = np.ones_like(a), np.zeros_like(a)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def rpy_to_matrix(rpy):
+    """Roll-pitch-yaw [rad] (..., 3) to rotation matrix (..., 3, 3): R = Rz(y) Ry(p) Rx(r)."""
+    rpy = np.asarray(rpy, dtype=float)
+    return rot_z(rpy[..., 2]) @ rot_y(rpy[..., 1]) @ rot_x(rpy[..., 0])
+
+
+def matrix_to_rpy(R):
+    """Inverse of rpy_to_matrix (pitch in [-pi/2, pi/2]); R (..., 3, 3) -> (..., 3) [rad]."""
+    R = np.asarray(R, dtype=float)
+    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.stack([roll, pitch, yaw], -1)
+
+
+def skew(v):
+    """Skew-symmetric matrix [v]x with [v]x w = v x w; v (..., 3) -> (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def rotation_angle(Ra, Rb):
+    """Angle [rad] of the relative rotation Ra^T Rb, batched."""
+    Rr = np.swapaxes(Ra, -1, -2) @ Rb
+    c = (np.trace(Rr, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def block_rotation(R, n_blocks=2):
+    """Block-diagonal diag(R, ..., R) of n_blocks copies (thesis Eq. 3 and 5 use 4 and 2)."""
+    R = np.asarray(R, dtype=float)
+    out = np.zeros(R.shape[:-2] + (3 * n_blocks, 3 * n_blocks))
+    for k in range(n_blocks):
+        out[..., 3 * k:3 * k + 3, 3 * k:3 * k + 3] = R
+    return out

@@ -1,0 +1,88 @@
+"""Stewart platform kinematics over numpy arrays (thesis Eq. 37-42).
+
+Notation of the thesis (Fig. 14): in the base frame X4, leg i runs from the base joint a_i
+(the U-joint centre, node 6 of the foot) to the upper joint p + R b_i, where (R, p) is the pose
+of the end-effector frame X5 and b_i the upper joint in X5. Loop closure (Eq. 37):
+    p + R b_i = a_i + r_i,   l_i = |r_i|,   s_i = r_i / l_i.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynamics.spatial import skew
+
+
+def leg_vectors(a, b, R, p):
+    """Leg vectors r_i (..., 6, 3) in X4 (thesis Eq. 37) for platform pose(s) R (...,3,3), p (...,3)."""
+    R = np.asarray(R, float)
+    p = np.asarray(p, float)
+    Rb = np.einsum("...jk,ik->...ij", R, np.asarray(b, float))
+    return p[..., None, :] + Rb - np.asarray(a, float)
+
+
+def inverse_kinematics(a, b, R, p):
+    """Leg lengths (..., 6) [m] and unit vectors (..., 6, 3) of the Stewart (Eq. 37)."""
+    r = leg_vectors(a, b, R, p)
+    L = np.linalg.norm(r, axis=-1)
+    return L, r / L[..., None]
+
+
+def kinematic_jacobian(a, b, R, p):
+    """J_x (..., 6, 6): rows [s_i^T, ((R b_i) x s_i)^T], so that dl = J_x [dp; dtheta] (Eq. 39-40).
+
+    dtheta is the small rotation of the platform expressed in X4 (left perturbation R <- exp(dtheta) R).
+    """
+    L, s = inverse_kinematics(a, b, R, p)
+    Rb = np.einsum("...jk,ik->...ij", np.asarray(R, float), np.asarray(b, float))
+    return np.concatenate([s, np.cross(Rb, s)], axis=-1)
+
+
+def _exp_so3(w):
+    th = np.linalg.norm(w)
+    K = skew(w)
+    if th < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * (K @ K)
+
+
+@dataclass(frozen=True)
+class StewartFKResult:
+    """Forward kinematics result (scipy.optimize style)."""
+
+    success: bool
+    message: str
+    R: np.ndarray
+    p: np.ndarray
+    nit: int
+    residual: float  # max |l_i(R, p) - l_i| [m]
+
+
+def forward_kinematics(a, b, lengths, R0=None, p0=None, tol=1e-12, maxiter=50) -> StewartFKResult:
+    """Numerical forward kinematics: Newton on the six leg lengths (Eq. 37, Jacobian Eq. 40).
+
+    Starts from (R0, p0) (default: unrotated, centred, at the mean leg length above the base).
+    """
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    lengths = np.asarray(lengths, float)
+    R = np.eye(3) if R0 is None else np.array(R0, float)
+    p = np.array([0.0, 0.0, float(np.mean(lengths))]) if p0 is None else np.array(p0, float)
+    res = np.inf
+    for it in range(1, maxiter + 1):
+        L, _ = inverse_kinematics(a, b, R, p)
+        err = L - lengths
+        res = float(np.max(np.abs(err)))
+        if res < tol:
+            return StewartFKResult(True, "converged", R, p, it - 1, res)
+        J = kinematic_jacobian(a, b, R, p)
+        try:
+            dx = np.linalg.solve(J, -err)
+        except np.linalg.LinAlgError:
+            return StewartFKResult(False, "singular Jacobian", R, p, it, res)
+        p = p + dx[:3]
+        R = _exp_so3(dx[3:]) @ R
+    L, _ = inverse_kinematics(a, b, R, p)
+    res = float(np.max(np.abs(L - lengths)))
+    return StewartFKResult(res < tol * 10, "maximum iterations reached", R, p, maxiter, res)

@@ -1,0 +1,481 @@
+"""Tool paths: load waypoint / segment files and resample them in SE(3).
+
+Everything returned is SI (m, rad, m/s); mm, degrees and mm/s exist only in the files.
+
+File forms (see examples/paths/):
+- CSV waypoints: a header row with columns x, y, z, roll, pitch, yaw and optional feed, each
+  optionally carrying a unit suffix ``name_unit`` or ``name[unit]`` (length m|mm, angle deg|rad,
+  feed m/s|mm/s, also written m_s|mm_s). Lines starting with '#' and blank lines are skipped;
+  line numbers in errors are the file's own (1-based, as an editor shows them).
+- JSON waypoints: ``{"units": {"length", "angle", "feed"}, "waypoints": [{x, y, z, roll, pitch,
+  yaw[, feed]}, ...]}``.
+- JSON segments: ``{"units", "start": {pose}, "feed": f, "segments": [{"type": "line", "to":
+  {pose}}, {"type": "arc", "center": [x, y, z], "to": {pose}, "normal": [nx, ny, nz] (default +z),
+  "direction": "ccw"|"cw" (default ccw, right-handed about normal)}]}``; discretised on load.
+Units can also be passed as ``length_unit=`` / ``angle_unit=``; when both header and argument give
+a unit they must agree. A feed column without a unit is taken in <length unit>/s.
+Orientations are roll-pitch-yaw, R = Rz(yaw) Ry(pitch) Rx(roll) (dynamics.spatial).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from dynamics.spatial import matrix_to_rpy, rpy_to_matrix
+
+POSE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
+LENGTH_FIELDS, ANGLE_FIELDS = POSE_FIELDS[:3], POSE_FIELDS[3:]
+LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
+ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
+FEED_UNITS = {"m/s": 1.0, "mm/s": 1e-3}
+_FEED_ALIASES = {"m_s": "m/s", "mm_s": "mm/s"}
+SAME_POSITION_TOL = 1e-9   # m: consecutive points closer than this (and ...)
+SAME_ANGLE_TOL = 1e-9      # rad: ... with orientations closer than this are repeats
+MIN_MAX_JUMP = 1e-6        # m: floor of the default jump limit
+ARC_TOL = 1e-6             # m: allowed radius mismatch / out-of-plane offset of arc endpoints
+_STEP_RTOL = 1e-9          # relative slack in step counting so float noise adds no sub-step
+_COLUMN_RE = re.compile(r"^(x|y|z|roll|pitch|yaw|feed)(?:\[\s*([^\]]*?)\s*\]|_(.+))?$", re.I)
+_POSE_HINT = "x, y, z, roll, pitch, yaw"
+
+
+class PathError(ValueError):
+    """Invalid path file or path data; the message names file, line/index, field and value."""
+
+
+@dataclass(frozen=True, eq=False)
+class ToolPath:
+    """Sampled tool path in SI: positions (N,3) m, rpy (N,3) rad, rotations (N,3,3),
+    feed (N,) m/s or None, s (N,) cumulative polyline arc length in m, source (file name)."""
+
+    positions: np.ndarray
+    rpy: np.ndarray
+    rotations: np.ndarray
+    feed: np.ndarray | None
+    s: np.ndarray
+    source: str = ""
+
+    def __post_init__(self):
+        n = len(self.positions)
+        shapes = {"positions": (n, 3), "rpy": (n, 3), "rotations": (n, 3, 3), "s": (n,)}
+        if self.feed is not None:
+            shapes["feed"] = (n,)
+        for name, shape in shapes.items():
+            arr = np.array(getattr(self, name), dtype=float)
+            if arr.shape != shape:
+                raise ValueError(f"ToolPath.{name} has shape {arr.shape}, expected {shape}")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return self.positions.shape[0]
+
+    @classmethod
+    def from_poses(cls, positions, rpy, feed=None, source: str = "") -> "ToolPath":
+        """Build from positions (N,3) m, rpy (N,3) rad and feed (N,) or scalar m/s (or None)."""
+        positions = np.asarray(positions, dtype=float)
+        rpy = np.asarray(rpy, dtype=float)
+        if feed is not None:
+            feed = np.broadcast_to(np.asarray(feed, dtype=float), positions.shape[:1])
+        return cls(positions, rpy, rpy_to_matrix(rpy), feed, arc_length(positions), source)
+
+
+def arc_length(positions) -> np.ndarray:
+    """Cumulative polyline length [m] of positions (N,3), starting at 0."""
+    d = np.linalg.norm(np.diff(np.asarray(positions, dtype=float), axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(d)])
+
+
+def relative_angles(Ra, Rb) -> np.ndarray:
+    """Angle [rad] of Ra^T Rb, batched; accurate also for tiny angles (unlike arccos of trace)."""
+    return np.atleast_1d(Rotation.from_matrix(np.swapaxes(Ra, -1, -2) @ Rb).magnitude())
+
+
+# ----------------------------------------------------------------------------- parsing helpers
+
+def _number(value, where: str, field: str, unit: str, text: bool = False) -> float:
+    """A finite float from a JSON number (or, if text, a CSV string), else PathError."""
+    expect = f"(expected a finite number in {unit})"
+    if text and isinstance(value, str):
+        try:
+            x = float(value.strip())
+        except ValueError:
+            raise PathError(f"{where}, field '{field}': {value!r} is not a number {expect}") from None
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        x = float(value)
+    else:
+        raise PathError(f"{where}, field '{field}': {value!r} is not a number {expect}")
+    if not math.isfinite(x):
+        raise PathError(f"{where}, field '{field}': {value!r} is not finite {expect}")
+    return x
+
+
+def _vector(value, where: str, field: str, unit: str) -> np.ndarray:
+    """A length-3 list of finite numbers (file units, unscaled)."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise PathError(f"{where}, field '{field}': {value!r} is not a list of 3 numbers ({unit})")
+    return np.array([_number(v, where, f"{field}[{k}]", unit) for k, v in enumerate(value)])
+
+
+def _quoted(names) -> str:
+    return ", ".join(f"'{n}'" for n in names)
+
+
+def _check_keys(obj, where: str, required, optional=()) -> None:
+    """obj must be a dict holding all required keys and no keys beyond required + optional."""
+    allowed = ", ".join(list(required) + list(optional))
+    if not isinstance(obj, dict):
+        raise PathError(f"{where}: {obj!r} is not an object (expected keys {allowed})")
+    for key in obj:
+        if key not in required and key not in optional:
+            raise PathError(f"{where}, field '{key}': unknown field (allowed: {allowed})")
+    for key in required:
+        if key not in obj:
+            raise PathError(f"{where}, field '{key}': missing (required: {', '.join(required)})")
+
+
+def _pick_unit(kind: str, allowed: dict, declared, argument, where: str, field: str) -> str:
+    """Resolve one unit from declared [(field, unit)] pairs and a function argument;
+    field names the error when nothing is declared."""
+    names = "|".join(allowed)
+    for field, unit in declared:
+        if unit not in allowed:
+            raise PathError(f"{where}, field '{field}': unknown {kind} unit {unit!r} (allowed: {names})")
+    units = sorted({u for _, u in declared})
+    if len(units) > 1:
+        (f0, u0), (f1, u1) = declared[0], next(d for d in declared if d[1] != declared[0][1])
+        raise PathError(f"{where}, field '{f1}': {kind} unit {u1!r} differs from {u0!r} of '{f0}' "
+                        f"(one {kind} unit per file, one of {names})")
+    if argument is not None and argument not in allowed:
+        raise PathError(f"argument {kind}_unit={argument!r} is not allowed (allowed: {names})")
+    if units and argument is not None and units[0] != argument:
+        raise PathError(f"{where}, field '{declared[0][0]}': {kind} unit {units[0]!r} disagrees "
+                        f"with argument {kind}_unit={argument!r}")
+    unit = units[0] if units else argument
+    if unit is None:
+        raise PathError(f"{where}, field '{field}': no {kind} unit "
+                        f"given; units are required (declare them in the file, e.g. 'x_mm' or "
+                        f"'x[m]' / \"units\": {{\"{kind}\": ...}}, or pass {kind}_unit={names})")
+    return unit
+
+
+def _units(where, declared: dict, length_arg, angle_arg, has_feed: bool, csv_file: bool):
+    """(length, angle, feed|None) units; declared maps field name -> unit as written."""
+    lf, af = (("x", "roll") if csv_file else ("length", "angle"))
+    length = _pick_unit("length", LENGTH_UNITS, [(f, u) for f, u in declared.items()
+                                                 if f in LENGTH_FIELDS + ("length",)], length_arg, where, lf)
+    angle = _pick_unit("angle", ANGLE_UNITS, [(f, u) for f, u in declared.items()
+                                              if f in ANGLE_FIELDS + ("angle",)], angle_arg, where, af)
+    feed = None
+    if has_feed:
+        feed = _FEED_ALIASES.get(declared.get("feed"), declared.get("feed")) or f"{length}/s"
+        if feed not in FEED_UNITS:
+            raise PathError(f"{where}, field 'feed': unknown feed unit {declared['feed']!r} "
+                            f"(allowed: m/s, mm/s, m_s, mm_s)")
+    return length, angle, feed
+
+
+def _pose(values: dict, where: str, units, text: bool = False):
+    """(position [m], rpy [rad], feed [m/s] or None) from raw field values in file units."""
+    length, angle, feed_unit = units
+    pos = np.array([_number(values[f], where, f, length, text) for f in LENGTH_FIELDS]) * LENGTH_UNITS[length]
+    rpy = np.array([_number(values[f], where, f, angle, text) for f in ANGLE_FIELDS]) * ANGLE_UNITS[angle]
+    feed = None
+    if feed_unit is not None and "feed" in values:
+        feed = _number(values["feed"], where, "feed", feed_unit, text)
+        if feed <= 0:
+            raise PathError(f"{where}, field 'feed': {values['feed']!r} is not positive "
+                            f"(expected a feed > 0 in {feed_unit})")
+        feed *= FEED_UNITS[feed_unit]
+    return pos, rpy, feed
+
+
+# ----------------------------------------------------------------------------- waypoint files
+
+def _read_csv(path: Path, length_unit, angle_unit):
+    """(labels, positions, rpy, feeds, length unit) from a CSV waypoint file."""
+    name, header, rows = path.name, None, []
+    with open(path, newline="", encoding="utf-8-sig") as fh:
+        for ln, line in enumerate(fh, 1):
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            fields = [f.strip() for f in next(csv.reader([line]))]
+            if header is None:
+                header = (ln, fields)
+            else:
+                rows.append((ln, fields))
+    if header is None:
+        raise PathError(f"{name}: no header row (expected columns {_POSE_HINT}[, feed])")
+    hln, cols = header
+    hwhere, columns, declared = f"{name} line {hln}", {}, {}
+    for i, col in enumerate(cols):
+        m = _COLUMN_RE.match(col)
+        if not m:
+            raise PathError(f"{hwhere}, field {col!r}: unknown column (allowed: {_POSE_HINT}, feed, "
+                            f"optionally with a unit suffix such as 'x_mm' or 'x[m]')")
+        field, unit = m.group(1).lower(), m.group(2) or m.group(3)
+        if field in columns:
+            raise PathError(f"{hwhere}, field {col!r}: column '{field}' appears twice")
+        columns[field] = i
+        if unit:
+            declared[field] = unit.strip().lower()
+    missing = [f for f in POSE_FIELDS if f not in columns]
+    if missing:
+        raise PathError(f"{hwhere}, field '{missing[0]}': missing column(s) {missing} "
+                        f"(required: {_POSE_HINT}; optional: feed)")
+    units = _units(hwhere, declared, length_unit, angle_unit, "feed" in columns, True)
+    labels, poses = [], []
+    for ln, fields in rows:
+        where = f"{name} line {ln}"
+        if len(fields) != len(cols):
+            raise PathError(f"{where}, field '{cols[min(len(fields), len(cols) - 1)]}': "
+                            f"{len(fields)} values but the header (line {hln}) has {len(cols)} columns")
+        labels.append(f"line {ln}")
+        poses.append(_pose({f: fields[i] for f, i in columns.items()}, where, units, text=True))
+    return labels, poses, units[0]
+
+
+def _json_units(name: str, doc: dict, length_unit, angle_unit, has_feed: bool):
+    units = doc.get("units", {})
+    _check_keys(units, f"{name} units", (), ("length", "angle", "feed"))
+    declared = {k: str(v).strip().lower() for k, v in units.items()}
+    return _units(f"{name} units", declared, length_unit, angle_unit, has_feed, False)
+
+
+def _read_json_waypoints(name: str, doc: dict, length_unit, angle_unit):
+    """(labels, poses, length unit) from a JSON waypoint document."""
+    _check_keys(doc, name, ("waypoints",), ("units", "description"))
+    wps = doc["waypoints"]
+    if not isinstance(wps, list):
+        raise PathError(f"{name}, field 'waypoints': expected a list of waypoint objects")
+    has_feed = any(isinstance(w, dict) and "feed" in w for w in wps)
+    units = _json_units(name, doc, length_unit, angle_unit, has_feed)
+    labels, poses = [], []
+    for i, w in enumerate(wps):
+        where = f"{name} waypoints[{i}]"
+        _check_keys(w, where, POSE_FIELDS + (("feed",) if has_feed else ()))
+        labels.append(f"waypoints[{i}]")
+        poses.append(_pose(w, where, units))
+    return labels, poses, units[0]
+
+
+def _check_repeats(name: str, labels, positions, rotations) -> None:
+    d = np.linalg.norm(np.diff(positions, axis=0), axis=1)
+    ang = relative_angles(rotations[:-1], rotations[1:])
+    for i in np.flatnonzero((d <= SAME_POSITION_TOL) & (ang <= SAME_ANGLE_TOL)):
+        raise PathError(f"{name} {labels[i + 1]}, fields {_quoted(POSE_FIELDS)}: pose repeats {labels[i]} "
+                        f"(consecutive points must differ by > {SAME_POSITION_TOL:g} m in position "
+                        f"or > {SAME_ANGLE_TOL:g} rad in orientation)")
+
+
+def _build_waypoints(name, labels, poses, unit, max_jump) -> ToolPath:
+    """Validate (count, repeats, jumps) and build the waypoint ToolPath."""
+    if len(poses) < 2:
+        where = f" ({labels[0]})" if labels else ""
+        raise PathError(f"{name}: only {len(poses)} waypoint(s){where}; at least 2 are required")
+    pos = np.array([p for p, _, _ in poses])
+    rpy = np.array([a for _, a, _ in poses])
+    feeds = [f for _, _, f in poses]
+    path = ToolPath.from_poses(pos, rpy, None if feeds[0] is None else feeds, source=name)
+    _check_repeats(name, labels, path.positions, path.rotations)
+    d = np.diff(path.s)
+    default = max_jump is None
+    limit = max(10.0 * float(np.median(d)), MIN_MAX_JUMP) if default else float(max_jump)
+    scale = LENGTH_UNITS[unit]
+    for i in np.flatnonzero(d > limit):
+        how = "default: 10 x median waypoint spacing" if default else "max_jump argument"
+        raise PathError(f"{name} {labels[i + 1]}, fields {_quoted(LENGTH_FIELDS)}: jump of {d[i] / scale:.6g} "
+                        f"{unit} from {labels[i]} to {labels[i + 1]} exceeds the allowed maximum "
+                        f"{limit / scale:.6g} {unit} ({how})")
+    return path
+
+
+# ----------------------------------------------------------------------------- resampling
+
+def _n_steps(dist: float, angle: float, spacing: float, angle_spacing: float) -> int:
+    """Sub-steps so that dist/n <= spacing and angle/n <= angle_spacing (up to float noise)."""
+    k = 1.0 - _STEP_RTOL
+    return max(math.ceil(dist / spacing * k), math.ceil(angle / angle_spacing * k), 1)
+
+
+def _orient(rpy0, rpy1, R0, R1, t):
+    """Slerp R0 -> R1 at t in (0, 1]; rpy unwrapped from rpy0; t == 1 gives rpy1, R1 exactly."""
+    R = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))(t).as_matrix()
+    rpy = np.unwrap(np.vstack([rpy0, matrix_to_rpy(R)]), axis=0)[1:]
+    R[-1], rpy[-1] = R1, rpy1
+    return rpy, R
+
+
+def _check_spacing(spacing, angle_spacing) -> None:
+    for name, v in (("spacing", spacing), ("angle_spacing", angle_spacing)):
+        if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
+            raise PathError(f"argument {name}={v!r} must be a finite number > 0 (m / rad)")
+
+
+def _assemble(pieces, source: str) -> ToolPath:
+    """Concatenate [(pos, rpy, R, feed|None)] pieces into a ToolPath."""
+    pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*pieces))
+    return ToolPath(pos, rpy, R, feed, arc_length(pos), source)
+
+
+def discretise(path: ToolPath, spacing: float = 1e-3,
+               angle_spacing: float = np.radians(0.5)) -> ToolPath:
+    """Resample in SE(3): positions piecewise linear, orientation slerp between waypoints, feed
+    linear. Each interval gets max(ceil(dist/spacing), ceil(angle/angle_spacing), 1) equal
+    sub-steps, so every step is <= spacing [m] and <= angle_spacing [rad]; waypoints kept exactly."""
+    _check_spacing(spacing, angle_spacing)
+    P, A, R, F = path.positions, path.rpy, path.rotations, path.feed
+    d = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    ang = relative_angles(R[:-1], R[1:])
+    pieces = [(P[:1], A[:1], R[:1], None if F is None else F[:1])]
+    for i in range(path.n - 1):
+        k = _n_steps(d[i], ang[i], spacing, angle_spacing)
+        t = np.arange(1, k + 1) / k
+        pos = P[i] + (P[i + 1] - P[i]) * t[:, None]
+        pos[-1] = P[i + 1]
+        rpy, rot = _orient(A[i], A[i + 1], R[i], R[i + 1], t)
+        feed = None
+        if F is not None:
+            feed = F[i] + (F[i + 1] - F[i]) * t
+            feed[-1] = F[i + 1]
+        pieces.append((pos, rpy, rot, feed))
+    return _assemble(pieces, path.source)
+
+
+# ----------------------------------------------------------------------------- segment files
+
+def _rotate(v, axis, angles):
+    """Rodrigues: rotate vector v (3,) about unit axis by angles (k,) [rad] -> (k, 3)."""
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    return v * c + np.cross(axis, v) * s + axis * (axis @ v) * (1.0 - c)
+
+
+def _arc(where: str, seg: dict, p0, p1, unit: str):
+    """(center [m], unit normal, start offset, radius [m], signed sweep [rad]) of an arc segment."""
+    scale = LENGTH_UNITS[unit]
+    c = _vector(seg["center"], where, "center", unit) * scale
+    nrm = _vector(seg.get("normal", [0.0, 0.0, 1.0]), where, "normal", "unitless")
+    if np.linalg.norm(nrm) < 1e-12:
+        raise PathError(f"{where}, field 'normal': {seg['normal']!r} is a zero vector (expected a direction)")
+    nrm = nrm / np.linalg.norm(nrm)
+    direction = seg.get("direction", "ccw")
+    if direction not in ("ccw", "cw"):
+        raise PathError(f"{where}, field 'direction': {direction!r} is not allowed (allowed: ccw, cw)")
+    u0, u1 = p0 - c, p1 - c
+    for label, u in (("start point", u0), ("'to' point", u1)):
+        h = abs(u @ nrm)
+        if h > ARC_TOL:
+            raise PathError(f"{where}, field 'center': {label} is {h / scale:.6g} {unit} off the arc "
+                            f"plane through 'center' normal to 'normal' (allowed {ARC_TOL / scale:g} {unit})")
+    r0, r1 = np.linalg.norm(u0), np.linalg.norm(u1)
+    if r0 <= ARC_TOL:
+        raise PathError(f"{where}, field 'center': arc radius {r0 / scale:.6g} {unit} is zero")
+    if abs(r0 - r1) > ARC_TOL:
+        raise PathError(f"{where}, field 'to': arc radius mismatch: start radius {r0 / scale:.6g} {unit}"
+                        f" vs end radius {r1 / scale:.6g} {unit} (must agree within {ARC_TOL / scale:g} {unit})")
+    phi = math.atan2(float(nrm @ np.cross(u0, u1)), float(u0 @ u1))
+    sweep = (phi if direction == "ccw" else -phi) % (2.0 * math.pi)
+    if sweep < 1e-12:
+        sweep = 2.0 * math.pi  # coincident endpoints: a full circle
+    return c, nrm, u0, r0, sweep if direction == "ccw" else -sweep
+
+
+def _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing) -> ToolPath:
+    """Discretised ToolPath from a JSON segment document."""
+    _check_spacing(spacing, angle_spacing)
+    _check_keys(doc, name, ("start", "segments"), ("units", "feed", "description"))
+    units = _json_units(name, doc, length_unit, angle_unit, "feed" in doc)
+    _check_keys(doc["start"], f"{name} start", POSE_FIELDS)
+    p0, a0, _ = _pose(doc["start"], f"{name} start", units)
+    feed = None
+    if "feed" in doc:
+        feed = _number(doc["feed"], name, "feed", units[2]) * FEED_UNITS[units[2]]
+        if feed <= 0:
+            raise PathError(f"{name}, field 'feed': {doc['feed']!r} is not positive (expected > 0 {units[2]})")
+    segs = doc["segments"]
+    if not isinstance(segs, list) or not segs:
+        raise PathError(f"{name}, field 'segments': expected a non-empty list of segment objects")
+    R0 = rpy_to_matrix(a0)
+    pieces = [(p0[None], a0[None], R0[None], None)]
+    for i, seg in enumerate(segs):
+        where = f"{name} segments[{i}]"
+        kind = seg.get("type") if isinstance(seg, dict) else None
+        if kind not in ("line", "arc"):
+            raise PathError(f"{where}, field 'type': {kind!r} is not allowed (allowed: line, arc)")
+        _check_keys(seg, where, ("type", "to") + (("center",) if kind == "arc" else ()),
+                    ("normal", "direction") if kind == "arc" else ())
+        _check_keys(seg["to"], f"{where}.to", POSE_FIELDS)
+        p1, a1, _ = _pose(seg["to"], f"{where}.to", units)
+        R1 = rpy_to_matrix(a1)
+        ang = float(relative_angles(R0, R1)[0])
+        if kind == "line":
+            _check_repeats(name, ["start" if i == 0 else f"segments[{i - 1}]", f"segments[{i}]"],
+                           np.stack([p0, p1]), np.stack([R0, R1]))
+            t = np.arange(1, _n_steps(np.linalg.norm(p1 - p0), ang, spacing, angle_spacing) + 1)
+            t = t / t[-1]
+            pos = p0 + (p1 - p0) * t[:, None]
+        else:
+            c, nrm, u0, r, sweep = _arc(where, seg, p0, p1, units[0])
+            t = np.arange(1, _n_steps(r * abs(sweep), ang, spacing, angle_spacing) + 1)
+            t = t / t[-1]
+            pos = c + _rotate(u0, nrm, sweep * t)
+        pos[-1] = p1
+        rpy, rot = _orient(a0, a1, R0, R1, t)
+        pieces.append((pos, rpy, rot, None))
+        p0, a0, R0 = p1, a1, R1
+    path = _assemble(pieces, name)
+    if feed is None:
+        return path
+    return ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name)
+
+
+# ----------------------------------------------------------------------------- entry points
+
+def load_path(file, length_unit: str | None = None, angle_unit: str | None = None, *,
+              spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
+              max_jump: float | None = None) -> ToolPath:
+    """Load a .csv / .json waypoint file (returned as its waypoints, SI) or a .json segment file
+    (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]).
+    length_unit 'm'|'mm' and angle_unit 'deg'|'rad' supply or confirm the file's units;
+    max_jump [m] limits consecutive waypoint distance (default 10 x median spacing, >= 1e-6 m)."""
+    path = Path(file)
+    name, ext = path.name, path.suffix.lower()
+    if ext == ".csv":
+        labels, poses, unit = _read_csv(path, length_unit, angle_unit)
+        return _build_waypoints(name, labels, poses, unit, max_jump)
+    if ext != ".json":
+        raise PathError(f"{name}: unknown extension {ext!r} (allowed: .csv, .json)")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8-sig"))
+    except json.JSONDecodeError as e:
+        raise PathError(f"{name} line {e.lineno}, column {e.colno}: invalid JSON ({e.msg})") from None
+    if not isinstance(doc, dict):
+        raise PathError(f"{name}: top level is not an object (expected 'waypoints' or 'segments')")
+    if "segments" in doc:
+        return _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing)
+    labels, poses, unit = _read_json_waypoints(name, doc, length_unit, angle_unit)
+    return _build_waypoints(name, labels, poses, unit, max_jump)
+
+
+THESIS_POINT_A = (np.array([1.5, 1.0, 0.0]), np.radians([150.0, 0.0, -150.0]))
+THESIS_LINE_LENGTH = 0.2  # m, along global x (the track)
+THESIS_FEED = 2e-3        # m/s
+
+
+def thesis_line(n_points: int = 21) -> ToolPath:
+    """Li 2014 thesis sec. 3.3.2 / Fig. 23: 200 mm line along global x centred on point A
+    ([1.5, 1.0, 0] m, rpy [150, 0, -150] deg), orientation held, feed 2 mm/s: x 1.4 -> 1.6 m."""
+    if n_points < 2:
+        raise ValueError(f"thesis_line: n_points={n_points} must be >= 2")
+    a, rpy = THESIS_POINT_A
+    pos = np.tile(a, (n_points, 1))
+    pos[:, 0] = a[0] + np.linspace(-0.5, 0.5, n_points) * THESIS_LINE_LENGTH
+    return ToolPath.from_poses(pos, np.tile(rpy, (n_points, 1)), THESIS_FEED, source="thesis_line")

@@ -1,0 +1,619 @@
+"""Time parameterisation: TOPP-RA along the tool path, Ruckig for joint-space moves.
+
+Units: SI throughout (m, rad, s). Joint vectors mix prismatic [m] and revolute [rad]
+coordinates; velocity limits are then in m/s or rad/s, accelerations in m/s^2 or rad/s^2.
+
+Three public functions:
+
+- :func:`time_parameterise_path` -- time-optimal timing of a geometric joint path q(s)
+  (s = tool arc length [m]) under per-joint velocity / acceleration limits and a tool feed
+  limit on ds/dt, via toppra (seidel backend), sampled at the servo period dt.
+- :func:`point_to_point` -- jerk-limited, time-synchronised rest-to-rest (or general
+  boundary state) move with Ruckig community (offline ``calculate``), sampled at dt.
+- :func:`concatenate` -- join [approach, path, retreat] into one :class:`Trajectory`.
+
+All sampled outputs lie on the uniform grid t_k = k*dt: the path timing is stretched by
+at most one period so that its duration is a whole number of periods (stretching by a
+factor >= 1 only lowers velocities and accelerations), Ruckig uses
+``DurationDiscretization.Discrete`` for the same purpose.
+
+toppra and ruckig are imported lazily (``import toppra`` takes ~1 s).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence, Union
+
+import numpy as np
+
+SEGMENT_APPROACH = 0
+SEGMENT_PATH = 1
+SEGMENT_RETREAT = 2
+
+# Relative tolerances of the checks on the sampled output.
+V_TOL = 1e-6  # joint velocity
+A_TOL = 1e-3  # joint acceleration (finite differences / analytic)
+SD_TOL = 1e-6  # tool feed ds/dt
+J_TOL = 1e-3  # jerk (Ruckig moves)
+
+SEAM_POS_TOL = 1e-9  # [m or rad] position mismatch allowed at a seam
+SEAM_VEL_TOL = 1e-6  # [m/s or rad/s] velocity mismatch allowed at a seam
+
+
+# ---------------------------------------------------------------------------------------
+# Result objects
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class PathTiming:
+    """Result of :func:`time_parameterise_path` (scipy.optimize style).
+
+    Sampled arrays have K samples at t_k = k*dt, k = 0..K-1; t[-1] == duration.
+
+    Attributes
+    ----------
+    success, message : outcome; success means every check on the sampled output passed.
+    n_tries : number of toppra solves made (retries shrink limits / densify the grid).
+    duration : [s] total time, a whole number of periods dt.
+    dt : [s] sampling period.
+    t : (K,) [s].  s, sd, sdd : (K,) path parameter [m], [m/s], [m/s^2].
+    q, qd, qdd : (K, n) joint positions, velocities, accelerations (analytic:
+        q(s), q'(s) sd, q''(s) sd^2 + q'(s) sdd; qdd is piecewise continuous).
+    v_max, a_max, path_speed_max : the limits requested.
+    v_max_used, a_max_used, path_speed_max_used : the limits handed to toppra in the
+        last try (<= requested).
+    n_gridpoints : toppra grid size of the last try.
+    time_scale : toppra duration / returned duration (<= 1, the stretch to whole dt).
+    peak_ratio_v, peak_ratio_a : (n,) max over samples of |qd|/v_max and |qdd|/a_max,
+        each the worst of the analytic samples and the finite differences of q.
+    peak_ratio_sd : max of sd / path_speed_max (analytic and finite differences of s).
+    """
+
+    success: bool
+    message: str
+    n_tries: int
+    duration: float
+    dt: float
+    t: np.ndarray
+    s: np.ndarray
+    sd: np.ndarray
+    sdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    path_speed_max: float
+    v_max_used: np.ndarray
+    a_max_used: np.ndarray
+    path_speed_max_used: float
+    n_gridpoints: int
+    time_scale: float
+    peak_ratio_v: np.ndarray
+    peak_ratio_a: np.ndarray
+    peak_ratio_sd: float
+
+
+@dataclass(frozen=True, eq=False)
+class P2PTiming:
+    """Result of :func:`point_to_point`.
+
+    Attributes
+    ----------
+    success, message : outcome (message carries Ruckig's result / error text).
+    duration : [s] move time, a whole number of periods dt (0 for a null move).
+    dt : [s] sampling period.
+    t : (K,) [s] with t_k = k*dt; q, qd, qdd : (K, n) sampled Ruckig trajectory.
+    v_max, a_max, j_max : (n,) limits used.
+    final_error : max abs difference between the last sample (q, qd, qdd) and the
+        requested target state (q1, v1, a1).
+    """
+
+    success: bool
+    message: str
+    duration: float
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    v_max: np.ndarray
+    a_max: np.ndarray
+    j_max: np.ndarray
+    final_error: float
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Concatenated, uniformly sampled trajectory (see :func:`concatenate`).
+
+    Attributes
+    ----------
+    dt : [s] period; duration : [s] t[-1].
+    t : (K,) [s]; q, qd, qdd : (K, n).
+    segment : (K,) int label of each sample (index of the segment in the input list;
+        with [approach, path, retreat]: 0 approach, 1 path, 2 retreat).
+    s, sd, sdd : (K,) path parameter [m], [m/s], [m/s^2] on path samples, NaN elsewhere.
+    segment_durations : (n_segments,) [s].
+    """
+
+    dt: float
+    duration: float
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    segment: np.ndarray
+    s: np.ndarray
+    sd: np.ndarray
+    sdd: np.ndarray
+    segment_durations: np.ndarray
+
+
+# ---------------------------------------------------------------------------------------
+# Input validation (pure helpers)
+# ---------------------------------------------------------------------------------------
+
+
+def _vector(x, name: str, n: int | None = None) -> np.ndarray:
+    """x as a 1-D float array of length n (if given), all entries finite."""
+    a = np.atleast_1d(np.asarray(x, dtype=float))
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {a.shape}")
+    if n is not None and a.size != n:
+        raise ValueError(f"{name} must have {n} entries, got {a.size}")
+    bad = np.flatnonzero(~np.isfinite(a))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(f"{name}[{i}] = {float(a[i])!r} is not finite")
+    return a
+
+
+def _limits(x, name: str, n: int, allow_inf: bool) -> np.ndarray:
+    """Per-joint limit vector: strictly positive, finite unless allow_inf (NaN never)."""
+    a = np.atleast_1d(np.asarray(x, dtype=float))
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}")
+    for i, v in enumerate(a):
+        if math.isnan(v) or v <= 0.0 or (math.isinf(v) and not allow_inf):
+            kind = "positive" if allow_inf else "positive and finite"
+            raise ValueError(f"{name}[{i}] = {float(v)!r} must be {kind}")
+    return a
+
+
+def _period(dt: float) -> float:
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt = {dt!r} must be positive and finite")
+    return dt
+
+
+def _path_inputs(s, q) -> tuple[np.ndarray, np.ndarray]:
+    """Validate s (N,) strictly increasing and q (N, n), both finite."""
+    s = _vector(s, "s")
+    q = np.asarray(q, dtype=float)
+    if q.ndim == 1:
+        q = q[:, None]
+    if q.ndim != 2 or q.shape[0] != s.size:
+        raise ValueError(f"q must have shape ({s.size}, n), got {q.shape}")
+    if s.size < 2:
+        raise ValueError("need at least 2 path points")
+    bad = np.argwhere(~np.isfinite(q))
+    if bad.size:
+        k, j = bad[0]
+        raise ValueError(f"q[{k}, {j}] = {float(q[k, j])!r} is not finite")
+    steps = np.diff(s)
+    if np.any(steps <= 0.0):
+        k = int(np.flatnonzero(steps <= 0.0)[0])
+        raise ValueError(f"s must be strictly increasing: s[{k}] = {float(s[k])!r} >= s[{k + 1}] = {float(s[k + 1])!r}")
+    return s, q
+
+
+# ---------------------------------------------------------------------------------------
+# Path timing (toppra)
+# ---------------------------------------------------------------------------------------
+
+
+def _initial_grid(s: np.ndarray, grid_points, min_points: int) -> np.ndarray:
+    """toppra gridpoints [m] from the waypoints s.
+
+    None: the waypoints, each interval split uniformly so that there are >= min_points.
+    int: that many uniform points on [s0, sN]. array: used as given (must span [s0, sN]).
+    """
+    if grid_points is None:
+        m = max(1, math.ceil((min_points - 1) / (s.size - 1)))
+        frac = np.arange(m) / m
+        inner = (s[:-1, None] + np.diff(s)[:, None] * frac[None, :]).ravel()
+        return np.append(inner, s[-1])
+    if np.isscalar(grid_points):
+        n = int(grid_points)
+        if n < 2:
+            raise ValueError(f"grid_points = {grid_points!r} must be >= 2")
+        g = np.linspace(s[0], s[-1], n)
+        g[0], g[-1] = s[0], s[-1]
+        return g
+    g = _vector(grid_points, "grid_points")
+    if g[0] != s[0] or g[-1] != s[-1] or np.any(np.diff(g) <= 0.0):
+        raise ValueError("grid_points must be strictly increasing from s[0] to s[-1]")
+    return g
+
+
+def _densify(grid: np.ndarray) -> np.ndarray:
+    """Insert the midpoint of every grid interval (2N-1 points)."""
+    out = np.empty(2 * grid.size - 1)
+    out[0::2] = grid
+    out[1::2] = 0.5 * (grid[:-1] + grid[1:])
+    return out
+
+
+def _solve_toppra(path, grid: np.ndarray, v_lim: np.ndarray, a_lim: np.ndarray):
+    """Rest-to-rest TOPP-RA on gridpoints; returns (sd at gridpoints [m/s] or None, text).
+
+    Uses the seidel solver wrapper (the only working backend here) and the
+    Interpolation discretisation for the (linear) acceleration constraint.
+    """
+    import toppra.algorithm as algo
+    import toppra.constraint as constr
+
+    pc = constr.JointVelocityConstraint(v_lim)
+    ac = constr.JointAccelerationConstraint(
+        a_lim, discretization_scheme=constr.DiscretizationType.Interpolation
+    )
+    inst = algo.TOPPRA([pc, ac], path, gridpoints=grid, solver_wrapper="seidel")
+    _, sd_vec, _ = inst.compute_parameterization(0.0, 0.0)
+    code = inst.problem_data.return_code
+    if sd_vec is None or np.any(~np.isfinite(sd_vec)):
+        return None, f"toppra failed: {code}"
+    sd_vec = np.maximum(np.asarray(sd_vec, dtype=float), 0.0)
+    sd_vec[0] = sd_vec[-1] = 0.0
+    return sd_vec, str(code)
+
+
+def _grid_times(grid: np.ndarray, sd_grid: np.ndarray) -> np.ndarray | None:
+    """Times [s] at the gridpoints for constant sdd between them (None if sd stalls)."""
+    pair = sd_grid[:-1] + sd_grid[1:]
+    if np.any(pair <= 0.0):
+        return None
+    return np.concatenate([[0.0], np.cumsum(2.0 * np.diff(grid) / pair)])
+
+
+def _sample_path_parameter(grid, sd_grid, t_grid, dt):
+    """Sample s(t) of the constant-sdd-per-interval profile at whole periods dt.
+
+    The profile (duration T) is stretched to T' = ceil(T/dt)*dt >= T. Returns
+    (t, s, sd, sdd, time_scale = T/T').
+    """
+    T = float(t_grid[-1])
+    K = max(1, math.ceil(T / dt - 1e-9))
+    T_out = K * dt
+    c = T / T_out
+    t = np.arange(K + 1) * dt
+    tau = t * c  # toppra time
+    u = 0.5 * np.diff(sd_grid**2) / np.diff(grid)  # sdd on each interval
+    i = np.clip(np.searchsorted(t_grid, tau, side="right") - 1, 0, grid.size - 2)
+    sig = tau - t_grid[i]
+    s = np.clip(grid[i] + sd_grid[i] * sig + 0.5 * u[i] * sig**2, grid[0], grid[-1])
+    sd = np.maximum(sd_grid[i] + u[i] * sig, 0.0) * c
+    sdd = u[i] * c**2
+    s[0], s[-1], sd[0], sd[-1] = grid[0], grid[-1], 0.0, 0.0
+    return t, s, sd, sdd, c
+
+
+def _joint_kinematics(path, n: int, s, sd, sdd):
+    """q(s), q'(s) sd, q''(s) sd^2 + q'(s) sdd for the first n path coordinates."""
+    q = path(s, 0)[:, :n]
+    dq = path(s, 1)[:, :n]
+    ddq = path(s, 2)[:, :n]
+    return q, dq * sd[:, None], ddq * (sd**2)[:, None] + dq * sdd[:, None]
+
+
+def _fd_velocity(x: np.ndarray, dt: float) -> np.ndarray:
+    """Forward differences (x[k+1]-x[k])/dt: mean velocity over each period."""
+    return np.diff(x, axis=0) / dt
+
+
+def _fd_acceleration(x: np.ndarray, dt: float) -> np.ndarray:
+    """Central second differences of x, padded with the end values (at rest outside)."""
+    xp = np.concatenate([x[:1], x, x[-1:]], axis=0)
+    return (xp[2:] - 2.0 * xp[1:-1] + xp[:-2]) / dt**2
+
+
+def _peak_ratio(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """Per column max |x| / limit (0 for an infinite limit)."""
+    x = np.asarray(x).reshape(len(x), -1)
+    if x.shape[0] == 0:
+        return np.zeros(x.shape[1])
+    return np.max(np.abs(x), axis=0) / limit
+
+
+def _path_ratios(q, qd, qdd, s, sd, dt, v_max, a_max, feed):
+    """(peak_ratio_v (n,), peak_ratio_a (n,), peak_ratio_sd) over analytic and FD values."""
+    rv = np.maximum(_peak_ratio(qd, v_max), _peak_ratio(_fd_velocity(q, dt), v_max))
+    ra = np.maximum(_peak_ratio(qdd, a_max), _peak_ratio(_fd_acceleration(q, dt), a_max))
+    rs = max(float(np.max(sd)), float(np.max(_fd_velocity(s, dt)))) / feed
+    return rv, ra, rs
+
+
+def time_parameterise_path(
+    s,
+    q,
+    v_max,
+    a_max,
+    path_speed_max: float,
+    dt: float = 0.002,
+    grid_points=None,
+    *,
+    bc_type: str = "not-a-knot",
+    max_tries: int = 6,
+    shrink: float = 0.99,
+    min_grid_points: int = 200,
+) -> PathTiming:
+    """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt.
+
+    Parameters
+    ----------
+    s : (N,) strictly increasing path parameter [m] (tool arc length).
+    q : (N, n) joint positions at s [m or rad].
+    v_max, a_max : (n,) positive per-joint limits [m/s | rad/s], [m/s^2 | rad/s^2];
+        inf is allowed (e.g. a locked joint with constant q).
+    path_speed_max : [m/s] tool feed, the bound on ds/dt.
+    dt : [s] sampling period (2 ms: servo period of the water-hydraulic system).
+    grid_points : toppra gridpoints: None (waypoints, refined to >= min_grid_points),
+        an int (uniform count) or an array spanning [s[0], s[-1]].
+    bc_type : boundary condition of the cubic spline q(s) (scipy CubicSpline, through
+        toppra.SplineInterpolator); default 'not-a-knot'.
+    max_tries : bound on toppra solves. After a try whose sampled output violates a
+        limit, the violated limits handed to toppra are shrunk by min(shrink, 0.999/r)
+        (r = observed/limit) and the grid is densified (midpoints inserted).
+
+    Returns
+    -------
+    PathTiming. Checks on the sampled output: |qd| <= v_max (1+1e-6) (analytic and
+    forward differences of q), |qdd| <= a_max (1+1e-3) (analytic and central second
+    differences of q), sd <= path_speed_max (1+1e-6). toppra only enforces limits at its
+    gridpoints, hence the retries.
+
+    Notes
+    -----
+    The feed limit is an extra path coordinate equal to s itself (appended as column n
+    of the spline, exactly linear) with velocity limit path_speed_max and no
+    acceleration limit. s(t) is the exact constant-sdd-per-grid-interval profile of
+    TOPP-RA's solution (toppra's ParametrizeConstAccel), so q(t) = q(s(t)) lies on
+    the spline exactly.
+    """
+    s, q = _path_inputs(s, q)
+    n = q.shape[1]
+    v_max = _limits(v_max, "v_max", n, allow_inf=True)
+    a_max = _limits(a_max, "a_max", n, allow_inf=True)
+    feed = float(path_speed_max)
+    if math.isnan(feed) or feed <= 0.0:
+        raise ValueError(f"path_speed_max = {path_speed_max!r} must be positive")
+    dt = _period(dt)
+    if max_tries < 1:
+        raise ValueError(f"max_tries = {max_tries!r} must be >= 1")
+
+    import toppra
+
+    path = toppra.SplineInterpolator(s, np.column_stack([q, s]), bc_type=bc_type)
+    grid = _initial_grid(s, grid_points, min_grid_points)
+    scale_v, scale_a, scale_f = np.ones(n), np.ones(n), 1.0
+    last = None
+    for attempt in range(1, max_tries + 1):
+        v_used, a_used, f_used = v_max * scale_v, a_max * scale_a, feed * scale_f
+        sd_grid, text = _solve_toppra(path, grid, np.append(v_used, f_used), np.append(a_used, np.inf))
+        t_grid = None if sd_grid is None else _grid_times(grid, sd_grid)
+        if t_grid is None:
+            last = dict(message=text if sd_grid is None else "toppra returned a stalled profile (sd = 0 inside)",
+                        v_used=v_used, a_used=a_used, f_used=f_used, n_grid=grid.size)
+            grid = _densify(grid)
+            continue
+        t, s_t, sd_t, sdd_t, c = _sample_path_parameter(grid, sd_grid, t_grid, dt)
+        q_t, qd_t, qdd_t = _joint_kinematics(path, n, s_t, sd_t, sdd_t)
+        rv, ra, rs = _path_ratios(q_t, qd_t, qdd_t, s_t, sd_t, dt, v_max, a_max, feed)
+        over_v, over_a, over_s = rv > 1 + V_TOL, ra > 1 + A_TOL, rs > 1 + SD_TOL
+        ok = not (over_v.any() or over_a.any() or over_s)
+        msg = _path_message(ok, attempt, rv, ra, rs, grid.size)
+        last = dict(message=msg, v_used=v_used, a_used=a_used, f_used=f_used, n_grid=grid.size,
+                    sampled=(t, s_t, sd_t, sdd_t, q_t, qd_t, qdd_t), c=c, ratios=(rv, ra, rs))
+        if ok:
+            break
+        scale_v = np.where(over_v, scale_v * np.minimum(shrink, 0.999 / np.maximum(rv, 1.0)), scale_v)
+        scale_a = np.where(over_a, scale_a * np.minimum(shrink, 0.999 / np.maximum(ra, 1.0)), scale_a)
+        scale_f = scale_f * min(shrink, 0.999 / rs) if over_s else scale_f
+        grid = _densify(grid)
+    return _path_result(last, attempt, dt, v_max, a_max, feed, n)
+
+
+def _path_message(ok: bool, attempt: int, rv, ra, rs, n_grid: int) -> str:
+    head = "limits satisfied on the sampled output" if ok else "sampled output violates limits"
+    return (f"{head} after {attempt} toppra solve(s), {n_grid} gridpoints; peak ratios: "
+            f"velocity {np.max(rv):.6f}, acceleration {np.max(ra):.6f}, feed {rs:.6f}")
+
+
+def _path_result(last: dict, attempt: int, dt: float, v_max, a_max, feed: float, n: int) -> PathTiming:
+    """Assemble PathTiming from the last try (empty arrays if toppra never succeeded)."""
+    if "sampled" not in last:
+        e, e2 = np.zeros(0), np.zeros((0, n))
+        sampled, c = (e, e, e, e, e2, e2, e2), float("nan")
+        ratios = (np.full(n, np.nan), np.full(n, np.nan), float("nan"))
+        success, duration = False, float("nan")
+    else:
+        sampled, c, ratios = last["sampled"], last["c"], last["ratios"]
+        rv, ra, rs = ratios
+        success = bool(np.all(rv <= 1 + V_TOL) and np.all(ra <= 1 + A_TOL) and rs <= 1 + SD_TOL)
+        duration = float(sampled[0][-1])
+    t, s_t, sd_t, sdd_t, q_t, qd_t, qdd_t = sampled
+    return PathTiming(
+        success=success, message=last["message"], n_tries=attempt, duration=duration, dt=dt,
+        t=t, s=s_t, sd=sd_t, sdd=sdd_t, q=q_t, qd=qd_t, qdd=qdd_t,
+        v_max=v_max, a_max=a_max, path_speed_max=feed,
+        v_max_used=last["v_used"], a_max_used=last["a_used"], path_speed_max_used=last["f_used"],
+        n_gridpoints=int(last["n_grid"]), time_scale=float(c),
+        peak_ratio_v=ratios[0], peak_ratio_a=ratios[1], peak_ratio_sd=float(ratios[2]),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Point-to-point moves (ruckig)
+# ---------------------------------------------------------------------------------------
+
+
+def _ruckig_input(ruckig, q0, q1, v0, a0, v1, a1, v_max, a_max, j_max):
+    inp = ruckig.InputParameter(q0.size)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = list(q0), list(v0), list(a0)
+    inp.target_position, inp.target_velocity, inp.target_acceleration = list(q1), list(v1), list(a1)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = list(v_max), list(a_max), list(j_max)
+    inp.synchronization = ruckig.Synchronization.Time
+    inp.duration_discretization = ruckig.DurationDiscretization.Discrete
+    return inp
+
+
+def _sample_ruckig(traj, dt: float, n: int):
+    """Sample a ruckig.Trajectory at k*dt, k = 0..K, last sample exactly at its end."""
+    T = float(traj.duration)
+    K = int(round(T / dt))
+    t = np.arange(K + 1) * dt
+    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
+    for k in range(K + 1):
+        q[k], qd[k], qdd[k] = traj.at_time(T if k == K else float(t[k]))[:3]
+    return t, q, qd, qdd
+
+
+def point_to_point(
+    q0, q1, v_max, a_max, j_max, dt: float = 0.002, v0=None, a0=None, v1=None, a1=None
+) -> P2PTiming:
+    """Jerk-limited, time-synchronised joint move q0 -> q1 with Ruckig, sampled at dt.
+
+    Parameters
+    ----------
+    q0, q1 : (n,) start / target joint positions [m or rad].
+    v_max, a_max, j_max : (n,) positive finite limits [/s, /s^2, /s^3].
+    dt : [s] sampling period; the duration is a whole number of periods (Ruckig's
+        Discrete duration discretisation).
+    v0, a0, v1, a1 : (n,) start / target velocity and acceleration (default 0, rest).
+
+    Returns
+    -------
+    P2PTiming; a null move (q0 == q1 at rest) has duration 0 and a single sample.
+
+    Raises
+    ------
+    ValueError naming the argument and joint index for non-finite inputs or
+    non-positive / non-finite limits.
+    """
+    q0 = _vector(q0, "q0")
+    n = q0.size
+    q1 = _vector(q1, "q1", n)
+    zeros = np.zeros(n)
+    v0, a0, v1, a1 = (zeros if x is None else _vector(x, name, n)
+                      for x, name in ((v0, "v0"), (a0, "a0"), (v1, "v1"), (a1, "a1")))
+    v_max = _limits(v_max, "v_max", n, allow_inf=False)
+    a_max = _limits(a_max, "a_max", n, allow_inf=False)
+    j_max = _limits(j_max, "j_max", n, allow_inf=False)
+    dt = _period(dt)
+
+    import ruckig
+
+    inp = _ruckig_input(ruckig, q0, q1, v0, a0, v1, a1, v_max, a_max, j_max)
+    traj = ruckig.Trajectory(n)
+    try:
+        res = ruckig.Ruckig(n, dt).calculate(inp, traj)
+    except ruckig.RuckigError as exc:
+        return _p2p_failure(f"ruckig error: {exc}", dt, n, v_max, a_max, j_max)
+    if res not in (ruckig.Result.Working, ruckig.Result.Finished):
+        return _p2p_failure(f"ruckig returned {res}", dt, n, v_max, a_max, j_max)
+    t, q, qd, qdd = _sample_ruckig(traj, dt, n)
+    err = float(max(np.max(np.abs(q[-1] - q1)), np.max(np.abs(qd[-1] - v1)), np.max(np.abs(qdd[-1] - a1))))
+    return P2PTiming(
+        success=True, message=f"ruckig {res}; duration {traj.duration:.6f} s, {t.size} samples",
+        duration=float(t[-1]), dt=dt, t=t, q=q, qd=qd, qdd=qdd,
+        v_max=v_max, a_max=a_max, j_max=j_max, final_error=err,
+    )
+
+
+def _p2p_failure(message: str, dt: float, n: int, v_max, a_max, j_max) -> P2PTiming:
+    e, e2 = np.zeros(0), np.zeros((0, n))
+    return P2PTiming(success=False, message=message, duration=float("nan"), dt=dt, t=e, q=e2,
+                     qd=e2, qdd=e2, v_max=v_max, a_max=a_max, j_max=j_max, final_error=float("nan"))
+
+
+# ---------------------------------------------------------------------------------------
+# Concatenation
+# ---------------------------------------------------------------------------------------
+
+Segment = Union[P2PTiming, PathTiming]
+
+
+def _check_seam(i: int, prev: Segment, nxt: Segment) -> None:
+    """Raise ValueError if segment i does not start where segment i-1 ends."""
+    dq = np.abs(prev.q[-1] - nxt.q[0])
+    if np.any(dq > SEAM_POS_TOL):
+        j = int(np.argmax(dq))
+        raise ValueError(
+            f"position discontinuity between segments {i - 1} and {i}: joint {j} ends at "
+            f"{prev.q[-1][j]!r} and starts at {nxt.q[0][j]!r} (|diff| {dq[j]:.3e} > {SEAM_POS_TOL})"
+        )
+    dv = np.abs(prev.qd[-1] - nxt.qd[0])
+    if np.any(dv > SEAM_VEL_TOL):
+        j = int(np.argmax(dv))
+        raise ValueError(
+            f"velocity discontinuity between segments {i - 1} and {i}: joint {j} "
+            f"{prev.qd[-1][j]!r} -> {nxt.qd[0][j]!r}"
+        )
+
+
+def _kept_ranges(segments: Sequence[Segment]) -> list[list[int]]:
+    """[start, stop) sample range kept per segment: each seam sample is kept once.
+
+    The seam sample belongs to the later segment's predecessor (the later one's first
+    sample is dropped), except that a path segment keeps both its end samples.
+    """
+    ranges = [[0, len(seg.t)] for seg in segments]
+    for i in range(1, len(segments)):
+        if isinstance(segments[i], PathTiming) and not isinstance(segments[i - 1], PathTiming):
+            ranges[i - 1][1] -= 1
+        else:
+            ranges[i][0] += 1
+    return ranges
+
+
+def concatenate(segments: Sequence[Segment]) -> Trajectory:
+    """Join timed segments, e.g. [approach P2P, path, retreat P2P], into one Trajectory.
+
+    All segments must have succeeded, share dt and the joint count, and meet end to
+    start within 1e-9 in position (and 1e-6 in velocity); otherwise ValueError. Times
+    are continuous (segment i is offset by the durations of 0..i-1) and each seam
+    sample appears once. segment labels are the list indices; s, sd, sdd are kept on
+    path samples and NaN elsewhere.
+    """
+    if len(segments) == 0:
+        raise ValueError("no segments to concatenate")
+    for i, seg in enumerate(segments):
+        if not seg.success:
+            raise ValueError(f"segment {i} did not succeed: {seg.message}")
+    dt, n = segments[0].dt, segments[0].q.shape[1]
+    for i, seg in enumerate(segments):
+        if abs(seg.dt - dt) > 1e-12 * dt:
+            raise ValueError(f"segment {i} has dt = {seg.dt!r}, segment 0 has {dt!r}")
+        if seg.q.shape[1] != n:
+            raise ValueError(f"segment {i} has {seg.q.shape[1]} joints, segment 0 has {n}")
+    for i in range(1, len(segments)):
+        _check_seam(i, segments[i - 1], segments[i])
+
+    durations = np.array([seg.duration for seg in segments], dtype=float)
+    offsets = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
+    parts = {k: [] for k in ("t", "q", "qd", "qdd", "segment", "s", "sd", "sdd")}
+    for i, (seg, (a, b)) in enumerate(zip(segments, _kept_ranges(segments))):
+        parts["t"].append(offsets[i] + seg.t[a:b])
+        for k in ("q", "qd", "qdd"):
+            parts[k].append(getattr(seg, k)[a:b])
+        parts["segment"].append(np.full(b - a, i, dtype=int))
+        for k in ("s", "sd", "sdd"):
+            parts[k].append(getattr(seg, k)[a:b] if isinstance(seg, PathTiming) else np.full(b - a, np.nan))
+    out = {k: np.concatenate(v, axis=0) for k, v in parts.items()}
+    steps = np.diff(out["t"])
+    if steps.size and np.max(np.abs(steps - dt)) > 1e-9:
+        raise ValueError("concatenated samples are not uniformly spaced by dt")
+    return Trajectory(dt=dt, duration=float(out["t"][-1]), segment_durations=durations, **out)

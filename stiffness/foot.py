@@ -1,0 +1,130 @@
+"""Stiffness constants of a Stewart-platform foot: bearing house + U-shape joint (thesis 3.2.1 A).
+
+Frames (fixed for stiffplan):
+- Bearing-house frame b: origin at the virtual point m on the U-joint shaft centreline; y_b is
+  the shaft axis (rotation about y_b is the free U-joint rotation); the bearing house is an arch
+  ground-1-2-3-4-5-ground of 6 elements in the x_b-z_b plane (thesis Fig. 11 (i)). Node 3 (the
+  apex, where the shaft bears) is at -r_m, r_m being the vector from node 3 to m (Eq. 24).
+- U-joint frame u: origin at its node 1 (coincident with m), obtained from b by a rotation about
+  y_b by the leg's angle psi (configuration dependent, not handled here); node 6 (the cross
+  centre where the leg attaches) at h_u along +z_u. Element 1 (the shaft stub) clamps node 1 to
+  ground; elements 2..7 form the fork 1-2, 1-3, 2-4, 3-5, 4-6, 5-6 (Eq. 28).
+
+Node numbers in the thesis are 1-based; in a ``BeamFrameSpec`` they are 0-based, so thesis node 3
+of the bearing house is index 2, U-joint nodes 1 and 6 are indices 0 and 5 (the defaults below).
+
+Default design: stiffness/foot_iwr_snippet.toml (tables [bearing_house] and [ujoint]), an
+assumed steel foot for a ~50 mm bore water-hydraulic leg (every dimension there is an
+assumption, see its comments).
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dynamics.structures import BeamFrameSpec
+from stiffness.msa import assemble_spec, condense, node_dofs
+from stiffness.vjm import transport, vjm_stiffness
+
+SNIPPET = Path(__file__).with_name("foot_iwr_snippet.toml")
+
+#: Kept DOFs of Eq. 25 within [dx, dy, dz, thx, thy, thz]: dy, dz, thx, thz.
+KM_DOFS = (1, 2, 3, 5)
+#: Kept DOFs of Eq. 29: dx, dz.
+KU_DOFS = (0, 2)
+
+
+@dataclass(frozen=True)
+class FootConstants:
+    """Foot stiffness constants (SI).
+
+    k_m: (4, 4) bearing-house stiffness at m in frame b, DOFs [dy, dz, thx, thz]
+         (N/m, N/rad, N m/rad blocks), thesis Eq. 25 / Table 5.
+    k_u: (2, 2) U-joint stiffness at node 6 in frame u, DOFs [dx, dz] (N/m), Eq. 29 / Table 6.
+    h_u: distance [m] from node 1 (= m) to node 6 along +z_u (|r_u| of Eq. 30).
+    r_m: (3,) vector [m] in frame b from bearing-house node 3 to m (r of Eq. 24).
+    """
+
+    k_m: np.ndarray
+    k_u: np.ndarray
+    h_u: float
+    r_m: np.ndarray
+
+
+def _readonly(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+def bearing_house_stiffness(spec: BeamFrameSpec, apex_node: int = 2):
+    """(K_m 6x6, k_m 4x4, r_m) of the bearing house at the virtual point m (frame b origin).
+
+    1. MSA assembly of the arch (Eq. 18), 6n x 6n.
+    2. Condensation onto node 3 (Eq. 19-22), zero load on the other nodes ("bT = 0"):
+       bK_3 (6x6) in frame b at node 3.
+    3. VJM transport from node 3 to m (Eq. 23-24): bK_m = (J_m bK_3^-1 J_m^T)^-1,
+       J_m = [[I, -[r]x], [0, I]], r = r_m = m - p_3 = -p_3.
+    4. Condensation of bK_m onto [dy, dz, thx, thz] (Eq. 25): the thesis states the load from
+       the U-joint at m is fy, fz, mx, mz only, i.e. zero load on dx and thy (thy is the free
+       shaft rotation), so the two eliminated DOFs are free and unloaded.
+    """
+    K = assemble_spec(spec)
+    K3 = condense(K, node_dofs(apex_node))
+    r_m = -np.asarray(spec.nodes[apex_node], dtype=float)
+    K_m = vjm_stiffness([transport(r_m)], [K3])
+    return K_m, condense(K_m, KM_DOFS), r_m
+
+
+def ujoint_stiffness(spec: BeamFrameSpec, hub_node: int = 0, cross_node: int = 5, tol: float = 1e-9):
+    """(K_6 6x6, k_u 2x2, h_u) of the U-shape joint at node 6 in frame u.
+
+    1. MSA assembly (Eq. 28), node 1 clamped to ground through element 1 (the shaft stub).
+    2. Condensation onto node 6 (Eq. 26-27), zero load on nodes 1..5: uK_6 (6x6).
+    3. Condensation onto [dx, dz] (Eq. 29): the thesis states the leg loads node 6 only along
+       x and z (the joint's rotational DOFs carry no moment); zero load on dy, thx, thy, thz.
+    Checks the frame convention: node 1 at the origin, node 6 on the +z_u axis (h_u > 0).
+    """
+    p1 = np.asarray(spec.nodes[hub_node], dtype=float)
+    p6 = np.asarray(spec.nodes[cross_node], dtype=float)
+    scale = max(float(np.abs(np.asarray(spec.nodes)).max()), 1e-3)
+    if np.linalg.norm(p1) > tol * scale:
+        raise ValueError(f"U-joint node {hub_node} (thesis node 1) must be at the origin (= m), got {p1.tolist()}")
+    if np.linalg.norm(p6[:2]) > tol * scale or not p6[2] > 0.0:
+        raise ValueError(
+            f"U-joint node {cross_node} (thesis node 6) must lie on +z_u, got {p6.tolist()}"
+        )
+    K = assemble_spec(spec)
+    K6 = condense(K, node_dofs(cross_node))
+    return K6, condense(K6, KU_DOFS), float(p6[2])
+
+
+def foot_constants(bearing_house: BeamFrameSpec, ujoint: BeamFrameSpec) -> FootConstants:
+    """FootConstants(k_m, k_u, h_u, r_m) of a bearing house and a U-joint (thesis Eq. 18-29)."""
+    _, k_m, r_m = bearing_house_stiffness(bearing_house)
+    _, k_u, h_u = ujoint_stiffness(ujoint)
+    return FootConstants(k_m=_readonly(k_m), k_u=_readonly(k_u), h_u=h_u, r_m=_readonly(r_m))
+
+
+def load_foot_specs(path: str | Path | None = None, table: str | None = None):
+    """(bearing_house, ujoint) BeamFrameSpecs from a TOML file.
+
+    ``path`` defaults to the shipped snippet stiffness/foot_iwr_snippet.toml; ``table`` is the
+    dotted name of the table holding [bearing_house] and [ujoint] (e.g. "stewart.foot" in a
+    robot file; None = top level).
+    """
+    data = tomllib.loads(Path(path or SNIPPET).read_text())
+    for key in (table.split(".") if table else []):
+        data = data[key]
+    return (
+        BeamFrameSpec.model_validate(data["bearing_house"]),
+        BeamFrameSpec.model_validate(data["ujoint"]),
+    )
+
+
+def default_foot_constants() -> FootConstants:
+    """FootConstants of the default (assumed) IWR foot design in foot_iwr_snippet.toml."""
+    return foot_constants(*load_foot_specs())

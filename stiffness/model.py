@@ -1,0 +1,172 @@
+"""System-wide 6x6 Cartesian stiffness of the hybrid robot (thesis Eq. 37-55).
+
+Written once as CasADi expressions of the configuration (serial joints q and tool pose), so
+the planner's NLP differentiates it exactly, and evaluated numerically in batches by
+:class:`StiffnessModel`. The configuration-independent parts (the MSA foot structures,
+Eq. 18-29) are computed once by ``stiffness.foot``.
+
+Reference point and axes: K maps the small twist [d (3), theta (3)] of the tool centre point
+(TCP), in global axes, to the wrench [f (3), m (3)] applied at the TCP: w = K [d; theta].
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from dynamics.batch import Batched
+from dynamics.description import (BallScrewStiffness, ConstantStiffness, CrankCylinderStiffness,
+                                  RobotDescription)
+from dynamics.hybrid import hybrid_ik_casadi
+from stiffness.foot import FootConstants, foot_constants
+from stiffness.limb import ball_screw_stiffness, crank_joint_stiffness, cylinder_stiffness
+
+
+def _foot_frames(a: np.ndarray):
+    """Bearing-house frame axes (x_b radial, y_b tangential = shaft axis, z_b = base normal)
+    of each foot in X4, from the base anchor positions (6, 3)."""
+    z = np.array([0.0, 0.0, 1.0])
+    out = []
+    for ai in a:
+        u = ai - np.dot(ai, z) * z
+        u = u / np.linalg.norm(u)
+        y = np.cross(z, u)
+        out.append((u, y, z))
+    return out
+
+
+def foot_compliance_casadi(fc: FootConstants, frame, s):
+    """3x3 compliance of one foot at the U-joint centre, in X4 (thesis Eq. 30-35).
+
+    Virtual joints: the U-joint (2 DOF: [dx_u, dz_u] at node 6, Eq. 29) and the bearing house
+    at m (4 DOF: [dy_b, dz_b, thx_b, thz_b], Eq. 25), in series; Eq. 30:
+        Delta_ft = Delta_6 + Theta_m x r_u + Delta_m,   r_u = h_u y_b (m -> node 6 on the shaft).
+    The U-joint frame turns about the shaft with the leg: z_u = y_b (shaft), x_u = the leg
+    direction s projected on the plane normal to the shaft; this is the configuration
+    dependence of the foot (publication II: "a function of the orientation of the limb").
+    C_ft = J_ft blockdiag(k_u^-1, k_m^-1) J_ft^T (Eq. 34-35 as a compliance).
+    """
+    xb, yb, zb = (ca.DM(v) for v in frame)
+    sp = s - ca.dot(s, yb) * yb
+    xu = sp / ca.norm_2(sp)
+    ru = fc.h_u * yb
+    J = ca.horzcat(xu, yb, yb, zb, ca.cross(xb, ru), ca.cross(zb, ru))
+    Cloc = ca.DM(np.block([[np.linalg.inv(fc.k_u), np.zeros((2, 4))],
+                           [np.zeros((4, 2)), np.linalg.inv(fc.k_m)]]))
+    return J @ Cloc @ J.T
+
+
+def joint_stiffness_casadi(robot: RobotDescription, q) -> list:
+    """Stiffness of each serial joint spring [N/m or N m/rad] as expressions of q."""
+    out = []
+    for k, j in enumerate(robot.serial.joints):
+        st = j.stiffness
+        if isinstance(st, ConstantStiffness):
+            out.append(ca.SX(st.k) if isinstance(q, ca.SX) else st.k)
+        elif isinstance(st, BallScrewStiffness):
+            out.append(ball_screw_stiffness(st, q[k]))
+        elif isinstance(st, CrankCylinderStiffness):
+            out.append(crank_joint_stiffness(st, j.axis, q[k], ca.sin, ca.cos, ca.sqrt))
+        else:  # pragma: no cover - the description's union is closed
+            raise TypeError(type(st))
+    return out
+
+
+def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q, p_tool, R_tool) -> dict:
+    """All stiffness quantities for one configuration as CasADi expressions.
+
+    Returns the hybrid IK dict (see dynamics.hybrid) extended with
+      k_hy (6x1)   hydraulic leg stiffness at the current strokes (Eq. 36)
+      c_leg (6x1)  axial compliance of each leg: 1/k_hy + s^T C_ft s (feet in series, Eq. 44-45)
+      K_stw (6x6)  Stewart stiffness at the TCP, global axes (Eq. 41-46)
+      k_joint (nx1) serial joint springs; J_joint (6xn) their twists at the TCP (Eq. 51-53)
+      K (6x6)      system-wide stiffness at the TCP, global axes (Eq. 55)
+    """
+    ik = hybrid_ik_casadi(robot, q, p_tool, R_tool)
+    st = robot.stewart
+    frames = _foot_frames(st.a)
+    k_hy, c_leg, rows = [], [], []
+    for i in range(6):
+        si = ik["s"][:, i]
+        khy = cylinder_stiffness(st.leg, ik["L"][i] - st.leg.length_min)
+        cft = foot_compliance_casadi(fc, frames[i], si)
+        ci = 1.0 / khy + ca.dot(si, cft @ si)
+        k_hy.append(khy)
+        c_leg.append(ci)
+        # J_x row (Eq. 39-40) with the moment arm from the TCP: [s^T, (b x s)^T]
+        rows.append(ca.horzcat(si.T, ca.cross(ik["rb_tool"][:, i], si).T))
+    Jx = ca.vertcat(*rows)
+    kleg = ca.vertcat(*[1.0 / c for c in c_leg])
+    # Eq. 46, K = (J_stw diag(K_l)^-1 J_stw^T)^-1 with J_stw = J_x^-1 diag(J_q): since
+    # J_q,i K_l,i^-1 J_q,i^T = 1/k_hy,i + s_i^T C_ft,i s_i this is J_x^T diag(1/c_i) J_x,
+    # which needs no inverse and stays finite at a singular J_x.
+    K4 = Jx.T @ ca.diag(kleg) @ Jx
+    R4 = ik["R4"]
+    Rb = ca.diagcat(R4, R4)
+    Kstw = Rb @ K4 @ Rb.T
+    # Serial virtual joints (Eq. 51-53): unit deformation of joint j moves the TCP by
+    # [axis; 0] (prismatic) or [axis x (p_tool - origin); axis] (revolute).
+    cols = []
+    for j, ax, org in zip(robot.serial.joints, ik["axes"], ik["origins"]):
+        if j.type == "prismatic":
+            cols.append(ca.vertcat(ax, ca.DM.zeros(3, 1)))
+        else:
+            cols.append(ca.vertcat(ca.cross(ax, p_tool - org), ax))
+    Js = ca.horzcat(*cols)
+    kj = joint_stiffness_casadi(robot, q)
+    D = ca.diag(ca.vertcat(*kj))
+    # Eq. 55, K = (C_stw + J_s D^-1 J_s^T)^-1, evaluated with the Woodbury identity
+    # K = K_stw - K_stw J_s (D + J_s^T K_stw J_s)^-1 J_s^T K_stw: one n x n solve, no 6x6 inverse.
+    KJ = Kstw @ Js
+    K = Kstw - KJ @ ca.solve(D + Js.T @ KJ, KJ.T)
+    K = 0.5 * (K + K.T)
+    ik.update(k_hy=ca.vertcat(*k_hy), c_leg=ca.vertcat(*c_leg), K_stw=Kstw, k_joint=ca.vertcat(*kj),
+              J_joint=Js, K=K, Jx=Jx)
+    return ik
+
+
+@dataclass(frozen=True)
+class StiffnessBatch:
+    """Batched numerical results; leading dimension N configurations."""
+
+    K: np.ndarray  # (N, 6, 6) system-wide stiffness at the TCP [N/m, N/rad, N m/rad]
+    K_stewart: np.ndarray  # (N, 6, 6) Stewart only (serial part rigid)
+    legs: np.ndarray  # (N, 6) leg lengths [m]
+    k_hy: np.ndarray  # (N, 6) hydraulic leg stiffness [N/m]
+    k_joint: np.ndarray  # (N, n) serial joint springs
+
+
+class StiffnessModel:
+    """Numerical system-wide stiffness of a robot description, batched over configurations."""
+
+    def __init__(self, robot: RobotDescription):
+        self.robot = robot
+        self.foot = foot_constants(robot.stewart.foot.bearing_house, robot.stewart.foot.ujoint)
+        n = robot.n_serial
+        q = ca.SX.sym("q", n)
+        pt = ca.SX.sym("p_tool", 3)
+        Rv = ca.SX.sym("R_tool", 9)
+        ex = stiffness_expressions(robot, self.foot, q, pt, ca.reshape(Rv, 3, 3))
+        self.function = ca.Function("stiffness", [q, pt, Rv],
+                                    [ex["K"], ex["K_stw"], ex["L"], ex["k_hy"], ex["k_joint"]],
+                                    ["q", "p_tool", "R_tool"], ["K", "K_stw", "L", "k_hy", "k_joint"])
+        self._batched = Batched(self.function)
+        self._K_only = Batched(ca.Function("K", [q, pt, Rv], [ex["K"], ex["L"]]))
+
+    def evaluate(self, q, p_tool, R_tool) -> StiffnessBatch:
+        """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""
+        Rv = _rot_cols(R_tool)
+        K, Ks, L, khy, kj = self._batched(q, p_tool, Rv)
+        return StiffnessBatch(K=K, K_stewart=Ks, legs=L, k_hy=khy, k_joint=kj)
+
+    def stiffness(self, q, p_tool, R_tool) -> tuple[np.ndarray, np.ndarray]:
+        """Only (K (N,6,6), legs (N,6)): the planner's hot path."""
+        return tuple(self._K_only(q, p_tool, _rot_cols(R_tool)))
+
+
+def _rot_cols(R) -> np.ndarray:
+    """(N,3,3) rotation matrices -> (N,9) column-major vectors for CasADi."""
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    return R.transpose(0, 2, 1).reshape(-1, 9)

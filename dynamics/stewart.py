@@ -86,3 +86,26 @@ def forward_kinematics(a, b, lengths, R0=None, p0=None, tol=1e-12, maxiter=50) -
     L, _ = inverse_kinematics(a, b, R, p)
     res = float(np.max(np.abs(L - lengths)))
     return StewartFKResult(res < tol * 10, "maximum iterations reached", R, p, maxiter, res)
+
+
+def nominal_pose(a, b, length_mid: float) -> np.ndarray:
+    """Position p [m] of the unrotated, centred platform at which the legs' mean length is
+    ``length_mid`` (the reference pose for the singularity measure)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    d = b[:, :2] - a[:, :2]
+    dz = b[:, 2] - a[:, 2]
+    h2 = length_mid**2 - np.mean(np.sum(d * d, axis=1))
+    return np.array([0.0, 0.0, float(np.sqrt(h2) - np.mean(dz))])
+
+
+def length_scale(b) -> float:
+    """Mean platform joint radius [m]: scales the rotation columns of J_x to length."""
+    return float(np.mean(np.linalg.norm(np.asarray(b, float)[:, :2], axis=1)))
+
+
+def singularity_measure(a, b, R, p) -> np.ndarray:
+    """det of J_x (Eq. 40) with its rotation columns divided by the length scale; 0 at singularity."""
+    J = kinematic_jacobian(a, b, R, p).copy()
+    J[..., 3:] /= length_scale(b)
+    return np.linalg.det(J)

@@ -74,7 +74,7 @@ def bearing_house_stiffness(spec: BeamFrameSpec, apex_node: int = 2):
     """
     K = assemble_spec(spec)
     K3 = condense(K, node_dofs(apex_node))
-    r_m = -np.asarray(spec.nodes[apex_node], dtype=float)
+    r_m = np.zeros(3) - np.asarray(spec.nodes[apex_node], dtype=float)  # no -0.0 entries
     K_m = vjm_stiffness([transport(r_m)], [K3])
     return K_m, condense(K_m, KM_DOFS), r_m
 

@@ -1,0 +1,256 @@
+"""Redundancy resolution: choose the serial joints that make the robot stiffest at a tool pose.
+
+Two solvers over the same model (thesis section 3.3, Eq. 56-60; publication IV):
+- :func:`global_search`: scipy's differential_evolution at the thesis's settings
+  (NP = 40 for 4 variables, F = 0.8, CR = 0.7, tolerance 1e-5), vectorised objective, seeded.
+- :class:`NLPRefiner`: CasADi + IPOPT with exact derivatives through the symbolic stiffness
+  model, under joint limits, leg-stroke limits with a margin and a singularity margin.
+
+Why an epigraph: the least eigenvalue of K(q) is not differentiable where two eigenvalues
+cross, and at a stiffness optimum they typically do cross (the optimum balances two weakest
+directions), so a gradient method on lambda_min itself zig-zags or stalls there. Instead we
+maximise t subject to K(q)/k_ref - t I = L L^T with L lower-triangular decision variables:
+the constraint is smooth (polynomial in L), feasible exactly when K/k_ref - t I is positive
+semidefinite, and at the solution t = lambda_min / k_ref (../shared/TOOLCHAIN.md).
+The translational index uses the same construction on its 3x3 Schur complement; the
+deflection index is smooth already and is minimised directly (as |d|^2).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from dynamics.description import RobotDescription
+from dynamics.hybrid import stewart_singularity_measure_casadi
+from dynamics.stewart import length_scale, nominal_pose, singularity_measure
+from stiffness.indices import DEFAULT_TOOL_LOAD, INDEX_NAMES, index_value, tool_wrench
+from stiffness.model import StiffnessModel, stiffness_expressions
+
+
+@dataclass(frozen=True)
+class ResolutionSettings:
+    """Settings of the redundancy resolution (SI)."""
+
+    index: str = "min-eig"
+    tool_load: float = DEFAULT_TOOL_LOAD  # N along the tool axis (deflection index)
+    stroke_margin: float | None = None  # m; None: the description's stewart.stroke_margin
+    singularity_margin: float = 0.2  # fraction of |det J_x| at the nominal pose that must remain
+    de_popsize: int = 10  # scipy multiplier: 10 x 4 variables = NP 40 (thesis)
+    de_mutation: float = 0.8  # F
+    de_recombination: float = 0.7  # CR
+    de_tol: float = 1e-5
+    de_maxiter: int = 1000
+    nlp_tol: float = 1e-8
+    nlp_max_iter: int = 200
+
+    def __post_init__(self):
+        if self.index not in INDEX_NAMES:
+            raise ValueError(f"index {self.index!r} unknown; allowed: {', '.join(INDEX_NAMES)}")
+
+
+@dataclass(frozen=True)
+class PoseResult:
+    """Result at one tool pose (scipy.optimize style)."""
+
+    success: bool
+    message: str
+    q: np.ndarray  # serial joints [m, rad]
+    index: float  # index value (larger is stiffer) in its SI unit
+    legs: np.ndarray  # (6,) m
+    method: str  # "de", "nlp", "de+nlp", "fixed"
+    nit: int = 0
+    nfev: int = 0
+    status: str = ""
+
+
+class IndexEvaluator:
+    """Batched numerical index with feasibility (legs within strokes, singularity margin)."""
+
+    def __init__(self, robot: RobotDescription, settings: ResolutionSettings, model: StiffnessModel | None = None):
+        self.robot = robot
+        self.settings = settings
+        self.model = model or StiffnessModel(robot)
+        self.margin = robot.stewart.stroke_margin if settings.stroke_margin is None else settings.stroke_margin
+        leg = robot.stewart.leg
+        self.leg_lo = leg.length_min + self.margin
+        self.leg_hi = leg.length_max - self.margin
+        self.nfev = 0
+
+    def __call__(self, q, p_tool, R_tool):
+        """(index (N,), legs (N,6), violation (N,) [m], K (N,6,6)); violation 0 when feasible."""
+        q = np.atleast_2d(q)
+        K, L = self.model.stiffness(q, p_tool, R_tool)
+        self.nfev += len(q)
+        viol = (np.maximum(self.leg_lo - L, 0) + np.maximum(L - self.leg_hi, 0)).sum(axis=1)
+        viol = np.where(np.isfinite(viol), viol, 1.0)
+        w = tool_wrench(np.broadcast_to(np.asarray(R_tool, float).reshape(-1, 3, 3), (len(q), 3, 3)),
+                        self.settings.tool_load)
+        with np.errstate(all="ignore"):
+            try:
+                idx = index_value(self.settings.index, K, w)
+            except np.linalg.LinAlgError:
+                idx = np.array([_safe_index(self.settings.index, Kk, wk) for Kk, wk in zip(K, w)])
+        idx = np.where(np.isfinite(idx), idx, -np.inf)
+        return idx, L, viol, K
+
+
+def _safe_index(name, K, w):
+    try:
+        return float(index_value(name, K[None], w[None])[0])
+    except np.linalg.LinAlgError:
+        return -np.inf
+
+
+def global_search(ev: IndexEvaluator, p_tool, R_tool, lower, upper, seed: int, popsize: int | None = None,
+                  fixed: dict | None = None) -> PoseResult:
+    """Differential evolution over the free serial joints (thesis Eq. 59-60).
+
+    ``fixed`` maps joint index -> value for locked joints (the carriage l1 after the anchor).
+    Infeasible candidates score 1 + violation [m], worse than any feasible one (-index/scale).
+    """
+    s = ev.settings
+    n = ev.robot.n_serial
+    fixed = fixed or {}
+    free = [k for k in range(n) if k not in fixed]
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    scale = [None]
+
+    def full(xf):
+        X = np.empty((xf.shape[1], n))
+        for k, v in fixed.items():
+            X[:, k] = v
+        X[:, free] = xf.T
+        return X
+
+    def objective(xf):
+        X = full(np.atleast_2d(xf) if xf.ndim == 2 else xf[:, None])
+        idx, _, viol, _ = ev(X, p_tool, R_tool)
+        if scale[0] is None:
+            good = idx[(viol == 0) & np.isfinite(idx) & (idx > 0)]
+            scale[0] = float(np.median(good)) if good.size else 1.0
+        return np.where((viol == 0) & np.isfinite(idx), -idx / scale[0], 1.0 + viol)
+
+    nfev0 = ev.nfev
+    res = differential_evolution(
+        objective, bounds=list(zip(lo[free], hi[free])), strategy="rand1bin",
+        popsize=s.de_popsize if popsize is None else popsize, mutation=s.de_mutation,
+        recombination=s.de_recombination, tol=s.de_tol, maxiter=s.de_maxiter, seed=seed,
+        polish=False, init="latinhypercube", vectorized=True, updating="deferred")
+    q = full(res.x[:, None])[0]
+    idx, L, viol, _ = ev(q[None], p_tool, R_tool)
+    ok = bool(viol[0] == 0 and np.isfinite(idx[0]))
+    msg = res.message if ok else f"no feasible configuration found (leg stroke violation {viol[0]:.4g} m)"
+    return PoseResult(ok, msg, q, float(idx[0]), L[0], "de", nit=int(res.nit), nfev=ev.nfev - nfev0)
+
+
+class NLPRefiner:
+    """IPOPT refinement of the serial joints at a tool pose with exact derivatives.
+
+    Decision variables: q (n), the epigraph variable t and the Cholesky-like factor L (see the
+    module docstring). Parameters: tool pose, the index scale k_ref, and the joint bounds
+    (passed as variable bounds, so a locked joint simply has lbx = ubx).
+    """
+
+    def __init__(self, ev: IndexEvaluator):
+        self.ev = ev
+        robot, s = ev.robot, ev.settings
+        st = robot.stewart
+        scale = length_scale(st.b)
+        nominal_det = float(singularity_measure(
+            st.a, st.b, np.eye(3), nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2)))
+        n = robot.n_serial
+        q = ca.SX.sym("q", n)
+        pt = ca.SX.sym("p", 3)
+        Rv = ca.SX.sym("R", 9)
+        kref = ca.SX.sym("kref")
+        R = ca.reshape(Rv, 3, 3)
+        ex = stiffness_expressions(robot, ev.model.foot, q, pt, R)
+        K = ex["K"]
+        det = stewart_singularity_measure_casadi(ex, scale)
+        self.det_fun = ca.Function("det", [q, pt, Rv], [det])
+        g_extra = [ex["L"], det / nominal_det]
+        lbg_extra = [np.full(6, ev.leg_lo), [s.singularity_margin]]
+        ubg_extra = [np.full(6, ev.leg_hi), [np.inf]]
+        if s.index in ("min-eig", "translational"):
+            M = K if s.index == "min-eig" else (K[:3, :3] - K[:3, 3:] @ ca.solve(K[3:, 3:], K[3:, :3]))
+            m = M.shape[0]
+            nl = m * (m + 1) // 2
+            t = ca.SX.sym("t")
+            Lv = ca.SX.sym("L", nl)
+            Lm = ca.SX.zeros(m, m)
+            k = 0
+            for i in range(m):
+                for j in range(i + 1):
+                    Lm[i, j] = Lv[k]
+                    k += 1
+            E = M / kref - t * ca.SX.eye(m) - Lm @ Lm.T
+            eqs = [E[i, j] for i in range(m) for j in range(i + 1)]
+            x = ca.vertcat(q, t, Lv)
+            f = -t
+            g = ca.vertcat(*eqs, *g_extra)
+            self._lbg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in lbg_extra])
+            self._ubg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in ubg_extra])
+            self.m, self.nl = m, nl
+        else:
+            w = ca.vertcat(s.tool_load * R[:, 2], ca.DM.zeros(3, 1))
+            u = ca.solve(K, w)
+            d2 = ca.sumsqr(u[:3])
+            x = q
+            # kref holds the reference deflection^2 so the objective is O(1)
+            f = d2 / kref
+            g = ca.vertcat(*g_extra)
+            self._lbg = np.concatenate([np.ravel(v) for v in lbg_extra])
+            self._ubg = np.concatenate([np.ravel(v) for v in ubg_extra])
+            self.m, self.nl = 0, 0
+        self.n = n
+        self.K_fun = ca.Function("K", [q, pt, Rv], [K])
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
+                "ipopt.mu_strategy": "adaptive"}
+        self.solver = ca.nlpsol("refine", "ipopt", {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}, opts)
+
+    def _initial_factor(self, K, kref):
+        if self.m == 0:
+            return np.zeros(0), 0.0
+        M = K if self.m == 6 else _schur(K)
+        M = M / kref
+        lam = np.linalg.eigvalsh(M)[0]
+        t0 = lam - 1e-3 * abs(lam) - 1e-9 if lam > 0 else lam - 1e-3
+        Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
+        return Lc[np.tril_indices(self.m)], t0
+
+    def solve(self, q0, p_tool, R_tool, lower, upper) -> PoseResult:
+        """Refine from q0 within [lower, upper] (set lower = upper to lock a joint)."""
+        ev = self.ev
+        q0 = np.clip(np.asarray(q0, float), lower, upper)
+        Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
+        K0 = np.asarray(self.K_fun(q0, p_tool, Rv))
+        idx0, _, _, _ = ev(q0[None], p_tool, R_tool)
+        if self.m:
+            kref = float(abs(idx0[0])) if np.isfinite(idx0[0]) and idx0[0] > 0 else float(np.trace(K0) / 6)
+            Lv0, t0 = self._initial_factor(K0, kref)
+            x0 = np.concatenate([q0, [t0], Lv0])
+            lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
+            ubx = np.concatenate([upper, [np.inf], np.full(self.nl, np.inf)])
+        else:
+            w = tool_wrench(np.asarray(R_tool, float), ev.settings.tool_load)
+            d0 = np.linalg.norm(np.linalg.solve(K0, w)[:3])
+            kref = float(d0**2) if d0 > 0 else 1.0
+            x0, lbx, ubx = q0, np.asarray(lower, float), np.asarray(upper, float)
+        p = np.concatenate([p_tool, Rv, [kref]])
+        sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
+        st = self.solver.stats()
+        q = np.asarray(sol["x"]).ravel()[: self.n]
+        q = np.clip(q, lower, upper)
+        idx, L, viol, _ = ev(q[None], p_tool, R_tool)
+        det = float(self.det_fun(q, p_tool, Rv))
+        ok = bool(st["success"]) and viol[0] <= 1e-9 and np.isfinite(idx[0])
+        return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], "nlp",
+                          nit=int(st.get("iter_count", 0)), status=st["return_status"])
+
+
+def _schur(K):
+    return K[:3, :3] - K[:3, 3:] @ np.linalg.solve(K[3:, 3:], K[3:, :3])

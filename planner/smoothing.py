@@ -1,0 +1,130 @@
+"""Smoothing of the redundant-joint path: a QP that trades a bounded index loss for smoothness.
+
+Variables: the free serial joints at every waypoint, q_k (k = 0..N-1). The QP (OSQP) is
+
+    minimise   sum_k |S^-1 (q_{k-1} - 2 q_k + q_{k+1})|^2 + sum_k mu_k |S^-1 (q_k - q*_k)|^2
+    subject to joint limits, |q_k - q_{k-1}| <= dq_max, and the leg strokes linearised at q*_k,
+
+with q*_k the stiffest joints found waypoint by waypoint and S the joint ranges (so metres and
+radians are comparable). The weights mu_k start small (strong smoothing) and are raised (x4)
+at each waypoint whose exact index loss (re-evaluated on the full model) exceeds the allowed
+fraction or whose exact legs leave their strokes, until every waypoint satisfies both.
+As mu_k grows q_k -> q*_k, so the iteration ends with every limit met.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from dynamics.batch import Batched
+from dynamics.hybrid import hybrid_ik_casadi
+
+
+@dataclass(frozen=True)
+class SmoothingResult:
+    success: bool
+    message: str
+    q: np.ndarray  # (N, n) smoothed serial joints (locked joints unchanged)
+    index_before: np.ndarray  # (N,)
+    index_after: np.ndarray  # (N,)
+    max_loss: float  # largest relative index loss
+    roughness_before: float  # sum of squared scaled second differences
+    roughness_after: float
+    n_qp: int
+
+
+def leg_jacobian_function(robot) -> Batched:
+    """Batched (L (6), dL/dq (6 x n)) of the hybrid IK."""
+    n = robot.n_serial
+    q = ca.SX.sym("q", n)
+    pt = ca.SX.sym("p", 3)
+    Rv = ca.SX.sym("R", 9)
+    L = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))["L"]
+    return Batched(ca.Function("legs_jac", [q, pt, Rv], [L, ca.jacobian(L, q)]))
+
+
+def _second_difference(N: int) -> sp.csc_matrix:
+    return sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(N - 2, N)).tocsc()
+
+
+def roughness(q, scale) -> float:
+    d2 = np.diff(np.asarray(q) / scale, 2, axis=0)
+    return float(np.sum(d2 * d2))
+
+
+def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo, leg_hi,
+                p_tool, R_cols, evaluate_index, max_loss: float = 0.01, mu0: float = 1e-3,
+                max_rounds: int = 12) -> SmoothingResult:
+    """Smooth the free joints of q_star (N, n) within ``max_loss`` relative index loss.
+
+    ``evaluate_index(q (N,n)) -> (index (N,), legs (N,6))`` is the exact model;
+    ``legs_jac`` the batched leg Jacobian; R_cols the tool rotations as (N, 9) column vectors.
+    """
+    q_star = np.asarray(q_star, float)
+    N, n = q_star.shape
+    free = list(free)
+    m = len(free)
+    if N < 3:
+        return SmoothingResult(True, "fewer than 3 waypoints: nothing to smooth", q_star, index_star,
+                               index_star, 0.0, 0.0, 0.0, 0)
+    scale = (np.asarray(upper) - np.asarray(lower))[free]
+    Z = q_star[:, free] / scale  # scaled variables, waypoint-major: z[k*m + j]
+    L0, JL = legs_jac(q_star, p_tool, R_cols)
+    D2 = sp.kron(_second_difference(N), sp.eye(m)).tocsc()
+    D1 = sp.kron(sp.diags([-1.0, 1.0], [0, 1], shape=(N - 1, N)), sp.eye(m)).tocsc()
+    # leg strokes: L0 + JL (q - q*) within [lo, hi]; in scaled variables dq = scale * dz
+    rows = []
+    for k in range(N):
+        rows.append(sp.csr_matrix(JL[k][:, free] * scale))
+    A_leg = sp.block_diag(rows).tocsc()
+    z_star = Z.ravel()
+    leg_lo_v = (leg_lo - L0).ravel() + A_leg @ z_star
+    leg_hi_v = (leg_hi - L0).ravel() + A_leg @ z_star
+    lo_box = np.tile(np.asarray(lower)[free] / scale, N)
+    hi_box = np.tile(np.asarray(upper)[free] / scale, N)
+    dqs = np.tile(np.asarray(dq_max)[free] / scale, N - 1)
+    A = sp.vstack([sp.eye(N * m), D1, A_leg]).tocsc()
+    lo = np.concatenate([lo_box, -dqs, leg_lo_v])
+    hi = np.concatenate([hi_box, dqs, leg_hi_v])
+    mu = np.full(N, mu0)
+    r_before = roughness(q_star[:, free], scale)
+    P_s = (D2.T @ D2).tocsc()
+    prob = None
+    q = q_star.copy()
+    idx = np.asarray(index_star, float)
+    for rnd in range(1, max_rounds + 1):
+        Wm = sp.diags(np.repeat(mu, m))
+        P = (P_s + Wm).tocsc() * 2.0
+        qv = -2.0 * (Wm @ z_star)
+        if prob is None:
+            prob = osqp.OSQP()
+            prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-10,
+                       eps_rel=1e-10, max_iter=20000, polishing=True, raise_error=False)
+        else:
+            prob.update(Px=sp.triu(P).tocsc().data, q=qv)
+        res = prob.solve(raise_error=False)
+        if res.info.status not in ("solved", "solved inaccurate"):
+            return SmoothingResult(False, f"OSQP: {res.info.status}", q_star, index_star, index_star,
+                                   0.0, r_before, r_before, rnd)
+        z = np.clip(res.x, lo_box, hi_box)
+        q = q_star.copy()
+        q[:, free] = z.reshape(N, m) * scale
+        idx, legs = evaluate_index(q)
+        loss = 1.0 - idx / index_star
+        bad_leg = np.any((legs < leg_lo) | (legs > leg_hi), axis=1)
+        bad = (loss > max_loss) | bad_leg | ~np.isfinite(idx)
+        if not bad.any():
+            return SmoothingResult(True, f"converged after {rnd} QP(s)", q, index_star, idx,
+                                   float(max(loss.max(), 0.0)), r_before,
+                                   roughness(q[:, free], scale), rnd)
+        # raise the weight where violated, and a little around it to keep the path smooth
+        grow = np.convolve(bad.astype(float), [0.5, 1.0, 0.5], mode="same") > 0
+        mu[grow] *= 4.0
+        mu[bad] *= 4.0
+    return SmoothingResult(False, f"index loss still above {max_loss:.3g} after {max_rounds} QPs; "
+                           "kept the unsmoothed joints", q_star, index_star, index_star, 0.0,
+                           r_before, r_before, max_rounds)

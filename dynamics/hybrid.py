@@ -104,17 +104,24 @@ class HybridKinematics:
 
     def inverse(self, q, p_tool, R_tool, margin: float = 0.0) -> IKResult:
         """Hybrid IK with stroke checks; ``margin`` [m] is kept clear of both stroke ends."""
+        q = np.atleast_2d(np.asarray(q, float))
         L = self.legs(q, p_tool, R_tool)
         lo, hi = self.leg_range
         m = np.minimum(L - lo, hi - L)
-        ok = np.all(m >= margin, axis=1) & np.all(np.isfinite(L), axis=1)
+        qlo, qhi = self.robot.lower, self.robot.upper
+        q_ok = np.all((q >= qlo - 1e-12) & (q <= qhi + 1e-12), axis=1)
+        q_ok = np.broadcast_to(q_ok, (len(L),))
+        ok = np.all(m >= margin, axis=1) & np.all(np.isfinite(L), axis=1) & q_ok
         reasons = []
+        qb = np.broadcast_to(q, (len(L), q.shape[1]))
         for k in range(len(L)):
             if ok[k]:
                 reasons.append("")
                 continue
-            bad = [f"leg {i + 1} length {L[k, i]:.4f} m outside [{lo + margin:.4f}, {hi - margin:.4f}] m"
-                   for i in range(6) if not m[k, i] >= margin]
+            bad = [f"joint {j.name} = {qb[k, i]:.6g} outside [{qlo[i]:.6g}, {qhi[i]:.6g}] (SI)"
+                   for i, j in enumerate(self.robot.serial.joints) if not qlo[i] - 1e-12 <= qb[k, i] <= qhi[i] + 1e-12]
+            bad += [f"leg {i + 1} length {L[k, i]:.4f} m outside [{lo + margin:.4f}, {hi - margin:.4f}] m"
+                    for i in range(6) if not m[k, i] >= margin]
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 

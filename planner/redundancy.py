@@ -247,7 +247,7 @@ class NLPRefiner:
         q = np.clip(q, lower, upper)
         idx, L, viol, _ = ev(q[None], p_tool, R_tool)
         det = float(self.det_fun(q, p_tool, Rv))
-        ok = bool(st["success"]) and viol[0] <= 1e-9 and np.isfinite(idx[0])
+        ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
         return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], "nlp",
                           nit=int(st.get("iter_count", 0)), status=st["return_status"])
 

@@ -15,7 +15,11 @@ of the bearing house is index 2, U-joint nodes 1 and 6 are indices 0 and 5 (the 
 
 Default design: stiffness/foot_iwr_snippet.toml (tables [bearing_house] and [ujoint]), an
 assumed steel foot for a ~50 mm bore water-hydraulic leg (every dimension there is an
-assumption, see its comments).
+assumption, see its comments). Its arch is symmetric about the x_b axis, apex on -x_b, feet on a
+mounting face at x_b = +60 mm, so x_b points from the bore centre towards the mounting face:
+derived from Table 5, whose only coupling is dy-thz (negative); an arch symmetric about z_b
+would couple dy-thx instead. Result: k_m diag [3.85e8 N/m, 3.00e8 N/m, 7.18e5, 3.45e5 N m/rad],
+k_m[dy, thz] = -1.68e6 N/rad; k_u = diag(2.36e8, 1.52e8) N/m; h_u = 45 mm; r_m = (40, 0, 0) mm.
 """
 from __future__ import annotations
 

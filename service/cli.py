@@ -1,0 +1,129 @@
+"""The ``stiffplan`` command line (typer + rich).
+
+Units at this edge: lengths in m, angles in degrees (each --help says so); inside, SI.
+A user's mistake (bad flag value, bad robot or path file, unreachable pose) prints one clear
+message and exits with status 2; no traceback.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
+err = Console(stderr=True)
+out = Console(width=150)
+
+
+@app.callback()
+def _group():
+    """stiffplan: plan joint trajectories that keep a redundant hybrid robot as stiff as it can be."""
+
+
+class UserError(Exception):
+    """A mistake in the user's input; reported without a traceback."""
+
+
+def _floats(text: str, flag: str, n: int, names: list[str], units: list[str]) -> np.ndarray:
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != n:
+        raise UserError(f"{flag}: expected {n} comma-separated values ({', '.join(f'{a} [{u}]' for a, u in zip(names, units))}), "
+                        f"got {len(parts)}: {text!r}")
+    vals = []
+    for name, unit, p in zip(names, units, parts):
+        try:
+            v = float(p)
+        except ValueError:
+            raise UserError(f"{flag}: {name} = {p!r} is not a number (expected {unit})") from None
+        if not np.isfinite(v):
+            raise UserError(f"{flag}: {name} = {p!r} must be finite (expected {unit})")
+        vals.append(v)
+    return np.array(vals)
+
+
+def _load_robot(robot: str):
+    from dynamics.description import load_robot
+    return load_robot(robot)
+
+
+def _user_errors():
+    from dynamics.description import RobotDescriptionError
+    from dynamics.hybrid import UnreachableError
+    from planner.paths import PathError
+    return (UserError, RobotDescriptionError, UnreachableError, PathError)
+
+
+def _run(fn):
+    try:
+        return fn()
+    except _user_errors() as e:
+        err.print(f"[bold red]error:[/] {e}", highlight=False)
+        raise typer.Exit(2)
+
+
+@app.command()
+def stiffness(
+    joints: str = typer.Option(..., "--joints", help="Serial joints l1,l2,a3,a4: prismatic in m, revolute in deg "
+                               "(e.g. 1.749,0.356,28.8,-77.1)."),
+    pose: str = typer.Option(..., "--pose", help="Tool pose x,y,z,roll,pitch,yaw: position in m, angles in deg "
+                             "(roll-pitch-yaw about the fixed global axes), e.g. 1.5,1.0,0,150,0,-150."),
+    robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
+    load: float = typer.Option(5000.0, "--load", help="Tool load along the tool axis for the deflection, in N."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of tables."),
+):
+    """Print the 6x6 system-wide stiffness at the TCP, its eigenvalues, the indices and the legs."""
+
+    def go():
+        from dynamics.spatial import rpy_to_matrix
+        from stiffness.report import stiffness_report
+        rb = _load_robot(robot)
+        names = rb.joint_names
+        units = ["m" if j.type == "prismatic" else "deg" for j in rb.serial.joints]
+        qv = _floats(joints, "--joints", rb.n_serial, names, units)
+        q = np.array([v if j.type == "prismatic" else np.radians(v) for v, j in zip(qv, rb.serial.joints)])
+        pv = _floats(pose, "--pose", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["m"] * 3 + ["deg"] * 3)
+        if not load > 0:
+            raise UserError(f"--load: {load} must be a positive force in N")
+        rep = stiffness_report(rb, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load)
+        if as_json:
+            print(json.dumps(rep.to_dict()))
+            return
+        _print_report(rep, rb)
+
+    _run(go)
+
+
+def _print_report(rep, rb):
+    t = Table(title=f"K at the TCP, global axes ({rep.robot}) [N/m | N/rad | N m/rad]")
+    for c in ["dx", "dy", "dz", "rx", "ry", "rz"]:
+        t.add_column(c, justify="right")
+    for row, name in zip(rep.K, ["fx", "fy", "fz", "mx", "my", "mz"]):
+        t.add_row(*[f"{v:.4e}" for v in row])
+    out.print(t)
+    out.print("eigenvalues: " + ", ".join(f"{v:.4e}" for v in rep.eigenvalues))
+    out.print(f"index min-eig (thesis Eq. 57): {rep.index_min_eig:.6e}")
+    out.print(f"index translational (Schur complement): {rep.index_translational:.6e} N/m")
+    out.print(f"deflection under {rep.tool_load_n:g} N along the tool axis: {rep.deflection_m * 1e6:.3f} um")
+    lt = Table(title="legs")
+    lt.add_column("leg")
+    lt.add_column("length [m]", justify="right")
+    lt.add_column("stroke margin [mm]", justify="right")
+    lt.add_column("k_hy [N/m]", justify="right")
+    for i in range(6):
+        lt.add_row(str(i + 1), f"{rep.legs[i]:.5f}", f"{rep.stroke_margin[i] * 1e3:.2f}", f"{rep.k_hy[i]:.4e}")
+    out.print(lt)
+
+
+def main():  # console-script entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -36,8 +36,8 @@ class Batched:
             if a.shape[1] != m:
                 raise ValueError(f"input of width {a.shape[1]} where {m} expected")
         arrs = [np.broadcast_to(a, (n, a.shape[1])) for a in arrs]
-        # Small batches get a map of their own size; larger ones run in padded full chunks.
-        size = n if n <= 16 else self.chunk
+        # Map sizes are powers of two up to the chunk (few cached maps, at most 2x padding).
+        size = min(self.chunk, 1 << max(n - 1, 0).bit_length())
         f = self._map(size)
         outs = [np.empty((n, r, c)) for r, c in self.out_shapes]
         for start in range(0, n, size):

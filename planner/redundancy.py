@@ -209,7 +209,7 @@ class NLPRefiner:
         self.K_fun = ca.Function("K", [q, pt, Rv], [K])
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
-                "ipopt.mu_strategy": "adaptive"}
+                "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
         self.solver = ca.nlpsol("refine", "ipopt", {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}, opts)
 
     def _initial_factor(self, K, kref):
@@ -228,9 +228,10 @@ class NLPRefiner:
         q0 = np.clip(np.asarray(q0, float), lower, upper)
         Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv))
-        idx0, _, _, _ = ev(q0[None], p_tool, R_tool)
         if self.m:
-            kref = float(abs(idx0[0])) if np.isfinite(idx0[0]) and idx0[0] > 0 else float(np.trace(K0) / 6)
+            M0 = K0 if self.m == 6 else _schur(K0)
+            lam0 = float(np.linalg.eigvalsh(M0)[0])
+            kref = abs(lam0) if lam0 > 0 else float(np.trace(M0) / self.m)
             Lv0, t0 = self._initial_factor(K0, kref)
             x0 = np.concatenate([q0, [t0], Lv0])
             lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
@@ -246,7 +247,6 @@ class NLPRefiner:
         q = np.asarray(sol["x"]).ravel()[: self.n]
         q = np.clip(q, lower, upper)
         idx, L, viol, _ = ev(q[None], p_tool, R_tool)
-        det = float(self.det_fun(q, p_tool, Rv))
         ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
         return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], "nlp",
                           nit=int(st.get("iter_count", 0)), status=st["return_status"])

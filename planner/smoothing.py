@@ -6,7 +6,7 @@ Variables: the free serial joints at every waypoint, q_k (k = 0..N-1). The QP (O
     subject to joint limits, |q_k - q_{k-1}| <= dq_max, and the leg strokes linearised at q*_k,
 
 with q*_k the stiffest joints found waypoint by waypoint and S the joint ranges (so metres and
-radians are comparable). The weights mu_k start small (strong smoothing) and are raised (x4)
+radians are comparable). The weights mu_k start small (strong smoothing) and are raised (x10, x100 at the waypoint itself)
 at each waypoint whose exact index loss (re-evaluated on the full model) exceeds the allowed
 fraction or whose exact legs leave their strokes, until every waypoint satisfies both.
 As mu_k grows q_k -> q*_k, so the iteration ends with every limit met.
@@ -57,11 +57,13 @@ def roughness(q, scale) -> float:
 
 
 def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo, leg_hi,
-                p_tool, R_cols, evaluate_index, max_loss: float = 0.01, mu0: float = 1e-3,
-                max_rounds: int = 12) -> SmoothingResult:
+                p_tool, R_cols, evaluate_index, max_loss: float = 0.01, mu0: float = 1e-10,
+                max_rounds: int = 25, floor=None) -> SmoothingResult:
     """Smooth the free joints of q_star (N, n) within ``max_loss`` relative index loss.
 
     ``evaluate_index(q (N,n)) -> (index (N,), legs (N,6))`` is the exact model;
+    ``floor`` (N,) optionally raises the smallest index allowed at each waypoint above
+    (1 - max_loss) index_star (the planner passes the index of the frozen anchor joints);
     ``legs_jac`` the batched leg Jacobian; R_cols the tool rotations as (N, 9) column vectors.
     """
     q_star = np.asarray(q_star, float)
@@ -82,8 +84,9 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         rows.append(sp.csr_matrix(JL[k][:, free] * scale))
     A_leg = sp.block_diag(rows).tocsc()
     z_star = Z.ravel()
-    leg_lo_v = (leg_lo - L0).ravel() + A_leg @ z_star
-    leg_hi_v = (leg_hi - L0).ravel() + A_leg @ z_star
+    # 1 um inside the (already margin-shrunk) strokes absorbs the linearisation error
+    leg_lo_v = (leg_lo + 1e-6 - L0).ravel() + A_leg @ z_star
+    leg_hi_v = (leg_hi - 1e-6 - L0).ravel() + A_leg @ z_star
     lo_box = np.tile(np.asarray(lower)[free] / scale, N)
     hi_box = np.tile(np.asarray(upper)[free] / scale, N)
     dqs = np.tile(np.asarray(dq_max)[free] / scale, N - 1)
@@ -93,21 +96,18 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     mu = np.full(N, mu0)
     r_before = roughness(q_star[:, free], scale)
     P_s = (D2.T @ D2).tocsc()
-    prob = None
     q = q_star.copy()
     idx = np.asarray(index_star, float)
     for rnd in range(1, max_rounds + 1):
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
-        if prob is None:
-            prob = osqp.OSQP()
-            prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-10,
-                       eps_rel=1e-10, max_iter=20000, polishing=True, raise_error=False)
-        else:
-            prob.update(Px=sp.triu(P).tocsc().data, q=qv)
+        prob = osqp.OSQP()  # set up anew each round: a few ms for this size, no pattern bookkeeping
+        prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-9,
+                   eps_rel=1e-9, max_iter=20000, polishing=False)
         res = prob.solve(raise_error=False)
-        if res.info.status not in ("solved", "solved inaccurate"):
+        # any iterate is acceptable: it is verified on the exact model below
+        if res.x is None or not np.all(np.isfinite(res.x)):
             return SmoothingResult(False, f"OSQP: {res.info.status}", q_star, index_star, index_star,
                                    0.0, r_before, r_before, rnd)
         z = np.clip(res.x, lo_box, hi_box)
@@ -115,16 +115,18 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         q[:, free] = z.reshape(N, m) * scale
         idx, legs = evaluate_index(q)
         loss = 1.0 - idx / index_star
-        bad_leg = np.any((legs < leg_lo) | (legs > leg_hi), axis=1)
-        bad = (loss > max_loss) | bad_leg | ~np.isfinite(idx)
+        lowest = (1.0 - max_loss) * index_star if floor is None else np.maximum(floor, (1.0 - max_loss) * index_star)
+        bad_leg = np.any((legs < leg_lo - 1e-7) | (legs > leg_hi + 1e-7), axis=1)
+        # relative 1e-9 slack: where the floor equals the optimum only q = q* satisfies it exactly
+        bad = (idx < lowest - 1e-9 * np.abs(lowest)) | bad_leg | ~np.isfinite(idx)
         if not bad.any():
             return SmoothingResult(True, f"converged after {rnd} QP(s)", q, index_star, idx,
                                    float(max(loss.max(), 0.0)), r_before,
                                    roughness(q[:, free], scale), rnd)
         # raise the weight where violated, and a little around it to keep the path smooth
         grow = np.convolve(bad.astype(float), [0.5, 1.0, 0.5], mode="same") > 0
-        mu[grow] *= 4.0
-        mu[bad] *= 4.0
+        mu[grow] *= 10.0
+        mu[bad] *= 10.0
     return SmoothingResult(False, f"index loss still above {max_loss:.3g} after {max_rounds} QPs; "
                            "kept the unsmoothed joints", q_star, index_star, index_star, 0.0,
                            r_before, r_before, max_rounds)

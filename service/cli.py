@@ -121,6 +121,87 @@ def _print_report(rep, rb):
     out.print(lt)
 
 
+@app.command()
+def plan(
+    path_file: Path = typer.Argument(..., help="Tool path: CSV or JSON waypoints, or JSON line/arc segments "
+                                     "(units in the header/file, or by --length-unit/--angle-unit)."),
+    robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
+    index: str = typer.Option("min-eig", "--index", help="Stiffness index: min-eig (thesis Eq. 57), "
+                              "translational (N/m) or deflection (under --load along the tool axis)."),
+    spacing: float = typer.Option(1.0, "--spacing", help="Waypoint spacing in mm."),
+    angle_spacing: float = typer.Option(0.5, "--angle-spacing", help="Waypoint orientation spacing in deg."),
+    out_csv: Path = typer.Option(Path("out/trajectory.csv"), "--out", help="Trajectory CSV (SI units); a JSON "
+                                 "file with the metadata is written beside it (.json)."),
+    plots: Optional[Path] = typer.Option(None, "--plots", help="Directory for the PNG plots."),
+    seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution)."),
+    feed: Optional[float] = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
+    load: float = typer.Option(5000.0, "--load", help="Tool load in N for the deflection index."),
+    length_unit: Optional[str] = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
+    angle_unit: Optional[str] = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
+    smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
+):
+    """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits."""
+
+    def go():
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from planner.output import write_metadata_json, write_plots, write_trajectory_csv
+        from planner.paths import load_path
+        from planner.plan import PlanSettings, plan_path
+        from stiffness.indices import INDEX_NAMES
+        if index not in INDEX_NAMES:
+            raise UserError(f"--index: {index!r} is not an index; allowed: {', '.join(INDEX_NAMES)}")
+        for flag, v in (("--spacing", spacing), ("--angle-spacing", angle_spacing), ("--load", load)):
+            if not v > 0:
+                raise UserError(f"{flag}: {v} must be positive")
+        if feed is not None and not feed > 0:
+            raise UserError(f"--feed: {feed} must be a positive speed in mm/s")
+        rb = _load_robot(robot)
+        path = load_path(path_file, length_unit=length_unit, angle_unit=angle_unit,
+                         spacing=spacing * 1e-3, angle_spacing=np.radians(angle_spacing))
+        settings = PlanSettings(index=index, tool_load=load, spacing=spacing * 1e-3,
+                                angle_spacing=float(np.radians(angle_spacing)), seed=seed,
+                                feed=None if feed is None else feed * 1e-3, smoothing=smoothing)
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=err, transient=True) as bar:
+            task = bar.add_task("planning", total=1)
+
+            def progress(stage, done, total):
+                bar.update(task, description=stage, completed=done, total=total)
+
+            res = plan_path(path, rb, settings, progress=progress)
+        if not res.success:
+            lines = [f"waypoint {k}: {why}" for k, why in res.unreachable] or [res.message]
+            raise UserError("planning failed, nothing written:\n  " + "\n  ".join(lines))
+        json_path = out_csv.with_suffix(".json")
+        write_trajectory_csv(res, rb, out_csv)
+        write_metadata_json(res, rb, json_path)
+        pngs = write_plots(res, rb, plots) if plots is not None else []
+        summary = {"waypoints": res.path.n, "anchor_joints": res.q[res.anchor_index].tolist(),
+                   "index_min": res.index_min, "index_mean": res.index_mean,
+                   "duration_s": float(res.trajectory.duration), "plan_time_s": res.plan_time_s,
+                   "success": res.success, "trajectory_csv": str(out_csv), "metadata_json": str(json_path)}
+        if as_json:
+            print(json.dumps(summary))
+            return
+        a = res.q[res.anchor_index]
+        jq = ", ".join(f"{j.name} = {a[k]:.4f} m" if j.type == "prismatic" else f"{j.name} = {np.degrees(a[k]):.3f} deg"
+                       for k, j in enumerate(rb.serial.joints))
+        out.print(f"[bold green]planned[/] {res.path.n} waypoints of {path_file} in {res.plan_time_s:.2f} s")
+        out.print(f"anchor (waypoint {res.anchor_index}): {jq}")
+        out.print(f"index {index}: min {res.index_min:.6g}, mean {res.index_mean:.6g} "
+                  f"(joints frozen at the anchor: min {np.nanmin(res.index_fixed):.6g})")
+        if res.smoothing is not None:
+            out.print(f"smoothing: {res.smoothing.message}; largest index loss {res.smoothing.max_loss * 100:.3f} %, "
+                      f"roughness {res.smoothing.roughness_before:.3g} -> {res.smoothing.roughness_after:.3g}")
+        d = res.trajectory.segment_durations
+        out.print(f"trajectory: {res.trajectory.duration:.2f} s (approach {d[0]:.2f} s, path {d[1]:.2f} s, "
+                  f"retreat {d[2]:.2f} s) at {settings.dt * 1e3:g} ms; DE fallbacks: {res.n_fallback}")
+        out.print(f"wrote {out_csv}, {json_path}" + (f", {len(pngs)} plots in {plots}" if pngs else ""))
+
+    _run(go)
+
+
 def main():  # console-script entry point
     app()
 

@@ -1,0 +1,219 @@
+"""Writing a plan: trajectory CSV, metadata JSON and PNG plots (thesis Figs. 23-24 style).
+
+Files are written to a temporary name and renamed into place, so a failed run leaves no
+half-written file behind. Units in files are SI; column names carry the unit.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from planner.plan import PlanResult, _path_parameter
+
+
+def _atomic_write(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as fh:
+            write(fh)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def joint_labels(result: PlanResult, robot) -> list[str]:
+    return [f"{j.name}_{'m' if j.type == 'prismatic' else 'rad'}" for j in robot.serial.joints] + \
+        [f"leg{i + 1}_m" for i in range(6)]
+
+
+def trajectory_columns(result: PlanResult, robot) -> tuple[list[str], np.ndarray]:
+    """Header and (K, C) array: t, segment, s, positions, velocities, index, leg stroke margins.
+
+    The index is the planned waypoint index linearly interpolated in the path parameter
+    (NaN on the joint-space approach and retreat moves, where the tool is off the path).
+    """
+    tr = result.trajectory
+    names = joint_labels(result, robot)
+    sigma_wp = _path_parameter(result.path, result.settings.angle_length)
+    idx = np.full(len(tr.t), np.nan)
+    on = np.isfinite(tr.s)
+    idx[on] = np.interp(tr.s[on], sigma_wp, result.index)
+    leg = robot.stewart.leg
+    L = tr.q[:, -6:]
+    margin = np.minimum(L - leg.length_min, leg.length_max - L)
+    header = (["t_s", "segment", "s_m"] + names + [n.replace("_m", "_m_s").replace("_rad", "_rad_s") for n in names]
+              + ["index"] + [f"leg{i + 1}_margin_m" for i in range(6)])
+    data = np.column_stack([tr.t, tr.segment, tr.s, tr.q, tr.qd, idx, margin])
+    return header, data
+
+
+def write_trajectory_csv(result: PlanResult, robot, path) -> None:
+    header, data = trajectory_columns(result, robot)
+
+    def w(fh):
+        fh.write(f"# stiffplan trajectory: robot {result.robot}, index {result.settings.index}, seed {result.seed}; "
+                 "segment 0 approach, 1 path, 2 retreat; SI units\n")
+        fh.write(",".join(header) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+
+    _atomic_write(path, w)
+
+
+def metadata(result: PlanResult, robot) -> dict:
+    """Everything needed to reproduce and audit the plan."""
+
+    def pose(r):
+        if r is None:
+            return None
+        return {"success": r.success, "message": str(r.message), "q_si": r.q.tolist(), "index": r.index,
+                "legs_m": r.legs.tolist(), "method": r.method, "nit": r.nit, "nfev": r.nfev}
+
+    tr = result.trajectory
+    st = asdict(result.settings)
+    return {
+        "stiffplan": result.versions.get("stiffplan"),
+        "success": result.success,
+        "message": result.message,
+        "robot": result.robot,
+        "joint_names": robot.joint_names,
+        "settings": st,
+        "seed": result.seed,
+        "package_versions": result.versions,
+        "path": {"source": result.path.source, "waypoints": result.path.n,
+                 "length_m": float(result.path.s[-1])},
+        "anchor_waypoint": result.anchor_index,
+        "anchor_de": pose(result.anchor_de),
+        "anchor_nlp": pose(result.anchor_nlp),
+        "index": {"name": result.settings.index, "min": result.index_min, "mean": result.index_mean,
+                  "resolved_min": float(np.min(result.index_resolved)) if result.index_resolved is not None else None,
+                  "fixed_anchor_min": float(np.nanmin(result.index_fixed)) if result.index_fixed is not None else None},
+        "smoothing": None if result.smoothing is None else {
+            "success": result.smoothing.success, "message": result.smoothing.message,
+            "max_loss": result.smoothing.max_loss, "roughness_before": result.smoothing.roughness_before,
+            "roughness_after": result.smoothing.roughness_after, "n_qp": result.smoothing.n_qp},
+        "timing": None if result.timing is None else {
+            "success": result.timing.success, "message": result.timing.message,
+            "path_duration_s": result.timing.duration, "n_tries": result.timing.n_tries},
+        "duration_s": None if tr is None else float(tr.duration),
+        "segment_durations_s": None if tr is None else [float(d) for d in tr.segment_durations],
+        "dt_s": result.settings.dt,
+        "nfev": result.nfev, "nit": result.nit, "n_fallback": result.n_fallback,
+        "plan_time_s": result.plan_time_s, "stage_times_s": result.stage_times,
+        "unreachable": [{"waypoint": k, "reason": why} for k, why in result.unreachable],
+        "waypoints": [dict(k=k, **{kk: (float(v) if isinstance(v, (float, np.floating)) else v)
+                                   for kk, v in (stt or {}).items()})
+                      for k, stt in enumerate(result.waypoint_status)],
+    }
+
+
+def write_metadata_json(result: PlanResult, robot, path) -> None:
+    data = metadata(result, robot)
+    _atomic_write(path, lambda fh: json.dump(data, fh, indent=1, default=_json_default))
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    return str(o)
+
+
+def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
+    """PNG plots: index along the path (Fig. 23), joint trajectories (Fig. 24), leg lengths
+    against their strokes, joint speeds against their limits."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    s_mm = result.path.s * 1e3
+    unit = "N/m" if result.settings.index != "min-eig" else "mixed units (thesis Eq. 57)"
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(s_mm, result.index_resolved, "-", lw=1, label="stiffest per waypoint (NLP)")
+    ax.plot(s_mm, result.index, "-", lw=2, label="planned (after smoothing QP)")
+    ax.plot(s_mm, result.index_fixed, "--", lw=1, label="redundant joints frozen at the anchor")
+    ax.axvline(s_mm[result.anchor_index], color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("tool path length [mm]")
+    ax.set_ylabel(f"index '{result.settings.index}' [{unit}]")
+    ax.set_title("Stiffness index along the path (cf. thesis Fig. 23)")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    files.append(_save(fig, out / "index_along_path.png"))
+
+    tr = result.trajectory
+    t = tr.t
+    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for k, j in enumerate(robot.serial.joints):
+        if j.type == "prismatic":
+            axs[0].plot(t, tr.q[:, k] * 1e3, label=f"{j.name} [mm]")
+        else:
+            axs[1].plot(t, np.degrees(tr.q[:, k]), label=f"{j.name} [deg]")
+    for i in range(6):
+        axs[2].plot(t, tr.q[:, robot.n_serial + i] * 1e3, label=f"leg {i + 1}")
+    axs[0].set_ylabel("prismatic [mm]")
+    axs[1].set_ylabel("revolute [deg]")
+    axs[2].set_ylabel("leg length [mm]")
+    axs[2].set_xlabel("time [s] (approach, path, retreat)")
+    for a in axs:
+        a.legend(fontsize=7, ncol=3)
+        a.grid(alpha=0.3)
+        _shade_path(a, tr)
+    axs[0].set_title("Joint trajectories (cf. thesis Fig. 24)")
+    files.append(_save(fig, out / "joint_trajectories.png"))
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    leg = robot.stewart.leg
+    for i in range(6):
+        ax.plot(s_mm, result.legs[:, i] * 1e3, label=f"leg {i + 1}")
+    for v, ls in ((leg.length_min, "-"), (leg.length_max, "-"),
+                  (leg.length_min + robot.stewart.stroke_margin, ":"), (leg.length_max - robot.stewart.stroke_margin, ":")):
+        ax.axhline(v * 1e3, color="k", ls=ls, lw=0.8)
+    ax.set_xlabel("tool path length [mm]")
+    ax.set_ylabel("leg length [mm]")
+    ax.set_title("Leg lengths against their strokes (solid: stroke ends, dotted: planning margin)")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(alpha=0.3)
+    files.append(_save(fig, out / "leg_lengths.png"))
+
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    vmax = np.array([j.vmax for j in robot.serial.joints] + [robot.leg_speed_max] * 6)
+    labels = robot.joint_names + [f"leg {i + 1}" for i in range(6)]
+    for k in range(len(vmax)):
+        ax.plot(t, np.abs(tr.qd[:, k]) / vmax[k] * 100, lw=1, label=labels[k])
+    ax.axhline(100, color="r", lw=1)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("|joint speed| / limit [%]")
+    ax.set_title("Joint speeds against their limits (100 % = limit)")
+    ax.legend(fontsize=7, ncol=5)
+    ax.grid(alpha=0.3)
+    _shade_path(ax, tr)
+    files.append(_save(fig, out / "joint_speeds.png"))
+    return files
+
+
+def _shade_path(ax, tr):
+    on = tr.segment == 1
+    if on.any():
+        ax.axvspan(tr.t[on][0], tr.t[on][-1], color="tab:green", alpha=0.06)
+
+
+def _save(fig, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

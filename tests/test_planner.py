@@ -1,0 +1,153 @@
+"""Planner on the thesis case (200 mm line through point A at 2 mm/s): checks by independent routes."""
+import json
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from dynamics import stewart
+from dynamics.kinematics import serial_fk
+from dynamics.spatial import rotation_angle, rpy_to_matrix
+from planner.paths import load_path, thesis_line
+from planner.plan import PlanSettings, plan_path
+from planner.redundancy import IndexEvaluator, ResolutionSettings
+from tests.conftest import POINT_A_P, POINT_A_R
+
+
+@pytest.fixture(scope="module")
+def planned(robot):
+    res = plan_path(thesis_line(), robot, PlanSettings(seed=3))
+    assert res.success, res.message
+    return res
+
+
+def test_forward_kinematics_reproduces_waypoints(robot, kin, planned):
+    """pinocchio serial FK + numerical Stewart FK (Newton) of the planned joints give the tool path."""
+    st = robot.stewart
+    Rt = rpy_to_matrix(robot.tool.rpy)
+    pt = np.asarray(robot.tool.origin)
+    wp = planned.path
+    for k in range(wp.n):
+        R4, p4 = serial_fk(kin.serial, planned.q[k])
+        fk = stewart.forward_kinematics(st.a, st.b, planned.legs[k])
+        assert fk.success, fk.message
+        R5, p5 = R4 @ fk.R, p4 + R4 @ fk.p
+        Rtool, ptool = R5 @ Rt, p5 + R5 @ pt
+        assert np.linalg.norm(ptool - wp.positions[k]) < 1e-6
+        assert rotation_angle(Rtool, wp.rotations[k]) < 1e-6
+
+
+def test_joints_and_legs_within_limits(robot, planned):
+    q = planned.q
+    assert np.all(q >= robot.lower - 1e-12) and np.all(q <= robot.upper + 1e-12)
+    tq = planned.trajectory.q
+    assert np.all(tq[:, :4] >= robot.lower - 1e-9) and np.all(tq[:, :4] <= robot.upper + 1e-9)
+    leg = robot.stewart.leg
+    m = robot.stewart.stroke_margin
+    assert planned.legs.min() >= leg.length_min + m - 1e-6
+    assert planned.legs.max() <= leg.length_max - m + 1e-6
+    assert tq[:, 4:].min() >= leg.length_min and tq[:, 4:].max() <= leg.length_max
+    # the carriage is locked along the path (thesis: track not accurate enough while machining)
+    on = planned.trajectory.segment == 1
+    assert np.ptp(tq[on, 0]) < 1e-9
+
+
+def test_timed_trajectory_respects_limits_by_finite_differences(robot, kin, planned):
+    tr = planned.trajectory
+    dt = tr.dt
+    assert np.allclose(np.diff(tr.t), dt)
+    vmax = np.array([j.vmax for j in robot.serial.joints] + [robot.leg_speed_max] * 6)
+    amax = np.array([j.amax for j in robot.serial.joints] + [robot.leg_motion.acceleration_max] * 6)
+    v = np.diff(tr.q, axis=0) / dt
+    a = (tr.q[2:] - 2 * tr.q[1:-1] + tr.q[:-2]) / dt**2
+    assert np.all(np.abs(v) <= vmax * (1 + 1e-6))
+    assert np.all(np.abs(a) <= amax * (1 + 2e-3))
+    # feed: tool speed from the forward kinematics of the sampled joints (every 25th sample)
+    on = np.flatnonzero(tr.segment == 1)[::25]
+    Rt = rpy_to_matrix(robot.tool.rpy)
+    pts = []
+    for k in on:
+        R4, p4 = serial_fk(kin.serial, tr.q[k, :4])
+        fk = stewart.forward_kinematics(robot.stewart.a, robot.stewart.b, tr.q[k, 4:])
+        R5 = R4 @ fk.R
+        pts.append(p4 + R4 @ fk.p + R5 @ np.asarray(robot.tool.origin))
+    speed = np.linalg.norm(np.diff(pts, axis=0), axis=1) / (np.diff(on) * dt)
+    assert speed.max() <= 0.002 * (1 + 1e-3)
+    assert speed.max() >= 0.002 * 0.99  # the feed is actually reached
+    # starts and ends at rest, at the home state
+    np.testing.assert_allclose(tr.q[0], robot.home, atol=1e-9)
+    np.testing.assert_allclose(tr.qd[[0, -1]], 0, atol=1e-9)
+
+
+def test_index_at_least_frozen_anchor(planned):
+    fixed = planned.index_fixed
+    ok = np.isfinite(fixed)
+    assert ok.sum() > 10
+    assert np.all(planned.index[ok] >= fixed[ok] * (1 - 1e-9))
+    # and the smoothing lost at most the allowed 1 % anywhere
+    assert np.all(planned.index >= planned.index_resolved * (1 - 0.01 - 1e-9))
+
+
+def test_anchor_matches_dense_independent_search(robot, planned):
+    """Point A: DE + NLP vs a dense random search of the 4-D joint box polished by Nelder-Mead."""
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    rng = np.random.default_rng(11)
+    lo, hi = robot.lower, robot.upper
+    best = []
+    for _ in range(10):
+        Q = lo + rng.random((40000, 4)) * (hi - lo)
+        idx, _, viol, _ = ev(Q, POINT_A_P, POINT_A_R)
+        idx = np.where(viol == 0, idx, -np.inf)
+        top = np.argsort(idx)[-4:]
+        best += [(idx[t], Q[t]) for t in top]
+    best.sort(key=lambda b: -b[0])
+
+    def f(x):
+        idx, _, viol, _ = ev(x[None], POINT_A_P, POINT_A_R)
+        return -idx[0] / 1e6 + 1e3 * viol[0] + 1e3 * np.sum(np.maximum(lo - x, 0) + np.maximum(x - hi, 0))
+
+    dense = max(-minimize(f, x0, method="Nelder-Mead", options={"xatol": 1e-7, "fatol": 1e-10, "maxiter": 4000}).fun
+                for _, x0 in best[:6]) * 1e6
+    anchor = planned.anchor_nlp
+    assert planned.anchor_index == planned.path.n // 2
+    np.testing.assert_allclose(planned.path.positions[planned.anchor_index], POINT_A_P, atol=1e-12)
+    assert anchor.index >= 0.999 * dense
+    # the stiffest redundant choice at A lies strictly inside the joint ranges (robot design check)
+    assert np.all(anchor.q > lo + 1e-3) and np.all(anchor.q < hi - 1e-3)
+
+
+def test_unreachable_waypoints_reported_and_nothing_written(tmp_path):
+    from typer.testing import CliRunner
+    from service.cli import app
+    p = tmp_path / "far.csv"
+    rows = ["x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,feed_mm_s"]
+    # a 1.2 m line: the Stewart alone cannot cover it with the carriage locked
+    for x in np.linspace(1500, 2700, 121):
+        rows.append(f"{x},1000,0,150,0,-150,2")
+    p.write_text("\n".join(rows) + "\n")
+    out = tmp_path / "traj.csv"
+    r = CliRunner().invoke(app, ["plan", str(p), "--out", str(out), "--plots", str(tmp_path / "plots"),
+                                 "--spacing", "10"])
+    assert r.exit_code == 2
+    text = r.output
+    assert "waypoint" in text and "nothing written" in text
+    assert "Traceback" not in text
+    assert not out.exists() and not out.with_suffix(".json").exists() and not (tmp_path / "plots").exists()
+
+
+def test_cli_plan_json_and_files(tmp_path):
+    from typer.testing import CliRunner
+    from service.cli import app
+    out = tmp_path / "t.csv"
+    r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(out), "--spacing", "5",
+                                 "--seed", "2", "--json"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    for key in ("waypoints", "anchor_joints", "index_min", "index_mean", "duration_s", "plan_time_s", "success"):
+        assert key in summary
+    assert summary["success"] and summary["waypoints"] == 41
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["seed"] == 2 and meta["robot"] == "iwr" and meta["package_versions"]["casadi"]
+    assert len(meta["waypoints"]) == 41 and all(w["status"] for w in meta["waypoints"])
+    header = out.read_text().splitlines()[1].split(",")
+    assert header[:3] == ["t_s", "segment", "s_m"] and "index" in header and "leg6_margin_m" in header

@@ -210,7 +210,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
             whi = np.minimum(hi_l, prev.q + step)
             # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
             guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
-            r = nlp.solve(guess, P[k], R[k], wlo, whi)
+            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm)
             nit += r.nit
             method = "nlp"
             if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:

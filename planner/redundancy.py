@@ -64,6 +64,7 @@ class PoseResult:
     nit: int = 0
     nfev: int = 0
     status: str = ""
+    warm: dict | None = field(default=None, repr=False)  # NLP primal/dual point to warm-start a neighbour
 
 
 class IndexEvaluator:
@@ -210,7 +211,15 @@ class NLPRefiner:
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
                 "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
-        self.solver = ca.nlpsol("refine", "ipopt", {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}, opts)
+        self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
+        self.solver = ca.nlpsol("refine", "ipopt", self._prob, opts)
+        # Neighbouring waypoints: start from the neighbour's primal and dual solution with a
+        # small barrier parameter, which takes about 3 IPOPT iterations instead of 5-6.
+        wopts = dict(opts)
+        wopts.update({"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes",
+                      "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
+                      "ipopt.warm_start_slack_bound_push": 1e-9})
+        self.warm_solver = ca.nlpsol("refine_warm", "ipopt", self._prob, wopts)
 
     def _initial_factor(self, K, kref):
         if self.m == 0:
@@ -222,11 +231,29 @@ class NLPRefiner:
         Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
         return Lc[np.tril_indices(self.m)], t0
 
-    def solve(self, q0, p_tool, R_tool, lower, upper) -> PoseResult:
-        """Refine from q0 within [lower, upper] (set lower = upper to lock a joint)."""
+    def solve(self, q0, p_tool, R_tool, lower, upper, warm: dict | None = None) -> PoseResult:
+        """Refine from q0 within [lower, upper] (set lower = upper to lock a joint).
+
+        ``warm`` (a neighbour's ``PoseResult.warm``) warm-starts the multipliers and the
+        epigraph variables; on failure the solve is repeated cold from q0.
+        """
         ev = self.ev
         q0 = np.clip(np.asarray(q0, float), lower, upper)
         Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
+        if self.m:
+            lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
+            ubx = np.concatenate([upper, [np.inf], np.full(self.nl, np.inf)])
+        else:
+            lbx, ubx = np.asarray(lower, float), np.asarray(upper, float)
+        res = None
+        if warm is not None:
+            x0 = warm["x"].copy()
+            x0[: self.n] = q0
+            p = np.concatenate([p_tool, Rv, [warm["kref"]]])
+            res = self._run(self.warm_solver, x0, p, lbx, ubx, warm["kref"], p_tool, R_tool,
+                            lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
+            if res.success:
+                return res
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv))
         if self.m:
             M0 = K0 if self.m == 6 else _schur(K0)
@@ -234,22 +261,29 @@ class NLPRefiner:
             kref = abs(lam0) if lam0 > 0 else float(np.trace(M0) / self.m)
             Lv0, t0 = self._initial_factor(K0, kref)
             x0 = np.concatenate([q0, [t0], Lv0])
-            lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
-            ubx = np.concatenate([upper, [np.inf], np.full(self.nl, np.inf)])
         else:
             w = tool_wrench(np.asarray(R_tool, float), ev.settings.tool_load)
             d0 = np.linalg.norm(np.linalg.solve(K0, w)[:3])
             kref = float(d0**2) if d0 > 0 else 1.0
-            x0, lbx, ubx = q0, np.asarray(lower, float), np.asarray(upper, float)
+            x0 = q0
         p = np.concatenate([p_tool, Rv, [kref]])
-        sol = self.solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg)
-        st = self.solver.stats()
-        q = np.asarray(sol["x"]).ravel()[: self.n]
-        q = np.clip(q, lower, upper)
-        idx, L, viol, _ = ev(q[None], p_tool, R_tool)
+        cold = self._run(self.solver, x0, p, lbx, ubx, kref, p_tool, R_tool)
+        if res is not None:
+            cold = PoseResult(cold.success, cold.message, cold.q, cold.index, cold.legs, cold.method,
+                              nit=cold.nit + res.nit, status=cold.status, warm=cold.warm)
+        return cold
+
+    def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, **duals) -> PoseResult:
+        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)
+        st = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        q = np.clip(x[: self.n], lbx[: self.n], ubx[: self.n])
+        idx, L, viol, _ = self.ev(q[None], p_tool, R_tool)
         ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
+        warm = {"x": x, "lam_g": np.asarray(sol["lam_g"]).ravel(), "lam_x": np.asarray(sol["lam_x"]).ravel(),
+                "kref": kref}
         return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], "nlp",
-                          nit=int(st.get("iter_count", 0)), status=st["return_status"])
+                          nit=int(st.get("iter_count", 0)), status=st["return_status"], warm=warm)
 
 
 def _schur(K):

@@ -103,8 +103,8 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
         prob = osqp.OSQP()  # set up anew each round: a few ms for this size, no pattern bookkeeping
-        prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-9,
-                   eps_rel=1e-9, max_iter=20000, polishing=False)
+        prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-7,
+                   eps_rel=1e-7, max_iter=4000, polishing=False)
         res = prob.solve(raise_error=False)
         # any iterate is acceptable: it is verified on the exact model below
         if res.x is None or not np.all(np.isfinite(res.x)):

@@ -85,7 +85,7 @@ def main():
           f"{res.index_resolved.mean():14.6g}")
     print(f"{'stiffplan: full plan (+QP, timing)':36s}{t_plan:10.2f}{res.nfev:18d}{res.index_min:14.6g}{res.index_mean:14.6g}")
     print()
-    print(f"  stage times [s]: " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items()))
+    print("  stage times [s]: " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items()))
     print(f"  NLP iterations {res.nit} ({res.nit / wp.n:.1f} per waypoint), DE fallbacks {res.n_fallback}")
     r_res = t_de / t_resolve
     r_full = t_de / t_plan

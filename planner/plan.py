@@ -16,7 +16,7 @@ Pipeline (thesis section 3.3 extended with its own future work, velocity and acc
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Callable, Optional
 

@@ -7,7 +7,6 @@ message and exits with status 2; no traceback.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Optional
 
@@ -18,7 +17,7 @@ from rich.table import Table
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 

@@ -40,10 +40,12 @@ def translational(K) -> np.ndarray:
 
 
 def tool_wrench(R_tool, load: float = DEFAULT_TOOL_LOAD) -> np.ndarray:
-    """Wrench (..., 6): a force of ``load`` N along the tool axis (z of the tool frame), no moment."""
+    """Wrench (..., 6) at the TCP: a force of ``load`` N along the tool axis pressing the tool
+    back into the robot (-z of the tool frame, as a workpiece reacts on a pressed tool;
+    thesis section 3.2.3), no moment. The model is linear, so only the sign depends on this."""
     R = np.asarray(R_tool, float)
     w = np.zeros(R.shape[:-2] + (6,))
-    w[..., :3] = load * R[..., :, 2]
+    w[..., :3] = -load * R[..., :, 2]
     return w
 
 

@@ -11,7 +11,6 @@ Reference point and axes: K maps the small twist [d (3), theta (3)] of the tool 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import casadi as ca
 import numpy as np

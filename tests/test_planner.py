@@ -8,7 +8,7 @@ from scipy.optimize import minimize
 from dynamics import stewart
 from dynamics.kinematics import serial_fk
 from dynamics.spatial import rotation_angle, rpy_to_matrix
-from planner.paths import load_path, thesis_line
+from planner.paths import thesis_line
 from planner.plan import PlanSettings, plan_path
 from planner.redundancy import IndexEvaluator, ResolutionSettings
 from tests.conftest import POINT_A_P, POINT_A_R
@@ -64,7 +64,6 @@ def test_timed_trajectory_respects_limits_by_finite_differences(robot, kin, plan
     assert np.all(np.abs(a) <= amax * (1 + 2e-3))
     # feed: tool speed from the forward kinematics of the sampled joints (every 25th sample)
     on = np.flatnonzero(tr.segment == 1)[::25]
-    Rt = rpy_to_matrix(robot.tool.rpy)
     pts = []
     for k in on:
         R4, p4 = serial_fk(kin.serial, tr.q[k, :4])

@@ -15,7 +15,9 @@ Pipeline (thesis section 3.3 extended with its own future work, velocity and acc
 """
 from __future__ import annotations
 
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import metadata
 from typing import Callable, Optional
@@ -132,6 +134,15 @@ class Planner:
         self.nlp = NLPRefiner(self.ev)
         self.kin = HybridKinematics(robot)
         self.legs_jac = leg_jacobian_function(robot)
+        # one evaluator and solver per sweep direction (they run in parallel threads)
+        self.sweepers = []
+        for _ in range(2):
+            e = IndexEvaluator(robot, self.res_settings, StiffnessModel(robot))
+            self.sweepers.append((e, NLPRefiner(e)))
+
+    @property
+    def nfev(self) -> int:
+        return self.ev.nfev + sum(e.nfev for e, _ in self.sweepers)
 
     def matches(self, s: PlanSettings) -> bool:
         return self.res_settings == s.resolution()
@@ -152,7 +163,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     if planner is None or not planner.matches(s):
         planner = Planner(robot, s.index, s.tool_load, s.stroke_margin, s.singularity_margin)
     ev, nlp = planner.ev, planner.nlp
-    nfev0 = ev.nfev
+    nfev0 = planner.nfev
     times = {}
     wp = path if discretised else discretise(path, s.spacing, s.angle_spacing)
     N = wp.n
@@ -180,7 +191,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     if not de.success:
         base.unreachable = [(ka, de.message)]
         base.message = f"anchor waypoint {ka} unreachable: {de.message}"
-        return _finish(base, t_start, ev, nfev0, times)
+        return _finish(base, t_start, planner, nfev0, times)
     an = nlp.solve(de.q, P[ka], R[ka], lo, hi)
     base.anchor_nlp = an
     anchor = an if (an.success and an.index >= de.index) else de
@@ -197,51 +208,30 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     status = [None] * N
     status[ka] = {"method": "de+nlp" if anchor is an else "de", "status": an.status, "nit": an.nit,
                   "index": anchor.index}
-    nit = an.nit
-    n_fb = 0
-    done = 1
-    unreachable = []
-    for direction in (1, -1):
-        prev = anchor
-        prev2 = None
-        k = ka + direction
-        while 0 <= k < N:
-            wlo = np.maximum(lo_l, prev.q - step)
-            whi = np.minimum(hi_l, prev.q + step)
-            # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
-            guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
-            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm)
-            nit += r.nit
-            method = "nlp"
-            if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
-                n_fb += 1
-                fixed = {j: anchor.q[j] for j in locked}
-                d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize,
-                                  fixed=fixed)
-                cands = [c for c in (r, d) if c.success]
-                if d.success:
-                    r2 = nlp.solve(d.q, P[k], R[k], wlo, whi)
-                    nit += r2.nit
-                    if r2.success:
-                        cands.append(r2)
-                if not cands:
-                    unreachable.append((k, _unreachable_reason(planner, k, P[k], R[k], prev.q, d)))
-                    break
-                best = max(cands, key=lambda c: c.index)
-                method = "nlp" if best is r else ("de" if best is d else "de+nlp")
-                r = best
-            results[k] = r
-            status[k] = {"method": method, "status": r.status or r.message, "nit": r.nit, "index": r.index}
-            prev2, prev = prev, r
-            done += 1
-            prog("waypoints", done, N)
-            k += direction
+    lock = threading.Lock()
+    counter = [1]
+
+    def tick():
+        with lock:
+            counter[0] += 1
+            prog("waypoints", counter[0], N)
+
+    fixed = {j: anchor.q[j] for j in locked}
+    # The two directions are independent: each runs in its own thread with its own solver
+    # (CasADi/IPOPT release the GIL, so this uses both cores).
+    jobs = [(1, planner.sweepers[0]), (-1, planner.sweepers[1])]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        outs = list(pool.map(lambda job: _sweep(job[0], job[1], anchor, ka, N, P, R, lo_l, hi_l, step, fixed,
+                                                s, results, status, tick, planner), jobs))
+    nit = an.nit + sum(o[0] for o in outs)
+    n_fb = sum(o[1] for o in outs)
+    unreachable = [u for o in outs for u in o[2]]
     times["sweep_s"] = time.perf_counter() - t0
     base.nit, base.n_fallback, base.waypoint_status = nit, n_fb, status
     if unreachable:
         base.unreachable = unreachable
         base.message = "; ".join(f"waypoint {k}: {why}" for k, why in unreachable)
-        return _finish(base, t_start, ev, nfev0, times)
+        return _finish(base, t_start, planner, nfev0, times)
 
     q_res = np.array([r.q for r in results])
     idx_res = np.array([r.index for r in results])
@@ -280,7 +270,48 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     _time_law(base, robot, s, planner)
     prog("timing", 1, 1)
     times["timing_s"] = time.perf_counter() - t0
-    return _finish(base, t_start, ev, nfev0, times)
+    return _finish(base, t_start, planner, nfev0, times)
+
+
+def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, results, status, tick, planner):
+    """Resolve waypoints ka+direction, ka+2 direction, ... warm-starting each from its neighbour.
+
+    ``sw`` = (IndexEvaluator, NLPRefiner) owned by this direction. Writes into ``results`` and
+    ``status`` (disjoint index ranges per direction); returns (nit, n_fallback, unreachable).
+    """
+    ev, nlp = sw
+    nit, n_fb, unreachable = 0, 0, []
+    prev, prev2 = anchor, None
+    k = ka + direction
+    while 0 <= k < N:
+        wlo = np.maximum(lo_l, prev.q - step)
+        whi = np.minimum(hi_l, prev.q + step)
+        # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
+        guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
+        r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm)
+        nit += r.nit
+        method = "nlp"
+        if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
+            n_fb += 1
+            d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize, fixed=fixed)
+            cands = [c for c in (r, d) if c.success]
+            if d.success:
+                r2 = nlp.solve(d.q, P[k], R[k], wlo, whi)
+                nit += r2.nit
+                if r2.success:
+                    cands.append(r2)
+            if not cands:
+                unreachable.append((k, _unreachable_reason(planner, k, P[k], R[k], prev.q, d)))
+                break
+            best = max(cands, key=lambda c: c.index)
+            method = "nlp" if best is r else ("de" if best is d else "de+nlp")
+            r = best
+        results[k] = r
+        status[k] = {"method": method, "status": r.status or r.message, "nit": r.nit, "index": r.index}
+        prev2, prev = prev, r
+        tick()
+        k += direction
+    return nit, n_fb, unreachable
 
 
 def _unreachable_reason(planner: Planner, k, p, R, q_prev, de: PoseResult) -> str:
@@ -325,8 +356,8 @@ def _time_law(res: PlanResult, robot: RobotDescription, s: PlanSettings, planner
     res.trajectory = concatenate(segs)
 
 
-def _finish(res: PlanResult, t_start, ev, nfev0, times) -> PlanResult:
-    res.nfev = ev.nfev - nfev0
+def _finish(res: PlanResult, t_start, planner, nfev0, times) -> PlanResult:
+    res.nfev = planner.nfev - nfev0
     res.plan_time_s = time.perf_counter() - t_start
     res.stage_times = times
     if not res.unreachable and res.trajectory is not None and not res.message:

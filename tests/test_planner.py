@@ -150,3 +150,45 @@ def test_cli_plan_json_and_files(tmp_path):
     assert len(meta["waypoints"]) == 41 and all(w["status"] for w in meta["waypoints"])
     header = out.read_text().splitlines()[1].split(",")
     assert header[:3] == ["t_s", "segment", "s_m"] and "index" in header and "leg6_margin_m" in header
+
+
+def _short_line(n=11):
+    from planner.paths import ToolPath
+    x = np.linspace(1.49, 1.51, n)
+    pos = np.column_stack([x, np.full(n, 1.0), np.zeros(n)])
+    rpy = np.tile(np.radians([150.0, 0.0, -150.0]), (n, 1))
+    return ToolPath.from_poses(pos, rpy, feed=0.002, source="short")
+
+
+@pytest.mark.parametrize("index", ["translational", "deflection"])
+def test_other_indices_plan_and_improve_on_frozen(robot, index):
+    res = plan_path(_short_line(), robot, PlanSettings(index=index, spacing=2e-3, seed=1))
+    assert res.success, res.message
+    ok = np.isfinite(res.index_fixed)
+    assert np.all(res.index[ok] >= res.index_fixed[ok] * (1 - 1e-9))
+    assert res.anchor_nlp.index >= res.anchor_de.index * (1 - 1e-9)  # the NLP refines the DE result
+
+
+def test_de_fallback_path(robot):
+    """Force the fallback at every waypoint: DE (+NLP) must give at least the NLP's index."""
+    path = _short_line(6)
+    plain = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False))
+    forced = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False, fallback_drop=-1.0))
+    assert forced.success and forced.n_fallback == path.n - 1
+    assert all(w["method"] in ("nlp", "de", "de+nlp") for w in forced.waypoint_status)
+    assert np.all(forced.index >= plain.index * (1 - 1e-6))
+
+
+def test_singularity_margin_held(robot, planned):
+    st = robot.stewart
+    from dynamics.kinematics import build_model
+    sm = build_model(robot)
+    nominal = stewart.singularity_measure(st.a, st.b, np.eye(3),
+                                          stewart.nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2))
+    Rt = rpy_to_matrix(robot.tool.rpy)
+    for k in range(0, planned.path.n, 20):
+        R4, p4 = serial_fk(sm, planned.q[k])
+        R5 = planned.path.rotations[k] @ Rt.T
+        p5 = planned.path.positions[k] - R5 @ np.asarray(robot.tool.origin)
+        d = stewart.singularity_measure(st.a, st.b, R4.T @ R5, R4.T @ (p5 - p4))
+        assert d / nominal >= 0.2 - 1e-6

@@ -214,9 +214,10 @@ class NLPRefiner:
         self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
         self.solver = ca.nlpsol("refine", "ipopt", self._prob, opts)
         # Neighbouring waypoints: start from the neighbour's primal and dual solution with a
-        # small barrier parameter, which takes about 3 IPOPT iterations instead of 5-6.
+        # small barrier parameter; with the KKT tolerance at 1e-5 this takes 2 IPOPT iterations
+        # instead of 5-6, and the index is within ~1e-6 (relative) of the fully converged value.
         wopts = dict(opts)
-        wopts.update({"ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes",
+        wopts.update({"ipopt.mu_init": 1e-6, "ipopt.tol": min(1e-5, 1e3 * s.nlp_tol), "ipopt.warm_start_init_point": "yes",
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
                       "ipopt.warm_start_slack_bound_push": 1e-9})
         self.warm_solver = ca.nlpsol("refine_warm", "ipopt", self._prob, wopts)

@@ -306,6 +306,20 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
             best = max(cands, key=lambda c: c.index)
             method = "nlp" if best is r else ("de" if best is d else "de+nlp")
             r = best
+        # The frozen anchor joints are always a candidate when they fit the step window: the
+        # plan is then never worse than not moving the redundant joints (a loose NLP tolerance
+        # or a local optimum could otherwise leave it slightly below near the anchor).
+        if np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
+            fi, fl, fv, _ = ev(anchor.q[None], P[k], R[k])
+            if fv[0] == 0 and fi[0] > r.index:
+                r2 = nlp.solve(anchor.q, P[k], R[k], wlo, whi)
+                nit += r2.nit
+                if r2.success and r2.index >= fi[0]:
+                    r, method = r2, "nlp"
+                else:
+                    r = PoseResult(True, "frozen anchor joints", anchor.q.copy(), float(fi[0]), fl[0], "fixed",
+                                   warm=r.warm)
+                    method = "fixed"
         results[k] = r
         status[k] = {"method": method, "status": r.status or r.message, "nit": r.nit, "index": r.index}
         prev2, prev = prev, r

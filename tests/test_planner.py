@@ -175,7 +175,7 @@ def test_de_fallback_path(robot):
     plain = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False))
     forced = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False, fallback_drop=-1.0))
     assert forced.success and forced.n_fallback == path.n - 1
-    assert all(w["method"] in ("nlp", "de", "de+nlp") for w in forced.waypoint_status)
+    assert all(w["method"] in ("nlp", "de", "de+nlp", "fixed") for w in forced.waypoint_status)
     assert np.all(forced.index >= plain.index * (1 - 1e-6))
 
 

@@ -63,10 +63,14 @@ def main():
     build = time.perf_counter() - t
 
     plan_path(wp, robot, settings, planner=planner, discretised=True)  # warm-up (first-call costs)
-    t = time.perf_counter()
-    res = plan_path(wp, robot, settings, planner=planner, discretised=True)
-    t_plan = time.perf_counter() - t
-    assert res.success, res.message
+    runs = []
+    for _ in range(3):  # the median of three runs: wall times on a shared machine are noisy
+        t = time.perf_counter()
+        res = plan_path(wp, robot, settings, planner=planner, discretised=True)
+        runs.append((time.perf_counter() - t, res))
+        assert res.success, res.message
+    runs.sort(key=lambda r: r[0])
+    t_plan, res = runs[1]
     st = res.stage_times
     t_resolve = st["anchor_s"] + st["sweep_s"]
 
@@ -83,8 +87,10 @@ def main():
     print(f"{'thesis: DE at every waypoint':36s}{t_de:10.2f}{nfev_de:18d}{np.nanmin(idx_de):14.6g}{np.nanmean(idx_de):14.6g}")
     print(f"{'stiffplan: resolution (anchor+sweep)':36s}{t_resolve:10.2f}{'':18s}{res.index_resolved.min():14.6g}"
           f"{res.index_resolved.mean():14.6g}")
-    print(f"{'stiffplan: full plan (+QP, timing)':36s}{t_plan:10.2f}{res.nfev:18d}{res.index_min:14.6g}{res.index_mean:14.6g}")
+    print(f"{'stiffplan: full plan (+QP, timing)*':36s}{t_plan:10.2f}{res.nfev:18d}{res.index_min:14.6g}{res.index_mean:14.6g}")
     print()
+    print(f"  * median of 3 runs ({', '.join(f'{r[0]:.2f}' for r in runs)} s); the sweep runs its two directions "
+          "in two threads")
     print("  stage times [s]: " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items()))
     print(f"  NLP iterations {res.nit} ({res.nit / wp.n:.1f} per waypoint), DE fallbacks {res.n_fallback}")
     r_res = t_de / t_resolve

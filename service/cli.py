@@ -47,6 +47,26 @@ def _floats(text: str, flag: str, n: int, names: list[str], units: list[str]) ->
     return np.array(vals)
 
 
+def _joint_state(text: Optional[str], flag: str, rb) -> Optional[tuple]:
+    """Full joint state from the command line (serial: m / deg, legs: m) -> SI tuple, checked."""
+    if text is None:
+        return None
+    names = rb.joint_names + [f"leg{i + 1}" for i in range(6)]
+    units = ["m" if j.type == "prismatic" else "deg" for j in rb.serial.joints] + ["m"] * 6
+    v = _floats(text, flag, len(names), names, units)
+    q = [x if u == "m" else float(np.radians(x)) for x, u in zip(v, units)]
+    for k, j in enumerate(rb.serial.joints):
+        if not j.lower - 1e-12 <= q[k] <= j.upper + 1e-12:
+            lo, hi = (j.lower, j.upper) if j.type == "prismatic" else (np.degrees(j.lower), np.degrees(j.upper))
+            raise UserError(f"{flag}: {j.name} = {v[k]:g} {units[k]} outside [{lo:g}, {hi:g}] {units[k]}")
+    leg = rb.stewart.leg
+    for i in range(6):
+        x = q[rb.n_serial + i]
+        if not leg.length_min <= x <= leg.length_max:
+            raise UserError(f"{flag}: leg{i + 1} = {x:g} m outside its stroke [{leg.length_min:g}, {leg.length_max:g}] m")
+    return tuple(q)
+
+
 def _load_robot(robot: str):
     from dynamics.description import load_robot
     return load_robot(robot)
@@ -138,6 +158,10 @@ def plan(
     length_unit: Optional[str] = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
     angle_unit: Optional[str] = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
     smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
+    start: Optional[str] = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
+                                        "joints (prismatic m, revolute deg) then the six leg lengths in m; "
+                                        "default: the robot's home."),
+    end: Optional[str] = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
 ):
     """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits."""
@@ -160,7 +184,8 @@ def plan(
                          spacing=spacing * 1e-3, angle_spacing=np.radians(angle_spacing))
         settings = PlanSettings(index=index, tool_load=load, spacing=spacing * 1e-3,
                                 angle_spacing=float(np.radians(angle_spacing)), seed=seed,
-                                feed=None if feed is None else feed * 1e-3, smoothing=smoothing)
+                                feed=None if feed is None else feed * 1e-3, smoothing=smoothing,
+                                start=_joint_state(start, "--start", rb), end=_joint_state(end, "--end", rb))
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, transient=True) as bar:
             task = bar.add_task("planning", total=1)

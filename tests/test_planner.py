@@ -192,3 +192,18 @@ def test_singularity_margin_held(robot, planned):
         p5 = planned.path.positions[k] - R5 @ np.asarray(robot.tool.origin)
         d = stewart.singularity_measure(st.a, st.b, R4.T @ R5, R4.T @ (p5 - p4))
         assert d / nominal >= 0.2 - 1e-6
+
+
+def test_cli_start_state_used_and_checked(tmp_path):
+    from typer.testing import CliRunner
+    from service.cli import app
+    out = tmp_path / "t.csv"
+    start = "1.7,0.3,30,-70,0.6,0.6,0.6,0.6,0.6,0.6"
+    r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(out), "--spacing", "10",
+                                 "--start", start])
+    assert r.exit_code == 0, r.output
+    first = np.array(out.read_text().splitlines()[2].split(",")[3:13], float)
+    np.testing.assert_allclose(first, [1.7, 0.3, np.radians(30), np.radians(-70)] + [0.6] * 6, atol=1e-9)
+    r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(tmp_path / "u.csv"),
+                                 "--start", "1.7,0.3,30,-70,0.6,0.6,0.6,0.6,0.6,0.95"])
+    assert r.exit_code == 2 and "leg6" in r.output and not (tmp_path / "u.csv").exists()

@@ -288,9 +288,13 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
         whi = np.minimum(hi_l, prev.q + step)
         # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
         guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
-        r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm)
+        r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
         nit += r.nit
         method = "nlp"
+        # exact index of the NLP's joints and of the frozen anchor joints, in one batched call
+        ci, cl, cv, _ = ev(np.stack([r.q, anchor.q]), P[k], R[k])
+        r = PoseResult(r.success and cv[0] <= 1e-6 and bool(np.isfinite(ci[0])), r.message, r.q, float(ci[0]), cl[0],
+                       r.method, nit=r.nit, status=r.status, warm=r.warm)
         if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
             n_fb += 1
             d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize, fixed=fixed)
@@ -310,7 +314,7 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
         # plan is then never worse than not moving the redundant joints (a loose NLP tolerance
         # or a local optimum could otherwise leave it slightly below near the anchor).
         if np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
-            fi, fl, fv, _ = ev(anchor.q[None], P[k], R[k])
+            fi, fl, fv = ci[1:], cl[1:], cv[1:]
             if fv[0] == 0 and fi[0] > r.index:
                 r2 = nlp.solve(anchor.q, P[k], R[k], wlo, whi)
                 nit += r2.nit

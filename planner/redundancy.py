@@ -232,7 +232,7 @@ class NLPRefiner:
         Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
         return Lc[np.tril_indices(self.m)], t0
 
-    def solve(self, q0, p_tool, R_tool, lower, upper, warm: dict | None = None) -> PoseResult:
+    def solve(self, q0, p_tool, R_tool, lower, upper, warm: dict | None = None, exact: bool = True) -> PoseResult:
         """Refine from q0 within [lower, upper] (set lower = upper to lock a joint).
 
         ``warm`` (a neighbour's ``PoseResult.warm``) warm-starts the multipliers and the
@@ -251,7 +251,7 @@ class NLPRefiner:
             x0 = warm["x"].copy()
             x0[: self.n] = q0
             p = np.concatenate([p_tool, Rv, [warm["kref"]]])
-            res = self._run(self.warm_solver, x0, p, lbx, ubx, warm["kref"], p_tool, R_tool,
+            res = self._run(self.warm_solver, x0, p, lbx, ubx, warm["kref"], p_tool, R_tool, exact=exact,
                             lam_g0=warm["lam_g"], lam_x0=warm["lam_x"])
             if res.success:
                 return res
@@ -268,18 +268,30 @@ class NLPRefiner:
             kref = float(d0**2) if d0 > 0 else 1.0
             x0 = q0
         p = np.concatenate([p_tool, Rv, [kref]])
-        cold = self._run(self.solver, x0, p, lbx, ubx, kref, p_tool, R_tool)
+        cold = self._run(self.solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=exact)
         if res is not None:
             cold = PoseResult(cold.success, cold.message, cold.q, cold.index, cold.legs, cold.method,
                               nit=cold.nit + res.nit, status=cold.status, warm=cold.warm)
         return cold
 
-    def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, **duals) -> PoseResult:
+    def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=True, **duals) -> PoseResult:
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)
         st = solver.stats()
         x = np.asarray(sol["x"]).ravel()
         q = np.clip(x[: self.n], lbx[: self.n], ubx[: self.n])
-        idx, L, viol, _ = self.ev(q[None], p_tool, R_tool)
+        if exact:
+            idx, L, viol, _ = self.ev(q[None], p_tool, R_tool)
+        else:
+            # the NLP's own values: the epigraph t (or the deflection objective) and the legs in g;
+            # accurate to the KKT tolerance, the caller re-evaluates exactly in a batch
+            g = np.asarray(sol["g"]).ravel()
+            L = g[self.nl:self.nl + 6][None]
+            viol = np.array([float(np.sum(np.maximum(self.ev.leg_lo - L, 0) + np.maximum(L - self.ev.leg_hi, 0)))])
+            if self.m:
+                idx = np.array([x[self.n] * kref])
+            else:
+                f = float(sol["f"])
+                idx = np.array([self.ev.settings.tool_load / np.sqrt(max(f * kref, 1e-300))])
         ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
         warm = {"x": x, "lam_g": np.asarray(sol["lam_g"]).ravel(), "lam_x": np.asarray(sol["lam_x"]).ravel(),
                 "kref": kref}

@@ -36,8 +36,9 @@ class Batched:
             if a.shape[1] != m:
                 raise ValueError(f"input of width {a.shape[1]} where {m} expected")
         arrs = [np.broadcast_to(a, (n, a.shape[1])) for a in arrs]
-        # Map sizes are powers of two up to the chunk (few cached maps, at most 2x padding).
-        size = min(self.chunk, 1 << max(n - 1, 0).bit_length())
+        # Small batches (DE populations, single points) get a map of their exact size; larger
+        # ones run in chunks whose size is a power of two (few cached maps, at most 2x padding).
+        size = n if n <= 64 else min(self.chunk, 1 << max(n - 1, 0).bit_length())
         f = self._map(size)
         outs = [np.empty((n, r, c)) for r, c in self.out_shapes]
         for start in range(0, n, size):

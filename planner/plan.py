@@ -6,7 +6,8 @@ Pipeline (thesis section 3.3 extended with its own future work, velocity and acc
    joints globally with differential evolution (thesis settings) and refine with the NLP;
 3. lock the carriage l1 at the anchor value (thesis: the track is not accurate enough while
    machining) and resolve the other redundant joints waypoint by waypoint in both directions,
-   each NLP warm-started from its neighbour within a per-waypoint change bound, with
+   each NLP warm-started from its neighbour within a per-waypoint change bound (a verified
+   Newton continuation step first, IPOPT when it does not verify), with
    differential evolution as the fallback when the NLP fails or loses too much index;
 4. smooth the redundant joints with a QP that loses at most a set fraction of index;
 5. time the full joint path (serial joints + legs) with toppra under joint velocity and
@@ -68,6 +69,7 @@ class PlanSettings:
     end: Optional[tuple[float, ...]] = None
     stroke_margin: Optional[float] = None  # m; None: the description's value
     singularity_margin: float = 0.2
+    threads: int = 2  # sweep the two directions from the anchor in parallel threads
 
     def resolution(self) -> ResolutionSettings:
         return ResolutionSettings(index=self.index, tool_load=self.tool_load, stroke_margin=self.stroke_margin,
@@ -220,9 +222,13 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     # The two directions are independent: each runs in its own thread with its own solver
     # (CasADi/IPOPT release the GIL, so this uses both cores).
     jobs = [(1, planner.sweepers[0]), (-1, planner.sweepers[1])]
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        outs = list(pool.map(lambda job: _sweep(job[0], job[1], anchor, ka, N, P, R, lo_l, hi_l, step, fixed,
-                                                s, results, status, tick, planner), jobs))
+    run = lambda job: _sweep(job[0], job[1], anchor, ka, N, P, R, lo_l, hi_l, step, fixed,  # noqa: E731
+                             s, results, status, tick, planner)
+    if s.threads > 1:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            outs = list(pool.map(run, jobs))
+    else:
+        outs = [run(job) for job in jobs]
     nit = an.nit + sum(o[0] for o in outs)
     n_fb = sum(o[1] for o in outs)
     unreachable = [u for o in outs for u in o[2]]
@@ -288,7 +294,11 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
         whi = np.minimum(hi_l, prev.q + step)
         # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
         guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
-        r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
+        r = None
+        if prev.warm is not None:
+            r = nlp.solve_continuation(prev.warm, prev2.warm if prev2 is not None else None, P[k], R[k], wlo, whi)
+        if r is None:
+            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
         nit += r.nit
         method = "nlp"
         # exact index of the NLP's joints and of the frozen anchor joints, in one batched call

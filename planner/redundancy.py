@@ -14,6 +14,11 @@ the constraint is smooth (polynomial in L), feasible exactly when K/k_ref - t I 
 semidefinite, and at the solution t = lambda_min / k_ref (../shared/TOOLCHAIN.md).
 The translational index uses the same construction on its 3x3 Schur complement; the
 deflection index is smooth already and is minimised directly (as |d|^2).
+
+Along a path (waypoints 1 mm apart) the solution moves smoothly: :meth:`NLPRefiner.continuation_step`
+corrects a linear extrapolation of the neighbours' primal-dual solutions with one Newton step on
+the KKT conditions of the neighbour's active set (verified: residuals, inactive constraints,
+multiplier signs), and IPOPT, warm-started, takes over whenever that step does not verify.
 """
 from __future__ import annotations
 
@@ -207,11 +212,16 @@ class NLPRefiner:
             self._ubg = np.concatenate([np.ravel(v) for v in ubg_extra])
             self.m, self.nl = 0, 0
         self.n = n
+        self._eq = np.asarray(self._lbg) == np.asarray(self._ubg)
         self.K_fun = ca.Function("K", [q, pt, Rv], [K])
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
                 "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
         self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
+        lam = ca.SX.sym("lam", g.shape[0])
+        H, _ = ca.hessian(f + ca.dot(lam, g), x)
+        self._kkt = ca.Function("kkt", [x, self._prob["p"], lam], [ca.gradient(f, x), g, ca.jacobian(g, x), H])
+        self._kkt1 = ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)])
         self.solver = ca.nlpsol("refine", "ipopt", self._prob, opts)
         # Neighbouring waypoints: start from the neighbour's primal and dual solution with a
         # small barrier parameter; with the KKT tolerance at 1e-5 this takes 2 IPOPT iterations
@@ -273,6 +283,90 @@ class NLPRefiner:
             cold = PoseResult(cold.success, cold.message, cold.q, cold.index, cold.legs, cold.method,
                               nit=cold.nit + res.nit, status=cold.status, warm=cold.warm)
         return cold
+
+    def continuation_step(self, warm: dict, prev_warm: dict | None, p_tool, R_tool, lower, upper,
+                          max_iter: int = 3, tol: float = 1e-8, tol_c: float = 1e-6):
+        """Newton corrector on the KKT conditions with the neighbour's active set.
+
+        Between neighbouring waypoints the solution moves smoothly and the active set rarely
+        changes, so a Newton step on the KKT system of the active constraints, from a linear
+        extrapolation of the last two solutions (primal and dual), converges in one or two
+        steps; no barrier is needed. Returns (x, lam_g, lam_x, nit) or None when the step does
+        not verify (residuals, feasibility of the inactive constraints, multiplier signs), in
+        which case the caller solves with IPOPT.
+        """
+        x = warm["x"].copy()
+        lam = warm["lam_g"].copy()
+        if prev_warm is not None and prev_warm["kref"] == warm["kref"]:
+            x = 2.0 * x - prev_warm["x"]
+            lam = 2.0 * lam - prev_warm["lam_g"]
+        lbx = np.concatenate([lower, np.full(len(x) - self.n, -np.inf)])
+        ubx = np.concatenate([upper, np.full(len(x) - self.n, np.inf)])
+        lbg, ubg = np.asarray(self._lbg, float), np.asarray(self._ubg, float)
+        thr = 1e-5
+        act_lo = ~self._eq & (warm["lam_g"] < -thr)
+        act_hi = ~self._eq & (warm["lam_g"] > thr)
+        A = self._eq | act_lo | act_hi
+        target = np.where(act_hi, ubg, lbg)
+        lamx = warm["lam_x"]
+        fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
+        xb = np.where(lamx > thr, ubx, lbx)
+        x[fixed] = xb[fixed]
+        free = ~fixed
+        Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
+        p = np.concatenate([p_tool, Rv, [warm["kref"]]])
+        lam = np.where(A, lam, 0.0)
+        nf, na = int(free.sum()), int(A.sum())
+        gf, g, J, H = (np.asarray(v) for v in self._kkt(x, p, lam))
+        for it in range(max_iter + 1):
+            gf, g = gf.ravel(), g.ravel()
+            c = g[A] - target[A]
+            stat = gf[free] + J[A][:, free].T @ lam[A]
+            # KKT residual of the scaled problem: stationarity to 1e-8, constraints (entries of
+            # K/k_ref, O(1..100)) to 1e-6, i.e. the index to ~1e-7 relative
+            if np.abs(stat).max(initial=0) < tol and np.abs(c).max(initial=0) < tol_c:
+                break
+            if it == max_iter:
+                return None
+            if it > 0:
+                H = np.asarray(self._kkt(x, p, lam)[3])
+            Kkt = np.block([[H[np.ix_(free, free)], J[A][:, free].T], [J[A][:, free], np.zeros((na, na))]])
+            rhs = -np.concatenate([gf[free], c])
+            try:
+                sol = np.linalg.solve(Kkt, rhs)
+            except np.linalg.LinAlgError:
+                return None
+            x[free] += sol[:nf]
+            lam[A] = sol[nf:]
+            gf, g, J = (np.asarray(v) for v in self._kkt1(x, p))
+        # verify: inactive constraints and bounds hold, multipliers have the right signs
+        slack = 1e-9
+        inact = ~A
+        if np.any(g[inact] < lbg[inact] - slack) or np.any(g[inact] > ubg[inact] + slack):
+            return None
+        if np.any(x < lbx - slack) or np.any(x > ubx + slack):
+            return None
+        if np.any(lam[act_lo] > 0) or np.any(lam[act_hi] < 0):
+            return None
+        mu = -(gf + J.T @ lam)  # bound multipliers of the fixed variables
+        lam_x = np.where(fixed, mu, 0.0)
+        at_lo = fixed & (lbx != ubx) & (xb == lbx)
+        at_hi = fixed & (lbx != ubx) & (xb == ubx)
+        if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
+            return None
+        return x, lam, lam_x, it
+
+    def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:
+        """:meth:`continuation_step` wrapped as a PoseResult (index and legs NaN: evaluate exactly)."""
+        out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper)
+        if out is None:
+            return None
+        x, lam_g, lam_x, it = out
+        q = np.clip(x[: self.n], lower, upper)
+        kref = warm["kref"]
+        # index and legs are left to the caller's exact (batched) evaluation
+        return PoseResult(True, "newton", q, float("nan"), np.full(6, np.nan), "nlp", nit=it,
+                          status="Newton_Converged", warm={"x": x, "lam_g": lam_g, "lam_x": lam_x, "kref": kref})
 
     def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=True, **duals) -> PoseResult:
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)

@@ -207,3 +207,31 @@ def test_cli_start_state_used_and_checked(tmp_path):
     r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(tmp_path / "u.csv"),
                                  "--start", "1.7,0.3,30,-70,0.6,0.6,0.6,0.6,0.6,0.95"])
     assert r.exit_code == 2 and "leg6" in r.output and not (tmp_path / "u.csv").exists()
+
+
+def test_newton_continuation_matches_ipopt(robot):
+    """The sweep's Newton corrector and a cold IPOPT solve reach the same optimum (second method)."""
+    from planner.redundancy import NLPRefiner
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    nlp = NLPRefiner(ev)
+    path = _short_line(5)
+    lo, hi = robot.lower.copy(), robot.upper.copy()
+    a = nlp.solve(np.array([1.749, 0.356, np.radians(28.8), np.radians(-77.1)]), path.positions[2],
+                  path.rotations[2], lo, hi)
+    assert a.success
+    lo[0] = hi[0] = a.q[0]
+    prev, prev2 = a, None
+    for k in (3, 4):
+        r = nlp.solve_continuation(prev.warm, prev2.warm if prev2 else None, path.positions[k], path.rotations[k],
+                                   lo, hi)
+        assert r is not None and r.status == "Newton_Converged"
+        cold = nlp.solve(r.q + np.array([0, 0.003, 0.01, -0.01]), path.positions[k], path.rotations[k], lo, hi)
+        idx_newton = ev(r.q[None], path.positions[k], path.rotations[k])[0][0]
+        assert idx_newton == pytest.approx(cold.index, rel=1e-6)
+        np.testing.assert_allclose(r.q, cold.q, atol=2e-4)
+        prev2, prev = prev, PoseResult_from(r, idx_newton)
+
+
+def PoseResult_from(r, idx):
+    from planner.redundancy import PoseResult
+    return PoseResult(True, r.message, r.q, float(idx), r.legs, r.method, warm=r.warm)

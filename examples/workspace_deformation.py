@@ -191,8 +191,8 @@ def main(argv=None) -> None:
     legs, margin = check_reach(kin, Q_A, p_tool, R_tool)
     res = sm.evaluate(Q_A[None], p_tool, R_tool)
     assert np.allclose(res.legs, legs, atol=1e-12)
-    # -5000 N along z5: tool_wrench puts `load` along the z axis of the frame it is given.
-    w = indices.tool_wrench(R5, load=-LOAD)
+    # -5000 N along z5: tool_wrench presses `load` N against the z axis of the frame it is given.
+    w = indices.tool_wrench(R5, load=LOAD)
     d_rigid = deflections_x4(res.K_stewart, w, R4).reshape(points.shape)
     d_flex = deflections_x4(res.K, w, R4).reshape(points.shape)
 

@@ -91,7 +91,7 @@ def main():
     print(f"{'stiffplan: full plan (+QP, timing)*':36s}{t_plan:10.2f}{res.nfev:18d}{res.index_min:14.6g}{res.index_mean:14.6g}")
     print()
     print(f"  * best of 5 runs ({', '.join(f'{r[0]:.2f}' for r in runs)} s), stage times of that run; thesis method "
-          f"best of 2 ({', '.join(f'{r[2]:.2f}' for r in de_runs)} s); the sweep runs its two directions in two threads")
+          f"best of 2 ({', '.join(f'{r[2]:.2f}' for r in de_runs)} s); single-threaded sweep")
     print("  stage times [s]: " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items()))
     print(f"  NLP iterations {res.nit} ({res.nit / wp.n:.1f} per waypoint), DE fallbacks {res.n_fallback}")
     r_res = t_de / t_resolve

@@ -62,6 +62,7 @@ class PlanSettings:
     fallback_popsize: int = 10  # scipy multiplier: 10 x 3 free joints = NP 30 (thesis, after the first point)
     smoothing: bool = True
     smoothing_loss: float = 0.01  # largest relative index loss traded for smoothness
+    smoothing_length: float = 0.3  # m: cutoff wavelength of the smoothing (the QP's low-pass)
     feed: Optional[float] = None  # m/s; None: the path file's feed (its smallest value)
     angle_length: float = 0.1  # m: length that converts rotation to path parameter (pure rotations)
     dt: float = 0.002  # s control period (seed 000: 2 ms)
@@ -69,7 +70,7 @@ class PlanSettings:
     end: Optional[tuple[float, ...]] = None
     stroke_margin: Optional[float] = None  # m; None: the description's value
     singularity_margin: float = 0.2
-    threads: int = 2  # sweep the two directions from the anchor in parallel threads
+    threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
 
     def resolution(self) -> ResolutionSettings:
         return ResolutionSettings(index=self.index, tool_load=self.tool_load, stroke_margin=self.stroke_margin,
@@ -257,8 +258,12 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     floor = np.fmax((1.0 - s.smoothing_loss) * idx_res, np.nan_to_num(idx_fix, nan=-np.inf))
     floor = np.minimum(floor, idx_res)
     if s.smoothing:
+        # deviations of wavelength lambda (in waypoints) cost mu |dz|^2 against (2 pi / lambda)^4 |dz|^2
+        # of roughness, so mu = (2 pi h / L)^4 passes wavelengths longer than L (h: mean spacing)
+        h = float(wp.s[-1] / max(N - 1, 1)) if wp.s[-1] > 0 else s.spacing
+        mu0 = (2.0 * np.pi * h / s.smoothing_length) ** 4
         sm = smooth_path(q_res, idx_res, free, lo, hi, step, planner.legs_jac, ev.leg_lo, ev.leg_hi, P, Rc,
-                         evaluate, max_loss=s.smoothing_loss, floor=floor)
+                         evaluate, max_loss=s.smoothing_loss, floor=floor, mu0=mu0)
         q_fin = sm.q
         base.smoothing = sm
     else:
@@ -288,6 +293,7 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
     ev, nlp = sw
     nit, n_fb, unreachable = 0, 0, []
     prev, prev2 = anchor, None
+    near_anchor = True  # the frozen anchor joints are within 0.1 % of the plan's index
     k = ka + direction
     while 0 <= k < N:
         wlo = np.maximum(lo_l, prev.q - step)
@@ -301,10 +307,14 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
             r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
         nit += r.nit
         method = "nlp"
-        # exact index of the NLP's joints and of the frozen anchor joints, in one batched call
-        ci, cl, cv, _ = ev(np.stack([r.q, anchor.q]), P[k], R[k])
-        r = PoseResult(r.success and cv[0] <= 1e-6 and bool(np.isfinite(ci[0])), r.message, r.q, float(ci[0]), cl[0],
-                       r.method, nit=r.nit, status=r.status, warm=r.warm)
+        # Exact index of the NLP's joints and of the frozen anchor joints (one batched call)
+        # while the anchor joints are competitive (near the anchor) or the NLP gave no index;
+        # further away the NLP's own index (accurate to ~1e-7) is kept.
+        near = near_anchor or not np.isfinite(r.index)
+        if near:
+            ci, cl, cv, _ = ev(np.stack([r.q, anchor.q]), P[k], R[k])
+            r = PoseResult(r.success and cv[0] <= 1e-6 and bool(np.isfinite(ci[0])), r.message, r.q, float(ci[0]),
+                           cl[0], r.method, nit=r.nit, status=r.status, warm=r.warm)
         if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
             n_fb += 1
             d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize, fixed=fixed)
@@ -323,8 +333,9 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
         # The frozen anchor joints are always a candidate when they fit the step window: the
         # plan is then never worse than not moving the redundant joints (a loose NLP tolerance
         # or a local optimum could otherwise leave it slightly below near the anchor).
-        if np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
+        if near and np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
             fi, fl, fv = ci[1:], cl[1:], cv[1:]
+            near_anchor = bool(fv[0] == 0 and fi[0] > (1.0 - 1e-3) * r.index)
             if fv[0] == 0 and fi[0] > r.index:
                 r2 = nlp.solve(anchor.q, P[k], R[k], wlo, whi)
                 nit += r2.nit

@@ -212,7 +212,9 @@ class NLPRefiner:
             self._ubg = np.concatenate([np.ravel(v) for v in ubg_extra])
             self.m, self.nl = 0, 0
         self.n = n
-        self._eq = np.asarray(self._lbg) == np.asarray(self._ubg)
+        self._lbg_arr = np.asarray(self._lbg, float)
+        self._ubg_arr = np.asarray(self._ubg, float)
+        self._eq = self._lbg_arr == self._ubg_arr
         self.K_fun = ca.Function("K", [q, pt, Rv], [K])
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
@@ -222,6 +224,12 @@ class NLPRefiner:
         H, _ = ca.hessian(f + ca.dot(lam, g), x)
         self._kkt = ca.Function("kkt", [x, self._prob["p"], lam], [ca.gradient(f, x), g, ca.jacobian(g, x), H])
         self._kkt1 = ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)])
+        # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
+        # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
+        lag = f + ca.dot(lam, g)
+        self._hqq = ca.Function("hqq", [x, self._prob["p"], lam], [ca.hessian(lag, q)[0]])
+        rest = x[n:] if x.shape[0] > n else None
+        self._hrest = None if rest is None else ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]])
         self.solver = ca.nlpsol("refine", "ipopt", self._prob, opts)
         # Neighbouring waypoints: start from the neighbour's primal and dual solution with a
         # small barrier parameter; with the KKT tolerance at 1e-5 this takes 2 IPOPT iterations
@@ -290,55 +298,67 @@ class NLPRefiner:
 
         Between neighbouring waypoints the solution moves smoothly and the active set rarely
         changes, so a Newton step on the KKT system of the active constraints, from a linear
-        extrapolation of the last two solutions (primal and dual), converges in one or two
-        steps; no barrier is needed. Returns (x, lam_g, lam_x, nit) or None when the step does
-        not verify (residuals, feasibility of the inactive constraints, multiplier signs), in
-        which case the caller solves with IPOPT.
+        extrapolation of the last two solutions (primal and dual), converges in one step; no
+        barrier is needed. Returns (x, lam_g, lam_x, nit, Hqq) or None when the step does not
+        verify (residuals, feasibility of the inactive constraints, multiplier signs), in which
+        case the caller solves with IPOPT.
         """
         x = warm["x"].copy()
         lam = warm["lam_g"].copy()
         if prev_warm is not None and prev_warm["kref"] == warm["kref"]:
             x = 2.0 * x - prev_warm["x"]
             lam = 2.0 * lam - prev_warm["lam_g"]
-        lbx = np.concatenate([lower, np.full(len(x) - self.n, -np.inf)])
-        ubx = np.concatenate([upper, np.full(len(x) - self.n, np.inf)])
-        lbg, ubg = np.asarray(self._lbg, float), np.asarray(self._ubg, float)
+        n, nx = self.n, len(x)
+        lbx = np.concatenate([lower, np.full(nx - n, -np.inf)])
+        ubx = np.concatenate([upper, np.full(nx - n, np.inf)])
+        lbg, ubg = self._lbg_arr, self._ubg_arr
         thr = 1e-5
         act_lo = ~self._eq & (warm["lam_g"] < -thr)
         act_hi = ~self._eq & (warm["lam_g"] > thr)
         A = self._eq | act_lo | act_hi
-        target = np.where(act_hi, ubg, lbg)
+        ia = np.flatnonzero(A)
+        target = np.where(act_hi, ubg, lbg)[ia]
         lamx = warm["lam_x"]
         fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
         xb = np.where(lamx > thr, ubx, lbx)
         x[fixed] = xb[fixed]
-        free = ~fixed
-        Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
-        p = np.concatenate([p_tool, Rv, [warm["kref"]]])
-        lam = np.where(A, lam, 0.0)
-        nf, na = int(free.sum()), int(A.sum())
-        gf, g, J, H = (np.asarray(v) for v in self._kkt(x, p, lam))
+        fq = np.flatnonzero(~fixed[:n])  # free joints
+        fr = n + np.flatnonzero(~fixed[n:])  # free epigraph variables
+        fidx = np.concatenate([fq, fr])
+        nq, nf, na = len(fq), len(fidx), len(ia)
+        p = np.concatenate([p_tool, np.asarray(R_tool, float).reshape(3, 3).T.ravel(), [warm["kref"]]])
+        lam[~A] = 0.0
+        Kkt = np.zeros((nf + na, nf + na))
+        Hqq = None
+        gf, g, J = (v.full() for v in self._kkt1(x, p))
+        gf, g = gf.ravel(), g.ravel()
         for it in range(max_iter + 1):
-            gf, g = gf.ravel(), g.ravel()
-            c = g[A] - target[A]
-            stat = gf[free] + J[A][:, free].T @ lam[A]
+            JA = J[np.ix_(ia, fidx)]
+            c = g[ia] - target
+            stat = gf[fidx] + JA.T @ lam[ia]
             # KKT residual of the scaled problem: stationarity to 1e-8, constraints (entries of
             # K/k_ref, O(1..100)) to 1e-6, i.e. the index to ~1e-7 relative
             if np.abs(stat).max(initial=0) < tol and np.abs(c).max(initial=0) < tol_c:
                 break
             if it == max_iter:
                 return None
-            if it > 0:
-                H = np.asarray(self._kkt(x, p, lam)[3])
-            Kkt = np.block([[H[np.ix_(free, free)], J[A][:, free].T], [J[A][:, free], np.zeros((na, na))]])
-            rhs = -np.concatenate([gf[free], c])
+            Hqq = self._hqq(x, p, lam).full()
+            Kkt[:nq, :nq] = Hqq[np.ix_(fq, fq)]
+            Kkt[:nq, nq:nf] = 0.0
+            Kkt[nq:nf, :nq] = 0.0
+            if self._hrest is not None and len(fr):
+                Kkt[nq:nf, nq:nf] = self._hrest(x, p, lam).full()[np.ix_(fr - n, fr - n)]
+            Kkt[:nf, nf:] = JA.T
+            Kkt[nf:, :nf] = JA
+            Kkt[nf:, nf:] = 0.0
             try:
-                sol = np.linalg.solve(Kkt, rhs)
+                sol = np.linalg.solve(Kkt, -np.concatenate([gf[fidx], c]))
             except np.linalg.LinAlgError:
                 return None
-            x[free] += sol[:nf]
-            lam[A] = sol[nf:]
-            gf, g, J = (np.asarray(v) for v in self._kkt1(x, p))
+            x[fidx] += sol[:nf]
+            lam[ia] = sol[nf:]
+            gf, g, J = (v.full() for v in self._kkt1(x, p))
+            gf, g = gf.ravel(), g.ravel()
         # verify: inactive constraints and bounds hold, multipliers have the right signs
         slack = 1e-9
         inact = ~A
@@ -354,19 +374,22 @@ class NLPRefiner:
         at_hi = fixed & (lbx != ubx) & (xb == ubx)
         if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
             return None
-        return x, lam, lam_x, it
+        return x, lam, lam_x, it, g
 
     def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:
-        """:meth:`continuation_step` wrapped as a PoseResult (index and legs NaN: evaluate exactly)."""
+        """:meth:`continuation_step` wrapped as a PoseResult (index from the epigraph variable)."""
         out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper)
         if out is None:
             return None
-        x, lam_g, lam_x, it = out
+        x, lam_g, lam_x, it, g = out
         q = np.clip(x[: self.n], lower, upper)
         kref = warm["kref"]
-        # index and legs are left to the caller's exact (batched) evaluation
-        return PoseResult(True, "newton", q, float("nan"), np.full(6, np.nan), "nlp", nit=it,
-                          status="Newton_Converged", warm={"x": x, "lam_g": lam_g, "lam_x": lam_x, "kref": kref})
+        legs = g[self.nl:self.nl + 6]
+        # the epigraph value t k_ref is the index to the KKT tolerance (~1e-7 relative); the
+        # deflection objective gives no index here (NaN: the caller evaluates it exactly)
+        idx = x[self.n] * kref if self.m else float("nan")
+        return PoseResult(True, "newton", q, float(idx), legs, "nlp", nit=it, status="Newton_Converged",
+                          warm={"x": x, "lam_g": lam_g, "lam_x": lam_x, "kref": kref})
 
     def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=True, **duals) -> PoseResult:
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)

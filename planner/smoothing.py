@@ -19,6 +19,7 @@ import casadi as ca
 import numpy as np
 import osqp
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
 from dynamics.hybrid import hybrid_ik_casadi
@@ -79,10 +80,9 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     D2 = sp.kron(_second_difference(N), sp.eye(m)).tocsc()
     D1 = sp.kron(sp.diags([-1.0, 1.0], [0, 1], shape=(N - 1, N)), sp.eye(m)).tocsc()
     # leg strokes: L0 + JL (q - q*) within [lo, hi]; in scaled variables dq = scale * dz
-    rows = []
-    for k in range(N):
-        rows.append(sp.csr_matrix(JL[k][:, free] * scale))
-    A_leg = sp.block_diag(rows).tocsc()
+    blocks = JL[:, :, free] * scale  # (N, 6, m): block-diagonal leg Jacobian, built at once
+    kk, ii, jj = np.meshgrid(np.arange(N), np.arange(6), np.arange(m), indexing="ij")
+    A_leg = sp.csc_matrix((blocks.ravel(), ((kk * 6 + ii).ravel(), (kk * m + jj).ravel())), shape=(6 * N, m * N))
     z_star = Z.ravel()
     # 1 um inside the (already margin-shrunk) strokes absorbs the linearisation error
     leg_lo_v = (leg_lo + 1e-6 - L0).ravel() + A_leg @ z_star
@@ -96,21 +96,30 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     mu = np.full(N, mu0)
     r_before = roughness(q_star[:, free], scale)
     P_s = (D2.T @ D2).tocsc()
+    n_osqp = 0
     q = q_star.copy()
     idx = np.asarray(index_star, float)
     for rnd in range(1, max_rounds + 1):
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
-        prob = osqp.OSQP()  # set up anew each round: a few ms for this size, no pattern bookkeeping
-        prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-7,
-                   eps_rel=1e-7, max_iter=4000, polishing=False)
-        res = prob.solve(raise_error=False)
-        # any iterate is acceptable: it is verified on the exact model below
-        if res.x is None or not np.all(np.isfinite(res.x)):
-            return SmoothingResult(False, f"OSQP: {res.info.status}", q_star, index_star, index_star,
-                                   0.0, r_before, r_before, rnd)
-        z = np.clip(res.x, lo_box, hi_box)
+        # A convex QP whose unconstrained minimiser (one sparse banded solve) satisfies every
+        # constraint is solved by it; otherwise OSQP solves the constrained problem.
+        z = spla.spsolve(P.tocsc(), -qv)
+        Az = A @ z
+        if not (np.all(Az >= lo - 1e-12) and np.all(Az <= hi + 1e-12)):
+            prob = osqp.OSQP()
+            prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-7,
+                       eps_rel=1e-7, max_iter=4000, polishing=False)
+            prob.warm_start(x=z)
+            res = prob.solve(raise_error=False)
+            # any iterate is acceptable: it is verified on the exact model below
+            if res.x is None or not np.all(np.isfinite(res.x)):
+                return SmoothingResult(False, f"OSQP: {res.info.status}", q_star, index_star, index_star,
+                                       0.0, r_before, r_before, rnd)
+            z = res.x
+            n_osqp += 1
+        z = np.clip(z, lo_box, hi_box)
         q = q_star.copy()
         q[:, free] = z.reshape(N, m) * scale
         idx, legs = evaluate_index(q)
@@ -120,7 +129,7 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         # relative 1e-9 slack: where the floor equals the optimum only q = q* satisfies it exactly
         bad = (idx < lowest - 1e-9 * np.abs(lowest)) | bad_leg | ~np.isfinite(idx)
         if not bad.any():
-            return SmoothingResult(True, f"converged after {rnd} QP(s)", q, index_star, idx,
+            return SmoothingResult(True, f"converged after {rnd} QP(s) ({n_osqp} needed OSQP)", q, index_star, idx,
                                    float(max(loss.max(), 0.0)), r_before,
                                    roughness(q[:, free], scale), rnd)
         # raise the weight where violated, and a little around it to keep the path smooth

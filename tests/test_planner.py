@@ -235,3 +235,12 @@ def test_newton_continuation_matches_ipopt(robot):
 def PoseResult_from(r, idx):
     from planner.redundancy import PoseResult
     return PoseResult(True, r.message, r.q, float(idx), r.legs, r.method, warm=r.warm)
+
+
+def test_parallel_sweep_gives_the_same_plan(robot):
+    path = _short_line(9)
+    one = plan_path(path, robot, PlanSettings(spacing=2.5e-3, seed=4, threads=1))
+    two = plan_path(path, robot, PlanSettings(spacing=2.5e-3, seed=4, threads=2))
+    assert one.success and two.success
+    np.testing.assert_allclose(one.q, two.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one.index, two.index, rtol=1e-12)

@@ -228,6 +228,8 @@ class NLPRefiner:
         # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
         lag = f + ca.dot(lam, g)
         self._hqq = ca.Function("hqq", [x, self._prob["p"], lam], [ca.hessian(lag, q)[0]])
+        self._lag_sym = (lag, x, q, lam)
+        self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
         rest = x[n:] if x.shape[0] > n else None
         self._hrest = None if rest is None else ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]])
         self.solver = ca.nlpsol("refine", "ipopt", self._prob, opts)
@@ -299,7 +301,7 @@ class NLPRefiner:
         Between neighbouring waypoints the solution moves smoothly and the active set rarely
         changes, so a Newton step on the KKT system of the active constraints, from a linear
         extrapolation of the last two solutions (primal and dual), converges in one step; no
-        barrier is needed. Returns (x, lam_g, lam_x, nit, Hqq) or None when the step does not
+        barrier is needed. Returns (x, lam_g, lam_x, nit, g) or None when the step does not
         verify (residuals, feasibility of the inactive constraints, multiplier signs), in which
         case the caller solves with IPOPT.
         """
@@ -329,7 +331,6 @@ class NLPRefiner:
         p = np.concatenate([p_tool, np.asarray(R_tool, float).reshape(3, 3).T.ravel(), [warm["kref"]]])
         lam[~A] = 0.0
         Kkt = np.zeros((nf + na, nf + na))
-        Hqq = None
         gf, g, J = (v.full() for v in self._kkt1(x, p))
         gf, g = gf.ravel(), g.ravel()
         for it in range(max_iter + 1):
@@ -342,8 +343,7 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Hqq = self._hqq(x, p, lam).full()
-            Kkt[:nq, :nq] = Hqq[np.ix_(fq, fq)]
+            Kkt[:nq, :nq] = self._hessian_free(tuple(fq))(x, p, lam).full()
             Kkt[:nq, nq:nf] = 0.0
             Kkt[nq:nf, :nq] = 0.0
             if self._hrest is not None and len(fr):
@@ -375,6 +375,14 @@ class NLPRefiner:
         if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
             return None
         return x, lam, lam_x, it, g
+
+    def _hessian_free(self, fq: tuple) -> ca.Function:
+        """Lagrangian Hessian over the joints ``fq`` only (the locked carriage drops out)."""
+        if fq not in self._hqq_free:
+            lag, x, q, lam = self._lag_sym
+            qs = ca.vertcat(*[q[i] for i in fq])
+            self._hqq_free[fq] = ca.Function("hqq_free", [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]])
+        return self._hqq_free[fq]
 
     def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:
         """:meth:`continuation_step` wrapped as a PoseResult (index from the epigraph variable)."""

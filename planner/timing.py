@@ -471,13 +471,33 @@ def _ruckig_input(ruckig, q0, q1, v0, a0, v1, a1, v_max, a_max, j_max):
 
 
 def _sample_ruckig(traj, dt: float, n: int):
-    """Sample a ruckig.Trajectory at k*dt, k = 0..K, last sample exactly at its end."""
+    """Sample a ruckig.Trajectory at k*dt, k = 0..K, last sample exactly at its end.
+
+    Vectorised over the samples from the trajectory's per-DOF jerk profiles (7 phases of
+    constant jerk: p + v t + a t^2/2 + j t^3/6); falls back to ``at_time`` per sample when a
+    profile has a braking pre-phase.
+    """
     T = float(traj.duration)
     K = int(round(T / dt))
     t = np.arange(K + 1) * dt
+    t[-1] = T
     q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
-    for k in range(K + 1):
-        q[k], qd[k], qdd[k] = traj.at_time(T if k == K else float(t[k]))[:3]
+    profiles = traj.profiles[0] if len(traj.profiles) == 1 else None
+    if profiles is None or any(getattr(pr.brake, "duration", 0.0) > 0.0 for pr in profiles):
+        for k in range(K + 1):
+            q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
+        return t, q, qd, qdd
+    for d, pr in enumerate(profiles):
+        starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
+        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, 6)
+        tau = t - starts[k]
+        j, a0, v0, p0 = np.asarray(pr.j)[k], np.asarray(pr.a)[k], np.asarray(pr.v)[k], np.asarray(pr.p)[k]
+        q[:, d] = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
+        qd[:, d] = v0 + tau * (a0 + tau * j / 2.0)
+        qdd[:, d] = a0 + tau * j
+        # past the profile's own end (a DOF that finishes early holds its final state)
+        done = t >= starts[-1]
+        q[done, d], qd[done, d], qdd[done, d] = pr.p[-1], pr.v[-1], pr.a[-1]
     return t, q, qd, qdd
 
 

@@ -234,3 +234,21 @@ def test_concatenation_rejects_position_gap(curved):
     approach = point_to_point(home, curved.q[0] + 1e-6, V, A, J, dt=DT)
     with pytest.raises(ValueError, match="position discontinuity"):
         concatenate([approach, curved])
+
+
+def test_vectorised_ruckig_sampling_matches_at_time():
+    """The vectorised sampling of the jerk profiles equals ruckig's own at_time."""
+    from ruckig import InputParameter, Result, Ruckig, Trajectory
+    from planner.timing import _sample_ruckig
+    inp = InputParameter(3)
+    inp.current_position, inp.target_position = [0.0, 1.0, -0.5], [0.7, 0.2, 0.4]
+    inp.current_velocity, inp.target_velocity = [0.05, 0.0, 0.0], [0.0, 0.0, 0.0]
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.3, 0.2, 0.4], [0.5, 0.3, 0.6], [2.0, 1.0, 3.0]
+    tr = Trajectory(3)
+    assert Ruckig(3).calculate(inp, tr) in (Result.Working, Result.Finished)
+    t, q, qd, qdd = _sample_ruckig(tr, 0.002, 3)
+    for k in range(0, len(t), 97):
+        p, v, a = tr.at_time(float(t[k]))[:3]
+        np.testing.assert_allclose(q[k], p, atol=1e-12)
+        np.testing.assert_allclose(qd[k], v, atol=1e-12)
+        np.testing.assert_allclose(qdd[k], a, atol=1e-10)

@@ -137,15 +137,21 @@ class Planner:
         self.nlp = NLPRefiner(self.ev)
         self.kin = HybridKinematics(robot)
         self.legs_jac = leg_jacobian_function(robot)
-        # one evaluator and solver per sweep direction (they run in parallel threads)
-        self.sweepers = []
-        for _ in range(2):
-            e = IndexEvaluator(robot, self.res_settings, StiffnessModel(robot))
-            self.sweepers.append((e, NLPRefiner(e)))
+        self._sweepers: list = []
+
+    def sweepers(self, threads: int) -> list:
+        """(evaluator, solver) per sweep direction: shared when serial, one each for threads."""
+        if threads <= 1:
+            return [(self.ev, self.nlp), (self.ev, self.nlp)]
+        if not self._sweepers:
+            for _ in range(2):
+                e = IndexEvaluator(self.robot, self.res_settings, StiffnessModel(self.robot))
+                self._sweepers.append((e, NLPRefiner(e)))
+        return self._sweepers
 
     @property
     def nfev(self) -> int:
-        return self.ev.nfev + sum(e.nfev for e, _ in self.sweepers)
+        return self.ev.nfev + sum(e.nfev for e, _ in self._sweepers)
 
     def matches(self, s: PlanSettings) -> bool:
         return self.res_settings == s.resolution()
@@ -220,9 +226,11 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
             prog("waypoints", counter[0], N)
 
     fixed = {j: anchor.q[j] for j in locked}
-    # The two directions are independent: each runs in its own thread with its own solver
-    # (CasADi/IPOPT release the GIL, so this uses both cores).
-    jobs = [(1, planner.sweepers[0]), (-1, planner.sweepers[1])]
+    # The two directions are independent; with threads = 2 each runs in its own thread with its
+    # own solver (CasADi/IPOPT release the GIL; worth it when IPOPT dominates, not for the
+    # Newton continuation, which is mostly Python).
+    sw = planner.sweepers(s.threads)
+    jobs = [(1, sw[0]), (-1, sw[1])]
     run = lambda job: _sweep(job[0], job[1], anchor, ka, N, P, R, lo_l, hi_l, step, fixed,  # noqa: E731
                              s, results, status, tick, planner)
     if s.threads > 1:

@@ -244,3 +244,22 @@ def test_parallel_sweep_gives_the_same_plan(robot):
     assert one.success and two.success
     np.testing.assert_allclose(one.q, two.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(one.index, two.index, rtol=1e-12)
+
+
+def test_path_with_changing_orientation(robot, kin):
+    """A 40 mm line with the tool turning 4 deg in yaw: planned joints reproduce every waypoint."""
+    from planner.paths import ToolPath
+    n = 5
+    pos = np.column_stack([np.linspace(1.48, 1.52, n), np.full(n, 1.0), np.zeros(n)])
+    rpy = np.column_stack([np.full(n, np.radians(150)), np.zeros(n), np.radians(np.linspace(-152, -148, n))])
+    res = plan_path(ToolPath.from_poses(pos, rpy, feed=0.002), robot, PlanSettings(seed=2))
+    assert res.success, res.message
+    assert res.path.n >= 9  # 0.5 deg angle spacing governs (4 deg -> 8 steps)
+    st = robot.stewart
+    for k in range(res.path.n):
+        R4, p4 = serial_fk(kin.serial, res.q[k])
+        fk = stewart.forward_kinematics(st.a, st.b, res.legs[k])
+        R5 = R4 @ fk.R
+        ptool = p4 + R4 @ fk.p + R5 @ np.asarray(robot.tool.origin)
+        assert np.linalg.norm(ptool - res.path.positions[k]) < 1e-6
+        assert rotation_angle(R5 @ rpy_to_matrix(robot.tool.rpy), res.path.rotations[k]) < 1e-6

@@ -176,7 +176,6 @@ class NLPRefiner:
         ex = stiffness_expressions(robot, ev.model.foot, q, pt, R)
         K = ex["K"]
         det = stewart_singularity_measure_casadi(ex, scale)
-        self.det_fun = ca.Function("det", [q, pt, Rv], [det])
         g_extra = [ex["L"], det / nominal_det]
         lbg_extra = [np.full(6, ev.leg_lo), [s.singularity_margin]]
         ubg_extra = [np.full(6, ev.leg_hi), [np.inf]]
@@ -201,7 +200,7 @@ class NLPRefiner:
             self._ubg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in ubg_extra])
             self.m, self.nl = m, nl
         else:
-            w = ca.vertcat(s.tool_load * R[:, 2], ca.DM.zeros(3, 1))
+            w = ca.vertcat(-s.tool_load * R[:, 2], ca.DM.zeros(3, 1))  # as indices.tool_wrench
             u = ca.solve(K, w)
             d2 = ca.sumsqr(u[:3])
             x = q
@@ -221,13 +220,10 @@ class NLPRefiner:
                 "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
         self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
         lam = ca.SX.sym("lam", g.shape[0])
-        H, _ = ca.hessian(f + ca.dot(lam, g), x)
-        self._kkt = ca.Function("kkt", [x, self._prob["p"], lam], [ca.gradient(f, x), g, ca.jacobian(g, x), H])
         self._kkt1 = ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)])
         # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
         # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
         lag = f + ca.dot(lam, g)
-        self._hqq = ca.Function("hqq", [x, self._prob["p"], lam], [ca.hessian(lag, q)[0]])
         self._lag_sym = (lag, x, q, lam)
         self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
         rest = x[n:] if x.shape[0] > n else None

@@ -17,7 +17,9 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+import hashlib
+
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from dynamics.structures import BeamFrameSpec
 
@@ -289,6 +291,13 @@ class RobotDescription(_Model):
     leg_motion: LegLimits
     tool: Mount  # tool frame (TCP) in the end-effector frame X5
     home: list[float] | None = None  # serial joints (SI: m, rad) then six leg lengths (m)
+    _source: str = PrivateAttr(default="<dict>")  # built-in name or file it was loaded from
+    _sha256: str = PrivateAttr(default="")  # of the description text, to record with results
+
+    @property
+    def provenance(self) -> dict:
+        """Where the description came from: name, source and SHA-256 of its text."""
+        return {"name": self.name, "source": self._source, "sha256": self._sha256}
 
     @model_validator(mode="after")
     def _home_size(self):
@@ -362,4 +371,7 @@ def load_robot(robot: str | Path = "iwr") -> RobotDescription:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise RobotDescriptionError(f"{source}: not valid TOML: {err}") from None
-    return parse_robot(data, source)
+    robot = parse_robot(data, source)
+    robot._source = source
+    robot._sha256 = hashlib.sha256(text.encode()).hexdigest()
+    return robot

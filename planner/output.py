@@ -85,6 +85,7 @@ def metadata(result: PlanResult, robot) -> dict:
         "success": result.success,
         "message": result.message,
         "robot": result.robot,
+        "robot_description": robot.provenance,
         "joint_names": robot.joint_names,
         "settings": st,
         "seed": result.seed,

@@ -20,30 +20,17 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from importlib import metadata
 from typing import Callable, Optional
 
 import numpy as np
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import HybridKinematics
+from dynamics.versions import package_versions
 from planner.paths import ToolPath, discretise
 from planner.redundancy import (IndexEvaluator, NLPRefiner, PoseResult, ResolutionSettings, global_search)
 from planner.smoothing import SmoothingResult, leg_jacobian_function, smooth_path
 from stiffness.model import StiffnessModel, _rot_cols
-
-PACKAGES = ("numpy", "scipy", "casadi", "osqp", "toppra", "ruckig", "pin", "pydantic", "stiffplan")
-
-
-def package_versions() -> dict:
-    out = {}
-    for p in PACKAGES:
-        try:
-            out[p] = metadata.version(p)
-        except metadata.PackageNotFoundError:
-            out[p] = None
-    return out
-
 
 @dataclass(frozen=True)
 class PlanSettings:

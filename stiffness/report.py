@@ -7,6 +7,7 @@ import numpy as np
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import HybridKinematics
+from dynamics.versions import package_versions
 from stiffness import indices
 from stiffness.model import StiffnessModel
 
@@ -28,6 +29,8 @@ class StiffnessReport:
     stroke_margin: np.ndarray  # (6,) m to the nearer stroke end
     k_hy: np.ndarray
     k_joint: np.ndarray
+    provenance: dict
+    versions: dict
 
     def to_dict(self) -> dict:
         return {
@@ -45,6 +48,8 @@ class StiffnessReport:
             "leg_stiffness_N_per_m": self.k_hy.tolist(),
             "joint_stiffness": self.k_joint.tolist(),
             "K_stewart": self.K_stewart.tolist(),
+            "robot_description": self.provenance,
+            "package_versions": self.versions,
         }
 
 
@@ -68,4 +73,4 @@ def stiffness_report(robot: RobotDescription, q, p_tool, R_tool, tool_load: floa
         eigenvalues=indices.eigenvalues(K), index_min_eig=float(indices.min_eig(K)),
         index_translational=float(indices.translational(K)), deflection_m=float(indices.deflection(K, w)),
         tool_load_n=tool_load, legs=legs, stroke_margin=np.minimum(legs - lo, hi - legs),
-        k_hy=res.k_hy[0], k_joint=res.k_joint[0])
+        k_hy=res.k_hy[0], k_joint=res.k_joint[0], provenance=robot.provenance, versions=package_versions())

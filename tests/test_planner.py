@@ -147,6 +147,7 @@ def test_cli_plan_json_and_files(tmp_path):
     assert summary["success"] and summary["waypoints"] == 41
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["seed"] == 2 and meta["robot"] == "iwr" and meta["package_versions"]["casadi"]
+    assert len(meta["robot_description"]["sha256"]) == 64 and meta["settings"]["index"] == "min-eig"
     assert len(meta["waypoints"]) == 41 and all(w["status"] for w in meta["waypoints"])
     header = out.read_text().splitlines()[1].split(",")
     assert header[:3] == ["t_s", "segment", "s_m"] and "index" in header and "leg6_margin_m" in header

@@ -236,15 +236,19 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
         return _finish(base, t_start, planner, nfev0, times)
 
     q_res = np.array([r.q for r in results])
-    idx_res = np.array([r.index for r in results])
     Rc = _rot_cols(R)
 
     def evaluate(q):
         idx, legs, _, _ = ev(q, P, R)
         return idx, legs
 
+    # exact index of the resolved joints (the sweep kept the NLP's own value away from the anchor)
+    idx_res, _ = evaluate(q_res)
+    for k, st in enumerate(status):
+        st["index"] = float(idx_res[k])
+
     # baseline: redundant joints frozen at the anchor solution (NaN where that is unreachable)
-    idx_fix, legs_fix, viol_fix, _ = ev(np.broadcast_to(anchor.q, (N, n)), P, R)
+    idx_fix, _, viol_fix, _ = ev(np.broadcast_to(anchor.q, (N, n)), P, R)
     idx_fix = np.where(viol_fix == 0, idx_fix, np.nan)
 
     # 4. smoothing QP

@@ -448,6 +448,8 @@ def load_path(file, length_unit: str | None = None, angle_unit: str | None = Non
     max_jump [m] limits consecutive waypoint distance (default 10 x median spacing, >= 1e-6 m)."""
     path = Path(file)
     name, ext = path.name, path.suffix.lower()
+    if not path.is_file():
+        raise PathError(f"{path}: no such path file")
     if ext == ".csv":
         labels, poses, unit = _read_csv(path, length_unit, angle_unit)
         return _build_waypoints(name, labels, poses, unit, max_jump)

@@ -142,7 +142,7 @@ def _print_report(rep, rb):
 
 @app.command()
 def plan(
-    path_file: Path = typer.Argument(..., help="Tool path: CSV or JSON waypoints, or JSON line/arc segments "
+    path_file: Path = typer.Argument(..., exists=True, dir_okay=False, readable=True, help="Tool path: CSV or JSON waypoints, or JSON line/arc segments "
                                      "(units in the header/file, or by --length-unit/--angle-unit)."),
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
     index: str = typer.Option("min-eig", "--index", help="Stiffness index: min-eig (thesis Eq. 57), "

@@ -328,3 +328,8 @@ def test_error_segment_fields(tmp_path):
     doc = json.loads((EXAMPLES / "arc_example.json").read_text())
     del doc["segments"][0]["to"]["yaw"]
     raises_at(lambda: load_path(write_json(tmp_path, "s.json", doc)), r"segments\[0\]\.to, field 'yaw'", "missing")
+
+
+def test_missing_file_is_a_path_error(tmp_path):
+    with pytest.raises(PathError, match="no such path file"):
+        load_path(tmp_path / "none.csv")

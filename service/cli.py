@@ -85,6 +85,9 @@ def _run(fn):
     except _user_errors() as e:
         err.print(f"[bold red]error:[/] {e}", highlight=False)
         raise typer.Exit(2)
+    except OSError as e:  # unreadable input or unwritable output: the user's file system
+        err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
+        raise typer.Exit(2)
 
 
 @app.command()

@@ -57,6 +57,28 @@ def roughness(q, scale) -> float:
     return float(np.sum(d2 * d2))
 
 
+def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
+    """min 1/2 z^T P z + qv^T z  s.t.  lo <= A z <= hi (P sparse positive definite).
+
+    A convex QP whose unconstrained minimiser (one sparse banded solve) satisfies every
+    constraint is solved by it; otherwise OSQP solves the constrained problem from there.
+    Returns (z or None, 1 if OSQP was needed, status). Any OSQP iterate is returned: the
+    caller verifies the result on the exact model.
+    """
+    z = spla.spsolve(sp.csc_matrix(P), -qv)
+    Az = A @ z
+    if np.all(Az >= lo - 1e-12) and np.all(Az <= hi + 1e-12):
+        return z, 0, "unconstrained minimiser feasible"
+    prob = osqp.OSQP()
+    prob.setup(P=sp.triu(P).tocsc(), q=qv, A=sp.csc_matrix(A), l=lo, u=hi, verbose=False, eps_abs=eps,
+               eps_rel=eps, max_iter=4000, polishing=True)
+    prob.warm_start(x=z)
+    res = prob.solve(raise_error=False)
+    if res.x is None or not np.all(np.isfinite(res.x)):
+        return None, 1, res.info.status
+    return res.x, 1, res.info.status
+
+
 def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo, leg_hi,
                 p_tool, R_cols, evaluate_index, max_loss: float = 0.01, mu0: float = 1e-10,
                 max_rounds: int = 25, floor=None) -> SmoothingResult:
@@ -103,22 +125,11 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
-        # A convex QP whose unconstrained minimiser (one sparse banded solve) satisfies every
-        # constraint is solved by it; otherwise OSQP solves the constrained problem.
-        z = spla.spsolve(P.tocsc(), -qv)
-        Az = A @ z
-        if not (np.all(Az >= lo - 1e-12) and np.all(Az <= hi + 1e-12)):
-            prob = osqp.OSQP()
-            prob.setup(P=sp.triu(P).tocsc(), q=qv, A=A, l=lo, u=hi, verbose=False, eps_abs=1e-7,
-                       eps_rel=1e-7, max_iter=4000, polishing=False)
-            prob.warm_start(x=z)
-            res = prob.solve(raise_error=False)
-            # any iterate is acceptable: it is verified on the exact model below
-            if res.x is None or not np.all(np.isfinite(res.x)):
-                return SmoothingResult(False, f"OSQP: {res.info.status}", q_star, index_star, index_star,
-                                       0.0, r_before, r_before, rnd)
-            z = res.x
-            n_osqp += 1
+        z, used_osqp, status = solve_qp(P, qv, A, lo, hi)
+        n_osqp += used_osqp
+        if z is None:
+            return SmoothingResult(False, f"OSQP: {status}", q_star, index_star, index_star,
+                                   0.0, r_before, r_before, rnd)
         z = np.clip(z, lo_box, hi_box)
         q = q_star.copy()
         q[:, free] = z.reshape(N, m) * scale

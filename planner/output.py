@@ -97,7 +97,7 @@ def metadata(result: PlanResult, robot) -> dict:
         "anchor_nlp": pose(result.anchor_nlp),
         "index": {"name": result.settings.index, "min": result.index_min, "mean": result.index_mean,
                   "resolved_min": float(np.min(result.index_resolved)) if result.index_resolved is not None else None,
-                  "fixed_anchor_min": float(np.nanmin(result.index_fixed)) if result.index_fixed is not None else None},
+                  "fixed_anchor_min": _nanmin(result.index_fixed)},
         "smoothing": None if result.smoothing is None else {
             "success": result.smoothing.success, "message": result.smoothing.message,
             "max_loss": result.smoothing.max_loss, "roughness_before": result.smoothing.roughness_before,
@@ -115,6 +115,12 @@ def metadata(result: PlanResult, robot) -> dict:
                                    for kk, v in (stt or {}).items()})
                       for k, stt in enumerate(result.waypoint_status)],
     }
+
+
+def _nanmin(a):
+    if a is None or not np.any(np.isfinite(a)):
+        return None
+    return float(np.nanmin(a))
 
 
 def write_metadata_json(result: PlanResult, robot, path) -> None:

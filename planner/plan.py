@@ -176,7 +176,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     step = np.array([s.step_prismatic if j.type == "prismatic" else s.step_revolute for j in robot.serial.joints])
     ka = N // 2 if s.anchor is None else int(s.anchor)
     if not 0 <= ka < N:
-        raise ValueError(f"anchor waypoint {ka} outside 0..{N - 1}")
+        raise ValueError(f"anchor waypoint {ka} outside the path's waypoints 0..{N - 1}")
     base.anchor_index = ka
 
     # 2. anchor: global search over all redundant joints, then the NLP
@@ -249,7 +249,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
 
     # baseline: redundant joints frozen at the anchor solution (NaN where that is unreachable)
     idx_fix, _, viol_fix, _ = ev(np.broadcast_to(anchor.q, (N, n)), P, R)
-    idx_fix = np.where(viol_fix == 0, idx_fix, np.nan)
+    idx_fix = np.where(viol_fix <= 1e-6, idx_fix, np.nan)  # 1 um: as the NLP's own feasibility
 
     # 4. smoothing QP
     t0 = time.perf_counter()
@@ -334,8 +334,8 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
         # or a local optimum could otherwise leave it slightly below near the anchor).
         if near and np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
             fi, fl, fv = ci[1:], cl[1:], cv[1:]
-            near_anchor = bool(fv[0] == 0 and fi[0] > (1.0 - 1e-3) * r.index)
-            if fv[0] == 0 and fi[0] > r.index:
+            near_anchor = bool(fv[0] <= 1e-6 and fi[0] > (1.0 - 1e-3) * r.index)
+            if fv[0] <= 1e-6 and fi[0] > r.index:
                 r2 = nlp.solve(anchor.q, P[k], R[k], wlo, whi)
                 nit += r2.nit
                 if r2.success and r2.index >= fi[0]:

@@ -161,6 +161,10 @@ def plan(
     length_unit: Optional[str] = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
     angle_unit: Optional[str] = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
     smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
+    max_loss: float = typer.Option(1.0, "--max-loss", help="Largest index loss the smoothing may trade, in %."),
+    period: float = typer.Option(2.0, "--period", help="Control period of the sampled trajectory, in ms."),
+    anchor: Optional[int] = typer.Option(None, "--anchor", help="Waypoint index of the global search "
+                                         "(default: the middle one)."),
     start: Optional[str] = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
@@ -172,7 +176,7 @@ def plan(
     def go():
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
         from planner.output import write_metadata_json, write_plots, write_trajectory_csv
-        from planner.paths import load_path
+        from planner.paths import discretise, load_path
         from planner.plan import PlanSettings, plan_path
         from stiffness.indices import INDEX_NAMES
         if index not in INDEX_NAMES:
@@ -180,6 +184,10 @@ def plan(
         for flag, v in (("--spacing", spacing), ("--angle-spacing", angle_spacing), ("--load", load)):
             if not v > 0:
                 raise UserError(f"{flag}: {v} must be positive")
+        if not 0 <= max_loss < 100:
+            raise UserError(f"--max-loss: {max_loss} must be in [0, 100) %")
+        if not 0.1 <= period <= 100:
+            raise UserError(f"--period: {period} ms outside [0.1, 100] ms")
         if feed is not None and not feed > 0:
             raise UserError(f"--feed: {feed} must be a positive speed in mm/s")
         rb = _load_robot(robot)
@@ -188,7 +196,12 @@ def plan(
         settings = PlanSettings(index=index, tool_load=load, spacing=spacing * 1e-3,
                                 angle_spacing=float(np.radians(angle_spacing)), seed=seed,
                                 feed=None if feed is None else feed * 1e-3, smoothing=smoothing,
-                                start=_joint_state(start, "--start", rb), end=_joint_state(end, "--end", rb))
+                                start=_joint_state(start, "--start", rb), end=_joint_state(end, "--end", rb),
+                                smoothing_loss=max_loss / 100.0, dt=period * 1e-3, anchor=anchor)
+        wp = discretise(path, settings.spacing, settings.angle_spacing)
+        if anchor is not None and not 0 <= anchor < wp.n:
+            raise UserError(f"--anchor: {anchor} is not a waypoint index; the path has waypoints 0..{wp.n - 1} "
+                            f"at {spacing:g} mm spacing")
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err, transient=True) as bar:
             task = bar.add_task("planning", total=1)
@@ -196,7 +209,7 @@ def plan(
             def progress(stage, done, total):
                 bar.update(task, description=stage, completed=done, total=total)
 
-            res = plan_path(path, rb, settings, progress=progress)
+            res = plan_path(wp, rb, settings, progress=progress, discretised=True)
         if not res.success:
             lines = [f"waypoint {k}: {why}" for k, why in res.unreachable] or [res.message]
             raise UserError("planning failed, nothing written:\n  " + "\n  ".join(lines))
@@ -216,8 +229,10 @@ def plan(
                        for k, j in enumerate(rb.serial.joints))
         out.print(f"[bold green]planned[/] {res.path.n} waypoints of {path_file} in {res.plan_time_s:.2f} s")
         out.print(f"anchor (waypoint {res.anchor_index}): {jq}")
+        fin = res.index_fixed[np.isfinite(res.index_fixed)]
+        frozen = f"min {fin.min():.6g} where reachable ({fin.size}/{res.path.n})" if fin.size else "unreachable"
         out.print(f"index {index}: min {res.index_min:.6g}, mean {res.index_mean:.6g} "
-                  f"(joints frozen at the anchor: min {np.nanmin(res.index_fixed):.6g})")
+                  f"(joints frozen at the anchor: {frozen})")
         if res.smoothing is not None:
             out.print(f"smoothing: {res.smoothing.message}; largest index loss {res.smoothing.max_loss * 100:.3f} %, "
                       f"roughness {res.smoothing.roughness_before:.3g} -> {res.smoothing.roughness_after:.3g}")

@@ -6,7 +6,7 @@ Variables: the free serial joints at every waypoint, q_k (k = 0..N-1). The QP (O
     subject to joint limits, |q_k - q_{k-1}| <= dq_max, and the leg strokes linearised at q*_k,
 
 with q*_k the stiffest joints found waypoint by waypoint and S the joint ranges (so metres and
-radians are comparable). The weights mu_k start small (strong smoothing) and are raised (x10, x100 at the waypoint itself)
+radians are comparable). The weights mu_k start small (strong smoothing) and are raised (x100)
 at each waypoint whose exact index loss (re-evaluated on the full model) exceeds the allowed
 fraction or whose exact legs leave their strokes, until every waypoint satisfies both.
 As mu_k grows q_k -> q*_k, so the iteration ends with every limit met.
@@ -57,6 +57,9 @@ def roughness(q, scale) -> float:
     return float(np.sum(d2 * d2))
 
 
+MU_PIN = 1e3  # weight above which a waypoint is pinned to its stiffest joints
+
+
 def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
     """min 1/2 z^T P z + qv^T z  s.t.  lo <= A z <= hi (P sparse positive definite).
 
@@ -74,7 +77,7 @@ def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
                eps_rel=eps, max_iter=4000, polishing=True)
     prob.warm_start(x=z)
     res = prob.solve(raise_error=False)
-    if res.x is None or not np.all(np.isfinite(res.x)):
+    if res.x is None or not np.all(np.isfinite(res.x)) or "infeasible" in res.info.status:
         return None, 1, res.info.status
     return res.x, 1, res.info.status
 
@@ -106,9 +109,10 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     kk, ii, jj = np.meshgrid(np.arange(N), np.arange(6), np.arange(m), indexing="ij")
     A_leg = sp.csc_matrix((blocks.ravel(), ((kk * 6 + ii).ravel(), (kk * m + jj).ravel())), shape=(6 * N, m * N))
     z_star = Z.ravel()
-    # 1 um inside the (already margin-shrunk) strokes absorbs the linearisation error
-    leg_lo_v = (leg_lo + 1e-6 - L0).ravel() + A_leg @ z_star
-    leg_hi_v = (leg_hi - 1e-6 - L0).ravel() + A_leg @ z_star
+    # 1 um inside the (already margin-shrunk) strokes absorbs the linearisation error, but never
+    # tighter than q* itself, which must stay feasible (it may sit on the margin)
+    leg_lo_v = (np.minimum(leg_lo + 1e-6, L0) - L0).ravel() + A_leg @ z_star
+    leg_hi_v = (np.maximum(leg_hi - 1e-6, L0) - L0).ravel() + A_leg @ z_star
     lo_box = np.tile(np.asarray(lower)[free] / scale, N)
     hi_box = np.tile(np.asarray(upper)[free] / scale, N)
     dqs = np.tile(np.asarray(dq_max)[free] / scale, N - 1)
@@ -116,6 +120,10 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     lo = np.concatenate([lo_box, -dqs, leg_lo_v])
     hi = np.concatenate([hi_box, dqs, leg_hi_v])
     mu = np.full(N, mu0)
+    lowest0 = (1.0 - max_loss) * np.asarray(index_star, float)
+    if floor is not None:
+        lowest0 = np.maximum(lowest0, floor)
+    pinned = lowest0 >= np.asarray(index_star, float) * (1.0 - 1e-12)  # no loss allowed there
     r_before = roughness(q_star[:, free], scale)
     P_s = (D2.T @ D2).tocsc()
     n_osqp = 0
@@ -125,12 +133,17 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
-        z, used_osqp, status = solve_qp(P, qv, A, lo, hi)
+        # pinned waypoints keep q* exactly (equal bounds, and the clip below removes the solver's
+        # tolerance): those that may lose nothing, and those whose weight grew past MU_PIN
+        pin = np.repeat(pinned, m)
+        lo_r, hi_r = lo.copy(), hi.copy()
+        lo_r[: N * m][pin] = hi_r[: N * m][pin] = z_star[pin]
+        z, used_osqp, status = solve_qp(P, qv, A, lo_r, hi_r)
         n_osqp += used_osqp
         if z is None:
             return SmoothingResult(False, f"OSQP: {status}", q_star, index_star, index_star,
                                    0.0, r_before, r_before, rnd)
-        z = np.clip(z, lo_box, hi_box)
+        z = np.clip(z, lo_r[: N * m], hi_r[: N * m])
         q = q_star.copy()
         q[:, free] = z.reshape(N, m) * scale
         idx, legs = evaluate_index(q)
@@ -143,10 +156,9 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
             return SmoothingResult(True, f"converged after {rnd} QP(s) ({n_osqp} needed OSQP)", q, index_star, idx,
                                    float(max(loss.max(), 0.0)), r_before,
                                    roughness(q[:, free], scale), rnd)
-        # raise the weight where violated, and a little around it to keep the path smooth
-        grow = np.convolve(bad.astype(float), [0.5, 1.0, 0.5], mode="same") > 0
-        mu[grow] *= 10.0
-        mu[bad] *= 10.0
+        # raise the weight where violated (x100); past MU_PIN the waypoint is pinned to q*
+        pinned |= bad & (mu >= MU_PIN)
+        mu[bad] = np.minimum(mu[bad] * 100.0, MU_PIN)
     return SmoothingResult(False, f"index loss still above {max_loss:.3g} after {max_rounds} QPs; "
                            "kept the unsmoothed joints", q_star, index_star, index_star, 0.0,
                            r_before, r_before, max_rounds)

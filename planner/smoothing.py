@@ -74,7 +74,7 @@ def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
         return z, 0, "unconstrained minimiser feasible"
     prob = osqp.OSQP()
     prob.setup(P=sp.triu(P).tocsc(), q=qv, A=sp.csc_matrix(A), l=lo, u=hi, verbose=False, eps_abs=eps,
-               eps_rel=eps, max_iter=4000, polishing=True)
+               eps_rel=eps, max_iter=4000, polishing=False)
     prob.warm_start(x=z)
     res = prob.solve(raise_error=False)
     if res.x is None or not np.all(np.isfinite(res.x)) or "infeasible" in res.info.status:
@@ -133,17 +133,22 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)
-        # pinned waypoints keep q* exactly (equal bounds, and the clip below removes the solver's
-        # tolerance): those that may lose nothing, and those whose weight grew past MU_PIN
+        # pinned waypoints keep q* exactly: those that may lose nothing, and those whose weight
+        # grew past MU_PIN; they are eliminated from the QP (z = S y + z_pin), not constrained
         pin = np.repeat(pinned, m)
-        lo_r, hi_r = lo.copy(), hi.copy()
-        lo_r[: N * m][pin] = hi_r[: N * m][pin] = z_star[pin]
-        z, used_osqp, status = solve_qp(P, qv, A, lo_r, hi_r)
+        S = sp.eye(N * m, format="csc")[:, np.flatnonzero(~pin)]
+        z_pin = np.where(pin, z_star, 0.0)
+        shift = A @ z_pin
+        y, used_osqp, status = solve_qp((S.T @ P @ S).tocsc(), S.T @ (P @ z_pin + qv), (A @ S).tocsc(),
+                                        lo - shift, hi - shift)
         n_osqp += used_osqp
-        if z is None:
+        if y is None:
             return SmoothingResult(False, f"OSQP: {status}", q_star, index_star, index_star,
                                    0.0, r_before, r_before, rnd)
-        z = np.clip(z, lo_r[: N * m], hi_r[: N * m])
+        z = S @ y + z_pin
+        lo_r = np.where(pin, z_star, lo_box)
+        hi_r = np.where(pin, z_star, hi_box)
+        z = np.clip(z, lo_r, hi_r)
         q = q_star.copy()
         q[:, free] = z.reshape(N, m) * scale
         idx, legs = evaluate_index(q)

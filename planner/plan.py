@@ -324,7 +324,7 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
                 if r2.success:
                     cands.append(r2)
             if not cands:
-                unreachable.append((k, _unreachable_reason(planner, k, P[k], R[k], prev.q, d)))
+                unreachable.append((k, _unreachable_reason(planner, P[k], R[k], d)))
                 break
             best = max(cands, key=lambda c: c.index)
             method = "nlp" if best is r else ("de" if best is d else "de+nlp")
@@ -352,7 +352,7 @@ def _sweep(direction, sw, anchor, ka, N, P, R, lo_l, hi_l, step, fixed, s, resul
     return nit, n_fb, unreachable
 
 
-def _unreachable_reason(planner: Planner, k, p, R, q_prev, de: PoseResult) -> str:
+def _unreachable_reason(planner: Planner, p, R, de: PoseResult) -> str:
     res = planner.kin.inverse(de.q[None], p, R, margin=planner.ev.margin)
     why = res.reasons[0] or de.message
     return (f"pose x={p[0]:.4f} y={p[1]:.4f} z={p[2]:.4f} m cannot be reached with the locked joints "

@@ -327,6 +327,16 @@ class RobotDescription(_Model):
     def leg_speed_max(self) -> float:
         return self.hydraulics.cylinder_speed_max(self.stewart.leg)
 
+    def motion_limits(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Velocity, acceleration and jerk limits (SI) of the full joint vector: the serial
+        joints, then the six legs (speed from the valve rating, see Hydraulics)."""
+        joints = self.serial.joints
+        lm = self.leg_motion
+        vmax = np.array([j.vmax for j in joints] + [self.leg_speed_max] * 6)
+        amax = np.array([j.amax for j in joints] + [lm.acceleration_max] * 6)
+        jmax = np.array([j.jmax for j in joints] + [lm.jerk_max] * 6)
+        return vmax, amax, jmax
+
 
 # ---------------------------------------------------------------------------------------------
 # Loading

@@ -17,7 +17,7 @@ import numpy as np
 from dynamics.batch import Batched
 from dynamics.description import RobotDescription
 from dynamics.kinematics import build_model, serial_fk_casadi
-from dynamics.spatial import rpy_to_matrix
+from dynamics.spatial import rot_cols, rpy_to_matrix
 
 
 class UnreachableError(ValueError):
@@ -98,9 +98,7 @@ class HybridKinematics:
 
     def legs(self, q, p_tool, R_tool) -> np.ndarray:
         """Leg lengths (N, 6) for serial joints q (N, n) and tool poses p (N,3), R (N,3,3)."""
-        R = np.asarray(R_tool, float).reshape(-1, 3, 3)
-        Rv = R.transpose(0, 2, 1).reshape(-1, 9)  # column-major for CasADi
-        return self._ik(q, p_tool, Rv)[0]
+        return self._ik(q, p_tool, rot_cols(R_tool))[0]
 
     def inverse(self, q, p_tool, R_tool, margin: float = 0.0) -> IKResult:
         """Hybrid IK with stroke checks; ``margin`` [m] is kept clear of both stroke ends."""

@@ -59,10 +59,20 @@ def skew(v):
 
 
 def rotation_angle(Ra, Rb):
-    """Angle [rad] of the relative rotation Ra^T Rb, batched."""
-    Rr = np.swapaxes(Ra, -1, -2) @ Rb
+    """Angle [rad] of the relative rotation Ra^T Rb, batched.
+
+    atan2(sin, cos) with sin from the skew part: accurate also for tiny angles, where the
+    arccos of the trace loses half the digits (~1e-8 rad of noise).
+    """
+    Rr = np.swapaxes(np.asarray(Ra, float), -1, -2) @ np.asarray(Rb, float)
     c = (np.trace(Rr, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.arccos(np.clip(c, -1.0, 1.0))
+    w = np.stack([Rr[..., 2, 1] - Rr[..., 1, 2], Rr[..., 0, 2] - Rr[..., 2, 0], Rr[..., 1, 0] - Rr[..., 0, 1]], -1)
+    return np.arctan2(np.linalg.norm(w, axis=-1) / 2.0, c)
+
+
+def rot_cols(R) -> np.ndarray:
+    """(N, 3, 3) rotation matrices -> (N, 9) column-major vectors (CasADi's reshape order)."""
+    return np.asarray(R, float).reshape(-1, 3, 3).transpose(0, 2, 1).reshape(-1, 9)
 
 
 def block_rotation(R, n_blocks=2):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.plan import PlanResult, _path_parameter
+from planner.plan import PlanResult, path_parameter
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -44,7 +44,7 @@ def trajectory_columns(result: PlanResult, robot) -> tuple[list[str], np.ndarray
     """
     tr = result.trajectory
     names = joint_labels(result, robot)
-    sigma_wp = _path_parameter(result.path, result.settings.angle_length)
+    sigma_wp = path_parameter(result.path, result.settings.angle_length)
     idx = np.full(len(tr.t), np.nan)
     on = np.isfinite(tr.s)
     idx[on] = np.interp(tr.s[on], sigma_wp, result.index)
@@ -197,7 +197,7 @@ def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
     files.append(_save(fig, out / "leg_lengths.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4.5))
-    vmax = np.array([j.vmax for j in robot.serial.joints] + [robot.leg_speed_max] * 6)
+    vmax = robot.motion_limits()[0]
     labels = robot.joint_names + [f"leg {i + 1}" for i in range(6)]
     for k in range(len(vmax)):
         ax.plot(t, np.abs(tr.qd[:, k]) / vmax[k] * 100, lw=1, label=labels[k])

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from dynamics.spatial import matrix_to_rpy, rpy_to_matrix
+from dynamics.spatial import matrix_to_rpy, rotation_angle, rpy_to_matrix
 
 POSE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 LENGTH_FIELDS, ANGLE_FIELDS = POSE_FIELDS[:3], POSE_FIELDS[3:]
@@ -95,8 +95,8 @@ def arc_length(positions) -> np.ndarray:
 
 
 def relative_angles(Ra, Rb) -> np.ndarray:
-    """Angle [rad] of Ra^T Rb, batched; accurate also for tiny angles (unlike arccos of trace)."""
-    return np.atleast_1d(Rotation.from_matrix(np.swapaxes(Ra, -1, -2) @ Rb).magnitude())
+    """Angle [rad] of Ra^T Rb, batched (dynamics.spatial.rotation_angle), at least 1-D."""
+    return np.atleast_1d(rotation_angle(Ra, Rb))
 
 
 # ----------------------------------------------------------------------------- parsing helpers

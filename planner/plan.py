@@ -26,11 +26,12 @@ import numpy as np
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import HybridKinematics
+from dynamics.spatial import rot_cols
 from dynamics.versions import package_versions
 from planner.paths import ToolPath, discretise
 from planner.redundancy import (IndexEvaluator, NLPRefiner, PoseResult, ResolutionSettings, global_search)
 from planner.smoothing import SmoothingResult, leg_jacobian_function, smooth_path
-from stiffness.model import StiffnessModel, _rot_cols
+from stiffness.model import StiffnessModel
 
 @dataclass(frozen=True)
 class PlanSettings:
@@ -103,7 +104,7 @@ class PlanResult:
         return float(np.mean(self.index)) if self.index is not None else float("nan")
 
 
-def _path_parameter(path: ToolPath, angle_length: float) -> np.ndarray:
+def path_parameter(path: ToolPath, angle_length: float) -> np.ndarray:
     """sigma [m]: cumulative sqrt(|dp|^2 + (rho dtheta)^2), >= tool arc length, strictly increasing."""
     from planner.paths import relative_angles
     dp = np.linalg.norm(np.diff(path.positions, axis=0), axis=1)
@@ -236,7 +237,7 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
         return _finish(base, t_start, planner, nfev0, times)
 
     q_res = np.array([r.q for r in results])
-    Rc = _rot_cols(R)
+    Rc = rot_cols(R)
 
     def evaluate(q):
         idx, legs, _, _ = ev(q, P, R)
@@ -363,11 +364,8 @@ def _time_law(res: PlanResult, robot: RobotDescription, s: PlanSettings, planner
     from planner.timing import concatenate, point_to_point, time_parameterise_path
     wp = res.path
     Q = np.hstack([res.q, res.legs])  # (N, n + 6)
-    sigma = _path_parameter(wp, s.angle_length)
-    joints = robot.serial.joints
-    vmax = np.array([j.vmax for j in joints] + [robot.leg_speed_max] * 6)
-    amax = np.array([j.amax for j in joints] + [robot.leg_motion.acceleration_max] * 6)
-    jmax = np.array([j.jmax for j in joints] + [robot.leg_motion.jerk_max] * 6)
+    sigma = path_parameter(wp, s.angle_length)
+    vmax, amax, jmax = robot.motion_limits()
     if s.feed is not None:
         feed = s.feed
     elif wp.feed is not None:

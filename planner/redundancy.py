@@ -30,8 +30,9 @@ from scipy.optimize import differential_evolution
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import stewart_singularity_measure_casadi
+from dynamics.spatial import rot_cols
 from dynamics.stewart import length_scale, nominal_pose, singularity_measure
-from stiffness.indices import DEFAULT_TOOL_LOAD, INDEX_NAMES, index_value, tool_wrench
+from stiffness.indices import DEFAULT_TOOL_LOAD, INDEX_NAMES, index_value, tool_wrench, translational_stiffness
 from stiffness.model import StiffnessModel, stiffness_expressions
 
 
@@ -92,20 +93,23 @@ class IndexEvaluator:
         self.nfev += len(q)
         viol = (np.maximum(self.leg_lo - L, 0) + np.maximum(L - self.leg_hi, 0)).sum(axis=1)
         viol = np.where(np.isfinite(viol), viol, 1.0)
-        w = tool_wrench(np.broadcast_to(np.asarray(R_tool, float).reshape(-1, 3, 3), (len(q), 3, 3)),
-                        self.settings.tool_load)
+        w = None
+        if self.settings.index == "deflection":  # the only index that needs the tool load
+            w = tool_wrench(np.broadcast_to(np.asarray(R_tool, float).reshape(-1, 3, 3), (len(q), 3, 3)),
+                            self.settings.tool_load)
         with np.errstate(all="ignore"):
             try:
                 idx = index_value(self.settings.index, K, w)
             except np.linalg.LinAlgError:
-                idx = np.array([_safe_index(self.settings.index, Kk, wk) for Kk, wk in zip(K, w)])
+                ws = [None] * len(K) if w is None else w
+                idx = np.array([_safe_index(self.settings.index, Kk, wk) for Kk, wk in zip(K, ws)])
         idx = np.where(np.isfinite(idx), idx, -np.inf)
         return idx, L, viol, K
 
 
 def _safe_index(name, K, w):
     try:
-        return float(index_value(name, K[None], w[None])[0])
+        return float(index_value(name, K[None], None if w is None else w[None])[0])
     except np.linalg.LinAlgError:
         return -np.inf
 
@@ -241,7 +245,7 @@ class NLPRefiner:
     def _initial_factor(self, K, kref):
         if self.m == 0:
             return np.zeros(0), 0.0
-        M = K if self.m == 6 else _schur(K)
+        M = K if self.m == 6 else translational_stiffness(K)
         M = M / kref
         lam = np.linalg.eigvalsh(M)[0]
         t0 = lam - 1e-3 * abs(lam) - 1e-9 if lam > 0 else lam - 1e-3
@@ -256,7 +260,7 @@ class NLPRefiner:
         """
         ev = self.ev
         q0 = np.clip(np.asarray(q0, float), lower, upper)
-        Rv = np.asarray(R_tool, float).reshape(3, 3).T.ravel()
+        Rv = rot_cols(R_tool)[0]
         if self.m:
             lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
             ubx = np.concatenate([upper, [np.inf], np.full(self.nl, np.inf)])
@@ -273,7 +277,7 @@ class NLPRefiner:
                 return res
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv))
         if self.m:
-            M0 = K0 if self.m == 6 else _schur(K0)
+            M0 = K0 if self.m == 6 else translational_stiffness(K0)
             lam0 = float(np.linalg.eigvalsh(M0)[0])
             kref = abs(lam0) if lam0 > 0 else float(np.trace(M0) / self.m)
             Lv0, t0 = self._initial_factor(K0, kref)
@@ -324,7 +328,7 @@ class NLPRefiner:
         fr = n + np.flatnonzero(~fixed[n:])  # free epigraph variables
         fidx = np.concatenate([fq, fr])
         nq, nf, na = len(fq), len(fidx), len(ia)
-        p = np.concatenate([p_tool, np.asarray(R_tool, float).reshape(3, 3).T.ravel(), [warm["kref"]]])
+        p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm["kref"]]])
         lam[~A] = 0.0
         Kkt = np.zeros((nf + na, nf + na))
         gf, g, J = (v.full() for v in self._kkt1(x, p))
@@ -419,6 +423,3 @@ class NLPRefiner:
         return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], "nlp",
                           nit=int(st.get("iter_count", 0)), status=st["return_status"], warm=warm)
 
-
-def _schur(K):
-    return K[:3, :3] - K[:3, 3:] @ np.linalg.solve(K[3:, 3:], K[3:, :3])

@@ -120,10 +120,10 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
     lo = np.concatenate([lo_box, -dqs, leg_lo_v])
     hi = np.concatenate([hi_box, dqs, leg_hi_v])
     mu = np.full(N, mu0)
-    lowest0 = (1.0 - max_loss) * np.asarray(index_star, float)
+    lowest = (1.0 - max_loss) * np.asarray(index_star, float)  # smallest index allowed per waypoint
     if floor is not None:
-        lowest0 = np.maximum(lowest0, floor)
-    pinned = lowest0 >= np.asarray(index_star, float) * (1.0 - 1e-12)  # no loss allowed there
+        lowest = np.maximum(lowest, floor)
+    pinned = lowest >= np.asarray(index_star, float) * (1.0 - 1e-12)  # no loss allowed there
     r_before = roughness(q_star[:, free], scale)
     P_s = (D2.T @ D2).tocsc()
     n_osqp = 0
@@ -153,7 +153,6 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
         q[:, free] = z.reshape(N, m) * scale
         idx, legs = evaluate_index(q)
         loss = 1.0 - idx / index_star
-        lowest = (1.0 - max_loss) * index_star if floor is None else np.maximum(floor, (1.0 - max_loss) * index_star)
         bad_leg = np.any((legs < leg_lo - 1e-7) | (legs > leg_hi + 1e-7), axis=1)
         # relative 1e-9 slack: where the floor equals the optimum only q = q* satisfies it exactly
         bad = (idx < lowest - 1e-9 * np.abs(lowest)) | bad_leg | ~np.isfinite(idx)

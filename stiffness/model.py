@@ -19,6 +19,7 @@ from dynamics.batch import Batched
 from dynamics.description import (BallScrewStiffness, ConstantStiffness, CrankCylinderStiffness,
                                   RobotDescription)
 from dynamics.hybrid import hybrid_ik_casadi
+from dynamics.spatial import rot_cols
 from stiffness.foot import FootConstants, foot_constants
 from stiffness.limb import ball_screw_stiffness, crank_joint_stiffness, cylinder_stiffness
 
@@ -156,16 +157,10 @@ class StiffnessModel:
 
     def evaluate(self, q, p_tool, R_tool) -> StiffnessBatch:
         """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""
-        Rv = _rot_cols(R_tool)
+        Rv = rot_cols(R_tool)
         K, Ks, L, khy, kj = self._batched(q, p_tool, Rv)
         return StiffnessBatch(K=K, K_stewart=Ks, legs=L, k_hy=khy, k_joint=kj)
 
     def stiffness(self, q, p_tool, R_tool) -> tuple[np.ndarray, np.ndarray]:
         """Only (K (N,6,6), legs (N,6)): the planner's hot path."""
-        return tuple(self._K_only(q, p_tool, _rot_cols(R_tool)))
-
-
-def _rot_cols(R) -> np.ndarray:
-    """(N,3,3) rotation matrices -> (N,9) column-major vectors for CasADi."""
-    R = np.asarray(R, float).reshape(-1, 3, 3)
-    return R.transpose(0, 2, 1).reshape(-1, 9)
+        return tuple(self._K_only(q, p_tool, rot_cols(R_tool)))

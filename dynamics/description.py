@@ -21,14 +21,16 @@ import hashlib
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
+from dynamics.errors import InputError
 from dynamics.structures import BeamFrameSpec
+from dynamics.trajectory import MotionLimits
 
 Vec3 = tuple[float, float, float]
 Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
 
 
-class RobotDescriptionError(ValueError):
+class RobotDescriptionError(InputError):
     """A robot description file that cannot be used; the message names file, field and value."""
 
 
@@ -336,6 +338,21 @@ class RobotDescription(_Model):
         amax = np.array([j.amax for j in joints] + [lm.acceleration_max] * 6)
         jmax = np.array([j.jmax for j in joints] + [lm.jerk_max] * 6)
         return vmax, amax, jmax
+
+    @property
+    def full_joint_names(self) -> list[str]:
+        """Names of the full joint vector: the serial joints, then leg1..leg6."""
+        return self.joint_names + [f"leg{i + 1}" for i in range(6)]
+
+    def limits(self) -> MotionLimits:
+        """Position (joint ranges, leg strokes), velocity, acceleration and jerk limits (SI) of the
+        full joint vector (serial joints, then the six legs)."""
+        leg = self.stewart.leg
+        v, a, j = self.motion_limits()
+        return MotionLimits(names=tuple(self.full_joint_names),
+                            lower=np.concatenate([self.lower, np.full(6, leg.length_min)]),
+                            upper=np.concatenate([self.upper, np.full(6, leg.length_max)]),
+                            velocity=v, acceleration=a, jerk=j)
 
 
 # ---------------------------------------------------------------------------------------------

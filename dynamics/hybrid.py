@@ -16,12 +16,9 @@ import numpy as np
 
 from dynamics.batch import Batched
 from dynamics.description import RobotDescription
+from dynamics.errors import UnreachableError
 from dynamics.kinematics import build_model, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
-
-
-class UnreachableError(ValueError):
-    """A pose that cannot be reached with the given redundant joints."""
 
 
 def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from dynamics.errors import InputError
 from dynamics.spatial import matrix_to_rpy, rotation_angle, rpy_to_matrix
 
 POSE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -45,7 +46,7 @@ _COLUMN_RE = re.compile(r"^(x|y|z|roll|pitch|yaw|feed)(?:\[\s*([^\]]*?)\s*\]|_(.
 _POSE_HINT = "x, y, z, roll, pitch, yaw"
 
 
-class PathError(ValueError):
+class PathError(InputError):
     """Invalid path file or path data; the message names file, line/index, field and value."""
 
 

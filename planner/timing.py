@@ -27,9 +27,8 @@ from typing import Sequence, Union
 
 import numpy as np
 
-SEGMENT_APPROACH = 0
-SEGMENT_PATH = 1
-SEGMENT_RETREAT = 2
+from dynamics.trajectory import SegmentKind, Trajectory
+
 
 # Relative tolerances of the checks on the sampled output.
 V_TOL = 1e-6  # joint velocity
@@ -123,33 +122,6 @@ class P2PTiming:
     a_max: np.ndarray
     j_max: np.ndarray
     final_error: float
-
-
-@dataclass(frozen=True, eq=False)
-class Trajectory:
-    """Concatenated, uniformly sampled trajectory (see :func:`concatenate`).
-
-    Attributes
-    ----------
-    dt : [s] period; duration : [s] t[-1].
-    t : (K,) [s]; q, qd, qdd : (K, n).
-    segment : (K,) int label of each sample (index of the segment in the input list;
-        with [approach, path, retreat]: 0 approach, 1 path, 2 retreat).
-    s, sd, sdd : (K,) path parameter [m], [m/s], [m/s^2] on path samples, NaN elsewhere.
-    segment_durations : (n_segments,) [s].
-    """
-
-    dt: float
-    duration: float
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    segment: np.ndarray
-    s: np.ndarray
-    sd: np.ndarray
-    sdd: np.ndarray
-    segment_durations: np.ndarray
 
 
 # ---------------------------------------------------------------------------------------
@@ -599,14 +571,17 @@ def _kept_ranges(segments: Sequence[Segment]) -> list[list[int]]:
     return ranges
 
 
-def concatenate(segments: Sequence[Segment]) -> Trajectory:
+def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None = None,
+                joint_names: Sequence[str] = ()) -> Trajectory:
     """Join timed segments, e.g. [approach P2P, path, retreat P2P], into one Trajectory.
 
     All segments must have succeeded, share dt and the joint count, and meet end to
     start within 1e-9 in position (and 1e-6 in velocity); otherwise ValueError. Times
     are continuous (segment i is offset by the durations of 0..i-1) and each seam
     sample appears once. segment labels are the list indices; s, sd, sdd are kept on
-    path samples and NaN elsewhere.
+    path samples and NaN elsewhere. ``kinds`` (default: PathTiming segments are PATH, a
+    point-to-point move before the first path segment APPROACH, after the last RETREAT, between
+    two path segments RELOCATION) labels the segments of the returned Trajectory.
     """
     if len(segments) == 0:
         raise ValueError("no segments to concatenate")
@@ -636,4 +611,24 @@ def concatenate(segments: Sequence[Segment]) -> Trajectory:
     steps = np.diff(out["t"])
     if steps.size and np.max(np.abs(steps - dt)) > 1e-9:
         raise ValueError("concatenated samples are not uniformly spaced by dt")
-    return Trajectory(dt=dt, duration=float(out["t"][-1]), segment_durations=durations, **out)
+    if kinds is None:
+        kinds = _default_kinds(segments)
+    if len(kinds) != len(segments):
+        raise ValueError(f"{len(kinds)} segment kinds for {len(segments)} segments")
+    return Trajectory(dt=dt, duration=float(out["t"][-1]), segment_durations=durations,
+                      segment_kinds=tuple(SegmentKind(k) for k in kinds), joint_names=tuple(joint_names), **out)
+
+
+def _default_kinds(segments: Sequence[Segment]) -> list[SegmentKind]:
+    paths = [i for i, seg in enumerate(segments) if isinstance(seg, PathTiming)]
+    out = []
+    for i, seg in enumerate(segments):
+        if isinstance(seg, PathTiming):
+            out.append(SegmentKind.PATH)
+        elif not paths or i < paths[0]:
+            out.append(SegmentKind.APPROACH)
+        elif i > paths[-1]:
+            out.append(SegmentKind.RETREAT)
+        else:
+            out.append(SegmentKind.RELOCATION)
+    return out

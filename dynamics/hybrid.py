@@ -21,11 +21,29 @@ from dynamics.kinematics import build_model, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
 
 
-def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:
+@dataclass(frozen=True)
+class HybridIKExpressions:
+    """CasADi expressions of the hybrid IK of one configuration (see :func:`hybrid_ik_casadi`)."""
+
+    R4: object
+    p4: object
+    R45: object
+    p45: object
+    r: object
+    L: object
+    s: object
+    rb_tool: object
+    p_tool4: object
+    axes: list
+    origins: list
+    RB: object
+
+
+def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> HybridIKExpressions:
     """CasADi expressions of the hybrid inverse kinematics for one configuration.
 
     q: serial joints (n x 1); p_tool (3 x 1) [m] and R_tool (3 x 3) tool pose in the global frame.
-    Returns a dict with, in the base frame X4 unless said otherwise:
+    Returns, in the base frame X4 unless said otherwise:
       R4, p4        Stewart base pose in the global frame (serial FK)
       R45, p45      end-effector frame X5 relative to X4
       r (3x6), L (6x1), s (3x6)   leg vectors, lengths, unit vectors (Eq. 37)
@@ -50,18 +68,18 @@ def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:
     s = r / ca.repmat(L.T, 3, 1)
     p_tool4 = R4.T @ (p_tool - p4)
     rb_tool = ca.repmat(p45 - p_tool4, 1, 6) + RB
-    return dict(R4=R4, p4=p4, R45=R45, p45=p45, r=r, L=L, s=s, rb_tool=rb_tool,
-                p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
+    return HybridIKExpressions(R4=R4, p4=p4, R45=R45, p45=p45, r=r, L=L, s=s, rb_tool=rb_tool,
+                               p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
 
 
-def stewart_singularity_measure_casadi(ik: dict, scale: float):
+def stewart_singularity_measure_casadi(ik: HybridIKExpressions, scale: float):
     """det of the Stewart kinematic Jacobian J_x (Eq. 40) with the rotation columns scaled
     by a length ``scale`` [m] so the measure is dimensionless; it vanishes at singularities."""
-    s = ik["s"]
+    s = ik.s
     rows = []
     for i in range(6):
         si = s[:, i]
-        rows.append(ca.horzcat(si.T, ca.cross(ik["RB"][:, i], si).T / scale))
+        rows.append(ca.horzcat(si.T, ca.cross(ik.RB[:, i], si).T / scale))
     return ca.det(ca.vertcat(*rows))
 
 
@@ -86,7 +104,7 @@ class HybridKinematics:
         pt = ca.SX.sym("p_tool", 3)
         Rv = ca.SX.sym("R_tool", 9)
         ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
-        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik["L"]]))
+        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
 
     @cached_property
     def leg_range(self) -> tuple[float, float]:

@@ -1,34 +1,21 @@
-"""Writing a plan: trajectory CSV, metadata JSON and PNG plots (thesis Figs. 23-24 style).
+"""Rendering a plan: trajectory CSV, metadata JSON and PNG plots (thesis Figs. 23-24 style).
 
-Files are written to a temporary name and renamed into place, so a failed run leaves no
-half-written file behind. Units in files are SI; column names carry the unit.
+Pure renderers: each returns the file's content (text or PNG bytes); writing them (atomically,
+all or nothing) is the use-case layer's job (service.usecases). Units in files are SI; column
+names carry the unit.
 """
 from __future__ import annotations
 
+import io
 import json
-import os
-import tempfile
 from dataclasses import asdict
-from pathlib import Path
+from enum import Enum
 
 import numpy as np
 
-from planner.plan import PlanResult, path_parameter
-
-
-def _atomic_write(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
-            write(fh)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+from dynamics.trajectory import SegmentKind
+from planner.result import PlanResult
+from planner.stages.timelaw import path_parameter
 
 
 def joint_labels(result: PlanResult, robot) -> list[str]:
@@ -57,16 +44,16 @@ def trajectory_columns(result: PlanResult, robot) -> tuple[list[str], np.ndarray
     return header, data
 
 
-def write_trajectory_csv(result: PlanResult, robot, path) -> None:
+def trajectory_csv_text(result: PlanResult, robot) -> str:
+    """The trajectory CSV (see :func:`trajectory_columns`)."""
     header, data = trajectory_columns(result, robot)
-
-    def w(fh):
-        fh.write(f"# stiffplan trajectory: robot {result.robot}, index {result.settings.index}, seed {result.seed}; "
-                 "segment 0 approach, 1 path, 2 retreat; SI units\n")
-        fh.write(",".join(header) + "\n")
-        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
-
-    _atomic_write(path, w)
+    kinds = ", ".join(f"{i} {k.value}" for i, k in enumerate(result.trajectory.segment_kinds))
+    fh = io.StringIO()
+    fh.write(f"# stiffplan trajectory: robot {result.robot}, index {result.settings.index}, seed {result.seed}; "
+             f"segment {kinds}; SI units\n")
+    fh.write(",".join(header) + "\n")
+    np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+    return fh.getvalue()
 
 
 def metadata(result: PlanResult, robot) -> dict:
@@ -75,14 +62,15 @@ def metadata(result: PlanResult, robot) -> dict:
     def pose(r):
         if r is None:
             return None
-        return {"success": r.success, "message": str(r.message), "q_si": r.q.tolist(), "index": r.index,
-                "legs_m": r.legs.tolist(), "method": r.method, "nit": r.nit, "nfev": r.nfev}
+        return {"success": bool(r.success), "message": str(r.message), "q_si": r.q.tolist(), "index": r.index,
+                "legs_m": r.legs.tolist(), "method": r.method.value, "nit": r.nit, "nfev": r.nfev}
 
     tr = result.trajectory
     st = asdict(result.settings)
     return {
         "stiffplan": result.versions.get("stiffplan"),
         "success": result.success,
+        "status": result.status.value,
         "message": result.message,
         "robot": result.robot,
         "robot_description": robot.provenance,
@@ -107,13 +95,13 @@ def metadata(result: PlanResult, robot) -> dict:
             "path_duration_s": result.timing.duration, "n_tries": result.timing.n_tries},
         "duration_s": None if tr is None else float(tr.duration),
         "segment_durations_s": None if tr is None else [float(d) for d in tr.segment_durations],
+        "segment_kinds": None if tr is None else [k.value for k in tr.segment_kinds],
         "dt_s": result.settings.dt,
         "nfev": result.nfev, "nit": result.nit, "n_fallback": result.n_fallback,
-        "plan_time_s": result.plan_time_s, "stage_times_s": result.stage_times,
-        "unreachable": [{"waypoint": k, "reason": why} for k, why in result.unreachable],
-        "waypoints": [dict(k=k, **{kk: (float(v) if isinstance(v, (float, np.floating)) else v)
-                                   for kk, v in (stt or {}).items()})
-                      for k, stt in enumerate(result.waypoint_status)],
+        "plan_time_s": result.plan_time_s, "stage_times_s": asdict(result.stage_times),
+        "unreachable": [{"waypoint": u.waypoint, "reason": u.reason} for u in result.unreachable],
+        "waypoints": [{"k": k, "method": w.method.value, "status": w.status, "nit": w.nit, "index": w.index}
+                      for k, w in enumerate(result.waypoint_status)],
     }
 
 
@@ -123,29 +111,29 @@ def _nanmin(a):
     return float(np.nanmin(a))
 
 
-def write_metadata_json(result: PlanResult, robot, path) -> None:
-    data = metadata(result, robot)
-    _atomic_write(path, lambda fh: json.dump(data, fh, indent=1, default=_json_default))
+def metadata_json_text(result: PlanResult, robot) -> str:
+    """The metadata JSON document (see :func:`metadata`)."""
+    return json.dumps(metadata(result, robot), indent=1, default=_json_default)
 
 
 def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
         return o.item()
+    if isinstance(o, Enum):
+        return o.value
     return str(o)
 
 
-def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
-    """PNG plots: index along the path (Fig. 23), joint trajectories (Fig. 24), leg lengths
-    against their strokes, joint speeds against their limits."""
+def render_plots(result: PlanResult, robot) -> dict[str, bytes]:
+    """PNG plots (name -> bytes): index along the path (Fig. 23), joint trajectories (Fig. 24),
+    leg lengths against their strokes, joint speeds against their limits."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
+    files: dict[str, bytes] = {}
     s_mm = result.path.s * 1e3
     unit = "N/m" if result.settings.index != "min-eig" else "mixed units (thesis Eq. 57)"
 
@@ -159,7 +147,7 @@ def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
     ax.set_title("Stiffness index along the path (cf. thesis Fig. 23)")
     ax.legend()
     ax.grid(alpha=0.3)
-    files.append(_save(fig, out / "index_along_path.png"))
+    files["index_along_path"] = _png(fig)
 
     tr = result.trajectory
     t = tr.t
@@ -180,7 +168,7 @@ def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
         a.grid(alpha=0.3)
         _shade_path(a, tr)
     axs[0].set_title("Joint trajectories (cf. thesis Fig. 24)")
-    files.append(_save(fig, out / "joint_trajectories.png"))
+    files["joint_trajectories"] = _png(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4.5))
     leg = robot.stewart.leg
@@ -194,7 +182,7 @@ def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
     ax.set_title("Leg lengths against their strokes (solid: stroke ends, dotted: planning margin)")
     ax.legend(fontsize=7, ncol=3)
     ax.grid(alpha=0.3)
-    files.append(_save(fig, out / "leg_lengths.png"))
+    files["leg_lengths"] = _png(fig)
 
     fig, ax = plt.subplots(figsize=(9, 4.5))
     vmax = robot.motion_limits()[0]
@@ -208,19 +196,20 @@ def write_plots(result: PlanResult, robot, out_dir) -> list[Path]:
     ax.legend(fontsize=7, ncol=5)
     ax.grid(alpha=0.3)
     _shade_path(ax, tr)
-    files.append(_save(fig, out / "joint_speeds.png"))
+    files["joint_speeds"] = _png(fig)
     return files
 
 
 def _shade_path(ax, tr):
-    on = tr.segment == 1
+    on = tr.is_kind(SegmentKind.PATH)
     if on.any():
         ax.axvspan(tr.t[on][0], tr.t[on][-1], color="tab:green", alpha=0.06)
 
 
-def _save(fig, path: Path) -> Path:
+def _png(fig) -> bytes:
     import matplotlib.pyplot as plt
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    return path
+    return buf.getvalue()

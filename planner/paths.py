@@ -201,18 +201,17 @@ def _pose(values: dict, where: str, units, text: bool = False):
 
 # ----------------------------------------------------------------------------- waypoint files
 
-def _read_csv(path: Path, length_unit, angle_unit):
-    """(labels, positions, rpy, feeds, length unit) from a CSV waypoint file."""
-    name, header, rows = path.name, None, []
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        for ln, line in enumerate(fh, 1):
-            if not line.strip() or line.lstrip().startswith("#"):
-                continue
-            fields = [f.strip() for f in next(csv.reader([line]))]
-            if header is None:
-                header = (ln, fields)
-            else:
-                rows.append((ln, fields))
+def _read_csv(name: str, text: str, length_unit, angle_unit):
+    """(labels, positions, rpy, feeds, length unit) from the text of a CSV waypoint file."""
+    header, rows = None, []
+    for ln, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        fields = [f.strip() for f in next(csv.reader([line]))]
+        if header is None:
+            header = (ln, fields)
+        else:
+            rows.append((ln, fields))
     if header is None:
         raise PathError(f"{name}: no header row (expected columns {_POSE_HINT}[, feed])")
     hln, cols = header
@@ -440,6 +439,30 @@ def _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing) -
 
 # ----------------------------------------------------------------------------- entry points
 
+PATH_EXTENSIONS = (".csv", ".json")
+
+
+def read_text_file(file, what: str = "path file") -> str:
+    """The UTF-8 text of a file (a BOM is dropped); InputError for a missing, non-regular or
+    non-UTF-8 file, naming the file and the byte offset."""
+    path = Path(file)
+    if path.is_dir():
+        raise PathError(f"{path}: is a directory, not a {what}", source=str(path))
+    if not path.is_file():
+        raise PathError(f"{path}: no such {what}", source=str(path))
+    return decode_text(path.read_bytes(), str(path))
+
+
+def decode_text(data: bytes, name: str) -> str:
+    """UTF-8 text of ``data`` (a BOM is dropped); PathError names the first bad byte's line."""
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise PathError(f"{name} line {line}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); "
+                        "save the file as UTF-8", source=name, line=line) from None
+
+
 def load_path(file, length_unit: str | None = None, angle_unit: str | None = None, *,
               spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
               max_jump: float | None = None) -> ToolPath:
@@ -448,20 +471,40 @@ def load_path(file, length_unit: str | None = None, angle_unit: str | None = Non
     length_unit 'm'|'mm' and angle_unit 'deg'|'rad' supply or confirm the file's units;
     max_jump [m] limits consecutive waypoint distance (default 10 x median spacing, >= 1e-6 m)."""
     path = Path(file)
-    name, ext = path.name, path.suffix.lower()
-    if not path.is_file():
-        raise PathError(f"{path}: no such path file")
+    ext = path.suffix.lower()
+    if ext not in PATH_EXTENSIONS:
+        raise PathError(f"{path.name}: unknown extension {ext!r} (allowed: {', '.join(PATH_EXTENSIONS)})",
+                        source=str(path))
+    return parse_path_text(read_text_file(path), path.name, ext, length_unit, angle_unit, spacing=spacing,
+                           angle_spacing=angle_spacing, max_jump=max_jump)
+
+
+def parse_path_text(text: str, name: str, ext: str, length_unit: str | None = None, angle_unit: str | None = None,
+                    *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
+                    max_jump: float | None = None) -> ToolPath:
+    """A path from the text of a path file of type ``ext`` ('.csv' or '.json'); ``name`` is used
+    in messages. See :func:`load_path`."""
+    ext = ext.lower()
     if ext == ".csv":
-        labels, poses, unit = _read_csv(path, length_unit, angle_unit)
+        labels, poses, unit = _read_csv(name, text, length_unit, angle_unit)
         return _build_waypoints(name, labels, poses, unit, max_jump)
     if ext != ".json":
-        raise PathError(f"{name}: unknown extension {ext!r} (allowed: .csv, .json)")
+        raise PathError(f"{name}: unknown extension {ext!r} (allowed: {', '.join(PATH_EXTENSIONS)})", source=name)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8-sig"))
+        doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise PathError(f"{name} line {e.lineno}, column {e.colno}: invalid JSON ({e.msg})") from None
+        raise PathError(f"{name} line {e.lineno}, column {e.colno}: invalid JSON ({e.msg})", source=name,
+                        line=e.lineno) from None
+    return parse_path_document(doc, name, length_unit, angle_unit, spacing=spacing, angle_spacing=angle_spacing,
+                               max_jump=max_jump)
+
+
+def parse_path_document(doc, name: str = "path", length_unit: str | None = None, angle_unit: str | None = None,
+                        *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
+                        max_jump: float | None = None) -> ToolPath:
+    """A path from a JSON document (what a JSON path file holds: "waypoints" or "segments")."""
     if not isinstance(doc, dict):
-        raise PathError(f"{name}: top level is not an object (expected 'waypoints' or 'segments')")
+        raise PathError(f"{name}: top level is not an object (expected 'waypoints' or 'segments')", source=name)
     if "segments" in doc:
         return _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing)
     labels, poses, unit = _read_json_waypoints(name, doc, length_unit, angle_unit)

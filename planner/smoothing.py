@@ -15,14 +15,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 import osqp
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
-from dynamics.hybrid import hybrid_ik_casadi
 
 
 @dataclass(frozen=True)
@@ -38,14 +36,9 @@ class SmoothingResult:
     n_qp: int
 
 
-def leg_jacobian_function(robot) -> Batched:
-    """Batched (L (6), dL/dq (6 x n)) of the hybrid IK."""
-    n = robot.n_serial
-    q = ca.SX.sym("q", n)
-    pt = ca.SX.sym("p", 3)
-    Rv = ca.SX.sym("R", 9)
-    L = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))["L"]
-    return Batched(ca.Function("legs_jac", [q, pt, Rv], [L, ca.jacobian(L, q)]))
+def leg_jacobian_function(symbolic) -> Batched:
+    """Batched (L (6), dL/dq (6 x n)) of the hybrid IK, from the robot's symbolic model."""
+    return Batched(symbolic.function("legs_jacobian"))
 
 
 def _second_difference(N: int) -> sp.csc_matrix:

@@ -1,9 +1,10 @@
 """System-wide 6x6 Cartesian stiffness of the hybrid robot (thesis Eq. 37-55).
 
 Written once as CasADi expressions of the configuration (serial joints q and tool pose), so
-the planner's NLP differentiates it exactly, and evaluated numerically in batches by
-:class:`StiffnessModel`. The configuration-independent parts (the MSA foot structures,
-Eq. 18-29) are computed once by ``stiffness.foot``.
+the planner's NLP differentiates it exactly (:func:`stiffness_expressions`, gathered with the
+symbols and named Functions of one robot in :class:`stiffness.symbolic.SymbolicModel`), and
+evaluated numerically in batches by :class:`StiffnessModel`. The configuration-independent parts
+(the MSA foot structures, Eq. 18-29) are computed once by ``stiffness.foot``.
 
 Reference point and axes: K maps the small twist [d (3), theta (3)] of the tool centre point
 (TCP), in global axes, to the wrench [f (3), m (3)] applied at the TCP: w = K [d; theta].
@@ -18,9 +19,9 @@ import numpy as np
 from dynamics.batch import Batched
 from dynamics.description import (BallScrewStiffness, ConstantStiffness, CrankCylinderStiffness,
                                   RobotDescription)
-from dynamics.hybrid import hybrid_ik_casadi
+from dynamics.hybrid import HybridIKExpressions, hybrid_ik_casadi
 from dynamics.spatial import rot_cols
-from stiffness.foot import FootConstants, foot_constants
+from stiffness.foot import FootConstants
 from stiffness.limb import ball_screw_stiffness, crank_joint_stiffness, cylinder_stiffness
 
 
@@ -74,42 +75,61 @@ def joint_stiffness_casadi(robot: RobotDescription, q) -> list:
     return out
 
 
-def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q, p_tool, R_tool) -> dict:
-    """All stiffness quantities for one configuration as CasADi expressions.
+@dataclass(frozen=True)
+class StiffnessExpressions:
+    """CasADi expressions of every stiffness quantity of one configuration.
 
-    Returns the hybrid IK dict (see dynamics.hybrid) extended with
-      k_hy (6x1)   hydraulic leg stiffness at the current strokes (Eq. 36)
-      c_leg (6x1)  axial compliance of each leg: 1/k_hy + s^T C_ft s (feet in series, Eq. 44-45)
-      K_stw (6x6)  Stewart stiffness at the TCP, global axes (Eq. 41-46)
-      k_joint (nx1) serial joint springs; J_joint (6xn) their twists at the TCP (Eq. 51-53)
-      K (6x6)      system-wide stiffness at the TCP, global axes (Eq. 55)
+    ik           the hybrid IK (legs, directions, serial frames; dynamics.hybrid)
+    k_hy (6x1)   hydraulic leg stiffness at the current strokes [N/m] (Eq. 36)
+    c_leg (6x1)  axial compliance of each leg: 1/k_hy + s^T C_ft s (feet in series, Eq. 44-45) [m/N]
+    Jx (6x6)     Stewart kinematic Jacobian rows [s^T, (b x s)^T] about the TCP (Eq. 39-40)
+    K_stw (6x6)  Stewart stiffness at the TCP, global axes (Eq. 41-46)
+    k_joint (nx1) serial joint springs; J_joint (6xn) their twists at the TCP (Eq. 51-53)
+    K (6x6)      system-wide stiffness at the TCP, global axes (Eq. 55)
     """
+
+    ik: HybridIKExpressions
+    k_hy: object
+    c_leg: object
+    Jx: object
+    K_stw: object
+    k_joint: object
+    J_joint: object
+    K: object
+
+    @property
+    def L(self):
+        """Leg lengths (6x1) [m]."""
+        return self.ik.L
+
+
+def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q, p_tool, R_tool) -> StiffnessExpressions:
+    """All stiffness quantities for one configuration as CasADi expressions (thesis Eq. 36-55)."""
     ik = hybrid_ik_casadi(robot, q, p_tool, R_tool)
     st = robot.stewart
     frames = _foot_frames(st.a)
     k_hy, c_leg, rows = [], [], []
     for i in range(6):
-        si = ik["s"][:, i]
-        khy = cylinder_stiffness(st.leg, ik["L"][i] - st.leg.length_min)
+        si = ik.s[:, i]
+        khy = cylinder_stiffness(st.leg, ik.L[i] - st.leg.length_min)
         cft = foot_compliance_casadi(fc, frames[i], si)
         ci = 1.0 / khy + ca.dot(si, cft @ si)
         k_hy.append(khy)
         c_leg.append(ci)
         # J_x row (Eq. 39-40) with the moment arm from the TCP: [s^T, (b x s)^T]
-        rows.append(ca.horzcat(si.T, ca.cross(ik["rb_tool"][:, i], si).T))
+        rows.append(ca.horzcat(si.T, ca.cross(ik.rb_tool[:, i], si).T))
     Jx = ca.vertcat(*rows)
     kleg = ca.vertcat(*[1.0 / c for c in c_leg])
     # Eq. 46, K = (J_stw diag(K_l)^-1 J_stw^T)^-1 with J_stw = J_x^-1 diag(J_q): since
     # J_q,i K_l,i^-1 J_q,i^T = 1/k_hy,i + s_i^T C_ft,i s_i this is J_x^T diag(1/c_i) J_x,
     # which needs no inverse and stays finite at a singular J_x.
     K4 = Jx.T @ ca.diag(kleg) @ Jx
-    R4 = ik["R4"]
-    Rb = ca.diagcat(R4, R4)
+    Rb = ca.diagcat(ik.R4, ik.R4)
     Kstw = Rb @ K4 @ Rb.T
     # Serial virtual joints (Eq. 51-53): unit deformation of joint j moves the TCP by
     # [axis; 0] (prismatic) or [axis x (p_tool - origin); axis] (revolute).
     cols = []
-    for j, ax, org in zip(robot.serial.joints, ik["axes"], ik["origins"]):
+    for j, ax, org in zip(robot.serial.joints, ik.axes, ik.origins):
         if j.type == "prismatic":
             cols.append(ca.vertcat(ax, ca.DM.zeros(3, 1)))
         else:
@@ -122,9 +142,8 @@ def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q, p_tool,
     KJ = Kstw @ Js
     K = Kstw - KJ @ ca.solve(D + Js.T @ KJ, KJ.T)
     K = 0.5 * (K + K.T)
-    ik.update(k_hy=ca.vertcat(*k_hy), c_leg=ca.vertcat(*c_leg), K_stw=Kstw, k_joint=ca.vertcat(*kj),
-              J_joint=Js, K=K, Jx=Jx)
-    return ik
+    return StiffnessExpressions(ik=ik, k_hy=ca.vertcat(*k_hy), c_leg=ca.vertcat(*c_leg), Jx=Jx, K_stw=Kstw,
+                                k_joint=ca.vertcat(*kj), J_joint=Js, K=K)
 
 
 @dataclass(frozen=True)
@@ -139,21 +158,19 @@ class StiffnessBatch:
 
 
 class StiffnessModel:
-    """Numerical system-wide stiffness of a robot description, batched over configurations."""
+    """Numerical system-wide stiffness of a robot, batched over configurations.
 
-    def __init__(self, robot: RobotDescription):
+    Evaluates the named Functions of a :class:`stiffness.symbolic.SymbolicModel` (built here if
+    not given). Not thread-safe (its batch maps are cached per size): one per thread.
+    """
+
+    def __init__(self, robot: RobotDescription, symbolic=None):
+        from stiffness.symbolic import SymbolicModel
         self.robot = robot
-        self.foot = foot_constants(robot.stewart.foot.bearing_house, robot.stewart.foot.ujoint)
-        n = robot.n_serial
-        q = ca.SX.sym("q", n)
-        pt = ca.SX.sym("p_tool", 3)
-        Rv = ca.SX.sym("R_tool", 9)
-        ex = stiffness_expressions(robot, self.foot, q, pt, ca.reshape(Rv, 3, 3))
-        self.function = ca.Function("stiffness", [q, pt, Rv],
-                                    [ex["K"], ex["K_stw"], ex["L"], ex["k_hy"], ex["k_joint"]],
-                                    ["q", "p_tool", "R_tool"], ["K", "K_stw", "L", "k_hy", "k_joint"])
-        self._batched = Batched(self.function)
-        self._K_only = Batched(ca.Function("K", [q, pt, Rv], [ex["K"], ex["L"]]))
+        self.symbolic = symbolic if symbolic is not None else SymbolicModel(robot)
+        self.foot = self.symbolic.foot
+        self._batched = Batched(self.symbolic.function("stiffness"))
+        self._K_only = Batched(self.symbolic.function("stiffness_K"))
 
     def evaluate(self, q, p_tool, R_tool) -> StiffnessBatch:
         """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""

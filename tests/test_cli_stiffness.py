@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from service.cli import app
-from tests.conftest import POINT_A_P, POINT_A_R, Q_A
+from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
 POSE_A = "1.5,1.0,0,150,0,-150"  # point A: m, deg
 JOINTS_A = "1.74933,0.356,28.8187,-77.1055"  # q_A: m, m, deg, deg

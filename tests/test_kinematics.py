@@ -7,7 +7,7 @@ from dynamics import stewart
 from dynamics.hybrid import UnreachableError
 from dynamics.kinematics import serial_fk, serial_fk_casadi, serial_jacobian
 from dynamics.spatial import matrix_to_rpy, rpy_to_matrix, skew
-from tests.conftest import POINT_A_P, POINT_A_R, Q_A
+from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
 
 def random_q(robot, n, seed=0):

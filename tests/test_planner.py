@@ -11,7 +11,7 @@ from dynamics.spatial import rotation_angle, rpy_to_matrix
 from planner.paths import thesis_line
 from planner.plan import PlanSettings, plan_path
 from planner.redundancy import IndexEvaluator, ResolutionSettings
-from tests.conftest import POINT_A_P, POINT_A_R
+from dynamics.reference import POINT_A_P, POINT_A_R
 
 
 @pytest.fixture(scope="module")
@@ -176,7 +176,7 @@ def test_de_fallback_path(robot):
     plain = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False))
     forced = plan_path(path, robot, PlanSettings(spacing=4e-3, seed=1, smoothing=False, fallback_drop=-1.0))
     assert forced.success and forced.n_fallback == path.n - 1
-    assert all(w["method"] in ("nlp", "de", "de+nlp", "fixed") for w in forced.waypoint_status)
+    assert all(w.status for w in forced.waypoint_status)  # every waypoint says how its solver ended
     assert np.all(forced.index >= plain.index * (1 - 1e-6))
 
 

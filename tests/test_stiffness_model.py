@@ -17,7 +17,7 @@ from dynamics.spatial import rpy_to_matrix, skew
 from stiffness import indices
 from stiffness.limb import crank_geometry, crank_joint_stiffness, cylinder_stiffness
 from stiffness.model import _foot_frames
-from tests.conftest import POINT_A_P, POINT_A_R, Q_A
+from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
 
 def test_limb_stiffness_hand_calculation_at_stroke_ends(robot):

@@ -1,0 +1,53 @@
+"""Global search of the redundant joints at one tool pose: scipy's differential evolution at the
+thesis's settings (thesis section 3.3, Eq. 59-60; publication IV: NP = 40 for 4 variables,
+F = 0.8, CR = 0.7, tolerance 1e-5), vectorised objective, seeded."""
+from __future__ import annotations
+
+import numpy as np
+
+from planner.evaluator import IndexEvaluator
+from planner.pose import Method, PoseResult
+
+
+def global_search(ev: IndexEvaluator, p_tool, R_tool, lower, upper, seed: int, popsize: int | None = None,
+                  fixed: dict | None = None) -> PoseResult:
+    """Differential evolution over the free serial joints (thesis Eq. 59-60).
+
+    ``fixed`` maps joint index -> value for locked joints (the carriage l1 after the anchor).
+    Infeasible candidates score 1 + violation [m], worse than any feasible one (-index/scale).
+    """
+    s = ev.settings
+    n = ev.robot.n_serial
+    fixed = fixed or {}
+    free = [k for k in range(n) if k not in fixed]
+    lo, hi = np.asarray(lower, float), np.asarray(upper, float)
+    scale = [None]
+
+    def full(xf):
+        X = np.empty((xf.shape[1], n))
+        for k, v in fixed.items():
+            X[:, k] = v
+        X[:, free] = xf.T
+        return X
+
+    def objective(xf):
+        X = full(np.atleast_2d(xf) if xf.ndim == 2 else xf[:, None])
+        idx, _, viol, _ = ev(X, p_tool, R_tool)
+        if scale[0] is None:
+            good = idx[(viol == 0) & np.isfinite(idx) & (idx > 0)]
+            scale[0] = float(np.median(good)) if good.size else 1.0
+        return np.where((viol == 0) & np.isfinite(idx), -idx / scale[0], 1.0 + viol)
+
+    nfev0 = ev.nfev
+    from scipy.optimize import differential_evolution  # lazy: scipy.optimize takes ~0.1 s to import
+
+    res = differential_evolution(
+        objective, bounds=list(zip(lo[free], hi[free])), strategy="rand1bin",
+        popsize=s.de_popsize if popsize is None else popsize, mutation=s.de_mutation,
+        recombination=s.de_recombination, tol=s.de_tol, maxiter=s.de_maxiter, seed=seed,
+        polish=False, init="latinhypercube", vectorized=True, updating="deferred")
+    q = full(res.x[:, None])[0]
+    idx, L, viol, _ = ev(q[None], p_tool, R_tool)
+    ok = bool(viol[0] == 0 and np.isfinite(idx[0]))
+    msg = res.message if ok else f"no feasible configuration found (leg stroke violation {viol[0]:.4g} m)"
+    return PoseResult(ok, msg, q, float(idx[0]), L[0], Method.DE, nit=int(res.nit), nfev=ev.nfev - nfev0, status=str(res.message))

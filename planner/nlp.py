@@ -1,0 +1,299 @@
+"""IPOPT refinement of the redundant joints at one tool pose, and its Newton continuation step.
+
+Why an epigraph: the least eigenvalue of K(q) is not differentiable where two eigenvalues
+cross, and at a stiffness optimum they typically do cross (the optimum balances two weakest
+directions), so a gradient method on lambda_min itself zig-zags or stalls there. Instead an
+:class:`~stiffness.indices.EigenvalueIndex` (the index is the least eigenvalue of M(K)) is
+maximised as t subject to M(K(q))/k_ref - t I = L L^T with L lower-triangular decision
+variables: the constraint is smooth (polynomial in L), feasible exactly when M/k_ref - t I is
+positive semidefinite, and at the solution t = lambda_min / k_ref (../shared/TOOLCHAIN.md). A
+:class:`~stiffness.indices.SmoothIndex` is minimised directly through its ``nlp_objective``.
+
+Along a path (waypoints 1 mm apart) the solution moves smoothly: :meth:`NLPRefiner.continuation_step`
+corrects a linear extrapolation of the neighbours' primal-dual solutions with one Newton step on
+the KKT conditions of the neighbour's active set (verified: residuals, inactive constraints,
+multiplier signs), and IPOPT, warm-started, takes over whenever that step does not verify.
+The NLP's expressions come from the robot's one symbolic model (stiffness.symbolic).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from dynamics.spatial import rot_cols
+from planner.evaluator import IndexEvaluator
+from planner.pose import Method, PoseResult, WarmStart
+from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
+
+
+class NLPRefiner:
+    """IPOPT refinement of the serial joints at a tool pose with exact derivatives.
+
+    Decision variables: q (n), the epigraph variable t and the Cholesky-like factor L (see the
+    module docstring). Parameters: tool pose, the index scale k_ref, and the joint bounds
+    (passed as variable bounds, so a locked joint simply has lbx = ubx).
+    """
+
+    def __init__(self, ev: IndexEvaluator):
+        self.ev = ev
+        robot, s = ev.robot, ev.settings
+        sym = ev.model.symbolic  # the robot's one symbolic model: its symbols and expressions
+        index = ev.index
+        n = robot.n_serial
+        q, pt, Rv = sym.q, sym.p_tool, sym.R_tool
+        kref = ca.SX.sym("kref")
+        K = sym.expr.K
+        g_extra = [sym.expr.L, sym.det_ratio]
+        lbg_extra = [np.full(6, ev.leg_lo), [s.singularity_margin]]
+        ubg_extra = [np.full(6, ev.leg_hi), [np.inf]]
+        if isinstance(index, EigenvalueIndex):
+            M = index.matrix(K)
+            m = M.shape[0]
+            nl = m * (m + 1) // 2
+            t = ca.SX.sym("t")
+            Lv = ca.SX.sym("L", nl)
+            Lm = ca.SX.zeros(m, m)
+            k = 0
+            for i in range(m):
+                for j in range(i + 1):
+                    Lm[i, j] = Lv[k]
+                    k += 1
+            E = M / kref - t * ca.SX.eye(m) - Lm @ Lm.T
+            eqs = [E[i, j] for i in range(m) for j in range(i + 1)]
+            x = ca.vertcat(q, t, Lv)
+            f = -t
+            g = ca.vertcat(*eqs, *g_extra)
+            self._lbg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in lbg_extra])
+            self._ubg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in ubg_extra])
+            self.m, self.nl = m, nl
+        else:
+            w = tool_wrench_casadi(sym.R, s.tool_load)
+            x = q
+            # kref holds the reference objective (e.g. deflection^2) so the objective is O(1)
+            f = index.nlp_objective(K, w) / kref
+            g = ca.vertcat(*g_extra)
+            self._lbg = np.concatenate([np.ravel(v) for v in lbg_extra])
+            self._ubg = np.concatenate([np.ravel(v) for v in ubg_extra])
+            self.m, self.nl = 0, 0
+        self.n = n
+        self._lbg_arr = np.asarray(self._lbg, float)
+        self._ubg_arr = np.asarray(self._ubg, float)
+        self._eq = self._lbg_arr == self._ubg_arr
+        self.K_fun = sym.function("stiffness_K")
+        self._opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                      "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
+                      "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
+        self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
+        lam = ca.SX.sym("lam", g.shape[0])
+        self._kkt1 = ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)])
+        # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
+        # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
+        lag = f + ca.dot(lam, g)
+        self._lag_sym = (lag, x, q, lam)
+        self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
+        rest = x[n:] if x.shape[0] > n else None
+        self._hrest = None if rest is None else ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]])
+        self._solvers: dict = {}
+
+    @property
+    def solver(self):
+        """Cold-start IPOPT (created on first use: ~0.2 s)."""
+        if "cold" not in self._solvers:
+            self._solvers["cold"] = ca.nlpsol("refine", "ipopt", self._prob, self._opts)
+        return self._solvers["cold"]
+
+    @property
+    def warm_solver(self):
+        """Warm-start IPOPT for neighbouring waypoints (created on first use).
+
+        Starts from the neighbour's primal and dual solution with a small barrier parameter; with
+        the KKT tolerance at 1e-5 this takes 2 IPOPT iterations instead of 5-6, and the index is
+        within ~1e-6 (relative) of the fully converged value.
+        """
+        if "warm" not in self._solvers:
+            wopts = dict(self._opts)
+            wopts.update({"ipopt.mu_init": 1e-6, "ipopt.tol": min(1e-5, 1e3 * self.ev.settings.nlp_tol),
+                          "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                          "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9})
+            self._solvers["warm"] = ca.nlpsol("refine_warm", "ipopt", self._prob, wopts)
+        return self._solvers["warm"]
+
+    def _initial_factor(self, K, kref):
+        if self.m == 0:
+            return np.zeros(0), 0.0
+        M = self.ev.index.matrix(K) / kref
+        lam = np.linalg.eigvalsh(M)[0]
+        t0 = lam - 1e-3 * abs(lam) - 1e-9 if lam > 0 else lam - 1e-3
+        Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
+        return Lc[np.tril_indices(self.m)], t0
+
+    def solve(self, q0, p_tool, R_tool, lower, upper, warm: WarmStart | None = None, exact: bool = True) -> PoseResult:
+        """Refine from q0 within [lower, upper] (set lower = upper to lock a joint).
+
+        ``warm`` (a neighbour's ``PoseResult.warm``) warm-starts the multipliers and the
+        epigraph variables; on failure the solve is repeated cold from q0.
+        """
+        ev = self.ev
+        q0 = np.clip(np.asarray(q0, float), lower, upper)
+        Rv = rot_cols(R_tool)[0]
+        if self.m:
+            lbx = np.concatenate([lower, [-np.inf], np.full(self.nl, -np.inf)])
+            ubx = np.concatenate([upper, [np.inf], np.full(self.nl, np.inf)])
+        else:
+            lbx, ubx = np.asarray(lower, float), np.asarray(upper, float)
+        res = None
+        if warm is not None:
+            x0 = warm.x.copy()
+            x0[: self.n] = q0
+            p = np.concatenate([p_tool, Rv, [warm.kref]])
+            res = self._run(self.warm_solver, x0, p, lbx, ubx, warm.kref, p_tool, R_tool, exact=exact,
+                            lam_g0=warm.lam_g, lam_x0=warm.lam_x)
+            if res.success:
+                return res
+        K0 = np.asarray(self.K_fun(q0, p_tool, Rv)[0])
+        if self.m:
+            M0 = self.ev.index.matrix(K0)
+            lam0 = float(np.linalg.eigvalsh(M0)[0])
+            kref = abs(lam0) if lam0 > 0 else float(np.trace(M0) / self.m)
+            Lv0, t0 = self._initial_factor(K0, kref)
+            x0 = np.concatenate([q0, [t0], Lv0])
+        else:
+            w = tool_wrench(np.asarray(R_tool, float), ev.settings.tool_load)
+            f0 = float(ev.index.nlp_objective(ca.DM(K0), ca.DM(w)))
+            kref = f0 if f0 > 0 else 1.0
+            x0 = q0
+        p = np.concatenate([p_tool, Rv, [kref]])
+        cold = self._run(self.solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=exact)
+        if res is not None:
+            cold = PoseResult(cold.success, cold.message, cold.q, cold.index, cold.legs, cold.method,
+                              nit=cold.nit + res.nit, status=cold.status, warm=cold.warm)
+        return cold
+
+    def continuation_step(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool, R_tool, lower, upper,
+                          max_iter: int = 3, tol: float = 1e-8, tol_c: float = 1e-6):
+        """Newton corrector on the KKT conditions with the neighbour's active set.
+
+        Between neighbouring waypoints the solution moves smoothly and the active set rarely
+        changes, so a Newton step on the KKT system of the active constraints, from a linear
+        extrapolation of the last two solutions (primal and dual), converges in one step; no
+        barrier is needed. Returns (x, lam_g, lam_x, nit, g) or None when the step does not
+        verify (residuals, feasibility of the inactive constraints, multiplier signs), in which
+        case the caller solves with IPOPT.
+        """
+        x = warm.x.copy()
+        lam = warm.lam_g.copy()
+        if prev_warm is not None and prev_warm.kref == warm.kref:
+            x = 2.0 * x - prev_warm.x
+            lam = 2.0 * lam - prev_warm.lam_g
+        n, nx = self.n, len(x)
+        lbx = np.concatenate([lower, np.full(nx - n, -np.inf)])
+        ubx = np.concatenate([upper, np.full(nx - n, np.inf)])
+        lbg, ubg = self._lbg_arr, self._ubg_arr
+        thr = 1e-5
+        act_lo = ~self._eq & (warm.lam_g < -thr)
+        act_hi = ~self._eq & (warm.lam_g > thr)
+        A = self._eq | act_lo | act_hi
+        ia = np.flatnonzero(A)
+        target = np.where(act_hi, ubg, lbg)[ia]
+        lamx = warm.lam_x
+        fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
+        xb = np.where(lamx > thr, ubx, lbx)
+        x[fixed] = xb[fixed]
+        fq = np.flatnonzero(~fixed[:n])  # free joints
+        fr = n + np.flatnonzero(~fixed[n:])  # free epigraph variables
+        fidx = np.concatenate([fq, fr])
+        nq, nf, na = len(fq), len(fidx), len(ia)
+        p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm.kref]])
+        lam[~A] = 0.0
+        Kkt = np.zeros((nf + na, nf + na))
+        gf, g, J = (v.full() for v in self._kkt1(x, p))
+        gf, g = gf.ravel(), g.ravel()
+        for it in range(max_iter + 1):
+            JA = J[np.ix_(ia, fidx)]
+            c = g[ia] - target
+            stat = gf[fidx] + JA.T @ lam[ia]
+            # KKT residual of the scaled problem: stationarity to 1e-8, constraints (entries of
+            # K/k_ref, O(1..100)) to 1e-6, i.e. the index to ~1e-7 relative
+            if np.abs(stat).max(initial=0) < tol and np.abs(c).max(initial=0) < tol_c:
+                break
+            if it == max_iter:
+                return None
+            Kkt[:nq, :nq] = self._hessian_free(tuple(fq))(x, p, lam).full()
+            Kkt[:nq, nq:nf] = 0.0
+            Kkt[nq:nf, :nq] = 0.0
+            if self._hrest is not None and len(fr):
+                Kkt[nq:nf, nq:nf] = self._hrest(x, p, lam).full()[np.ix_(fr - n, fr - n)]
+            Kkt[:nf, nf:] = JA.T
+            Kkt[nf:, :nf] = JA
+            Kkt[nf:, nf:] = 0.0
+            try:
+                sol = np.linalg.solve(Kkt, -np.concatenate([gf[fidx], c]))
+            except np.linalg.LinAlgError:
+                return None
+            x[fidx] += sol[:nf]
+            lam[ia] = sol[nf:]
+            gf, g, J = (v.full() for v in self._kkt1(x, p))
+            gf, g = gf.ravel(), g.ravel()
+        # verify: inactive constraints and bounds hold, multipliers have the right signs
+        slack = 1e-9
+        inact = ~A
+        if np.any(g[inact] < lbg[inact] - slack) or np.any(g[inact] > ubg[inact] + slack):
+            return None
+        if np.any(x < lbx - slack) or np.any(x > ubx + slack):
+            return None
+        if np.any(lam[act_lo] > 0) or np.any(lam[act_hi] < 0):
+            return None
+        mu = -(gf + J.T @ lam)  # bound multipliers of the fixed variables
+        lam_x = np.where(fixed, mu, 0.0)
+        at_lo = fixed & (lbx != ubx) & (xb == lbx)
+        at_hi = fixed & (lbx != ubx) & (xb == ubx)
+        if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
+            return None
+        return x, lam, lam_x, it, g
+
+    def _hessian_free(self, fq: tuple) -> ca.Function:
+        """Lagrangian Hessian over the joints ``fq`` only (the locked carriage drops out)."""
+        if fq not in self._hqq_free:
+            lag, x, q, lam = self._lag_sym
+            qs = ca.vertcat(*[q[i] for i in fq])
+            self._hqq_free[fq] = ca.Function("hqq_free", [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]])
+        return self._hqq_free[fq]
+
+    def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:
+        """:meth:`continuation_step` wrapped as a PoseResult (index from the epigraph variable)."""
+        out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper)
+        if out is None:
+            return None
+        x, lam_g, lam_x, it, g = out
+        q = np.clip(x[: self.n], lower, upper)
+        kref = warm.kref
+        legs = g[self.nl:self.nl + 6]
+        # the epigraph value t k_ref is the index to the KKT tolerance (~1e-7 relative); the
+        # deflection objective gives no index here (NaN: the caller evaluates it exactly)
+        idx = x[self.n] * kref if self.m else float("nan")
+        return PoseResult(True, "newton", q, float(idx), legs, Method.NLP, nit=it, status="Newton_Converged",
+                          warm=WarmStart(x=x, lam_g=lam_g, lam_x=lam_x, kref=kref))
+
+    def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=True, **duals) -> PoseResult:
+        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)
+        st = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        q = np.clip(x[: self.n], lbx[: self.n], ubx[: self.n])
+        if exact:
+            idx, L, viol, _ = self.ev(q[None], p_tool, R_tool)
+        else:
+            # the NLP's own values: the epigraph t (or the deflection objective) and the legs in g;
+            # accurate to the KKT tolerance, the caller re-evaluates exactly in a batch
+            g = np.asarray(sol["g"]).ravel()
+            L = g[self.nl:self.nl + 6][None]
+            viol = np.array([float(np.sum(np.maximum(self.ev.leg_lo - L, 0) + np.maximum(L - self.ev.leg_hi, 0)))])
+            if self.m:
+                idx = np.array([x[self.n] * kref])
+            else:
+                f = float(sol["f"])
+                idx = np.array([self.ev.index.index_from_objective(f * kref, self.ev.settings.tool_load)])
+        ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
+        warm = WarmStart(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
+                         kref=kref)
+        return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], Method.NLP,
+                          nit=int(st.get("iter_count", 0)), status=st["return_status"], warm=warm)

@@ -1,0 +1,210 @@
+"""Frozen results of the plan's stages and of the whole plan (scipy.optimize style)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Optional
+
+import numpy as np
+
+from dynamics.trajectory import Trajectory
+from planner.paths import ToolPath
+from planner.pose import Method, PoseResult
+from planner.settings import PlanSettings
+from planner.smoothing import SmoothingResult
+from planner.timing import PathTiming
+
+
+class PlanStatus(str, Enum):
+    """Outcome of a plan (the value reaches the JSON metadata and the HTTP API)."""
+
+    SUCCESS = "success"
+    UNREACHABLE = "unreachable"  # a waypoint has no feasible configuration
+    TIMING_FAILED = "timing_failed"  # the time law could not meet the limits
+    LIMIT_VIOLATION = "limit_violation"  # the sampled trajectory failed the library's own check
+
+
+@dataclass(frozen=True)
+class WaypointStatus:
+    """How one waypoint was resolved: method, the solver's status text, NLP iterations, index."""
+
+    method: Method
+    status: str
+    nit: int
+    index: float
+
+
+@dataclass(frozen=True)
+class Unreachable:
+    """A waypoint that could not be reached, with the reason (names the joint or leg)."""
+
+    waypoint: int
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class AnchorResult:
+    """Stage 1: the global search (DE) and its NLP refinement at the anchor waypoint."""
+
+    success: bool
+    message: str
+    waypoint: int
+    de: PoseResult
+    nlp: Optional[PoseResult]
+    best: PoseResult  # the better of the two
+    time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class SweepResult:
+    """Stage 2: the redundant joints at every waypoint (continuation from the anchor)."""
+
+    success: bool
+    message: str
+    q: Optional[np.ndarray]  # (N, n) serial joints, None when a waypoint is unreachable
+    index: Optional[np.ndarray]  # (N,) exact index of q
+    index_frozen: Optional[np.ndarray]  # (N,) index with the redundant joints frozen at the anchor (NaN: unreachable)
+    waypoints: tuple  # (N,) WaypointStatus (None where not reached)
+    unreachable: tuple  # Unreachable
+    nit: int
+    n_fallback: int
+    time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothResult:
+    """Stage 3: the smoothed joints and their exact index and legs."""
+
+    q: np.ndarray  # (N, n)
+    index: np.ndarray  # (N,)
+    legs: np.ndarray  # (N, 6)
+    smoothing: Optional[SmoothingResult]  # None when smoothing is off
+    time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class TimingResult:
+    """Stage 4: the time law of the path and the moves to and from it."""
+
+    success: bool
+    message: str
+    feed: float  # m/s used
+    path: Optional[PathTiming]
+    trajectory: Optional[Trajectory]
+    time_s: float
+
+
+@dataclass(frozen=True)
+class StageTimes:
+    """Wall time of each stage [s]."""
+
+    anchor_s: float = 0.0
+    sweep_s: float = 0.0
+    smoothing_s: float = 0.0
+    timing_s: float = 0.0
+    verify_s: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Result of :func:`planner.plan.plan_path` (scipy.optimize style: success, message, counts).
+
+    The stage results are kept whole; the properties give the common quantities.
+    """
+
+    success: bool
+    status: PlanStatus
+    message: str
+    robot: str
+    settings: PlanSettings
+    seed: int
+    versions: dict = field(repr=False)
+    path: ToolPath = field(repr=False)  # the discretised waypoints
+    anchor: Optional[AnchorResult] = field(default=None, repr=False)
+    sweep: Optional[SweepResult] = field(default=None, repr=False)
+    smooth: Optional[SmoothResult] = field(default=None, repr=False)
+    timing_stage: Optional[TimingResult] = field(default=None, repr=False)
+    verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
+    nfev: int = 0  # stiffness evaluations
+    plan_time_s: float = 0.0
+    stage_times: StageTimes = StageTimes()
+
+    # --- the common quantities -------------------------------------------------------------
+    @property
+    def q(self) -> Optional[np.ndarray]:
+        """(N, n) serial joints at the waypoints (after smoothing)."""
+        return None if self.smooth is None else self.smooth.q
+
+    @property
+    def legs(self) -> Optional[np.ndarray]:
+        return None if self.smooth is None else self.smooth.legs
+
+    @property
+    def index(self) -> Optional[np.ndarray]:
+        """(N,) planned index (after smoothing)."""
+        return None if self.smooth is None else self.smooth.index
+
+    @property
+    def index_resolved(self) -> Optional[np.ndarray]:
+        """(N,) index before smoothing."""
+        return None if self.sweep is None else self.sweep.index
+
+    @property
+    def index_fixed(self) -> Optional[np.ndarray]:
+        """(N,) index with the redundant joints frozen at the anchor (NaN where unreachable)."""
+        return None if self.sweep is None else self.sweep.index_frozen
+
+    @property
+    def anchor_index(self) -> int:
+        return 0 if self.anchor is None else self.anchor.waypoint
+
+    @property
+    def anchor_de(self) -> Optional[PoseResult]:
+        return None if self.anchor is None else self.anchor.de
+
+    @property
+    def anchor_nlp(self) -> Optional[PoseResult]:
+        return None if self.anchor is None else self.anchor.nlp
+
+    @property
+    def waypoint_status(self) -> tuple:
+        return () if self.sweep is None else self.sweep.waypoints
+
+    @property
+    def unreachable(self) -> tuple:
+        if self.sweep is not None:
+            return self.sweep.unreachable
+        if self.anchor is not None and not self.anchor.success:
+            return (Unreachable(self.anchor.waypoint, self.anchor.message),)
+        return ()
+
+    @property
+    def smoothing(self) -> Optional[SmoothingResult]:
+        return None if self.smooth is None else self.smooth.smoothing
+
+    @property
+    def timing(self) -> Optional[PathTiming]:
+        return None if self.timing_stage is None else self.timing_stage.path
+
+    @property
+    def trajectory(self) -> Optional[Trajectory]:
+        return None if self.timing_stage is None else self.timing_stage.trajectory
+
+    @property
+    def nit(self) -> int:
+        """NLP iterations in all."""
+        a = 0 if self.anchor is None or self.anchor.nlp is None else self.anchor.nlp.nit
+        return a + (0 if self.sweep is None else self.sweep.nit)
+
+    @property
+    def n_fallback(self) -> int:
+        """Waypoints that needed the DE fallback."""
+        return 0 if self.sweep is None else self.sweep.n_fallback
+
+    @property
+    def index_min(self) -> float:
+        return float(np.min(self.index)) if self.index is not None else float("nan")
+
+    @property
+    def index_mean(self) -> float:
+        return float(np.mean(self.index)) if self.index is not None else float("nan")

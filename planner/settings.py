@@ -1,0 +1,44 @@
+"""Settings of a plan (frozen, SI units)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from planner.evaluator import ResolutionSettings
+from stiffness.indices import DEFAULT_TOOL_LOAD
+
+
+@dataclass(frozen=True)
+class PlanSettings:
+    """Planner settings (SI). ``None`` start/end use the description's home state."""
+
+    index: str = "min-eig"
+    tool_load: float = DEFAULT_TOOL_LOAD  # N along the tool axis (indices that use the load)
+    spacing: float = 1e-3  # m between waypoints
+    angle_spacing: float = float(np.radians(0.5))  # rad between waypoints
+    anchor: Optional[int] = None  # waypoint index of the global search; None: the middle one
+    seed: int = 0
+    locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
+    step_prismatic: float = 0.01  # m: largest change of a prismatic joint between waypoints
+    step_revolute: float = float(np.radians(2.0))  # rad: the same for revolute joints
+    fallback_drop: float = 0.02  # DE fallback when the NLP's index is this fraction below its neighbour's
+    fallback_popsize: int = 10  # scipy multiplier: 10 x 3 free joints = NP 30 (thesis, after the first point)
+    smoothing: bool = True
+    smoothing_loss: float = 0.01  # largest relative index loss traded for smoothness
+    smoothing_length: float = 0.3  # m: cutoff wavelength of the smoothing (the QP's low-pass)
+    feed: Optional[float] = None  # m/s; None: the path file's feed (its smallest value)
+    angle_length: float = 0.1  # m: length that converts rotation to path parameter (pure rotations)
+    dt: float = 0.002  # s control period (seed 000: 2 ms)
+    start: Optional[tuple[float, ...]] = None  # full joint state (serial + legs), SI
+    end: Optional[tuple[float, ...]] = None
+    approach: bool = True  # add the jerk-limited moves from start and to end
+    stroke_margin: Optional[float] = None  # m; None: the description's value
+    singularity_margin: float = 0.2
+    threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
+
+    def resolution(self) -> ResolutionSettings:
+        """The settings that change the model and the NLP (the warm planner's cache key)."""
+        return ResolutionSettings(index=self.index, tool_load=self.tool_load, stroke_margin=self.stroke_margin,
+                                  singularity_margin=self.singularity_margin)

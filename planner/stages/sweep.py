@@ -1,0 +1,196 @@
+"""Stage 2: the sweep -- resolve the redundant joints waypoint by waypoint from the anchor.
+
+The locked joints (the carriage l1: the thesis locks the track while machining because it is not
+accurate enough) stay at their anchor value. Each waypoint's NLP is warm-started from its
+neighbour within a per-waypoint change bound: a verified Newton continuation step first, IPOPT
+when it does not verify, differential evolution as the fallback when the NLP fails or loses too
+much index. The two directions from the anchor are independent (optionally two threads).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+import numpy as np
+
+from dynamics.errors import Cancelled
+from planner.evaluator import IndexEvaluator
+from planner.global_search import global_search
+from planner.nlp import NLPRefiner
+from planner.pose import Method, PoseResult
+from planner.result import AnchorResult, SweepResult, Unreachable, WaypointStatus
+from planner.stages.problem import PlanProblem
+from planner.warm import Planner
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True, eq=False)
+class SweepContext:
+    """What every step of the sweep needs (replaces a long argument list)."""
+
+    planner: Planner
+    problem: PlanProblem
+    anchor: PoseResult
+    lower: np.ndarray  # (n,) joint bounds with the locked joints fixed at the anchor
+    upper: np.ndarray
+    fixed: Mapping[int, float]  # locked joint index -> value (for the DE fallback)
+
+    @classmethod
+    def create(cls, planner: Planner, problem: PlanProblem, anchor: AnchorResult) -> "SweepContext":
+        best = anchor.best
+        lo, hi = problem.lower.copy(), problem.upper.copy()
+        for k in problem.locked:
+            lo[k] = hi[k] = best.q[k]
+        return cls(planner, problem, best, lo, hi, {j: float(best.q[j]) for j in problem.locked})
+
+
+@dataclass(frozen=True, eq=False)
+class _DirectionResult:
+    entries: tuple  # (waypoint, PoseResult, Method)
+    nit: int
+    n_fallback: int
+    unreachable: tuple
+
+
+def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = None,
+          cancel: Callable[[], bool] | None = None) -> SweepResult:
+    """Resolve every waypoint; returns the joints, their exact index and the per-waypoint status."""
+    t0 = time.perf_counter()
+    problem, planner = ctx.problem, ctx.planner
+    N, ka, s = problem.n_waypoints, problem.anchor, problem.settings
+    P, R = problem.positions, problem.rotations
+    lock = threading.Lock()
+    counter = [1]
+
+    def tick():
+        with lock:
+            counter[0] += 1
+            if progress is not None:
+                progress("waypoints", counter[0], N)
+        if cancel is not None and cancel():
+            raise Cancelled("planning cancelled")
+
+    # The two directions are independent; with threads = 2 each runs in its own thread with its
+    # own solver (CasADi/IPOPT release the GIL; worth it when IPOPT dominates, not for the
+    # Newton continuation, which is mostly Python).
+    sw = planner.sweepers(s.threads)
+    jobs = [(1, sw[0]), (-1, sw[1])]
+    run = lambda job: _sweep_direction(ctx, job[0], job[1][0], job[1][1], tick)  # noqa: E731
+    if s.threads > 1:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            outs = list(pool.map(run, jobs))
+    else:
+        outs = [run(job) for job in jobs]
+    nit = sum(o.nit for o in outs)
+    n_fb = sum(o.n_fallback for o in outs)
+    unreachable = tuple(u for o in outs for u in o.unreachable)
+    if unreachable:
+        msg = "; ".join(f"waypoint {u.waypoint}: {u.reason}" for u in unreachable)
+        return SweepResult(False, msg, None, None, None, (), unreachable, nit, n_fb, time.perf_counter() - t0)
+
+    results: list = [None] * N
+    methods: list = [None] * N
+    results[ka] = ctx.anchor
+    methods[ka] = Method.DE_NLP if ctx.anchor is anchor.nlp else Method.DE
+    for o in outs:
+        for k, r, m in o.entries:
+            results[k], methods[k] = r, m
+    q_res = np.array([r.q for r in results])
+    # exact index of the resolved joints (the sweep kept the NLP's own value away from the anchor)
+    idx_res, _, _, _ = planner.ev(q_res, P, R)
+    # baseline: redundant joints frozen at the anchor solution (NaN where that is unreachable)
+    n = problem.robot.n_serial
+    idx_fix, _, viol_fix, _ = planner.ev(np.broadcast_to(ctx.anchor.q, (N, n)), P, R)
+    idx_fix = np.where(viol_fix <= 1e-6, idx_fix, np.nan)  # 1 um: as the NLP's own feasibility
+    an = anchor.nlp
+    status = []
+    for k, (r, m) in enumerate(zip(results, methods)):
+        if k == ka:
+            status.append(WaypointStatus(m, an.status if an is not None else r.status,
+                                         an.nit if an is not None else 0, float(idx_res[k])))
+        else:
+            status.append(WaypointStatus(m, r.status or r.message, r.nit, float(idx_res[k])))
+    return SweepResult(True, f"{N} waypoints resolved", q_res, idx_res, idx_fix, tuple(status), (), nit, n_fb,
+                       time.perf_counter() - t0)
+
+
+def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp: NLPRefiner,
+                     tick: Callable[[], None]) -> _DirectionResult:
+    """Resolve waypoints ka+direction, ka+2 direction, ... warm-starting each from its neighbour."""
+    problem, anchor = ctx.problem, ctx.anchor
+    s = problem.settings
+    P, R, N = problem.positions, problem.rotations, problem.n_waypoints
+    step = problem.step
+    entries, unreachable = [], []
+    nit, n_fb = 0, 0
+    prev, prev2 = anchor, None
+    near_anchor = True  # the frozen anchor joints are within 0.1 % of the plan's index
+    k = problem.anchor + direction
+    while 0 <= k < N:
+        wlo = np.maximum(ctx.lower, prev.q - step)
+        whi = np.minimum(ctx.upper, prev.q + step)
+        # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
+        guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
+        r = None
+        if prev.warm is not None:
+            r = nlp.solve_continuation(prev.warm, prev2.warm if prev2 is not None else None, P[k], R[k], wlo, whi)
+        if r is None:
+            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
+        nit += r.nit
+        method = Method.NLP
+        # Exact index of the NLP's joints and of the frozen anchor joints (one batched call)
+        # while the anchor joints are competitive (near the anchor) or the NLP gave no index;
+        # further away the NLP's own index (accurate to ~1e-7) is kept.
+        near = near_anchor or not np.isfinite(r.index)
+        if near:
+            ci, cl, cv, _ = ev(np.stack([r.q, anchor.q]), P[k], R[k])
+            r = PoseResult(r.success and cv[0] <= 1e-6 and bool(np.isfinite(ci[0])), r.message, r.q, float(ci[0]),
+                           cl[0], r.method, nit=r.nit, status=r.status, warm=r.warm)
+        if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
+            n_fb += 1
+            d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize,
+                              fixed=dict(ctx.fixed))
+            cands = [c for c in (r, d) if c.success]
+            if d.success:
+                r2 = nlp.solve(d.q, P[k], R[k], wlo, whi)
+                nit += r2.nit
+                if r2.success:
+                    cands.append(r2)
+            if not cands:
+                unreachable.append(Unreachable(k, _unreachable_reason(ctx, P[k], R[k], d)))
+                break
+            best = max(cands, key=lambda c: c.index)
+            method = Method.NLP if best is r else (Method.DE if best is d else Method.DE_NLP)
+            r = best
+        # The frozen anchor joints are always a candidate when they fit the step window: the
+        # plan is then never worse than not moving the redundant joints (a loose NLP tolerance
+        # or a local optimum could otherwise leave it slightly below near the anchor).
+        if near and np.all(anchor.q >= wlo) and np.all(anchor.q <= whi):
+            fi, fl, fv = ci[1:], cl[1:], cv[1:]
+            near_anchor = bool(fv[0] <= 1e-6 and fi[0] > (1.0 - 1e-3) * r.index)
+            if fv[0] <= 1e-6 and fi[0] > r.index:
+                r2 = nlp.solve(anchor.q, P[k], R[k], wlo, whi)
+                nit += r2.nit
+                if r2.success and r2.index >= fi[0]:
+                    r, method = r2, Method.NLP
+                else:
+                    r = PoseResult(True, "frozen anchor joints", anchor.q.copy(), float(fi[0]), fl[0], Method.FIXED,
+                                   warm=r.warm)
+                    method = Method.FIXED
+        entries.append((k, r, method))
+        prev2, prev = prev, r
+        tick()
+        k += direction
+    return _DirectionResult(tuple(entries), nit, n_fb, tuple(unreachable))
+
+
+def _unreachable_reason(ctx: SweepContext, p, R, de: PoseResult) -> str:
+    planner = ctx.planner
+    res = planner.kin.inverse(de.q[None], p, R, margin=planner.ev.margin)
+    why = res.reasons[0] or de.message
+    return (f"pose x={p[0]:.4f} y={p[1]:.4f} z={p[2]:.4f} m cannot be reached with the locked joints "
+            f"within the per-waypoint change bound; best candidate: {why}")

@@ -1,0 +1,62 @@
+"""Stage 4: the time law -- toppra along the path (joint velocity/acceleration limits and the
+tool feed), ruckig jerk-limited moves from the start state to the path and from it to the end."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from dynamics.errors import InputError
+from dynamics.trajectory import SegmentKind
+from planner.paths import ToolPath, relative_angles
+from planner.result import SmoothResult, TimingResult
+from planner.stages.problem import PlanProblem
+
+
+def path_parameter(path: ToolPath, angle_length: float) -> np.ndarray:
+    """sigma [m]: cumulative sqrt(|dp|^2 + (rho dtheta)^2), >= tool arc length, strictly increasing."""
+    dp = np.linalg.norm(np.diff(path.positions, axis=0), axis=1)
+    dth = relative_angles(path.rotations[:-1], path.rotations[1:])
+    return np.concatenate([[0.0], np.cumsum(np.sqrt(dp**2 + (angle_length * dth) ** 2))])
+
+
+def path_feed(problem: PlanProblem) -> float:
+    """The feed [m/s]: the settings' or the path file's smallest; InputError when neither."""
+    s, wp = problem.settings, problem.path
+    if s.feed is not None:
+        return float(s.feed)
+    if wp.feed is not None:
+        return float(np.min(wp.feed))
+    raise InputError("the path has no feed and no feed was given (--feed)", field="feed")
+
+
+def time_law(problem: PlanProblem, sm: SmoothResult) -> TimingResult:
+    """Time the full joint path (serial joints + legs) and join the approach and retreat moves."""
+    from planner.timing import concatenate, point_to_point, time_parameterise_path
+    t0 = time.perf_counter()
+    robot, s, wp = problem.robot, problem.settings, problem.path
+    Q = np.hstack([sm.q, sm.legs])  # (N, n + 6)
+    sigma = path_parameter(wp, s.angle_length)
+    vmax, amax, jmax = robot.motion_limits()
+    feed = path_feed(problem)
+    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt)
+    if not pt.success:
+        return TimingResult(False, f"time parameterisation failed: {pt.message}", feed, pt, None,
+                            time.perf_counter() - t0)
+    start = s.start if s.start is not None else robot.home
+    end = s.end if s.end is not None else robot.home
+    segs, kinds = [], []
+    if s.approach and start is not None:
+        segs.append(point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt))
+        kinds.append(SegmentKind.APPROACH)
+    segs.append(pt)
+    kinds.append(SegmentKind.PATH)
+    if s.approach and end is not None:
+        segs.append(point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt))
+        kinds.append(SegmentKind.RETREAT)
+    for g in segs:
+        if not g.success:
+            return TimingResult(False, f"joint-space move failed: {g.message}", feed, pt, None,
+                                time.perf_counter() - t0)
+    traj = concatenate(segs, kinds, joint_names=robot.full_joint_names)
+    return TimingResult(True, pt.message, feed, pt, traj, time.perf_counter() - t0)

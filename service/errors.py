@@ -1,0 +1,58 @@
+"""One mapping of the library's errors to what a user sees: CLI exit codes and messages, HTTP
+status codes and JSON bodies. Both front ends call these and nothing else decides."""
+from __future__ import annotations
+
+from dynamics.errors import (Cancelled, InputError, LimitViolation, SolverError, StiffplanError,
+                             UnreachableError)
+
+EXIT_OK = 0
+EXIT_FAILURE = 1  # the library failed (solver, internal)
+EXIT_USER = 2  # a user's mistake or a request the robot cannot do (input, unreachable, limits)
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
+
+_EXIT = {InputError: EXIT_USER, UnreachableError: EXIT_USER, LimitViolation: EXIT_USER,
+         Cancelled: EXIT_INTERRUPTED, SolverError: EXIT_FAILURE}
+_HTTP = {InputError: 422, UnreachableError: 422, LimitViolation: 422, Cancelled: 409, SolverError: 500}
+
+
+def _lookup(table: dict, err: BaseException, default: int) -> int:
+    for cls in type(err).__mro__:
+        if cls in table:
+            return table[cls]
+    return default
+
+
+def exit_code(err: BaseException) -> int:
+    """CLI exit status of an error: 2 for a user's mistake, 130 for an interrupt, 1 otherwise."""
+    if isinstance(err, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    if isinstance(err, OSError):  # the user's file system (unreadable input, unwritable output)
+        return EXIT_USER
+    return _lookup(_EXIT, err, EXIT_FAILURE)
+
+
+def http_status(err: BaseException) -> int:
+    """HTTP status of an error: 422 for bad input, 409 for a cancelled job, 500 otherwise."""
+    return _lookup(_HTTP, err, 500)
+
+
+def is_user_error(err: BaseException) -> bool:
+    """Whether the error is reported as a message without a traceback."""
+    return isinstance(err, (StiffplanError, OSError, KeyboardInterrupt))
+
+
+def message(err: BaseException) -> str:
+    """The one-line (or few-line) text shown to a user."""
+    if isinstance(err, KeyboardInterrupt):
+        return "interrupted; nothing written"
+    if isinstance(err, OSError) and not isinstance(err, StiffplanError):
+        where = f"{err.filename}: " if err.filename else ""
+        return f"{where}{err.strerror or err}"
+    return str(err)
+
+
+def error_body(err: BaseException) -> dict:
+    """JSON body of an HTTP error: {"code", "message", "field", "line"}."""
+    code = getattr(err, "code", "internal_error") if isinstance(err, StiffplanError) else "internal_error"
+    return {"code": code, "message": message(err) if is_user_error(err) else "internal error",
+            "field": getattr(err, "field", None), "line": getattr(err, "line", None)}

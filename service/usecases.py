@@ -1,0 +1,321 @@
+"""Use cases shared by the command line and the HTTP service.
+
+A front end turns what the user gave into a :class:`PlanRequest` (the robot, the path, the
+options by the CLI's names and units), calls :func:`plan_job` and gets :class:`PlanArtefacts`
+(the result, its summary and the rendered files), which :func:`write_plan_outputs` writes all
+or nothing. Errors are dynamics.errors classes; service.errors maps them to exit codes and HTTP
+statuses. Units here are the CLI's (mm, deg, mm/s, ms, %) and are converted to SI once, in
+:func:`plan_settings`.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Literal, Mapping, Optional
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from dynamics.description import RobotDescription, load_robot, parse_robot
+from dynamics.errors import Cancelled, InputError, UnreachableError
+from planner.paths import ToolPath, decode_text, parse_path_document, parse_path_text, read_text_file
+from planner.result import PlanResult
+from planner.settings import PlanSettings
+from planner.warm import PlannerCache
+from stiffness.indices import INDEX_NAMES, get_index
+
+log = logging.getLogger(__name__)
+
+Style = Literal["cli", "api"]
+SEED_MAX = 2**32 - 1  # numpy's SeedSequence range for an int seed
+MAX_WAYPOINTS = 20_000  # the size guard (--force overrides): ~1 min of planning, ~0.5 GB
+MAX_SAMPLES = 5_000_000  # rows of the trajectory CSV (~1.2 GB) above which --force is needed
+
+
+class PlanOptions(BaseModel):
+    """Options of ``stiffplan plan`` by their CLI names (``max_loss`` is ``--max-loss``), CLI units."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    index: str = Field("min-eig", description=f"stiffness index: {', '.join(INDEX_NAMES)}")
+    spacing: float = Field(1.0, gt=0, le=1000, description="waypoint spacing [mm]")
+    angle_spacing: float = Field(0.5, gt=0, le=90, description="waypoint orientation spacing [deg]")
+    seed: int = Field(0, ge=0, le=SEED_MAX, description="seed of every random step")
+    feed: Optional[float] = Field(None, gt=0, le=1e4, description="tool feed [mm/s]; default: the path's")
+    load: float = Field(5000.0, gt=0, le=1e7, description="tool load along the tool axis [N]")
+    smoothing: bool = Field(True, description="smooth the redundant joints (QP)")
+    max_loss: float = Field(1.0, ge=0, lt=100, description="largest index loss the smoothing may trade [%]")
+    period: float = Field(2.0, ge=0.1, le=100, description="control period of the sampled trajectory [ms]")
+    anchor: Optional[int] = Field(None, ge=0, description="waypoint index of the global search")
+    start: Optional[list[float]] = Field(None, description="start state: serial joints (m, deg) then 6 legs (m)")
+    end: Optional[list[float]] = Field(None, description="end state (as start)")
+    length_unit: Optional[Literal["m", "mm"]] = Field(None, description="path file length unit")
+    angle_unit: Optional[Literal["deg", "rad"]] = Field(None, description="path file angle unit")
+    lock: Optional[list[str]] = Field(None, description="joints locked along the cut (default: l1)")
+    unlock: Optional[list[str]] = Field(None, description="joints not locked")
+    approach: bool = Field(True, description="add the moves from the start state and to the end state")
+    force: bool = Field(False, description="override the size guard")
+
+
+def option_label(name: str, style: Style) -> str:
+    """How an option is named to the user: ``--max-loss`` (CLI) or ``options.max_loss`` (HTTP)."""
+    return f"--{name.replace('_', '-')}" if style == "cli" else f"options.{name}"
+
+
+def parse_plan_options(data: Mapping, style: Style = "cli") -> PlanOptions:
+    """Validate options; InputError names the option (as the front end calls it) and the value."""
+    try:
+        return PlanOptions.model_validate(dict(data))
+    except ValidationError as err:
+        e = err.errors()[0]
+        name = ".".join(str(p) for p in e["loc"])
+        label = option_label(str(e["loc"][0]), style) + "".join(f"[{p}]" for p in e["loc"][1:])
+        raise InputError(f"{label}: value {e.get('input')!r}: {e['msg']}", field=option_label(name, style)) from None
+
+
+@dataclass(frozen=True)
+class PathInput:
+    """Where the path comes from: a file (CLI), a JSON document or an uploaded file's bytes (HTTP)."""
+
+    name: str
+    file: Optional[Path] = None
+    document: Optional[dict] = None
+    data: Optional[bytes] = None
+
+    @classmethod
+    def from_file(cls, path) -> "PathInput":
+        return cls(name=str(path), file=Path(path))
+
+    @classmethod
+    def from_document(cls, doc: dict, name: str = "request path") -> "PathInput":
+        return cls(name=name, document=doc)
+
+    @classmethod
+    def from_bytes(cls, data: bytes, filename: str) -> "PathInput":
+        return cls(name=Path(filename).name or "upload", data=data)
+
+    def load(self, options: PlanOptions) -> ToolPath:
+        """The path (segments discretised at the options' spacing)."""
+        kw = dict(spacing=options.spacing * 1e-3, angle_spacing=math.radians(options.angle_spacing))
+        units = (options.length_unit, options.angle_unit)
+        if self.document is not None:
+            return parse_path_document(self.document, self.name, *units, **kw)
+        if self.data is not None:
+            text = decode_text(self.data, self.name)
+            return parse_path_text(text, self.name, Path(self.name).suffix, *units, **kw)
+        text = read_text_file(self.file)
+        return parse_path_text(text, self.file.name, self.file.suffix, *units, **kw)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """One plan to make: the robot (built-in name, TOML file for the CLI, or a description dict),
+    the path and the options. ``style`` says how to name options in messages."""
+
+    robot: "str | dict | RobotDescription"
+    path: PathInput
+    options: PlanOptions = PlanOptions()
+    style: Style = "cli"
+    allow_robot_files: bool = True  # False for the HTTP service: input never names a server file
+
+
+class PlanSummary(BaseModel):
+    """The plan's summary: ``stiffplan plan --json`` prints it; the HTTP API returns it."""
+
+    model_config = ConfigDict(frozen=True)
+
+    success: bool
+    status: str
+    message: str
+    robot: str
+    robot_sha256: str
+    waypoints: int
+    index: str
+    index_unit: str
+    index_min: float
+    index_mean: float
+    anchor_waypoint: int
+    anchor_joints: list[float]
+    duration_s: float
+    segment_durations_s: list[float]
+    segment_kinds: list[str]
+    feed_m_s: float
+    plan_time_s: float
+    n_fallback: int
+    seed: int
+
+
+@dataclass(frozen=True, eq=False)
+class PlanArtefacts:
+    """A finished plan: the result, its summary and its rendered files."""
+
+    result: PlanResult
+    robot: RobotDescription
+    summary: PlanSummary
+    trajectory_csv: bytes = field(repr=False)
+    metadata_json: bytes = field(repr=False)
+
+    def render_plots(self) -> dict[str, bytes]:
+        """PNG plots, name -> bytes (rendered on demand: ~1 s)."""
+        from planner.output import render_plots
+        return render_plots(self.result, self.robot)
+
+
+def resolve_robot(robot, allow_files: bool = True) -> RobotDescription:
+    """A robot description from a built-in name, a TOML file (if allowed) or a dict."""
+    if isinstance(robot, RobotDescription):
+        return robot
+    if isinstance(robot, dict):
+        return parse_robot(robot, "request robot")
+    if not allow_files:
+        from dynamics.description import BUILTIN
+        if robot not in BUILTIN:
+            raise InputError(f"robot: {robot!r} is not a built-in robot ({', '.join(BUILTIN)}); send a description "
+                             "object instead", field="robot")
+    return load_robot(robot)
+
+
+def joint_state(values, label: str, robot: RobotDescription) -> Optional[tuple]:
+    """A full joint state in CLI units (serial prismatic m, revolute deg; legs m) -> SI tuple,
+    checked against the joint ranges and leg strokes; InputError names the joint."""
+    if values is None:
+        return None
+    names = robot.full_joint_names
+    units = ["m" if j.type == "prismatic" else "deg" for j in robot.serial.joints] + ["m"] * 6
+    if len(values) != len(names):
+        raise InputError(f"{label}: expected {len(names)} values ({', '.join(f'{a} [{u}]' for a, u in zip(names, units))}), "
+                         f"got {len(values)}", field=label)
+    q = [float(x) if u == "m" else math.radians(x) for x, u in zip(values, units)]
+    lim = robot.limits()
+    for k, nm in enumerate(names):
+        if not np.isfinite(q[k]) or not lim.lower[k] - 1e-12 <= q[k] <= lim.upper[k] + 1e-12:
+            lo, hi = lim.lower[k], lim.upper[k]
+            if units[k] == "deg":
+                lo, hi = math.degrees(lo), math.degrees(hi)
+            raise InputError(f"{label}: {nm} = {values[k]:g} {units[k]} outside [{lo:g}, {hi:g}] {units[k]}",
+                             field=label)
+    return tuple(q)
+
+
+def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = "cli") -> PlanSettings:
+    """The planner's SI settings from the options, checked against the robot."""
+    get_index(options.index, option_label("index", style))
+    names = robot.joint_names
+    locked = list(options.lock) if options.lock is not None else ["l1"] if "l1" in names else []
+    for flag, given in (("lock", options.lock or []), ("unlock", options.unlock or [])):
+        for nm in given:
+            if nm not in names:
+                raise InputError(f"{option_label(flag, style)}: {nm!r} is not a joint of {robot.name} "
+                                 f"(joints: {', '.join(names)})", field=option_label(flag, style))
+    locked = tuple(nm for nm in locked if nm not in (options.unlock or []))
+    return PlanSettings(index=options.index, tool_load=options.load, spacing=options.spacing * 1e-3,
+                        angle_spacing=math.radians(options.angle_spacing), seed=options.seed,
+                        feed=None if options.feed is None else options.feed * 1e-3, smoothing=options.smoothing,
+                        smoothing_loss=options.max_loss / 100.0, dt=options.period * 1e-3, anchor=options.anchor,
+                        start=joint_state(options.start, option_label("start", style), robot),
+                        end=joint_state(options.end, option_label("end", style), robot),
+                        locked=locked, approach=options.approach)
+
+
+def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSettings]:
+    """Everything checked before any planning: robot, path (discretised), settings, size guard."""
+    from planner.paths import discretise
+    robot = resolve_robot(request.robot, request.allow_robot_files)
+    opts = request.options
+    settings = plan_settings(opts, robot, request.style)
+    path = request.path.load(opts)
+    n_est = estimated_waypoints(path, settings)
+    if n_est > MAX_WAYPOINTS and not opts.force:
+        raise InputError(f"{option_label('spacing', request.style)}: {opts.spacing:g} mm gives about {n_est:,} "
+                         f"waypoints (limit {MAX_WAYPOINTS:,}; planning would take about {n_est * 2.5e-3:.0f} s); "
+                         f"use a larger spacing or {option_label('force', request.style)}", field="spacing")
+    wp = discretise(path, settings.spacing, settings.angle_spacing)
+    if settings.anchor is not None and not settings.anchor < wp.n:
+        raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; the path "
+                         f"has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
+    return robot, wp, settings
+
+
+def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:
+    """Waypoints the discretisation will make (the larger of length / spacing and turn / angle spacing)."""
+    from planner.paths import relative_angles
+    length = float(np.sum(np.linalg.norm(np.diff(path.positions, axis=0), axis=1)))
+    turn = float(np.sum(relative_angles(path.rotations[:-1], path.rotations[1:]))) if path.n > 1 else 0.0
+    return int(max(length / settings.spacing, turn / settings.angle_spacing, path.n)) + 1
+
+
+_DEFAULT_CACHE = PlannerCache()
+
+_STAGE_SPAN = {"anchor": (0.0, 0.15), "waypoints": (0.15, 0.85), "smoothing": (0.85, 0.9), "timing": (0.9, 0.97)}
+
+
+def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None = None,
+             cancel: Callable[[], bool] | None = None, cache: PlannerCache | None = None) -> PlanArtefacts:
+    """Plan the request's path and render the files; raises StiffplanError subclasses.
+
+    ``progress(stage, fraction)`` with fraction in 0..1; ``cancel()`` returning True stops the
+    job between waypoints (Cancelled); ``cache`` holds warm planners (default: this process's).
+    """
+    from planner.output import metadata_json_text, trajectory_csv_text
+    from planner.plan import plan_path
+    robot, wp, settings = prepare(request)
+
+    def prog(stage: str, done: int, total: int) -> None:
+        if cancel is not None and cancel():
+            raise Cancelled("planning cancelled")
+        if progress is not None:
+            a, b = _STAGE_SPAN.get(stage, (0.97, 1.0))
+            progress(stage, a + (b - a) * (done / max(total, 1)))
+
+    cache = cache if cache is not None else _DEFAULT_CACHE
+    with cache.checkout(robot, settings.resolution()) as planner:
+        res = plan_path(wp, robot, settings, progress=prog, planner=planner, discretised=True, cancel=cancel)
+    if not res.success:
+        lines = [f"waypoint {u.waypoint}: {u.reason}" for u in res.unreachable] or [res.message]
+        raise UnreachableError("planning failed, nothing written:\n  " + "\n  ".join(lines),
+                               waypoint=res.unreachable[0].waypoint if res.unreachable else None)
+    if progress is not None:
+        progress("writing", 0.97)
+    summary = summarise(res, robot)
+    return PlanArtefacts(result=res, robot=robot, summary=summary,
+                         trajectory_csv=trajectory_csv_text(res, robot).encode(),
+                         metadata_json=metadata_json_text(res, robot).encode())
+
+
+def summarise(res: PlanResult, robot: RobotDescription) -> PlanSummary:
+    index = get_index(res.settings.index)
+    tr = res.trajectory
+    return PlanSummary(success=res.success, status=res.status.value, message=res.message, robot=robot.name,
+                       robot_sha256=robot.provenance["sha256"], waypoints=res.path.n, index=index.name,
+                       index_unit=index.unit, index_min=res.index_min, index_mean=res.index_mean,
+                       anchor_waypoint=res.anchor_index, anchor_joints=res.q[res.anchor_index].tolist(),
+                       duration_s=float(tr.duration), segment_durations_s=[float(d) for d in tr.segment_durations],
+                       segment_kinds=[k.value for k in tr.segment_kinds], feed_m_s=res.timing_stage.feed,
+                       plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed)
+
+
+def output_paths(out_csv: Path) -> tuple[Path, Path]:
+    """(trajectory CSV, metadata JSON beside it): ``t.csv`` -> ``t.json``; the JSON never equals
+    the CSV (``--out t.json`` gives ``t.json.meta.json``)."""
+    out_csv = Path(out_csv)
+    meta = out_csv.with_suffix(".json")
+    if meta == out_csv:
+        meta = out_csv.with_name(out_csv.name + ".meta.json")
+    return out_csv, meta
+
+
+def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None = None,
+                       report: Path | None = None) -> list[Path]:
+    """Write the CSV, the metadata JSON beside it, the plots and the HTML report, all or nothing."""
+    from service.writers import write_all
+    csv_path, meta_path = output_paths(out_csv)
+    files: dict[Path, bytes] = {csv_path: art.trajectory_csv, meta_path: art.metadata_json}
+    if plots_dir is not None:
+        for name, png in art.render_plots().items():
+            files[Path(plots_dir) / f"{name}.png"] = png
+    if report is not None:
+        from service.report import render_report
+        files[Path(report)] = render_report(art).encode()
+    return write_all(files)

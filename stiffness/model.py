@@ -20,7 +20,7 @@ from dynamics.description import (BallScrewStiffness, ConstantStiffness, CrankCy
                                   RobotDescription)
 from dynamics.hybrid import hybrid_ik_casadi
 from dynamics.spatial import rot_cols
-from stiffness.foot import FootConstants, foot_constants
+from stiffness.foot import FootConstants, foot_constants, ujoint_frame
 from stiffness.limb import ball_screw_stiffness, crank_joint_stiffness, cylinder_stiffness
 
 
@@ -42,17 +42,17 @@ def foot_compliance_casadi(fc: FootConstants, frame, s):
 
     Virtual joints: the U-joint (2 DOF: [dx_u, dz_u] at node 6, Eq. 29) and the bearing house
     at m (4 DOF: [dy_b, dz_b, thx_b, thz_b], Eq. 25), in series; Eq. 30:
-        Delta_ft = Delta_6 + Theta_m x r_u + Delta_m,   r_u = h_u y_b (m -> node 6 on the shaft).
-    The U-joint frame turns about the shaft with the leg: z_u = y_b (shaft), x_u = the leg
-    direction s projected on the plane normal to the shaft; this is the configuration
-    dependence of the foot (publication II: "a function of the orientation of the limb").
+        Delta_ft = Delta_6 + Theta_m x r_u + Delta_m,   r_u = h_u x_u (m -> node 6 on the shaft).
+    Frame u is ``stiffness.foot.ujoint_frame`` (the one definition, shared with the foot's MSA
+    data): x_u = y_b the shaft, z_u the leg direction s normal to the shaft, so frame u turns
+    about the shaft with the leg; this is the configuration dependence of the foot (publication
+    II: "a function of the orientation of the limb").
     C_ft = J_ft blockdiag(k_u^-1, k_m^-1) J_ft^T (Eq. 34-35 as a compliance).
     """
     xb, yb, zb = (ca.DM(v) for v in frame)
-    sp = s - ca.dot(s, yb) * yb
-    xu = sp / ca.norm_2(sp)
-    ru = fc.h_u * yb
-    J = ca.horzcat(xu, yb, yb, zb, ca.cross(xb, ru), ca.cross(zb, ru))
+    xu, _, zu = ujoint_frame(frame, s)
+    ru = fc.h_u * xu
+    J = ca.horzcat(xu, zu, yb, zb, ca.cross(xb, ru), ca.cross(zb, ru))
     Cloc = ca.DM(np.block([[np.linalg.inv(fc.k_u), np.zeros((2, 4))],
                            [np.zeros((4, 2)), np.linalg.inv(fc.k_m)]]))
     return J @ Cloc @ J.T

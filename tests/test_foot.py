@@ -100,8 +100,8 @@ def test_ujoint_frame_convention_is_checked(specs):
     with pytest.raises(ValueError, match="must be at the origin"):
         ujoint_stiffness(BeamFrameSpec.model_validate(d))
     d = specs[1].model_dump()
-    d["nodes"][5] = [0.0, 0.002, 0.045]
-    with pytest.raises(ValueError, match=r"must lie on \+z_u"):
+    d["nodes"][5] = [0.045, 0.002, 0.0]  # node 6 off the shaft axis x_u (stiffness.foot.ujoint_frame)
+    with pytest.raises(ValueError, match=r"must lie on \+x_u"):
         ujoint_stiffness(BeamFrameSpec.model_validate(d))
 
 

@@ -15,6 +15,7 @@ from dynamics import stewart
 from dynamics.kinematics import serial_fk
 from dynamics.spatial import rpy_to_matrix, skew
 from stiffness import indices
+from stiffness.foot import ujoint_frame
 from stiffness.limb import crank_geometry, crank_joint_stiffness, cylinder_stiffness
 from stiffness.model import _foot_frames
 from tests.conftest import POINT_A_P, POINT_A_R, Q_A
@@ -81,10 +82,9 @@ def _log(R):
 def _foot_compliance_numpy(fc, frame, s):
     """Foot compliance at the U-joint centre (Eq. 30-35), numpy, for the equilibrium model."""
     xb, yb, zb = frame
-    sp = s - np.dot(s, yb) * yb
-    xu = sp / np.linalg.norm(sp)
-    ru = fc.h_u * yb
-    J = np.column_stack([xu, yb, yb, zb, np.cross(xb, ru), np.cross(zb, ru)])
+    xu, _, zu = ujoint_frame(frame, s)  # the one definition of the U-joint frame
+    ru = fc.h_u * xu
+    J = np.column_stack([xu, zu, yb, zb, np.cross(xb, ru), np.cross(zb, ru)])
     C = np.zeros((6, 6))
     C[:2, :2] = np.linalg.inv(fc.k_u)
     C[2:, 2:] = np.linalg.inv(fc.k_m)

@@ -87,7 +87,7 @@ def _legs_at_point_a(robot):
     from dynamics.hybrid import hybrid_ik_casadi
     from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
     ik = hybrid_ik_casadi(robot, ca.DM(Q_A), ca.DM(POINT_A_P), ca.DM(POINT_A_R))
-    return np.array(ca.evalf(ik["s"])).T
+    return np.array(ca.evalf(ik.s)).T
 
 
 def _directions(robot):

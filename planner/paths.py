@@ -12,6 +12,7 @@ File forms (see examples/paths/):
 - JSON segments: ``{"units", "start": {pose}, "feed": f, "segments": [{"type": "line", "to":
   {pose}}, {"type": "arc", "center": [x, y, z], "to": {pose}, "normal": [nx, ny, nz] (default +z),
   "direction": "ccw"|"cw" (default ccw, right-handed about normal)}]}``; discretised on load.
+- G-code programs (.nc, .gcode, .ngc, .tap): a documented RS274 subset, see planner.gcode.
 Units can also be passed as ``length_unit=`` / ``angle_unit=``; when both header and argument give
 a unit they must agree. A feed column without a unit is taken in <length unit>/s.
 Orientations are roll-pitch-yaw, R = Rz(yaw) Ry(pitch) Rx(roll) (dynamics.spatial).
@@ -442,20 +443,36 @@ def _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing) -
 
 def load_path(file, length_unit: str | None = None, angle_unit: str | None = None, *,
               spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
-              max_jump: float | None = None) -> ToolPath:
-    """Load a .csv / .json waypoint file (returned as its waypoints, SI) or a .json segment file
-    (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]).
-    length_unit 'm'|'mm' and angle_unit 'deg'|'rad' supply or confirm the file's units;
-    max_jump [m] limits consecutive waypoint distance (default 10 x median spacing, >= 1e-6 m)."""
+              max_jump: float | None = None, orientation_rpy=None) -> ToolPath:
+    """Load a .csv / .json waypoint file (returned as its waypoints, SI), a .json segment file
+    (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]) or a
+    G-code program (.nc, .gcode, .ngc, .tap; planner.gcode.read_gcode, discretised likewise).
+    length_unit 'm'|'mm' ('mm'|'in' for G-code) and angle_unit 'deg'|'rad' ('deg' for G-code)
+    supply or confirm the file's units; max_jump [m] limits consecutive waypoint distance
+    (default 10 x median spacing, >= 1e-6 m); orientation_rpy (3,) [rad] fixes the tool
+    orientation of a G-code program without A B C words (G-code only)."""
     path = Path(file)
     name, ext = path.name, path.suffix.lower()
     if not path.is_file():
         raise PathError(f"{path}: no such path file")
+    # --- G-code (planner.gcode) ---------------------------------------------------------
+    from planner.gcode import GCODE_EXTENSIONS, read_gcode
+    if ext in GCODE_EXTENSIONS:
+        if angle_unit not in (None, "deg"):
+            raise PathError(f"argument angle_unit={angle_unit!r} is not allowed for G-code "
+                            f"(A B C words are in degrees: deg)")
+        return read_gcode(path.read_text(encoding="utf-8-sig"), name, orientation_rpy=orientation_rpy,
+                          length_unit=length_unit, spacing=spacing, angle_spacing=angle_spacing)
+    if orientation_rpy is not None:
+        raise PathError(f"{name}: argument orientation_rpy applies to G-code files only "
+                        f"({', '.join(GCODE_EXTENSIONS)})")
+    # -------------------------------------------------------------------------------------
     if ext == ".csv":
         labels, poses, unit = _read_csv(path, length_unit, angle_unit)
         return _build_waypoints(name, labels, poses, unit, max_jump)
     if ext != ".json":
-        raise PathError(f"{name}: unknown extension {ext!r} (allowed: .csv, .json)")
+        raise PathError(f"{name}: unknown extension {ext!r} (allowed: .csv, .json, "
+                        f"{', '.join(GCODE_EXTENSIONS)})")
     try:
         doc = json.loads(path.read_text(encoding="utf-8-sig"))
     except json.JSONDecodeError as e:

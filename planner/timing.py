@@ -22,7 +22,7 @@ toppra and ruckig are imported lazily (``import toppra`` takes ~1 s).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence, Union
 
 import numpy as np
@@ -68,6 +68,10 @@ class PathTiming:
     peak_ratio_v, peak_ratio_a : (n,) max over samples of |qd|/v_max and |qdd|/a_max,
         each the worst of the analytic samples and the finite differences of q.
     peak_ratio_sd : max of sd / path_speed_max (analytic and finite differences of s).
+    j_max, j_max_used, peak_ratio_j : (n,) jerk limits requested / used in the last try and
+        max over the third differences of q (padded with rest) / j_max; None without j_max.
+    method : 'toppra' (j_max None) or 'jerk-scurve' (see :func:`time_parameterise_path`).
+    n_pieces : number of path pieces of the jerk-limited method (0 for toppra).
     """
 
     success: bool
@@ -93,6 +97,11 @@ class PathTiming:
     peak_ratio_v: np.ndarray
     peak_ratio_a: np.ndarray
     peak_ratio_sd: float
+    j_max: np.ndarray | None = None
+    j_max_used: np.ndarray | None = None
+    peak_ratio_j: np.ndarray | None = None
+    method: str = "toppra"
+    n_pieces: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,8 +330,10 @@ def time_parameterise_path(
     max_tries: int = 6,
     shrink: float = 0.99,
     min_grid_points: int = 200,
+    j_max=None,
 ) -> PathTiming:
-    """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt.
+    """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt;
+    with ``j_max`` a jerk-limited timing instead (see Notes).
 
     Parameters
     ----------
@@ -347,8 +358,31 @@ def time_parameterise_path(
     differences of q), sd <= path_speed_max (1+1e-6). toppra only enforces limits at its
     gridpoints, hence the retries.
 
+    j_max : None (default: toppra, velocity and acceleration limits only, as before) or (n,)
+        positive jerk limits [/s^3] (inf allowed): jerk-limited timing whose path acceleration is
+        zero at both ends, so that the seams with Ruckig moves are jerk-bounded too. Checked on
+        the sampled output with planner.verify (third differences padded with rest,
+        |jerk| <= j_max (1+1e-3)), retried with shrunk limits like the toppra path.
+
     Notes
     -----
+    Jerk-limited method (toppra has no jerk limit): the path is cut into pieces over which
+    the bounds P1, P2, P3 of the first three derivatives of the cubic spline q(s) (evaluated at
+    5 points per grid interval) change little; on each piece constant limits V, A, J on ds/dt,
+    d2s/dt2, d3s/dt3 are chosen so that, by the chain rule qd = q' sd, qdd = q'' sd^2 + q' sdd,
+    qddd = q''' sd^3 + 3 q'' sd sdd + q' sddd and the triangle inequality, every joint stays
+    within its limits: V = min(feed, v/P1, sqrt(a/(2 P2)), cbrt(j/(2 P3))), A = min((a - P2 V^2)/P1,
+    (3/4 j - P3 V^3)/(3 P2 V)), J = (j - P3 V^3 - 3 P2 V A)/P1 (minimum over the joints). The
+    speeds at the junctions between pieces come from a forward and a backward pass with the
+    exact distance an S-curve needs to change speed between zero accelerations,
+    d = (v0 + v1)/2 T, T = 2 sqrt(dv/J) (dv <= A^2/J) or dv/A + A/J; each piece is then a 1-D
+    time-optimal jerk-limited Ruckig move of s between its junction speeds, acceleration 0 at
+    every junction and at both ends. This is the look-ahead S-curve feed planning of CNC
+    controllers, on the path coordinate: robust and fast (no NLP, no iteration on a profile),
+    but conservative where q'' or q''' matter (a fixed split of the budgets instead of the exact
+    trade-off, worst case over a piece) and with zero path acceleration at every junction;
+    benchmarks/bench_timing.py prints its cost against toppra.
+
     The feed limit is an extra path coordinate equal to s itself (appended as column n
     of the spline, exactly linear) with velocity limit path_speed_max and no
     acceleration limit. s(t) is the exact constant-sdd-per-grid-interval profile of
@@ -365,6 +399,10 @@ def time_parameterise_path(
     dt = _period(dt)
     if max_tries < 1:
         raise ValueError(f"max_tries = {max_tries!r} must be >= 1")
+    if j_max is not None:
+        j_max = _limits(j_max, "j_max", n, allow_inf=True)
+        grid = _initial_grid(s, grid_points, min_grid_points)
+        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink)
 
     import toppra
 
@@ -428,6 +466,215 @@ def _path_result(last: dict, attempt: int, dt: float, v_max, a_max, feed: float,
 
 
 # ---------------------------------------------------------------------------------------
+# Jerk-limited path timing (S-curves of the path coordinate, see time_parameterise_path)
+# ---------------------------------------------------------------------------------------
+
+_V_SHARE = 0.5  # share of a (of j) that the terms q'' sd^2 (q''' sd^3) may use at the speed V
+_A_SHARE = 0.75  # share of j that q''' sd^3 + 3 q'' sd sdd may use at V and A
+_MERGE_TOL = 0.1  # a piece may lose this fraction of V, A or J against its best grid interval
+_BIG = 1e9  # finite stand-in for an unbounded path-coordinate limit (Ruckig needs finite ones)
+
+
+def _derivative_bounds(spline, grid: np.ndarray, sub: int = 4):
+    """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline,
+    from sub+1 points per interval (ends included)."""
+    u = np.linspace(0.0, 1.0, sub + 1)
+    pts = (grid[:-1, None] + np.diff(grid)[:, None] * u[None, :]).ravel()
+    out = []
+    for m in (1, 2, 3):
+        d = np.abs(spline(pts, m)).reshape(grid.size - 1, sub + 1, -1)
+        out.append(d.max(axis=1))
+    return np.stack(out)
+
+
+def _coordinate_limits(P1, P2, P3, v, a, j, feed):
+    """Limits (V, A, J) of sd, sdd, sddd that keep every joint within v, a, j for derivative
+    bounds P1, P2, P3 (..., n) (chain rule and triangle inequality, time_parameterise_path Notes).
+    Returns arrays of shape P1.shape[:-1]."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        def lim(num, den):  # num/den per joint, inf where den == 0 or num == inf
+            return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.inf)
+
+        V = np.minimum.reduce([lim(v, P1), np.sqrt(lim(_V_SHARE * a, P2)), np.cbrt(lim(_V_SHARE * j, P3))])
+        V = np.minimum(np.min(V, axis=-1), feed)
+        Vn = V[..., None]
+        A = np.minimum(lim(a - P2 * Vn**2, P1), lim(_A_SHARE * j - P3 * Vn**3, 3.0 * P2 * Vn))
+        A = np.minimum(np.min(A, axis=-1), _BIG)
+        J = lim(j - P3 * Vn**3 - 3.0 * P2 * Vn * A[..., None], P1)
+        J = np.minimum(np.min(J, axis=-1), _BIG)
+    return V, A, J
+
+
+def _pieces(bounds, v, a, j, feed):
+    """Greedy merge of grid intervals into pieces: [(first, stop) interval ranges] and the
+    piece limits (V, A, J) each (P,), from the worst-case derivative bounds over each piece."""
+    P1, P2, P3 = bounds
+    Vi, Ai, Ji = _coordinate_limits(P1, P2, P3, v, a, j, feed)
+    ranges, lims = [], []
+    i, M = 0, P1.shape[0]
+    while i < M:
+        hi = [P1[i].copy(), P2[i].copy(), P3[i].copy()]
+        best = np.array([Vi[i], Ai[i], Ji[i]])
+        cur = best.copy()
+        k = i + 1
+        while k < M:
+            cand_hi = [np.maximum(h, P[k]) for h, P in zip(hi, (P1, P2, P3))]
+            cand = np.array(_coordinate_limits(*cand_hi, v, a, j, feed), dtype=float)
+            cand_best = np.maximum(best, [Vi[k], Ai[k], Ji[k]])
+            if np.any(cand < (1.0 - _MERGE_TOL) * cand_best):
+                break
+            hi, best, cur, k = cand_hi, cand_best, cand, k + 1
+        ranges.append((i, k))
+        lims.append(cur)
+        i = k
+    L = np.array(lims)
+    return ranges, L[:, 0], L[:, 1], L[:, 2]
+
+
+def _speed_change_time(dv, A, J):
+    """[s] shortest time to change speed by dv >= 0 between zero accelerations (|sdd| <= A,
+    |sddd| <= J): 2 sqrt(dv/J) if the acceleration limit is not reached, else dv/A + A/J."""
+    return np.where(dv <= A * A / J, 2.0 * np.sqrt(dv / J), dv / A + A / J)
+
+
+def _reach(v0: float, length: float, A: float, J: float, cap: float) -> float:
+    """Largest v in [v0, cap] reachable from v0 over length [m]: (v0 + v)/2 T(v - v0) <= length."""
+    def dist(v):
+        return 0.5 * (v0 + v) * float(_speed_change_time(v - v0, A, J))
+
+    if cap <= v0 or dist(cap) <= length:
+        return cap
+    lo, hi = v0, cap
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if dist(mid) <= length else (lo, mid)
+    return lo
+
+
+def _junction_speeds(lengths, V, A, J):
+    """Speeds [m/s] at the P+1 piece junctions: 0 at both ends, <= the V of both neighbours,
+    and reachable (backward then forward pass with the exact S-curve distance)."""
+    P = len(lengths)
+    u = np.empty(P + 1)
+    u[0] = u[-1] = 0.0
+    u[1:-1] = np.minimum(V[:-1], V[1:])
+    for k in range(P - 1, 0, -1):  # braking: u[k] must be able to reach u[k+1] over piece k
+        u[k] = min(u[k], _reach(u[k + 1], lengths[k], A[k], J[k], u[k]))
+    for k in range(P):  # accelerating: u[k+1] reachable from u[k] over piece k
+        u[k + 1] = min(u[k + 1], _reach(u[k], lengths[k], A[k], J[k], max(u[k + 1], u[k])))
+    return u
+
+
+def _scurve_pieces(ruckig, knots, u, V, A, J):
+    """1-D Ruckig profiles of s over each piece (rest -> junction speeds -> rest, zero
+    acceleration at every junction); returns ([profile], [duration]) or raises RuntimeError."""
+    profiles, durations = [], []
+    otg = ruckig.Ruckig(1)
+    for k in range(len(V)):
+        inp = ruckig.InputParameter(1)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [knots[k]], [min(u[k], V[k])], [0.0]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = [knots[k + 1]], [min(u[k + 1], V[k])], [0.0]
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = [V[k]], [A[k]], [J[k]]
+        inp.min_velocity = [0.0]  # s never runs backwards
+        traj = ruckig.Trajectory(1)
+        try:
+            res = otg.calculate(inp, traj)
+        except ruckig.RuckigError as exc:
+            raise RuntimeError(f"ruckig error on path piece {k}: {exc}") from None
+        if res not in (ruckig.Result.Working, ruckig.Result.Finished):
+            raise RuntimeError(f"ruckig returned {res} on path piece {k}")
+        pr = traj.profiles[0][0]
+        if getattr(pr.brake, "duration", 0.0) > 0.0:
+            raise RuntimeError(f"ruckig needed a braking pre-phase on path piece {k}")
+        profiles.append(pr)
+        durations.append(float(traj.duration))
+    return profiles, np.array(durations)
+
+
+def _sample_scurves(profiles, durations, dt):
+    """Sample the chained profiles at whole periods, stretched to T' = ceil(T/dt) dt >= T:
+    (t, s, sd, sdd, time_scale = T/T')."""
+    T = float(np.sum(durations))
+    K = max(1, math.ceil(T / dt - 1e-9))
+    c = T / (K * dt)
+    t = np.arange(K + 1) * dt
+    tau = np.minimum(t * c, T)
+    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    idx = np.clip(np.searchsorted(starts, tau, side="right") - 1, 0, len(profiles) - 1)
+    s, sd, sdd = np.empty(K + 1), np.empty(K + 1), np.empty(K + 1)
+    for k, pr in enumerate(profiles):
+        sel = idx == k
+        if np.any(sel):
+            s[sel], sd[sel], sdd[sel] = _profile_state(pr, tau[sel] - starts[k])
+    return t, s, sd * c, sdd * c**2, c
+
+
+def _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink) -> PathTiming:
+    """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify."""
+    import ruckig
+    from scipy.interpolate import CubicSpline
+
+    from dynamics.trajectory import MotionLimits
+    from planner.verify import verify_trajectory
+
+    n = q.shape[1]
+    spline = CubicSpline(s, q, bc_type=bc_type)
+    bounds = _derivative_bounds(spline, grid)
+    names = tuple(f"q{i}" for i in range(n))
+    scale = {"velocity": np.ones(n), "acceleration": np.ones(n), "jerk": np.ones(n)}
+    scale_f = 1.0
+    last = None
+    for attempt in range(1, max_tries + 1):
+        v_used, a_used, j_used = (lim * scale[k] for lim, k in ((v_max, "velocity"), (a_max, "acceleration"),
+                                                                (j_max, "jerk")))
+        f_used = feed * scale_f
+        ranges, V, A, J = _pieces(bounds, v_used, a_used, j_used, f_used)
+        knots = np.array([grid[a] for a, _ in ranges] + [grid[-1]])
+        u = _junction_speeds(np.diff(knots), V, A, J)
+        try:
+            profiles, durations = _scurve_pieces(ruckig, knots, u, V, A, J)
+        except RuntimeError as exc:
+            last = dict(message=str(exc), v_used=v_used, a_used=a_used, j_used=j_used, f_used=f_used,
+                        n_grid=grid.size, n_pieces=len(ranges))
+            break
+        t, s_t, sd_t, sdd_t, c = _sample_scurves(profiles, durations, dt)
+        s_t = np.clip(s_t, grid[0], grid[-1])
+        s_t[0], s_t[-1] = grid[0], grid[-1]  # the ends are at rest with zero acceleration (Ruckig
+        sd_t[[0, -1]] = sdd_t[[0, -1]] = 0.0  # targets); remove the float noise of the sampling
+        q_t = spline(s_t)
+        dq = spline(s_t, 1)
+        qd_t = dq * sd_t[:, None]
+        qdd_t = spline(s_t, 2) * (sd_t**2)[:, None] + dq * sdd_t[:, None]
+        nan = np.full(t.size, np.nan)
+        tr = Trajectory(dt=dt, duration=float(t[-1]), t=t, q=q_t, qd=qd_t, qdd=qdd_t, segment=np.zeros(t.size, int),
+                        s=nan, sd=nan, sdd=nan, segment_durations=np.array([t[-1]]))
+        lim = MotionLimits(names, np.full(n, -np.inf), np.full(n, np.inf), v_max, a_max, j_max)
+        check = verify_trajectory(tr, lim, kinds=("velocity", "acceleration", "jerk"))
+        rv, ra, rj = (np.maximum(check.peak_velocity, _peak_ratio(qd_t, v_max)),
+                      np.maximum(check.peak_acceleration, _peak_ratio(qdd_t, a_max)), check.peak_jerk)
+        rs = max(float(np.max(sd_t)), float(np.max(_fd_velocity(s_t, dt)))) / feed
+        over = {"velocity": rv > 1 + V_TOL, "acceleration": ra > 1 + A_TOL, "jerk": rj > 1 + J_TOL}
+        ok = not (any(o.any() for o in over.values()) or rs > 1 + SD_TOL)
+        head = "limits satisfied on the sampled output" if ok else "sampled output violates limits"
+        msg = (f"{head} after {attempt} jerk-limited tries, {len(ranges)} path pieces; peak ratios: velocity "
+               f"{np.max(rv):.6f}, acceleration {np.max(ra):.6f}, jerk {np.max(rj):.6f}, feed {rs:.6f}")
+        last = dict(message=msg, v_used=v_used, a_used=a_used, j_used=j_used, f_used=f_used, n_grid=grid.size,
+                    n_pieces=len(ranges), sampled=(t, s_t, sd_t, sdd_t, q_t, qd_t, qdd_t), c=c,
+                    ratios=(rv, ra, rs), rj=rj)
+        if ok:
+            break
+        for k, r in (("velocity", rv), ("acceleration", ra), ("jerk", rj)):
+            scale[k] = np.where(over[k], scale[k] * np.minimum(shrink, 0.999 / np.maximum(r, 1.0)), scale[k])
+        if rs > 1 + SD_TOL:
+            scale_f *= min(shrink, 0.999 / rs)
+    res = _path_result(last, attempt, dt, v_max, a_max, feed, n)
+    rj = last.get("rj")
+    success = res.success and rj is not None and bool(np.all(rj <= 1 + J_TOL))
+    return replace(res, success=success, j_max=j_max, j_max_used=last["j_used"], peak_ratio_j=rj,
+                   method="jerk-scurve", n_pieces=int(last["n_pieces"]))
+
+
+# ---------------------------------------------------------------------------------------
 # Point-to-point moves (ruckig)
 # ---------------------------------------------------------------------------------------
 
@@ -460,17 +707,23 @@ def _sample_ruckig(traj, dt: float, n: int):
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
     for d, pr in enumerate(profiles):
-        starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
-        k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, 6)
-        tau = t - starts[k]
-        j, a0, v0, p0 = np.asarray(pr.j)[k], np.asarray(pr.a)[k], np.asarray(pr.v)[k], np.asarray(pr.p)[k]
-        q[:, d] = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
-        qd[:, d] = v0 + tau * (a0 + tau * j / 2.0)
-        qdd[:, d] = a0 + tau * j
-        # past the profile's own end (a DOF that finishes early holds its final state)
-        done = t >= starts[-1]
-        q[done, d], qd[done, d], qdd[done, d] = pr.p[-1], pr.v[-1], pr.a[-1]
+        q[:, d], qd[:, d], qdd[:, d] = _profile_state(pr, t)
     return t, q, qd, qdd
+
+
+def _profile_state(pr, t: np.ndarray):
+    """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk) at times t [s] from its
+    start; past the profile's end it holds its final state (a DOF that finishes early)."""
+    starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
+    k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, 6)
+    tau = t - starts[k]
+    j, a0, v0, p0 = np.asarray(pr.j)[k], np.asarray(pr.a)[k], np.asarray(pr.v)[k], np.asarray(pr.p)[k]
+    p = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
+    v = v0 + tau * (a0 + tau * j / 2.0)
+    a = a0 + tau * j
+    done = t >= starts[-1]
+    p[done], v[done], a[done] = pr.p[-1], pr.v[-1], pr.a[-1]
+    return p, v, a
 
 
 def point_to_point(

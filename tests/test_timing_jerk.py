@@ -184,3 +184,13 @@ def _tool(robot, kin, q):
     assert fk.success, fk.message
     R5 = R4 @ fk.R
     return R5, p4 + R4 @ fk.p + R5 @ np.asarray(robot.tool.origin)
+
+
+def test_too_coarse_bound_grid_is_repaired_by_retries():
+    """With 3 gridpoints the derivative bounds come from 9 points only and underestimate the
+    path's curvature: the check on the sampled output fails and shrunk limits repair it."""
+    r = time_parameterise_path(S, curved_q(S), V3, A3, 0.05, dt=DT, grid_points=3, j_max=J3)
+    assert r.success, r.message
+    assert r.n_tries > 1
+    assert np.any(r.j_max_used < J3) or np.any(r.a_max_used < A3) or np.any(r.v_max_used < V3)
+    assert_within(r.q, V3, A3, J3)

@@ -172,3 +172,16 @@ def test_timed_example_jerk_breaks_only_on_the_acceleration_limited_path(timed):
     on = tr.is_kind(SegmentKind.PATH)
     first, last = np.flatnonzero(on)[[0, -1]]
     assert all(first - 2 <= v.index <= last + 1 for v in r.violations)
+
+
+def test_jerk_limited_timed_example_passes_every_check():
+    path = time_parameterise_path(S, curved_q(S), V, A, FEED, dt=DT, j_max=J)
+    assert path.success, path.message
+    q0 = np.array([0.0, 0.0, 0.55])
+    tr = concatenate([point_to_point(q0, path.q[0], V, A, J, dt=DT), path,
+                      point_to_point(path.q[-1], q0, V, A, J, dt=DT)], joint_names=NAMES)
+    lim = MotionLimits(NAMES, np.array([-1.0, -1.0, 0.5]), np.array([1.0, 1.0, 0.8]), V, A, J)
+    r = verify_trajectory(tr, lim)
+    assert r.success, r.message
+    assert r.checked == ("position", "velocity", "acceleration", "jerk")
+    assert np.max(r.peak_jerk) > 0.9

@@ -7,7 +7,9 @@ Three public functions:
 
 - :func:`time_parameterise_path` -- time-optimal timing of a geometric joint path q(s)
   (s = tool arc length [m]) under per-joint velocity / acceleration limits and a tool feed
-  limit on ds/dt, via toppra (seidel backend), sampled at the servo period dt.
+  limit on ds/dt, via toppra (seidel backend), sampled at the servo period dt; with
+  ``j_max`` a jerk-limited timing instead (S-curves of s per path piece with Ruckig, zero
+  path acceleration at both ends, checked with planner.verify).
 - :func:`point_to_point` -- jerk-limited, time-synchronised rest-to-rest (or general
   boundary state) move with Ruckig community (offline ``calculate``), sampled at dt.
 - :func:`concatenate` -- join [approach, path, retreat] into one :class:`Trajectory`.

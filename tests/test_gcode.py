@@ -83,15 +83,16 @@ def test_full_circle_and_planes():
     assert n == math.ceil(2 * math.pi * 5)  # steps <= 1 mm
     # G18 (ZX plane, normal +Y): G3 turns right-handed about +Y, so +X goes to -Z
     g18 = read_gcode(arc_program("G3 X0 Z-5 I-10 K0", "G18"))  # centre (0, 20, 5), r = 10 mm
+    assert g18.n == 17
     mid = g18.positions[g18.n // 2]
     np.testing.assert_allclose(mid, [0.01 * math.cos(math.pi / 4), 0.02, 0.005 - 0.01 * math.sin(math.pi / 4)],
-                               atol=1e-6)  # within half a step of the exact midpoint
+                               atol=1e-12)  # 16 equal steps: sample 8 is the arc's midpoint
     assert np.ptp(g18.positions[:, 1]) == 0.0
     # G19 (YZ plane, normal +X): G3 turns +Y to +Z
     g19 = read_gcode(arc_program("G3 Y10 Z15 J-10 K0", "G19"))  # centre (10, 10, 5)
     mid = g19.positions[g19.n // 2]
     np.testing.assert_allclose(mid, [0.01, 0.01 + 0.01 * math.cos(math.pi / 4), 0.005 + 0.01 * math.sin(math.pi / 4)],
-                               atol=1e-6)
+                               atol=1e-12)
 
 
 def test_incremental_equals_absolute():

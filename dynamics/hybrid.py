@@ -105,6 +105,8 @@ class HybridKinematics:
         Rv = ca.SX.sym("R_tool", 9)
         ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
         self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
+        R4, p4, _, _ = serial_fk_casadi(robot, q)
+        self._fk = Batched(ca.Function("serial_fk", [q], [ca.reshape(R4, 9, 1), p4]))
 
     @cached_property
     def leg_range(self) -> tuple[float, float]:
@@ -137,6 +139,28 @@ class HybridKinematics:
                     for i in range(6) if not m[k, i] >= margin]
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
+
+    def tool_poses(self, q_full, R_guess, p_guess) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of the hybrid robot: tool positions (K, 3) [m] and rotations (K, 3, 3)
+        from full joint vectors (K, n + 6) (serial joints, then legs), by the serial FK and a
+        batched Newton Stewart FK started from guessed tool poses; also the leg residual (K,) [m]."""
+        from dynamics.stewart import forward_kinematics_batch
+        q_full = np.atleast_2d(np.asarray(q_full, float))
+        n = self.robot.n_serial
+        R4c, p4 = self._fk(q_full[:, :n])
+        R4 = R4c.reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major 9-vector -> matrix
+        Rt = rpy_to_matrix(self.robot.tool.rpy)
+        pt = np.asarray(self.robot.tool.origin, float)
+        R5 = np.asarray(R_guess) @ Rt.T
+        p5 = np.asarray(p_guess) - R5 @ pt
+        R4T = np.swapaxes(R4, 1, 2)
+        R45 = R4T @ R5
+        p45 = (R4T @ (p5 - p4)[..., None])[..., 0]
+        st = self.robot.stewart
+        R45, p45, res = forward_kinematics_batch(st.a, st.b, q_full[:, n:], R45, p45)
+        R5 = R4 @ R45
+        p5 = p4 + (R4 @ p45[..., None])[..., 0]
+        return p5 + R5 @ pt, R5 @ Rt, res
 
     def check(self, q, p_tool, R_tool, margin: float = 0.0) -> np.ndarray:
         """Leg lengths for one configuration; raises UnreachableError naming the legs."""

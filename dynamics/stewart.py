@@ -18,7 +18,7 @@ def leg_vectors(a, b, R, p):
     """Leg vectors r_i (..., 6, 3) in X4 (thesis Eq. 37) for platform pose(s) R (...,3,3), p (...,3)."""
     R = np.asarray(R, float)
     p = np.asarray(p, float)
-    Rb = np.einsum("...jk,ik->...ij", R, np.asarray(b, float))
+    Rb = np.swapaxes(R @ np.asarray(b, float).T, -1, -2)  # (..., 6, 3): R b_i
     return p[..., None, :] + Rb - np.asarray(a, float)
 
 
@@ -35,7 +35,7 @@ def kinematic_jacobian(a, b, R, p):
     dtheta is the small rotation of the platform expressed in X4 (left perturbation R <- exp(dtheta) R).
     """
     L, s = inverse_kinematics(a, b, R, p)
-    Rb = np.einsum("...jk,ik->...ij", np.asarray(R, float), np.asarray(b, float))
+    Rb = np.swapaxes(np.asarray(R, float) @ np.asarray(b, float).T, -1, -2)
     return np.concatenate([s, np.cross(Rb, s)], axis=-1)
 
 
@@ -86,6 +86,36 @@ def forward_kinematics(a, b, lengths, R0=None, p0=None, tol=1e-12, maxiter=50) -
     L, _ = inverse_kinematics(a, b, R, p)
     res = float(np.max(np.abs(L - lengths)))
     return StewartFKResult(res < tol * 10, "maximum iterations reached", R, p, maxiter, res)
+
+
+def _exp_so3_batch(w):
+    """Rodrigues exp of rotation vectors w (..., 3) -> (..., 3, 3)."""
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    safe = np.where(th < 1e-12, 1.0, th)
+    c1 = np.where(th < 1e-12, 1.0, np.sin(safe) / safe)
+    c2 = np.where(th < 1e-12, 0.5, (1 - np.cos(safe)) / safe**2)
+    return np.eye(3) + c1 * K + c2 * (K @ K)
+
+
+def forward_kinematics_batch(a, b, lengths, R0, p0, tol: float = 1e-12, maxiter: int = 20):
+    """Batched Newton forward kinematics (as :func:`forward_kinematics`) for leg lengths (K, 6)
+    from initial poses R0 (K, 3, 3), p0 (K, 3). Returns (R, p, residual (K,) [m])."""
+    R, p = np.array(R0, float), np.array(p0, float)
+    lengths = np.asarray(lengths, float)
+    for _ in range(maxiter):
+        L, _ = inverse_kinematics(a, b, R, p)
+        err = L - lengths
+        res = np.max(np.abs(err), axis=-1)
+        if np.all(res < tol):
+            break
+        dx = np.linalg.solve(kinematic_jacobian(a, b, R, p), -err[..., None])[..., 0]
+        p = p + dx[..., :3]
+        R = _exp_so3_batch(dx[..., 3:]) @ R
+    L, _ = inverse_kinematics(a, b, R, p)
+    return R, p, np.max(np.abs(L - lengths), axis=-1)
 
 
 def nominal_pose(a, b, length_mid: float) -> np.ndarray:

@@ -3,7 +3,8 @@
 A plan is a pipeline of stages (planner.stages), each a function from frozen inputs to a frozen
 result (thesis section 3.3 extended with its own future work, velocity and acceleration limits):
 discretise the path (planner.paths), resolve the anchor (DE + NLP), sweep the waypoints from it
-with the carriage locked, smooth the redundant joints (QP), time the joint path (toppra + ruckig).
+with the carriage locked, smooth the redundant joints (QP), time the joint path (toppra + ruckig,
+jerk-limited), verify every sample against every limit (planner.verify).
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from planner.stages.problem import make_problem
 from planner.stages.smooth import smooth
 from planner.stages.sweep import SweepContext, sweep
 from planner.stages.timelaw import path_parameter, time_law
+from planner.stages.verify import verify
 from planner.warm import Planner
 
 __all__ = ["plan_path", "PlanSettings", "PlanResult", "Planner", "path_parameter", "package_versions"]
@@ -63,6 +65,15 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     stages = dict(anchor=anchor, sweep=resolved, smooth=smoothed, timing_stage=timed)
     if not timed.success:
         return done(PlanStatus.TIMING_FAILED, timed.message, **stages)
+    if not s.verify:
+        return done(PlanStatus.SUCCESS, None, **stages)
+    _stage(progress, "verify", 0)
+    t_verify = time.perf_counter()
+    checked = verify(planner, problem, timed)
+    stages.update(verification=checked, verify_s=time.perf_counter() - t_verify)
+    if not checked.success:
+        return done(PlanStatus.LIMIT_VIOLATION, f"the timed trajectory fails the limit check: {checked.message}",
+                    **stages)
     return done(PlanStatus.SUCCESS, None, **stages)
 
 
@@ -72,9 +83,10 @@ def _stage(progress, name: str, done: int) -> None:
 
 
 def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanStatus, message: str | None,
-            anchor=None, sweep=None, smooth=None, timing_stage=None, verification=None) -> PlanResult:
+            anchor=None, sweep=None, smooth=None, timing_stage=None, verification=None, verify_s=0.0) -> PlanResult:
     s = problem.settings
-    times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)))
+    times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
+                       verify_s=verify_s)
     res = PlanResult(success=status is PlanStatus.SUCCESS, status=status, message=message or "",
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,

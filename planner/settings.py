@@ -34,6 +34,8 @@ class PlanSettings:
     start: Optional[tuple[float, ...]] = None  # full joint state (serial + legs), SI
     end: Optional[tuple[float, ...]] = None
     approach: bool = True  # add the jerk-limited moves from start and to end
+    jerk_limit: bool = True  # jerk-limited path timing (False: toppra's velocity/acceleration profile)
+    verify: bool = True  # check every sample against every limit (planner.verify); False only for studies
     stroke_margin: Optional[float] = None  # m; None: the description's value
     singularity_margin: float = 0.2
     threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads

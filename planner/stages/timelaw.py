@@ -1,5 +1,7 @@
-"""Stage 4: the time law -- toppra along the path (joint velocity/acceleration limits and the
-tool feed), ruckig jerk-limited moves from the start state to the path and from it to the end."""
+"""Stage 4: the time law -- the path timed under joint velocity, acceleration and (by default)
+jerk limits and the tool feed (planner.timing: toppra, then a jerk-limited re-timing of the path
+coordinate with ruckig), and ruckig jerk-limited moves from the start state to the path and from
+it to the end."""
 from __future__ import annotations
 
 import time
@@ -39,7 +41,7 @@ def time_law(problem: PlanProblem, sm: SmoothResult) -> TimingResult:
     sigma = path_parameter(wp, s.angle_length)
     vmax, amax, jmax = robot.motion_limits()
     feed = path_feed(problem)
-    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt)
+    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt, j_max=jmax if s.jerk_limit else None)
     if not pt.success:
         return TimingResult(False, f"time parameterisation failed: {pt.message}", feed, pt, None,
                             time.perf_counter() - t0)

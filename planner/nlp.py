@@ -20,6 +20,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from dynamics.casadi_cache import shared_cache
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult, WarmStart
@@ -79,27 +80,32 @@ class NLPRefiner:
         self._lbg_arr = np.asarray(self._lbg, float)
         self._ubg_arr = np.asarray(self._ubg, float)
         self._eq = self._lbg_arr == self._ubg_arr
-        self.K_fun = sym.function("stiffness_K")
+        self.K_fun = sym.compiled("stiffness_K")
         self._opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                       "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
                       "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
         self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
+        # the NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it
+        self._problem = ca.Function("refine_problem", [x, self._prob["p"]], [f, g], ["x", "p"], ["f", "g"])
+        self._cache = shared_cache()
         lam = ca.SX.sym("lam", g.shape[0])
-        self._kkt1 = ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)])
+        self._kkt1 = self._cache.function(
+            ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)]))
         # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
         # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
         lag = f + ca.dot(lam, g)
         self._lag_sym = (lag, x, q, lam)
         self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
         rest = x[n:] if x.shape[0] > n else None
-        self._hrest = None if rest is None else ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]])
+        self._hrest = None if rest is None else self._cache.function(
+            ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]]))
         self._solvers: dict = {}
 
     @property
     def solver(self):
         """Cold-start IPOPT (created on first use: ~0.2 s)."""
         if "cold" not in self._solvers:
-            self._solvers["cold"] = ca.nlpsol("refine", "ipopt", self._prob, self._opts)
+            self._solvers["cold"] = self._cache.nlpsol("refine", self._problem, self._opts)
         return self._solvers["cold"]
 
     @property
@@ -115,7 +121,7 @@ class NLPRefiner:
             wopts.update({"ipopt.mu_init": 1e-6, "ipopt.tol": min(1e-5, 1e3 * self.ev.settings.nlp_tol),
                           "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                           "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9})
-            self._solvers["warm"] = ca.nlpsol("refine_warm", "ipopt", self._prob, wopts)
+            self._solvers["warm"] = self._cache.nlpsol("refine_warm", self._problem, wopts)
         return self._solvers["warm"]
 
     def _initial_factor(self, K, kref):
@@ -256,7 +262,9 @@ class NLPRefiner:
         if fq not in self._hqq_free:
             lag, x, q, lam = self._lag_sym
             qs = ca.vertcat(*[q[i] for i in fq])
-            self._hqq_free[fq] = ca.Function("hqq_free", [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]])
+            name = "hqq_free_" + "_".join(map(str, fq))
+            self._hqq_free[fq] = self._cache.function(
+                ca.Function(name, [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]]))
         return self._hqq_free[fq]
 
     def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:

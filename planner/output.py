@@ -52,7 +52,9 @@ def trajectory_csv_text(result: PlanResult, robot) -> str:
     fh.write(f"# stiffplan trajectory: robot {result.robot}, index {result.settings.index}, seed {result.seed}; "
              f"segment {kinds}; SI units\n")
     fh.write(",".join(header) + "\n")
-    np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+    fmt = ",".join(["%.10g"] * data.shape[1])
+    fh.write("\n".join([fmt % tuple(row) for row in data.tolist()]))  # as np.savetxt, ~2x faster
+    fh.write("\n")
     return fh.getvalue()
 
 

@@ -38,7 +38,7 @@ class SmoothingResult:
 
 def leg_jacobian_function(symbolic) -> Batched:
     """Batched (L (6), dL/dq (6 x n)) of the hybrid IK, from the robot's symbolic model."""
-    return Batched(symbolic.function("legs_jacobian"))
+    return Batched(symbolic.compiled("legs_jacobian"))
 
 
 def _second_difference(N: int) -> sp.csc_matrix:

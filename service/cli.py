@@ -63,7 +63,9 @@ def _run(fn, verbose: bool = False):
     from service import errors
     _logging(verbose)
     try:
-        return fn()
+        out_value = fn()
+        _compile_missing()
+        return out_value
     except typer.Exit:
         raise
     except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
@@ -71,6 +73,17 @@ def _run(fn, verbose: bool = False):
             raise
         err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
         raise typer.Exit(errors.exit_code(e))
+
+
+def _compile_missing() -> None:
+    """Start the background compilation of the model functions this process had to build (the
+    next command then loads them compiled: dynamics.casadi_cache)."""
+    from dynamics.casadi_cache import shared_cache
+    try:
+        shared_cache().build_in_background()
+    except OSError as e:  # an unwritable cache directory only costs speed
+        import logging
+        logging.getLogger(__name__).warning("compiled-function cache not written: %s", e)
 
 
 def _logging(verbose: bool) -> None:
@@ -221,6 +234,67 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))
+
+
+cache_app = typer.Typer(no_args_is_help=True, help="The on-disk cache of compiled model functions "
+                        "($STIFFPLAN_CACHE_DIR, default ~/.cache/stiffplan/casadi; 'off' disables it).")
+app.add_typer(cache_app, name="cache")
+
+
+@cache_app.command("build")
+def cache_build(
+    robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
+    index: str = typer.Option("min-eig", "--index", help="Stiffness index whose NLP to compile."),
+    verbose: bool = typer.Option(False, "--verbose", help="Log cache hits and misses."),
+):
+    """Compile the robot's model functions now and wait (a minute or two for the IWR's NLP)."""
+
+    def go():
+        from dynamics.casadi_cache import shared_cache
+        from planner.warm import Planner
+        from service.usecases import parse_plan_options, plan_settings, resolve_robot
+        cache = shared_cache()
+        if not cache.enabled:
+            raise InputError("the cache is disabled (STIFFPLAN_CACHE_DIR=off)", field="STIFFPLAN_CACHE_DIR")
+        rb = resolve_robot(robot)
+        settings = plan_settings(parse_plan_options({"index": index}), rb)
+        planner = Planner(rb, settings.resolution())
+        _ = planner.nlp.solver, planner.nlp.warm_solver
+        for fq in ([1, 2, 3], [0, 1, 2, 3]):  # the Newton step's Hessians: carriage locked or free
+            planner.nlp._hessian_free(tuple(fq))
+        n = cache.build_now()
+        out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
+                       f"every function already compiled in {cache.directory}"))
+
+    _run(go, verbose)
+
+
+@cache_app.command("info")
+def cache_info():
+    """Show the cache directory and what it holds."""
+    from dynamics.casadi_cache import default_directory
+    d = default_directory()
+    if d is None:
+        out.print(Text("the cache is disabled (STIFFPLAN_CACHE_DIR=off)"))
+        return
+    libs = sorted(d.glob("*.so")) if d.is_dir() else []
+    size = sum(p.stat().st_size for p in libs)
+    out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
+    for p in libs:
+        out.print(Text(f"  {p.name}"))
+
+
+@cache_app.command("clear")
+def cache_clear():
+    """Delete every compiled function of the cache."""
+    from dynamics.casadi_cache import default_directory
+    d = default_directory()
+    n = 0
+    if d is not None and d.is_dir():
+        for p in d.glob("*.so"):
+            p.unlink()
+            n += 1
+    out.print(Text(f"removed {n} compiled function(s)"))
 
 
 def main():  # console-script entry point

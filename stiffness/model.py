@@ -169,8 +169,8 @@ class StiffnessModel:
         self.robot = robot
         self.symbolic = symbolic if symbolic is not None else SymbolicModel(robot)
         self.foot = self.symbolic.foot
-        self._batched = Batched(self.symbolic.function("stiffness"))
-        self._K_only = Batched(self.symbolic.function("stiffness_K"))
+        self._batched = Batched(self.symbolic.compiled("stiffness"))
+        self._K_only = Batched(self.symbolic.compiled("stiffness_K"))
 
     def evaluate(self, q, p_tool, R_tool) -> StiffnessBatch:
         """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""

@@ -79,6 +79,12 @@ class SymbolicModel:
         }
         return table[name]()
 
+    def compiled(self, name: str) -> ca.Function:
+        """The named Function as compiled C from the on-disk cache when there (dynamics.casadi_cache),
+        else the SX Function (same inputs, outputs and values)."""
+        from dynamics.casadi_cache import shared_cache
+        return shared_cache().function(self.function(name))
+
     def function(self, name: str) -> ca.Function:
         """The named Function (see the module docstring), created on first use."""
         if name not in FUNCTION_OUTPUTS:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 from dynamics.description import BallScrewStiffness, CrankCylinderStiffness, Cylinder
+from dynamics.hydraulics.cylinder import HydraulicCylinder, chamber_compliances
 
 
 def cylinder_stiffness(cyl: Cylinder, x):
@@ -18,15 +19,12 @@ def cylinder_stiffness(cyl: Cylinder, x):
         C2 = (A2 (s - x) + V02 + Vh2)/B_w + (A2 (s - x) + V02)/B_c + Vh2/B_h.
     Eq. 36 writes V_h for both the fluid in the hose and the hose wall; the dead volume V0 of
     each chamber (zero in the thesis) is the stated generalisation: with V0 = 0 it is Eq. 36.
+    The volumes and compliances come from ``dynamics.hydraulics.cylinder`` (the same functions
+    the hydraulic simulation integrates: one source for both).
     """
-    A1, A2 = cyl.area_piston, cyl.area_rod_side
-    (v01, v02), (vh1, vh2) = cyl.dead_volume, cyl.hose_volume
-    bw, bc, bh = cyl.bulk_modulus_fluid, cyl.bulk_modulus_cylinder, cyl.bulk_modulus_hose
-    V1 = A1 * x + v01
-    V2 = A2 * (cyl.stroke - x) + v02
-    C1 = (V1 + vh1) / bw + V1 / bc + vh1 / bh
-    C2 = (V2 + vh2) / bw + V2 / bc + vh2 / bh
-    return A1**2 / C1 + A2**2 / C2
+    hc = HydraulicCylinder.from_description(cyl)
+    c1, c2 = chamber_compliances(hc, x)
+    return hc.piston_area_m2**2 / c1 + hc.rod_side_area_m2**2 / c2
 
 
 def ball_screw_stiffness(spec: BallScrewStiffness, q):

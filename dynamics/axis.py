@@ -1,0 +1,641 @@
+"""One valve-controlled hydraulic servo axis: specification (TOML), simulation and response metrics.
+
+This is how a hydraulic leg is sized first: one 4-way servovalve, one double-acting cylinder, a
+mass and a constant force, open-loop or under proportional position control.
+
+File format (TOML, SI units; unknown keys are rejected)::
+
+    [supply]
+    pressure_pa = 14.0e6           # supply pressure p_s (required)
+    tank_pressure_pa = 0.0         # tank pressure p_t (default 0)
+    vapour_pressure_pa = 2.3e3     # cavitation flag threshold (default: water at 20 C)
+
+    [valve]
+    rated_flow_m3_s = 1.15e-4      # flow of ONE metering edge at the rated drop (required)
+    rated_pressure_drop_pa = 3.5e6 # rated drop per edge (required)
+    spool_frequency_hz = 100.0     # spool natural frequency (default 100)
+    spool_damping = 0.7            # spool damping ratio (default 0.7)
+    lap = "zero"                   # "zero" (critically centred, default) | "underlap" | "overlap"
+    lap_fraction = 0.0             # size of the lap as a fraction of the full opening (needed
+                                   # and > 0 unless lap = "zero")
+    null_leakage = 0.0             # total null leakage / rated flow (seed 000: < 0.04), default 0
+    rated_current_a = 0.010        # full-opening current (reported only), default 10 mA
+    regularisation_pa = 1.0e4      # dp_r of the regularised orifice square root, default 1e4
+
+    [cylinder]
+    piston_area_m2 = 1.9635e-3     # A1 (required)
+    rod_side_area_m2 = 9.4562e-4   # A2 < A1 (required)
+    stroke_m = 0.3                 # (required)
+    dead_volume_piston_m3 = 2e-5   # oil in chamber 1 at x = 0, > 0 (required)
+    dead_volume_rod_m3 = 2e-5      # oil in chamber 2 at x = stroke, > 0 (required)
+    hose_volume_piston_m3 = 0.0    # valve-to-port volumes lumped into the chambers (default 0)
+    hose_volume_rod_m3 = 0.0
+    bulk_modulus_pa = 2.2e9        # fluid bulk modulus (required)
+    bulk_modulus_wall_pa = inf     # cylinder wall as an effective modulus (default rigid)
+    bulk_modulus_hose_pa = inf     # hose wall (default rigid)
+    viscous_friction_n_s_m = 760.0 # b (default: seed 001 Table 3, expansion)
+    coulomb_friction_n = 71.0      # F_c0 (default: Table 3)
+    static_friction_n = 245.0      # F_s0 break-away (default: Table 3)
+    stribeck_velocity_m_s = 0.01   # default 0.01 (ASSUMPTION, see dynamics.hydraulics.cylinder)
+    friction_smoothing_m_s = 1e-3  # tanh width of the Coulomb sign (default 1e-3)
+    leakage_m3_s_pa = 0.0          # internal leakage conductance (default 0)
+    end_stop_stiffness_n_m = 1e9   # default 1e9
+    end_stop_damping_n_s_m = 1e5   # default 1e5
+
+    [load]
+    mass_kg = 300.0                # moving mass (required)
+    force_n = 0.0                  # constant external force, positive = pushing the rod in
+
+    [initial]
+    position_m = 0.15              # from the fully retracted end (default: mid stroke)
+    p_piston_pa = ...              # both or neither; default: the force-balanced null pressures
+    p_rod_pa = ...                 # (see ``null_pressures``)
+
+    [control]
+    mode = "open-loop"             # "open-loop" | "position-p" (required)
+    opening = 0.1                  # open-loop: valve command, fraction -1..1, from step_time_s
+    kp_per_m = 10.0                # position-p: opening = kp (ref - x), clipped to -1..1
+    step_to_m = 0.16               # position-p: ref steps from the initial position to this
+    step_time_s = 0.0              # time of the step (default 0)
+    period_s = 0.0                 # 0 = continuous control; else sampled, zero-order hold
+                                   # (a whole multiple of the sample period)
+
+    [solver]                       # optional
+    method = "cvodes"              # "cvodes" (default) | "trapezoid"
+    abstol = 1e-8                  # CVODES tolerances (defaults 1e-8)
+    reltol = 1e-8
+    substeps = 1                   # trapezoid steps per output sample (default 1)
+    newton_iterations = 2          # trapezoid Newton iterations per step (default 2)
+    jit = false                    # compile the trapezoid step with gcc (default false)
+
+State of the simulation: x (stroke position), v, p1 (piston side), p2 (rod side), spool, spool
+rate. Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
+Eq. 6-8), m x'' = F_piston - F_load.
+"""
+from __future__ import annotations
+
+import math
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+import casadi as ca
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from dynamics.errors import InputError, SolverError
+from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, piston_force,
+                                          pressure_rates)
+from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
+from dynamics.hydraulics.valve import ServoValve, spool_rhs, valve_flows
+from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_segments
+
+Positive = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Fraction = Annotated[float, Field(ge=0, lt=1)]
+
+
+class AxisSpecError(InputError):
+    """An axis file that cannot be used; the message names the file, the field and the value."""
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class _MInf(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=True)
+
+
+class SupplySpec(_M):
+    pressure_pa: Positive
+    tank_pressure_pa: NonNeg = 0.0
+    vapour_pressure_pa: float = 2.3e3
+
+    @model_validator(mode="after")
+    def _order(self):
+        if not self.pressure_pa > self.tank_pressure_pa:
+            raise ValueError(f"pressure_pa {self.pressure_pa} must exceed tank_pressure_pa {self.tank_pressure_pa}")
+        return self
+
+
+class ValveSpec(_M):
+    rated_flow_m3_s: Positive
+    rated_pressure_drop_pa: Positive
+    spool_frequency_hz: Positive = 100.0
+    spool_damping: Positive = 0.7
+    lap: Literal["zero", "underlap", "overlap"] = "zero"
+    lap_fraction: Fraction = 0.0
+    null_leakage: Fraction = 0.0
+    rated_current_a: Positive = 0.010
+    regularisation_pa: Positive = 1.0e4
+
+    @model_validator(mode="after")
+    def _lap(self):
+        if self.lap == "zero" and self.lap_fraction != 0:
+            raise ValueError(f"lap_fraction = {self.lap_fraction} given with lap = 'zero' (use 'underlap' or 'overlap')")
+        if self.lap != "zero" and not self.lap_fraction > 0:
+            raise ValueError(f"lap = '{self.lap}' needs lap_fraction > 0 (a fraction of the full opening)")
+        return self
+
+
+class CylinderSpec(_MInf):
+    piston_area_m2: Positive
+    rod_side_area_m2: Positive
+    stroke_m: Positive
+    dead_volume_piston_m3: Positive
+    dead_volume_rod_m3: Positive
+    hose_volume_piston_m3: NonNeg = 0.0
+    hose_volume_rod_m3: NonNeg = 0.0
+    bulk_modulus_pa: Positive
+    bulk_modulus_wall_pa: Positive = math.inf
+    bulk_modulus_hose_pa: Positive = math.inf
+    viscous_friction_n_s_m: NonNeg = 760.0
+    coulomb_friction_n: NonNeg = 71.0
+    static_friction_n: NonNeg | None = None
+    stribeck_velocity_m_s: Positive = 0.01
+    friction_smoothing_m_s: Positive = 1.0e-3
+    leakage_m3_s_pa: NonNeg = 0.0
+    end_stop_stiffness_n_m: NonNeg = 1.0e9
+    end_stop_damping_n_s_m: NonNeg = 1.0e5
+
+    @model_validator(mode="after")
+    def _finite(self):
+        for k, v in self.__dict__.items():
+            if v is not None and k not in ("bulk_modulus_wall_pa", "bulk_modulus_hose_pa") and not math.isfinite(v):
+                raise ValueError(f"{k} must be finite, got {v}")
+        if not self.rod_side_area_m2 < self.piston_area_m2:
+            raise ValueError(f"rod_side_area_m2 {self.rod_side_area_m2} must be smaller than piston_area_m2 "
+                             f"{self.piston_area_m2}")
+        return self
+
+
+class LoadSpec(_M):
+    mass_kg: Positive
+    force_n: float = 0.0
+
+
+class InitialSpec(_M):
+    position_m: float | None = None
+    p_piston_pa: float | None = None
+    p_rod_pa: float | None = None
+
+    @model_validator(mode="after")
+    def _pair(self):
+        if (self.p_piston_pa is None) != (self.p_rod_pa is None):
+            raise ValueError("give both p_piston_pa and p_rod_pa, or neither (then the null pressures are used)")
+        return self
+
+
+class ControlSpec(_M):
+    mode: Literal["open-loop", "position-p"]
+    opening: Annotated[float, Field(ge=-1, le=1)] | None = None
+    kp_per_m: Positive | None = None
+    step_to_m: float | None = None
+    step_time_s: NonNeg = 0.0
+    period_s: NonNeg = 0.0
+
+    @model_validator(mode="after")
+    def _mode_keys(self):
+        if self.mode == "open-loop":
+            if self.opening is None:
+                raise ValueError("mode = 'open-loop' needs 'opening' (a fraction -1..1)")
+            if self.kp_per_m is not None or self.step_to_m is not None:
+                raise ValueError("mode = 'open-loop' takes 'opening', not 'kp_per_m'/'step_to_m'")
+        else:
+            if self.kp_per_m is None or self.step_to_m is None:
+                raise ValueError("mode = 'position-p' needs 'kp_per_m' and 'step_to_m'")
+            if self.opening is not None:
+                raise ValueError("mode = 'position-p' takes 'kp_per_m' and 'step_to_m', not 'opening'")
+        return self
+
+
+class SolverSpec(_M):
+    method: Literal["cvodes", "trapezoid"] = "cvodes"
+    abstol: Positive = 1e-8
+    reltol: Positive = 1e-8
+    substeps: Annotated[int, Field(ge=1)] = 1
+    newton_iterations: Annotated[int, Field(ge=1)] = 2
+    jit: bool = False
+
+    def method_object(self) -> Cvodes | Trapezoid:
+        if self.method == "cvodes":
+            return Cvodes(abstol=self.abstol, reltol=self.reltol)
+        return Trapezoid(substeps=self.substeps, newton_iterations=self.newton_iterations, jit=self.jit)
+
+
+class AxisSpec(_M):
+    """A servo axis as read from its TOML file (see the module docstring for every key)."""
+
+    supply: SupplySpec
+    valve: ValveSpec
+    cylinder: CylinderSpec
+    load: LoadSpec
+    initial: InitialSpec = InitialSpec()
+    control: ControlSpec
+    solver: SolverSpec = SolverSpec()
+
+    @model_validator(mode="after")
+    def _initial_in_stroke(self):
+        x0 = self.initial.position_m
+        s = self.cylinder.stroke_m
+        if x0 is not None and not 0 <= x0 <= s:
+            raise ValueError(f"initial.position_m = {x0} outside the stroke [0, {s}] m")
+        if self.control.step_to_m is not None and not 0 <= self.control.step_to_m <= s:
+            raise ValueError(f"control.step_to_m = {self.control.step_to_m} outside the stroke [0, {s}] m")
+        return self
+
+    # ---- components ------------------------------------------------------------------------
+    def supply_object(self) -> Supply:
+        s = self.supply
+        return Supply(s.pressure_pa, s.tank_pressure_pa, s.vapour_pressure_pa)
+
+    def valve_object(self) -> ServoValve:
+        v = self.valve
+        return ServoValve(rated_flow_m3_s=v.rated_flow_m3_s, rated_pressure_drop_pa=v.rated_pressure_drop_pa,
+                          spool_frequency_hz=v.spool_frequency_hz, spool_damping=v.spool_damping,
+                          underlap=v.lap_fraction if v.lap == "underlap" else 0.0,
+                          overlap=v.lap_fraction if v.lap == "overlap" else 0.0,
+                          null_leakage=v.null_leakage, rated_current_a=v.rated_current_a,
+                          regularisation_pa=v.regularisation_pa)
+
+    def cylinder_object(self) -> HydraulicCylinder:
+        c = self.cylinder
+        fr = Friction(viscous_n_s_m=c.viscous_friction_n_s_m, coulomb_n=c.coulomb_friction_n,
+                      static_n=c.coulomb_friction_n if c.static_friction_n is None else c.static_friction_n,
+                      stribeck_velocity_m_s=c.stribeck_velocity_m_s, smoothing_velocity_m_s=c.friction_smoothing_m_s)
+        return HydraulicCylinder(
+            piston_area_m2=c.piston_area_m2, rod_side_area_m2=c.rod_side_area_m2, stroke_m=c.stroke_m,
+            dead_volume_piston_m3=c.dead_volume_piston_m3, dead_volume_rod_m3=c.dead_volume_rod_m3,
+            hose_volume_piston_m3=c.hose_volume_piston_m3, hose_volume_rod_m3=c.hose_volume_rod_m3,
+            bulk_modulus_fluid_pa=c.bulk_modulus_pa, bulk_modulus_wall_pa=c.bulk_modulus_wall_pa,
+            bulk_modulus_hose_pa=c.bulk_modulus_hose_pa, leakage_m3_s_pa=c.leakage_m3_s_pa, friction=fr,
+            end_stop_stiffness_n_m=c.end_stop_stiffness_n_m, end_stop_damping_n_s_m=c.end_stop_damping_n_s_m)
+
+    @property
+    def x0(self) -> float:
+        """Initial stroke position [m] (default mid stroke)."""
+        return self.cylinder.stroke_m / 2 if self.initial.position_m is None else self.initial.position_m
+
+    def first_direction(self) -> float:
+        """+1 if the first motion extends the rod, -1 if it retracts (used for the null pressures)."""
+        c = self.control
+        d = c.opening if c.mode == "open-loop" else c.step_to_m - self.x0
+        return -1.0 if d < 0 else 1.0
+
+    def initial_pressures(self, source: str = "<axis>") -> tuple[float, float]:
+        """(p1, p2) [Pa]: the given [initial] pressures, or the null pressures."""
+        if self.initial.p_piston_pa is not None:
+            return self.initial.p_piston_pa, self.initial.p_rod_pa
+        try:
+            return null_pressures(self.supply_object(), self.cylinder_object(), self.load.force_n,
+                                  self.first_direction())
+        except ValueError as e:
+            raise AxisSpecError(f"{source}: field 'load.force_n': value {self.load.force_n!r}: {e}",
+                                source=source, field="load.force_n") from None
+
+
+def null_pressures(supply: Supply, cyl: HydraulicCylinder, force_n: float, direction: float = 1.0) -> tuple[float, float]:
+    """Force-balanced null pressures (p1, p2) [Pa] of a critically centred valve.
+
+    At null the four edges are closed and the pressures are not fixed by the valve; the values
+    used are the limit of a steady motion as the opening goes to zero in ``direction``
+    (+1 extension, -1 retraction), i.e. the pressures from which a small step starts without a
+    pressure transient:
+      force balance      p1 A1 - p2 A2 = F                   (F = load force, pushing the rod in)
+      flow continuity    extension:  p_s - p1 = r (p2 - p_t);  retraction: p1 - p_t = r (p_s - p2),
+                         r = (A1/A2)^2 (same opening on both metering edges, Q1/Q2 = A1/A2).
+    """
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    ps, pt = supply.pressure_pa, supply.tank_pressure_pa
+    r = (A1 / A2) ** 2
+    if direction >= 0:
+        p2 = (A1 * (ps + r * pt) - force_n) / (r * A1 + A2)
+        p1 = ps - r * (p2 - pt)
+    else:
+        p2 = (A1 * (pt + r * ps) - force_n) / (r * A1 + A2)
+        p1 = pt + r * (ps - p2)
+    lo, hi = min(pt, ps), max(pt, ps)
+    if not (lo <= p1 <= hi and lo <= p2 <= hi):
+        fmax = ps * A1 - pt * A2
+        fmin = pt * A1 - ps * A2
+        raise ValueError(f"the cylinder cannot hold this load: the force must lie in [{fmin:.6g}, {fmax:.6g}] N "
+                         f"(p_t A1 - p_s A2 .. p_s A1 - p_t A2)")
+    return p1, p2
+
+
+def steady_velocity(supply: Supply, valve: ServoValve, cyl: HydraulicCylinder, force_n: float, opening: float,
+                    friction_n: float = 0.0, viscous_n_s_m: float = 0.0) -> float:
+    """Steady velocity [m/s] of a critically centred, leak-free axis at constant ``opening`` > 0:
+    from A1 v = K_v u sqrt(p_s - p1), A2 v = K_v u sqrt(p2 - p_t) and the force balance
+    p1 A1 - p2 A2 = F + F_c + b v:  (v / (K_v u))^2 (A1^3 + A2^3) = p_s A1 - p_t A2 - F - F_c - b v
+    (seed 001 Eq. 26's square root), solved for v (a quadratic)."""
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    a = (A1**3 + A2**3) / (valve.kv * opening) ** 2
+    c = supply.pressure_pa * A1 - supply.tank_pressure_pa * A2 - force_n - friction_n
+    b = viscous_n_s_m
+    return (-b + math.sqrt(b * b + 4 * a * c)) / (2 * a)
+
+
+# ---- model -------------------------------------------------------------------------------------
+N_STATES = 6
+STATE_NAMES = ("position_m", "velocity_m_s", "p_piston_pa", "p_rod_pa", "spool", "spool_rate_1_s")
+
+
+def axis_rhs(spec: AxisSpec) -> ca.Function:
+    """The axis ODE as ``f(x[6], u[1], p[0]) -> xdot`` (states: STATE_NAMES; u = valve command)."""
+    supply, valve, cyl = spec.supply_object(), spec.valve_object(), spec.cylinder_object()
+    m, f_load = spec.load.mass_kg, spec.load.force_n
+    x = ca.SX.sym("x", N_STATES)
+    u = ca.SX.sym("u", 1)
+    p = ca.SX.sym("p", 0)
+    pos, vel, p1, p2, s, sd = (x[i] for i in range(N_STATES))
+    qa, qb = valve_flows(valve, s, supply.pressure_pa, supply.tank_pressure_pa, p1, p2)
+    dp1, dp2 = pressure_rates(cyl, pos, vel, p1, p2, qa, qb)
+    acc = (piston_force(cyl, pos, vel, p1, p2) - f_load) / m
+    ds, dsd = spool_rhs(valve, s, sd, u[0])
+    return ca.Function("axis_rhs", [x, u, p], [ca.vertcat(vel, acc, dp1, dp2, ds, dsd)], ["x", "u", "p"], ["xdot"])
+
+
+def axis_flows(spec: AxisSpec) -> ca.Function:
+    """``flows(x[6]) -> [Q_A, Q_B]`` [m^3/s] into the ports (for the outputs and the volume balance)."""
+    supply, valve = spec.supply_object(), spec.valve_object()
+    x = ca.SX.sym("x", N_STATES)
+    qa, qb = valve_flows(valve, x[4], supply.pressure_pa, supply.tank_pressure_pa, x[2], x[3])
+    return ca.Function("axis_flows", [x], [ca.vertcat(qa, qb)])
+
+
+def _p_command(kp: float, pos, ref):
+    return ca.fmin(ca.fmax(kp * (ref - pos), -1.0), 1.0)
+
+
+# ---- results -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AxisMetrics:
+    """Response figures (SI; None where not defined, e.g. no oscillation).
+
+    steady_velocity_m_s: mean velocity over the last 20 % of the run.
+    oscillation_hz, damping_ratio: damped frequency and damping of the velocity's oscillation
+        about its final value after the step (zero crossings and the log decrement of the
+        half-cycle peaks; None if fewer than two full cycles are visible).
+    rise_time_s: 10-90 % rise time of the response (open-loop: velocity towards its steady
+        value; position-p: position towards step_to_m); overshoot: fraction of the step.
+    p_min_pa, p_max_pa: extreme chamber pressures; real_time_factor: simulated time / wall time
+        of the integration (model building and compilation excluded, see ``build_time_s``).
+    """
+
+    steady_velocity_m_s: float
+    oscillation_hz: float | None
+    damping_ratio: float | None
+    rise_time_s: float | None
+    overshoot: float | None
+    p_min_pa: float
+    p_max_pa: float
+    real_time_factor: float
+    tracking_error_rms_m: float | None
+
+
+@dataclass(frozen=True)
+class AxisResult:
+    """A simulated axis run (scipy-style: success, message, counts) with its sampled signals.
+
+    Arrays have one entry per sample at ``t`` (including t = 0): position [m], velocity [m/s],
+    pressures [Pa], spool and command (fractions of the full opening), reference [m] (NaN in
+    open loop), flows into the ports [m^3/s].
+    """
+
+    success: bool
+    message: str
+    n_samples: int
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    p_piston: np.ndarray
+    p_rod: np.ndarray
+    spool: np.ndarray
+    command: np.ndarray
+    reference: np.ndarray
+    q_piston: np.ndarray
+    q_rod: np.ndarray
+    metrics: AxisMetrics
+    cavitation: CavitationReport
+    wall_time_s: float
+    build_time_s: float
+    method: str
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """CSV columns in order (the first seven are the fixed interface)."""
+        return {"time_s": self.t, "position_m": self.position, "velocity_m_s": self.velocity,
+                "p_piston_pa": self.p_piston, "p_rod_pa": self.p_rod, "spool": self.spool, "command": self.command,
+                "reference_m": self.reference, "flow_piston_m3_s": self.q_piston, "flow_rod_m3_s": self.q_rod}
+
+
+def _steps(duration: float, h: float, what: str) -> int:
+    n = round(duration / h)
+    if n < 1 or abs(n * h - duration) > 1e-9 * max(duration, h):
+        raise InputError(f"{what} = {duration!r} s must be a positive whole multiple of the sample period {h!r} s",
+                         field=what)
+    return n
+
+
+def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e-4,
+                  source: str = "<axis>") -> AxisResult:
+    """Simulate the axis for ``duration_s`` [s], sampled every ``sample_period_s`` [s]."""
+    if not (duration_s > 0 and math.isfinite(duration_s)):
+        raise InputError(f"--duration: {duration_s!r} must be a positive time in s", source="--duration")
+    if not (sample_period_s > 0 and math.isfinite(sample_period_s)):
+        raise InputError(f"--sample-period: {sample_period_s!r} must be a positive time in s", source="--sample-period")
+    h = sample_period_s
+    n_total = max(1, round(duration_s / h))
+    c = spec.control
+    t0 = time.perf_counter()
+    rhs = axis_rhs(spec)
+    method = spec.solver.method_object()
+    p1, p2 = spec.initial_pressures(source)
+    x0 = np.array([spec.x0, 0.0, p1, p2, 0.0, 0.0])
+    k_step = min(n_total, round(c.step_time_s / h))
+    if c.period_s == 0:  # continuous: the controller lives in the rhs, r held per segment
+        if c.mode == "open-loop":
+            crhs = rhs
+            segs = [(k_step, [0.0]), (n_total - k_step, [c.opening])]
+        else:
+            xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+            crhs = ca.Function("closed_rhs", [xs, rs, ps_], [rhs(xs, _p_command(c.kp_per_m, xs[0], rs), ps_)])
+            segs = [(k_step, [spec.x0]), (n_total - k_step, [c.step_to_m])]
+        build = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        X, R = run_segments(crhs, x0, segs, h, method)
+        wall = time.perf_counter() - t1
+        r_int = R[0]  # value held over sample interval j = [j h, (j + 1) h)
+        X = np.hstack([x0[:, None], X])
+        r_full = np.concatenate([r_int, r_int[-1:]])
+        if c.mode == "open-loop":
+            cmd, ref = r_full, np.full(len(r_full), math.nan)
+        else:
+            cmd, ref = np.clip(c.kp_per_m * (r_full - X[0]), -1.0, 1.0), r_full
+    else:
+        ns = _steps(c.period_s, h, "control.period_s")
+        n_per = math.ceil(n_total / ns)
+        step = period_step(rhs, c.period_s, ns, method)
+        xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+        if c.mode == "open-loop":
+            ctrl = ca.Function("ctrl", [xs, rs, ps_], [rs])
+        else:
+            ctrl = ca.Function("ctrl", [xs, rs, ps_], [_p_command(c.kp_per_m, xs[0], rs)])
+        sim = closed_loop(step, ctrl, n_per)
+        tp = np.arange(n_per) * c.period_s
+        after = tp >= c.step_time_s - 1e-12
+        if c.mode == "open-loop":
+            Rk = np.where(after, c.opening, 0.0)
+        else:
+            Rk = np.where(after, c.step_to_m, spec.x0)
+        build = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        try:
+            Xo, Uo = sim(x0, Rk[None, :], np.zeros(0))
+        except RuntimeError as e:
+            raise SolverError(f"integration failed: {e}") from None
+        wall = time.perf_counter() - t1
+        X = np.hstack([x0[:, None], np.array(Xo)[:, :n_total]])
+        u_int = np.repeat(np.array(Uo).ravel(), ns)[:n_total]
+        r_int = np.repeat(Rk, ns)[:n_total]
+        cmd = np.concatenate([u_int, u_int[-1:]])
+        ref = np.full(len(cmd), math.nan) if c.mode == "open-loop" else np.concatenate([r_int, r_int[-1:]])
+    t = np.arange(X.shape[1]) * h
+    flows = np.array(axis_flows(spec).map(X.shape[1])(X))
+    ok = bool(np.all(np.isfinite(X)))
+    cav = cavitation(spec.supply_object(), t, X[2:4].T)
+    metrics = response_metrics(t, X, ref, spec, wall, duration=t[-1])
+    msg = "ok" if ok else "non-finite state"
+    if cav.occurred:
+        msg += f"; cavitation: a chamber pressure fell below {spec.supply.vapour_pressure_pa:g} Pa at t = {cav.first_time_s:.6g} s"
+    return AxisResult(success=ok, message=msg, n_samples=len(t), t=t, position=X[0], velocity=X[1], p_piston=X[2],
+                      p_rod=X[3], spool=X[4], command=cmd, reference=ref, q_piston=flows[0], q_rod=flows[1],
+                      metrics=metrics, cavitation=cav, wall_time_s=wall, build_time_s=build,
+                      method=spec.solver.method)
+
+
+# ---- metrics -----------------------------------------------------------------------------------
+def _crossing(t, y, level):
+    """First time y crosses ``level`` upward (y rising), linear interpolation; None if never."""
+    idx = np.nonzero((y[:-1] < level) & (y[1:] >= level))[0]
+    if len(idx) == 0:
+        return None
+    i = idx[0]
+    return float(t[i] + (level - y[i]) / (y[i + 1] - y[i]) * (t[i + 1] - t[i]))
+
+
+def oscillation(t: np.ndarray, e: np.ndarray, rel_floor: float = 1e-3) -> tuple[float | None, float | None]:
+    """Damped frequency [Hz] and damping ratio of the oscillation of e(t) about zero.
+
+    Zero crossings (linear interpolation) give the half periods; the extreme |e| of each half
+    cycle (parabolic interpolation) the decay rate sigma (least squares of ln|e_k| against t_k);
+    zeta = sigma / sqrt(sigma^2 + w_d^2). Half cycles smaller than ``rel_floor`` times the first
+    are ignored (numerical noise). None if fewer than two full cycles.
+    """
+    s = np.sign(e)
+    zc = np.nonzero(s[:-1] * s[1:] < 0)[0]
+    if len(zc) < 5:
+        return None, None
+    tz = t[zc] + (0 - e[zc]) / (e[zc + 1] - e[zc]) * (t[zc + 1] - t[zc])
+    peaks, tpk = [], []
+    for a, b in zip(zc[:-1], zc[1:]):
+        seg = np.abs(e[a + 1:b + 1])
+        k = int(np.argmax(seg)) + a + 1
+        if 0 < k < len(e) - 1:
+            y0, y1, y2 = abs(e[k - 1]), abs(e[k]), abs(e[k + 1])
+            den = y0 - 2 * y1 + y2
+            d = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+            peaks.append(y1 - 0.25 * (y0 - y2) * d)
+            tpk.append(t[k] + d * (t[1] - t[0]))
+    peaks, tpk = np.array(peaks), np.array(tpk)
+    keep = peaks > rel_floor * peaks[0]
+    n_keep = int(np.argmin(keep)) if not keep.all() else len(keep)
+    if n_keep < 4:
+        return None, None
+    half = np.diff(tz[:n_keep + 1])
+    wd = math.pi / float(np.mean(half))
+    slope = np.polyfit(tpk[:n_keep], np.log(peaks[:n_keep]), 1)[0]
+    sigma = -slope
+    return wd / (2 * math.pi), float(sigma / math.hypot(sigma, wd))
+
+
+def response_metrics(t: np.ndarray, X: np.ndarray, ref: np.ndarray, spec: AxisSpec, wall: float,
+                     duration: float) -> AxisMetrics:
+    """Response figures of a run (see :class:`AxisMetrics`)."""
+    c = spec.control
+    pos, vel = X[0], X[1]
+    n = len(t)
+    tail = slice(int(0.8 * n), n)
+    v_ss = float(np.mean(vel[tail]))
+    after = t >= c.step_time_s - 1e-12
+    # skip the spool's own transient (3 / (zeta w) after the step) when measuring the oscillation
+    wv = 2 * math.pi * spec.valve.spool_frequency_hz
+    t_skip = c.step_time_s + 3.0 / (spec.valve.spool_damping * wv)
+    win = t >= t_skip
+    if c.mode == "open-loop":
+        y, y0, y1 = vel, 0.0, v_ss
+        e = vel[win] - v_ss
+        track = None
+    else:
+        y, y0, y1 = pos, spec.x0, c.step_to_m
+        e = vel[win] - v_ss
+        track = float(np.sqrt(np.mean((ref - pos) ** 2)))
+    f_osc, zeta = oscillation(t[win], e)
+    rise = overshoot = None
+    d = y1 - y0
+    if d != 0 and np.any(after):
+        ta, ya = t[after], (y[after] - y0) / d
+        t10, t90 = _crossing(ta, ya, 0.1), _crossing(ta, ya, 0.9)
+        rise = None if t10 is None or t90 is None else t90 - t10
+        overshoot = float(max(0.0, np.max(ya) - 1.0))
+    p = X[2:4]
+    return AxisMetrics(steady_velocity_m_s=v_ss, oscillation_hz=f_osc, damping_ratio=zeta, rise_time_s=rise,
+                       overshoot=overshoot, p_min_pa=float(p.min()), p_max_pa=float(p.max()),
+                       real_time_factor=float(duration / wall) if wall > 0 else math.inf,
+                       tracking_error_rms_m=track)
+
+
+# ---- loading -----------------------------------------------------------------------------------
+def _format(source: str, err: ValidationError) -> str:
+    lines = [f"{source}: invalid axis file ({err.error_count()} problem(s))"]
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-after"))
+        val = e.get("input")
+        sval = "{...}" if isinstance(val, dict) else repr(val)
+        if len(sval) > 80:
+            sval = sval[:77] + "..."
+        if e["type"] == "extra_forbidden":
+            lines.append(f"  field '{loc}': unknown key (value {sval}); see dynamics/axis.py for the keys allowed")
+        else:
+            lines.append(f"  field '{loc or '<top>'}': value {sval}: {e['msg']}")
+    return "\n".join(lines)
+
+
+def parse_axis(data: dict, source: str = "<dict>") -> AxisSpec:
+    """Validate an axis specification given as a dict (the TOML content)."""
+    try:
+        spec = AxisSpec.model_validate(data)
+    except ValidationError as err:
+        first = err.errors()[0]["loc"] if err.errors() else ()
+        raise AxisSpecError(_format(source, err), source=source,
+                            field=".".join(str(p) for p in first) or None) from None
+    spec.initial_pressures(source)  # a load the cylinder cannot hold is a file error
+    return spec
+
+
+def load_axis(path: str | Path) -> AxisSpec:
+    """Load an axis TOML file (errors name the file, field and value)."""
+    path = Path(path)
+    source = str(path)
+    if not path.is_file():
+        raise AxisSpecError(f"{source}: no such axis file", source=source)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise AxisSpecError(f"{source}: not valid TOML: {err}", source=source) from None
+    except UnicodeDecodeError as err:
+        raise AxisSpecError(f"{source}: not a text file: {err}", source=source) from None
+    return parse_axis(data, source)

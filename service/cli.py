@@ -17,6 +17,7 @@ from rich.table import Table
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
+from service.cli_axis import register as _reg_axis; _reg_axis(app)  # noqa: E402
 err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 

@@ -1,0 +1,256 @@
+"""One hydraulic servo axis against textbook closed forms (issue 8, items 2 and 11).
+
+- open-loop valve step: oscillation at w_h^2 = (beta / m)(A1^2 / V1 + A2^2 / V2) (within 2 %);
+- steady speed = orifice flow / area (within 0.5 %);
+- the volume balance of each chamber closes over a run;
+- P control: mean step response first order with tau = 1 / (K_p K_q) (within 5 %);
+- the linear stability limit K_p K_q = B / m of a critically centred valve (within 10 %);
+- the CLI: exact CSV columns, JSON keys, errors without traceback, nothing written on a mistake.
+"""
+import copy
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.optimize import brentq, curve_fit
+from typer.testing import CliRunner
+
+from dynamics.axis import AxisSpecError, axis_rhs, load_axis, parse_axis, simulate_axis
+from dynamics.hydraulics import chamber_compliances
+
+A1, A2 = 1.963495e-3, 9.456194e-4  # 50/36 mm
+KV = 1.15e-4 / math.sqrt(3.5e6)  # Moog 30-417, per edge
+PS = 14e6
+M = 300.0
+BASE = {
+    "supply": {"pressure_pa": PS},
+    "valve": {"rated_flow_m3_s": 1.15e-4, "rated_pressure_drop_pa": 3.5e6},
+    "cylinder": {"piston_area_m2": A1, "rod_side_area_m2": A2, "stroke_m": 0.3,
+                 "dead_volume_piston_m3": 2e-5, "dead_volume_rod_m3": 2e-5, "bulk_modulus_pa": 2.2e9,
+                 "viscous_friction_n_s_m": 0.0, "coulomb_friction_n": 0.0, "static_friction_n": 0.0},
+    "load": {"mass_kg": M, "force_n": 2000.0},
+    "initial": {"position_m": 0.1},
+    "control": {"mode": "open-loop", "opening": 0.05},
+}
+
+
+def spec_with(**sections):
+    d = copy.deepcopy(BASE)
+    for sec, upd in sections.items():
+        if upd is None:
+            d.pop(sec, None)
+        else:
+            d.setdefault(sec, {}).update(upd)
+    return d
+
+
+def kq_small_signal(force):
+    """Velocity gain [m/s per unit opening] of a critically centred valve, no friction:
+    v = K_v u sqrt((p_s A1 - p_t A2 - F) / (A1^3 + A2^3)) (flow continuity + force balance)."""
+    return KV * math.sqrt((PS * A1 - force) / (A1**3 + A2**3))
+
+
+def test_open_loop_step_oscillates_at_the_hydraulic_natural_frequency():
+    res = simulate_axis(parse_axis(spec_with()), 0.3)
+    x = float(np.mean(res.position[res.t > 0.05]))
+    V1, V2 = A1 * x + 2e-5, A2 * (0.3 - x) + 2e-5
+    wh = math.sqrt(2.2e9 / M * (A1**2 / V1 + A2**2 / V2))
+    f = res.metrics.oscillation_hz
+    assert f is not None
+    print(f"oscillation {f:.3f} Hz, textbook w_h/2pi {wh / 2 / math.pi:.3f} Hz, zeta {res.metrics.damping_ratio:.4f}")
+    assert f == pytest.approx(wh / (2 * math.pi), rel=0.02)
+    assert 0 < res.metrics.damping_ratio < 0.05  # critically centred, no friction: lightly damped
+
+
+@pytest.mark.parametrize("opening, force, b, fc", [(0.5, 2000.0, 3000.0, 71.0), (-0.4, -1500.0, 3000.0, 71.0)])
+def test_steady_speed_is_the_orifice_flow_over_the_area(opening, force, b, fc):
+    d = spec_with(cylinder={"viscous_friction_n_s_m": b, "coulomb_friction_n": fc, "static_friction_n": fc},
+                  load={"force_n": force}, initial={"position_m": 0.15})
+    u = abs(opening)
+    d["control"]["opening"] = opening
+    res = simulate_axis(parse_axis(d), 1.2)
+    if opening > 0:  # extension: A1 v = K_v u sqrt(p_s - p1), A2 v = K_v u sqrt(p2)
+        def balance(v):
+            p1 = PS - (A1 * v / (KV * u)) ** 2
+            p2 = (A2 * v / (KV * u)) ** 2
+            return p1 * A1 - p2 * A2 - force - b * v - fc
+        v_exp = brentq(balance, 0.0, 1.0)
+    else:  # retraction: A1 |v| = K_v u sqrt(p1), A2 |v| = K_v u sqrt(p_s - p2)
+        def balance(w):
+            p1 = (A1 * w / (KV * u)) ** 2
+            p2 = PS - (A2 * w / (KV * u)) ** 2
+            return p1 * A1 - p2 * A2 - force + b * w + fc
+        v_exp = -brentq(balance, 0.0, 1.0)
+    print(f"steady velocity {res.metrics.steady_velocity_m_s:.6f} m/s, orifice law {v_exp:.6f} m/s")
+    assert res.metrics.steady_velocity_m_s == pytest.approx(v_exp, rel=0.005)
+
+
+def test_volume_balance_closes():
+    """Flow into chamber i = A_i x' + C_i p_i' + leakage: integrated over a run (trapezoid sums of
+    the sampled signals) the flow into each port equals the swept plus compressed plus leaked
+    volume."""
+    G = 2e-12
+    d = spec_with(cylinder={"leakage_m3_s_pa": G, "viscous_friction_n_s_m": 760.0, "coulomb_friction_n": 71.0,
+                            "static_friction_n": 245.0}, control={"opening": 0.3, "step_time_s": 0.01})
+    spec = parse_axis(d)
+    res = simulate_axis(spec, 0.4)
+    cyl = spec.cylinder_object()
+    C1, C2 = chamber_compliances(cyl, res.position)
+    tz = np.trapezoid
+    leak = tz(G * (res.p_piston - res.p_rod), res.t)
+    vin1 = tz(res.q_piston, res.t)
+    rhs1 = A1 * (res.position[-1] - res.position[0]) + tz(C1 * np.gradient(res.p_piston, res.t), res.t) + leak
+    vin2 = tz(res.q_rod, res.t)
+    rhs2 = -A2 * (res.position[-1] - res.position[0]) + tz(C2 * np.gradient(res.p_rod, res.t), res.t) - leak
+    print(f"chamber 1: in {vin1:.6e} m^3, swept+compressed+leak {rhs1:.6e}; chamber 2: {vin2:.6e}, {rhs2:.6e}")
+    assert abs(leak) > 1e-3 * abs(vin1)  # the leakage is not negligible in this balance
+    assert vin1 == pytest.approx(rhs1, rel=2e-3)
+    assert vin2 == pytest.approx(rhs2, rel=2e-3)
+
+
+def test_p_control_step_is_first_order_with_tau_one_over_kp_kq():
+    kp, force, step = 50.0, 2000.0, 0.002
+    d = spec_with(cylinder={"viscous_friction_n_s_m": 20000.0},
+                  control={"mode": "position-p", "opening": None, "kp_per_m": kp, "step_to_m": 0.1 + step,
+                           "step_time_s": 0.01})
+    d["control"].pop("opening")
+    res = simulate_axis(parse_axis(d), 1.0)
+    kq = kq_small_signal(force)
+    tau = 1 / (kp * kq)
+    sel = res.t >= 0.01
+    t, x = res.t[sel] - 0.01, res.position[sel]
+
+    def first_order(t, tau_fit, delay):
+        return 0.1 + step * (1 - np.exp(-np.clip(t - delay, 0, None) / tau_fit))
+
+    (tau_fit, delay), _ = curve_fit(first_order, t, x, p0=(tau, 0.0))
+    print(f"tau fitted {tau_fit:.5f} s (delay {delay * 1e3:.2f} ms), 1/(Kp Kq) = {tau:.5f} s")
+    assert tau_fit == pytest.approx(tau, rel=0.05)
+    assert res.metrics.overshoot < 0.01
+
+
+def _linearised_limit(b, spool_hz=2000.0, u0=0.002, force=2000.0):
+    """K_p at which the linearised closed loop (P control about a slow steady extension at
+    opening u0) gets an eigenvalue on the imaginary axis (bisection on the eigenvalues)."""
+    d = spec_with(cylinder={"viscous_friction_n_s_m": b}, valve={"spool_frequency_hz": spool_hz},
+                  initial={"position_m": 0.15})
+    f = axis_rhs(parse_axis(d))
+    v0 = brentq(lambda v: (PS - (A1 * v / (KV * u0)) ** 2) * A1 - (A2 * v / (KV * u0)) ** 2 * A2 - force - b * v, 0, 1)
+    p1, p2 = PS - (A1 * v0 / (KV * u0)) ** 2, (A2 * v0 / (KV * u0)) ** 2
+    xop = np.array([0.15, v0, p1, p2, u0, 0.0])
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u")
+    fx = f(xs, us, ca.SX(0, 1))
+    jac = ca.Function("lin", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us), fx])
+    A, B, f0 = (np.array(m) for m in jac(xop, u0))
+    # a steady motion (pressure rates of a few Pa/s: the regularised orifice's 1e-6 flow error)
+    assert abs(f0[1, 0]) < 1e-6 and np.all(np.abs(f0[2:4, 0]) < 100.0) and f0[0, 0] == pytest.approx(v0)
+    growth = lambda kp: np.linalg.eigvals(A - kp * B @ np.eye(6)[:1]).real.max()
+    hi = 1.0
+    while growth(hi) < 0:
+        hi *= 2
+    kp_lim = brentq(growth, hi / 2 if growth(hi / 2) < 0 else 1e-6, hi, xtol=1e-6)
+    # small-signal velocity gain dv/du of the steady motion at u0 (same balance, finite difference)
+    vof = lambda u: brentq(lambda v: (PS - (A1 * v / (KV * u)) ** 2) * A1 - (A2 * v / (KV * u)) ** 2 * A2
+                           - force - b * v, 0, 1)
+    kq = (vof(u0 * 1.001) - vof(u0 * 0.999)) / (0.002 * u0)
+    return kp_lim, kq
+
+
+@pytest.mark.parametrize("b", [5000.0, 20000.0])
+def test_linear_stability_limit_is_b_over_m(b):
+    """Routh on m s^3 + B s^2 + k s + K_p K_q k = 0 (valve flow-pressure coefficient ~ 0 at a
+    critically centred null): stable iff K_p K_q < B / m. The eigenvalues of the model's own
+    Jacobian (spool at 2 kHz, i.e. nearly ideal) must give the same limit."""
+    kp_lim, kq = _linearised_limit(b)
+    print(f"B = {b:g}: K_p K_q at the limit {kp_lim * kq:.3f} 1/s, B/m = {b / M:.3f} 1/s")
+    assert kp_lim * kq == pytest.approx(b / M, rel=0.10)
+
+
+def test_stability_limit_in_the_nonlinear_simulation():
+    """Below the limit a P-controlled ramp-free step settles, above it the oscillation grows."""
+    b = 20000.0
+    kq = kq_small_signal(2000.0)
+    amps = {}
+    for factor in (0.7, 1.4):
+        kp = factor * b / (M * kq)
+        d = spec_with(cylinder={"viscous_friction_n_s_m": b}, valve={"spool_frequency_hz": 2000.0},
+                      control={"mode": "position-p", "kp_per_m": kp, "step_to_m": 0.1005, "step_time_s": 0.0})
+        d["control"].pop("opening")
+        res = simulate_axis(parse_axis(d), 0.4)
+        e = res.position - 0.1005
+        late, early = np.ptp(e[res.t > 0.3]), np.ptp(e[(res.t > 0.1) & (res.t < 0.2)])
+        amps[factor] = late / early
+    print("late/early oscillation amplitude:", amps)
+    assert amps[0.7] < 0.5 and amps[1.4] > 1.0
+
+
+# ---- files and CLI -----------------------------------------------------------------------------
+EXAMPLE = "examples/axis/moog_30_417.toml"
+
+
+def test_example_file_loads_and_names_the_seed_values():
+    spec = load_axis(EXAMPLE)
+    assert spec.valve.rated_flow_m3_s == pytest.approx(6.9e-3 / 60)
+    assert spec.valve.rated_pressure_drop_pa == 35e5 and spec.supply.pressure_pa == 140e5
+    assert spec.load.mass_kg == 300.0
+    assert spec.cylinder.piston_area_m2 == pytest.approx(math.pi * 0.05**2 / 4, rel=1e-6)
+    assert spec.cylinder.rod_side_area_m2 == pytest.approx(math.pi * (0.05**2 - 0.036**2) / 4, rel=1e-6)
+
+
+@pytest.mark.parametrize("section, key, value, needle", [
+    ("valve", "rated_flow", 1.0, "valve.rated_flow"),
+    ("cylinder", "stroke_m", -0.3, "cylinder.stroke_m"),
+    ("control", "mode", "pid", "control.mode"),
+    ("initial", "position_m", 0.5, "outside the stroke"),
+    ("valve", "lap", "underlap", "lap_fraction"),
+    ("load", "force_n", 1e6, "cannot hold this load"),
+])
+def test_file_errors_name_field_and_value(section, key, value, needle):
+    d = spec_with(**{section: {key: value}})
+    with pytest.raises(AxisSpecError) as ei:
+        parse_axis(d, "axis.toml")
+    assert needle in str(ei.value) and "axis.toml" in str(ei.value)
+
+
+def _app():
+    import typer
+    from service.cli_axis import register
+    app = typer.Typer()
+
+    @app.callback()
+    def _g():
+        """group"""
+    register(app)
+    return app
+
+
+def test_cli_csv_json_and_plots(tmp_path):
+    out = tmp_path / "axis.csv"
+    r = CliRunner().invoke(_app(), ["axis", EXAMPLE, "--duration", "0.2", "--out", str(out), "--plots",
+                                    str(tmp_path / "pl"), "--json"])
+    assert r.exit_code == 0, r.output
+    js = json.loads(r.stdout)
+    for k in ("steady_velocity_m_s", "oscillation_hz", "damping_ratio", "rise_time_s", "overshoot", "p_min_pa",
+              "p_max_pa", "real_time_factor"):
+        assert k in js
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[:7] == ["time_s", "position_m", "velocity_m_s", "p_piston_pa", "p_rod_pa", "spool", "command"]
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape[0] == 2001 and np.allclose(np.diff(data[:, 0]), 1e-4)
+    assert sorted(p.name for p in (tmp_path / "pl").iterdir()) == ["position.png", "pressures.png", "spool.png",
+                                                                   "velocity.png"]
+
+
+def test_cli_user_mistakes_exit_2_and_write_nothing(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(open(EXAMPLE).read().replace("[load]", "[load]\nmass = 3.0"))
+    out = tmp_path / "o.csv"
+    for args in (["axis", str(bad), "--out", str(out)], ["axis", EXAMPLE, "--duration", "0", "--out", str(out)],
+                 ["axis", str(tmp_path / "missing.toml"), "--out", str(out)]):
+        r = CliRunner().invoke(_app(), args)
+        assert r.exit_code == 2, r.output
+        assert "Traceback" not in r.output and "error" in r.output
+    assert "load.mass" in CliRunner().invoke(_app(), ["axis", str(bad)]).output
+    assert list(tmp_path.iterdir()) == [bad]

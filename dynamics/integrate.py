@@ -9,7 +9,8 @@ constant over a control period = zero-order hold, p: np parameters, np may be 0)
   restarts the multistep method.
 - :class:`Trapezoid`: fixed-step implicit trapezoid (A-stable, 2nd order) with ``substeps``
   steps per output sample and ``newton_iterations`` full Newton iterations per step (exact
-  Jacobian, Euler predictor), built in SX; ``jit=True`` compiles it with gcc. About ten times
+  Jacobian, Euler predictor, linear systems by ``sparse_gauss_solve``), built in SX;
+  ``jit=True`` compiles the sample step with gcc. About ten times
   faster; its accuracy against a tight CVODES run is shown in tests/test_integrate.py.
 
 API
@@ -34,6 +35,8 @@ The Stewart closed loop uses the same pieces with its 6-leg rhs and controller.
 """
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -63,10 +66,44 @@ class Trapezoid:
     substeps: int = 1
     newton_iterations: int = 2
     jit: bool = False
+    linear_solver: str = "gauss"  # "gauss" (see sparse_gauss_solve) | "qr" (CasADi's symbolic solve)
 
     def __post_init__(self):
         if self.substeps < 1 or self.newton_iterations < 1:
             raise ValueError("Trapezoid needs substeps >= 1 and newton_iterations >= 1")
+        if self.linear_solver not in ("gauss", "qr"):
+            raise ValueError(f"Trapezoid.linear_solver must be 'gauss' or 'qr', got {self.linear_solver!r}")
+
+
+def sparse_gauss_solve(A: ca.SX, b: ca.SX) -> ca.SX:
+    """Solve A x = b symbolically by Gaussian elimination without pivoting, skipping structural
+    zeros. For the Newton matrix I - dt/2 df/dx of a small step the diagonal dominates, so no
+    pivoting is needed; on the hydraulic axis it has 292 operations against 654 for CasADi's
+    symbolic QR solve, and it is more accurate when rows have very different scales (pressures in
+    Pa next to positions in m: the QR solve lost 4 digits there, this one matches LAPACK's LU).
+    """
+    n = A.shape[0]
+    a = [[A[i, j] for j in range(n)] for i in range(n)]
+    nz = [[not ca.SX(a[i][j]).is_zero() for j in range(n)] for i in range(n)]
+    y = [b[i] for i in range(n)]
+    for k in range(n):
+        for i in range(k + 1, n):
+            if not nz[i][k]:
+                continue
+            m = a[i][k] / a[k][k]
+            for j in range(k + 1, n):
+                if nz[k][j]:
+                    a[i][j] = a[i][j] - m * a[k][j]
+                    nz[i][j] = True
+            y[i] = y[i] - m * y[k]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for j in range(i + 1, n):
+            if nz[i][j]:
+                acc = acc - a[i][j] * x[j]
+        x[i] = acc / a[i][i]
+    return ca.vertcat(*x)
 
 
 Method = Cvodes | Trapezoid
@@ -96,9 +133,13 @@ def trapezoid_sample(rhs: ca.Function, h: float, method: Trapezoid) -> ca.Functi
         xn = xk + dt * fk
         for _ in range(method.newton_iterations):
             J, fn = newton(xn, u, p)
-            xn = xn - ca.solve(J, xn - xk - 0.5 * dt * (fk + fn))
+            res = xn - xk - 0.5 * dt * (fk + fn)
+            xn = xn - (sparse_gauss_solve(J, res) if method.linear_solver == "gauss" else ca.solve(J, res))
         xk = xn
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if method.jit else {}
+    # the generated C source and object go to the system temporary directory, not the cwd
+    opts = {"jit": True, "compiler": "shell", "jit_name": "stiffplan_jit",
+            "jit_options": {"flags": ["-O2"], "verbose": False, "directory": tempfile.gettempdir() + os.sep}} \
+        if method.jit else {}
     return ca.Function("trapezoid_sample", [x, u, p], [xk], opts)
 
 

@@ -254,3 +254,40 @@ def test_cli_user_mistakes_exit_2_and_write_nothing(tmp_path):
         assert "Traceback" not in r.output and "error" in r.output
     assert "load.mass" in CliRunner().invoke(_app(), ["axis", str(bad)]).output
     assert list(tmp_path.iterdir()) == [bad]
+
+
+def test_cavitation_is_flagged_when_a_heavy_mass_is_braked_hard():
+    """A 3 t mass driven into a step with a saturating gain: braking it, the meter-in chamber is
+    sucked below the vapour pressure (the liquid model goes on to negative pressure, so the run
+    says so). The gentle P-control case above stays well above it."""
+    d = spec_with(load={"mass_kg": 3000.0, "force_n": 0.0},
+                  control={"mode": "position-p", "kp_per_m": 100.0, "step_to_m": 0.25})
+    d["control"].pop("opening")
+    res = simulate_axis(parse_axis(d), 0.5)
+    assert res.cavitation.occurred and res.cavitation.p_min_pa < 2.3e3 and "cavitation" in res.message
+    d = spec_with(cylinder={"viscous_friction_n_s_m": 20000.0},
+                  control={"mode": "position-p", "kp_per_m": 50.0, "step_to_m": 0.102})
+    d["control"].pop("opening")
+    res = simulate_axis(parse_axis(d), 0.3)
+    assert not res.cavitation.occurred and res.metrics.p_min_pa > 1e6
+
+
+def test_example_cylinder_with_hoses_oscillates_at_the_stiffness_models_frequency():
+    """With hose volumes and wall/hose moduli the natural frequency is sqrt(k / m) with k the
+    stiffness model's cylinder stiffness (thesis Eq. 36, stiffness.limb): one source for both."""
+    from dynamics.description import Cylinder
+    from stiffness.limb import cylinder_stiffness
+    spec = load_axis(EXAMPLE)
+    d = spec.model_dump()
+    d["cylinder"].update(viscous_friction_n_s_m=0.0, coulomb_friction_n=0.0, static_friction_n=0.0)
+    d["control"] = {"mode": "open-loop", "opening": 0.05}
+    d["load"]["force_n"] = 1000.0
+    d["initial"] = {"position_m": 0.2}
+    res = simulate_axis(parse_axis(d), 0.4)
+    x = float(np.mean(res.position[res.t > 0.05]))
+    desc = Cylinder(bore=0.05, rod=0.036, stroke=0.3, length_min=0.5, dead_volume=(2e-5, 2e-5),
+                    hose_volume=(8e-5, 8e-5), bulk_modulus_fluid=2.2e9, bulk_modulus_cylinder=4e10,
+                    bulk_modulus_hose=1e9)
+    f_eq36 = math.sqrt(cylinder_stiffness(desc, x) / M) / (2 * math.pi)
+    print(f"oscillation {res.metrics.oscillation_hz:.3f} Hz, sqrt(k_Eq36 / m) / 2pi = {f_eq36:.3f} Hz")
+    assert res.metrics.oscillation_hz == pytest.approx(f_eq36, rel=0.02)

@@ -102,3 +102,11 @@ def test_fixed_step_trapezoid_against_tight_cvodes():
     print(f"trapezoid (1e-4 s steps) vs CVODES 1e-11: position {dx:.2e} of the step, pressure {dp:.2e} of p_s, "
           f"tracking error {de:.2e}")
     assert dx < 1e-3 and dp < 1e-3 and de < 1e-3
+
+
+def test_jit_compiled_trapezoid_equals_the_interpreted_one():
+    f, _ = _oscillator()
+    x0 = np.array([1e-3, 0.0])
+    a, _ = run_segments(f, x0, [(50, [0.3])], 1e-4, Trapezoid(), p=[1.0])
+    b, _ = run_segments(f, x0, [(50, [0.3])], 1e-4, Trapezoid(jit=True), p=[1.0])
+    assert np.allclose(a, b, rtol=1e-12, atol=1e-18)

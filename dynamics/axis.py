@@ -5,10 +5,19 @@ mass and a constant force, open-loop or under proportional position control.
 
 File format (TOML, SI units; unknown keys are rejected)::
 
-    [supply]
-    pressure_pa = 14.0e6           # supply pressure p_s (required)
-    tank_pressure_pa = 0.0         # tank pressure p_t (default 0)
+    [supply]                       # pressures absolute (the vapour pressure is)
+    pressure_pa = 14.1e6           # supply pressure p_s (required)
+    tank_pressure_pa = 1.0e5       # tank pressure p_t (default 0)
     vapour_pressure_pa = 2.3e3     # cavitation flag threshold (default: water at 20 C)
+
+    [supply_line]                  # optional lumped line pump -> valve P port (seed 001 Eq. 14)
+    length_m = 2.0                 # (required in the section)
+    diameter_m = 0.01              # inner diameter (required in the section)
+    bulk_modulus_pa = 1.0e9        # effective, fluid in the hose wall (default 1e9)
+    density_kg_m3 = 998.0          # default: water at 20 C
+    viscosity_pa_s = 1.0e-3        # default: water at 20 C
+
+    [return_line]                  # optional, valve T port -> tank; same keys as [supply_line]
 
     [valve]
     rated_flow_m3_s = 1.15e-4      # flow of ONE metering edge at the rated drop (required)
@@ -69,7 +78,7 @@ File format (TOML, SI units; unknown keys are rejected)::
     jit = false                    # compile the trapezoid step with gcc (default false)
 
 State of the simulation: x (stroke position), v, p1 (piston side), p2 (rod side), spool, spool
-rate. Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
+rate, then the line states if any (``state_names``). Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
 Eq. 6-8), m x'' = F_piston - F_load.
 """
 from __future__ import annotations
@@ -89,7 +98,8 @@ from dynamics.errors import InputError, SolverError
 from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, piston_force,
                                           pressure_rates)
 from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
-from dynamics.hydraulics.valve import ServoValve, spool_rhs, valve_flows
+from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
+from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
 from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_segments
 
 Positive = Annotated[float, Field(gt=0)]
@@ -226,10 +236,26 @@ class SolverSpec(_M):
         return Trapezoid(substeps=self.substeps, newton_iterations=self.newton_iterations, jit=self.jit)
 
 
+class LineSpec(_M):
+    """A lumped supply or return line (dynamics.hydraulics.hose)."""
+
+    length_m: Positive
+    diameter_m: Positive
+    bulk_modulus_pa: Positive = 1.0e9
+    density_kg_m3: Positive = 998.0
+    viscosity_pa_s: Positive = 1.0e-3
+
+    def hose(self) -> Hose:
+        return Hose.from_geometry(self.length_m, self.diameter_m, self.bulk_modulus_pa, self.density_kg_m3,
+                                  self.viscosity_pa_s)
+
+
 class AxisSpec(_M):
     """A servo axis as read from its TOML file (see the module docstring for every key)."""
 
     supply: SupplySpec
+    supply_line: LineSpec | None = None
+    return_line: LineSpec | None = None
     valve: ValveSpec
     cylinder: CylinderSpec
     load: LoadSpec
@@ -340,31 +366,81 @@ def steady_velocity(supply: Supply, valve: ServoValve, cyl: HydraulicCylinder, f
 
 
 # ---- model -------------------------------------------------------------------------------------
-N_STATES = 6
+N_STATES = 6  # without lines; see state_names
 STATE_NAMES = ("position_m", "velocity_m_s", "p_piston_pa", "p_rod_pa", "spool", "spool_rate_1_s")
 
 
+def state_names(spec: AxisSpec) -> tuple[str, ...]:
+    """Names of the state vector: STATE_NAMES, then (p_supply_port_pa, q_supply_line_m3_s) with a
+    supply line, then (p_tank_port_pa, q_return_line_m3_s) with a return line."""
+    names = STATE_NAMES
+    if spec.supply_line is not None:
+        names += ("p_supply_port_pa", "q_supply_line_m3_s")
+    if spec.return_line is not None:
+        names += ("p_tank_port_pa", "q_return_line_m3_s")
+    return names
+
+
+def _port_pressures(spec: AxisSpec, x):
+    """(supply, tank) pressure at the valve's P and T ports: constant, or the line states."""
+    i = N_STATES
+    ps, pt = spec.supply.pressure_pa, spec.supply.tank_pressure_pa
+    if spec.supply_line is not None:
+        ps, i = x[i], i + 2
+    if spec.return_line is not None:
+        pt = x[i]
+    return ps, pt
+
+
 def axis_rhs(spec: AxisSpec) -> ca.Function:
-    """The axis ODE as ``f(x[6], u[1], p[0]) -> xdot`` (states: STATE_NAMES; u = valve command)."""
-    supply, valve, cyl = spec.supply_object(), spec.valve_object(), spec.cylinder_object()
+    """The axis ODE ``f(x, u[1], p[0]) -> xdot`` (states: ``state_names(spec)``; u = valve command).
+
+    m x'' = F_piston(x, x', p1, p2) - F_load; chambers seed 001 Eq. 9 / 15a-b; valve Eq. 10 with
+    second-order spool; optional supply/return lines Eq. 14 / 15c-f (dynamics.hydraulics.hose).
+    """
+    valve, cyl = spec.valve_object(), spec.cylinder_object()
     m, f_load = spec.load.mass_kg, spec.load.force_n
-    x = ca.SX.sym("x", N_STATES)
+    n = len(state_names(spec))
+    x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", 1)
     p = ca.SX.sym("p", 0)
     pos, vel, p1, p2, s, sd = (x[i] for i in range(N_STATES))
-    qa, qb = valve_flows(valve, s, supply.pressure_pa, supply.tank_pressure_pa, p1, p2)
+    ps, pt = _port_pressures(spec, x)
+    q_pa, q_at, q_pb, q_bt = edge_flows(valve, s, ps, pt, p1, p2)
+    qa, qb = q_pa - q_at, q_pb - q_bt
     dp1, dp2 = pressure_rates(cyl, pos, vel, p1, p2, qa, qb)
     acc = (piston_force(cyl, pos, vel, p1, p2) - f_load) / m
     ds, dsd = spool_rhs(valve, s, sd, u[0])
-    return ca.Function("axis_rhs", [x, u, p], [ca.vertcat(vel, acc, dp1, dp2, ds, dsd)], ["x", "u", "p"], ["xdot"])
+    out = [vel, acc, dp1, dp2, ds, dsd]
+    i = N_STATES
+    if spec.supply_line is not None:
+        out += list(supply_line_rhs(spec.supply_line.hose(), spec.supply.pressure_pa, x[i], x[i + 1], q_pa + q_pb))
+        i += 2
+    if spec.return_line is not None:
+        out += list(return_line_rhs(spec.return_line.hose(), spec.supply.tank_pressure_pa, x[i], x[i + 1],
+                                    q_at + q_bt))
+    return ca.Function("axis_rhs", [x, u, p], [ca.vertcat(*out)], ["x", "u", "p"], ["xdot"])
 
 
 def axis_flows(spec: AxisSpec) -> ca.Function:
-    """``flows(x[6]) -> [Q_A, Q_B]`` [m^3/s] into the ports (for the outputs and the volume balance)."""
-    supply, valve = spec.supply_object(), spec.valve_object()
-    x = ca.SX.sym("x", N_STATES)
-    qa, qb = valve_flows(valve, x[4], supply.pressure_pa, supply.tank_pressure_pa, x[2], x[3])
+    """``flows(x) -> [Q_A, Q_B]`` [m^3/s] into the ports (for the outputs and the volume balance)."""
+    valve = spec.valve_object()
+    x = ca.SX.sym("x", len(state_names(spec)))
+    ps, pt = _port_pressures(spec, x)
+    qa, qb = valve_flows(valve, x[4], ps, pt, x[2], x[3])
     return ca.Function("axis_flows", [x], [ca.vertcat(qa, qb)])
+
+
+def initial_state(spec: AxisSpec, source: str = "<axis>") -> np.ndarray:
+    """x0: initial position, at rest, the initial chamber pressures, spool at null; lines at their
+    source pressures with no flow."""
+    p1, p2 = spec.initial_pressures(source)
+    x0 = [spec.x0, 0.0, p1, p2, 0.0, 0.0]
+    if spec.supply_line is not None:
+        x0 += [spec.supply.pressure_pa, 0.0]
+    if spec.return_line is not None:
+        x0 += [spec.supply.tank_pressure_pa, 0.0]
+    return np.array(x0)
 
 
 def _p_command(kp: float, pos, ref):
@@ -403,7 +479,7 @@ class AxisResult:
 
     Arrays have one entry per sample at ``t`` (including t = 0): position [m], velocity [m/s],
     pressures [Pa], spool and command (fractions of the full opening), reference [m] (NaN in
-    open loop), flows into the ports [m^3/s].
+    open loop), flows into the ports [m^3/s]; with supply/return lines, their states (``lines``).
     """
 
     success: bool
@@ -424,12 +500,14 @@ class AxisResult:
     wall_time_s: float
     build_time_s: float
     method: str
+    lines: dict[str, np.ndarray] | None = None  # line states by name (state_names), if any
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns in order (the first seven are the fixed interface)."""
         return {"time_s": self.t, "position_m": self.position, "velocity_m_s": self.velocity,
                 "p_piston_pa": self.p_piston, "p_rod_pa": self.p_rod, "spool": self.spool, "command": self.command,
-                "reference_m": self.reference, "flow_piston_m3_s": self.q_piston, "flow_rod_m3_s": self.q_rod}
+                "reference_m": self.reference, "flow_piston_m3_s": self.q_piston, "flow_rod_m3_s": self.q_rod,
+                **(self.lines or {})}
 
 
 def _steps(duration: float, h: float, what: str) -> int:
@@ -453,15 +531,15 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     t0 = time.perf_counter()
     rhs = axis_rhs(spec)
     method = spec.solver.method_object()
-    p1, p2 = spec.initial_pressures(source)
-    x0 = np.array([spec.x0, 0.0, p1, p2, 0.0, 0.0])
+    x0 = initial_state(spec, source)
+    nx = len(x0)
     k_step = min(n_total, round(c.step_time_s / h))
     if c.period_s == 0:  # continuous: the controller lives in the rhs, r held per segment
         if c.mode == "open-loop":
             crhs = rhs
             segs = [(k_step, [0.0]), (n_total - k_step, [c.opening])]
         else:
-            xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+            xs, rs, ps_ = ca.SX.sym("x", nx), ca.SX.sym("r"), ca.SX.sym("p", 0)
             crhs = ca.Function("closed_rhs", [xs, rs, ps_], [rhs(xs, _p_command(c.kp_per_m, xs[0], rs), ps_)])
             segs = [(k_step, [spec.x0]), (n_total - k_step, [c.step_to_m])]
         build = time.perf_counter() - t0
@@ -479,7 +557,7 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
         ns = _steps(c.period_s, h, "control.period_s")
         n_per = math.ceil(n_total / ns)
         step = period_step(rhs, c.period_s, ns, method)
-        xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+        xs, rs, ps_ = ca.SX.sym("x", nx), ca.SX.sym("r"), ca.SX.sym("p", 0)
         if c.mode == "open-loop":
             ctrl = ca.Function("ctrl", [xs, rs, ps_], [rs])
         else:
@@ -514,7 +592,8 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     return AxisResult(success=ok, message=msg, n_samples=len(t), t=t, position=X[0], velocity=X[1], p_piston=X[2],
                       p_rod=X[3], spool=X[4], command=cmd, reference=ref, q_piston=flows[0], q_rod=flows[1],
                       metrics=metrics, cavitation=cav, wall_time_s=wall, build_time_s=build,
-                      method=spec.solver.method)
+                      method=spec.solver.method,
+                      lines={n: X[i] for i, n in enumerate(state_names(spec)) if i >= N_STATES} or None)
 
 
 # ---- metrics -----------------------------------------------------------------------------------

@@ -193,7 +193,8 @@ EXAMPLE = "examples/axis/moog_30_417.toml"
 def test_example_file_loads_and_names_the_seed_values():
     spec = load_axis(EXAMPLE)
     assert spec.valve.rated_flow_m3_s == pytest.approx(6.9e-3 / 60)
-    assert spec.valve.rated_pressure_drop_pa == 35e5 and spec.supply.pressure_pa == 140e5
+    assert spec.valve.rated_pressure_drop_pa == 35e5
+    assert spec.supply.pressure_pa - spec.supply.tank_pressure_pa == pytest.approx(140e5)
     assert spec.load.mass_kg == 300.0
     assert spec.cylinder.piston_area_m2 == pytest.approx(math.pi * 0.05**2 / 4, rel=1e-6)
     assert spec.cylinder.rod_side_area_m2 == pytest.approx(math.pi * (0.05**2 - 0.036**2) / 4, rel=1e-6)
@@ -291,3 +292,35 @@ def test_example_cylinder_with_hoses_oscillates_at_the_stiffness_models_frequenc
     f_eq36 = math.sqrt(cylinder_stiffness(desc, x) / M) / (2 * math.pi)
     print(f"oscillation {res.metrics.oscillation_hz:.3f} Hz, sqrt(k_Eq36 / m) / 2pi = {f_eq36:.3f} Hz")
     assert res.metrics.oscillation_hz == pytest.approx(f_eq36, rel=0.02)
+
+
+def test_supply_and_return_lines_take_their_laminar_drop():
+    """Long thin supply and return lines (seed 001 Eq. 14 lumped): in steady motion the P-port
+    pressure is p_s - R_s Q_s and the T-port pressure p_t + R_t Q_t, and the speed follows the
+    orifice law with those port pressures (the drop moves it by ~2 %, the check is 0.5 %)."""
+    from dynamics.hydraulics import Hose
+    line = {"length_m": 10.0, "diameter_m": 0.003}
+    u, force, b = 0.5, 2000.0, 3000.0
+    d = spec_with(supply_line=line, return_line=line, load={"force_n": force},
+                  cylinder={"viscous_friction_n_s_m": b}, control={"opening": u}, initial={"position_m": 0.05})
+    res = simulate_axis(parse_axis(d), 1.5)
+    R = Hose.from_geometry(10.0, 0.003).resistance_pa_s_m3
+
+    def balance(v, with_lines=True):
+        ps = PS - R * A1 * v if with_lines else PS
+        pt = R * A2 * v if with_lines else 0.0
+        p1 = ps - (A1 * v / (KV * u)) ** 2
+        p2 = pt + (A2 * v / (KV * u)) ** 2
+        return p1 * A1 - p2 * A2 - force - b * v
+
+    v_exp = brentq(balance, 0.0, 1.0)
+    v_nolines = brentq(lambda v: balance(v, False), 0.0, 1.0)
+    tail = res.t > 1.2
+    p_port = float(np.mean(res.lines["p_supply_port_pa"][tail]))
+    t_port = float(np.mean(res.lines["p_tank_port_pa"][tail]))
+    print(f"speed {res.metrics.steady_velocity_m_s:.6f} m/s, with line drops {v_exp:.6f}, without {v_nolines:.6f}; "
+          f"P port {p_port:.6e} Pa, T port {t_port:.6e} Pa")
+    assert abs(v_nolines / v_exp - 1) > 0.01
+    assert res.metrics.steady_velocity_m_s == pytest.approx(v_exp, rel=0.005)
+    assert PS - p_port == pytest.approx(R * A1 * v_exp, rel=0.01)
+    assert t_port == pytest.approx(R * A2 * v_exp, rel=0.01)

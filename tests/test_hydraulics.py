@@ -154,3 +154,22 @@ def test_cavitation_flag():
     assert not cavitation(s, t, np.full((5, 2), 1e5)).occurred
     with pytest.raises(ValueError):
         Supply(1e5, 2e5)
+
+
+def test_hose_from_geometry_and_its_lc_mode():
+    """2 m of 10 mm water line: R = 128 mu L / (pi d^4), I = rho L / A, C = A L / beta by hand; a
+    closed-end line (no valve draw) rings at 1/(2 pi sqrt(I C)) damped by R/(2 I)."""
+    from dynamics.hydraulics import Hose, supply_line_rhs
+    h = Hose.from_geometry(2.0, 0.01, 1e9)
+    A = math.pi * 0.01**2 / 4
+    assert h.resistance_pa_s_m3 == pytest.approx(128 * 1e-3 * 2.0 / (math.pi * 1e-8), rel=1e-14)
+    assert h.inertance_pa_s2_m3 == pytest.approx(998 * 2.0 / A, rel=1e-14)
+    assert h.capacitance_m3_pa == pytest.approx(A * 2.0 / 1e9, rel=1e-14)
+    p, q = ca.SX.sym("p"), ca.SX.sym("q")
+    f = ca.vertcat(*supply_line_rhs(h, 1e7, p, q, 0.0))
+    J = np.array(ca.evalf(ca.substitute(ca.jacobian(f, ca.vertcat(p, q)), ca.vertcat(p, q), ca.DM([1e7, 0]))))
+    lam = np.linalg.eigvals(J)
+    w0 = 2 * math.pi * h.natural_frequency_hz
+    assert np.abs(lam[0]) == pytest.approx(w0, rel=1e-12)
+    assert -lam[0].real == pytest.approx(h.resistance_pa_s_m3 / (2 * h.inertance_pa_s2_m3), rel=1e-12)
+    assert supply_line_rhs(h, 1e7, 1e7, 0.0, 0.0) == (0.0, 0.0)  # at rest at the source pressure

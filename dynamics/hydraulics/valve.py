@@ -101,18 +101,25 @@ def edge_openings(valve: ServoValve, spool):
     return pos, neg, neg, pos
 
 
+def edge_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
+    """Flows (Q_PA, Q_AT, Q_PB, Q_BT) [m^3/s] through the four metering edges, each positive in
+    its nominal direction (P -> A, A -> T, P -> B, B -> T) (seed 001 Eq. 10a-d):
+    Q_e = K_v a_e ssqrt(dp_e), ssqrt = ``signed_sqrt``."""
+    a_pa, a_at, a_pb, a_bt = edge_openings(valve, spool)
+    r = valve.regularisation_pa
+    kv = valve.kv
+    return (kv * a_pa * signed_sqrt(p_supply - p_a, r), kv * a_at * signed_sqrt(p_a - p_tank, r),
+            kv * a_pb * signed_sqrt(p_supply - p_b, r), kv * a_bt * signed_sqrt(p_b - p_tank, r))
+
+
 def valve_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
     """Flows (Q_A, Q_B) [m^3/s] INTO port A (piston side) and port B (rod side) (seed 001 Eq. 10).
 
     Q_A = K_v (a_PA ssqrt(p_s - p_A) - a_AT ssqrt(p_A - p_t)),
     Q_B = K_v (a_PB ssqrt(p_s - p_B) - a_BT ssqrt(p_B - p_t)), ssqrt = ``signed_sqrt``.
     """
-    a_pa, a_at, a_pb, a_bt = edge_openings(valve, spool)
-    r = valve.regularisation_pa
-    kv = valve.kv
-    q_a = kv * (a_pa * signed_sqrt(p_supply - p_a, r) - a_at * signed_sqrt(p_a - p_tank, r))
-    q_b = kv * (a_pb * signed_sqrt(p_supply - p_b, r) - a_bt * signed_sqrt(p_b - p_tank, r))
-    return q_a, q_b
+    q_pa, q_at, q_pb, q_bt = edge_flows(valve, spool, p_supply, p_tank, p_a, p_b)
+    return q_pa - q_at, q_pb - q_bt
 
 
 def spool_rhs(valve: ServoValve, spool, spool_rate, command):

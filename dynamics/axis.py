@@ -284,7 +284,7 @@ class AxisSpec(_M):
                           spool_frequency_hz=v.spool_frequency_hz, spool_damping=v.spool_damping,
                           underlap=v.lap_fraction if v.lap == "underlap" else 0.0,
                           overlap=v.lap_fraction if v.lap == "overlap" else 0.0,
-                          null_leakage=v.null_leakage, rated_current_a=v.rated_current_a,
+                          leakage=v.null_leakage, rated_current_a=v.rated_current_a,
                           regularisation_pa=v.regularisation_pa)
 
     def cylinder_object(self) -> HydraulicCylinder:

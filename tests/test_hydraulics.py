@@ -55,7 +55,7 @@ def test_critically_centred_valve_is_closed_at_null_and_laps_shift_the_edges():
 
 def test_null_leakage_is_the_stated_fraction_of_the_rated_flow():
     """Blocked ports at null with p_s - p_t = 2 dp_N: supply flow = null_leakage * Q_N."""
-    v = ServoValve(QN, DPN, null_leakage=0.04)
+    v = ServoValve(QN, DPN, leakage=0.04)
     ps, pt = 2 * DPN, 0.0
     pm = (ps + pt) / 2  # symmetric bridge: blocked port pressure
     a_pa, _, a_pb, _ = edge_openings(v, 0.0)

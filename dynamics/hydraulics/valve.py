@@ -15,7 +15,7 @@ opening:
 
 u the underlap and o the overlap (fractions of the full opening; both 0 = critically centred,
 the default) and l the constant null-leakage opening (seed 001 Eq. 13b beyond the threshold
-current: a constant leak conductance K_0,leak on every edge; see ``ServoValve.null_leakage``).
+current: a constant leak conductance K_0,leak on every edge; see ``ServoValve.leakage``).
 Seed 001 Eq. 13a's polynomial main-path function near i = 0 is not implemented: its identified
 coefficients (Table 1) are unreadable in the seed; the linear opening above is its
 ``K_1,main i`` branch with K_0,main = 0.
@@ -45,10 +45,10 @@ class ServoValve:
     rated_flow_m3_s: flow of ONE metering edge at ``rated_pressure_drop_pa`` and full opening.
     spool_frequency_hz, spool_damping: second-order spool dynamics.
     underlap, overlap: fractions of the full opening (0 and 0 = critically centred).
-    null_leakage: total supply-to-tank flow at null with blocked ports, as a fraction of the rated
-        flow, when every edge sees the rated drop (p_s - p_t = 2 dp_N); seed 000 gives "< 4 %"
-        for the Moog 30-417. Implemented as a constant extra opening null_leakage / 2 on every
-        edge (two edges in series per path, two paths). 0 = no leakage (default).
+    leakage: null leakage, the supply-to-tank flow at null with blocked ports as a fraction of
+        the rated flow when every edge sees the rated drop (p_s - p_t = 2 dp_N); seed 000 gives
+        "< 4 %" for the Moog 30-417. Implemented as a constant extra opening leakage / 2 on
+        every edge (two edges in series per path, two paths). 0 = no leakage (default).
     rated_current_a: current of full opening (seed 000: 10 mA); used only to convert commands.
     regularisation_pa: dp_r of ``signed_sqrt``.
     """
@@ -59,7 +59,7 @@ class ServoValve:
     spool_damping: float = 0.7
     underlap: float = 0.0
     overlap: float = 0.0
-    null_leakage: float = 0.0
+    leakage: float = 0.0
     rated_current_a: float = 0.010
     regularisation_pa: float = 1.0e4
 
@@ -69,7 +69,7 @@ class ServoValve:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"ServoValve.{name} must be positive and finite, got {v!r}")
-        for name in ("underlap", "overlap", "null_leakage"):
+        for name in ("underlap", "overlap", "leakage"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 <= v < 1):
                 raise ValueError(f"ServoValve.{name} must lie in [0, 1), got {v!r}")
@@ -95,7 +95,7 @@ def signed_sqrt(dp, dp_r: float):
 def edge_openings(valve: ServoValve, spool):
     """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening."""
     lap = valve.underlap - valve.overlap
-    leak = 0.5 * valve.null_leakage
+    leak = 0.5 * valve.leakage
     pos = ca.fmax(spool + lap, 0.0) + leak
     neg = ca.fmax(-spool + lap, 0.0) + leak
     return pos, neg, neg, pos

@@ -510,17 +510,24 @@ class AxisResult:
                 **(self.lines or {})}
 
 
-def _steps(duration: float, h: float, what: str) -> int:
+def _steps(duration: float, h: float, what: str, source: str) -> int:
     n = round(duration / h)
     if n < 1 or abs(n * h - duration) > 1e-9 * max(duration, h):
-        raise InputError(f"{what} = {duration!r} s must be a positive whole multiple of the sample period {h!r} s",
-                         field=what)
+        raise AxisSpecError(f"{source}: field '{what}': value {duration!r}: must be a positive whole multiple of the "
+                            f"sample period {h!r} s", source=source, field=what)
     return n
 
 
 def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e-4,
                   source: str = "<axis>") -> AxisResult:
-    """Simulate the axis for ``duration_s`` [s], sampled every ``sample_period_s`` [s]."""
+    """Simulate the axis for ``duration_s`` [s], sampled every ``sample_period_s`` [s].
+
+    Continuous control (period_s = 0): the step acts at the sample nearest to step_time_s.
+    Sampled control: the controller runs at t = k period_s on the state there and its output is
+    held (zero-order hold); the step acts from the first control instant at or after step_time_s.
+    Raises AxisSpecError (an InputError) for a period that is not a whole multiple of the sample
+    period, SolverError if the integrator fails.
+    """
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise InputError(f"--duration: {duration_s!r} must be a positive time in s", source="--duration")
     if not (sample_period_s > 0 and math.isfinite(sample_period_s)):
@@ -554,7 +561,7 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
         else:
             cmd, ref = np.clip(c.kp_per_m * (r_full - X[0]), -1.0, 1.0), r_full
     else:
-        ns = _steps(c.period_s, h, "control.period_s")
+        ns = _steps(c.period_s, h, "control.period_s", source)
         n_per = math.ceil(n_total / ns)
         step = period_step(rhs, c.period_s, ns, method)
         xs, rs, ps_ = ca.SX.sym("x", nx), ca.SX.sym("r"), ca.SX.sym("p", 0)

@@ -324,3 +324,19 @@ def test_supply_and_return_lines_take_their_laminar_drop():
     assert res.metrics.steady_velocity_m_s == pytest.approx(v_exp, rel=0.005)
     assert PS - p_port == pytest.approx(R * A1 * v_exp, rel=0.01)
     assert t_port == pytest.approx(R * A2 * v_exp, rel=0.01)
+
+
+def test_sampled_control_period_must_fit_the_sample_grid():
+    d = spec_with(control={"period_s": 0.00025})
+    with pytest.raises(AxisSpecError, match="control.period_s"):
+        simulate_axis(parse_axis(d, "a.toml"), 0.01)
+
+
+def test_sampled_p_control_holds_the_command_over_each_period():
+    d = spec_with(control={"mode": "position-p", "kp_per_m": 50.0, "step_to_m": 0.102, "period_s": 0.002})
+    d["control"].pop("opening")
+    res = simulate_axis(parse_axis(d), 0.1)
+    cmd = res.command[:-1].reshape(-1, 20)
+    assert np.all(cmd == cmd[:, :1])  # constant within each 2 ms period
+    k = np.arange(cmd.shape[0]) * 20  # the command is K_p (ref - x) on the state at the period start
+    assert np.allclose(cmd[:, 0], np.clip(50.0 * (0.102 - res.position[k]), -1, 1), rtol=1e-12, atol=1e-15)

@@ -453,9 +453,9 @@ class AxisMetrics:
     """Response figures (SI; None where not defined, e.g. no oscillation).
 
     steady_velocity_m_s: mean velocity over the last 20 % of the run.
-    oscillation_hz, damping_ratio: damped frequency and damping of the velocity's oscillation
-        about its final value after the step (zero crossings and the log decrement of the
-        half-cycle peaks; None if fewer than two full cycles are visible).
+    oscillation_hz, damping_ratio: damped frequency and damping of the oscillation after the
+        step, read from the acceleration (zero crossings and the log decrement of the half-cycle
+        peaks, see ``oscillation``; None if fewer than two full cycles are visible).
     rise_time_s: 10-90 % rise time of the response (open-loop: velocity towards its steady
         value; position-p: position towards step_to_m); overshoot: fraction of the step.
     p_min_pa, p_max_pa: extreme chamber pressures; real_time_factor: simulated time / wall time
@@ -663,13 +663,15 @@ def response_metrics(t: np.ndarray, X: np.ndarray, ref: np.ndarray, spec: AxisSp
     win = t >= t_skip
     if c.mode == "open-loop":
         y, y0, y1 = vel, 0.0, v_ss
-        e = vel[win] - v_ss
         track = None
     else:
         y, y0, y1 = pos, spec.x0, c.step_to_m
-        e = vel[win] - v_ss
         track = float(np.sqrt(np.mean((ref - pos) ** 2)))
-    f_osc, zeta = oscillation(t[win], e)
+    # The oscillation is read from the acceleration (the velocity's derivative): it oscillates
+    # about zero with the same frequency and decay, while the slow trend of the velocity (the
+    # first-order approach of a P loop) is w tau times smaller there than in the velocity.
+    acc = np.gradient(vel, t)
+    f_osc, zeta = oscillation(t[win], acc[win])
     rise = overshoot = None
     d = y1 - y0
     if d != 0 and np.any(after):

@@ -340,3 +340,15 @@ def test_sampled_p_control_holds_the_command_over_each_period():
     assert np.all(cmd == cmd[:, :1])  # constant within each 2 ms period
     k = np.arange(cmd.shape[0]) * 20  # the command is K_p (ref - x) on the state at the period start
     assert np.allclose(cmd[:, 0], np.clip(50.0 * (0.102 - res.position[k]), -1, 1), rtol=1e-12, atol=1e-15)
+
+
+def test_oscillation_estimator_on_a_known_damped_sine():
+    from dynamics.axis import oscillation
+    t = np.arange(0, 0.5, 1e-4)
+    zeta, fn = 0.03, 40.0
+    wn = 2 * math.pi * fn
+    wd = wn * math.sqrt(1 - zeta**2)
+    e = np.exp(-zeta * wn * t) * np.sin(wd * t + 0.3)
+    f, z = oscillation(t, e)
+    assert f == pytest.approx(wd / (2 * math.pi), rel=1e-3) and z == pytest.approx(zeta, rel=0.02)
+    assert oscillation(t, np.exp(-t / 0.1)) == (None, None)  # no oscillation: no figure

@@ -73,7 +73,8 @@ File format (TOML, SI units; unknown keys are rejected)::
     method = "cvodes"              # "cvodes" (default) | "trapezoid"
     abstol = 1e-8                  # CVODES tolerances (defaults 1e-8)
     reltol = 1e-8
-    substeps = 1                   # trapezoid steps per output sample (default 1)
+    substeps = 1                   # trapezoid steps per output sample (default 1) ...
+    max_step_s = 1e-4              # ... and at least sample period / max_step_s (default 1e-4)
     newton_iterations = 2          # trapezoid Newton iterations per step (default 2)
     jit = false                    # compile the trapezoid step with gcc (default false)
 
@@ -95,8 +96,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from dynamics.errors import InputError, SolverError
-from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, piston_force,
-                                          pressure_rates)
+from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, effective_bulk_moduli, fluid_volumes,
+                                          piston_force, pressure_rates)
 from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
 from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
 from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
@@ -227,13 +228,17 @@ class SolverSpec(_M):
     abstol: Positive = 1e-8
     reltol: Positive = 1e-8
     substeps: Annotated[int, Field(ge=1)] = 1
+    max_step_s: Positive = 1e-4
     newton_iterations: Annotated[int, Field(ge=1)] = 2
     jit: bool = False
 
-    def method_object(self) -> Cvodes | Trapezoid:
+    def method_object(self, sample_period_s: float = 1e-4) -> Cvodes | Trapezoid:
+        """The integrator settings; the trapezoid takes at least ceil(sample period / max_step_s)
+        steps per output sample (a 40-60 Hz hydraulic mode needs steps of about 1e-4 s)."""
         if self.method == "cvodes":
             return Cvodes(abstol=self.abstol, reltol=self.reltol)
-        return Trapezoid(substeps=self.substeps, newton_iterations=self.newton_iterations, jit=self.jit)
+        sub = max(self.substeps, math.ceil(sample_period_s / self.max_step_s - 1e-9))
+        return Trapezoid(substeps=sub, newton_iterations=self.newton_iterations, jit=self.jit)
 
 
 class LineSpec(_M):
@@ -354,15 +359,72 @@ def null_pressures(supply: Supply, cyl: HydraulicCylinder, force_n: float, direc
 
 def steady_velocity(supply: Supply, valve: ServoValve, cyl: HydraulicCylinder, force_n: float, opening: float,
                     friction_n: float = 0.0, viscous_n_s_m: float = 0.0) -> float:
-    """Steady velocity [m/s] of a critically centred, leak-free axis at constant ``opening`` > 0:
-    from A1 v = K_v u sqrt(p_s - p1), A2 v = K_v u sqrt(p2 - p_t) and the force balance
-    p1 A1 - p2 A2 = F + F_c + b v:  (v / (K_v u))^2 (A1^3 + A2^3) = p_s A1 - p_t A2 - F - F_c - b v
-    (seed 001 Eq. 26's square root), solved for v (a quadratic)."""
+    """Steady velocity [m/s] of a critically centred, leak-free axis at a constant ``opening``
+    (sign = direction), from the orifice law on both metering edges and the force balance
+    (seed 001 Eq. 26's square root), friction F_c + b |v| against the motion:
+
+    extension:  (v / (K_v u))^2 (A1^3 + A2^3) = p_s A1 - p_t A2 - F - F_c - b v
+    retraction: (w / (K_v u))^2 (A1^3 + A2^3) = F - F_c - p_t A1 + p_s A2 - b w,  v = -w.
+    Each is a quadratic in the speed; 0 if the load does not let the axis move that way.
+    """
     A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
-    a = (A1**3 + A2**3) / (valve.kv * opening) ** 2
-    c = supply.pressure_pa * A1 - supply.tank_pressure_pa * A2 - force_n - friction_n
+    u = abs(opening)
+    if u == 0:
+        return 0.0
+    a = (A1**3 + A2**3) / (valve.kv * u) ** 2
+    ps, pt = supply.pressure_pa, supply.tank_pressure_pa
+    if opening > 0:
+        c = ps * A1 - pt * A2 - force_n - friction_n
+    else:
+        c = force_n - friction_n - pt * A1 + ps * A2
+    if c <= 0:
+        return 0.0
     b = viscous_n_s_m
-    return (-b + math.sqrt(b * b + 4 * a * c)) / (2 * a)
+    speed = (-b + math.sqrt(b * b + 4 * a * c)) / (2 * a)
+    return speed if opening > 0 else -speed
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    """Textbook sizing figures of the axis at its initial position (closed forms, no simulation).
+
+    natural_frequency_hz: w_h / 2 pi, w_h^2 = k / m with k = A1^2 beta1 / V1 + A2^2 beta2 / V2
+        (effective bulk moduli and volumes with hoses: the thesis Eq. 36 stiffness);
+    hydraulic_stiffness_n_m: that k;
+    velocity_gain_m_s: K_q = dv/du at null in the direction of the first motion (critically
+        centred valve, no friction; ``steady_velocity``);
+    max_velocity_m_s: steady velocity at full opening in that direction with the load and the
+        friction (Coulomb + viscous);
+    kp_stability_limit_per_m: K_p at which a P loop loses stability, B / (m K_q) (Routh on
+        m s^3 + B s^2 + k s + K_p K_q k; valve flow-pressure gain 0 at a critically centred null,
+        spool dynamics neglected); None without viscous friction;
+    null_pressures_pa: (p1, p2), see ``null_pressures``.
+    """
+
+    natural_frequency_hz: float
+    hydraulic_stiffness_n_m: float
+    velocity_gain_m_s: float
+    max_velocity_m_s: float
+    kp_stability_limit_per_m: float | None
+    null_pressures_pa: tuple[float, float]
+
+
+def axis_design(spec: AxisSpec) -> AxisDesign:
+    """Sizing figures of ``spec`` (see :class:`AxisDesign`)."""
+    supply, valve, cyl = spec.supply_object(), spec.valve_object(), spec.cylinder_object()
+    x0, m, f = spec.x0, spec.load.mass_kg, spec.load.force_n
+    b1, b2 = effective_bulk_moduli(cyl, x0)
+    v1, v2 = fluid_volumes(cyl, x0)
+    k = cyl.piston_area_m2**2 * b1 / v1 + cyl.rod_side_area_m2**2 * b2 / v2
+    d = spec.first_direction()
+    kq = abs(steady_velocity(supply, valve, cyl, f, d * 1e-6)) / 1e-6
+    fr = cyl.friction
+    vmax = steady_velocity(supply, valve, cyl, f, d, fr.coulomb_n, fr.viscous_n_s_m)
+    b = fr.viscous_n_s_m
+    return AxisDesign(natural_frequency_hz=math.sqrt(k / m) / (2 * math.pi), hydraulic_stiffness_n_m=k,
+                      velocity_gain_m_s=kq, max_velocity_m_s=vmax,
+                      kp_stability_limit_per_m=b / (m * kq) if b > 0 and kq > 0 else None,
+                      null_pressures_pa=null_pressures(supply, cyl, f, d))
 
 
 # ---- model -------------------------------------------------------------------------------------
@@ -537,7 +599,7 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     c = spec.control
     t0 = time.perf_counter()
     rhs = axis_rhs(spec)
-    method = spec.solver.method_object()
+    method = spec.solver.method_object(h)
     x0 = initial_state(spec, source)
     nx = len(x0)
     k_step = min(n_total, round(c.step_time_s / h))

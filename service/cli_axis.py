@@ -5,8 +5,9 @@
 The axis file format is documented in ``dynamics/axis.py`` (SI units; unknown keys rejected).
 The CSV starts with the columns time_s, position_m, velocity_m_s, p_piston_pa, p_rod_pa, spool,
 command (positive position/velocity = extension; spool and command as fractions of the full
-opening), then reference_m, flow_piston_m3_s, flow_rod_m3_s. ``--json`` prints one object with
-the response metrics (see ``dynamics.axis.AxisMetrics``).
+opening), then reference_m, flow_piston_m3_s, flow_rod_m3_s (and the line states with supply or
+return lines). ``--json`` prints one object with the response metrics (``dynamics.axis.AxisMetrics``)
+and the textbook sizing figures, keys ``design_*`` (``dynamics.axis.AxisDesign``).
 
 A user's mistake (bad file, field, flag) prints one message without a traceback and exits with
 status 2, writing nothing; outputs are written to temporary files and renamed when all are done.
@@ -75,8 +76,10 @@ def _plots(res, tmpdir: Path) -> list[tuple[Path, str]]:
     return out
 
 
-def _summary(res, spec_path: str, duration: float) -> dict:
+def _summary(res, spec, spec_path: str, duration: float) -> dict:
+    from dynamics.axis import axis_design
     m = res.metrics
+    dz = axis_design(spec)
     return {
         "axis": spec_path, "success": res.success, "message": res.message, "method": res.method,
         "duration_s": duration, "n_samples": res.n_samples,
@@ -87,6 +90,9 @@ def _summary(res, spec_path: str, duration: float) -> dict:
         "initial_p_piston_pa": float(res.p_piston[0]), "initial_p_rod_pa": float(res.p_rod[0]),
         "cavitation": res.cavitation.occurred, "cavitation_first_time_s": res.cavitation.first_time_s,
         "wall_time_s": res.wall_time_s, "build_time_s": res.build_time_s,
+        "design_natural_frequency_hz": dz.natural_frequency_hz, "design_hydraulic_stiffness_n_m": dz.hydraulic_stiffness_n_m,
+        "design_velocity_gain_m_s": dz.velocity_gain_m_s, "design_max_velocity_m_s": dz.max_velocity_m_s,
+        "design_kp_stability_limit_per_m": dz.kp_stability_limit_per_m,
     }
 
 
@@ -155,7 +161,7 @@ def register(app: typer.Typer) -> None:
                     f.unlink()
                 tmpdir.rmdir()
 
-        summ = _summary(res, str(axis_file), duration)
+        summ = _summary(res, spec, str(axis_file), duration)
         if as_json:
             print(json.dumps(summ, allow_nan=False, default=lambda o: None) if _all_finite(summ) else
                   json.dumps(_nan_to_none(summ)))

@@ -17,7 +17,7 @@ import pytest
 from scipy.optimize import brentq, curve_fit
 from typer.testing import CliRunner
 
-from dynamics.axis import AxisSpecError, axis_rhs, load_axis, parse_axis, simulate_axis
+from dynamics.axis import AxisSpecError, axis_design, axis_rhs, load_axis, parse_axis, simulate_axis
 from dynamics.hydraulics import chamber_compliances
 
 A1, A2 = 1.963495e-3, 9.456194e-4  # 50/36 mm
@@ -128,6 +128,7 @@ def test_p_control_step_is_first_order_with_tau_one_over_kp_kq():
     (tau_fit, delay), _ = curve_fit(first_order, t, x, p0=(tau, 0.0))
     print(f"tau fitted {tau_fit:.5f} s (delay {delay * 1e3:.2f} ms), 1/(Kp Kq) = {tau:.5f} s")
     assert tau_fit == pytest.approx(tau, rel=0.05)
+    assert axis_design(parse_axis(d)).velocity_gain_m_s == pytest.approx(kq, rel=1e-5)
     assert res.metrics.overshoot < 0.01
 
 
@@ -166,6 +167,8 @@ def test_linear_stability_limit_is_b_over_m(b):
     kp_lim, kq = _linearised_limit(b)
     print(f"B = {b:g}: K_p K_q at the limit {kp_lim * kq:.3f} 1/s, B/m = {b / M:.3f} 1/s")
     assert kp_lim * kq == pytest.approx(b / M, rel=0.10)
+    d = spec_with(cylinder={"viscous_friction_n_s_m": b})
+    assert axis_design(parse_axis(d)).kp_stability_limit_per_m == pytest.approx(kp_lim, rel=0.10)
 
 
 def test_stability_limit_in_the_nonlinear_simulation():
@@ -234,7 +237,7 @@ def test_cli_csv_json_and_plots(tmp_path):
     assert r.exit_code == 0, r.output
     js = json.loads(r.stdout)
     for k in ("steady_velocity_m_s", "oscillation_hz", "damping_ratio", "rise_time_s", "overshoot", "p_min_pa",
-              "p_max_pa", "real_time_factor"):
+              "p_max_pa", "real_time_factor", "design_natural_frequency_hz", "design_kp_stability_limit_per_m"):
         assert k in js
     header = out.read_text().splitlines()[0].split(",")
     assert header[:7] == ["time_s", "position_m", "velocity_m_s", "p_piston_pa", "p_rod_pa", "spool", "command"]
@@ -292,6 +295,8 @@ def test_example_cylinder_with_hoses_oscillates_at_the_stiffness_models_frequenc
     f_eq36 = math.sqrt(cylinder_stiffness(desc, x) / M) / (2 * math.pi)
     print(f"oscillation {res.metrics.oscillation_hz:.3f} Hz, sqrt(k_Eq36 / m) / 2pi = {f_eq36:.3f} Hz")
     assert res.metrics.oscillation_hz == pytest.approx(f_eq36, rel=0.02)
+    d["initial"] = {"position_m": x}
+    assert axis_design(parse_axis(d)).natural_frequency_hz == pytest.approx(f_eq36, rel=1e-5)  # areas to 7 digits
 
 
 def test_supply_and_return_lines_take_their_laminar_drop():

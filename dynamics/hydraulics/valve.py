@@ -11,7 +11,7 @@ with Q_N the rated flow of one edge at its rated pressure drop dp_N (seed 000: M
 opening:
 
     a_PA = max(+s + u - o, 0) + l,   a_AT = max(-s + u - o, 0) + l,
-    a_PB = max(-s + u - o, 0) + l,   a_BT = max(+s + u - o, 0) + l,
+    a_PB = max(-s + u - o, 0) + l,   a_BT = max(+s + u - o, 0) + l,    (s clipped to [-1, 1])
 
 u the underlap and o the overlap (fractions of the full opening; both 0 = critically centred,
 the default) and l the constant null-leakage opening (seed 001 Eq. 13b beyond the threshold
@@ -93,11 +93,16 @@ def signed_sqrt(dp, dp_r: float):
 
 
 def edge_openings(valve: ServoValve, spool):
-    """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening."""
+    """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening.
+
+    The spool's travel ends at full opening: the metering uses the spool position clipped to
+    [-1, 1] (the second-order spool may overshoot a full step command by a few per cent).
+    """
     lap = valve.underlap - valve.overlap
     leak = 0.5 * valve.leakage
-    pos = ca.fmax(spool + lap, 0.0) + leak
-    neg = ca.fmax(-spool + lap, 0.0) + leak
+    s = ca.fmin(ca.fmax(spool, -1.0), 1.0)
+    pos = ca.fmax(s + lap, 0.0) + leak
+    neg = ca.fmax(-s + lap, 0.0) + leak
     return pos, neg, neg, pos
 
 

@@ -357,3 +357,14 @@ def test_oscillation_estimator_on_a_known_damped_sine():
     f, z = oscillation(t, e)
     assert f == pytest.approx(wd / (2 * math.pi), rel=1e-3) and z == pytest.approx(zeta, rel=0.02)
     assert oscillation(t, np.exp(-t / 0.1)) == (None, None)  # no oscillation: no figure
+
+
+def test_trapezoid_keeps_its_step_when_the_output_is_sampled_coarsely():
+    """--sample-period 5e-4 with the trapezoid: at least 5 steps of 1e-4 s per sample, so it still
+    agrees with CVODES (one 5e-4 s step per sample would drift in phase on a 64 Hz mode)."""
+    d = spec_with(control={"opening": 0.2})
+    a = simulate_axis(parse_axis(d), 0.2, 5e-4)
+    d["solver"] = {"method": "trapezoid"}
+    b = simulate_axis(parse_axis(d), 0.2, 5e-4)
+    assert parse_axis(d).solver.method_object(5e-4).substeps == 5
+    assert np.max(np.abs(a.velocity - b.velocity)) < 1e-3 * np.max(np.abs(a.velocity))

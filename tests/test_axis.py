@@ -367,4 +367,5 @@ def test_trapezoid_keeps_its_step_when_the_output_is_sampled_coarsely():
     d["solver"] = {"method": "trapezoid"}
     b = simulate_axis(parse_axis(d), 0.2, 5e-4)
     assert parse_axis(d).solver.method_object(5e-4).substeps == 5
-    assert np.max(np.abs(a.velocity - b.velocity)) < 1e-3 * np.max(np.abs(a.velocity))
+    # 1e-4 s steps: 0.9e-3 of the peak velocity after 0.2 s; one 5e-4 s step per sample: 2.3e-2
+    assert np.max(np.abs(a.velocity - b.velocity)) < 3e-3 * np.max(np.abs(a.velocity))

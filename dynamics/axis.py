@@ -521,7 +521,9 @@ class AxisMetrics:
     rise_time_s: 10-90 % rise time of the response (open-loop: velocity towards its steady
         value; position-p: position towards step_to_m); overshoot: fraction of the step.
     p_min_pa, p_max_pa: extreme chamber pressures; real_time_factor: simulated time / wall time
-        of the integration (model building and compilation excluded, see ``build_time_s``).
+        of the integration (model building and compilation excluded, see ``build_time_s``;
+        with continuous control the per-segment integrators are built inside the timed call);
+    tracking_error_rms_m: RMS of reference - position over the run (position-p only).
     """
 
     steady_velocity_m_s: float
@@ -582,7 +584,8 @@ def _steps(duration: float, h: float, what: str, source: str) -> int:
 
 def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e-4,
                   source: str = "<axis>") -> AxisResult:
-    """Simulate the axis for ``duration_s`` [s], sampled every ``sample_period_s`` [s].
+    """Simulate the axis for ``duration_s`` [s] (rounded to whole samples), sampled every
+    ``sample_period_s`` [s].
 
     Continuous control (period_s = 0): the step acts at the sample nearest to step_time_s.
     Sampled control: the controller runs at t = k period_s on the state there and its output is

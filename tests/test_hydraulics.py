@@ -173,3 +173,18 @@ def test_hose_from_geometry_and_its_lc_mode():
     assert np.abs(lam[0]) == pytest.approx(w0, rel=1e-12)
     assert -lam[0].real == pytest.approx(h.resistance_pa_s_m3 / (2 * h.inertance_pa_s2_m3), rel=1e-12)
     assert supply_line_rhs(h, 1e7, 1e7, 0.0, 0.0) == (0.0, 0.0)  # at rest at the source pressure
+
+
+def test_null_leakage_gives_seed_000s_pressure_gain():
+    """Seed 000 rates the Moog 30-417 at a pressure gain of 0.4 p_s per 1.2 % of rated current and a
+    null leakage < 4 %. Blocked ports, p_t = 0, leak opening l per edge: Q_A = 0 gives
+    p_A = p_s (l+s)^2 / ((l+s)^2 + l^2), p_B = p_s l^2 / ((l+s)^2 + l^2), so p_A - p_B = 0.4 p_s
+    at s = 0.012 needs (l+s)/l = sqrt(1.4/0.6): leakage = 2 l = 4.55 %, consistent with the
+    seed's two figures. The model's own blocked-port pressures (root of Q = 0) must agree."""
+    from scipy.optimize import brentq
+    l = 0.012 / (math.sqrt(1.4 / 0.6) - 1)
+    v = ServoValve(QN, DPN, leakage=2 * l)
+    pa = brentq(lambda p: valve_flows(v, 0.012, PS, 0.0, p, 0.0)[0], 0, PS, xtol=1e-6)
+    pb = brentq(lambda p: valve_flows(v, 0.012, PS, 0.0, 0.0, p)[1], 0, PS, xtol=1e-6)
+    assert 2 * l == pytest.approx(0.0455, abs=5e-4)
+    assert (pa - pb) / PS == pytest.approx(0.4, rel=1e-4)

@@ -44,7 +44,7 @@ File format (TOML, SI units; unknown keys are rejected)::
     bulk_modulus_hose_pa = inf     # hose wall (default rigid)
     viscous_friction_n_s_m = 760.0 # b (default: seed 001 Table 3, expansion)
     coulomb_friction_n = 71.0      # F_c0 (default: Table 3)
-    static_friction_n = 245.0      # F_s0 break-away (default: Table 3)
+    static_friction_n = 245.0      # F_s0 break-away (Table 3; default: = coulomb_friction_n)
     stribeck_velocity_m_s = 0.01   # default 0.01 (ASSUMPTION, see dynamics.hydraulics.cylinder)
     friction_smoothing_m_s = 1e-3  # tanh width of the Coulomb sign (default 1e-3)
     leakage_m3_s_pa = 0.0          # internal leakage conductance (default 0)
@@ -177,6 +177,9 @@ class CylinderSpec(_MInf):
         for k, v in self.__dict__.items():
             if v is not None and k not in ("bulk_modulus_wall_pa", "bulk_modulus_hose_pa") and not math.isfinite(v):
                 raise ValueError(f"{k} must be finite, got {v}")
+        if self.static_friction_n is not None and self.static_friction_n < self.coulomb_friction_n:
+            raise ValueError(f"static_friction_n {self.static_friction_n} must be >= coulomb_friction_n "
+                             f"{self.coulomb_friction_n} (break-away force)")
         if not self.rod_side_area_m2 < self.piston_area_m2:
             raise ValueError(f"rod_side_area_m2 {self.rod_side_area_m2} must be smaller than piston_area_m2 "
                              f"{self.piston_area_m2}")

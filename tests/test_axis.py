@@ -210,6 +210,8 @@ def test_example_file_loads_and_names_the_seed_values():
     ("initial", "position_m", 0.5, "outside the stroke"),
     ("valve", "lap", "underlap", "lap_fraction"),
     ("load", "force_n", 1e6, "cannot hold this load"),
+    ("cylinder", "static_friction_n", -1.0, "cylinder.static_friction_n"),
+    ("control", "period_s", -0.002, "control.period_s"),
 ])
 def test_file_errors_name_field_and_value(section, key, value, needle):
     d = spec_with(**{section: {key: value}})

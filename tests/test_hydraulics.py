@@ -188,3 +188,15 @@ def test_null_leakage_gives_seed_000s_pressure_gain():
     pb = brentq(lambda p: valve_flows(v, 0.012, PS, 0.0, 0.0, p)[1], 0, PS, xtol=1e-6)
     assert 2 * l == pytest.approx(0.0455, abs=5e-4)
     assert (pa - pb) / PS == pytest.approx(0.4, rel=1e-4)
+
+
+def test_underlap_doubles_the_flow_gain_at_null():
+    """Near null both edges of a port meter (one opening, one closing): dQ_A/ds = K_v (sqrt(p_s - p_A)
+    + sqrt(p_A - p_t)), twice a critically centred valve's one-edge gain at p_A = p_s / 2."""
+    pa = PS / 2
+    vu, v0 = ServoValve(QN, DPN, underlap=0.05), ServoValve(QN, DPN)
+    h = 1e-6
+    g_u = (valve_flows(vu, h, PS, PT, pa, pa)[0] - valve_flows(vu, -h, PS, PT, pa, pa)[0]) / (2 * h)
+    g_0 = (valve_flows(v0, 2 * h, PS, PT, pa, pa)[0] - valve_flows(v0, h, PS, PT, pa, pa)[0]) / h
+    assert g_u == pytest.approx(vu.kv * 2 * math.sqrt(PS / 2), rel=1e-6)
+    assert g_u == pytest.approx(2 * g_0, rel=1e-6)

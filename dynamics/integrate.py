@@ -4,14 +4,17 @@ The plant is a CasADi Function ``rhs(x, u, p) -> xdot`` (x: nx states, u: nu inp
 constant over a control period = zero-order hold, p: np parameters, np may be 0). Two schemes:
 
 - :class:`Cvodes` (default): SUNDIALS CVODES (variable-order BDF, Newton with the exact
-  Jacobian CasADi derives from ``rhs``), tolerances ``abstol``/``reltol``. Accurate; about 30x
-  real time for a hydraulic axis at a 2 ms control period (TOOLCHAIN.md), because every period
-  restarts the multistep method.
+  Jacobian CasADi derives from ``rhs``), tolerances abstol = reltol = 1e-8 by default.
+  Accurate, but every control period restarts the multistep method: about 0.2 ms per 2 ms
+  period for the 6-state servo axis (about 10x real time, benchmarks/bench_simulation.py).
 - :class:`Trapezoid`: fixed-step implicit trapezoid (A-stable, 2nd order) with ``substeps``
   steps per output sample and ``newton_iterations`` full Newton iterations per step (exact
   Jacobian, Euler predictor, linear systems by ``sparse_gauss_solve``), built in SX;
-  ``jit=True`` compiles the sample step with gcc. About ten times
-  faster; its accuracy against a tight CVODES run is shown in tests/test_integrate.py.
+  ``jit=True`` compiles the sample step with gcc (in the system temporary directory). On the
+  axis with 1e-4 s steps: about 30x real time interpreted, 50-100x compiled; within 2e-5 of
+  the step in position and 2e-4 of p_s in pressure of a CVODES run at 1e-11
+  (tests/test_integrate.py). Its step must resolve the fastest lightly damped mode
+  (1e-4 s for 40-60 Hz hydraulic modes: a 5e-4 s step drifts by 2 % in 0.2 s).
 
 API
 ---
@@ -31,7 +34,12 @@ API
     (or one mapaccum of trapezoid samples). Returns X (nx x total samples, the state at the end
     of each sample) and U (nu x total samples).
 
-The Stewart closed loop uses the same pieces with its 6-leg rhs and controller.
+``trapezoid_sample(rhs, h, method) -> sample``, ``sparse_gauss_solve(A, b)``: the pieces of the
+    trapezoid, reusable on their own.
+
+CasADi 3.8.2 note: a mapped function with an empty (0 x 1) input makes ``mapaccum``'s
+construction superlinear in N (1.5 s at N = 1500); ``closed_loop`` and ``run_segments`` leave
+an empty p out of the mapped function.
 """
 from __future__ import annotations
 

@@ -20,7 +20,6 @@ from dynamics.errors import InputError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
-from service.cli_axis import register as _reg_axis; _reg_axis(app)  # noqa: E402
 err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
@@ -296,6 +295,15 @@ def cache_clear():
             p.unlink()
             n += 1
     out.print(Text(f"removed {n} compiled function(s)"))
+
+
+def _register_commands() -> None:
+    """Commands that live in their own modules (each defines ``register(app)``)."""
+    from service import cli_axis
+    cli_axis.register(app)
+
+
+_register_commands()
 
 
 def main():  # console-script entry point

@@ -17,6 +17,8 @@ The NLP's expressions come from the robot's one symbolic model (stiffness.symbol
 """
 from __future__ import annotations
 
+import logging
+
 import casadi as ca
 import numpy as np
 
@@ -25,6 +27,8 @@ from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult, WarmStart
 from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
+
+log = logging.getLogger(__name__)
 
 
 class NLPRefiner:
@@ -156,6 +160,7 @@ class NLPRefiner:
                             lam_g0=warm.lam_g, lam_x0=warm.lam_x)
             if res.success:
                 return res
+            log.info("warm-started IPOPT ended with %s; solving cold", res.status)
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv)[0])
         if self.m:
             M0 = self.ev.index.matrix(K0)

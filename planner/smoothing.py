@@ -13,6 +13,7 @@ As mu_k grows q_k -> q*_k, so the iteration ends with every limit met.
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,8 @@ def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo
             return SmoothingResult(True, f"converged after {rnd} QP(s) ({n_osqp} needed OSQP)", q, index_star, idx,
                                    float(max(loss.max(), 0.0)), r_before,
                                    roughness(q[:, free], scale), rnd)
+        log.info("smoothing QP %d: %d waypoint(s) lose too much index or leave a stroke; raising their weight",
+                 rnd, int(bad.sum()))
         # raise the weight where violated (x100); past MU_PIN the waypoint is pinned to q*
         pinned |= bad & (mu >= MU_PIN)
         mu[bad] = np.minimum(mu[bad] * 100.0, MU_PIN)

@@ -23,6 +23,7 @@ toppra and ruckig are imported lazily (``import toppra`` takes ~1 s).
 """
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, replace
 from typing import Sequence, Union
@@ -30,6 +31,8 @@ from typing import Sequence, Union
 import numpy as np
 
 from dynamics.trajectory import SegmentKind, Trajectory
+
+log = logging.getLogger(__name__)
 
 
 # Relative tolerances of the checks on the sampled output.
@@ -237,6 +240,8 @@ def _solve_toppra(path, grid: np.ndarray, v_lim: np.ndarray, a_lim: np.ndarray):
     Uses the seidel solver wrapper (the only working backend here) and the
     Interpolation discretisation for the (linear) acceleration constraint.
     """
+    from planner.toppra_import import import_toppra
+    import_toppra()
     import toppra.algorithm as algo
     import toppra.constraint as constr
 
@@ -406,7 +411,8 @@ def time_parameterise_path(
         grid = _initial_grid(s, grid_points, min_grid_points)
         return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink)
 
-    import toppra
+    from planner.toppra_import import import_toppra
+    toppra = import_toppra()
 
     path = toppra.SplineInterpolator(s, np.column_stack([q, s]), bc_type=bc_type)
     grid = _initial_grid(s, grid_points, min_grid_points)

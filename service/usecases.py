@@ -269,6 +269,8 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
             a, b = _STAGE_SPAN.get(stage, (0.97, 1.0))
             progress(stage, a + (b - a) * (done / max(total, 1)))
 
+    log.info("plan job: robot %s, %d waypoints, index %s, seed %d", robot.name, wp.n, settings.index,
+             settings.seed)
     cache = cache if cache is not None else _DEFAULT_CACHE
     with cache.checkout(robot, settings.resolution()) as planner:
         res = plan_path(wp, robot, settings, progress=prog, planner=planner, discretised=True, cancel=cancel)

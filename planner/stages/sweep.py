@@ -8,6 +8,7 @@ much index. The two directions from the anchor are independent (optionally two t
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -26,6 +27,7 @@ from planner.stages.problem import PlanProblem
 from planner.warm import Planner
 
 Progress = Callable[[str, int, int], None]
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,6 +141,7 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
         if prev.warm is not None:
             r = nlp.solve_continuation(prev.warm, prev2.warm if prev2 is not None else None, P[k], R[k], wlo, whi)
         if r is None:
+            log.debug("waypoint %d: Newton step did not verify; warm IPOPT", k)
             r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
         nit += r.nit
         method = Method.NLP
@@ -152,6 +155,8 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                            cl[0], r.method, nit=r.nit, status=r.status, warm=r.warm)
         if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
             n_fb += 1
+            log.info("waypoint %d: NLP %s (index %.6g vs neighbour %.6g); DE fallback", k,
+                     "failed" if not r.success else "lost index", r.index, prev.index)
             d = global_search(ev, P[k], R[k], wlo, whi, seed=s.seed + k, popsize=s.fallback_popsize,
                               fixed=dict(ctx.fixed))
             cands = [c for c in (r, d) if c.success]

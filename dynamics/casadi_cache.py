@@ -27,7 +27,6 @@ import logging
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 import threading
 from pathlib import Path
@@ -91,7 +90,7 @@ class FunctionCache:
         return f
 
     def nlpsol(self, name: str, problem: ca.Function, options: dict) -> ca.Function:
-        """An IPOPT solver over ``problem`` ((x, p) -> (f, g)): from the compiled library if
+        """An IPOPT solver over ``problem`` (a Function named "nlp": (x, p) -> (f, g)): from the compiled library if
         cached (~2 ms), else built from the SX problem (~0.2 s) and the miss recorded."""
         if self.enabled:
             so = self.directory / f"nlp_{problem.name()}-{function_key(problem, 'nlpsol')}.so"
@@ -150,13 +149,33 @@ class FunctionCache:
         return len(pending)
 
 
+BUILD_LOCK_AGE_S = 1800.0  # a builder's lock older than this is taken to be from a dead builder
+
+
 def _compile_all(pending: dict) -> None:
+    """Compile each target unless it exists or another builder holds its lock file."""
+    import time
     for target, (kind, f) in pending.items():
-        if not target.exists():
+        lock = target.with_suffix(".building")
+        if target.exists():
+            continue
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
             try:
-                compile_library(kind, f, target)
-            except (OSError, RuntimeError, subprocess.CalledProcessError) as e:
-                log.warning("compiling %s failed: %s", target.name, e)
+                if time.time() - lock.stat().st_mtime < BUILD_LOCK_AGE_S:
+                    continue  # another process is compiling it
+                lock.unlink()
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except OSError:
+                continue
+        os.close(fd)
+        try:
+            compile_library(kind, f, target)
+        except (OSError, RuntimeError, subprocess.CalledProcessError) as e:
+            log.warning("compiling %s failed: %s", target.name, e)
+        finally:
+            lock.unlink(missing_ok=True)
 
 
 _SHARED: FunctionCache | None = None
@@ -178,7 +197,8 @@ def compile_library(kind: str, f: ca.Function, target: Path) -> None:
     with tempfile.TemporaryDirectory(prefix=".build-", dir=target.parent) as tmp:
         try:
             os.chdir(tmp)  # generate_dependencies writes into the working directory
-            c = f"{target.stem.split('-')[0]}.c"
+            # the file name is the symbol prefix: nlpsol loads an NLP library by the prefix "nlp"
+            c = "nlp.c" if kind == "nlpsol" else f"{f.name()}.c"
             if kind == "nlpsol":
                 ca.nlpsol("gen", "ipopt", f, {"ipopt.print_level": 0, "print_time": False,
                                               "ipopt.sb": "yes"}).generate_dependencies(c, {"with_header": False})

@@ -157,7 +157,7 @@ class HybridKinematics:
         R45 = R4T @ R5
         p45 = (R4T @ (p5 - p4)[..., None])[..., 0]
         st = self.robot.stewart
-        R45, p45, res = forward_kinematics_batch(st.a, st.b, q_full[:, n:], R45, p45)
+        R45, p45, res = forward_kinematics_batch(st.a, st.b, q_full[:, n:], R45, p45, tol=1e-10)
         R5 = R4 @ R45
         p5 = p4 + (R4 @ p45[..., None])[..., 0]
         return p5 + R5 @ pt, R5 @ Rt, res

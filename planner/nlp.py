@@ -90,7 +90,7 @@ class NLPRefiner:
                       "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
         self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
         # the NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it
-        self._problem = ca.Function("refine_problem", [x, self._prob["p"]], [f, g], ["x", "p"], ["f", "g"])
+        self._problem = ca.Function("nlp", [x, self._prob["p"]], [f, g], ["x", "p"], ["f", "g"])
         self._cache = shared_cache()
         lam = ca.SX.sym("lam", g.shape[0])
         self._kkt1 = self._cache.function(

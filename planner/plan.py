@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from dynamics.description import RobotDescription
 from dynamics.versions import package_versions

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Optional
 
 import numpy as np
 
@@ -50,7 +49,7 @@ class AnchorResult:
     message: str
     waypoint: int
     de: PoseResult
-    nlp: Optional[PoseResult]
+    nlp: PoseResult | None
     best: PoseResult  # the better of the two
     time_s: float
 
@@ -61,9 +60,9 @@ class SweepResult:
 
     success: bool
     message: str
-    q: Optional[np.ndarray]  # (N, n) serial joints, None when a waypoint is unreachable
-    index: Optional[np.ndarray]  # (N,) exact index of q
-    index_frozen: Optional[np.ndarray]  # (N,) index with the redundant joints frozen at the anchor (NaN: unreachable)
+    q: np.ndarray | None  # (N, n) serial joints, None when a waypoint is unreachable
+    index: np.ndarray | None  # (N,) exact index of q
+    index_frozen: np.ndarray | None  # (N,) index with the redundant joints frozen at the anchor (NaN: unreachable)
     waypoints: tuple  # (N,) WaypointStatus (None where not reached)
     unreachable: tuple  # Unreachable
     nit: int
@@ -78,7 +77,7 @@ class SmoothResult:
     q: np.ndarray  # (N, n)
     index: np.ndarray  # (N,)
     legs: np.ndarray  # (N, 6)
-    smoothing: Optional[SmoothingResult]  # None when smoothing is off
+    smoothing: SmoothingResult | None  # None when smoothing is off
     time_s: float
 
 
@@ -89,8 +88,8 @@ class TimingResult:
     success: bool
     message: str
     feed: float  # m/s used
-    path: Optional[PathTiming]
-    trajectory: Optional[Trajectory]
+    path: PathTiming | None
+    trajectory: Trajectory | None
     time_s: float
 
 
@@ -120,10 +119,10 @@ class PlanResult:
     seed: int
     versions: dict = field(repr=False)
     path: ToolPath = field(repr=False)  # the discretised waypoints
-    anchor: Optional[AnchorResult] = field(default=None, repr=False)
-    sweep: Optional[SweepResult] = field(default=None, repr=False)
-    smooth: Optional[SmoothResult] = field(default=None, repr=False)
-    timing_stage: Optional[TimingResult] = field(default=None, repr=False)
+    anchor: AnchorResult | None = field(default=None, repr=False)
+    sweep: SweepResult | None = field(default=None, repr=False)
+    smooth: SmoothResult | None = field(default=None, repr=False)
+    timing_stage: TimingResult | None = field(default=None, repr=False)
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0
@@ -131,26 +130,26 @@ class PlanResult:
 
     # --- the common quantities -------------------------------------------------------------
     @property
-    def q(self) -> Optional[np.ndarray]:
+    def q(self) -> np.ndarray | None:
         """(N, n) serial joints at the waypoints (after smoothing)."""
         return None if self.smooth is None else self.smooth.q
 
     @property
-    def legs(self) -> Optional[np.ndarray]:
+    def legs(self) -> np.ndarray | None:
         return None if self.smooth is None else self.smooth.legs
 
     @property
-    def index(self) -> Optional[np.ndarray]:
+    def index(self) -> np.ndarray | None:
         """(N,) planned index (after smoothing)."""
         return None if self.smooth is None else self.smooth.index
 
     @property
-    def index_resolved(self) -> Optional[np.ndarray]:
+    def index_resolved(self) -> np.ndarray | None:
         """(N,) index before smoothing."""
         return None if self.sweep is None else self.sweep.index
 
     @property
-    def index_fixed(self) -> Optional[np.ndarray]:
+    def index_fixed(self) -> np.ndarray | None:
         """(N,) index with the redundant joints frozen at the anchor (NaN where unreachable)."""
         return None if self.sweep is None else self.sweep.index_frozen
 
@@ -159,11 +158,11 @@ class PlanResult:
         return 0 if self.anchor is None else self.anchor.waypoint
 
     @property
-    def anchor_de(self) -> Optional[PoseResult]:
+    def anchor_de(self) -> PoseResult | None:
         return None if self.anchor is None else self.anchor.de
 
     @property
-    def anchor_nlp(self) -> Optional[PoseResult]:
+    def anchor_nlp(self) -> PoseResult | None:
         return None if self.anchor is None else self.anchor.nlp
 
     @property
@@ -179,15 +178,15 @@ class PlanResult:
         return ()
 
     @property
-    def smoothing(self) -> Optional[SmoothingResult]:
+    def smoothing(self) -> SmoothingResult | None:
         return None if self.smooth is None else self.smooth.smoothing
 
     @property
-    def timing(self) -> Optional[PathTiming]:
+    def timing(self) -> PathTiming | None:
         return None if self.timing_stage is None else self.timing_stage.path
 
     @property
-    def trajectory(self) -> Optional[Trajectory]:
+    def trajectory(self) -> Trajectory | None:
         return None if self.timing_stage is None else self.timing_stage.trajectory
 
     @property

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -18,7 +17,7 @@ class PlanSettings:
     tool_load: float = DEFAULT_TOOL_LOAD  # N along the tool axis (indices that use the load)
     spacing: float = 1e-3  # m between waypoints
     angle_spacing: float = float(np.radians(0.5))  # rad between waypoints
-    anchor: Optional[int] = None  # waypoint index of the global search; None: the middle one
+    anchor: int | None = None  # waypoint index of the global search; None: the middle one
     seed: int = 0
     locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
     step_prismatic: float = 0.01  # m: largest change of a prismatic joint between waypoints
@@ -28,15 +27,15 @@ class PlanSettings:
     smoothing: bool = True
     smoothing_loss: float = 0.01  # largest relative index loss traded for smoothness
     smoothing_length: float = 0.3  # m: cutoff wavelength of the smoothing (the QP's low-pass)
-    feed: Optional[float] = None  # m/s; None: the path file's feed (its smallest value)
+    feed: float | None = None  # m/s; None: the path file's feed (its smallest value)
     angle_length: float = 0.1  # m: length that converts rotation to path parameter (pure rotations)
     dt: float = 0.002  # s control period (seed 000: 2 ms)
-    start: Optional[tuple[float, ...]] = None  # full joint state (serial + legs), SI
-    end: Optional[tuple[float, ...]] = None
+    start: tuple[float, ...] | None = None  # full joint state (serial + legs), SI
+    end: tuple[float, ...] | None = None
     approach: bool = True  # add the jerk-limited moves from start and to end
     jerk_limit: bool = True  # jerk-limited path timing (False: toppra's velocity/acceleration profile)
     verify: bool = True  # check every sample against every limit (planner.verify); False only for studies
-    stroke_margin: Optional[float] = None  # m; None: the description's value
+    stroke_margin: float | None = None  # m; None: the description's value
     singularity_margin: float = 0.2
     threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
 

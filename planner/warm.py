@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 from contextlib import contextmanager
-from typing import Iterator
+from collections.abc import Iterator
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import HybridKinematics

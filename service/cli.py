@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import typer
@@ -49,7 +48,7 @@ def _floats(text: str, flag: str, n: int | None, names: list[str], units: list[s
     return vals
 
 
-def _state_values(text: Optional[str], flag: str, rb) -> Optional[list[float]]:
+def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     if text is None:
         return None
     names = rb.full_joint_names
@@ -160,21 +159,21 @@ def plan(
     angle_spacing: float = typer.Option(0.5, "--angle-spacing", help="Waypoint orientation spacing in deg."),
     out_csv: Path = typer.Option(Path("out/trajectory.csv"), "--out", help="Trajectory CSV (SI units); a JSON "
                                  "file with the metadata is written beside it (.json)."),
-    plots: Optional[Path] = typer.Option(None, "--plots", help="Directory for the PNG plots."),
+    plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots."),
     seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution), 0..2^32-1."),
-    feed: Optional[float] = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
+    feed: float | None = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
     load: float = typer.Option(5000.0, "--load", help="Tool load in N along the tool axis (deflection index)."),
-    length_unit: Optional[str] = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
-    angle_unit: Optional[str] = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
+    length_unit: str | None = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
+    angle_unit: str | None = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
     smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
     max_loss: float = typer.Option(1.0, "--max-loss", help="Largest index loss the smoothing may trade, in %."),
     period: float = typer.Option(2.0, "--period", help="Control period of the sampled trajectory, in ms."),
-    anchor: Optional[int] = typer.Option(None, "--anchor", help="Waypoint index of the global search "
+    anchor: int | None = typer.Option(None, "--anchor", help="Waypoint index of the global search "
                                          "(default: the middle one)."),
-    start: Optional[str] = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
+    start: str | None = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
-    end: Optional[str] = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
+    end: str | None = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
     force: bool = typer.Option(False, "--force", help="Plan even when the size guard (waypoints, output size) "
                                "says the job is very large."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -214,7 +213,6 @@ def plan(
 
 
 def _print_plan(art, rb, path_file, written, plots) -> None:
-    from dynamics.trajectory import SegmentKind
     from stiffness.indices import get_index
     res = art.result
     idx = get_index(res.settings.index)

@@ -13,7 +13,8 @@ import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Literal, Mapping, Optional
+from typing import Literal
+from collections.abc import Callable, Mapping
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -43,18 +44,18 @@ class PlanOptions(BaseModel):
     spacing: float = Field(1.0, gt=0, le=1000, description="waypoint spacing [mm]")
     angle_spacing: float = Field(0.5, gt=0, le=90, description="waypoint orientation spacing [deg]")
     seed: int = Field(0, ge=0, le=SEED_MAX, description="seed of every random step")
-    feed: Optional[float] = Field(None, gt=0, le=1e4, description="tool feed [mm/s]; default: the path's")
+    feed: float | None = Field(None, gt=0, le=1e4, description="tool feed [mm/s]; default: the path's")
     load: float = Field(5000.0, gt=0, le=1e7, description="tool load along the tool axis [N]")
     smoothing: bool = Field(True, description="smooth the redundant joints (QP)")
     max_loss: float = Field(1.0, ge=0, lt=100, description="largest index loss the smoothing may trade [%]")
     period: float = Field(2.0, ge=0.1, le=100, description="control period of the sampled trajectory [ms]")
-    anchor: Optional[int] = Field(None, ge=0, description="waypoint index of the global search")
-    start: Optional[list[float]] = Field(None, description="start state: serial joints (m, deg) then 6 legs (m)")
-    end: Optional[list[float]] = Field(None, description="end state (as start)")
-    length_unit: Optional[Literal["m", "mm"]] = Field(None, description="path file length unit")
-    angle_unit: Optional[Literal["deg", "rad"]] = Field(None, description="path file angle unit")
-    lock: Optional[list[str]] = Field(None, description="joints locked along the cut (default: l1)")
-    unlock: Optional[list[str]] = Field(None, description="joints not locked")
+    anchor: int | None = Field(None, ge=0, description="waypoint index of the global search")
+    start: list[float] | None = Field(None, description="start state: serial joints (m, deg) then 6 legs (m)")
+    end: list[float] | None = Field(None, description="end state (as start)")
+    length_unit: Literal["m", "mm"] | None = Field(None, description="path file length unit")
+    angle_unit: Literal["deg", "rad"] | None = Field(None, description="path file angle unit")
+    lock: list[str] | None = Field(None, description="joints locked along the cut (default: l1)")
+    unlock: list[str] | None = Field(None, description="joints not locked")
     approach: bool = Field(True, description="add the moves from the start state and to the end state")
     force: bool = Field(False, description="override the size guard")
 
@@ -80,20 +81,20 @@ class PathInput:
     """Where the path comes from: a file (CLI), a JSON document or an uploaded file's bytes (HTTP)."""
 
     name: str
-    file: Optional[Path] = None
-    document: Optional[dict] = None
-    data: Optional[bytes] = None
+    file: Path | None = None
+    document: dict | None = None
+    data: bytes | None = None
 
     @classmethod
-    def from_file(cls, path) -> "PathInput":
+    def from_file(cls, path) -> PathInput:
         return cls(name=str(path), file=Path(path))
 
     @classmethod
-    def from_document(cls, doc: dict, name: str = "request path") -> "PathInput":
+    def from_document(cls, doc: dict, name: str = "request path") -> PathInput:
         return cls(name=name, document=doc)
 
     @classmethod
-    def from_bytes(cls, data: bytes, filename: str) -> "PathInput":
+    def from_bytes(cls, data: bytes, filename: str) -> PathInput:
         return cls(name=Path(filename).name or "upload", data=data)
 
     def load(self, options: PlanOptions) -> ToolPath:
@@ -114,7 +115,7 @@ class PlanRequest:
     """One plan to make: the robot (built-in name, TOML file for the CLI, or a description dict),
     the path and the options. ``style`` says how to name options in messages."""
 
-    robot: "str | dict | RobotDescription"
+    robot: str | dict | RobotDescription
     path: PathInput
     options: PlanOptions = PlanOptions()
     style: Style = "cli"
@@ -177,7 +178,7 @@ def resolve_robot(robot, allow_files: bool = True) -> RobotDescription:
     return load_robot(robot)
 
 
-def joint_state(values, label: str, robot: RobotDescription) -> Optional[tuple]:
+def joint_state(values, label: str, robot: RobotDescription) -> tuple | None:
     """A full joint state in CLI units (serial prismatic m, revolute deg; legs m) -> SI tuple,
     checked against the joint ranges and leg strokes; InputError names the joint."""
     if values is None:

@@ -13,7 +13,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -42,7 +42,7 @@ class SweepContext:
     fixed: Mapping[int, float]  # locked joint index -> value (for the DE fallback)
 
     @classmethod
-    def create(cls, planner: Planner, problem: PlanProblem, anchor: AnchorResult) -> "SweepContext":
+    def create(cls, planner: Planner, problem: PlanProblem, anchor: AnchorResult) -> SweepContext:
         best = anchor.best
         lo, hi = problem.lower.copy(), problem.upper.copy()
         for k in problem.locked:

@@ -306,6 +306,13 @@ class RobotDescription(_Model):
         n = len(self.serial.joints) + 6
         if self.home is not None and len(self.home) != n:
             raise ValueError(f"home must list {n} values (serial joints then 6 legs), got {len(self.home)}")
+        if self.home is not None:
+            lim = self.limits()
+            for k, (name, v) in enumerate(zip(lim.names, self.home)):
+                if not (math.isfinite(v) and lim.lower[k] - 1e-12 <= v <= lim.upper[k] + 1e-12):
+                    unit = "m" if k >= self.n_serial or self.serial.joints[k].type == "prismatic" else "rad"
+                    raise ValueError(f"home[{k}] ({name}) = {v:.6g} {unit} outside its range "
+                                     f"[{lim.lower[k]:.6g}, {lim.upper[k]:.6g}] {unit}")
         return self
 
     # convenience ------------------------------------------------------------------------
@@ -344,6 +351,21 @@ class RobotDescription(_Model):
         """Names of the full joint vector: the serial joints, then leg1..leg6."""
         return self.joint_names + [f"leg{i + 1}" for i in range(6)]
 
+    def reach_radius(self) -> tuple[np.ndarray, float]:
+        """(centre [m], radius [m]) of a ball that contains every tool position the robot can take:
+        the serial chain's base-frame origins over the corners of the joint ranges, plus the
+        longest leg, the platform radius and the tool offset (a coarse bound for input checks)."""
+        from itertools import product
+
+        from dynamics.kinematics import build_model, serial_fk
+        sm = build_model(self)
+        pts = [serial_fk(sm, np.array(c))[1] for c in product(*zip(self.lower, self.upper))]
+        pts = np.array(pts)
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        arm = self.stewart.leg.length_max + float(np.max(np.linalg.norm(self.stewart.b, axis=1))) \
+            + float(np.linalg.norm(self.tool.origin))
+        return centre, float(np.max(np.linalg.norm(pts - centre, axis=1)) + arm)
+
     def limits(self) -> MotionLimits:
         """Position (joint ranges, leg strokes), velocity, acceleration and jerk limits (SI) of the
         full joint vector (serial joints, then the six legs)."""
@@ -378,7 +400,9 @@ def parse_robot(data: dict, source: str = "<dict>") -> RobotDescription:
     try:
         return RobotDescription.model_validate(data)
     except ValidationError as err:
-        raise RobotDescriptionError(_format_errors(source, err)) from None
+        first = err.errors()[0]
+        field = ".".join(str(p) for p in first["loc"] if not str(p).startswith("function-after")) or None
+        raise RobotDescriptionError(_format_errors(source, err), source=source, field=field) from None
 
 
 def load_robot(robot: str | Path = "iwr") -> RobotDescription:
@@ -389,10 +413,19 @@ def load_robot(robot: str | Path = "iwr") -> RobotDescription:
         source = f"built-in robot '{key}'"
     else:
         path = Path(key)
+        if path.is_dir():
+            raise RobotDescriptionError(f"robot '{key}': is a directory; give a TOML file or a built-in robot "
+                                        f"({', '.join(BUILTIN)})", source=key)
         if not path.is_file():
             raise RobotDescriptionError(
-                f"robot '{key}': no such file, and not a built-in robot (built-ins: {', '.join(BUILTIN)})")
-        text = path.read_text()
+                f"robot '{key}': no such file, and not a built-in robot (built-ins: {', '.join(BUILTIN)})", source=key)
+        data = path.read_bytes()
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as e:
+            line = data[:e.start].count(b"\n") + 1
+            raise RobotDescriptionError(f"{path} line {line}: not UTF-8 text (byte 0x{data[e.start]:02x}); save the "
+                                        "description as UTF-8", source=str(path), line=line) from None
         source = str(path)
     try:
         data = tomllib.loads(text)

@@ -140,24 +140,33 @@ class HybridKinematics:
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 
-    def tool_poses(self, q_full, R_guess, p_guess) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward kinematics of the hybrid robot: tool positions (K, 3) [m] and rotations (K, 3, 3)
-        from full joint vectors (K, n + 6) (serial joints, then legs), by the serial FK and a
-        batched Newton Stewart FK started from guessed tool poses; also the leg residual (K,) [m]."""
-        from dynamics.stewart import forward_kinematics_batch
+    def tool_poses(self, q_full: np.ndarray, block: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of the hybrid robot along a sampled trajectory: tool positions
+        (K, 3) [m], rotations (K, 3, 3) and the leg residual (K,) [m] from full joint vectors
+        (K, n + 6) (serial joints, then legs), in time order.
+
+        Serial FK for all samples at once; the Stewart FK by batched Newton in blocks of ``block``
+        samples, each block started from the previous block's last pose (the first from the
+        platform's nominal pose), so every start is close to the solution.
+        """
+        from dynamics.stewart import forward_kinematics_batch, nominal_pose
         q_full = np.atleast_2d(np.asarray(q_full, float))
         n = self.robot.n_serial
         R4c, p4 = self._fk(q_full[:, :n])
         R4 = R4c.reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major 9-vector -> matrix
+        st = self.robot.stewart
+        legs = q_full[:, n:]
+        K = len(q_full)
+        R45, p45, res = np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
+        Rg, pg = np.eye(3), nominal_pose(st.a, st.b, float(np.mean(legs[0])))
+        for k0 in range(0, K, block):
+            sl = slice(k0, min(k0 + block, K))
+            m = sl.stop - sl.start
+            R45[sl], p45[sl], res[sl] = forward_kinematics_batch(st.a, st.b, legs[sl], np.broadcast_to(Rg, (m, 3, 3)),
+                                                                 np.broadcast_to(pg, (m, 3)), tol=1e-10)
+            Rg, pg = R45[sl.stop - 1], p45[sl.stop - 1]
         Rt = rpy_to_matrix(self.robot.tool.rpy)
         pt = np.asarray(self.robot.tool.origin, float)
-        R5 = np.asarray(R_guess) @ Rt.T
-        p5 = np.asarray(p_guess) - R5 @ pt
-        R4T = np.swapaxes(R4, 1, 2)
-        R45 = R4T @ R5
-        p45 = (R4T @ (p5 - p4)[..., None])[..., 0]
-        st = self.robot.stewart
-        R45, p45, res = forward_kinematics_batch(st.a, st.b, q_full[:, n:], R45, p45, tol=1e-10)
         R5 = R4 @ R45
         p5 = p4 + (R4 @ p45[..., None])[..., 0]
         return p5 + R5 @ pt, R5 @ Rt, res

@@ -69,6 +69,7 @@ class ToolPoseSamples:
 
     positions: np.ndarray
     rotations: np.ndarray
+    residual: np.ndarray | None = None  # (K,) leg-length residual [m] of the FK that gave them
 
     @property
     def n(self) -> int:

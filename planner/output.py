@@ -13,6 +13,8 @@ from enum import Enum
 
 import numpy as np
 
+from dynamics.description import RobotDescription
+from dynamics.spatial import matrix_to_rpy
 from dynamics.trajectory import SegmentKind
 from planner.result import PlanResult
 from planner.stages.timelaw import path_parameter
@@ -23,11 +25,15 @@ def joint_labels(result: PlanResult, robot) -> list[str]:
         [f"leg{i + 1}_m" for i in range(6)]
 
 
-def trajectory_columns(result: PlanResult, robot) -> tuple[list[str], np.ndarray]:
-    """Header and (K, C) array: t, segment, s, positions, velocities, index, leg stroke margins.
+def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[list[str], np.ndarray]:
+    """Header and (K, C) array of the trajectory CSV, SI units in the column names:
 
-    The index is the planned waypoint index linearly interpolated in the path parameter
-    (NaN on the joint-space approach and retreat moves, where the tool is off the path).
+    t_s; segment (index into the metadata's segment_kinds: approach, path, relocation, retreat);
+    s_m (path parameter on path samples, NaN elsewhere); the tool pose by forward kinematics
+    x_m, y_m, z_m, roll_rad, pitch_rad, yaw_rad (fixed-axes roll-pitch-yaw) and tool_speed_m_s
+    (|dp|/dt); feed_m_s (the feed limit on path samples, NaN elsewhere); every joint's position,
+    velocity and acceleration (serial joints, then legs); index (the planned waypoint index
+    interpolated in the path parameter, NaN off the path); each leg's stroke margin.
     """
     tr = result.trajectory
     names = joint_labels(result, robot)
@@ -38,19 +44,23 @@ def trajectory_columns(result: PlanResult, robot) -> tuple[list[str], np.ndarray
     leg = robot.stewart.leg
     L = tr.q[:, -6:]
     margin = np.minimum(L - leg.length_min, leg.length_max - L)
-    header = (["t_s", "segment", "s_m"] + names + [n.replace("_m", "_m_s").replace("_rad", "_rad_s") for n in names]
-              + ["index"] + [f"leg{i + 1}_margin_m" for i in range(6)])
-    data = np.column_stack([tr.t, tr.segment, tr.s, tr.q, tr.qd, idx, margin])
+    tool = result.tool
+    speed = np.zeros(len(tr.t))
+    speed[1:] = np.linalg.norm(np.diff(tool.positions, axis=0), axis=1) / tr.dt
+    feed = np.where(on, result.timing_stage.feed, np.nan)
+    rates = [n.replace("_m", "_m_s").replace("_rad", "_rad_s") for n in names]
+    accels = [n.replace("_m", "_m_s2").replace("_rad", "_rad_s2") for n in names]
+    header = (["t_s", "segment", "s_m", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad", "tool_speed_m_s",
+               "feed_m_s"] + names + rates + accels + ["index"] + [f"leg{i + 1}_margin_m" for i in range(6)])
+    data = np.column_stack([tr.t, tr.segment, tr.s, tool.positions, matrix_to_rpy(tool.rotations), speed, feed,
+                            tr.q, tr.qd, tr.qdd, idx, margin])
     return header, data
 
 
 def trajectory_csv_text(result: PlanResult, robot) -> str:
     """The trajectory CSV (see :func:`trajectory_columns`)."""
     header, data = trajectory_columns(result, robot)
-    kinds = ", ".join(f"{i} {k.value}" for i, k in enumerate(result.trajectory.segment_kinds))
     fh = io.StringIO()
-    fh.write(f"# stiffplan trajectory: robot {result.robot}, index {result.settings.index}, seed {result.seed}; "
-             f"segment {kinds}; SI units\n")
     fh.write(",".join(header) + "\n")
     fmt = ",".join(["%.10g"] * data.shape[1])
     fh.write("\n".join([fmt % tuple(row) for row in data.tolist()]))  # as np.savetxt, ~2x faster

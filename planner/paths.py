@@ -62,6 +62,7 @@ class ToolPath:
     feed: np.ndarray | None
     s: np.ndarray
     source: str = ""
+    labels: tuple = ()  # where each sample came from ("line 7", "waypoint 3"), when read from a file
 
     def __post_init__(self):
         n = len(self.positions)
@@ -117,6 +118,9 @@ def _number(value, where: str, field: str, unit: str, text: bool = False) -> flo
         raise PathError(f"{where}, field '{field}': {value!r} is not a number {expect}")
     if not math.isfinite(x):
         raise PathError(f"{where}, field '{field}': {value!r} is not finite {expect}")
+    if abs(x) > MAX_MAGNITUDE:
+        raise PathError(f"{where}, field '{field}': {value!r} is not a plausible value (|value| > {MAX_MAGNITUDE:g} "
+                        f"{unit}) {expect}")
     return x
 
 
@@ -286,6 +290,7 @@ def _build_waypoints(name, labels, poses, unit, max_jump) -> ToolPath:
     rpy = np.array([a for _, a, _ in poses])
     feeds = [f for _, _, f in poses]
     path = ToolPath.from_poses(pos, rpy, None if feeds[0] is None else feeds, source=name)
+    object.__setattr__(path, "labels", tuple(labels))
     _check_repeats(name, labels, path.positions, path.rotations)
     d = np.diff(path.s)
     default = max_jump is None
@@ -301,9 +306,18 @@ def _build_waypoints(name, labels, poses, unit, max_jump) -> ToolPath:
 
 # ----------------------------------------------------------------------------- resampling
 
+MAX_MAGNITUDE = 1e9  # in the file's unit: larger numbers are typing errors, not coordinates
+MAX_STEPS = 5_000_000  # sub-steps of one segment: beyond this the spacing is surely a mistake
+
+
 def _n_steps(dist: float, angle: float, spacing: float, angle_spacing: float) -> int:
     """Sub-steps so that dist/n <= spacing and angle/n <= angle_spacing (up to float noise)."""
     k = 1.0 - _STEP_RTOL
+    n = max(dist / spacing * k, angle / angle_spacing * k, 1.0)
+    if not n <= MAX_STEPS:
+        raise PathError(f"a segment of {dist:.6g} m and {math.degrees(angle):.6g} deg at {spacing * 1e3:g} mm / "
+                        f"{math.degrees(angle_spacing):g} deg spacing would need {n:.3g} waypoints (limit "
+                        f"{MAX_STEPS:,}); use a larger spacing")
     return max(math.ceil(dist / spacing * k), math.ceil(angle / angle_spacing * k), 1)
 
 

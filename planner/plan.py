@@ -22,7 +22,7 @@ from planner.stages.problem import make_problem
 from planner.stages.smooth import smooth
 from planner.stages.sweep import SweepContext, sweep
 from planner.stages.timelaw import path_parameter, time_law
-from planner.stages.verify import verify
+from planner.stages.verify import tool_poses, verify
 from planner.warm import Planner
 
 __all__ = ["plan_path", "PlanSettings", "PlanResult", "Planner", "path_parameter", "package_versions"]
@@ -66,11 +66,12 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     if not timed.success:
         return done(PlanStatus.TIMING_FAILED, timed.message, **stages)
     if not s.verify:
-        return done(PlanStatus.SUCCESS, None, **stages)
+        return done(PlanStatus.SUCCESS, None, tool=tool_poses(planner, problem, timed), **stages)
     _stage(progress, "verify", 0)
     t_verify = time.perf_counter()
-    checked = verify(planner, problem, timed)
-    stages.update(verification=checked, verify_s=time.perf_counter() - t_verify)
+    tool = tool_poses(planner, problem, timed)
+    checked = verify(problem, timed, tool)
+    stages.update(tool=tool, verification=checked, verify_s=time.perf_counter() - t_verify)
     if not checked.success:
         return done(PlanStatus.LIMIT_VIOLATION, f"the timed trajectory fails the limit check: {checked.message}",
                     **stages)
@@ -83,14 +84,15 @@ def _stage(progress, name: str, done: int) -> None:
 
 
 def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanStatus, message: str | None,
-            anchor=None, sweep=None, smooth=None, timing_stage=None, verification=None, verify_s=0.0) -> PlanResult:
+            anchor=None, sweep=None, smooth=None, timing_stage=None, tool=None, verification=None,
+            verify_s=0.0) -> PlanResult:
     s = problem.settings
     times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
                        verify_s=verify_s)
     res = PlanResult(success=status is PlanStatus.SUCCESS, status=status, message=message or "",
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,
-                     verification=verification, nfev=planner.nfev - nfev0,
+                     tool=tool, verification=verification, nfev=planner.nfev - nfev0,
                      plan_time_s=time.perf_counter() - t_start, stage_times=times)
     if message is None:
         message = (f"planned {res.path.n} waypoints; index min {res.index_min:.6g}, mean {res.index_mean:.6g}; "

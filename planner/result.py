@@ -6,7 +6,7 @@ from enum import Enum
 
 import numpy as np
 
-from dynamics.trajectory import Trajectory
+from dynamics.trajectory import ToolPoseSamples, Trajectory
 from planner.paths import ToolPath
 from planner.pose import Method, PoseResult
 from planner.settings import PlanSettings
@@ -123,6 +123,7 @@ class PlanResult:
     sweep: SweepResult | None = field(default=None, repr=False)
     smooth: SmoothResult | None = field(default=None, repr=False)
     timing_stage: TimingResult | None = field(default=None, repr=False)
+    tool: Optional[ToolPoseSamples] = field(default=None, repr=False)  # tool pose of every sample (FK)
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0

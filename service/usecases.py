@@ -227,6 +227,7 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
     opts = request.options
     settings = plan_settings(opts, robot, request.style)
     path = request.path.load(opts)
+    check_path(path, robot, settings, request.style)
     n_est = estimated_waypoints(path, settings)
     if n_est > MAX_WAYPOINTS and not opts.force:
         raise InputError(f"{option_label('spacing', request.style)}: {opts.spacing:g} mm gives about {n_est:,} "
@@ -237,6 +238,25 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
         raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; the path "
                          f"has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
     return robot, wp, settings
+
+
+def check_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings, style: Style = "cli") -> None:
+    """Checks before any planning: every point within the machine's reach (a coarse bound: the
+    ball of :meth:`RobotDescription.reach_radius`), a feed from the file or the options."""
+    centre, radius = robot.reach_radius()
+    d = np.linalg.norm(path.positions - centre, axis=1)
+    far = np.flatnonzero(~(d <= radius))
+    if far.size:
+        k = int(far[0])
+        where = f"{path.source} {path.labels[k]}" if k < len(path.labels) else f"{path.source} point {k}"
+        p = path.positions[k]
+        raise InputError(f"{where}: position ({p[0]:.6g}, {p[1]:.6g}, {p[2]:.6g}) m is beyond the reach of "
+                         f"{robot.name} (every tool position lies within {radius:.2f} m of "
+                         f"({centre[0]:.2f}, {centre[1]:.2f}, {centre[2]:.2f}) m); {far.size} point(s) in all",
+                         source=path.source, field="x,y,z")
+    if settings.feed is None and path.feed is None:
+        raise InputError(f"{path.source}: the path has no feed column and no {option_label('feed', style)} was "
+                         "given; add a feed column (e.g. feed_mm_s) or pass the feed", field="feed")
 
 
 def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:

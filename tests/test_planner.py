@@ -149,8 +149,9 @@ def test_cli_plan_json_and_files(tmp_path):
     assert meta["seed"] == 2 and meta["robot"] == "iwr" and meta["package_versions"]["casadi"]
     assert len(meta["robot_description"]["sha256"]) == 64 and meta["settings"]["index"] == "min-eig"
     assert len(meta["waypoints"]) == 41 and all(w["status"] for w in meta["waypoints"])
-    header = out.read_text().splitlines()[1].split(",")
+    header = out.read_text().splitlines()[0].split(",")  # the header is the first line
     assert header[:3] == ["t_s", "segment", "s_m"] and "index" in header and "leg6_margin_m" in header
+    assert {"x_m", "yaw_rad", "tool_speed_m_s", "feed_m_s", "a4_rad_s2", "leg6_m_s2"} <= set(header)
 
 
 def _short_line(n=11):
@@ -203,7 +204,10 @@ def test_cli_start_state_used_and_checked(tmp_path):
     r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(out), "--spacing", "10",
                                  "--start", start])
     assert r.exit_code == 0, r.output
-    first = np.array(out.read_text().splitlines()[2].split(",")[3:13], float)
+    lines = out.read_text().splitlines()
+    cols = lines[0].split(",")
+    first = np.array(lines[1].split(","), float)[[cols.index(n) for n in
+                                                   ("l1_m", "l2_m", "a3_rad", "a4_rad", *(f"leg{i}_m" for i in range(1, 7)))]]
     np.testing.assert_allclose(first, [1.7, 0.3, np.radians(30), np.radians(-70)] + [0.6] * 6, atol=1e-9)
     r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--out", str(tmp_path / "u.csv"),
                                  "--start", "1.7,0.3,30,-70,0.6,0.6,0.6,0.6,0.6,0.95"])

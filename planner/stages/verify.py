@@ -9,40 +9,39 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynamics.trajectory import SegmentKind
+from dynamics.trajectory import ToolPoseSamples, Trajectory
 from planner.result import TimingResult
 from planner.stages.problem import PlanProblem
-from planner.stages.timelaw import path_parameter
 from planner.verify import VerificationResult, verify_trajectory
 from planner.warm import Planner
 
-
-def tool_speed(planner: Planner, problem: PlanProblem, timing: TimingResult) -> np.ndarray:
-    """(K,) tool speed [m/s] per sample from FK: |p_k - p_(k-1)| / dt on path samples, 0 elsewhere.
-
-    The FK starts from the waypoint poses interpolated in the path parameter (a guess within a few
-    micrometres); its leg residual is checked by the caller's limits indirectly (positions).
-    """
-    tr = timing.trajectory
-    on = tr.is_kind(SegmentKind.PATH)
-    speed = np.zeros(len(tr.t))
-    if not on.any():
-        return speed
-    wp = problem.path
-    sigma = path_parameter(wp, problem.settings.angle_length)
-    s = tr.s[on]
-    k = np.clip(np.searchsorted(sigma, s, side="right") - 1, 0, wp.n - 1)
-    guess_p = np.column_stack([np.interp(s, sigma, wp.positions[:, j]) for j in range(3)])
-    P, _, _ = planner.kin.tool_poses(tr.q[on], wp.rotations[k], guess_p)
-    idx = np.flatnonzero(on)
-    v = np.linalg.norm(np.diff(P, axis=0), axis=1) / tr.dt
-    contiguous = np.diff(idx) == 1  # consecutive samples of the same path piece
-    speed[idx[1:][contiguous]] = v[contiguous]
-    return speed
+FK_TOLERANCE = 1e-9  # m: leg-length residual of the FK below which the tool poses are exact enough
 
 
-def verify(planner: Planner, problem: PlanProblem, timing: TimingResult) -> VerificationResult:
-    """Check the timed trajectory (positions, velocity, acceleration, jerk, feed)."""
+def tool_poses(planner: Planner, problem: PlanProblem, timing: TimingResult) -> ToolPoseSamples:
+    """Tool poses of every sample by forward kinematics (serial FK + Newton Stewart FK of the
+    sampled legs, in time order: dynamics.hybrid.HybridKinematics.tool_poses)."""
+    P, R, res = planner.kin.tool_poses(timing.trajectory.q)
+    return ToolPoseSamples(positions=P, rotations=R, residual=res)
+
+
+def tool_speed(tool: ToolPoseSamples, trajectory: Trajectory) -> np.ndarray:
+    """(K,) tool speed [m/s]: |p_k - p_(k-1)| / dt (0 at the first sample)."""
+    v = np.zeros(tool.n)
+    v[1:] = np.linalg.norm(np.diff(tool.positions, axis=0), axis=1) / trajectory.dt
+    return v
+
+
+def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) -> VerificationResult:
+    """Check the timed trajectory (positions, velocity, acceleration, jerk, the tool speed on the
+    path against the feed). A forward-kinematics residual above 1 nm fails the check too."""
     limits = problem.robot.limits()
-    return verify_trajectory(timing.trajectory, limits, feed=timing.feed,
-                             tool_speed=tool_speed(planner, problem, timing))
+    res = verify_trajectory(timing.trajectory, limits, feed=timing.feed,
+                            tool_speed=tool_speed(tool, timing.trajectory))
+    worst = float(np.max(tool.residual)) if tool.n else 0.0
+    if worst > FK_TOLERANCE:
+        k = int(np.argmax(tool.residual))
+        object.__setattr__(res, "success", False)
+        object.__setattr__(res, "message", f"forward kinematics did not converge at sample {k} (leg residual "
+                                           f"{worst:.3g} m); the tool speed cannot be checked; {res.message}")
+    return res

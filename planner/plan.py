@@ -28,6 +28,7 @@ from planner.warm import Planner
 __all__ = ["plan_path", "PlanSettings", "PlanResult", "Planner", "path_parameter", "package_versions"]
 
 log = logging.getLogger(__name__)
+FEED_RETRIES = 2
 
 
 def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = PlanSettings(),
@@ -71,6 +72,19 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     t_verify = time.perf_counter()
     tool = tool_poses(planner, problem, timed)
     checked = verify(problem, timed, tool)
+    for _ in range(FEED_RETRIES):
+        # Between waypoints the tool follows the joint spline, slightly longer than the straight
+        # path, so its speed can exceed the path speed by a fraction of a per cent: re-time at a
+        # feed lowered by the measured excess when that is the only violation.
+        if checked.success or any(v.kind != "feed" for v in checked.violations):
+            break
+        log.info("tool speed %.4f of the feed on the path; re-timing at a lower feed", checked.peak_feed)
+        timed = time_law(problem, smoothed, feed=timed.feed / checked.peak_feed * (1.0 - 1e-4))
+        if not timed.success:
+            break
+        tool = tool_poses(planner, problem, timed)
+        checked = verify(problem, timed, tool)
+    stages["timing_stage"] = timed
     stages.update(tool=tool, verification=checked, verify_s=time.perf_counter() - t_verify)
     if not checked.success:
         return done(PlanStatus.LIMIT_VIOLATION, f"the timed trajectory fails the limit check: {checked.message}",

@@ -174,12 +174,30 @@ def plan(
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
     end: str | None = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
+    lock: list[str] | None = typer.Option(None, "--lock", help="Lock this joint along a cut (repeatable; "
+                                             "default: the carriage l1, as the thesis runs the machine)."),
+    unlock: list[str] | None = typer.Option(None, "--unlock", help="Do not lock this joint (repeatable): "
+                                               "--unlock l1 moves the carriage continuously along the cut."),
+    approach: bool = typer.Option(True, "--approach/--no-approach", help="Add the jerk-limited moves from the "
+                                  "start state (--start, default home) to the path and from the path to the end "
+                                  "state (--end, default home)."),
+    orientation: str | None = typer.Option(None, "--orientation", help="Fixed tool orientation roll,pitch,yaw "
+                                              "in deg for a G-code path without A B C words."),
     force: bool = typer.Option(False, "--force", help="Plan even when the size guard (waypoints, output size) "
                                "says the job is very large."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
+                                 "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
     verbose: bool = typer.Option(False, "--verbose", help="Log what the library does (cache hits, fallbacks)."),
 ):
-    """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits."""
+    """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits.
+
+    The trajectory (SI units, sampled at --period) has an approach move from the start state, the
+    timed path (the carriage l1 locked along it unless --unlock l1; a path too long for one
+    carriage position is cut into pieces with the carriage relocated between them while the tool
+    stands still) and a retreat move to the end state. Every sample is checked against the joint
+    ranges, the leg strokes, the velocity, acceleration and jerk limits and the feed before
+    anything is written; the files appear together or not at all."""
 
     def go():
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -191,7 +209,17 @@ def plan(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
             smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
-            force=force))
+            lock=lock or None, unlock=unlock or None, approach=approach, force=force,
+            orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
+                                                                 ["roll", "pitch", "yaw"], ["deg"] * 3)))
+        if dry_run:
+            from service.usecases import dry_run as estimate
+            est = estimate(PlanRequest(robot=rb, path=PathInput.from_file(path_file), options=options))
+            if as_json:
+                print(json.dumps(est.model_dump()))
+            else:
+                out.print(Text(est.text()))
+            return
         csv_path, meta_path = output_paths(out_csv)
         check_targets({"--out": csv_path, "--out (metadata)": meta_path}, inputs=[path_file])
         if plots is not None:
@@ -213,6 +241,7 @@ def plan(
 
 
 def _print_plan(art, rb, path_file, written, plots) -> None:
+    from dynamics.trajectory import SegmentKind
     from stiffness.indices import get_index
     res = art.result
     idx = get_index(res.settings.index)
@@ -222,13 +251,30 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
     say = lambda *parts: out.print(Text.assemble(*parts))  # noqa: E731 - plain text: brackets are kept
     say(("planned ", "bold green"), f"{res.path.n} waypoints of {path_file} in {res.plan_time_s:.2f} s")
     say(f"anchor (waypoint {res.anchor_index}): {jq}")
-    say(f"index {idx.name}: min {res.index_min:.6g}, mean {res.index_mean:.6g} [{idx.unit}]")
+    say(f"index {idx.name}: min {res.index_min:.6g}, mean {res.index_mean:.6g} [{idx.unit}] ({idx.display_name})")
+    if idx.name == "deflection":
+        load = res.settings.tool_load
+        say(f"  = deflection under {load:g} N along the tool axis: max {load / res.index_min * 1e6:.2f} um, "
+            f"mean {float(np.mean(load / res.index)) * 1e6:.2f} um")
+    if not idx.uses_load and res.settings.tool_load != 5000.0:
+        say(f"note: --load {res.settings.tool_load:g} N does not change the {idx.name} index (only deflection uses it)")
     if res.smoothing is not None:
         say(f"smoothing: {res.smoothing.message}; largest index loss {res.smoothing.max_loss * 100:.3f} %, "
             f"roughness {res.smoothing.roughness_before:.3g} -> {res.smoothing.roughness_after:.3g}")
     tr = res.trajectory
     parts = ", ".join(f"{k.value} {d:.2f} s" for k, d in zip(tr.segment_kinds, tr.segment_durations))
     say(f"trajectory: {tr.duration:.2f} s ({parts}) at {res.settings.dt * 1e3:g} ms; DE fallbacks: {res.n_fallback}")
+    feed = res.timing_stage.feed
+    on = tr.is_kind(SegmentKind.PATH)
+    if on.any():
+        v = np.zeros(len(tr.t))
+        v[1:] = np.linalg.norm(np.diff(res.tool.positions, axis=0), axis=1) / tr.dt
+        reached = float(np.max(v[on]))
+        if reached < 0.98 * feed:
+            say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, {reached / feed * 100:.0f} % of "
+                f"the feed {feed * 1e3:g} mm/s: the joint speed, acceleration or jerk limits bind")
+    if res.verification is not None:
+        say(f"limit check: {res.verification.message}")
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))

@@ -57,6 +57,8 @@ class PlanOptions(BaseModel):
     lock: list[str] | None = Field(None, description="joints locked along the cut (default: l1)")
     unlock: list[str] | None = Field(None, description="joints not locked")
     approach: bool = Field(True, description="add the moves from the start state and to the end state")
+    orientation: list[float] | None = Field(None, min_length=3, max_length=3,
+                                               description="fixed tool roll, pitch, yaw [deg] for G-code without A B C")
     force: bool = Field(False, description="override the size guard")
 
 
@@ -100,8 +102,12 @@ class PathInput:
     def load(self, options: PlanOptions) -> ToolPath:
         """The path (segments discretised at the options' spacing)."""
         kw = dict(spacing=options.spacing * 1e-3, angle_spacing=math.radians(options.angle_spacing))
+        if options.orientation is not None:
+            kw["orientation_rpy"] = np.radians(options.orientation)
         units = (options.length_unit, options.angle_unit)
         if self.document is not None:
+            if "orientation_rpy" in kw:
+                raise InputError("options.orientation applies to G-code paths only", field="options.orientation")
             return parse_path_document(self.document, self.name, *units, **kw)
         if self.data is not None:
             text = decode_text(self.data, self.name)
@@ -234,6 +240,12 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
                          f"waypoints (limit {MAX_WAYPOINTS:,}; planning would take about {n_est * 2.5e-3:.0f} s); "
                          f"use a larger spacing or {option_label('force', request.style)}", field="spacing")
     wp = discretise(path, settings.spacing, settings.angle_spacing)
+    feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
+    samples = float(wp.s[-1]) / feed / settings.dt
+    if samples > MAX_SAMPLES and not opts.force:
+        raise InputError(f"{option_label('feed', request.style)}: the path lasts about {samples * settings.dt:.0f} s at "
+                         f"{feed * 1e3:g} mm/s, {samples:,.0f} samples at {opts.period:g} ms (limit {MAX_SAMPLES:,}); "
+                         f"raise the feed or the period, or use {option_label('force', request.style)}", field="feed")
     if settings.anchor is not None and not settings.anchor < wp.n:
         raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; the path "
                          f"has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
@@ -265,6 +277,43 @@ def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:
     length = float(np.sum(np.linalg.norm(np.diff(path.positions, axis=0), axis=1)))
     turn = float(np.sum(relative_angles(path.rotations[:-1], path.rotations[1:]))) if path.n > 1 else 0.0
     return int(max(length / settings.spacing, turn / settings.angle_spacing, path.n)) + 1
+
+
+PLAN_S_PER_WAYPOINT = 2.5e-3  # measured: ~0.5 s for the 201 waypoints of the example, warm
+CSV_BYTES_PER_VALUE = 12.0  # "%.10g" and a comma
+
+
+class DryRun(BaseModel):
+    """What a plan would be: ``stiffplan plan --dry-run`` (nothing planned, nothing written)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    waypoints: int
+    path_length_m: float
+    feed_m_s: float
+    estimated_plan_time_s: float
+    estimated_path_duration_s: float
+    estimated_samples: int
+    estimated_csv_bytes: int
+
+    def text(self) -> str:
+        return (f"{self.waypoints} waypoints over {self.path_length_m * 1e3:.1f} mm at {self.feed_m_s * 1e3:g} mm/s; "
+                f"planning takes about {self.estimated_plan_time_s:.1f} s (warm process); the path lasts at least "
+                f"{self.estimated_path_duration_s:.1f} s (plus the approach and retreat moves), about "
+                f"{self.estimated_samples:,} samples, a CSV of about {self.estimated_csv_bytes / 1e6:.1f} MB")
+
+
+def dry_run(request: PlanRequest) -> DryRun:
+    """Check everything a plan checks before planning, and estimate its size."""
+    robot, wp, settings = prepare(request)
+    length = float(wp.s[-1])
+    feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
+    duration = length / feed
+    samples = int(duration / settings.dt) + 1
+    columns = 11 + 3 * len(robot.full_joint_names) + 7
+    return DryRun(waypoints=wp.n, path_length_m=length, feed_m_s=feed,
+                  estimated_plan_time_s=0.5 + wp.n * PLAN_S_PER_WAYPOINT, estimated_path_duration_s=duration,
+                  estimated_samples=samples, estimated_csv_bytes=int(samples * columns * CSV_BYTES_PER_VALUE))
 
 
 _DEFAULT_CACHE = PlannerCache()

@@ -32,15 +32,18 @@ def path_feed(problem: PlanProblem) -> float:
     raise InputError("the path has no feed and no feed was given (--feed)", field="feed")
 
 
-def time_law(problem: PlanProblem, sm: SmoothResult) -> TimingResult:
-    """Time the full joint path (serial joints + legs) and join the approach and retreat moves."""
+def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) -> TimingResult:
+    """Time the full joint path (serial joints + legs) and join the approach and retreat moves.
+
+    ``feed`` [m/s] overrides the path's feed (the plan lowers it when the tool speed from forward
+    kinematics, which follows the joint spline between waypoints, exceeds the path speed)."""
     from planner.timing import concatenate, point_to_point, time_parameterise_path
     t0 = time.perf_counter()
     robot, s, wp = problem.robot, problem.settings, problem.path
     Q = np.hstack([sm.q, sm.legs])  # (N, n + 6)
     sigma = path_parameter(wp, s.angle_length)
     vmax, amax, jmax = robot.motion_limits()
-    feed = path_feed(problem)
+    feed = path_feed(problem) if feed is None else float(feed)
     pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt, j_max=jmax if s.jerk_limit else None)
     if not pt.success:
         return TimingResult(False, f"time parameterisation failed: {pt.message}", feed, pt, None,

@@ -12,6 +12,7 @@ import numpy as np
 from dynamics.trajectory import ToolPoseSamples, Trajectory
 from planner.result import TimingResult
 from planner.stages.problem import PlanProblem
+from planner.stages.timelaw import path_feed
 from planner.verify import VerificationResult, verify_trajectory
 from planner.warm import Planner
 
@@ -36,7 +37,7 @@ def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) ->
     """Check the timed trajectory (positions, velocity, acceleration, jerk, the tool speed on the
     path against the feed). A forward-kinematics residual above 1 nm fails the check too."""
     limits = problem.robot.limits()
-    res = verify_trajectory(timing.trajectory, limits, feed=timing.feed,
+    res = verify_trajectory(timing.trajectory, limits, feed=path_feed(problem),  # the requested feed
                             tool_speed=tool_speed(tool, timing.trajectory))
     worst = float(np.max(tool.residual)) if tool.n else 0.0
     if worst > FK_TOLERANCE:

@@ -140,7 +140,7 @@ class HybridKinematics:
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 
-    def tool_poses(self, q_full: np.ndarray, block: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def tool_poses(self, q_full: np.ndarray, block: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the hybrid robot along a sampled trajectory: tool positions
         (K, 3) [m], rotations (K, 3, 3) and the leg residual (K,) [m] from full joint vectors
         (K, n + 6) (serial joints, then legs), in time order.

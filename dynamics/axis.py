@@ -79,8 +79,8 @@ File format (TOML, SI units; unknown keys are rejected)::
     jit = false                    # compile the trapezoid step with gcc (default false)
 
 State of the simulation: x (stroke position), v, p1 (piston side), p2 (rod side), spool, spool
-rate, then the line states if any (``state_names``). Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
-Eq. 6-8), m x'' = F_piston - F_load.
+rate, then the line states if any (``state_names``). Equations: dynamics.hydraulics (valve seed 001
+Eq. 10, chambers Eq. 9 / 15a-b, friction Eq. 6-8), m x'' = F_piston - F_load.
 """
 from __future__ import annotations
 
@@ -96,6 +96,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from dynamics.errors import InputError, SolverError
+from dynamics.expr import Expr
 from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, effective_bulk_moduli, fluid_volumes,
                                           piston_force, pressure_rates)
 from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
@@ -126,7 +127,7 @@ class SupplySpec(_M):
     vapour_pressure_pa: float = 2.3e3
 
     @model_validator(mode="after")
-    def _order(self):
+    def _order(self) -> SupplySpec:
         if not self.pressure_pa > self.tank_pressure_pa:
             raise ValueError(f"pressure_pa {self.pressure_pa} must exceed tank_pressure_pa {self.tank_pressure_pa}")
         return self
@@ -144,9 +145,10 @@ class ValveSpec(_M):
     regularisation_pa: Positive = 1.0e4
 
     @model_validator(mode="after")
-    def _lap(self):
+    def _lap(self) -> ValveSpec:
         if self.lap == "zero" and self.lap_fraction != 0:
-            raise ValueError(f"lap_fraction = {self.lap_fraction} given with lap = 'zero' (use 'underlap' or 'overlap')")
+            raise ValueError(f"lap_fraction = {self.lap_fraction} given with lap = 'zero' "
+                             "(use 'underlap' or 'overlap')")
         if self.lap != "zero" and not self.lap_fraction > 0:
             raise ValueError(f"lap = '{self.lap}' needs lap_fraction > 0 (a fraction of the full opening)")
         return self
@@ -173,7 +175,7 @@ class CylinderSpec(_MInf):
     end_stop_damping_n_s_m: NonNeg = 1.0e5
 
     @model_validator(mode="after")
-    def _finite(self):
+    def _finite(self) -> CylinderSpec:
         for k, v in self.__dict__.items():
             if v is not None and k not in ("bulk_modulus_wall_pa", "bulk_modulus_hose_pa") and not math.isfinite(v):
                 raise ValueError(f"{k} must be finite, got {v}")
@@ -197,7 +199,7 @@ class InitialSpec(_M):
     p_rod_pa: float | None = None
 
     @model_validator(mode="after")
-    def _pair(self):
+    def _pair(self) -> InitialSpec:
         if (self.p_piston_pa is None) != (self.p_rod_pa is None):
             raise ValueError("give both p_piston_pa and p_rod_pa, or neither (then the null pressures are used)")
         return self
@@ -212,7 +214,7 @@ class ControlSpec(_M):
     period_s: NonNeg = 0.0
 
     @model_validator(mode="after")
-    def _mode_keys(self):
+    def _mode_keys(self) -> ControlSpec:
         if self.mode == "open-loop":
             if self.opening is None:
                 raise ValueError("mode = 'open-loop' needs 'opening' (a fraction -1..1)")
@@ -272,7 +274,7 @@ class AxisSpec(_M):
     solver: SolverSpec = SolverSpec()
 
     @model_validator(mode="after")
-    def _initial_in_stroke(self):
+    def _initial_in_stroke(self) -> AxisSpec:
         x0 = self.initial.position_m
         s = self.cylinder.stroke_m
         if x0 is not None and not 0 <= x0 <= s:
@@ -331,7 +333,8 @@ class AxisSpec(_M):
                                 source=source, field="load.force_n") from None
 
 
-def null_pressures(supply: Supply, cyl: HydraulicCylinder, force_n: float, direction: float = 1.0) -> tuple[float, float]:
+def null_pressures(supply: Supply, cyl: HydraulicCylinder, force_n: float,
+                   direction: float = 1.0) -> tuple[float, float]:
     """Force-balanced null pressures (p1, p2) [Pa] of a critically centred valve.
 
     At null the four edges are closed and the pressures are not fixed by the valve; the values
@@ -446,7 +449,7 @@ def state_names(spec: AxisSpec) -> tuple[str, ...]:
     return names
 
 
-def _port_pressures(spec: AxisSpec, x):
+def _port_pressures(spec: AxisSpec, x: Expr) -> tuple[float | Expr, float | Expr]:
     """(supply, tank) pressure at the valve's P and T ports: constant, or the line states."""
     i = N_STATES
     ps, pt = spec.supply.pressure_pa, spec.supply.tank_pressure_pa
@@ -508,7 +511,7 @@ def initial_state(spec: AxisSpec, source: str = "<axis>") -> np.ndarray:
     return np.array(x0)
 
 
-def _p_command(kp: float, pos, ref):
+def _p_command(kp: float, pos: Expr, ref: Expr) -> Expr:
     return ca.fmin(ca.fmax(kp * (ref - pos), -1.0), 1.0)
 
 
@@ -663,7 +666,8 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     metrics = response_metrics(t, X, ref, spec, wall, duration=t[-1])
     msg = "ok" if ok else "non-finite state"
     if cav.occurred:
-        msg += f"; cavitation: a chamber pressure fell below {spec.supply.vapour_pressure_pa:g} Pa at t = {cav.first_time_s:.6g} s"
+        msg += (f"; cavitation: a chamber pressure fell below {spec.supply.vapour_pressure_pa:g} Pa "
+                f"at t = {cav.first_time_s:.6g} s")
     return AxisResult(success=ok, message=msg, n_samples=len(t), t=t, position=X[0], velocity=X[1], p_piston=X[2],
                       p_rod=X[3], spool=X[4], command=cmd, reference=ref, q_piston=flows[0], q_rod=flows[1],
                       metrics=metrics, cavitation=cav, wall_time_s=wall, build_time_s=build,
@@ -672,7 +676,7 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
 
 
 # ---- metrics -----------------------------------------------------------------------------------
-def _crossing(t, y, level):
+def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float | None:
     """First time y crosses ``level`` upward (y rising), linear interpolation; None if never."""
     idx = np.nonzero((y[:-1] < level) & (y[1:] >= level))[0]
     if len(idx) == 0:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 class Batched:
@@ -29,7 +30,7 @@ class Batched:
             self._maps[n] = self.fun.map(n, "serial")
         return self._maps[n]
 
-    def __call__(self, *args) -> list[np.ndarray]:
+    def __call__(self, *args: ArrayLike) -> list[np.ndarray]:
         arrs = [np.atleast_2d(np.asarray(a, dtype=float)) for a in args]
         n = max(a.shape[0] for a in arrs)
         for a, m in zip(arrs, self.in_sizes):

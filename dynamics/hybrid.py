@@ -13,10 +13,12 @@ from functools import cached_property
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.batch import Batched
 from dynamics.description import RobotDescription
 from dynamics.errors import UnreachableError
+from dynamics.expr import Expr
 from dynamics.kinematics import build_model, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
 
@@ -39,7 +41,7 @@ class HybridIKExpressions:
     RB: object
 
 
-def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> HybridIKExpressions:
+def hybrid_ik_casadi(robot: RobotDescription, q: Expr, p_tool: Expr, R_tool: Expr) -> HybridIKExpressions:
     """CasADi expressions of the hybrid inverse kinematics for one configuration.
 
     q: serial joints (n x 1); p_tool (3 x 1) [m] and R_tool (3 x 3) tool pose in the global frame.
@@ -72,7 +74,7 @@ def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> HybridIKExpr
                                p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
 
 
-def stewart_singularity_measure_casadi(ik: HybridIKExpressions, scale: float):
+def stewart_singularity_measure_casadi(ik: HybridIKExpressions, scale: float) -> Expr:
     """det of the Stewart kinematic Jacobian J_x (Eq. 40) with the rotation columns scaled
     by a length ``scale`` [m] so the measure is dimensionless; it vanishes at singularities."""
     s = ik.s
@@ -113,11 +115,11 @@ class HybridKinematics:
         leg = self.robot.stewart.leg
         return leg.length_min, leg.length_max
 
-    def legs(self, q, p_tool, R_tool) -> np.ndarray:
+    def legs(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike) -> np.ndarray:
         """Leg lengths (N, 6) for serial joints q (N, n) and tool poses p (N,3), R (N,3,3)."""
         return self._ik(q, p_tool, rot_cols(R_tool))[0]
 
-    def inverse(self, q, p_tool, R_tool, margin: float = 0.0) -> IKResult:
+    def inverse(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, margin: float = 0.0) -> IKResult:
         """Hybrid IK with stroke checks; ``margin`` [m] is kept clear of both stroke ends."""
         q = np.atleast_2d(np.asarray(q, float))
         L = self.legs(q, p_tool, R_tool)
@@ -140,7 +142,8 @@ class HybridKinematics:
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 
-    def tool_poses(self, q_full, R_guess, p_guess) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def tool_poses(self, q_full: ArrayLike, R_guess: ArrayLike,
+                   p_guess: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the hybrid robot: tool positions (K, 3) [m] and rotations (K, 3, 3)
         from full joint vectors (K, n + 6) (serial joints, then legs), by the serial FK and a
         batched Newton Stewart FK started from guessed tool poses; also the leg residual (K,) [m]."""
@@ -162,7 +165,7 @@ class HybridKinematics:
         p5 = p4 + (R4 @ p45[..., None])[..., 0]
         return p5 + R5 @ pt, R5 @ Rt, res
 
-    def check(self, q, p_tool, R_tool, margin: float = 0.0) -> np.ndarray:
+    def check(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """Leg lengths for one configuration; raises UnreachableError naming the legs."""
         res = self.inverse(np.atleast_2d(q), np.atleast_2d(p_tool), np.asarray(R_tool).reshape(1, 3, 3), margin)
         if not res.reachable[0]:

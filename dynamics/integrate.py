@@ -46,10 +46,11 @@ from __future__ import annotations
 import os
 import tempfile
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.errors import SolverError
 
@@ -76,7 +77,7 @@ class Trapezoid:
     jit: bool = False
     linear_solver: str = "gauss"  # "gauss" (see sparse_gauss_solve) | "qr" (CasADi's symbolic solve)
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.substeps < 1 or self.newton_iterations < 1:
             raise ValueError("Trapezoid needs substeps >= 1 and newton_iterations >= 1")
         if self.linear_solver not in ("gauss", "qr"):
@@ -201,8 +202,8 @@ def closed_loop(step: ca.Function, controller: ca.Function, n_periods: int) -> c
     return ca.Function("closed_loop", [x0, R, p], [Xs, Us], ["x0", "R", "p"], ["X", "U"])
 
 
-def run_segments(rhs: ca.Function, x0, segments: Sequence[tuple[int, Sequence[float]]], sample_period: float,
-                 method: Method = Cvodes(), p=None) -> tuple[np.ndarray, np.ndarray]:
+def run_segments(rhs: ca.Function, x0: ArrayLike, segments: Sequence[tuple[int, Sequence[float]]], sample_period: float,
+                 method: Method = Cvodes(), p: ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time run with piecewise-constant input (see module doc): returns (X, U) arrays."""
     nx, nu, npar = _sizes(rhs)
     p = np.zeros(npar) if p is None else np.asarray(p, dtype=float).reshape(npar)
@@ -226,7 +227,8 @@ def run_segments(rhs: ca.Function, x0, segments: Sequence[tuple[int, Sequence[fl
         else:
             if npar == 0:  # see closed_loop: no empty input in a mapaccum
                 xs_, us_ = ca.MX.sym("x", nx), ca.MX.sym("u", nu)
-                acc = ca.Function("sample_np", [xs_, us_], [sample(xs_, us_, ca.MX(0, 1))]).mapaccum("samples", n, [0], [0])
+                acc = ca.Function("sample_np", [xs_, us_],
+                                  [sample(xs_, us_, ca.MX(0, 1))]).mapaccum("samples", n, [0], [0])
                 X = np.array(acc(x, np.tile(u[:, None], (1, n))))
             else:
                 acc = sample.mapaccum("samples", n, [0], [0])

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 import pinocchio as pin
 
 from dynamics.description import RobotDescription
+from dynamics.expr import Expr
 from dynamics.spatial import rpy_to_matrix
 
 BASE_FRAME = "stewart_base"
@@ -33,7 +35,7 @@ class SerialModel:
     joint_ids: tuple[int, ...]
 
 
-def _joint_model(jtype: str, axis) -> pin.JointModel:
+def _joint_model(jtype: str, axis: ArrayLike) -> pin.JointModel:
     axis = np.asarray(axis, dtype=float)
     aligned = {0: "X", 1: "Y", 2: "Z"}
     k = int(np.argmax(np.abs(axis)))
@@ -66,7 +68,7 @@ def build_model(robot: RobotDescription) -> SerialModel:
     return SerialModel(model=model, base_frame_id=fid, joint_ids=tuple(ids))
 
 
-def serial_fk(sm: SerialModel, q) -> tuple[np.ndarray, np.ndarray]:
+def serial_fk(sm: SerialModel, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Pose of the Stewart base frame X4 in the global frame: (R (...,3,3), p (...,3)).
 
     ``q`` (..., n) serial joints [m, rad]; loops over the batch (pinocchio is per-configuration).
@@ -83,7 +85,7 @@ def serial_fk(sm: SerialModel, q) -> tuple[np.ndarray, np.ndarray]:
     return R.reshape(q.shape[:-1] + (3, 3)), p.reshape(q.shape[:-1] + (3,))
 
 
-def serial_jacobian(sm: SerialModel, q) -> np.ndarray:
+def serial_jacobian(sm: SerialModel, q: ArrayLike) -> np.ndarray:
     """6xn frame Jacobian of X4, LOCAL_WORLD_ALIGNED: [v of X4's origin; omega], global axes."""
     data = sm.model.createData()
     return pin.computeFrameJacobian(sm.model, data, np.asarray(q, float), sm.base_frame_id,
@@ -93,14 +95,14 @@ def serial_jacobian(sm: SerialModel, q) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # CasADi version
 # ---------------------------------------------------------------------------------------------
-def _rot_axis_casadi(axis, angle):
+def _rot_axis_casadi(axis: ArrayLike, angle: Expr) -> ca.DM | ca.SX | ca.MX:
     """Rodrigues rotation about a fixed unit axis by a symbolic angle."""
     k = ca.DM(np.asarray(axis, float))
     K = ca.skew(k)
     return ca.DM.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
 
 
-def serial_fk_casadi(robot: RobotDescription, q):
+def serial_fk_casadi(robot: RobotDescription, q: Expr) -> tuple[Expr, Expr, list[Expr], list[Expr]]:
     """CasADi forward kinematics of the serial chain.
 
     Returns (R4, p4, axes, origins): the Stewart base frame's rotation (3x3) and position (3)

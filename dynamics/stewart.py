@@ -10,11 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.spatial import skew
 
 
-def leg_vectors(a, b, R, p):
+def leg_vectors(a: ArrayLike, b: ArrayLike, R: ArrayLike, p: ArrayLike) -> np.ndarray:
     """Leg vectors r_i (..., 6, 3) in X4 (thesis Eq. 37) for platform pose(s) R (...,3,3), p (...,3)."""
     R = np.asarray(R, float)
     p = np.asarray(p, float)
@@ -22,14 +23,14 @@ def leg_vectors(a, b, R, p):
     return p[..., None, :] + Rb - np.asarray(a, float)
 
 
-def inverse_kinematics(a, b, R, p):
+def inverse_kinematics(a: ArrayLike, b: ArrayLike, R: ArrayLike, p: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Leg lengths (..., 6) [m] and unit vectors (..., 6, 3) of the Stewart (Eq. 37)."""
     r = leg_vectors(a, b, R, p)
     L = np.linalg.norm(r, axis=-1)
     return L, r / L[..., None]
 
 
-def kinematic_jacobian(a, b, R, p):
+def kinematic_jacobian(a: ArrayLike, b: ArrayLike, R: ArrayLike, p: ArrayLike) -> np.ndarray:
     """J_x (..., 6, 6): rows [s_i^T, ((R b_i) x s_i)^T], so that dl = J_x [dp; dtheta] (Eq. 39-40).
 
     dtheta is the small rotation of the platform expressed in X4 (left perturbation R <- exp(dtheta) R).
@@ -39,7 +40,7 @@ def kinematic_jacobian(a, b, R, p):
     return np.concatenate([s, np.cross(Rb, s)], axis=-1)
 
 
-def _exp_so3(w):
+def _exp_so3(w: np.ndarray) -> np.ndarray:
     th = np.linalg.norm(w)
     K = skew(w)
     if th < 1e-12:
@@ -59,7 +60,8 @@ class StewartFKResult:
     residual: float  # max |l_i(R, p) - l_i| [m]
 
 
-def forward_kinematics(a, b, lengths, R0=None, p0=None, tol=1e-12, maxiter=50) -> StewartFKResult:
+def forward_kinematics(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, R0: ArrayLike | None = None,
+                       p0: ArrayLike | None = None, tol: float = 1e-12, maxiter: int = 50) -> StewartFKResult:
     """Numerical forward kinematics: Newton on the six leg lengths (Eq. 37, Jacobian Eq. 40).
 
     Starts from (R0, p0) (default: unrotated, centred, at the mean leg length above the base).
@@ -88,7 +90,7 @@ def forward_kinematics(a, b, lengths, R0=None, p0=None, tol=1e-12, maxiter=50) -
     return StewartFKResult(res < tol * 10, "maximum iterations reached", R, p, maxiter, res)
 
 
-def _exp_so3_batch(w):
+def _exp_so3_batch(w: np.ndarray) -> np.ndarray:
     """Rodrigues exp of rotation vectors w (..., 3) -> (..., 3, 3)."""
     th = np.linalg.norm(w, axis=-1)[..., None, None]
     K = np.zeros(w.shape[:-1] + (3, 3))
@@ -100,7 +102,8 @@ def _exp_so3_batch(w):
     return np.eye(3) + c1 * K + c2 * (K @ K)
 
 
-def forward_kinematics_batch(a, b, lengths, R0, p0, tol: float = 1e-12, maxiter: int = 20):
+def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, R0: ArrayLike, p0: ArrayLike,
+                             tol: float = 1e-12, maxiter: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batched Newton forward kinematics (as :func:`forward_kinematics`) for leg lengths (K, 6)
     from initial poses R0 (K, 3, 3), p0 (K, 3). Returns (R, p, residual (K,) [m])."""
     R, p = np.array(R0, float), np.array(p0, float)
@@ -118,7 +121,7 @@ def forward_kinematics_batch(a, b, lengths, R0, p0, tol: float = 1e-12, maxiter:
     return R, p, np.max(np.abs(L - lengths), axis=-1)
 
 
-def nominal_pose(a, b, length_mid: float) -> np.ndarray:
+def nominal_pose(a: ArrayLike, b: ArrayLike, length_mid: float) -> np.ndarray:
     """Position p [m] of the unrotated, centred platform at which the legs' mean length is
     ``length_mid`` (the reference pose for the singularity measure)."""
     a = np.asarray(a, float)
@@ -129,12 +132,12 @@ def nominal_pose(a, b, length_mid: float) -> np.ndarray:
     return np.array([0.0, 0.0, float(np.sqrt(h2) - np.mean(dz))])
 
 
-def length_scale(b) -> float:
+def length_scale(b: ArrayLike) -> float:
     """Mean platform joint radius [m]: scales the rotation columns of J_x to length."""
     return float(np.mean(np.linalg.norm(np.asarray(b, float)[:, :2], axis=1)))
 
 
-def singularity_measure(a, b, R, p) -> np.ndarray:
+def singularity_measure(a: ArrayLike, b: ArrayLike, R: ArrayLike, p: ArrayLike) -> np.ndarray:
     """det of J_x (Eq. 40) with its rotation columns divided by the length scale; 0 at singularity."""
     J = kinematic_jacobian(a, b, R, p).copy()
     J[..., 3:] /= length_scale(b)

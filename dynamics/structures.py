@@ -20,10 +20,12 @@ direction of the rectangle side b); it must not be parallel to the element.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal, Union
+from collections.abc import Sequence
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, StrictStr, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, StrictInt, StrictStr, ValidationInfo, field_validator,
+                      model_validator)
 
 Vec3 = tuple[float, float, float]
 Pos = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -66,7 +68,7 @@ class TubeSection(_Model):
     J: Pos | None = None
 
     @model_validator(mode="after")
-    def _inner_smaller(self):
+    def _inner_smaller(self) -> TubeSection:
         if not self.d_in < self.d_out:
             raise ValueError(f"tube: d_in = {self.d_in} must be < d_out = {self.d_out}")
         return self
@@ -83,13 +85,13 @@ class GenericSection(_Model):
 
 
 Section = Annotated[
-    Union[RectSection, CircleSection, TubeSection, GenericSection], Field(discriminator="shape")
+    RectSection | CircleSection | TubeSection | GenericSection, Field(discriminator="shape")
 ]
 
-End = Union[StrictInt, StrictStr]
+End = StrictInt | StrictStr
 
 
-def _finite3(v, what: str):
+def _finite3(v: Sequence[float], what: str) -> Sequence[float]:
     if not all(math.isfinite(x) for x in v):
         raise ValueError(f"{what} = {list(v)} must be finite")
     return v
@@ -106,7 +108,7 @@ class ElementSpec(_Model):
 
     @field_validator("i", "j")
     @classmethod
-    def _end_form(cls, v, info):
+    def _end_form(cls, v: int | str, info: ValidationInfo) -> int | str:
         if isinstance(v, int):
             if v < 0:
                 raise ValueError(f"{info.field_name} = {v}: node indices are 0-based and >= 0")
@@ -120,7 +122,7 @@ class ElementSpec(_Model):
 
     @field_validator("ref")
     @classmethod
-    def _ref_ok(cls, v):
+    def _ref_ok(cls, v: Vec3) -> Vec3:
         _finite3(v, "ref")
         if not any(x != 0.0 for x in v):
             raise ValueError(f"ref = {list(v)} must be a non-zero vector")
@@ -138,19 +140,19 @@ class BeamFrameSpec(_Model):
 
     @field_validator("nodes", "ground")
     @classmethod
-    def _points_finite(cls, v, info):
+    def _points_finite(cls, v: list[Vec3], info: ValidationInfo) -> list[Vec3]:
         for k, p in enumerate(v):
             _finite3(p, f"{info.field_name}[{k}]")
         return v
 
-    def end_point(self, end) -> np.ndarray:
+    def end_point(self, end: int | str) -> np.ndarray:
         """Coordinates [m] of an element end (node index or ground name)."""
         if isinstance(end, int):
             return np.asarray(self.nodes[end], dtype=float)
         return np.asarray(self.ground[int(end[1:])], dtype=float)
 
     @model_validator(mode="after")
-    def _check_elements(self):
+    def _check_elements(self) -> BeamFrameSpec:
         n, g = len(self.nodes), len(self.ground)
         allowed = f"node indices 0..{n - 1}" + (
             f" or ground names 'g0'..'g{g - 1}'" if g else " (no ground points are defined)"

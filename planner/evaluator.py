@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.description import RobotDescription
 from stiffness.indices import DEFAULT_TOOL_LOAD, StiffnessIndex, get_index, tool_wrench
@@ -26,7 +27,7 @@ class ResolutionSettings:
     nlp_tol: float = 1e-8
     nlp_max_iter: int = 200
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "index", get_index(self.index))
 
 
@@ -47,7 +48,8 @@ class IndexEvaluator:
         self.leg_hi = leg.length_max - self.margin
         self.nfev = 0
 
-    def __call__(self, q, p_tool, R_tool):
+    def __call__(self, q: ArrayLike, p_tool: ArrayLike,
+                 R_tool: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(index (N,), legs (N,6), violation (N,) [m], K (N,6,6)); violation 0 when feasible."""
         q = np.atleast_2d(q)
         K, L = self.model.stiffness(q, p_tool, R_tool)
@@ -67,7 +69,7 @@ class IndexEvaluator:
         idx = np.where(np.isfinite(idx), idx, -np.inf)
         return idx, L, viol, K
 
-    def _safe_index(self, K, w) -> float:
+    def _safe_index(self, K: np.ndarray, w: np.ndarray | None) -> float:
         try:
             return float(self.index.value(K[None], None if w is None else w[None])[0])
         except np.linalg.LinAlgError:

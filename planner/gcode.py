@@ -57,12 +57,17 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.spatial import rpy_to_matrix
 from planner.paths import (GCODE_EXTENSIONS, SAME_ANGLE_TOL, SAME_POSITION_TOL, PathError, ToolPath, _assemble,
                            _check_spacing, _n_steps, _orient, _rotate, relative_angles)
+
+if TYPE_CHECKING:
+    from planner.paths import _Piece
 
 __all__ = ["GCODE_EXTENSIONS", "GCODE_LENGTH_UNITS", "read_gcode"]
 GCODE_LENGTH_UNITS = {"mm": 1e-3, "in": 25.4e-3}  # m per program length unit
@@ -146,7 +151,8 @@ def _pick_length_unit(program_unit: str | None, argument: str | None, where: str
     return program_unit or argument
 
 
-def _arc_points(where, state, words, p0, p1, ccw, spacing, angle_spacing, ang):
+def _arc_points(where: str, state: _State, words: dict[str, float], p0: np.ndarray, p1: np.ndarray, ccw: bool,
+                spacing: float, angle_spacing: float, ang: float) -> tuple[np.ndarray, np.ndarray]:
     """Positions (k, 3) [m] of an arc p0 -> p1 (last row == p1) and its parameter t (k,)."""
     (ia, ib), inorm, offset_letters = _PLANES[state.plane]
     nrm = np.zeros(3)
@@ -206,7 +212,7 @@ def _arc_points(where, state, words, p0, p1, ccw, spacing, angle_spacing, ang):
     return pos, t
 
 
-def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy=None,
+def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy: ArrayLike | None = None,
                length_unit: str | None = None, spacing: float = 1e-3,
                angle_spacing: float = np.radians(0.5)) -> ToolPath:
     """Read a G-code program (the subset in the module docstring) as a discretised ToolPath (SI).
@@ -252,7 +258,8 @@ def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy=None,
     return _assemble(pieces, name)
 
 
-def _block(where, line, st: _State, fixed, length_unit, pieces, spacing, angle_spacing):
+def _block(where: str, line: str, st: _State, fixed: np.ndarray | None, length_unit: str | None, pieces: list[_Piece],
+           spacing: float, angle_spacing: float) -> str | None:
     """Interpret one block; appends (pos, rpy, R, feed) pieces; returns 'end' at M2/M30."""
     words: dict[str, float] = {}
     written: dict[str, str] = {}
@@ -367,7 +374,7 @@ def _block(where, line, st: _State, fixed, length_unit, pieces, spacing, angle_s
     return None
 
 
-def _need_unit(st: _State, length_unit, where, word) -> str:
+def _need_unit(st: _State, length_unit: str | None, where: str, word: str) -> str:
     if st.unit is None:
         if length_unit is None:
             raise PathError(f"{where}, word '{word}': no length unit (put G21 for mm or G20 for inch "

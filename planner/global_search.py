@@ -4,12 +4,14 @@ F = 0.8, CR = 0.7, tolerance 1e-5), vectorised objective, seeded."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult
 
 
-def global_search(ev: IndexEvaluator, p_tool, R_tool, lower, upper, seed: int, popsize: int | None = None,
+def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+                  seed: int, popsize: int | None = None,
                   fixed: dict | None = None) -> PoseResult:
     """Differential evolution over the free serial joints (thesis Eq. 59-60).
 
@@ -23,14 +25,14 @@ def global_search(ev: IndexEvaluator, p_tool, R_tool, lower, upper, seed: int, p
     lo, hi = np.asarray(lower, float), np.asarray(upper, float)
     scale = [None]
 
-    def full(xf):
+    def full(xf: np.ndarray) -> np.ndarray:
         X = np.empty((xf.shape[1], n))
         for k, v in fixed.items():
             X[:, k] = v
         X[:, free] = xf.T
         return X
 
-    def objective(xf):
+    def objective(xf: np.ndarray) -> np.ndarray:
         X = full(np.atleast_2d(xf) if xf.ndim == 2 else xf[:, None])
         idx, _, viol, _ = ev(X, p_tool, R_tool)
         if scale[0] is None:
@@ -50,4 +52,5 @@ def global_search(ev: IndexEvaluator, p_tool, R_tool, lower, upper, seed: int, p
     idx, L, viol, _ = ev(q[None], p_tool, R_tool)
     ok = bool(viol[0] == 0 and np.isfinite(idx[0]))
     msg = res.message if ok else f"no feasible configuration found (leg stroke violation {viol[0]:.4g} m)"
-    return PoseResult(ok, msg, q, float(idx[0]), L[0], Method.DE, nit=int(res.nit), nfev=ev.nfev - nfev0, status=str(res.message))
+    return PoseResult(ok, msg, q, float(idx[0]), L[0], Method.DE, nit=int(res.nit), nfev=ev.nfev - nfev0,
+                      status=str(res.message))

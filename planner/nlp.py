@@ -21,6 +21,7 @@ import logging
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.casadi_cache import shared_cache
 from dynamics.spatial import rot_cols
@@ -106,14 +107,14 @@ class NLPRefiner:
         self._solvers: dict = {}
 
     @property
-    def solver(self):
+    def solver(self) -> ca.Function:
         """Cold-start IPOPT (created on first use: ~0.2 s)."""
         if "cold" not in self._solvers:
             self._solvers["cold"] = self._cache.nlpsol("refine", self._problem, self._opts)
         return self._solvers["cold"]
 
     @property
-    def warm_solver(self):
+    def warm_solver(self) -> ca.Function:
         """Warm-start IPOPT for neighbouring waypoints (created on first use).
 
         Starts from the neighbour's primal and dual solution with a small barrier parameter; with
@@ -128,7 +129,7 @@ class NLPRefiner:
             self._solvers["warm"] = self._cache.nlpsol("refine_warm", self._problem, wopts)
         return self._solvers["warm"]
 
-    def _initial_factor(self, K, kref):
+    def _initial_factor(self, K: np.ndarray, kref: float) -> tuple[np.ndarray, float]:
         if self.m == 0:
             return np.zeros(0), 0.0
         M = self.ev.index.matrix(K) / kref
@@ -137,7 +138,8 @@ class NLPRefiner:
         Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
         return Lc[np.tril_indices(self.m)], t0
 
-    def solve(self, q0, p_tool, R_tool, lower, upper, warm: WarmStart | None = None, exact: bool = True) -> PoseResult:
+    def solve(self, q0: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+              warm: WarmStart | None = None, exact: bool = True) -> PoseResult:
         """Refine from q0 within [lower, upper] (set lower = upper to lock a joint).
 
         ``warm`` (a neighbour's ``PoseResult.warm``) warm-starts the multipliers and the
@@ -180,8 +182,9 @@ class NLPRefiner:
                               nit=cold.nit + res.nit, status=cold.status, warm=cold.warm)
         return cold
 
-    def continuation_step(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool, R_tool, lower, upper,
-                          max_iter: int = 3, tol: float = 1e-8, tol_c: float = 1e-6):
+    def continuation_step(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,
+                          lower: np.ndarray, upper: np.ndarray, max_iter: int = 3, tol: float = 1e-8,
+                          tol_c: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray] | None:
         """Newton corrector on the KKT conditions with the neighbour's active set.
 
         Between neighbouring waypoints the solution moves smoothly and the active set rarely
@@ -272,7 +275,8 @@ class NLPRefiner:
                 ca.Function(name, [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]]))
         return self._hqq_free[fq]
 
-    def solve_continuation(self, warm, prev_warm, p_tool, R_tool, lower, upper) -> PoseResult | None:
+    def solve_continuation(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,
+                           lower: np.ndarray, upper: np.ndarray) -> PoseResult | None:
         """:meth:`continuation_step` wrapped as a PoseResult (index from the epigraph variable)."""
         out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper)
         if out is None:
@@ -287,7 +291,8 @@ class NLPRefiner:
         return PoseResult(True, "newton", q, float(idx), legs, Method.NLP, nit=it, status="Newton_Converged",
                           warm=WarmStart(x=x, lam_g=lam_g, lam_x=lam_x, kref=kref))
 
-    def _run(self, solver, x0, p, lbx, ubx, kref, p_tool, R_tool, exact=True, **duals) -> PoseResult:
+    def _run(self, solver: ca.Function, x0: np.ndarray, p: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, kref: float,
+             p_tool: ArrayLike, R_tool: ArrayLike, exact: bool = True, **duals: np.ndarray) -> PoseResult:
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)
         st = solver.stats()
         x = np.asarray(sol["x"]).ravel()

@@ -23,10 +23,12 @@ import csv
 import json
 import math
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation, Slerp
 
 from dynamics.errors import InputError
@@ -45,6 +47,11 @@ ARC_TOL = 1e-6             # m: allowed radius mismatch / out-of-plane offset of
 _STEP_RTOL = 1e-9          # relative slack in step counting so float noise adds no sub-step
 _COLUMN_RE = re.compile(r"^(x|y|z|roll|pitch|yaw|feed)(?:\[\s*([^\]]*?)\s*\]|_(.+))?$", re.I)
 _POSE_HINT = "x, y, z, roll, pitch, yaw"
+# annotation aliases: (length, angle, feed or None) unit names; (position [m], rpy [rad], feed [m/s] or None);
+# a discretised piece (positions, rpy, rotations, feed or None)
+_Units = tuple[str, str, str | None]
+_Pose = tuple[np.ndarray, np.ndarray, float | None]
+_Piece = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
 
 
 class PathError(InputError):
@@ -63,7 +70,7 @@ class ToolPath:
     s: np.ndarray
     source: str = ""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         n = len(self.positions)
         shapes = {"positions": (n, 3), "rpy": (n, 3), "rotations": (n, 3, 3), "s": (n,)}
         if self.feed is not None:
@@ -81,7 +88,8 @@ class ToolPath:
         return self.positions.shape[0]
 
     @classmethod
-    def from_poses(cls, positions, rpy, feed=None, source: str = "") -> "ToolPath":
+    def from_poses(cls, positions: ArrayLike, rpy: ArrayLike, feed: ArrayLike | None = None,
+                   source: str = "") -> ToolPath:
         """Build from positions (N,3) m, rpy (N,3) rad and feed (N,) or scalar m/s (or None)."""
         positions = np.asarray(positions, dtype=float)
         rpy = np.asarray(rpy, dtype=float)
@@ -90,20 +98,20 @@ class ToolPath:
         return cls(positions, rpy, rpy_to_matrix(rpy), feed, arc_length(positions), source)
 
 
-def arc_length(positions) -> np.ndarray:
+def arc_length(positions: ArrayLike) -> np.ndarray:
     """Cumulative polyline length [m] of positions (N,3), starting at 0."""
     d = np.linalg.norm(np.diff(np.asarray(positions, dtype=float), axis=0), axis=1)
     return np.concatenate([[0.0], np.cumsum(d)])
 
 
-def relative_angles(Ra, Rb) -> np.ndarray:
+def relative_angles(Ra: ArrayLike, Rb: ArrayLike) -> np.ndarray:
     """Angle [rad] of Ra^T Rb, batched (dynamics.spatial.rotation_angle), at least 1-D."""
     return np.atleast_1d(rotation_angle(Ra, Rb))
 
 
 # ----------------------------------------------------------------------------- parsing helpers
 
-def _number(value, where: str, field: str, unit: str, text: bool = False) -> float:
+def _number(value: object, where: str, field: str, unit: str, text: bool = False) -> float:
     """A finite float from a JSON number (or, if text, a CSV string), else PathError."""
     expect = f"(expected a finite number in {unit})"
     if text and isinstance(value, str):
@@ -120,18 +128,18 @@ def _number(value, where: str, field: str, unit: str, text: bool = False) -> flo
     return x
 
 
-def _vector(value, where: str, field: str, unit: str) -> np.ndarray:
+def _vector(value: object, where: str, field: str, unit: str) -> np.ndarray:
     """A length-3 list of finite numbers (file units, unscaled)."""
     if not isinstance(value, list) or len(value) != 3:
         raise PathError(f"{where}, field '{field}': {value!r} is not a list of 3 numbers ({unit})")
     return np.array([_number(v, where, f"{field}[{k}]", unit) for k, v in enumerate(value)])
 
 
-def _quoted(names) -> str:
+def _quoted(names: Iterable[str]) -> str:
     return ", ".join(f"'{n}'" for n in names)
 
 
-def _check_keys(obj, where: str, required, optional=()) -> None:
+def _check_keys(obj: object, where: str, required: Sequence[str], optional: Sequence[str] = ()) -> None:
     """obj must be a dict holding all required keys and no keys beyond required + optional."""
     allowed = ", ".join(list(required) + list(optional))
     if not isinstance(obj, dict):
@@ -144,7 +152,8 @@ def _check_keys(obj, where: str, required, optional=()) -> None:
             raise PathError(f"{where}, field '{key}': missing (required: {', '.join(required)})")
 
 
-def _pick_unit(kind: str, allowed: dict, declared, argument, where: str, field: str) -> str:
+def _pick_unit(kind: str, allowed: dict, declared: Sequence[tuple[str, str]], argument: str | None, where: str,
+               field: str) -> str:
     """Resolve one unit from declared [(field, unit)] pairs and a function argument;
     field names the error when nothing is declared."""
     names = "|".join(allowed)
@@ -169,7 +178,8 @@ def _pick_unit(kind: str, allowed: dict, declared, argument, where: str, field: 
     return unit
 
 
-def _units(where, declared: dict, length_arg, angle_arg, has_feed: bool, csv_file: bool):
+def _units(where: str, declared: dict, length_arg: str | None, angle_arg: str | None, has_feed: bool,
+           csv_file: bool) -> _Units:
     """(length, angle, feed|None) units; declared maps field name -> unit as written."""
     lf, af = (("x", "roll") if csv_file else ("length", "angle"))
     length = _pick_unit("length", LENGTH_UNITS, [(f, u) for f, u in declared.items()
@@ -185,7 +195,7 @@ def _units(where, declared: dict, length_arg, angle_arg, has_feed: bool, csv_fil
     return length, angle, feed
 
 
-def _pose(values: dict, where: str, units, text: bool = False):
+def _pose(values: dict, where: str, units: _Units, text: bool = False) -> _Pose:
     """(position [m], rpy [rad], feed [m/s] or None) from raw field values in file units."""
     length, angle, feed_unit = units
     pos = np.array([_number(values[f], where, f, length, text) for f in LENGTH_FIELDS]) * LENGTH_UNITS[length]
@@ -202,7 +212,8 @@ def _pose(values: dict, where: str, units, text: bool = False):
 
 # ----------------------------------------------------------------------------- waypoint files
 
-def _read_csv(name: str, text: str, length_unit, angle_unit):
+def _read_csv(name: str, text: str, length_unit: str | None, angle_unit: str | None) -> tuple[list[str], list[_Pose],
+              str]:
     """(labels, positions, rpy, feeds, length unit) from the text of a CSV waypoint file."""
     header, rows = None, []
     for ln, line in enumerate(text.splitlines(), 1):
@@ -244,14 +255,15 @@ def _read_csv(name: str, text: str, length_unit, angle_unit):
     return labels, poses, units[0]
 
 
-def _json_units(name: str, doc: dict, length_unit, angle_unit, has_feed: bool):
+def _json_units(name: str, doc: dict, length_unit: str | None, angle_unit: str | None, has_feed: bool) -> _Units:
     units = doc.get("units", {})
     _check_keys(units, f"{name} units", (), ("length", "angle", "feed"))
     declared = {k: str(v).strip().lower() for k, v in units.items()}
     return _units(f"{name} units", declared, length_unit, angle_unit, has_feed, False)
 
 
-def _read_json_waypoints(name: str, doc: dict, length_unit, angle_unit):
+def _read_json_waypoints(name: str, doc: dict, length_unit: str | None, angle_unit: str | None) -> tuple[list[str],
+                         list[_Pose], str]:
     """(labels, poses, length unit) from a JSON waypoint document."""
     _check_keys(doc, name, ("waypoints",), ("units", "description"))
     wps = doc["waypoints"]
@@ -268,7 +280,7 @@ def _read_json_waypoints(name: str, doc: dict, length_unit, angle_unit):
     return labels, poses, units[0]
 
 
-def _check_repeats(name: str, labels, positions, rotations) -> None:
+def _check_repeats(name: str, labels: Sequence[str], positions: np.ndarray, rotations: np.ndarray) -> None:
     d = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     ang = relative_angles(rotations[:-1], rotations[1:])
     for i in np.flatnonzero((d <= SAME_POSITION_TOL) & (ang <= SAME_ANGLE_TOL)):
@@ -277,7 +289,8 @@ def _check_repeats(name: str, labels, positions, rotations) -> None:
                         f"or > {SAME_ANGLE_TOL:g} rad in orientation)")
 
 
-def _build_waypoints(name, labels, poses, unit, max_jump) -> ToolPath:
+def _build_waypoints(name: str, labels: Sequence[str], poses: Sequence[_Pose], unit: str,
+                     max_jump: float | None) -> ToolPath:
     """Validate (count, repeats, jumps) and build the waypoint ToolPath."""
     if len(poses) < 2:
         where = f" ({labels[0]})" if labels else ""
@@ -307,7 +320,8 @@ def _n_steps(dist: float, angle: float, spacing: float, angle_spacing: float) ->
     return max(math.ceil(dist / spacing * k), math.ceil(angle / angle_spacing * k), 1)
 
 
-def _orient(rpy0, rpy1, R0, R1, t):
+def _orient(rpy0: np.ndarray, rpy1: np.ndarray, R0: np.ndarray, R1: np.ndarray,
+            t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Slerp R0 -> R1 at t in (0, 1]; rpy unwrapped from rpy0; t == 1 gives rpy1, R1 exactly."""
     R = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))(t).as_matrix()
     rpy = np.unwrap(np.vstack([rpy0, matrix_to_rpy(R)]), axis=0)[1:]
@@ -315,13 +329,13 @@ def _orient(rpy0, rpy1, R0, R1, t):
     return rpy, R
 
 
-def _check_spacing(spacing, angle_spacing) -> None:
+def _check_spacing(spacing: float, angle_spacing: float) -> None:
     for name, v in (("spacing", spacing), ("angle_spacing", angle_spacing)):
         if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
             raise PathError(f"argument {name}={v!r} must be a finite number > 0 (m / rad)")
 
 
-def _assemble(pieces, source: str) -> ToolPath:
+def _assemble(pieces: Sequence[_Piece], source: str) -> ToolPath:
     """Concatenate [(pos, rpy, R, feed|None)] pieces into a ToolPath."""
     pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*pieces))
     return ToolPath(pos, rpy, R, feed, arc_length(pos), source)
@@ -353,13 +367,14 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
 
 # ----------------------------------------------------------------------------- segment files
 
-def _rotate(v, axis, angles):
+def _rotate(v: np.ndarray, axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """Rodrigues: rotate vector v (3,) about unit axis by angles (k,) [rad] -> (k, 3)."""
     c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
     return v * c + np.cross(axis, v) * s + axis * (axis @ v) * (1.0 - c)
 
 
-def _arc(where: str, seg: dict, p0, p1, unit: str):
+def _arc(where: str, seg: dict, p0: np.ndarray, p1: np.ndarray,
+         unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """(center [m], unit normal, start offset, radius [m], signed sweep [rad]) of an arc segment."""
     scale = LENGTH_UNITS[unit]
     c = _vector(seg["center"], where, "center", unit) * scale
@@ -389,7 +404,8 @@ def _arc(where: str, seg: dict, p0, p1, unit: str):
     return c, nrm, u0, r0, sweep if direction == "ccw" else -sweep
 
 
-def _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing) -> ToolPath:
+def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: str | None, spacing: float,
+                   angle_spacing: float) -> ToolPath:
     """Discretised ToolPath from a JSON segment document."""
     _check_spacing(spacing, angle_spacing)
     _check_keys(doc, name, ("start", "segments"), ("units", "feed", "description"))
@@ -444,7 +460,7 @@ PATH_EXTENSIONS = (".csv", ".json")
 GCODE_EXTENSIONS = (".nc", ".gcode", ".ngc", ".tap")  # read by planner.gcode
 
 
-def read_text_file(file, what: str = "path file") -> str:
+def read_text_file(file: str | Path, what: str = "path file") -> str:
     """The UTF-8 text of a file (a BOM is dropped); InputError for a missing, non-regular or
     non-UTF-8 file, naming the file and the byte offset."""
     path = Path(file)
@@ -465,9 +481,9 @@ def decode_text(data: bytes, name: str) -> str:
                         "save the file as UTF-8", source=name, line=line) from None
 
 
-def load_path(file, length_unit: str | None = None, angle_unit: str | None = None, *,
+def load_path(file: str | Path, length_unit: str | None = None, angle_unit: str | None = None, *,
               spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
-              max_jump: float | None = None, orientation_rpy=None) -> ToolPath:
+              max_jump: float | None = None, orientation_rpy: ArrayLike | None = None) -> ToolPath:
     """Load a .csv / .json waypoint file (returned as its waypoints, SI), a .json segment file
     (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]) or a
     G-code program (.nc, .gcode, .ngc, .tap; planner.gcode.read_gcode, discretised likewise).
@@ -486,7 +502,7 @@ def load_path(file, length_unit: str | None = None, angle_unit: str | None = Non
 
 def parse_path_text(text: str, name: str, ext: str, length_unit: str | None = None, angle_unit: str | None = None,
                     *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
-                    max_jump: float | None = None, orientation_rpy=None) -> ToolPath:
+                    max_jump: float | None = None, orientation_rpy: ArrayLike | None = None) -> ToolPath:
     """A path from the text of a path file of type ``ext`` (.csv, .json or a G-code extension);
     ``name`` is used in messages. See :func:`load_path`."""
     ext = ext.lower()
@@ -515,7 +531,7 @@ def parse_path_text(text: str, name: str, ext: str, length_unit: str | None = No
                                max_jump=max_jump)
 
 
-def parse_path_document(doc, name: str = "path", length_unit: str | None = None, angle_unit: str | None = None,
+def parse_path_document(doc: dict, name: str = "path", length_unit: str | None = None, angle_unit: str | None = None,
                         *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
                         max_jump: float | None = None) -> ToolPath:
     """A path from a JSON document (what a JSON path file holds: "waypoints" or "segments")."""

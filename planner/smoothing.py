@@ -14,14 +14,20 @@ As mu_k grows q_k -> q*_k, so the iteration ends with every limit met.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 import osqp
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
+
+if TYPE_CHECKING:
+    from stiffness.symbolic import SymbolicModel
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +45,7 @@ class SmoothingResult:
     n_qp: int
 
 
-def leg_jacobian_function(symbolic) -> Batched:
+def leg_jacobian_function(symbolic: SymbolicModel) -> Batched:
     """Batched (L (6), dL/dq (6 x n)) of the hybrid IK, from the robot's symbolic model."""
     return Batched(symbolic.compiled("legs_jacobian"))
 
@@ -48,7 +54,7 @@ def _second_difference(N: int) -> sp.csc_matrix:
     return sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(N - 2, N)).tocsc()
 
 
-def roughness(q, scale) -> float:
+def roughness(q: ArrayLike, scale: ArrayLike) -> float:
     d2 = np.diff(np.asarray(q) / scale, 2, axis=0)
     return float(np.sum(d2 * d2))
 
@@ -56,7 +62,8 @@ def roughness(q, scale) -> float:
 MU_PIN = 1e3  # weight above which a waypoint is pinned to its stiffest joints
 
 
-def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
+def solve_qp(P: sp.spmatrix, qv: np.ndarray, A: sp.spmatrix, lo: np.ndarray, hi: np.ndarray,
+             eps: float = 1e-7) -> tuple[np.ndarray | None, int, str]:
     """min 1/2 z^T P z + qv^T z  s.t.  lo <= A z <= hi (P sparse positive definite).
 
     A convex QP whose unconstrained minimiser (one sparse banded solve) satisfies every
@@ -78,9 +85,12 @@ def solve_qp(P, qv, A, lo, hi, eps: float = 1e-7):
     return res.x, 1, res.info.status
 
 
-def smooth_path(q_star, index_star, free, lower, upper, dq_max, legs_jac, leg_lo, leg_hi,
-                p_tool, R_cols, evaluate_index, max_loss: float = 0.01, mu0: float = 1e-10,
-                max_rounds: int = 25, floor=None) -> SmoothingResult:
+def smooth_path(q_star: ArrayLike, index_star: ArrayLike, free: Iterable[int], lower: ArrayLike, upper: ArrayLike,
+                dq_max: ArrayLike, legs_jac: Batched, leg_lo: float | np.ndarray, leg_hi: float | np.ndarray,
+                p_tool: np.ndarray, R_cols: np.ndarray,
+                evaluate_index: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], max_loss: float = 0.01,
+                mu0: float = 1e-10,
+                max_rounds: int = 25, floor: np.ndarray | None = None) -> SmoothingResult:
     """Smooth the free joints of q_star (N, n) within ``max_loss`` relative index loss.
 
     ``evaluate_index(q (N,n)) -> (index (N,), legs (N,6))`` is the exact model;

@@ -25,12 +25,21 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Sequence, Union
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.trajectory import SegmentKind, Trajectory
+
+if TYPE_CHECKING:
+    from ruckig import InputParameter, Profile
+    from ruckig import Trajectory as RuckigTrajectory
+    from scipy.interpolate import CubicSpline
+    from toppra.interpolator import AbstractGeometricPath
 
 log = logging.getLogger(__name__)
 
@@ -143,7 +152,7 @@ class P2PTiming:
 # ---------------------------------------------------------------------------------------
 
 
-def _vector(x, name: str, n: int | None = None) -> np.ndarray:
+def _vector(x: ArrayLike, name: str, n: int | None = None) -> np.ndarray:
     """x as a 1-D float array of length n (if given), all entries finite."""
     a = np.atleast_1d(np.asarray(x, dtype=float))
     if a.ndim != 1:
@@ -157,7 +166,7 @@ def _vector(x, name: str, n: int | None = None) -> np.ndarray:
     return a
 
 
-def _limits(x, name: str, n: int, allow_inf: bool) -> np.ndarray:
+def _limits(x: ArrayLike, name: str, n: int, allow_inf: bool) -> np.ndarray:
     """Per-joint limit vector: strictly positive, finite unless allow_inf (NaN never)."""
     a = np.atleast_1d(np.asarray(x, dtype=float))
     if a.shape != (n,):
@@ -176,7 +185,7 @@ def _period(dt: float) -> float:
     return dt
 
 
-def _path_inputs(s, q) -> tuple[np.ndarray, np.ndarray]:
+def _path_inputs(s: ArrayLike, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Validate s (N,) strictly increasing and q (N, n), both finite."""
     s = _vector(s, "s")
     q = np.asarray(q, dtype=float)
@@ -202,7 +211,7 @@ def _path_inputs(s, q) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------
 
 
-def _initial_grid(s: np.ndarray, grid_points, min_points: int) -> np.ndarray:
+def _initial_grid(s: np.ndarray, grid_points: int | ArrayLike | None, min_points: int) -> np.ndarray:
     """toppra gridpoints [m] from the waypoints s.
 
     None: the waypoints, each interval split uniformly so that there are >= min_points.
@@ -234,7 +243,8 @@ def _densify(grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def _solve_toppra(path, grid: np.ndarray, v_lim: np.ndarray, a_lim: np.ndarray):
+def _solve_toppra(path: AbstractGeometricPath, grid: np.ndarray, v_lim: np.ndarray,
+                  a_lim: np.ndarray) -> tuple[np.ndarray | None, str]:
     """Rest-to-rest TOPP-RA on gridpoints; returns (sd at gridpoints [m/s] or None, text).
 
     Uses the seidel solver wrapper (the only working backend here) and the
@@ -267,7 +277,8 @@ def _grid_times(grid: np.ndarray, sd_grid: np.ndarray) -> np.ndarray | None:
     return np.concatenate([[0.0], np.cumsum(2.0 * np.diff(grid) / pair)])
 
 
-def _sample_path_parameter(grid, sd_grid, t_grid, dt):
+def _sample_path_parameter(grid: np.ndarray, sd_grid: np.ndarray, t_grid: np.ndarray,
+                           dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Sample s(t) of the constant-sdd-per-interval profile at whole periods dt.
 
     The profile (duration T) is stretched to T' = ceil(T/dt)*dt >= T. Returns
@@ -289,7 +300,8 @@ def _sample_path_parameter(grid, sd_grid, t_grid, dt):
     return t, s, sd, sdd, c
 
 
-def _joint_kinematics(path, n: int, s, sd, sdd):
+def _joint_kinematics(path: AbstractGeometricPath, n: int, s: np.ndarray, sd: np.ndarray,
+                      sdd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """q(s), q'(s) sd, q''(s) sd^2 + q'(s) sdd for the first n path coordinates."""
     q = path(s, 0)[:, :n]
     dq = path(s, 1)[:, :n]
@@ -316,7 +328,8 @@ def _peak_ratio(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
     return np.max(np.abs(x), axis=0) / limit
 
 
-def _path_ratios(q, qd, qdd, s, sd, dt, v_max, a_max, feed):
+def _path_ratios(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, s: np.ndarray, sd: np.ndarray, dt: float,
+                 v_max: np.ndarray, a_max: np.ndarray, feed: float) -> tuple[np.ndarray, np.ndarray, float]:
     """(peak_ratio_v (n,), peak_ratio_a (n,), peak_ratio_sd) over analytic and FD values."""
     rv = np.maximum(_peak_ratio(qd, v_max), _peak_ratio(_fd_velocity(q, dt), v_max))
     ra = np.maximum(_peak_ratio(qdd, a_max), _peak_ratio(_fd_acceleration(q, dt), a_max))
@@ -325,19 +338,19 @@ def _path_ratios(q, qd, qdd, s, sd, dt, v_max, a_max, feed):
 
 
 def time_parameterise_path(
-    s,
-    q,
-    v_max,
-    a_max,
+    s: ArrayLike,
+    q: ArrayLike,
+    v_max: ArrayLike,
+    a_max: ArrayLike,
     path_speed_max: float,
     dt: float = 0.002,
-    grid_points=None,
+    grid_points: int | ArrayLike | None = None,
     *,
     bc_type: str = "not-a-knot",
     max_tries: int = 6,
     shrink: float = 0.99,
     min_grid_points: int = 200,
-    j_max=None,
+    j_max: ArrayLike | None = None,
 ) -> PathTiming:
     """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt;
     with ``j_max`` a jerk-limited timing instead (see Notes).
@@ -444,13 +457,14 @@ def time_parameterise_path(
     return _path_result(last, attempt, dt, v_max, a_max, feed, n)
 
 
-def _path_message(ok: bool, attempt: int, rv, ra, rs, n_grid: int) -> str:
+def _path_message(ok: bool, attempt: int, rv: np.ndarray, ra: np.ndarray, rs: float, n_grid: int) -> str:
     head = "limits satisfied on the sampled output" if ok else "sampled output violates limits"
     return (f"{head} after {attempt} toppra solve(s), {n_grid} gridpoints; peak ratios: "
             f"velocity {np.max(rv):.6f}, acceleration {np.max(ra):.6f}, feed {rs:.6f}")
 
 
-def _path_result(last: dict, attempt: int, dt: float, v_max, a_max, feed: float, n: int) -> PathTiming:
+def _path_result(last: dict, attempt: int, dt: float, v_max: np.ndarray, a_max: np.ndarray, feed: float,
+                 n: int) -> PathTiming:
     """Assemble PathTiming from the last try (empty arrays if toppra never succeeded)."""
     if "sampled" not in last:
         e, e2 = np.zeros(0), np.zeros((0, n))
@@ -483,7 +497,7 @@ _MERGE_TOL = 0.1  # a piece may lose this fraction of V, A or J against its best
 _BIG = 1e9  # finite stand-in for an unbounded path-coordinate limit (Ruckig needs finite ones)
 
 
-def _derivative_bounds(spline, grid: np.ndarray, sub: int = 4):
+def _derivative_bounds(spline: CubicSpline, grid: np.ndarray, sub: int = 4) -> np.ndarray:
     """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline,
     from sub+1 points per interval (ends included)."""
     u = np.linspace(0.0, 1.0, sub + 1)
@@ -495,12 +509,13 @@ def _derivative_bounds(spline, grid: np.ndarray, sub: int = 4):
     return np.stack(out)
 
 
-def _coordinate_limits(P1, P2, P3, v, a, j, feed):
+def _coordinate_limits(P1: np.ndarray, P2: np.ndarray, P3: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
+                       feed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Limits (V, A, J) of sd, sdd, sddd that keep every joint within v, a, j for derivative
     bounds P1, P2, P3 (..., n) (chain rule and triangle inequality, time_parameterise_path Notes).
     Returns arrays of shape P1.shape[:-1]."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        def lim(num, den):  # num/den per joint, inf where den == 0 or num == inf
+        def lim(num: ArrayLike, den: np.ndarray) -> np.ndarray:  # num/den per joint, inf where den == 0 or num == inf
             return np.where(den > 0, num / np.where(den > 0, den, 1.0), np.inf)
 
         V = np.minimum.reduce([lim(v, P1), np.sqrt(lim(_V_SHARE * a, P2)), np.cbrt(lim(_V_SHARE * j, P3))])
@@ -513,7 +528,8 @@ def _coordinate_limits(P1, P2, P3, v, a, j, feed):
     return V, A, J
 
 
-def _pieces(bounds, v, a, j, feed):
+def _pieces(bounds: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
+            feed: float) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray, np.ndarray]:
     """Greedy merge of grid intervals into pieces: [(first, stop) interval ranges] and the
     piece limits (V, A, J) each (P,), from the worst-case derivative bounds over each piece."""
     P1, P2, P3 = bounds
@@ -539,7 +555,7 @@ def _pieces(bounds, v, a, j, feed):
     return ranges, L[:, 0], L[:, 1], L[:, 2]
 
 
-def _speed_change_time(dv, A, J):
+def _speed_change_time(dv: ArrayLike, A: float, J: float) -> np.ndarray:
     """[s] shortest time to change speed by dv >= 0 between zero accelerations (|sdd| <= A,
     |sddd| <= J): 2 sqrt(dv/J) if the acceleration limit is not reached, else dv/A + A/J."""
     return np.where(dv <= A * A / J, 2.0 * np.sqrt(dv / J), dv / A + A / J)
@@ -547,7 +563,7 @@ def _speed_change_time(dv, A, J):
 
 def _reach(v0: float, length: float, A: float, J: float, cap: float) -> float:
     """Largest v in [v0, cap] reachable from v0 over length [m]: (v0 + v)/2 T(v - v0) <= length."""
-    def dist(v):
+    def dist(v: float) -> float:
         return 0.5 * (v0 + v) * float(_speed_change_time(v - v0, A, J))
 
     if cap <= v0 or dist(cap) <= length:
@@ -559,7 +575,7 @@ def _reach(v0: float, length: float, A: float, J: float, cap: float) -> float:
     return lo
 
 
-def _junction_speeds(lengths, V, A, J):
+def _junction_speeds(lengths: np.ndarray, V: np.ndarray, A: np.ndarray, J: np.ndarray) -> np.ndarray:
     """Speeds [m/s] at the P+1 piece junctions: 0 at both ends, <= the V of both neighbours,
     and reachable (backward then forward pass with the exact S-curve distance)."""
     P = len(lengths)
@@ -573,7 +589,8 @@ def _junction_speeds(lengths, V, A, J):
     return u
 
 
-def _scurve_pieces(ruckig, knots, u, V, A, J):
+def _scurve_pieces(ruckig: ModuleType, knots: np.ndarray, u: np.ndarray, V: np.ndarray, A: np.ndarray,
+                   J: np.ndarray) -> tuple[list[Profile], np.ndarray]:
     """1-D Ruckig profiles of s over each piece (rest -> junction speeds -> rest, zero
     acceleration at every junction); returns ([profile], [duration]) or raises RuntimeError."""
     profiles, durations = [], []
@@ -599,7 +616,8 @@ def _scurve_pieces(ruckig, knots, u, V, A, J):
     return profiles, np.array(durations)
 
 
-def _sample_scurves(profiles, durations, dt):
+def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
+                    dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Sample the chained profiles at whole periods, stretched to T' = ceil(T/dt) dt >= T:
     (t, s, sd, sdd, time_scale = T/T')."""
     T = float(np.sum(durations))
@@ -617,7 +635,9 @@ def _sample_scurves(profiles, durations, dt):
     return t, s, sd * c, sdd * c**2, c
 
 
-def _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink) -> PathTiming:
+def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
+                       feed: float, dt: float, grid: np.ndarray, bc_type: str, max_tries: int,
+                       shrink: float) -> PathTiming:
     """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify."""
     import ruckig
     from scipy.interpolate import CubicSpline
@@ -687,7 +707,8 @@ def _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_t
 # ---------------------------------------------------------------------------------------
 
 
-def _ruckig_input(ruckig, q0, q1, v0, a0, v1, a1, v_max, a_max, j_max):
+def _ruckig_input(ruckig: ModuleType, q0: np.ndarray, q1: np.ndarray, v0: np.ndarray, a0: np.ndarray, v1: np.ndarray,
+                  a1: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) -> InputParameter:
     inp = ruckig.InputParameter(q0.size)
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q0), list(v0), list(a0)
     inp.target_position, inp.target_velocity, inp.target_acceleration = list(q1), list(v1), list(a1)
@@ -697,7 +718,7 @@ def _ruckig_input(ruckig, q0, q1, v0, a0, v1, a1, v_max, a_max, j_max):
     return inp
 
 
-def _sample_ruckig(traj, dt: float, n: int):
+def _sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Sample a ruckig.Trajectory at k*dt, k = 0..K, last sample exactly at its end.
 
     Vectorised over the samples from the trajectory's per-DOF jerk profiles (7 phases of
@@ -719,7 +740,7 @@ def _sample_ruckig(traj, dt: float, n: int):
     return t, q, qd, qdd
 
 
-def _profile_state(pr, t: np.ndarray):
+def _profile_state(pr: Profile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk) at times t [s] from its
     start; past the profile's end it holds its final state (a DOF that finishes early)."""
     starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
@@ -735,7 +756,8 @@ def _profile_state(pr, t: np.ndarray):
 
 
 def point_to_point(
-    q0, q1, v_max, a_max, j_max, dt: float = 0.002, v0=None, a0=None, v1=None, a1=None
+    q0: ArrayLike, q1: ArrayLike, v_max: ArrayLike, a_max: ArrayLike, j_max: ArrayLike, dt: float = 0.002,
+    v0: ArrayLike | None = None, a0: ArrayLike | None = None, v1: ArrayLike | None = None, a1: ArrayLike | None = None
 ) -> P2PTiming:
     """Jerk-limited, time-synchronised joint move q0 -> q1 with Ruckig, sampled at dt.
 
@@ -786,7 +808,7 @@ def point_to_point(
     )
 
 
-def _p2p_failure(message: str, dt: float, n: int, v_max, a_max, j_max) -> P2PTiming:
+def _p2p_failure(message: str, dt: float, n: int, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) -> P2PTiming:
     e, e2 = np.zeros(0), np.zeros((0, n))
     return P2PTiming(success=False, message=message, duration=float("nan"), dt=dt, t=e, q=e2,
                      qd=e2, qdd=e2, v_max=v_max, a_max=a_max, j_max=j_max, final_error=float("nan"))
@@ -796,7 +818,7 @@ def _p2p_failure(message: str, dt: float, n: int, v_max, a_max, j_max) -> P2PTim
 # Concatenation
 # ---------------------------------------------------------------------------------------
 
-Segment = Union[P2PTiming, PathTiming]
+Segment = P2PTiming | PathTiming
 
 
 def _check_seam(i: int, prev: Segment, nxt: Segment) -> None:

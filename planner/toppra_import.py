@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 import sys
 import types
+from typing import Any
 
 _NAMES = ("matplotlib", "matplotlib.pyplot")
 
@@ -18,7 +19,7 @@ _NAMES = ("matplotlib", "matplotlib.pyplot")
 class _Deferred(types.ModuleType):
     """A placeholder module: the first attribute access imports the real one and delegates."""
 
-    def __getattr__(self, attr: str):
+    def __getattr__(self, attr: str) -> Any:
         real = _load_real()[self.__name__]
         return getattr(real, attr)
 
@@ -30,7 +31,7 @@ def _load_real() -> dict:
     return {name: importlib.import_module(name) for name in _NAMES}
 
 
-def import_toppra():
+def import_toppra() -> types.ModuleType:
     """The toppra module, imported without matplotlib when matplotlib is not loaded yet."""
     if "toppra" in sys.modules:
         return sys.modules["toppra"]

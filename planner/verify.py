@@ -44,9 +44,11 @@ benchmarks/bench_timing.py).
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.errors import LimitViolation
 from dynamics.trajectory import MotionLimits, SegmentKind, Trajectory
@@ -54,6 +56,7 @@ from dynamics.trajectory import MotionLimits, SegmentKind, Trajectory
 KINDS = ("position", "velocity", "acceleration", "jerk", "feed")
 _ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
 _PAD = 3
+_RatioOf = Callable[[np.ndarray, np.ndarray], np.ndarray]  # ratio_of(rows, cols) of the masked entries
 
 
 @dataclass(frozen=True)
@@ -136,7 +139,7 @@ class VerificationResult:
             raise LimitViolation(self.message)
 
 
-def _interior_extrema(q: np.ndarray, block: int = 2048):
+def _interior_extrema(q: np.ndarray, block: int = 2048) -> tuple[np.ndarray, np.ndarray]:
     """Column extrema of q (K, n) and of its raw m-th differences (m = 1, 2, 3; stencils inside
     the data only, not divided by dt^m): (min, max) each (4, n), row m = order (0: q itself).
     Works on blocks of ``block`` samples transposed to (n, block): cache-sized and contiguous
@@ -155,7 +158,7 @@ def _interior_extrema(q: np.ndarray, block: int = 2048):
     return mn, mx
 
 
-def _edge_parts(q: np.ndarray, order: int):
+def _edge_parts(q: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     """Raw order-th differences (n, order) of the stencils that reach into the rest before the
     first sample (lo = -order .. -1) and after the last (lo = K-order .. K-1); K >= 2 * 3."""
     qt = q.T
@@ -165,7 +168,7 @@ def _edge_parts(q: np.ndarray, order: int):
             np.diff(tail, n=order, axis=1)[:, _PAD - order:_PAD])
 
 
-def _full_differences(q: np.ndarray, order: int, at_rest: bool):
+def _full_differences(q: np.ndarray, order: int, at_rest: bool) -> tuple[np.ndarray, int]:
     """All raw order-th differences (n, M) touching the data and the index lo of the first."""
     qt = q.T
     if not at_rest:
@@ -177,7 +180,7 @@ def _full_differences(q: np.ndarray, order: int, at_rest: bool):
     return d[:, a:b], -order
 
 
-def _runs(mask: np.ndarray, ratio_of):
+def _runs(mask: np.ndarray, ratio_of: _RatioOf) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(row, first column, worst column, run length) of each run of True along axis 1, per row;
     ratio_of(rows, cols) gives the ratios of the masked entries."""
     rows, cols = np.nonzero(mask)  # sorted by row, then column
@@ -195,8 +198,9 @@ def _runs(mask: np.ndarray, ratio_of):
     return rows[first_of_run], cols[first_of_run], worst, lengths
 
 
-def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed=None, tool_speed=None,
-                      tolerances: Tolerances = Tolerances(), kinds=None, at_rest: bool = True,
+def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: ArrayLike | None = None,
+                      tool_speed: ArrayLike | None = None,
+                      tolerances: Tolerances = Tolerances(), kinds: Iterable[str] | None = None, at_rest: bool = True,
                       max_violations: int = 100) -> VerificationResult:
     """Check every sample of ``trajectory`` against ``limits`` (and the feed); see the module doc.
 
@@ -243,7 +247,9 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed=None
     peaks = {k: np.full(n, np.nan) for k in KINDS[:4]}
     peak_feed = float("nan")
 
-    def collect(kind, mask, ratio_of, value, limit_of, index, time, joint_names):
+    def collect(kind: str, mask: np.ndarray, ratio_of: _RatioOf,
+                value: np.ndarray, limit_of: Callable[[int, int], float], index: np.ndarray, time: np.ndarray,
+                joint_names: Sequence[str]) -> None:
         nonlocal n_runs, n_bad
         rows, _, worst, lengths = _runs(mask, ratio_of)
         n_runs += rows.size
@@ -333,7 +339,8 @@ def _path_samples(trajectory: Trajectory, K: int) -> np.ndarray:
     return np.asarray(trajectory.is_kind(SegmentKind.PATH), bool)
 
 
-def _message(success, K, kinds, peaks, peak_feed, violations, n_runs, n_bad) -> str:
+def _message(success: bool, K: int, kinds: Sequence[str], peaks: dict[str, np.ndarray], peak_feed: float,
+             violations: Sequence[Violation], n_runs: int, n_bad: int) -> str:
     parts = []
     for k in kinds:
         p = peak_feed if k == "feed" else np.nanmax(peaks[k]) if peaks[k].size else 0.0

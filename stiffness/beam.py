@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.spatial import block_rotation
 
@@ -31,7 +32,7 @@ class SectionProps:
     Iz: float
     J: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("A", "Iy", "Iz", "J"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0.0):
@@ -72,7 +73,7 @@ def circle_section(d: float, J: float | None = None) -> SectionProps:
     d = float(d)
     if not d > 0.0:
         raise ValueError(f"circle diameter must be > 0, got d={d!r}")
-    I = np.pi * d**4 / 64.0
+    I = np.pi * d**4 / 64.0  # noqa: E741 - I is the second moment of area (textbook symbol)
     return SectionProps(A=np.pi * d**2 / 4.0, Iy=I, Iz=I, J=2.0 * I if J is None else float(J))
 
 
@@ -81,7 +82,7 @@ def tube_section(d_out: float, d_in: float, J: float | None = None) -> SectionPr
     d_out, d_in = float(d_out), float(d_in)
     if not (d_out > d_in >= 0.0):
         raise ValueError(f"tube needs d_out > d_in >= 0, got d_out={d_out!r}, d_in={d_in!r}")
-    I = np.pi * (d_out**4 - d_in**4) / 64.0
+    I = np.pi * (d_out**4 - d_in**4) / 64.0  # noqa: E741 - the second moment of area
     A = np.pi * (d_out**2 - d_in**2) / 4.0
     return SectionProps(A=A, Iy=I, Iz=I, J=2.0 * I if J is None else float(J))
 
@@ -91,7 +92,7 @@ def generic_section(A: float, Iy: float, Iz: float, J: float) -> SectionProps:
     return SectionProps(A=float(A), Iy=float(Iy), Iz=float(Iz), J=float(J))
 
 
-def beam_stiffness_local(E, G, A, Iy, Iz, J, L) -> np.ndarray:
+def beam_stiffness_local(E: float, G: float, A: float, Iy: float, Iz: float, J: float, L: float) -> np.ndarray:
     """12x12 stiffness K_ij of a 3D Euler-Bernoulli beam in its local frame (thesis Eq. 1-2).
 
     E, G [Pa], A [m^2], Iy, Iz, J [m^4] (module doc), L [m]. Returns K with
@@ -119,7 +120,7 @@ def beam_stiffness_local(E, G, A, Iy, Iz, J, L) -> np.ndarray:
     return K
 
 
-def beam_frame(p_i, p_j, ref, tol: float = 1e-9) -> np.ndarray:
+def beam_frame(p_i: ArrayLike, p_j: ArrayLike, ref: ArrayLike, tol: float = 1e-9) -> np.ndarray:
     """Rotation R (3x3) whose columns are the element's local axes expressed in the global frame.
 
     x = (p_j - p_i) / |p_j - p_i| (points in m); y = ``ref`` with its x component removed,
@@ -147,7 +148,7 @@ def beam_frame(p_i, p_j, ref, tol: float = 1e-9) -> np.ndarray:
     return np.column_stack([x, y, np.cross(x, y)])
 
 
-def to_global(K_local, R) -> np.ndarray:
+def to_global(K_local: ArrayLike, R: ArrayLike) -> np.ndarray:
     """Stiffness in the global frame: T K T^T with T = blockdiag(R, ..., R) (thesis Eq. 3 and 5).
 
     R: 3x3, columns = local axes in global coordinates (``beam_frame``). Works for a 12x12

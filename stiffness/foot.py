@@ -38,11 +38,14 @@ from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
+from dynamics.expr import ArrayOrExpr, Expr
 from dynamics.structures import BeamFrameSpec
 from stiffness.msa import assemble_spec, condense, node_dofs
 from stiffness.vjm import transport, vjm_stiffness
@@ -73,13 +76,14 @@ class FootConstants:
     r_m: np.ndarray
 
 
-def _readonly(a) -> np.ndarray:
+def _readonly(a: ArrayLike) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.flags.writeable = False
     return a
 
 
-def ujoint_frame(frame_b, s):
+def ujoint_frame(frame_b: Sequence[ArrayLike],
+                 s: ArrayOrExpr) -> tuple[np.ndarray, np.ndarray, np.ndarray] | tuple[Expr, Expr, Expr]:
     """Axes (x_u, y_u, z_u) of the U-joint frame in the base frame X4 (see the module doc).
 
     frame_b: the bearing-house axes (x_b, y_b, z_b) in X4, each a (3,) unit vector (numbers);
@@ -106,7 +110,7 @@ def ujoint_frame(frame_b, s):
     return yb.copy(), np.cross(z, yb), z
 
 
-def bearing_house_stiffness(spec: BeamFrameSpec, apex_node: int = 2):
+def bearing_house_stiffness(spec: BeamFrameSpec, apex_node: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(K_m 6x6, k_m 4x4, r_m) of the bearing house at the virtual point m (frame b origin).
 
     1. MSA assembly of the arch (Eq. 18), 6n x 6n.
@@ -125,7 +129,8 @@ def bearing_house_stiffness(spec: BeamFrameSpec, apex_node: int = 2):
     return K_m, condense(K_m, KM_DOFS), r_m
 
 
-def ujoint_stiffness(spec: BeamFrameSpec, hub_node: int = 0, cross_node: int = 5, tol: float = 1e-9):
+def ujoint_stiffness(spec: BeamFrameSpec, hub_node: int = 0, cross_node: int = 5,
+                     tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, float]:
     """(K_6 6x6, k_u 2x2, h_u) of the U-shape joint at node 6 in frame u.
 
     1. MSA assembly (Eq. 28), node 1 clamped to ground through element 1 (the shaft stub).
@@ -156,7 +161,7 @@ def foot_constants(bearing_house: BeamFrameSpec, ujoint: BeamFrameSpec) -> FootC
     return FootConstants(k_m=_readonly(k_m), k_u=_readonly(k_u), h_u=h_u, r_m=_readonly(r_m))
 
 
-def load_foot_specs(path: str | Path | None = None, table: str | None = None):
+def load_foot_specs(path: str | Path | None = None, table: str | None = None) -> tuple[BeamFrameSpec, BeamFrameSpec]:
     """(bearing_house, ujoint) BeamFrameSpecs from a TOML file.
 
     ``path`` defaults to the shipped snippet stiffness/foot_iwr_snippet.toml; ``table`` is the

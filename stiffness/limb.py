@@ -6,12 +6,17 @@ same code runs on floats, numpy arrays and CasADi expressions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 from dynamics.description import BallScrewStiffness, CrankCylinderStiffness, Cylinder
+from dynamics.expr import ArrayOrExpr
 from dynamics.hydraulics.cylinder import HydraulicCylinder, chamber_compliances
 
+# sin, cos, sqrt of numbers or CasADi expressions (math.* or ca.*), passed in by the caller
+MathFn = Callable[[ArrayOrExpr], ArrayOrExpr]
 
-def cylinder_stiffness(cyl: Cylinder, x):
+
+def cylinder_stiffness(cyl: Cylinder, x: ArrayOrExpr) -> ArrayOrExpr:
     """Axial stiffness [N/m] of a double-acting cylinder at stroke position x [m] (thesis Eq. 36).
 
     k = A1^2 / C1 + A2^2 / C2, with the chamber compliances [m^3/Pa]
@@ -27,7 +32,7 @@ def cylinder_stiffness(cyl: Cylinder, x):
     return hc.piston_area_m2**2 / c1 + hc.rod_side_area_m2**2 / c2
 
 
-def ball_screw_stiffness(spec: BallScrewStiffness, q):
+def ball_screw_stiffness(spec: BallScrewStiffness, q: ArrayOrExpr) -> ArrayOrExpr:
     """Ball screw axial stiffness [N/m] at nut position q [m]: nut and shaft in series.
 
     Publication V calls k_y2 "the sum of the nut stiffness and the shaft stiffness"; springs in
@@ -37,7 +42,8 @@ def ball_screw_stiffness(spec: BallScrewStiffness, q):
     return 1.0 / (1.0 / spec.k_nut + (spec.length_offset + q) / (spec.shaft_modulus * area))
 
 
-def crank_geometry(spec: CrankCylinderStiffness, axis, angle, sin, cos, sqrt):
+def crank_geometry(spec: CrankCylinderStiffness, axis: Sequence[float], angle: ArrayOrExpr, sin: MathFn, cos: MathFn,
+                   sqrt: MathFn) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Cylinder length c [m] and lever d [m] of the tipping crank (thesis Fig. 16).
 
     M = cylinder base (fixed), C = crank pin rotated by ``angle`` about ``axis`` (unit, through
@@ -58,7 +64,8 @@ def crank_geometry(spec: CrankCylinderStiffness, axis, angle, sin, cos, sqrt):
     return c, d
 
 
-def crank_joint_stiffness(spec: CrankCylinderStiffness, axis, angle, sin, cos, sqrt):
+def crank_joint_stiffness(spec: CrankCylinderStiffness, axis: Sequence[float], angle: ArrayOrExpr, sin: MathFn,
+                          cos: MathFn, sqrt: MathFn) -> ArrayOrExpr:
     """Rotational stiffness [N m/rad] of the tipping joint: k3 = d^2 k_t (thesis Eq. 47-50),
     with k_t the cylinder stiffness (Eq. 36) at its stroke position c - c_min."""
     c, d = crank_geometry(spec, axis, angle, sin, cos, sqrt)

@@ -11,21 +11,28 @@ Reference point and axes: K maps the small twist [d (3), theta (3)] of the tool 
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.batch import Batched
 from dynamics.description import (BallScrewStiffness, ConstantStiffness, CrankCylinderStiffness,
                                   RobotDescription)
+from dynamics.expr import Expr
 from dynamics.hybrid import HybridIKExpressions, hybrid_ik_casadi
 from dynamics.spatial import rot_cols
 from stiffness.foot import FootConstants, ujoint_frame
 from stiffness.limb import ball_screw_stiffness, crank_joint_stiffness, cylinder_stiffness
 
+if TYPE_CHECKING:
+    from stiffness.symbolic import SymbolicModel
 
-def _foot_frames(a: np.ndarray):
+
+def _foot_frames(a: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Bearing-house frame axes (x_b radial, y_b tangential = shaft axis, z_b = base normal)
     of each foot in X4, from the base anchor positions (6, 3)."""
     z = np.array([0.0, 0.0, 1.0])
@@ -38,7 +45,7 @@ def _foot_frames(a: np.ndarray):
     return out
 
 
-def foot_compliance_casadi(fc: FootConstants, frame, s):
+def foot_compliance_casadi(fc: FootConstants, frame: Sequence[ArrayLike], s: Expr) -> Expr:
     """3x3 compliance of one foot at the U-joint centre, in X4 (thesis Eq. 30-35).
 
     Virtual joints: the U-joint (2 DOF: [dx_u, dz_u] at node 6, Eq. 29) and the bearing house
@@ -59,7 +66,7 @@ def foot_compliance_casadi(fc: FootConstants, frame, s):
     return J @ Cloc @ J.T
 
 
-def joint_stiffness_casadi(robot: RobotDescription, q) -> list:
+def joint_stiffness_casadi(robot: RobotDescription, q: Expr) -> list:
     """Stiffness of each serial joint spring [N/m or N m/rad] as expressions of q."""
     out = []
     for k, j in enumerate(robot.serial.joints):
@@ -98,12 +105,13 @@ class StiffnessExpressions:
     K: object
 
     @property
-    def L(self):
+    def L(self) -> Expr:
         """Leg lengths (6x1) [m]."""
         return self.ik.L
 
 
-def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q, p_tool, R_tool) -> StiffnessExpressions:
+def stiffness_expressions(robot: RobotDescription, fc: FootConstants, q: Expr, p_tool: Expr,
+                          R_tool: Expr) -> StiffnessExpressions:
     """All stiffness quantities for one configuration as CasADi expressions (thesis Eq. 36-55)."""
     ik = hybrid_ik_casadi(robot, q, p_tool, R_tool)
     st = robot.stewart
@@ -164,7 +172,7 @@ class StiffnessModel:
     not given). Not thread-safe (its batch maps are cached per size): one per thread.
     """
 
-    def __init__(self, robot: RobotDescription, symbolic=None):
+    def __init__(self, robot: RobotDescription, symbolic: SymbolicModel | None = None):
         from stiffness.symbolic import SymbolicModel
         self.robot = robot
         self.symbolic = symbolic if symbolic is not None else SymbolicModel(robot)
@@ -172,12 +180,12 @@ class StiffnessModel:
         self._batched = Batched(self.symbolic.compiled("stiffness"))
         self._K_only = Batched(self.symbolic.compiled("stiffness_K"))
 
-    def evaluate(self, q, p_tool, R_tool) -> StiffnessBatch:
+    def evaluate(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike) -> StiffnessBatch:
         """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""
         Rv = rot_cols(R_tool)
         K, Ks, L, khy, kj = self._batched(q, p_tool, Rv)
         return StiffnessBatch(K=K, K_stewart=Ks, legs=L, k_hy=khy, k_joint=kj)
 
-    def stiffness(self, q, p_tool, R_tool) -> tuple[np.ndarray, np.ndarray]:
+    def stiffness(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Only (K (N,6,6), legs (N,6)): the planner's hot path."""
         return tuple(self._K_only(q, p_tool, rot_cols(R_tool)))

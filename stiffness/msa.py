@@ -9,9 +9,11 @@ fixed (zero displacement), so they are simply not assembled.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from stiffness.beam import (
     SectionProps,
@@ -23,6 +25,9 @@ from stiffness.beam import (
     to_global,
     tube_section,
 )
+
+if TYPE_CHECKING:
+    from dynamics.structures import BeamFrameSpec, Section
 
 
 @dataclass(frozen=True)
@@ -48,7 +53,7 @@ def _ground_index(end: str) -> int:
     return int(end[1:])
 
 
-def _end_point(end, nodes: np.ndarray, ground: np.ndarray):
+def _end_point(end: int | np.integer | str, nodes: np.ndarray, ground: np.ndarray) -> tuple[np.ndarray, int | None]:
     """(coordinates, node index or None for ground) of one element end."""
     if isinstance(end, (int, np.integer)) and not isinstance(end, bool):
         if not 0 <= end < len(nodes):
@@ -60,7 +65,7 @@ def _end_point(end, nodes: np.ndarray, ground: np.ndarray):
     return ground[k], None
 
 
-def element_global(el: Element, nodes, ground=()) -> tuple[np.ndarray, int | None, int | None]:
+def element_global(el: Element, nodes: ArrayLike, ground: ArrayLike = ()) -> tuple[np.ndarray, int | None, int | None]:
     """12x12 stiffness of one element in the structure frame (thesis Eq. 1-3) and its node ids."""
     nodes = np.asarray(nodes, dtype=float).reshape(-1, 3)
     ground = np.asarray(ground, dtype=float).reshape(-1, 3)
@@ -75,7 +80,7 @@ def element_global(el: Element, nodes, ground=()) -> tuple[np.ndarray, int | Non
     return to_global(K, R), n_i, n_j
 
 
-def assemble(nodes, elements: Sequence[Element], ground=()) -> np.ndarray:
+def assemble(nodes: ArrayLike, elements: Sequence[Element], ground: ArrayLike = ()) -> np.ndarray:
     """Global stiffness (6n x 6n) of a frame of n nodes by superposition (thesis Eq. 4, 18, 28).
 
     nodes: (n, 3) coordinates [m]; elements: ``Element`` list; ground: (g, 3) coordinates [m]
@@ -99,7 +104,7 @@ def assemble(nodes, elements: Sequence[Element], ground=()) -> np.ndarray:
     return K
 
 
-def condense(K, keep: Sequence[int]) -> np.ndarray:
+def condense(K: ArrayLike, keep: Sequence[int]) -> np.ndarray:
     """Static condensation (Guyan reduction) onto the kept DOFs (thesis Eq. 21-22, 25, 26, 29).
 
     K_red = K_kk - K_ko K_oo^-1 K_ok, rows/columns in the order of ``keep`` (DOF indices into K).
@@ -131,7 +136,7 @@ def node_dofs(node: int, which: Sequence[int] = range(6)) -> list[int]:
     return [6 * int(node) + int(w) for w in which]
 
 
-def section_from_spec(sec) -> SectionProps:
+def section_from_spec(sec: Section) -> SectionProps:
     """SectionProps from a ``dynamics.structures`` section model (rect/circle/tube/generic)."""
     shape = sec.shape
     J = getattr(sec, "J", None)
@@ -146,7 +151,7 @@ def section_from_spec(sec) -> SectionProps:
     raise ValueError(f"unknown section shape {shape!r}")
 
 
-def frame_from_spec(spec) -> tuple[np.ndarray, list[Element], np.ndarray]:
+def frame_from_spec(spec: BeamFrameSpec) -> tuple[np.ndarray, list[Element], np.ndarray]:
     """(nodes (n,3), elements, ground (g,3)) from a validated ``dynamics.structures.BeamFrameSpec``."""
     sections = {name: section_from_spec(s) for name, s in spec.sections.items()}
     elements = [
@@ -165,7 +170,7 @@ def frame_from_spec(spec) -> tuple[np.ndarray, list[Element], np.ndarray]:
     return nodes, elements, ground
 
 
-def assemble_spec(spec) -> np.ndarray:
+def assemble_spec(spec: BeamFrameSpec) -> np.ndarray:
     """Global stiffness (6n x 6n) of a ``BeamFrameSpec`` (thesis Eq. 4, 18, 28)."""
     nodes, elements, ground = frame_from_spec(spec)
     return assemble(nodes, elements, ground)

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.description import RobotDescription
 from dynamics.hybrid import HybridKinematics
@@ -53,7 +54,8 @@ class StiffnessReport:
         }
 
 
-def stiffness_report(robot: RobotDescription, q, p_tool, R_tool, tool_load: float = indices.DEFAULT_TOOL_LOAD,
+def stiffness_report(robot: RobotDescription, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike,
+                     tool_load: float = indices.DEFAULT_TOOL_LOAD,
                      model: StiffnessModel | None = None, kin: HybridKinematics | None = None) -> StiffnessReport:
     """Evaluate the model at one configuration; raises UnreachableError (naming the joint or leg)
     when the joints are outside their ranges or a leg leaves its stroke."""

@@ -10,14 +10,15 @@ Twists are ordered [translation; rotation], wrenches [force; moment].
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.spatial import skew
 
 
-def transport(r) -> np.ndarray:
+def transport(r: ArrayLike) -> np.ndarray:
     """6x6 map of a small deformation [Delta; Theta] at a point A to a point A + r (r in m).
 
     [[I, -[r]x], [0, I]] (thesis Eq. 10 and 24): Delta_B = Delta_A + Theta_A x r, Theta_B =
@@ -29,7 +30,7 @@ def transport(r) -> np.ndarray:
     return J
 
 
-def _pairs(jacobians, mats, what):
+def _pairs(jacobians: Sequence[ArrayLike], mats: Sequence[ArrayLike], what: str) -> list[tuple[np.ndarray, np.ndarray]]:
     if len(jacobians) != len(mats):
         raise ValueError(f"{len(jacobians)} Jacobians but {len(mats)} {what} matrices")
     out = []

@@ -21,4 +21,5 @@ from dynamics.hydraulics.valve import ServoValve, edge_flows, edge_openings, sig
 
 __all__ = ["Friction", "HydraulicCylinder", "chamber_compliances", "chamber_volumes", "effective_bulk_moduli",
            "fluid_volumes", "friction_force", "piston_force", "pressure_rates", "Supply", "cavitation",
-           "Hose", "return_line_rhs", "supply_line_rhs", "ServoValve", "edge_flows", "edge_openings", "signed_sqrt", "spool_rhs", "valve_flows"]
+           "Hose", "return_line_rhs", "supply_line_rhs", "ServoValve", "edge_flows", "edge_openings", "signed_sqrt",
+           "spool_rhs", "valve_flows"]

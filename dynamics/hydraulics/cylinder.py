@@ -29,8 +29,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import casadi as ca
+
+from dynamics.expr import ArrayOrExpr
+
+if TYPE_CHECKING:
+    from dynamics.description import Cylinder
 
 _DEPTH_RAMP_M = 1e-5  # d_r of the end-stop damping ramp
 
@@ -51,7 +57,7 @@ class Friction:
     stribeck_velocity_m_s: float = 0.01
     smoothing_velocity_m_s: float = 1.0e-3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("viscous_n_s_m", "coulomb_n", "static_n"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -90,7 +96,7 @@ class HydraulicCylinder:
     end_stop_stiffness_n_m: float = 1.0e9
     end_stop_damping_n_s_m: float = 1.0e5
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("piston_area_m2", "rod_side_area_m2", "stroke_m", "bulk_modulus_fluid_pa",
                      "bulk_modulus_wall_pa", "bulk_modulus_hose_pa"):
             v = getattr(self, name)
@@ -106,8 +112,8 @@ class HydraulicCylinder:
                              f"{self.piston_area_m2} m^2")
 
     @classmethod
-    def from_description(cls, cyl, *, friction: Friction | None = None, leakage_m3_s_pa: float = 0.0,
-                         **kw) -> "HydraulicCylinder":
+    def from_description(cls, cyl: Cylinder, *, friction: Friction | None = None, leakage_m3_s_pa: float = 0.0,
+                         **kw: float) -> HydraulicCylinder:
         """Cylinder of a robot description (``dynamics.description.Cylinder``: bore, rod, stroke,
         dead/hose volumes, fluid/cylinder/hose bulk moduli). Friction, leakage and end stops are
         not in the description: given here (defaults as the dataclass)."""
@@ -119,7 +125,8 @@ class HydraulicCylinder:
         return self.piston_area_m2 / self.rod_side_area_m2
 
 
-def _from_description_cached(cyl, friction, leakage, extra):
+def _from_description_cached(cyl: Cylinder, friction: Friction, leakage: float,
+                             extra: tuple[tuple[str, float], ...]) -> HydraulicCylinder:
     key = (id(cyl), friction, leakage, extra)
     hit = _CACHE.get(key)
     if hit is not None and hit[0] is cyl:
@@ -139,19 +146,19 @@ def _from_description_cached(cyl, friction, leakage, extra):
 _CACHE: dict = {}
 
 
-def chamber_volumes(cyl: HydraulicCylinder, x):
+def chamber_volumes(cyl: HydraulicCylinder, x: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Oil volumes (V1, V2) [m^3] inside the two chambers at stroke position x [m] (thesis Eq. 36)."""
     return (cyl.piston_area_m2 * x + cyl.dead_volume_piston_m3,
             cyl.rod_side_area_m2 * (cyl.stroke_m - x) + cyl.dead_volume_rod_m3)
 
 
-def fluid_volumes(cyl: HydraulicCylinder, x):
+def fluid_volumes(cyl: HydraulicCylinder, x: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Total compressed volumes (V1 + Vh1, V2 + Vh2) [m^3]: chamber plus its hose."""
     v1, v2 = chamber_volumes(cyl, x)
     return v1 + cyl.hose_volume_piston_m3, v2 + cyl.hose_volume_rod_m3
 
 
-def chamber_compliances(cyl: HydraulicCylinder, x):
+def chamber_compliances(cyl: HydraulicCylinder, x: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Hydraulic capacitances (C1, C2) [m^3/Pa] of the chambers with their hoses (thesis Eq. 36,
     seed 001 Eq. 9's C1, C2): C = (V + Vh)/B_w + V/B_c + Vh/B_h."""
     v1, v2 = chamber_volumes(cyl, x)
@@ -162,7 +169,7 @@ def chamber_compliances(cyl: HydraulicCylinder, x):
     return c1, c2
 
 
-def effective_bulk_moduli(cyl: HydraulicCylinder, x):
+def effective_bulk_moduli(cyl: HydraulicCylinder, x: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Effective bulk moduli (beta1, beta2) [Pa] of fluid, wall and hose in series:
     beta_i = (V_i + Vh_i) / C_i, so that C_i p_i' = (V_i + Vh_i)/beta_i p_i' (thesis Eq. 36)."""
     f1, f2 = fluid_volumes(cyl, x)
@@ -170,7 +177,8 @@ def effective_bulk_moduli(cyl: HydraulicCylinder, x):
     return f1 / c1, f2 / c2
 
 
-def pressure_rates(cyl: HydraulicCylinder, x, v, p1, p2, q1, q2):
+def pressure_rates(cyl: HydraulicCylinder, x: ArrayOrExpr, v: ArrayOrExpr, p1: ArrayOrExpr, p2: ArrayOrExpr,
+                   q1: ArrayOrExpr, q2: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Chamber pressure rates (p1', p2') [Pa/s] (seed 001 Eq. 9a-b / 15a-b); q1, q2 [m^3/s] flow INTO
     chamber 1 (piston side) and chamber 2 (rod side), v [m/s] positive = extension."""
     c1, c2 = chamber_compliances(cyl, x)
@@ -179,7 +187,7 @@ def pressure_rates(cyl: HydraulicCylinder, x, v, p1, p2, q1, q2):
             (q2 + cyl.rod_side_area_m2 * v + q_leak) / c2)
 
 
-def friction_force(friction: Friction, v):
+def friction_force(friction: Friction, v: ArrayOrExpr) -> ArrayOrExpr:
     """Smooth friction force [N] opposing the velocity v [m/s] (seed 001 Eq. 6-8, see module doc);
     positive for v > 0 (it is subtracted from the hydraulic force)."""
     f = friction
@@ -187,7 +195,7 @@ def friction_force(friction: Friction, v):
     return f.viscous_n_s_m * v + peak * ca.tanh(v / f.smoothing_velocity_m_s)
 
 
-def end_stop_force(cyl: HydraulicCylinder, x, v):
+def end_stop_force(cyl: HydraulicCylinder, x: ArrayOrExpr, v: ArrayOrExpr) -> ArrayOrExpr:
     """End-stop force [N] (positive = extending): penalty springs beyond x = 0 and x = stroke with
     depth-ramped damping (see module doc)."""
     k, c = cyl.end_stop_stiffness_n_m, cyl.end_stop_damping_n_s_m
@@ -196,7 +204,8 @@ def end_stop_force(cyl: HydraulicCylinder, x, v):
     return k * d0 - c * v * d0 / (d0 + _DEPTH_RAMP_M) - k * ds - c * v * ds / (ds + _DEPTH_RAMP_M)
 
 
-def piston_force(cyl: HydraulicCylinder, x, v, p1, p2):
+def piston_force(cyl: HydraulicCylinder, x: ArrayOrExpr, v: ArrayOrExpr, p1: ArrayOrExpr,
+                 p2: ArrayOrExpr) -> ArrayOrExpr:
     """Net actuator force [N], positive = extending (seed 001 Eq. 9c-d):
     p1 A1 - p2 A2 - F_fr(v) + F_stop(x, v)."""
     return (p1 * cyl.piston_area_m2 - p2 * cyl.rod_side_area_m2 - friction_force(cyl.friction, v)

@@ -22,6 +22,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from dynamics.expr import ArrayOrExpr
 
 
 @dataclass(frozen=True)
@@ -32,7 +36,7 @@ class Hose:
     inertance_pa_s2_m3: float
     capacitance_m3_pa: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("resistance_pa_s_m3", "inertance_pa_s2_m3", "capacitance_m3_pa"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -40,7 +44,7 @@ class Hose:
 
     @classmethod
     def from_geometry(cls, length_m: float, diameter_m: float, bulk_modulus_pa: float = 1.0e9,
-                      density_kg_m3: float = 998.0, viscosity_pa_s: float = 1.0e-3) -> "Hose":
+                      density_kg_m3: float = 998.0, viscosity_pa_s: float = 1.0e-3) -> Hose:
         """Line of ``length_m`` and inner ``diameter_m`` (defaults: water at 20 C in a reinforced
         hose of effective bulk modulus 1 GPa, as the IWR leg's hoses in dynamics/robots/iwr.toml)."""
         area = math.pi * diameter_m**2 / 4
@@ -54,14 +58,16 @@ class Hose:
         return 1.0 / (2 * math.pi * math.sqrt(self.inertance_pa_s2_m3 * self.capacitance_m3_pa))
 
 
-def supply_line_rhs(hose: Hose, p_source, p, q, q_out):
+def supply_line_rhs(hose: Hose, p_source: ArrayOrExpr, p: ArrayOrExpr, q: ArrayOrExpr,
+                    q_out: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """(p', q') of a supply line fed at constant ``p_source`` and drawn from by ``q_out`` at its
     end (pressure p, line flow q): C p' = q - q_out, I q' = p_source - p - R q."""
     return ((q - q_out) / hose.capacitance_m3_pa,
             (p_source - p - hose.resistance_pa_s_m3 * q) / hose.inertance_pa_s2_m3)
 
 
-def return_line_rhs(hose: Hose, p_tank, p, q, q_in):
+def return_line_rhs(hose: Hose, p_tank: ArrayOrExpr, p: ArrayOrExpr, q: ArrayOrExpr,
+                    q_in: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """(p', q') of a return line fed by ``q_in`` at its valve end (pressure p) and draining into
     the tank at ``p_tank`` (line flow q): C p' = q_in - q, I q' = p - p_tank - R q."""
     return ((q_in - q) / hose.capacitance_m3_pa,

@@ -25,7 +25,7 @@ class Supply:
     tank_pressure_pa: float = 0.0
     vapour_pressure_pa: float = 2.3e3
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("pressure_pa", "tank_pressure_pa", "vapour_pressure_pa"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"Supply.{name} must be finite, got {getattr(self, name)!r}")

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from dynamics.expr import ArrayOrExpr
+
 
 @dataclass(frozen=True)
 class ServoValve:
@@ -63,7 +65,7 @@ class ServoValve:
     rated_current_a: float = 0.010
     regularisation_pa: float = 1.0e4
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("rated_flow_m3_s", "rated_pressure_drop_pa", "spool_frequency_hz", "spool_damping",
                      "rated_current_a", "regularisation_pa"):
             v = getattr(self, name)
@@ -87,12 +89,12 @@ class ServoValve:
         return 2.0 * math.pi * self.spool_frequency_hz
 
 
-def signed_sqrt(dp, dp_r: float):
+def signed_sqrt(dp: ArrayOrExpr, dp_r: float) -> ArrayOrExpr:
     """Regularised sign(dp) sqrt(|dp|) = dp / (dp^2 + dp_r^2)^(1/4) [sqrt(Pa)] (see module doc)."""
     return dp / (dp * dp + dp_r * dp_r) ** 0.25
 
 
-def edge_openings(valve: ServoValve, spool):
+def edge_openings(valve: ServoValve, spool: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr, ArrayOrExpr, ArrayOrExpr]:
     """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening.
 
     The spool's travel ends at full opening: the metering uses the spool position clipped to
@@ -106,7 +108,8 @@ def edge_openings(valve: ServoValve, spool):
     return pos, neg, neg, pos
 
 
-def edge_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
+def edge_flows(valve: ServoValve, spool: ArrayOrExpr, p_supply: ArrayOrExpr, p_tank: ArrayOrExpr, p_a: ArrayOrExpr,
+               p_b: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr, ArrayOrExpr, ArrayOrExpr]:
     """Flows (Q_PA, Q_AT, Q_PB, Q_BT) [m^3/s] through the four metering edges, each positive in
     its nominal direction (P -> A, A -> T, P -> B, B -> T) (seed 001 Eq. 10a-d):
     Q_e = K_v a_e ssqrt(dp_e), ssqrt = ``signed_sqrt``."""
@@ -117,7 +120,8 @@ def edge_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
             kv * a_pb * signed_sqrt(p_supply - p_b, r), kv * a_bt * signed_sqrt(p_b - p_tank, r))
 
 
-def valve_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
+def valve_flows(valve: ServoValve, spool: ArrayOrExpr, p_supply: ArrayOrExpr, p_tank: ArrayOrExpr, p_a: ArrayOrExpr,
+                p_b: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Flows (Q_A, Q_B) [m^3/s] INTO port A (piston side) and port B (rod side) (seed 001 Eq. 10).
 
     Q_A = K_v (a_PA ssqrt(p_s - p_A) - a_AT ssqrt(p_A - p_t)),
@@ -127,7 +131,8 @@ def valve_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
     return q_pa - q_at, q_pb - q_bt
 
 
-def spool_rhs(valve: ServoValve, spool, spool_rate, command):
+def spool_rhs(valve: ServoValve, spool: ArrayOrExpr, spool_rate: ArrayOrExpr,
+              command: ArrayOrExpr) -> tuple[ArrayOrExpr, ArrayOrExpr]:
     """Second-order spool dynamics: (d spool/dt, d spool_rate/dt) [1/s, 1/s^2].
 
     s'' = w_v^2 (command - s) - 2 zeta_v w_v s'  (command and s as fractions of the full opening).

@@ -10,6 +10,7 @@ with one :class:`StiffnessIndex` subclass added to ``INDICES`` below.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from dynamics.errors import InputError
 from stiffness.indices.base import (DEFAULT_TOOL_LOAD, EigenvalueIndex, SmoothIndex, StiffnessIndex, tool_wrench,
@@ -22,7 +23,7 @@ INDICES: dict[str, type[StiffnessIndex]] = {c.name: c for c in (MinEigIndex, Tra
 INDEX_NAMES = tuple(INDICES)
 
 
-def get_index(index: "str | StiffnessIndex", field: str = "index") -> StiffnessIndex:
+def get_index(index: str | StiffnessIndex, field: str = "index") -> StiffnessIndex:
     """The index object for a name (or the object itself); InputError names the allowed ones."""
     if isinstance(index, StiffnessIndex):
         return index
@@ -33,17 +34,17 @@ def get_index(index: "str | StiffnessIndex", field: str = "index") -> StiffnessI
                          field=field) from None
 
 
-def eigenvalues(K) -> np.ndarray:
+def eigenvalues(K: ArrayLike) -> np.ndarray:
     """Ascending eigenvalues (..., 6) of symmetric K (..., 6, 6) (thesis Eq. 56)."""
     return np.linalg.eigvalsh(K)
 
 
-def min_eig(K) -> np.ndarray:
+def min_eig(K: ArrayLike) -> np.ndarray:
     """Least eigenvalue of K (thesis Eq. 57)."""
     return MinEigIndex().value(K)
 
 
-def translational(K) -> np.ndarray:
+def translational(K: ArrayLike) -> np.ndarray:
     """Least eigenvalue [N/m] of the translational Schur complement."""
     return TranslationalIndex().value(K)
 

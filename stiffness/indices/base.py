@@ -18,14 +18,18 @@ A new index is one new module with one subclass, listed in ``stiffness/indices/_
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from dynamics.expr import Expr
 
 DEFAULT_TOOL_LOAD = 5000.0  # N along the tool axis, as in the thesis's numerical example
 
 
-def tool_wrench(R_tool, load: float = DEFAULT_TOOL_LOAD) -> np.ndarray:
+def tool_wrench(R_tool: ArrayLike, load: float = DEFAULT_TOOL_LOAD) -> np.ndarray:
     """Wrench (..., 6) at the TCP: a force of ``load`` N along the tool axis pressing the tool
     back into the robot (-z of the tool frame, as a workpiece reacts on a pressed tool;
     thesis section 3.2.3), no moment. The model is linear, so only the sign depends on this."""
@@ -35,7 +39,7 @@ def tool_wrench(R_tool, load: float = DEFAULT_TOOL_LOAD) -> np.ndarray:
     return w
 
 
-def tool_wrench_casadi(R_tool, load: float):
+def tool_wrench_casadi(R_tool: Expr, load: float) -> Expr:
     """CasADi form of :func:`tool_wrench` for one 3x3 rotation."""
     import casadi as ca
     return ca.vertcat(-load * R_tool[:, 2], ca.DM.zeros(3, 1))
@@ -60,7 +64,7 @@ class StiffnessIndex(ABC):
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
-    def __eq__(self, other) -> bool:
+    def __eq__(self, other: object) -> bool:
         return type(self) is type(other)
 
     def __hash__(self) -> int:
@@ -71,7 +75,7 @@ class EigenvalueIndex(StiffnessIndex):
     """An index that is the least eigenvalue of a symmetric matrix M(K)."""
 
     @abstractmethod
-    def matrix(self, K):
+    def matrix(self, K: np.ndarray | Expr) -> np.ndarray | Expr:
         """M(K): numpy (..., m, m) for an array K, or a CasADi m x m expression for a CasADi K."""
 
     def value(self, K: np.ndarray, wrench: np.ndarray | None = None) -> np.ndarray:
@@ -83,7 +87,7 @@ class SmoothIndex(StiffnessIndex):
     ``nlp_objective`` and converts its optimum with ``index_from_objective``."""
 
     @abstractmethod
-    def nlp_objective(self, K, wrench):
+    def nlp_objective(self, K: Expr, wrench: Expr) -> Expr:
         """CasADi expression minimised by the NLP (a positive quantity, e.g. |d|^2)."""
 
     @abstractmethod

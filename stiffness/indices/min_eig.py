@@ -1,7 +1,14 @@
 """The thesis's index: the least eigenvalue of K (thesis Eq. 56-58)."""
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+import numpy as np
+
 from stiffness.indices.base import EigenvalueIndex
+
+if TYPE_CHECKING:
+    from dynamics.expr import Expr
 
 
 class MinEigIndex(EigenvalueIndex):
@@ -15,5 +22,5 @@ class MinEigIndex(EigenvalueIndex):
     display_name = "least eigenvalue of K (thesis Eq. 57, mixed units)"
     unit = "N/m | N m/rad"
 
-    def matrix(self, K):
+    def matrix(self, K: np.ndarray | Expr) -> np.ndarray | Expr:
         return K

@@ -20,7 +20,7 @@ from planner.result import PlanResult
 from planner.stages.timelaw import path_parameter
 
 
-def joint_labels(result: PlanResult, robot) -> list[str]:
+def joint_labels(result: PlanResult, robot: RobotDescription) -> list[str]:
     return [f"{j.name}_{'m' if j.type == 'prismatic' else 'rad'}" for j in robot.serial.joints] + \
         [f"leg{i + 1}_m" for i in range(6)]
 
@@ -57,7 +57,7 @@ def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[lis
     return header, data
 
 
-def trajectory_csv_text(result: PlanResult, robot) -> str:
+def trajectory_csv_text(result: PlanResult, robot: RobotDescription) -> str:
     """The trajectory CSV (see :func:`trajectory_columns`)."""
     header, data = trajectory_columns(result, robot)
     fh = io.StringIO()
@@ -68,7 +68,7 @@ def trajectory_csv_text(result: PlanResult, robot) -> str:
     return fh.getvalue()
 
 
-def metadata(result: PlanResult, robot) -> dict:
+def metadata(result: PlanResult, robot: RobotDescription) -> dict:
     """Everything needed to reproduce and audit the plan."""
 
     def pose(r):
@@ -123,7 +123,7 @@ def _nanmin(a):
     return float(np.nanmin(a))
 
 
-def metadata_json_text(result: PlanResult, robot) -> str:
+def metadata_json_text(result: PlanResult, robot: RobotDescription) -> str:
     """The metadata JSON document (see :func:`metadata`)."""
     return json.dumps(metadata(result, robot), indent=1, default=_json_default)
 
@@ -138,7 +138,7 @@ def _json_default(o):
     return str(o)
 
 
-def render_plots(result: PlanResult, robot) -> dict[str, bytes]:
+def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes]:
     """PNG plots (name -> bytes): index along the path (Fig. 23), joint trajectories (Fig. 24),
     leg lengths against their strokes, joint speeds against their limits."""
     import matplotlib

@@ -103,7 +103,7 @@ def stiffness(
     load: float = typer.Option(5000.0, "--load", help="Tool load along the tool axis for the deflection, in N."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of tables."),
     verbose: bool = typer.Option(False, "--verbose", help="Log what the library does (cache hits, fallbacks)."),
-):
+) -> None:
     """Print the 6x6 system-wide stiffness at the TCP, its eigenvalues, the indices and the legs."""
 
     def go():
@@ -189,7 +189,7 @@ def plan(
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
     verbose: bool = typer.Option(False, "--verbose", help="Log what the library does (cache hits, fallbacks)."),
-):
+) -> None:
     """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits.
 
     The trajectory (SI units, sampled at --period) has an approach move from the start state, the
@@ -290,7 +290,7 @@ def cache_build(
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
     index: str = typer.Option("min-eig", "--index", help="Stiffness index whose NLP to compile."),
     verbose: bool = typer.Option(False, "--verbose", help="Log cache hits and misses."),
-):
+) -> None:
     """Compile the robot's model functions now and wait (a minute or two for the IWR's NLP)."""
 
     def go():
@@ -314,7 +314,7 @@ def cache_build(
 
 
 @cache_app.command("info")
-def cache_info():
+def cache_info() -> None:
     """Show the cache directory and what it holds."""
     from dynamics.casadi_cache import default_directory
     d = default_directory()
@@ -329,7 +329,7 @@ def cache_info():
 
 
 @cache_app.command("clear")
-def cache_clear():
+def cache_clear() -> None:
     """Delete every compiled function of the cache."""
     from dynamics.casadi_cache import default_directory
     d = default_directory()
@@ -350,7 +350,7 @@ def _register_commands() -> None:
 _register_commands()
 
 
-def main():  # console-script entry point
+def main() -> None:  # console-script entry point
     app()
 
 

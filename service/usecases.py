@@ -88,7 +88,7 @@ class PathInput:
     data: bytes | None = None
 
     @classmethod
-    def from_file(cls, path) -> PathInput:
+    def from_file(cls, path: str | Path) -> PathInput:
         return cls(name=str(path), file=Path(path))
 
     @classmethod
@@ -170,7 +170,7 @@ class PlanArtefacts:
         return render_plots(self.result, self.robot)
 
 
-def resolve_robot(robot, allow_files: bool = True) -> RobotDescription:
+def resolve_robot(robot: str | Path | dict | RobotDescription, allow_files: bool = True) -> RobotDescription:
     """A robot description from a built-in name, a TOML file (if allowed) or a dict."""
     if isinstance(robot, RobotDescription):
         return robot
@@ -184,7 +184,7 @@ def resolve_robot(robot, allow_files: bool = True) -> RobotDescription:
     return load_robot(robot)
 
 
-def joint_state(values, label: str, robot: RobotDescription) -> tuple | None:
+def joint_state(values: list[float] | None, label: str, robot: RobotDescription) -> tuple | None:
     """A full joint state in CLI units (serial prismatic m, revolute deg; legs m) -> SI tuple,
     checked against the joint ranges and leg strokes; InputError names the joint."""
     if values is None:

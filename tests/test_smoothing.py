@@ -3,13 +3,13 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
-from planner.smoothing import _second_difference, roughness, solve_qp
+from planner.smoothing import second_difference, roughness, solve_qp
 
 
 def _problem(N=40, seed=0, tight=True):
     rng = np.random.default_rng(seed)
     z_star = np.cumsum(rng.normal(0, 0.01, N))  # a rough 1-D joint path (scaled units)
-    D2 = _second_difference(N)
+    D2 = second_difference(N)
     mu = 0.05  # well conditioned, so two solvers can agree tightly
     P = 2.0 * (D2.T @ D2 + mu * sp.eye(N)).tocsc()
     qv = -2.0 * mu * z_star

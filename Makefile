@@ -18,6 +18,7 @@ demo: $(STAMP)
 	$(BIN)/stiffplan plan examples/paths/thesis_line.csv --out out/thesis_line.csv --plots out/plots
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 clean:

@@ -14,7 +14,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 import hashlib
@@ -139,7 +139,7 @@ class CrankCylinderStiffness(_Model):
 
 
 JointStiffness = Annotated[
-    Union[ConstantStiffness, BallScrewStiffness, CrankCylinderStiffness], Field(discriminator="model")
+    ConstantStiffness | BallScrewStiffness | CrankCylinderStiffness, Field(discriminator="model")
 ]
 
 

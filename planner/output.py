@@ -186,8 +186,9 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     leg = robot.stewart.leg
     for i in range(6):
         ax.plot(s_mm, result.legs[:, i] * 1e3, label=f"leg {i + 1}")
-    for v, ls in ((leg.length_min, "-"), (leg.length_max, "-"),
-                  (leg.length_min + robot.stewart.stroke_margin, ":"), (leg.length_max - robot.stewart.stroke_margin, ":")):
+    margin = robot.stewart.stroke_margin
+    for v, ls in ((leg.length_min, "-"), (leg.length_max, "-"), (leg.length_min + margin, ":"),
+                  (leg.length_max - margin, ":")):
         ax.axhline(v * 1e3, color="k", ls=ls, lw=0.8)
     ax.set_xlabel("tool path length [mm]")
     ax.set_ylabel("leg length [mm]")

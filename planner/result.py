@@ -123,7 +123,7 @@ class PlanResult:
     sweep: SweepResult | None = field(default=None, repr=False)
     smooth: SmoothResult | None = field(default=None, repr=False)
     timing_stage: TimingResult | None = field(default=None, repr=False)
-    tool: Optional[ToolPoseSamples] = field(default=None, repr=False)  # tool pose of every sample (FK)
+    tool: ToolPoseSamples | None = field(default=None, repr=False)  # tool pose of every sample (FK)
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0

@@ -71,7 +71,7 @@ def _run(fn, verbose: bool = False):
         if not errors.is_user_error(e):
             raise
         err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
-        raise typer.Exit(errors.exit_code(e))
+        raise typer.Exit(errors.exit_code(e)) from None
 
 
 def _compile_missing() -> None:
@@ -131,7 +131,7 @@ def _print_report(rep, rb):
     t = Table(title=f"K at the TCP, global axes ({rep.robot}) [N/m | N/rad | N m/rad]")
     for c in ["dx", "dy", "dz", "rx", "ry", "rz"]:
         t.add_column(c, justify="right")
-    for row, name in zip(rep.K, ["fx", "fy", "fz", "mx", "my", "mz"]):
+    for row in rep.K:
         t.add_row(*[f"{v:.4e}" for v in row])
     out.print(t)
     out.print("eigenvalues: " + ", ".join(f"{v:.4e}" for v in rep.eigenvalues))
@@ -271,8 +271,9 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
         v[1:] = np.linalg.norm(np.diff(res.tool.positions, axis=0), axis=1) / tr.dt
         reached = float(np.max(v[on]))
         if reached < 0.98 * feed:
-            say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, {reached / feed * 100:.0f} % of "
-                f"the feed {feed * 1e3:g} mm/s: the joint speed, acceleration or jerk limits bind")
+            say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, "
+                f"{reached / feed * 100:.0f} % of the feed {feed * 1e3:g} mm/s: the joint speed, acceleration "
+                "or jerk limits bind")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
     n_png = sum(1 for p in written if p.suffix == ".png")

@@ -19,7 +19,6 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -90,7 +89,8 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
         "initial_p_piston_pa": float(res.p_piston[0]), "initial_p_rod_pa": float(res.p_rod[0]),
         "cavitation": res.cavitation.occurred, "cavitation_first_time_s": res.cavitation.first_time_s,
         "wall_time_s": res.wall_time_s, "build_time_s": res.build_time_s,
-        "design_natural_frequency_hz": dz.natural_frequency_hz, "design_hydraulic_stiffness_n_m": dz.hydraulic_stiffness_n_m,
+        "design_natural_frequency_hz": dz.natural_frequency_hz,
+        "design_hydraulic_stiffness_n_m": dz.hydraulic_stiffness_n_m,
         "design_velocity_gain_m_s": dz.velocity_gain_m_s, "design_max_velocity_m_s": dz.max_velocity_m_s,
         "design_kp_stability_limit_per_m": dz.kp_stability_limit_per_m,
     }
@@ -104,8 +104,8 @@ def register(app: typer.Typer) -> None:
         axis_file: Path = typer.Argument(..., help="Axis description (TOML, SI units; keys: see dynamics/axis.py)."),
         duration: float = typer.Option(1.0, "--duration", help="Simulated time in s."),
         sample_period: float = typer.Option(1e-4, "--sample-period", help="Output sample period in s."),
-        out_csv: Optional[Path] = typer.Option(None, "--out", help="CSV of the sampled signals (SI units)."),
-        plots: Optional[Path] = typer.Option(None, "--plots", help="Directory for the PNG plots (created if needed)."),
+        out_csv: Path | None = typer.Option(None, "--out", help="CSV of the sampled signals (SI units)."),
+        plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots (created if needed)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object with the response metrics."),
     ):
         """Simulate one hydraulic servo axis (servovalve + cylinder + mass) and report its response."""
@@ -129,13 +129,13 @@ def register(app: typer.Typer) -> None:
             res = simulate_axis(spec, duration, sample_period, source=str(axis_file))
         except InputError as e:
             _err.print(f"[bold red]error:[/] {e}", highlight=False)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         except OSError as e:
             _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         except SolverError as e:
             _err.print(f"[bold red]solver failure:[/] {e}", highlight=False)
-            raise typer.Exit(1)
+            raise typer.Exit(1) from None
 
         pending: list[tuple[Path, Path]] = []
         tmpdir = None
@@ -151,7 +151,7 @@ def register(app: typer.Typer) -> None:
             pending = []
         except OSError as e:
             _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         finally:
             for tmp, _ in pending:
                 if tmp.exists():
@@ -169,7 +169,7 @@ def register(app: typer.Typer) -> None:
             for k, v in summ.items():
                 _out.print(f"{k:26s} {v if not isinstance(v, float) else f'{v:.6g}'}", highlight=False)
         if not res.success:
-            raise typer.Exit(1)
+            raise typer.Exit(1) from None
 
 
 def _all_finite(d: dict) -> bool:

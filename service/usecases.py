@@ -192,8 +192,8 @@ def joint_state(values: list[float] | None, label: str, robot: RobotDescription)
     names = robot.full_joint_names
     units = ["m" if j.type == "prismatic" else "deg" for j in robot.serial.joints] + ["m"] * 6
     if len(values) != len(names):
-        raise InputError(f"{label}: expected {len(names)} values ({', '.join(f'{a} [{u}]' for a, u in zip(names, units))}), "
-                         f"got {len(values)}", field=label)
+        expected = ", ".join(f"{a} [{u}]" for a, u in zip(names, units))
+        raise InputError(f"{label}: expected {len(names)} values ({expected}), got {len(values)}", field=label)
     q = [float(x) if u == "m" else math.radians(x) for x, u in zip(values, units)]
     lim = robot.limits()
     for k, nm in enumerate(names):
@@ -243,12 +243,13 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
     feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
     samples = float(wp.s[-1]) / feed / settings.dt
     if samples > MAX_SAMPLES and not opts.force:
-        raise InputError(f"{option_label('feed', request.style)}: the path lasts about {samples * settings.dt:.0f} s at "
-                         f"{feed * 1e3:g} mm/s, {samples:,.0f} samples at {opts.period:g} ms (limit {MAX_SAMPLES:,}); "
+        raise InputError(f"{option_label('feed', request.style)}: the path lasts about "
+                         f"{samples * settings.dt:.0f} s at {feed * 1e3:g} mm/s, {samples:,.0f} samples at "
+                         f"{opts.period:g} ms (limit {MAX_SAMPLES:,}); "
                          f"raise the feed or the period, or use {option_label('force', request.style)}", field="feed")
     if settings.anchor is not None and not settings.anchor < wp.n:
-        raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; the path "
-                         f"has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
+        raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; "
+                         f"the path has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
     return robot, wp, settings
 
 

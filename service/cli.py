@@ -23,8 +23,19 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
+def _version(value: bool) -> None:
+    if value:
+        from dynamics.versions import package_versions
+        v = package_versions()
+        print(f"stiffplan {v.get('stiffplan')} (numpy {v.get('numpy')}, scipy {v.get('scipy')}, casadi "
+              f"{v.get('casadi')}, pinocchio {v.get('pin') or v.get('pinocchio')}, toppra {v.get('toppra')}, "
+              f"ruckig {v.get('ruckig')})")
+        raise typer.Exit()
+
+
 @app.callback()
-def _group():
+def _group(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                        help="Print the version and those of the core packages, then exit.")) -> None:
     """stiffplan: plan joint trajectories that keep a redundant hybrid robot as stiff as it can be."""
 
 
@@ -344,8 +355,9 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis
+    from service import cli_axis, cli_robot
     cli_axis.register(app)
+    cli_robot.register(app)
 
 
 _register_commands()

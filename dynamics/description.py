@@ -35,7 +35,21 @@ class RobotDescriptionError(InputError):
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_booleans(cls, data: object) -> object:
+        """TOML's true/false are not numbers (pydantic would read true as 1.0): no field of a
+        robot description is a boolean."""
+        def has_bool(v: object) -> bool:
+            return isinstance(v, bool) or (isinstance(v, (list, tuple)) and any(map(has_bool, v)))
+
+        if isinstance(data, dict):
+            for key, v in data.items():
+                if has_bool(v):
+                    raise ValueError(f"field '{key}': {v!r} holds a boolean; a number is expected")
+        return data
 
 
 # ---------------------------------------------------------------------------------------------

@@ -92,9 +92,10 @@ def _print(rb, rep: dict) -> None:  # noqa: ANN001
                   f"{f(j['jerk_max']):.3g} {u}/s^3", home)
     out.print(t)
     lg = rep["leg"]
-    out.print(Text(f"legs: {lg['bore_m'] * 1e3:g}/{lg['rod_m'] * 1e3:g} mm cylinders, stroke {lg['stroke_m'] * 1e3:g} mm "
-                   f"from {lg['length_min_m'] * 1e3:g} mm, planning margin {lg['stroke_margin_m'] * 1e3:g} mm; speed "
-                   f"{lg['speed_max_m_s'] * 1e3:.1f} mm/s from the valve rating at {rep['supply_pressure_pa'] / 1e5:g} bar"))
+    out.print(Text(f"legs: {lg['bore_m'] * 1e3:g}/{lg['rod_m'] * 1e3:g} mm cylinders, stroke "
+                   f"{lg['stroke_m'] * 1e3:g} mm from {lg['length_min_m'] * 1e3:g} mm, planning margin "
+                   f"{lg['stroke_margin_m'] * 1e3:g} mm; speed {lg['speed_max_m_s'] * 1e3:.1f} mm/s from the valve "
+                   f"rating at {rep['supply_pressure_pa'] / 1e5:g} bar"))
     ws = rep["home_workspace"]
     if ws is None:
         out.print(Text("no home state: plans need --start and --end, or --no-approach"))

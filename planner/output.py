@@ -145,25 +145,29 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from stiffness.indices import get_index
+    index = get_index(result.settings.index)
     files: dict[str, bytes] = {}
     s_mm = result.path.s * 1e3
-    unit = "N/m" if result.settings.index != "min-eig" else "mixed units (thesis Eq. 57)"
+    s_anchor = s_mm[result.anchor_index]
+    limit_style = dict(color="0.25", lw=1.0)  # limits in grey/black, never a joint's colour
+    outside = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
     ax.plot(s_mm, result.index_resolved, "-", lw=1, label="stiffest per waypoint (NLP)")
     ax.plot(s_mm, result.index, "-", lw=2, label="planned (after smoothing QP)")
-    ax.plot(s_mm, result.index_fixed, "--", lw=1, label="redundant joints frozen at the anchor")
-    ax.axvline(s_mm[result.anchor_index], color="grey", lw=0.8, ls=":")
+    ax.plot(s_mm, result.index_fixed, "--", lw=1, label="redundant joints frozen\nat the anchor (baseline)")
+    ax.axvline(s_anchor, ls=":", label=f"anchor (waypoint {result.anchor_index})", **limit_style)
     ax.set_xlabel("tool path length [mm]")
-    ax.set_ylabel(f"index '{result.settings.index}' [{unit}]")
-    ax.set_title("Stiffness index along the path (cf. thesis Fig. 23)")
-    ax.legend()
+    ax.set_ylabel(f"index {index.name} [{index.unit}]")
+    ax.set_title(f"Stiffness index along the path (cf. thesis Fig. 23): {index.display_name}", fontsize=10)
+    ax.legend(**outside)
     ax.grid(alpha=0.3)
     files["index_along_path"] = _png(fig)
 
     tr = result.trajectory
     t = tr.t
-    fig, axs = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for k, j in enumerate(robot.serial.joints):
         if j.type == "prismatic":
             axs[0].plot(t, tr.q[:, k] * 1e3, label=f"{j.name} [mm]")
@@ -174,49 +178,54 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     axs[0].set_ylabel("prismatic [mm]")
     axs[1].set_ylabel("revolute [deg]")
     axs[2].set_ylabel("leg length [mm]")
-    axs[2].set_xlabel("time [s] (approach, path, retreat)")
+    kinds = ", ".join(k.value for k in tr.segment_kinds)
+    axs[2].set_xlabel(f"time [s] ({kinds}; the path shaded)")
     for a in axs:
-        a.legend(fontsize=7, ncol=3)
-        a.grid(alpha=0.3)
         _shade_path(a, tr)
+        a.legend(**outside)
+        a.grid(alpha=0.3)
     axs[0].set_title("Joint trajectories (cf. thesis Fig. 24)")
     files["joint_trajectories"] = _png(fig)
 
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(9.5, 4.5))
     leg = robot.stewart.leg
     for i in range(6):
         ax.plot(s_mm, result.legs[:, i] * 1e3, label=f"leg {i + 1}")
     margin = robot.stewart.stroke_margin
-    for v, ls in ((leg.length_min, "-"), (leg.length_max, "-"), (leg.length_min + margin, ":"),
-                  (leg.length_max - margin, ":")):
-        ax.axhline(v * 1e3, color="k", ls=ls, lw=0.8)
+    ax.axhline(leg.length_min * 1e3, ls="-", label="stroke ends", **limit_style)
+    ax.axhline(leg.length_max * 1e3, ls="-", **limit_style)
+    ax.axhline((leg.length_min + margin) * 1e3, ls=":", label="planning margin", **limit_style)
+    ax.axhline((leg.length_max - margin) * 1e3, ls=":", **limit_style)
+    ax.axvline(s_anchor, ls="-.", lw=0.8, color="0.5", label="anchor")
     ax.set_xlabel("tool path length [mm]")
     ax.set_ylabel("leg length [mm]")
-    ax.set_title("Leg lengths against their strokes (solid: stroke ends, dotted: planning margin)")
-    ax.legend(fontsize=7, ncol=3)
+    ax.set_title("Leg lengths along the path against their strokes")
+    ax.legend(**outside)
     ax.grid(alpha=0.3)
     files["leg_lengths"] = _png(fig)
 
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = plt.subplots(figsize=(10, 4.5))
     vmax = robot.motion_limits()[0]
     labels = robot.joint_names + [f"leg {i + 1}" for i in range(6)]
     for k in range(len(vmax)):
         ax.plot(t, np.abs(tr.qd[:, k]) / vmax[k] * 100, lw=1, label=labels[k])
-    ax.axhline(100, color="r", lw=1)
-    ax.set_xlabel("time [s]")
+    ax.axhline(100, ls="--", label="limit", **limit_style)
+    ax.set_xlabel(f"time [s] ({kinds}; the path shaded)")
     ax.set_ylabel("|joint speed| / limit [%]")
     ax.set_title("Joint speeds against their limits (100 % = limit)")
-    ax.legend(fontsize=7, ncol=5)
-    ax.grid(alpha=0.3)
     _shade_path(ax, tr)
+    ax.legend(**outside)
+    ax.grid(alpha=0.3)
     files["joint_speeds"] = _png(fig)
     return files
 
 
-def _shade_path(ax, tr):
+def _shade_path(ax: object, tr: object) -> None:
+    """Shade each path piece of the time axis (label once: 'path')."""
     on = tr.is_kind(SegmentKind.PATH)
-    if on.any():
-        ax.axvspan(tr.t[on][0], tr.t[on][-1], color="tab:green", alpha=0.06)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+    for n, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
+        ax.axvspan(tr.t[a], tr.t[b - 1], color="0.85", alpha=0.5, lw=0, label="path" if n == 0 else None)
 
 
 def _png(fig) -> bytes:

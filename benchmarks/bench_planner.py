@@ -1,16 +1,21 @@
-"""Benchmark: stiffplan's planner against the thesis's method on the thesis case.
+"""Benchmark: stiffplan's planner against the thesis's method on the thesis case, warm and cold.
 
 Thesis method (Li 2014, section 3.3.2; publication IV): differential evolution at every
-waypoint -- NP = 40 over (l1, l2, a3, a4) at the first (here: the middle) point, then NP = 30
-over (l2, a3, a4) with the carriage locked, F = 0.8, CR = 0.7, tolerance 1e-5 -- positions only.
-stiffplan: DE + NLP at the anchor, warm-started NLP waypoint by waypoint, smoothing QP, and
-(not part of the thesis method) toppra/ruckig timing.
+waypoint -- NP = 40 over (l1, l2, a3, a4) at the first point, then NP = 30 over (l2, a3, a4) with
+the carriage locked at that point's l1, F = 0.8, CR = 0.7, tolerance 1e-5 -- positions only. A
+second variant locks l1 at the anchor (the middle waypoint), as stiffplan does.
+stiffplan: DE + NLP at the anchor, Newton/NLP continuation, smoothing QP, jerk-limited timing and
+the limit check of every sample (the thesis method has no timing and no check).
 
-Both run in this process on the same path (200 mm line through point A, 1 mm spacing) with
-the same stiffness model. Prints the wall-time ratios, the ratio of mean and minimum index,
-and stiffplan's total planning time. Single-threaded BLAS for a fair comparison on one core.
+Printed in one run (wall times; this VM varies by +-20 %, so best-of-N is reported):
+- the thesis method, both variants (one run each, ~15 s each);
+- stiffplan in this process: a fresh Planner (model build + plan) and a reused Planner;
+- the cold command line `stiffplan plan examples/paths/thesis_line.csv` in a new process, with the
+  compiled-function cache warm (built first if needed) and cold (an empty cache directory);
+- the per-waypoint index ratio stiffplan / thesis (min and mean) and the ratio of the minima;
+- a 2001-waypoint path (the same line at 0.1 mm spacing) on a reused Planner.
 
-    python benchmarks/bench_planner.py [--seed N]
+    python benchmarks/bench_planner.py [--seed N] [--repeat N]
 """
 from __future__ import annotations
 
@@ -20,96 +25,160 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
-from planner.paths import discretise, thesis_line  # noqa: E402
-from planner.plan import Planner, PlanSettings, package_versions, plan_path  # noqa: E402
-from planner.redundancy import global_search  # noqa: E402
+from dynamics.versions import package_versions  # noqa: E402
+from planner.global_search import global_search  # noqa: E402
+from planner.paths import discretise, load_path  # noqa: E402
+from planner.plan import plan_path  # noqa: E402
+from planner.settings import PlanSettings  # noqa: E402
+from planner.warm import Planner  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "paths" / "thesis_line.csv"
 
 
-def thesis_method(planner: Planner, wp, seed: int):
-    """DE at every waypoint (thesis): returns (q (N,4), index (N,), wall time [s], nfev)."""
-    ev = planner.ev
-    robot = planner.robot
-    N = wp.n
-    ka = N // 2
+def thesis_method(planner: Planner, wp, seed: int, lock_at: int):
+    """DE at every waypoint: the global search at waypoint ``lock_at`` (NP 40, 4 joints), then
+    NP 30 over l2, a3, a4 at every other waypoint with l1 locked there. (q, index, wall s)."""
+    ev, robot = planner.ev, planner.robot
     t0 = time.perf_counter()
-    nfev0 = ev.nfev
-    anchor = global_search(ev, wp.positions[ka], wp.rotations[ka], robot.lower, robot.upper, seed=seed)
-    q = np.empty((N, robot.n_serial))
-    idx = np.empty(N)
-    q[ka], idx[ka] = anchor.q, anchor.index
-    for k in range(N):
-        if k == ka:
+    first = global_search(ev, wp.positions[lock_at], wp.rotations[lock_at], robot.lower, robot.upper, seed=seed)
+    q = np.empty((wp.n, robot.n_serial))
+    idx = np.empty(wp.n)
+    q[lock_at], idx[lock_at] = first.q, first.index
+    for k in range(wp.n):
+        if k == lock_at:
             continue
-        r = global_search(ev, wp.positions[k], wp.rotations[k], robot.lower, robot.upper, seed=seed + k,
-                          popsize=10, fixed={0: anchor.q[0]})
+        r = global_search(ev, wp.positions[k], wp.rotations[k], robot.lower, robot.upper, seed=seed + k, popsize=10,
+                          fixed={0: first.q[0]})
         q[k], idx[k] = r.q, (r.index if r.success else np.nan)
-    return q, idx, time.perf_counter() - t0, ev.nfev - nfev0
+    return q, idx, time.perf_counter() - t0
 
 
-def main():
+def best_of(n: int, fn):
+    runs = [fn() for _ in range(n)]
+    return min(runs, key=lambda r: r[0]), [r[0] for r in runs]
+
+
+def cold_cli(cache_dir: str | None, repeat: int) -> list[float]:
+    """Wall times of the whole command in new processes."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["STIFFPLAN_CACHE_DIR"] = cache_dir
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "service.cli", "plan", str(EXAMPLE), "--out", f"{tmp}/t.csv"],
+                           check=True, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
+            times.append(time.perf_counter() - t0)
+    return times
+
+
+def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     robot = load_robot("iwr")
     settings = PlanSettings(seed=args.seed)
-    wp = discretise(thesis_line(), settings.spacing, settings.angle_spacing)
-    t = time.perf_counter()
-    planner = Planner(robot)
-    build = time.perf_counter() - t
-
-    plan_path(wp, robot, settings, planner=planner, discretised=True)  # warm-up (first-call costs)
-    runs = []
-    for _ in range(5):  # best of five: wall times on a shared virtual machine are noisy
-        t = time.perf_counter()
-        res = plan_path(wp, robot, settings, planner=planner, discretised=True)
-        runs.append((time.perf_counter() - t, res))
-        assert res.success, res.message
-    runs.sort(key=lambda r: r[0])
-    t_plan, res = runs[0]
-    st = res.stage_times
-    t_resolve = st["anchor_s"] + st["sweep_s"]
-
-    de_runs = [thesis_method(planner, wp, args.seed) for _ in range(2)]  # best of two (each ~15 s)
-    q_de, idx_de, t_de, nfev_de = min(de_runs, key=lambda r: r[2])
-
+    wp = discretise(load_path(EXAMPLE), settings.spacing, settings.angle_spacing)
     v = package_versions()
-    print("stiffplan planner benchmark: thesis case, 200 mm line through point A, 1 mm spacing "
-          f"({wp.n} waypoints), index min-eig")
-    print(f"  numpy {v['numpy']}, scipy {v['scipy']}, casadi {v['casadi']}, osqp {v['osqp']}, "
-          f"toppra {v['toppra']}, ruckig {v['ruckig']}; seed {args.seed}; single-threaded BLAS")
-    print(f"  model + solver build (once per robot/index): {build:.2f} s")
+    print("stiffplan planner benchmark: thesis case, 200 mm line through point A at 1 mm spacing "
+          f"({wp.n} waypoints), index min-eig, seed {args.seed}")
+    print(f"  numpy {v['numpy']}, scipy {v['scipy']}, casadi {v['casadi']}, osqp {v['osqp']}, ruckig {v['ruckig']}; "
+          f"single-threaded BLAS; compiled-function cache: {os.environ.get('STIFFPLAN_CACHE_DIR', 'default')}")
+
+    # in-process: a fresh Planner each time (model build + plan), then one reused Planner
+    def fresh():
+        t0 = time.perf_counter()
+        p = Planner(robot, settings.resolution())
+        r = plan_path(wp, robot, settings, planner=p, discretised=True)
+        return time.perf_counter() - t0, r
+    (t_fresh, _), fresh_runs = best_of(args.repeat, fresh)
+    planner = Planner(robot, settings.resolution())
+    plan_path(wp, robot, settings, planner=planner, discretised=True)  # first-call costs
+
+    def reused():
+        t0 = time.perf_counter()
+        r = plan_path(wp, robot, settings, planner=planner, discretised=True)
+        return time.perf_counter() - t0, r
+    (t_plan, res), plan_runs = best_of(max(args.repeat, 5), reused)
+    assert res.success, res.message
+    st = res.stage_times
+    t_resolve = st.anchor_s + st.sweep_s
+
+    # the thesis method, both variants (one run each: ~15 s each)
+    q_first, idx_first, t_first = thesis_method(planner, wp, args.seed, lock_at=0)
+    q_mid, idx_mid, t_mid = thesis_method(planner, wp, args.seed, lock_at=wp.n // 2)
+
+    # cold command lines
+    from dynamics.casadi_cache import default_directory
+    warm_dir = os.environ.get("STIFFPLAN_CACHE_DIR") or str(default_directory())
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], check=True, cwd=ROOT,
+                   env=dict(os.environ, STIFFPLAN_CACHE_DIR=warm_dir), stdout=subprocess.DEVNULL)
+    t_cache = time.perf_counter() - t0
+    cli_warm = cold_cli(warm_dir, args.repeat)
+    with tempfile.TemporaryDirectory() as empty:
+        cli_cold = []
+        for _ in range(args.repeat):  # an empty cache every time (the background compile is not waited for)
+            d = tempfile.mkdtemp(dir=empty)
+            cli_cold += cold_cli(d, 1)
+    cli_off = cold_cli("off", args.repeat)
+
+    # 2001 waypoints (0.1 mm) on the reused planner
+    s01 = PlanSettings(seed=args.seed, spacing=1e-4)
+    wp01 = discretise(load_path(EXAMPLE), s01.spacing, s01.angle_spacing)
+
+    def dense():
+        t0 = time.perf_counter()
+        r = plan_path(wp01, robot, s01, planner=planner, discretised=True)
+        return time.perf_counter() - t0, r
+    (t_dense, res01), dense_runs = best_of(args.repeat, dense)
+
     print()
-    print(f"{'':36s}{'wall [s]':>10s}{'stiffness evals':>18s}{'min index':>14s}{'mean index':>14s}")
-    print(f"{'thesis: DE at every waypoint':36s}{t_de:10.2f}{nfev_de:18d}{np.nanmin(idx_de):14.6g}{np.nanmean(idx_de):14.6g}")
-    print(f"{'stiffplan: resolution (anchor+sweep)*':36s}{t_resolve:10.2f}{'':18s}{res.index_resolved.min():14.6g}"
+    print(f"{'':44s}{'wall [s]':>10s}{'min index':>14s}{'mean index':>14s}")
+    print(f"{'thesis method, l1 locked at waypoint 0':44s}{t_first:10.2f}{np.nanmin(idx_first):14.6g}"
+          f"{np.nanmean(idx_first):14.6g}")
+    print(f"{'thesis method, l1 locked at the anchor':44s}{t_mid:10.2f}{np.nanmin(idx_mid):14.6g}"
+          f"{np.nanmean(idx_mid):14.6g}")
+    print(f"{'stiffplan resolution (anchor + sweep)':44s}{t_resolve:10.3f}{res.index_resolved.min():14.6g}"
           f"{res.index_resolved.mean():14.6g}")
-    print(f"{'stiffplan: full plan (+QP, timing)*':36s}{t_plan:10.2f}{res.nfev:18d}{res.index_min:14.6g}{res.index_mean:14.6g}")
+    print(f"{'stiffplan full plan, reused Planner':44s}{t_plan:10.3f}{res.index_min:14.6g}{res.index_mean:14.6g}")
+    print(f"{'stiffplan full plan, fresh Planner':44s}{t_fresh:10.3f}")
     print()
-    print(f"  * best of 5 runs ({', '.join(f'{r[0]:.2f}' for r in runs)} s), stage times of that run; thesis method "
-          f"best of 2 ({', '.join(f'{r[2]:.2f}' for r in de_runs)} s); single-threaded sweep")
-    print("  stage times [s]: " + ", ".join(f"{k[:-2]} {v:.2f}" for k, v in st.items()))
-    print(f"  NLP iterations {res.nit} ({res.nit / wp.n:.1f} per waypoint), DE fallbacks {res.n_fallback}")
-    r_res = t_de / t_resolve
-    r_full = t_de / t_plan
-    print(f"  wall-time ratio thesis / stiffplan: {r_res:.1f}x (resolution only), {r_full:.1f}x (full plan)"
-          f"   target >= 30x: resolution {'PASS' if r_res >= 30 else 'MISS'}, full plan {'PASS' if r_full >= 30 else 'MISS'}")
-    print(f"  mean-index ratio stiffplan / thesis: {res.index_mean / np.nanmean(idx_de):.5f} (planned), "
-          f"{res.index_resolved.mean() / np.nanmean(idx_de):.5f} (before smoothing)   target >= 0.999: "
-          f"{'PASS' if res.index_mean / np.nanmean(idx_de) >= 0.999 else 'MISS'}")
-    print(f"  min-index ratio stiffplan / thesis:  {res.index_min / np.nanmin(idx_de):.5f} (planned), "
-          f"{res.index_resolved.min() / np.nanmin(idx_de):.5f} (before smoothing)")
-    print(f"  stiffplan total planning time: {t_plan:.2f} s (timed path {res.trajectory.duration:.1f} s)"
-          f"   target < 10 s: {'PASS' if t_plan < 10 else 'MISS'}")
-    dq = np.abs(np.diff(q_de[:, 1:], axis=0)).max(axis=0)
-    dq_s = np.abs(np.diff(res.q[:, 1:], axis=0)).max(axis=0)
-    print(f"  largest joint step between waypoints (l2 [mm], a3 [deg], a4 [deg]): thesis "
-          f"{dq[0] * 1e3:.3f}, {np.degrees(dq[1]):.3f}, {np.degrees(dq[2]):.3f}; stiffplan "
-          f"{dq_s[0] * 1e3:.3f}, {np.degrees(dq_s[1]):.3f}, {np.degrees(dq_s[2]):.3f}")
+    print(f"  reused Planner: best of {len(plan_runs)} ({', '.join(f'{t:.3f}' for t in plan_runs)} s); stage times "
+          f"[s]: anchor {st.anchor_s:.3f}, sweep {st.sweep_s:.3f}, smoothing {st.smoothing_s:.3f}, "
+          f"timing {st.timing_s:.3f}, verify {st.verify_s:.3f}")
+    print(f"  fresh Planner (build + plan): best of {len(fresh_runs)} ({', '.join(f'{t:.3f}' for t in fresh_runs)} s)")
+    for name, t_de, idx_de in (("l1 at waypoint 0", t_first, idx_first), ("l1 at the anchor", t_mid, idx_mid)):
+        ratio = res.index / idx_de
+        ok = np.isfinite(ratio)
+        print(f"  vs thesis method ({name}): wall-time ratio {t_de / t_plan:.1f}x (full plan), "
+              f"{t_de / t_resolve:.1f}x (resolution); per-waypoint index ratio min {np.min(ratio[ok]):.5f}, "
+              f"mean {np.mean(ratio[ok]):.5f}; ratio of the minima {res.index_min / np.nanmin(idx_de):.5f}")
+    r_mid = res.index / idx_mid
+    speed = t_first / t_plan
+    print(f"  target: >= 60x the thesis method at a per-waypoint index ratio >= 0.998: "
+          f"{speed:.1f}x at {np.nanmin(r_mid):.5f} -> {'PASS' if speed >= 60 and np.nanmin(r_mid) >= 0.998 else 'MISS'}")
+    print(f"  2001 waypoints (0.1 mm), reused Planner: {t_dense:.2f} s best of {len(dense_runs)} "
+          f"({', '.join(f'{t:.2f}' for t in dense_runs)} s); success {res01.success}; "
+          f"target < 1.5 s: {'PASS' if t_dense < 1.5 else 'MISS'}")
+    print("  cold command line (new process, whole command incl. imports and writing the CSV/JSON):")
+    print(f"    compiled-function cache warm: best {min(cli_warm):.2f} s ({', '.join(f'{t:.2f}' for t in cli_warm)}); "
+          f"target < 1.2 s: {'PASS' if min(cli_warm) < 1.2 else 'MISS'}  (cache build/check took {t_cache:.1f} s)")
+    print(f"    compiled-function cache empty: best {min(cli_cold):.2f} s ({', '.join(f'{t:.2f}' for t in cli_cold)}); "
+          f"target < 2 s: {'PASS' if min(cli_cold) < 2 else 'MISS'}")
+    print(f"    cache off: best {min(cli_off):.2f} s ({', '.join(f'{t:.2f}' for t in cli_off)})")
 
 
 if __name__ == "__main__":

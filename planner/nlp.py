@@ -232,7 +232,7 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Kkt[:nq, :nq] = self._hessian_free(tuple(fq))(x, p, lam).full()
+            Kkt[:nq, :nq] = self.hessian_free(tuple(fq))(x, p, lam).full()
             Kkt[:nq, nq:nf] = 0.0
             Kkt[nq:nf, :nq] = 0.0
             if self._hrest is not None and len(fr):
@@ -265,7 +265,7 @@ class NLPRefiner:
             return None
         return x, lam, lam_x, it, g
 
-    def _hessian_free(self, fq: tuple) -> ca.Function:
+    def hessian_free(self, fq: tuple) -> ca.Function:
         """Lagrangian Hessian over the joints ``fq`` only (the locked carriage drops out)."""
         if fq not in self._hqq_free:
             lag, x, q, lam = self._lag_sym

@@ -316,8 +316,9 @@ def cache_build(
         settings = plan_settings(parse_plan_options({"index": index}), rb)
         planner = Planner(rb, settings.resolution())
         _ = planner.nlp.solver, planner.nlp.warm_solver
-        for fq in ([1, 2, 3], [0, 1, 2, 3]):  # the Newton step's Hessians: carriage locked or free
-            planner.nlp._hessian_free(tuple(fq))
+        locked = [rb.joint_names.index(n) for n in settings.locked]
+        free = tuple(k for k in range(rb.n_serial) if k not in locked)
+        planner.nlp.hessian_free(free)  # the Newton step's Hessian with the default locked joints
         n = cache.build_now()
         out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
                        f"every function already compiled in {cache.directory}"))

@@ -2,12 +2,16 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
+
+if TYPE_CHECKING:
+    from dynamics.description import RobotDescription
 
 out = Console(width=150)
 
@@ -41,7 +45,7 @@ def register(app: typer.Typer) -> None:
         _run(go)
 
 
-def home_workspace(rb) -> dict:  # noqa: ANN001 - RobotDescription (import kept lazy)
+def home_workspace(rb: RobotDescription) -> dict:
     """Reachability of tool positions around the home tool pose, serial joints at home, tool
     orientation held: a MAP_CELLS x MAP_CELLS grid in global x, y at the home tool height."""
     from dynamics.hybrid import HybridKinematics
@@ -58,7 +62,7 @@ def home_workspace(rb) -> dict:  # noqa: ANN001 - RobotDescription (import kept 
             "reachable": res.reachable.reshape(X.shape).tolist()}
 
 
-def robot_summary(rb) -> dict:  # noqa: ANN001 - RobotDescription
+def robot_summary(rb: RobotDescription) -> dict:
     """Joints, legs, limits and derived speeds (SI) and the home workspace map."""
     lim = rb.limits()
     joints = []
@@ -77,7 +81,7 @@ def robot_summary(rb) -> dict:  # noqa: ANN001 - RobotDescription
             "home_workspace": None if rb.home is None else home_workspace(rb)}
 
 
-def _print(rb, rep: dict) -> None:  # noqa: ANN001
+def _print(rb: RobotDescription, rep: dict) -> None:
     out.print(Text(f"{rb.name}: a valid robot description ({rb.provenance['source']}, "
                    f"sha256 {rb.provenance['sha256'][:12]})"))
     t = Table(title="joints (serial, then legs): ranges and limits")

@@ -1,0 +1,93 @@
+"""Feedforward rejection of a measured tool force through the inverse dynamics (thesis Eq. 74-80,
+publication I section 5), for valve-controlled legs.
+
+Thesis Eq. 78-79: the tool force F acts on the drives as tau_f = P2(F); the controller adds the
+compensation tau_c = D2(F) computed by its inverse model, so the drives see tau_c - tau_f ~ 0
+(Eq. 80). Here D2 has two parts:
+1. Mechanism (Eq. 78): the leg forces that balance the tool wrench at the reference pose,
+   dF = -J^-T w_tool (J the leg Jacobian, w_tool about the X5 origin in X4 axes).
+2. Hydraulics (not in the thesis, whose CaPaMan drives are force sources; DERIVED here): a
+   valve-controlled leg changes its force only through the chamber pressures. At zero piston
+   speed, C1 p1' = Q1, C2 p2' = Q2 and F' = A1 p1' - A2 p2'. With Q = K_v u sqrt(dp) through the
+   open edges,
+       u = F' / (K_v (A1 sqrt(dp_1) / C1 + A2 sqrt(dp_2) / C2)),
+   dp the drops across the open edges (from the measured pressures: ps - p1 and p2 - pt to
+   raise the force, p1 - pt and ps - p2 to lower it).
+Sampling: the command is held over the period [t_k, t_k + T] and reaches the spool with the
+valve's lag (about 2 zeta / omega_v for a second-order spool), so the controller commands the
+force change the tool load will make over [t_k + d, t_k + T + d], d = 2 zeta_v / omega_v.
+Sources of the force:
+- ``source="model"``: the controller's disturbance model (the cutting-force model of publication
+  I Eq. 4 with the spindle angle known, e.g. from an encoder) predicts the force over the next
+  period: the "exact model" of thesis Eq. 80 when the model equals the plant's.
+- ``source="measured"``: the sampled force sensor signal, its rate from the last two samples
+  (no prediction: a delay of about one period plus the valve lag).
+``gain`` scales the whole compensation (1.1 = a 10 % model error).
+"""
+from __future__ import annotations
+
+import numpy as np
+import casadi as ca
+
+from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
+from dynamics.disturbances import ToolLoad, tool_wrench
+from dynamics.hydraulics import chamber_compliances
+from dynamics.mechanics.stewart_dynamics import leg_kinematics, wrench_at_origin
+
+
+def _leg_force_rate_command(ctx: ControlContext, m, dF_rate, l):
+    """Valve command that changes the leg forces at the rate dF_rate (6,) [N/s] at rest."""
+    cyl, valve, sup = ctx.cylinder, ctx.valve, ctx.supply
+    x = l - ctx.length_min
+    c1, c2 = chamber_compliances(cyl, x)
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    ps, pt = sup.pressure_pa, sup.tank_pressure_pa
+    up = A1 * ca.sqrt(ca.fmax(ps - m.p1, 1e3)) / c1 + A2 * ca.sqrt(ca.fmax(m.p2 - pt, 1e3)) / c2
+    down = A1 * ca.sqrt(ca.fmax(m.p1 - pt, 1e3)) / c1 + A2 * ca.sqrt(ca.fmax(ps - m.p2, 1e3)) / c2
+    return ca.if_else(dF_rate >= 0, dF_rate / (valve.kv * up), dF_rate / (valve.kv * down))
+
+
+class ForceRejection(Controller):
+    """A base controller plus the feedforward compensation of the tool load (see module doc)."""
+
+    def __init__(self, base: Controller, load_model: ToolLoad | None = None, source: str = "model",
+                 gain: float = 1.0):
+        if source not in ("model", "measured"):
+            raise ValueError(f"source must be 'model' or 'measured', got {source!r}")
+        if source == "model" and load_model is None:
+            raise ValueError("source='model' needs the controller's load model")
+        self.base = base
+        self.load_model = load_model
+        self.source = source
+        self.gain = float(gain)
+        self.name = f"{base.name}+ff"
+
+    def n_state(self) -> int:
+        return self.base.n_state() + 6  # + the previous measured tool wrench
+
+    def initial_state(self, ctx, ref0, meas0):
+        m = measurement_view(np.asarray(meas0, float))
+        return np.concatenate([self.base.initial_state(ctx, ref0, meas0), np.asarray(m.w_tool, float)])
+
+    def _wrench_about_origin(self, ctx: ControlContext, R, t):
+        f, n = tool_wrench(self.load_model, t)
+        Rt = R @ ca.DM(ctx.R_tool)
+        return wrench_at_origin(R, ctx.model.tool, Rt @ f, Rt @ n)
+
+    def law(self, ctx: ControlContext, z, meas, ref):
+        nb = self.base.n_state()
+        u, zb = self.base.law(ctx, z[0:nb], meas, ref)
+        m, r = measurement_view(meas), reference_view(ref)
+        T = ctx.period
+        _, _, _, J = leg_kinematics(ctx.model, r.R, r.p)
+        if self.source == "model":
+            d = 2.0 * ctx.valve.spool_damping / ctx.valve.omega
+            t0 = r.t[0]
+            w1 = self._wrench_about_origin(ctx, r.R, t0 + d)
+            w2 = self._wrench_about_origin(ctx, r.R, t0 + T + d)
+            w_rate = (w2 - w1) / T
+        else:
+            w_rate = (m.w_tool - z[nb:nb + 6]) / T
+        dF_rate = -ca.solve(J.T, w_rate) * self.gain
+        u = u + _leg_force_rate_command(ctx, m, dF_rate, m.l)
+        return u, ca.vertcat(zb, m.w_tool)

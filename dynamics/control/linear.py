@@ -1,0 +1,126 @@
+"""Per-leg linear position controllers of seed 000 section 5 (water-hydraulic practice).
+
+- ``p``: proportional control with velocity feedforward, u = KP e + l'_d / K_qa.
+- ``phase-lag``: phase-lag P-controller C(s) = KP / (tau s + 1) on the error (Eq. 14) with
+  velocity feedforward, discretised exactly for a sampled error held over the period:
+  y_{k+1} = a y_k + (1 - a) KP e_k, a = exp(-T / tau).
+- ``acc-fb``: the phase-lag controller plus acceleration feedback -K_a l''(Eq. 19, Fig. 21), the
+  acceleration estimated as the backward difference of the sampled leg velocity.
+Gains follow the direction of motion as seed 000's Table 2 (KP_p extending, KP_n retracting):
+extending and retracting velocity gains differ for a differential cylinder.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
+from dynamics.control.gains import (acceleration_gain, effective_leg_masses, hydraulic_stiffness, natural_frequency,
+                                    phase_lag_design, velocity_gain)
+from dynamics.mechanics.stewart_dynamics import leg_space_terms
+
+
+@dataclass(frozen=True)
+class LegPlantEstimate:
+    """Per-leg linear plant figures at the reference start: K_qa extending / retracting [m/s per
+    unit command], hydraulic natural frequency omega_n [rad/s], damping ratio delta_n."""
+
+    k_qa_out: np.ndarray
+    k_qa_in: np.ndarray
+    omega_n: np.ndarray
+    damping: np.ndarray
+
+
+def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> LegPlantEstimate:
+    """K_qa (seed 001 Eq. 25 inverted, at the static leg loads of the start pose), omega_n from
+    the oil-column stiffness and the effective leg masses of M* (seed 001 Eq. 5a).
+
+    ASSUMPTION: delta_n = 0.05 by default (critically centred valve, little friction: TOOLCHAIN
+    reports 0.01-0.02 for such an axis; the pressure-flow coefficient of the valve raises it)."""
+    r = reference_view(ca.DM(ref0))
+    Ms, Vs, Gs = leg_space_terms(ctx.model, r.R, r.p, ca.DM.zeros(6), r.g)
+    F0 = np.asarray(Gs).ravel()
+    x0 = np.asarray(r.l).ravel() - ctx.length_min
+    kq_out = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], True)) for i in range(6)])
+    kq_in = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], False)) for i in range(6)])
+    m_eff = effective_leg_masses(np.asarray(Ms))
+    wn = np.array([natural_frequency(float(hydraulic_stiffness(ctx.cylinder, x0[i])), m_eff[i]) for i in range(6)])
+    return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping))
+
+
+def _dir(u, pos, neg):
+    """Pick the extending (u >= 0) or the retracting value, elementwise."""
+    return ca.if_else(u >= 0, pos, neg)
+
+
+class LinearLegController(Controller):
+    """P, phase-lag P and acceleration-feedback leg controllers with velocity feedforward.
+
+    kp_out/kp_in (6,) [1/m]; tau [s] (0 = plain P); kff_out/kff_in (6,) [s/m] velocity
+    feedforward gains (1 / K_qa); ka (6,) [s^2/m] acceleration feedback gain.
+    """
+
+    def __init__(self, name: str, kp_out, kp_in, tau: float, kff_out, kff_in, ka=None):
+        self.name = name
+        self.kp_out = np.broadcast_to(np.asarray(kp_out, float), (6,)).copy()
+        self.kp_in = np.broadcast_to(np.asarray(kp_in, float), (6,)).copy()
+        self.tau = float(tau)
+        self.kff_out = np.broadcast_to(np.asarray(kff_out, float), (6,)).copy()
+        self.kff_in = np.broadcast_to(np.asarray(kff_in, float), (6,)).copy()
+        self.ka = np.zeros(6) if ka is None else np.broadcast_to(np.asarray(ka, float), (6,)).copy()
+
+    def n_state(self) -> int:
+        return 12  # phase-lag filter output (6), previous sampled leg velocity (6)
+
+    def initial_state(self, ctx, ref0, meas0):
+        m = measurement_view(np.asarray(meas0, float))
+        return np.concatenate([np.zeros(6), np.asarray(m.ld, float)])
+
+    def law(self, ctx: ControlContext, z, meas, ref):
+        m, r = measurement_view(meas), reference_view(ref)
+        e = r.l - m.l
+        kp = _dir(e, ca.DM(self.kp_out), ca.DM(self.kp_in))
+        if self.tau > 0:
+            a = float(np.exp(-ctx.period / self.tau))
+            y = a * z[0:6] + (1.0 - a) * kp * e
+        else:
+            y = kp * e
+        ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))
+        acc = (m.ld - z[6:12]) / ctx.period
+        u = y + ff - ca.DM(self.ka) * acc
+        return u, ca.vertcat(y, m.ld)
+
+
+def p_controller(ctx: ControlContext, ref0, kp=None, damping: float = 0.05) -> LinearLegController:
+    """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
+    est = estimate_leg_plant(ctx, ref0, damping)
+    if kp is None:
+        kp_out = 2.0 * est.damping * est.omega_n / (3.0 * est.k_qa_out)
+        kp_in = 2.0 * est.damping * est.omega_n / (3.0 * est.k_qa_in)
+    else:
+        kp_out = kp_in = kp
+    return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
+
+
+def phase_lag_controller(ctx: ControlContext, ref0, omega_min=None, damping: float = 0.05,
+                         acc_feedback: bool = False, damping_target: float = 0.5) -> LinearLegController:
+    """Phase-lag P (seed 000 Eq. 14: tau = 2 / omega_n,min, KP = 1 / (5 K_qa tau)) + velocity
+    feedforward; with ``acc_feedback`` also K_a from Eq. 19 for the target damping (0.5 as in
+    seed 000) and the loop gain raised by delta / delta_n, as seed 000's "position loop gain is
+    increased" (ASSUMPTION: in proportion to the damping gained, capped at 2 as the seed's
+    "increased twice")."""
+    est = estimate_leg_plant(ctx, ref0, damping)
+    wmin = float(np.min(est.omega_n)) if omega_min is None else float(omega_min)
+    kp_out, tau = phase_lag_design(wmin, est.k_qa_out)
+    kp_in, _ = phase_lag_design(wmin, est.k_qa_in)
+    ka = None
+    name = "phase-lag"
+    if acc_feedback:
+        name = "acc-fb"
+        ka = np.array([acceleration_gain(damping_target, est.damping[i], 0.5 * (est.k_qa_out[i] + est.k_qa_in[i]),
+                                         est.omega_n[i]) for i in range(6)])
+        gain = min(2.0, damping_target / max(float(np.min(est.damping)), 1e-6))
+        kp_out, kp_in = kp_out * gain, kp_in * gain
+    return LinearLegController(name, kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in, ka)

@@ -1,0 +1,468 @@
+"""Closed-loop simulation of a hydraulic Stewart platform: six valve + cylinder legs driving the
+rigid platform, the controller sampled at the control period with zero-order hold.
+
+Plant state (``StatePacking``): platform pose p (3) and unit quaternion (4) of X5 in X4, twist
+xd (6: origin velocity and angular velocity, X4 axes), chamber pressures p1 (6), p2 (6), valve
+spools and spool rates (6 + 6, if the spool dynamics are on) and the time t (1).
+
+Plant equations (all written once with CasADi operations):
+- legs: l = |p + R b - a|, stroke x = l - l_min, l' = J xd (dynamics.mechanics, thesis Eq. 37-40);
+- valves: flows Q_A, Q_B of the spool opening (dynamics.hydraulics.valve_flows, seed 001 Eq. 10),
+  spool dynamics (spool_rhs) or, without them, the spool equal to the held command;
+- cylinders: pressure rates (seed 001 Eq. 9a-b / 15a-b) and piston forces with friction and end
+  stops (Eq. 9c-d) (dynamics.hydraulics);
+- platform: M xdd + h = J^T F + w_g + w_tool + w_wall (seed 001 Eq. 1-2, dynamics.mechanics).
+The serial carriage of a hybrid robot only enters through the gravity vector in X4 of each
+sample (the carriage follows its commanded trajectory; ASSUMPTION: the inertial forces of the
+carriage's slow motion on the platform are neglected, they are below 1 % of gravity for the
+IWR's joint limits).
+
+Integration (``trapezoid_period``): the implicit trapezoid with a fixed number of substeps per
+control period, each solved by simplified Newton iterations whose matrix W = I - h/2 df/dx is
+evaluated and factorised ONCE per period (at the period's start, numerically by LAPACK inside the
+graph) instead of symbolically at every iteration as dynamics.integrate.trapezoid_sample does
+(whose symbolic 26..38-state solves made a jit build take minutes). The controller and the
+measurement run in the same CasADi graph; periods run with ``Function.mapaccum`` in chunks (one
+Python call per chunk: the progress callback). Accuracy against a tight CVODES run
+(dynamics.integrate.Cvodes) is tested in tests/test_simulate.py.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from dynamics.control.base import (MEAS_N, REF_N, REF_INDEX, ControlContext, Controller)
+from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench
+from dynamics.errors import SolverError
+from dynamics.hydraulics import (HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, spool_rhs,
+                                 valve_flows)
+from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_acceleration_bias,
+                                                 leg_kinematics, matrix_to_quat, quat_rate, quat_to_matrix,
+                                                 wrench_at_origin, inverse_dynamics_legs)
+from dynamics.stewart import inverse_kinematics, kinematic_jacobian
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A stiff environment (seed 001 Fig. 10): the plane n . c = offset, c the platform centre of
+    mass in X4; beyond it (n . c > offset) it pushes back with stiffness [N/m] along -n."""
+
+    normal: tuple[float, float, float]
+    offset_m: float
+    stiffness_n_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class StewartPlant:
+    """The simulated machine: platform model (geometry, body incl. payload, tool point), tool frame
+    rotation in X5, the six identical legs' cylinder and valve, the supply, the leg length at zero
+    stroke, whether the spool dynamics are simulated, and an optional wall."""
+
+    model: StewartModel
+    cylinder: HydraulicCylinder
+    valve: ServoValve
+    supply: Supply
+    length_min: float
+    tool_rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+    spool_dynamics: bool = True
+    wall: Wall | None = None
+
+    def context(self, period: float, model: StewartModel | None = None) -> ControlContext:
+        """The controller's view of this plant (its model may differ: a model error)."""
+        return ControlContext(model=self.model if model is None else model, cylinder=self.cylinder,
+                              valve=self.valve, supply=self.supply, length_min=self.length_min, period=period,
+                              tool_rotation=self.tool_rotation)
+
+    @property
+    def nx(self) -> int:
+        return 13 + 12 + (12 if self.spool_dynamics else 0) + 1
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """period [s] control period; substeps per period of the implicit trapezoid; Newton
+    iterations; jit (compile with gcc); chunk [periods per compiled call]."""
+
+    period: float = 0.002
+    substeps: int = 8
+    newton_iterations: int = 2
+    jit: bool = False
+    chunk: int = 250
+
+
+@dataclass(frozen=True, eq=False)
+class Reference:
+    """Sampled reference at the control period: t (K,), legs l, ld, ldd (K, 6), platform pose
+    R (K, 3, 3), p (K, 3), twist xd, xdd (K, 6), gravity in X4 g (K, 3)."""
+
+    t: np.ndarray
+    l: np.ndarray
+    ld: np.ndarray
+    ldd: np.ndarray
+    R: np.ndarray
+    p: np.ndarray
+    xd: np.ndarray
+    xdd: np.ndarray
+    g: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    def packed(self) -> np.ndarray:
+        """(REF_N, K) columns in the layout of dynamics.control.base.REF_SIZES."""
+        Rc = self.R.transpose(0, 2, 1).reshape(-1, 9)  # column-major, as ca.reshape(., 3, 3)
+        return np.column_stack([self.l, self.ld, self.ldd, Rc, self.p, self.xd, self.xdd, self.g,
+                                self.t[:, None]]).T
+
+
+def forward_kinematics_batch(a, b, legs, R0=None, p0=None, tol=1e-12, maxiter=30):
+    """Stewart forward kinematics for (K, 6) leg lengths, all samples at once (Newton on Eq. 37
+    with the Jacobian of Eq. 40, started from the previous solution's neighbourhood: the first
+    sample's pose for all). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
+    legs = np.atleast_2d(np.asarray(legs, float))
+    K = len(legs)
+    from dynamics.stewart import forward_kinematics
+    first = forward_kinematics(a, b, legs[0], R0, p0)
+    if not first.success:
+        raise SolverError(f"forward kinematics failed at the first sample: {first.message}")
+    R = np.repeat(first.R[None], K, axis=0)
+    p = np.repeat(first.p[None], K, axis=0)
+    for _ in range(maxiter):
+        L, _ = inverse_kinematics(a, b, R, p)
+        err = L - legs
+        if np.max(np.abs(err)) < tol:
+            return R, p
+        J = kinematic_jacobian(a, b, R, p)
+        dx = np.linalg.solve(J, -err[..., None])[..., 0]
+        p = p + dx[:, :3]
+        w = dx[:, 3:]
+        th = np.linalg.norm(w, axis=1)[:, None, None]
+        Kx = np.zeros((K, 3, 3))
+        Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+        Kx = Kx - Kx.transpose(0, 2, 1)
+        ths = np.where(th < 1e-12, 1.0, th)
+        E = np.eye(3) + np.sin(ths) / ths * Kx + (1 - np.cos(ths)) / ths ** 2 * (Kx @ Kx)
+        R = E @ R
+    raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(np.abs(err)):.3g} m)")
+
+
+def reference_from_legs(model: StewartModel, t, l, ld, ldd, g) -> Reference:
+    """Reference of a leg trajectory: platform poses by forward kinematics, twists from the legs
+    (xd = J^-1 l', xdd = J^-1 (l'' - J' xd), seed 001 Eq. A2a-b)."""
+    t = np.asarray(t, float)
+    l, ld, ldd = (np.atleast_2d(np.asarray(v, float)) for v in (l, ld, ldd))
+    g = np.broadcast_to(np.asarray(g, float), (len(t), 3)).copy()
+    R, p = forward_kinematics_batch(model.a, model.b, l)
+    J = kinematic_jacobian(model.a, model.b, R, p)
+    xd = np.linalg.solve(J, ld[..., None])[..., 0]
+    # J' xd in closed form (dynamics.mechanics.leg_acceleration_bias), vectorised
+    Rb = np.einsum("kij,nj->kni", R, model.b)
+    r = p[:, None, :] + Rb - model.a[None]
+    L = np.linalg.norm(r, axis=2)
+    s = r / L[..., None]
+    w = xd[:, None, 3:]
+    rd = xd[:, None, :3] + np.cross(w, Rb)
+    ldc = np.sum(s * rd, axis=2)
+    bias = np.sum(s * np.cross(w, np.cross(w, Rb)), axis=2) + (np.sum(rd * rd, axis=2) - ldc ** 2) / L
+    xdd = np.linalg.solve(J, (ldd - bias)[..., None])[..., 0]
+    return Reference(t=t, l=l, ld=ld, ldd=ldd, R=R, p=p, xd=xd, xdd=xdd, g=g)
+
+
+# ---------------------------------------------------------------------------------------------
+# Plant equations
+# ---------------------------------------------------------------------------------------------
+class StatePacking:
+    """Slices of the plant state vector."""
+
+    def __init__(self, plant: StewartPlant):
+        self.spool = plant.spool_dynamics
+        self.p, self.q, self.xd, self.p1, self.p2 = slice(0, 3), slice(3, 7), slice(7, 13), slice(13, 19), slice(19, 25)
+        k = 25
+        if self.spool:
+            self.s, self.sd = slice(25, 31), slice(31, 37)
+            k = 37
+        self.t = slice(k, k + 1)
+        self.n = k + 1
+
+
+def _tool_wrench_x4(plant: StewartPlant, load: ToolLoad, R, t):
+    f, n = tool_wrench(load, t)
+    Rt = R @ ca.DM(plant.tool_rotation)
+    return wrench_at_origin(R, plant.model.tool, Rt @ f, Rt @ n)
+
+
+def _wall_wrench(plant: StewartPlant, R, p):
+    if plant.wall is None:
+        return ca.DM.zeros(6)
+    w = plant.wall
+    n = ca.DM(np.asarray(w.normal, float) / np.linalg.norm(w.normal))
+    c_body = ca.DM(plant.model.body.com)
+    c = p + R @ c_body
+    pen = ca.fmax(ca.dot(n, c) - w.offset_m, 0.0)
+    f = -w.stiffness_n_m * pen * n
+    return ca.vertcat(f, ca.cross(R @ c_body, f))
+
+
+def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
+    """rhs(x, u, p) -> xdot with u = [valve commands (6); gravity in X4 (3)] held over a period."""
+    sp = StatePacking(plant)
+    x = ca.SX.sym("x", sp.n)
+    u = ca.SX.sym("u", 9)
+    par = ca.SX.sym("p", 0)
+    cmd, g = u[0:6], u[6:9]
+    pp, q, xd, p1, p2 = x[sp.p], x[sp.q], x[sp.xd], x[sp.p1], x[sp.p2]
+    t = x[sp.t][0]
+    R = quat_to_matrix(q)
+    L, s, RB, J = leg_kinematics(plant.model, R, pp)
+    v = J @ xd
+    xs = L - plant.length_min
+    cyl, valve, sup = plant.cylinder, plant.valve, plant.supply
+    spool = x[sp.s] if sp.spool else cmd
+    dp1, dp2, F = [], [], []
+    for i in range(6):
+        qa, qb = valve_flows(valve, spool[i], sup.pressure_pa, sup.tank_pressure_pa, p1[i], p2[i])
+        a_, b_ = pressure_rates(cyl, xs[i], v[i], p1[i], p2[i], qa, qb)
+        dp1.append(a_)
+        dp2.append(b_)
+        F.append(piston_force(cyl, xs[i], v[i], p1[i], p2[i]))
+    F = ca.vertcat(*F)
+    w_ext = _wall_wrench(plant, R, pp)
+    if not load.is_zero:
+        w_ext = w_ext + _tool_wrench_x4(plant, load, R, t)
+    xdd = forward_dynamics(plant.model, R, pp, xd, F, g, w_ext)
+    parts = [xd[0:3], quat_rate(q, xd[3:6]), xdd, ca.vertcat(*dp1), ca.vertcat(*dp2)]
+    if sp.spool:
+        ds, dsd = spool_rhs(valve, x[sp.s], x[sp.sd], cmd)
+        parts += [ds, dsd]
+    parts.append(ca.DM.ones(1))
+    return ca.Function("stewart_rhs", [x, u, par], [ca.vertcat(*parts)])
+
+
+def measurement_expr(plant: StewartPlant, load: ToolLoad, x, noise_l, noise_p):
+    """Packed sampled measurement (dynamics.control.base.MEAS_SIZES) of the plant state x."""
+    sp = StatePacking(plant)
+    R = quat_to_matrix(x[sp.q])
+    pp = x[sp.p]
+    L, _, _, J = leg_kinematics(plant.model, R, pp)
+    ld = J @ x[sp.xd]
+    w_tool = ca.DM.zeros(6) if load.is_zero else _tool_wrench_x4(plant, load, R, x[sp.t][0])
+    return ca.vertcat(L + noise_l, ld, x[sp.p1] + noise_p[0:6], x[sp.p2] + noise_p[6:12],
+                      _wall_wrench(plant, R, pp), w_tool)
+
+
+def null_pressures(plant: StewartPlant, F) -> tuple[np.ndarray, np.ndarray]:
+    """Chamber pressures holding the leg forces F (6,) at rest with equal drops over the supply
+    and the tank edge (ps - p1 = p2 - pt, the limit of seed 001 Eq. 22 at zero speed)."""
+    cyl, sup = plant.cylinder, plant.supply
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    d = (A1 * sup.pressure_pa - A2 * sup.tank_pressure_pa - np.asarray(F, float)) / (A1 + A2)
+    return sup.pressure_pa - d, sup.tank_pressure_pa + d
+
+
+def initial_state(plant: StewartPlant, ref: Reference, k: int = 0) -> np.ndarray:
+    """Plant at rest at the reference pose of sample k with the static leg forces (true model)."""
+    sp = StatePacking(plant)
+    x = np.zeros(sp.n)
+    R, p = ref.R[k], ref.p[k]
+    x[sp.p] = p
+    x[sp.q] = matrix_to_quat(R)
+    F = np.asarray(inverse_dynamics_legs(plant.model, ca.DM(R), ca.DM(p), ca.DM.zeros(6), ca.DM.zeros(6),
+                                         ca.DM(ref.g[k]), ca.DM.zeros(6))).ravel()
+    x[sp.p1], x[sp.p2] = null_pressures(plant, F)
+    x[sp.t] = ref.t[k]
+    return x
+
+
+# ---------------------------------------------------------------------------------------------
+# Closed loop
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """Closed-loop result at the control samples (after each period; t[k] = ref.t[k] + T).
+
+    t (K,); x (K, nx) plant states; u (K, 6) the saturated, held valve commands of each period;
+    u_raw (K, 6) before saturation; legs (K, 6) [m], leg_rates (K, 6); p1, p2 (K, 6) [Pa];
+    R (K, 3, 3), p (K, 3) platform poses; ref the reference; wall_force (K,) [N] magnitude of
+    the wall force; success/message; wall_time_s [s] of the run; real_time_factor = simulated /
+    wall time.
+    """
+
+    success: bool
+    message: str
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    u_raw: np.ndarray
+    legs: np.ndarray
+    leg_rates: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+    R: np.ndarray
+    p: np.ndarray
+    wall_force: np.ndarray
+    ref: Reference
+    wall_time_s: float
+    controller: str
+
+    @property
+    def real_time_factor(self) -> float:
+        dur = self.t[-1] - self.ref.t[0] if len(self.t) else 0.0
+        return dur / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    @property
+    def leg_error(self) -> np.ndarray:
+        """(K, 6) reference minus simulated leg length [m], both at the end of each period."""
+        lref = np.vstack([self.ref.l[1:], self.ref.l[-1:]])
+        return lref - self.legs
+
+
+def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False) -> ca.Function:
+    """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k) + f(x_{k+1})), h = period
+    / substeps, input u held: ``step(x, u) -> x_next``. Newton is simplified: its matrix
+    W = I - h/2 df/dx(x_0, u) is taken at the period's start and inverted once (LAPACK LU),
+    the first iterate is x_k + W^-1 h f(x_k) (a linearly implicit step), further iterations
+    x <- x - W^-1 (x - x_k - h/2 (f(x_k) + f(x))). ``jit`` compiles f and df/dx with gcc."""
+    nx = rhs.size1_in(0)
+    nu = rhs.size1_in(1)
+    xs = ca.SX.sym("x", nx)
+    us = ca.SX.sym("u", nu)
+    fx = rhs(xs, us, ca.DM.zeros(0))
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit else {}
+    f = ca.Function("f", [xs, us], [fx], opts)
+    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
+    h = period / substeps
+    x0 = ca.MX.sym("x0", nx)
+    u = ca.MX.sym("u", nu)
+    W = ca.MX.eye(nx) - 0.5 * h * jac(x0, u)
+    Winv = ca.solve(W, ca.MX.eye(nx), "lapacklu")
+    xk = x0
+    for _ in range(substeps):
+        fk = f(xk, u)
+        xn = xk + Winv @ (h * fk)
+        for _ in range(iterations - 1):
+            xn = xn - Winv @ (xn - xk - 0.5 * h * (fk + f(xn, u)))
+        xk = xn
+    return ca.Function("trapezoid_period", [x0, u], [xk])
+
+
+def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                     settings: SimSettings):
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    rhs = plant_rhs(plant, load)
+    step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit)
+    x = ca.SX.sym("x", sp.n)
+    z = ca.SX.sym("z", nz)
+    r = ca.SX.sym("r", REF_N)
+    nl = ca.SX.sym("nl", 6)
+    npr = ca.SX.sym("np", 12)
+    meas = measurement_expr(plant, load, x, nl, npr)
+    u_raw, z_next = controller.law(ctx, z, meas, r)
+    u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
+    g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
+    ctrl = ca.Function("ctrl", [x, z, r, nl, npr], [u, u_raw, ca.vertcat(z_next) if nz else ca.DM.zeros(0), meas])
+    X = ca.MX.sym("x", sp.n)
+    Z = ca.MX.sym("z", nz)
+    Rr = ca.MX.sym("r", REF_N)
+    NL = ca.MX.sym("nl", 6)
+    NP = ca.MX.sym("np", 12)
+    U, Uraw, Zn, _ = ctrl(X, Z, Rr, NL, NP)
+    Xn = step(X, ca.vertcat(U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]]))
+    del g
+    one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw)])
+    return one
+
+
+def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: ToolLoad = ToolLoad(),
+             noise: MeasurementNoise = MeasurementNoise(), settings: SimSettings = SimSettings(),
+             controller_model: StewartModel | None = None, x0: np.ndarray | None = None,
+             progress: Callable[[int, int], None] | None = None) -> SimResult:
+    """Run the closed loop over the reference samples (one control period per sample).
+
+    ``controller_model``: the platform model the controller uses (default: the plant's own).
+    ``progress(done, total)`` is called after every chunk of periods.
+    """
+    if abs(float(np.median(np.diff(ref.t))) - settings.period) > 1e-9 * max(1.0, settings.period) and ref.n > 1:
+        raise ValueError(f"reference sampled at {np.median(np.diff(ref.t))} s, control period {settings.period} s")
+    ctx = plant.context(settings.period, controller_model)
+    sp = StatePacking(plant)
+    t_start = time.perf_counter()
+    one = _period_function(plant, ctx, controller, load, settings)
+    K = ref.n
+    chunk = max(1, min(settings.chunk, K))
+    acc = one.mapaccum("chunk", chunk, [0], [0])
+    Rp = ref.packed()
+    x0 = initial_state(plant, ref) if x0 is None else np.asarray(x0, float)
+    nlz, npz = noise.sample(K, x0[sp.p1.start:sp.p2.stop]) if not noise.is_zero else (np.zeros((K, 6)), np.zeros((K, 12)))
+    meas0 = np.asarray(ca.Function("m0", [], [measurement_expr(plant, load, ca.DM(x0), ca.DM.zeros(6),
+                                                                ca.DM.zeros(12))])()["o0"]).ravel()
+    z0 = controller.initial_state(ctx, Rp[:, 0], meas0)
+    y = np.concatenate([x0, z0])
+    XS, US = [], []
+    done = 0
+    ok, msg = True, "completed"
+    while done < K:
+        n = min(chunk, K - done)
+        cols = slice(done, done + n)
+        pad = chunk - n
+
+        def padded(a):
+            return a if pad == 0 else np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)])
+
+        Ys, Us = acc(y, padded(Rp[:, cols]), padded(nlz[cols].T), padded(npz[cols].T))
+        Ys = np.asarray(Ys)[:, :n]
+        Us = np.asarray(Us)[:, :n]
+        if not np.all(np.isfinite(Ys)):
+            bad = int(np.argmax(~np.all(np.isfinite(Ys), axis=0)))
+            ok, msg = False, f"the integration diverged at t = {ref.t[done + bad]:.4f} s"
+            good = Ys[:, :bad]
+            XS.append(good)
+            US.append(Us[:, :bad])
+            break
+        XS.append(Ys)
+        US.append(Us)
+        y = Ys[:, -1]
+        done += n
+        if progress is not None:
+            progress(done, K)
+    wall = time.perf_counter() - t_start
+    Y = np.hstack(XS).T if XS else np.zeros((0, sp.n + len(z0)))
+    Uall = np.hstack(US).T if US else np.zeros((0, 12))
+    X = Y[:, :sp.n]
+    return _result(plant, X, Uall, ref, wall, ok, msg, controller.name)
+
+
+def _result(plant, X, U, ref, wall, ok, msg, name) -> SimResult:
+    sp = StatePacking(plant)
+    k = len(X)
+    q = X[:, sp.q]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True) if k else q
+    w, xq, yq, zq = (q[:, i] for i in range(4)) if k else (np.zeros(0),) * 4
+    R = np.stack([np.stack([1 - 2 * (yq ** 2 + zq ** 2), 2 * (xq * yq - w * zq), 2 * (xq * zq + w * yq)], -1),
+                  np.stack([2 * (xq * yq + w * zq), 1 - 2 * (xq ** 2 + zq ** 2), 2 * (yq * zq - w * xq)], -1),
+                  np.stack([2 * (xq * zq - w * yq), 2 * (yq * zq + w * xq), 1 - 2 * (xq ** 2 + yq ** 2)], -1)], -2) \
+        if k else np.zeros((0, 3, 3))
+    p = X[:, sp.p]
+    m = plant.model
+    if k:
+        L, s = inverse_kinematics(m.a, m.b, R, p)
+        J = kinematic_jacobian(m.a, m.b, R, p)
+        ld = np.einsum("kij,kj->ki", J, X[:, sp.xd])
+    else:
+        L = ld = np.zeros((0, 6))
+    wf = np.zeros(k)
+    if plant.wall is not None and k:
+        wl = plant.wall
+        n = np.asarray(wl.normal, float) / np.linalg.norm(wl.normal)
+        c = p + np.einsum("kij,j->ki", R, m.body.com)
+        wf = wl.stiffness_n_m * np.maximum(c @ n - wl.offset_m, 0.0)
+    t = ref.t[:k] + (ref.t[1] - ref.t[0] if ref.n > 1 else 0.0)
+    return SimResult(success=ok, message=msg, t=t, x=X, u=U[:, :6], u_raw=U[:, 6:12], legs=L, leg_rates=ld,
+                     p1=X[:, sp.p1], p2=X[:, sp.p2], R=R, p=p, wall_force=wf, ref=ref, wall_time_s=wall,
+                     controller=name)

@@ -49,12 +49,20 @@ from dynamics.stewart import inverse_kinematics, kinematic_jacobian
 
 @dataclass(frozen=True)
 class Wall:
-    """A stiff environment (seed 001 Fig. 10): the plane n . c = offset, c the platform centre of
-    mass in X4; beyond it (n . c > offset) it pushes back with stiffness [N/m] along -n."""
+    """A stiff environment (seed 001 Fig. 10, Eq. 19): the plane n . c = offset, c the platform
+    centre of mass in X4; beyond it (penetration d = n . c - offset > 0) it pushes back along -n
+    with max(0, K_env d + c_env d'), never pulling.
+
+    ``damping_n_s_m`` c_env: ASSUMPTION beyond Eq. 19 (a pure spring). With the pure spring and
+    seed 001's impedance (K_des = 1e3 N/m, B_des = 20 N s/m, M_des = 100 kg: damping ratio 0.03
+    free, about 0.008 in contact) the contact is nearly lossless and the simulated platform
+    bounces off the wall instead of settling as Fig. 10 shows; a real wall dissipates at impact.
+    0 = Eq. 19 as printed."""
 
     normal: tuple[float, float, float]
     offset_m: float
     stiffness_n_m: float
+    damping_n_s_m: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,16 +205,18 @@ def _tool_wrench_x4(plant: StewartPlant, load: ToolLoad, R, t):
     return wrench_at_origin(R, plant.model.tool, Rt @ f, Rt @ n)
 
 
-def _wall_wrench(plant: StewartPlant, R, p):
+def _wall_wrench(plant: StewartPlant, R, p, xd):
     if plant.wall is None:
         return ca.DM.zeros(6)
     w = plant.wall
     n = ca.DM(np.asarray(w.normal, float) / np.linalg.norm(w.normal))
     c_body = ca.DM(plant.model.body.com)
-    c = p + R @ c_body
-    pen = ca.fmax(ca.dot(n, c) - w.offset_m, 0.0)
-    f = -w.stiffness_n_m * pen * n
-    return ca.vertcat(f, ca.cross(R @ c_body, f))
+    rc = R @ c_body
+    d = ca.dot(n, p + rc) - w.offset_m
+    dd = ca.dot(n, xd[0:3] + ca.cross(xd[3:6], rc))
+    mag = ca.if_else(d > 0, ca.fmax(w.stiffness_n_m * d + w.damping_n_s_m * dd, 0.0), 0.0)
+    f = -mag * n
+    return ca.vertcat(f, ca.cross(rc, f))
 
 
 def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
@@ -232,7 +242,7 @@ def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
         dp2.append(b_)
         F.append(piston_force(cyl, xs[i], v[i], p1[i], p2[i]))
     F = ca.vertcat(*F)
-    w_ext = _wall_wrench(plant, R, pp)
+    w_ext = _wall_wrench(plant, R, pp, xd)
     if not load.is_zero:
         w_ext = w_ext + _tool_wrench_x4(plant, load, R, t)
     xdd = forward_dynamics(plant.model, R, pp, xd, F, g, w_ext)
@@ -253,7 +263,7 @@ def measurement_expr(plant: StewartPlant, load: ToolLoad, x, noise_l, noise_p):
     ld = J @ x[sp.xd]
     w_tool = ca.DM.zeros(6) if load.is_zero else _tool_wrench_x4(plant, load, R, x[sp.t][0])
     return ca.vertcat(L + noise_l, ld, x[sp.p1] + noise_p[0:6], x[sp.p2] + noise_p[6:12],
-                      _wall_wrench(plant, R, pp), w_tool)
+                      _wall_wrench(plant, R, pp, x[sp.xd]), w_tool)
 
 
 def null_pressures(plant: StewartPlant, F) -> tuple[np.ndarray, np.ndarray]:
@@ -460,8 +470,11 @@ def _result(plant, X, U, ref, wall, ok, msg, name) -> SimResult:
     if plant.wall is not None and k:
         wl = plant.wall
         n = np.asarray(wl.normal, float) / np.linalg.norm(wl.normal)
-        c = p + np.einsum("kij,j->ki", R, m.body.com)
-        wf = wl.stiffness_n_m * np.maximum(c @ n - wl.offset_m, 0.0)
+        rc = np.einsum("kij,j->ki", R, m.body.com)
+        d = (p + rc) @ n - wl.offset_m
+        xd = X[:, sp.xd]
+        dd = (xd[:, :3] + np.cross(xd[:, 3:], rc)) @ n
+        wf = np.where(d > 0, np.maximum(wl.stiffness_n_m * d + wl.damping_n_s_m * dd, 0.0), 0.0)
     t = ref.t[:k] + (ref.t[1] - ref.t[0] if ref.n > 1 else 0.0)
     return SimResult(success=ok, message=msg, t=t, x=X, u=U[:, :6], u_raw=U[:, 6:12], legs=L, leg_rates=ld,
                      p1=X[:, sp.p1], p2=X[:, sp.p2], R=R, p=p, wall_force=wf, ref=ref, wall_time_s=wall,

@@ -13,8 +13,9 @@ that delivers l'_e against F_p through a critically centred valve without leakag
     u_ff = l'_e / K_qa(F_p)   (Eq. 25-26 with the linear valve opening C_G = K_v u, i.e. the
     K_1,main branch with K_0,main = 0; retraction derived again, see control.gains).
 ``load_force="measured"`` takes F_p from the measured chamber pressures, A1 p1 - A2 p2
-(Eq. 9c), instead: the controller then needs the pressure sensors (seed 001 section 3.1) and
-their noise reaches the command (Fig. 13).
+(Eq. 9c), low-pass filtered (first order, ``load_filter_hz``, default 5 Hz; ASSUMPTION: the seed
+names the pressure sensors but not their filtering), instead: the controller then needs the
+pressure sensors (seed 001 section 3.1) and their noise reaches the command (Fig. 13).
 
 Feedback (Eq. 28): u_fb = K_v (l'_e - l') + K_p (l_e - l); total (Eq. 29) u = u_ff + u_fb.
 Gains: seed 001 section 4, K_p = 4 pi^2, K_v = 4 pi (printed in A/m and A s/m) and the PD's
@@ -41,7 +42,7 @@ class ModelBasedController(Controller):
 
     def __init__(self, kp: float = 4 * math.pi ** 2, kv: float = 4 * math.pi, impedance=None,
                  feedforward: bool = True, load_force: str = "model", name: str = "model-based",
-                 current_unit: float = 1e-3):
+                 current_unit: float = 1e-3, load_filter_hz: float = 5.0):
         if load_force not in ("model", "measured"):
             raise ValueError(f"load_force must be 'model' or 'measured', got {load_force!r}")
         self.name = name
@@ -50,21 +51,21 @@ class ModelBasedController(Controller):
         self.feedforward = feedforward
         self.load_force = load_force
         self.current_unit = float(current_unit)
+        self.load_filter_hz = float(load_filter_hz)
 
     def n_state(self) -> int:
-        return 12 if self.impedance is not None else 0
+        return (12 if self.impedance is not None else 0) + (6 if self.load_force == "measured" else 0)
 
     def initial_state(self, ctx, ref0, meas0):
-        if self.impedance is None:
-            return np.zeros(0)
         r = reference_view(np.asarray(ref0, float))
-        return np.concatenate([r.l, r.ld])
+        m = measurement_view(np.asarray(meas0, float))
+        z = [np.concatenate([r.l, r.ld])] if self.impedance is not None else []
+        if self.load_force == "measured":
+            z.append(ctx.cylinder.piston_area_m2 * m.p1 - ctx.cylinder.rod_side_area_m2 * m.p2)
+        return np.concatenate(z) if z else np.zeros(0)
 
     def feedforward_force(self, ctx: ControlContext, r, le_d, le_dd, meas):
         """F_p (6,) [N] of Eq. 24-25 (model or measured, see module doc)."""
-        if self.load_force == "measured":
-            cyl = ctx.cylinder
-            return cyl.piston_area_m2 * meas.p1 - cyl.rod_side_area_m2 * meas.p2
         model = ctx.model
         _, _, _, J = leg_kinematics(model, r.R, r.p)
         xd = ca.solve(J, le_d)
@@ -75,6 +76,7 @@ class ModelBasedController(Controller):
     def law(self, ctx: ControlContext, z, meas, ref):
         m, r = measurement_view(meas), reference_view(ref)
         T = ctx.period
+        ni = 12 if self.impedance is not None else 0
         if self.impedance is not None:
             Md, Bd, Kd = self.impedance
             _, _, _, J = leg_kinematics(ctx.model, r.R, r.p)
@@ -90,8 +92,13 @@ class ModelBasedController(Controller):
             le, led, ledd = r.l, r.ld, r.ldd
             z_next = ca.DM.zeros(0)
         u = (self.kv * (led - m.ld) + self.kp * (le - m.l)) * (self.current_unit / ctx.valve.rated_current_a)
+        if self.load_force == "measured":
+            cyl = ctx.cylinder
+            a = float(np.exp(-2.0 * np.pi * self.load_filter_hz * T))
+            Fm = a * z[ni:ni + 6] + (1 - a) * (cyl.piston_area_m2 * m.p1 - cyl.rod_side_area_m2 * m.p2)
+            z_next = ca.vertcat(z_next, Fm)
         if self.feedforward:
-            F = self.feedforward_force(ctx, r, led, ledd, m)
+            F = Fm if self.load_force == "measured" else self.feedforward_force(ctx, r, led, ledd, m)
             cyl, valve, supply = ctx.cylinder, ctx.valve, ctx.supply
             k_out = velocity_gain(cyl, valve, supply, F, True)
             k_in = velocity_gain(cyl, valve, supply, F, False)

@@ -103,15 +103,16 @@ def milling_force(m: MillingForce, t):
     """
     w = m.spindle_rad_s
     pe = m.engagement_angle_rad
-    two_pi = 2.0 * math.pi
+    pitch = 2.0 * math.pi / m.teeth
+    # The teeth in contact are the ones at theta0 + k pitch <= phi_e, theta0 = (w t + phase) mod
+    # pitch the angle of the tooth that passed phi = 0 last: at most floor(phi_e / pitch) + 1.
+    th = ca.fmod(w * t + m.phase_rad, pitch)
+    th = ca.if_else(th < 0, th + pitch, th)
     fx = 0.0
     fz = 0.0
-    # only teeth that can be in contact: the arc covers at most ceil(phi_e z / 2 pi) + 1 of them,
-    # but which ones rotates with time, so every tooth is evaluated (z terms).
-    for i in range(m.teeth):
-        phi = ca.fmod(w * t + m.phase_rad + two_pi * i / m.teeth, two_pi)
-        phi = ca.if_else(phi < 0, phi + two_pi, phi)
-        on = ca.logic_and(phi >= 0, phi <= pe)
+    for k in range(int(math.floor(pe / pitch)) + 1):
+        phi = th + k * pitch
+        on = phi <= pe
         ft = ca.if_else(on, m.k_c_pa * m.depth_m * ca.fmax(chip_thickness(m, phi), 0.0), 0.0)
         fr = m.radial_ratio * ft
         fx = fx - ft * ca.cos(phi) - fr * ca.sin(phi)

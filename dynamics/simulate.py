@@ -94,13 +94,16 @@ class StewartPlant:
 @dataclass(frozen=True)
 class SimSettings:
     """period [s] control period; substeps per period of the implicit trapezoid; Newton
-    iterations; jit (compile with gcc); chunk [periods per compiled call]."""
+    iterations; jit (compile with gcc); chunk [periods per compiled call]; jacobian: where the
+    simplified Newton matrix is refreshed ("period": every period inside the graph; "chunk":
+    once per chunk, computed numerically and held, the whole period then one SX function)."""
 
     period: float = 0.002
     substeps: int = 8
     newton_iterations: int = 2
     jit: bool = False
     chunk: int = 250
+    jacobian: str = "period"  # "period": Newton matrix per period (in the graph); "chunk": per chunk
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,17 +189,30 @@ def reference_from_legs(model: StewartModel, t, l, ld, ldd, g) -> Reference:
 # Plant equations
 # ---------------------------------------------------------------------------------------------
 class StatePacking:
-    """Slices of the plant state vector."""
+    """Slices of the plant state vector: the core (pose, twist, pressures, time), integrated by the
+    implicit trapezoid, then the spools (linear, integrated exactly, see ``spool_transition``)."""
 
     def __init__(self, plant: StewartPlant):
         self.spool = plant.spool_dynamics
         self.p, self.q, self.xd, self.p1, self.p2 = slice(0, 3), slice(3, 7), slice(7, 13), slice(13, 19), slice(19, 25)
-        k = 25
+        self.t = slice(25, 26)
+        self.n_core = 26
         if self.spool:
-            self.s, self.sd = slice(25, 31), slice(31, 37)
-            k = 37
-        self.t = slice(k, k + 1)
-        self.n = k + 1
+            self.s, self.sd = slice(26, 32), slice(32, 38)
+        self.n = 38 if self.spool else 26
+
+
+def spool_transition(valve: ServoValve, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of one spool (dynamics.hydraulics.spool_rhs, linear):
+    [s, s']_{k+1} = Phi [s, s']_k + Gam c over a step h. Returns Phi (2, 2), Gam (2,)."""
+    from scipy.linalg import expm
+    w, z = valve.omega, valve.spool_damping
+    A = np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+    B = np.array([0.0, w * w])
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2] = A * h, B * h
+    E = expm(M)
+    return E[:2, :2], E[:2, 2]
 
 
 def _tool_wrench_x4(plant: StewartPlant, load: ToolLoad, R, t):
@@ -220,12 +236,12 @@ def _wall_wrench(plant: StewartPlant, R, p, xd):
 
 
 def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
-    """rhs(x, u, p) -> xdot with u = [valve commands (6); gravity in X4 (3)] held over a period."""
+    """Core rhs(x_core, u, p) -> xdot_core with u = [spool openings (6); gravity in X4 (3)]."""
     sp = StatePacking(plant)
-    x = ca.SX.sym("x", sp.n)
+    x = ca.SX.sym("x", sp.n_core)
     u = ca.SX.sym("u", 9)
     par = ca.SX.sym("p", 0)
-    cmd, g = u[0:6], u[6:9]
+    spool, g = u[0:6], u[6:9]
     pp, q, xd, p1, p2 = x[sp.p], x[sp.q], x[sp.xd], x[sp.p1], x[sp.p2]
     t = x[sp.t][0]
     R = quat_to_matrix(q)
@@ -233,7 +249,6 @@ def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
     v = J @ xd
     xs = L - plant.length_min
     cyl, valve, sup = plant.cylinder, plant.valve, plant.supply
-    spool = x[sp.s] if sp.spool else cmd
     dp1, dp2, F = [], [], []
     for i in range(6):
         qa, qb = valve_flows(valve, spool[i], sup.pressure_pa, sup.tank_pressure_pa, p1[i], p2[i])
@@ -246,11 +261,7 @@ def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
     if not load.is_zero:
         w_ext = w_ext + _tool_wrench_x4(plant, load, R, t)
     xdd = forward_dynamics(plant.model, R, pp, xd, F, g, w_ext)
-    parts = [xd[0:3], quat_rate(q, xd[3:6]), xdd, ca.vertcat(*dp1), ca.vertcat(*dp2)]
-    if sp.spool:
-        ds, dsd = spool_rhs(valve, x[sp.s], x[sp.sd], cmd)
-        parts += [ds, dsd]
-    parts.append(ca.DM.ones(1))
+    parts = [xd[0:3], quat_rate(q, xd[3:6]), xdd, ca.vertcat(*dp1), ca.vertcat(*dp2), ca.DM.ones(1)]
     return ca.Function("stewart_rhs", [x, u, par], [ca.vertcat(*parts)])
 
 
@@ -319,11 +330,19 @@ class SimResult:
     ref: Reference
     wall_time_s: float
     controller: str
+    build_time_s: float = 0.0  # of wall_time_s: building (and jit-compiling) the loop
 
     @property
     def real_time_factor(self) -> float:
         dur = self.t[-1] - self.ref.t[0] if len(self.t) else 0.0
         return dur / self.wall_time_s if self.wall_time_s > 0 else float("inf")
+
+    @property
+    def run_time_factor(self) -> float:
+        """Simulated time / wall time of the run alone (without building the loop)."""
+        dur = self.t[-1] - self.ref.t[0] if len(self.t) else 0.0
+        run = self.wall_time_s - self.build_time_s
+        return dur / run if run > 0 else float("inf")
 
     @property
     def leg_error(self) -> np.ndarray:
@@ -332,12 +351,19 @@ class SimResult:
         return lref - self.legs
 
 
-def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False) -> ca.Function:
-    """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k) + f(x_{k+1})), h = period
-    / substeps, input u held: ``step(x, u) -> x_next``. Newton is simplified: its matrix
-    W = I - h/2 df/dx(x_0, u) is taken at the period's start and inverted once (LAPACK LU),
-    the first iterate is x_k + W^-1 h f(x_k) (a linearly implicit step), further iterations
-    x <- x - W^-1 (x - x_k - h/2 (f(x_k) + f(x))). ``jit`` compiles f and df/dx with gcc."""
+def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False,
+                     spool: tuple[np.ndarray, np.ndarray] | None = None) -> ca.Function:
+    """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k, u_k) + f(x_{k+1}, u_{k+1})),
+    h = period / substeps: ``step(x, y, c, g) -> (x_next, y_next)`` with x the core state, y the
+    six spools' [s (6); s' (6)] (empty without spool dynamics), c the held valve command (6) and
+    g the held gravity (3). The spools follow the exact discretisation ``spool`` = (Phi, Gam) of
+    their linear dynamics (without: the opening equals c), so u_k = [s(t_k); g] is known at every
+    substep and the implicit part keeps only the 26 core states.
+
+    Newton is simplified: its matrix W = I - h/2 df/dx(x_0, u_0) is taken at the period's start
+    and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
+    (a linearly implicit step), further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
+    ``jit`` compiles f and df/dx with gcc."""
     nx = rhs.size1_in(0)
     nu = rhs.size1_in(1)
     xs = ca.SX.sym("x", nx)
@@ -348,17 +374,105 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
     h = period / substeps
     x0 = ca.MX.sym("x0", nx)
-    u = ca.MX.sym("u", nu)
-    W = ca.MX.eye(nx) - 0.5 * h * jac(x0, u)
+    ny = 12 if spool is not None else 0
+    y0 = ca.MX.sym("y0", ny)
+    c = ca.MX.sym("c", 6)
+    g = ca.MX.sym("g", 3)
+    if spool is not None:
+        Phi, Gam = spool
+        P = ca.DM(np.kron(Phi, np.eye(6)))  # acts on [s (6); s' (6)]
+        G = ca.DM(np.kron(Gam.reshape(2, 1), np.eye(6)))
+        ys = [y0]
+        for _ in range(substeps):
+            ys.append(P @ ys[-1] + G @ c)
+        openings = [y[0:6] for y in ys]
+    else:
+        openings = [c] * (substeps + 1)
+    W = ca.MX.eye(nx) - 0.5 * h * jac(x0, ca.vertcat(openings[0], g))
     Winv = ca.solve(W, ca.MX.eye(nx), "lapacklu")
     xk = x0
-    for _ in range(substeps):
-        fk = f(xk, u)
+    fk = f(xk, ca.vertcat(openings[0], g))
+    for k in range(substeps):
+        un = ca.vertcat(openings[k + 1], g)
         xn = xk + Winv @ (h * fk)
+        fn = f(xn, un)
         for _ in range(iterations - 1):
-            xn = xn - Winv @ (xn - xk - 0.5 * h * (fk + f(xn, u)))
-        xk = xn
-    return ca.Function("trapezoid_period", [x0, u], [xk])
+            xn = xn - Winv @ (xn - xk - 0.5 * h * (fk + fn))
+            fn = f(xn, un)
+        xk, fk = xn, fn
+    yf = ys[-1] if spool is not None else ca.MX.zeros(0)
+    return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf])
+
+
+def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iterations: int,
+                            spool: tuple[np.ndarray, np.ndarray] | None = None):
+    """As ``trapezoid_period`` but with the Newton matrix's inverse given from outside, Winv
+    (nx x nx) = (I - h/2 df/dx)^-1 evaluated at the start of a chunk of periods and held over it;
+    all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y),
+    SX function dfdx(x, u))."""
+    nx = rhs.size1_in(0)
+    nu = rhs.size1_in(1)
+    xs = ca.SX.sym("x", nx)
+    us = ca.SX.sym("u", nu)
+    fx = rhs(xs, us, ca.DM.zeros(0))
+    f = ca.Function("f", [xs, us], [fx])
+    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)])
+    h = period / substeps
+    x0 = ca.SX.sym("x0", nx)
+    ny = 12 if spool is not None else 0
+    y0 = ca.SX.sym("y0", ny)
+    c = ca.SX.sym("c", 6)
+    g = ca.SX.sym("g", 3)
+    Wi = ca.SX.sym("Winv", nx, nx)
+    if spool is not None:
+        Phi, Gam = spool
+        P = ca.DM(np.kron(Phi, np.eye(6)))
+        G = ca.DM(np.kron(Gam.reshape(2, 1), np.eye(6)))
+        ys = [y0]
+        for _ in range(substeps):
+            ys.append(P @ ys[-1] + G @ c)
+        openings = [y[0:6] for y in ys]
+    else:
+        openings = [c] * (substeps + 1)
+    xk = x0
+    fk = f(xk, ca.vertcat(openings[0], g))
+    for k in range(substeps):
+        un = ca.vertcat(openings[k + 1], g)
+        xn = xk + Wi @ (h * fk)
+        fn = f(xn, un)
+        for _ in range(iterations - 1):
+            xn = xn - Wi @ (xn - xk - 0.5 * h * (fk + fn))
+            fn = f(xn, un)
+        xk, fk = xn, fn
+    yf = ys[-1] if spool is not None else ca.SX.zeros(0)
+    return ca.Function("trapezoid_period_frozen", [x0, y0, c, g, Wi], [xk, yf]), jac
+
+
+def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                            settings: SimSettings):
+    """One control period in SX (measurement, controller, saturation, plant step), the Newton
+    matrix inverse an input: period(xz, r, nl, np, Winv) -> (xz_next, [u; u_raw])."""
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    rhs = plant_rhs(plant, load)
+    spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
+    step, jac = trapezoid_period_frozen(rhs, settings.period, settings.substeps, settings.newton_iterations, spool)
+    x = ca.SX.sym("x", sp.n)
+    z = ca.SX.sym("z", nz)
+    r = ca.SX.sym("r", REF_N)
+    nl = ca.SX.sym("nl", 6)
+    npr = ca.SX.sym("np", 12)
+    Wi = ca.SX.sym("Winv", sp.n_core, sp.n_core)
+    meas = measurement_expr(plant, load, x, nl, npr)
+    u_raw, z_next = controller.law(ctx, z, meas, r)
+    u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
+    g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
+    xc, yn = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if settings.jit else {}
+    zn = z_next if nz else ca.SX.zeros(0)
+    one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi], [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw)],
+                      opts)
+    return one, jac
 
 
 def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
@@ -366,7 +480,8 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     sp = StatePacking(plant)
     nz = controller.n_state()
     rhs = plant_rhs(plant, load)
-    step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit)
+    spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
+    step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit, spool)
     x = ca.SX.sym("x", sp.n)
     z = ca.SX.sym("z", nz)
     r = ca.SX.sym("r", REF_N)
@@ -383,7 +498,8 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     NL = ca.MX.sym("nl", 6)
     NP = ca.MX.sym("np", 12)
     U, Uraw, Zn, _ = ctrl(X, Z, Rr, NL, NP)
-    Xn = step(X, ca.vertcat(U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]]))
+    Xc, Yn = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
+    Xn = ca.vertcat(Xc, Yn)
     del g
     one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw)])
     return one
@@ -403,10 +519,24 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     ctx = plant.context(settings.period, controller_model)
     sp = StatePacking(plant)
     t_start = time.perf_counter()
-    one = _period_function(plant, ctx, controller, load, settings)
+    frozen = settings.jacobian == "chunk"
     K = ref.n
     chunk = max(1, min(settings.chunk, K))
-    acc = one.mapaccum("chunk", chunk, [0], [0])
+    key = (id(plant), id(controller), id(controller_model), load, settings, chunk)
+    hit = _BUILT.get(key)
+    if hit is not None and hit[0] is plant and hit[1] is controller and hit[2] is controller_model:
+        acc, jac = hit[3], hit[4]
+    else:
+        if frozen:
+            one, jac = _period_function_frozen(plant, ctx, controller, load, settings)
+        else:
+            one, jac = _period_function(plant, ctx, controller, load, settings), None
+        acc = one.mapaccum("chunk", chunk, [0], [0])
+        if len(_BUILT) > 16:
+            _BUILT.clear()
+        _BUILT[key] = (plant, controller, controller_model, acc, jac)
+    build_time = time.perf_counter() - t_start
+    h = settings.period / settings.substeps
     Rp = ref.packed()
     x0 = initial_state(plant, ref) if x0 is None else np.asarray(x0, float)
     nlz, npz = noise.sample(K, x0[sp.p1.start:sp.p2.stop]) if not noise.is_zero else (np.zeros((K, 6)), np.zeros((K, 12)))
@@ -425,7 +555,13 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
         def padded(a):
             return a if pad == 0 else np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)])
 
-        Ys, Us = acc(y, padded(Rp[:, cols]), padded(nlz[cols].T), padded(npz[cols].T))
+        args = [y, padded(Rp[:, cols]), padded(nlz[cols].T), padded(npz[cols].T)]
+        if frozen:
+            opening = y[sp.s] if sp.spool else np.zeros(6)
+            A = np.asarray(jac(y[:sp.n_core], np.concatenate([opening, Rp[REF_INDEX["g"][0]:REF_INDEX["g"][1], done]])))
+            Winv = np.linalg.inv(np.eye(sp.n_core) - 0.5 * h * A)
+            args.append(np.tile(Winv, (1, chunk)))
+        Ys, Us = acc(*args)
         Ys = np.asarray(Ys)[:, :n]
         Us = np.asarray(Us)[:, :n]
         if not np.all(np.isfinite(Ys)):
@@ -445,10 +581,13 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     Y = np.hstack(XS).T if XS else np.zeros((0, sp.n + len(z0)))
     Uall = np.hstack(US).T if US else np.zeros((0, 12))
     X = Y[:, :sp.n]
-    return _result(plant, X, Uall, ref, wall, ok, msg, controller.name)
+    return _result(plant, X, Uall, ref, wall, ok, msg, controller.name, build_time)
 
 
-def _result(plant, X, U, ref, wall, ok, msg, name) -> SimResult:
+_BUILT: dict = {}  # compiled closed loops, reused when the same plant/controller/settings run again
+
+
+def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0) -> SimResult:
     sp = StatePacking(plant)
     k = len(X)
     q = X[:, sp.q]
@@ -478,4 +617,4 @@ def _result(plant, X, U, ref, wall, ok, msg, name) -> SimResult:
     t = ref.t[:k] + (ref.t[1] - ref.t[0] if ref.n > 1 else 0.0)
     return SimResult(success=ok, message=msg, t=t, x=X, u=U[:, :6], u_raw=U[:, 6:12], legs=L, leg_rates=ld,
                      p1=X[:, sp.p1], p2=X[:, sp.p2], R=R, p=p, wall_force=wf, ref=ref, wall_time_s=wall,
-                     controller=name)
+                     controller=name, build_time_s=build_time)

@@ -1,0 +1,153 @@
+"""The IWR (a hybrid robot description) as a closed-loop simulation plant, and the reference of a
+planned joint trajectory for it.
+
+The robot description (dynamics.description) gives the Stewart geometry, the leg cylinders,
+the supply and the valve rating; a second small file, ``<robot>_dynamics.toml`` (built in:
+dynamics/robots/iwr_dynamics.toml), gives the platform's mass and inertia, the valve dynamics,
+the seal friction and the pump flow, which only the simulation needs.
+
+The serial carriage follows its commanded trajectory (rigid here; its joint compliance is added
+to the tool error by the validation, planner.validate): its joints place the Stewart base frame
+X4, and gravity is expressed in X4 for every sample (the IWR's base is tipped by a4).
+"""
+from __future__ import annotations
+
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors
+from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
+from dynamics.kinematics import build_model, serial_fk
+from dynamics.mechanics.rigid_body import RigidBody, combine
+from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
+from dynamics.simulate import Reference, StewartPlant, reference_from_legs
+from dynamics.spatial import rpy_to_matrix
+from dynamics.trajectory import Trajectory
+
+Positive = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlatformSpec(_M):
+    mass_kg: Positive
+    com_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    inertia_kg_m2: tuple[Positive, Positive, Positive]
+
+
+class ValveDynamicsSpec(_M):
+    spool_frequency_hz: Positive = 100.0
+    spool_damping: Positive = 0.7
+    null_leakage: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    rated_current_a: Positive = 0.010
+
+
+class FrictionSpec(_M):
+    viscous_n_s_m: NonNeg
+    coulomb_n: NonNeg
+    static_n: NonNeg
+
+
+class PumpSpec(_M):
+    pump_flow_m3_s: Positive
+
+
+class PlatformDynamics(_M):
+    platform: PlatformSpec
+    valve: ValveDynamicsSpec = ValveDynamicsSpec()
+    friction: FrictionSpec
+    supply: PumpSpec
+
+
+BUILTIN_DYNAMICS = {"iwr": "iwr_dynamics.toml"}
+
+
+def load_platform_dynamics(robot: str | Path = "iwr") -> PlatformDynamics:
+    """Dynamics data for a robot: built-in name, a path to a ``*_dynamics.toml``, or a robot
+    description path whose ``<stem>_dynamics.toml`` lies beside it (else the IWR's, stated in
+    the validation report through ``source``)."""
+    key = str(robot)
+    if key in BUILTIN_DYNAMICS:
+        text = resources.files("dynamics.robots").joinpath(BUILTIN_DYNAMICS[key]).read_text()
+        source = f"built-in dynamics '{key}'"
+    else:
+        p = Path(key)
+        cand = p if p.name.endswith("_dynamics.toml") else p.with_name(p.stem + "_dynamics.toml")
+        if cand.is_file():
+            text, source = cand.read_text(), str(cand)
+        else:
+            text = resources.files("dynamics.robots").joinpath("iwr_dynamics.toml").read_text()
+            source = f"built-in dynamics 'iwr' (no {cand.name} beside {p.name})"
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise RobotDescriptionError(f"{source}: not valid TOML: {err}") from None
+    try:
+        out = PlatformDynamics.model_validate(data)
+    except ValidationError as err:
+        raise RobotDescriptionError(_format_errors(source, err)) from None
+    object.__setattr__(out, "__source__", source)
+    return out
+
+
+def iwr_plant(robot: RobotDescription, dyn: PlatformDynamics, payload: RigidBody | None = None,
+              spool_dynamics: bool = True) -> StewartPlant:
+    """Simulation plant of the robot's Stewart platform (legs, valves, supply from the description;
+    body, valve dynamics, friction from ``dyn``; an optional payload fixed to the platform)."""
+    st = robot.stewart
+    ps = dyn.platform
+    body = RigidBody(ps.mass_kg, np.asarray(ps.com_m), np.diag(ps.inertia_kg_m2))
+    if payload is not None:
+        body = combine(body, payload)
+    tool = robot.tool
+    model = StewartModel(a=st.a, b=st.b, body=body, tool=np.asarray(tool.origin, float))
+    fr = dyn.friction
+    cyl = HydraulicCylinder.from_description(st.leg, friction=Friction(viscous_n_s_m=fr.viscous_n_s_m,
+                                                                        coulomb_n=fr.coulomb_n, static_n=fr.static_n))
+    hv, vd = robot.hydraulics.valve, dyn.valve
+    valve = ServoValve(rated_flow_m3_s=hv.rated_flow, rated_pressure_drop_pa=hv.rated_drop_per_notch,
+                       spool_frequency_hz=vd.spool_frequency_hz, spool_damping=vd.spool_damping,
+                       null_leakage=vd.null_leakage, rated_current_a=vd.rated_current_a)
+    supply = Supply(robot.hydraulics.supply_pressure, robot.hydraulics.tank_pressure)
+    return StewartPlant(model=model, cylinder=cyl, valve=valve, supply=supply, length_min=st.leg.length_min,
+                        tool_rotation=rpy_to_matrix(tool.rpy), spool_dynamics=spool_dynamics)
+
+
+def base_poses(robot: RobotDescription, q_serial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stewart base frame X4 in the global frame for each row of serial joints: R4 (K,3,3), p4 (K,3).
+    Consecutive equal rows (the carriage locked on the path) are computed once."""
+    q = np.atleast_2d(np.asarray(q_serial, float))
+    sm = build_model(robot)
+    change = np.ones(len(q), bool)
+    change[1:] = np.any(np.abs(np.diff(q, axis=0)) > 0, axis=1)
+    idx = np.cumsum(change) - 1
+    R_u, p_u = serial_fk(sm, q[change])
+    return R_u[idx], p_u[idx]
+
+
+def hybrid_reference(robot: RobotDescription, model: StewartModel, traj: Trajectory,
+                     gravity=(0.0, 0.0, -GRAVITY)) -> tuple[Reference, np.ndarray, np.ndarray]:
+    """Reference of a planned trajectory for the Stewart platform: legs (the last six joints),
+    their platform poses in X4, gravity in X4 per sample; also the base poses R4, p4."""
+    n = robot.n_serial
+    R4, p4 = base_poses(robot, traj.q[:, :n])
+    g4 = np.einsum("kji,j->ki", R4, np.asarray(gravity, float))  # R4^T g
+    ref = reference_from_legs(model, traj.t, traj.q[:, n:], traj.qd[:, n:], traj.qdd[:, n:], g4)
+    return ref, R4, p4
+
+
+def tool_poses(model: StewartModel, tool_rotation: np.ndarray, R4, p4, R, p) -> tuple[np.ndarray, np.ndarray]:
+    """Tool centre point in the global frame: positions (K, 3), rotations (K, 3, 3), from the base
+    poses (R4, p4) and the platform poses (R, p) in X4."""
+    pt4 = p + np.einsum("kij,j->ki", R, model.tool)
+    pos = p4 + np.einsum("kij,kj->ki", R4, pt4)
+    rot = R4 @ R @ np.asarray(tool_rotation, float)
+    return pos, rot

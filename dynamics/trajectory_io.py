@@ -1,0 +1,141 @@
+"""Read a trajectory CSV (as ``stiffplan plan`` writes it, planner/output.py) into a
+dynamics.trajectory.Trajectory.
+
+Format: optional comment lines starting with '#', then a header, then one row per sample.
+Required columns: ``t_s`` and the position of every joint of the robot's full joint vector,
+named ``<joint>_m`` (prismatic, legs) or ``<joint>_rad`` (revolute). Optional: ``segment``
+(int), ``s_m`` (path parameter, NaN off the path), velocities ``<joint>_m_s`` / ``<joint>_rad_s``
+(else finite differences of the positions). Extra columns are ignored. Accelerations are the
+finite differences of the velocities. Segment kinds are read from the planner's comment
+("segment 0 approach, 1 path, 2 retreat"); without it a segment whose s is NaN throughout is an
+approach (before the first path segment) or a retreat (after), the others are path segments.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from dynamics.errors import InputError
+from dynamics.trajectory import SegmentKind, Trajectory
+
+
+class TrajectoryFileError(InputError):
+    """A trajectory file that cannot be read; the message names the file, line and column."""
+
+
+def _kinds_from_comment(comments: list[str]) -> dict[int, SegmentKind]:
+    out = {}
+    for c in comments:
+        for num, kind in re.findall(r"(\d+)\s+(approach|path|relocation|retreat)", c):
+            out[int(num)] = SegmentKind(kind)
+    return out
+
+
+def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: list[str]) -> Trajectory:
+    """Read ``path``; ``joint_names``/``joint_types`` ("prismatic"/"revolute") of the full joint
+    vector (serial joints then leg1..leg6, whose type is prismatic). Raises TrajectoryFileError."""
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise TrajectoryFileError(f"{src}: no such trajectory file", source=src) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise TrajectoryFileError(f"{src}: cannot read the trajectory file: {e}", source=src) from None
+    lines = text.splitlines()
+    comments, k = [], 0
+    while k < len(lines) and (lines[k].lstrip().startswith("#") or not lines[k].strip()):
+        comments.append(lines[k])
+        k += 1
+    if k >= len(lines):
+        raise TrajectoryFileError(f"{src}: no header line (expected a CSV header starting with t_s)", source=src)
+    header_line = k + 1
+    header = [h.strip() for h in next(csv.reader([lines[k]]))]
+    col = {h: i for i, h in enumerate(header)}
+    if "t_s" not in col:
+        raise TrajectoryFileError(f"{src}, line {header_line}: no column 't_s' in the header "
+                                  f"(columns: {', '.join(header[:8])}...)", source=src, line=header_line, field="t_s")
+    pos_cols, vel_cols = [], []
+    for name, jt in zip(joint_names, joint_types):
+        unit = "m" if jt == "prismatic" else "rad"
+        c = f"{name}_{unit}"
+        if c not in col:
+            raise TrajectoryFileError(f"{src}, line {header_line}: missing column '{c}' (the position of joint "
+                                      f"'{name}'; needed: {', '.join(f'{n}_m/_rad' for n in joint_names)})",
+                                      source=src, line=header_line, field=c)
+        pos_cols.append(col[c])
+        vel_cols.append(col.get(f"{name}_{unit}_s"))
+    rows = []
+    for j, line in enumerate(lines[k + 1:], start=header_line + 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = next(csv.reader([line]))
+        if len(cells) < len(header):
+            raise TrajectoryFileError(f"{src}, line {j}: {len(cells)} values, the header has {len(header)}",
+                                      source=src, line=j)
+        try:
+            rows.append([float(c) if c.strip() not in ("", "nan", "NaN") else math.nan for c in cells[:len(header)]])
+        except ValueError:
+            bad = next(c for c in cells if not _is_float(c))
+            raise TrajectoryFileError(f"{src}, line {j}: value {bad!r} is not a number", source=src, line=j) from None
+    if len(rows) < 2:
+        raise TrajectoryFileError(f"{src}: needs at least 2 samples, found {len(rows)}", source=src)
+    A = np.asarray(rows, float)
+    t = A[:, col["t_s"]]
+    dts = np.diff(t)
+    if not np.all(np.isfinite(t)) or np.any(dts <= 0):
+        j = int(np.argmax(~(dts > 0))) if np.any(~(dts > 0)) else 0
+        raise TrajectoryFileError(f"{src}, line {header_line + 2 + j}: times must increase (t = {t[j + 1]!r} after "
+                                  f"{t[j]!r})", source=src, line=header_line + 2 + j, field="t_s")
+    dt = float(np.median(dts))
+    if np.max(np.abs(dts - dt)) > 1e-6 * max(dt, 1e-9) + 1e-9:
+        j = int(np.argmax(np.abs(dts - dt)))
+        raise TrajectoryFileError(f"{src}, line {header_line + 2 + j}: samples must be uniform in time "
+                                  f"(step {dts[j]:.6g} s, expected {dt:.6g} s)", source=src,
+                                  line=header_line + 2 + j, field="t_s")
+    q = A[:, pos_cols]
+    bad = ~np.all(np.isfinite(q), axis=1)
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise TrajectoryFileError(f"{src}, line {header_line + 1 + j}: a joint position is not finite",
+                                  source=src, line=header_line + 1 + j)
+    if all(v is not None for v in vel_cols):
+        qd = A[:, vel_cols]
+        qd = np.where(np.isfinite(qd), qd, np.gradient(q, dt, axis=0))
+    else:
+        qd = np.gradient(q, dt, axis=0)
+    qdd = np.gradient(qd, dt, axis=0)
+    seg = A[:, col["segment"]].astype(int) if "segment" in col else np.zeros(len(t), int)
+    s = A[:, col["s_m"]] if "s_m" in col else np.full(len(t), np.nan)
+    n_seg = int(seg.max()) + 1
+    kinds = _kinds_from_comment(comments)
+    first_path = None
+    seg_kinds = []
+    for i in range(n_seg):
+        if i in kinds:
+            seg_kinds.append(kinds[i])
+            continue
+        on = np.isfinite(s[seg == i])
+        if on.any():
+            seg_kinds.append(SegmentKind.PATH)
+            first_path = i if first_path is None else first_path
+        else:
+            seg_kinds.append(SegmentKind.APPROACH if first_path is None else SegmentKind.RETREAT)
+    sd = np.where(np.isfinite(s), np.gradient(np.nan_to_num(s), dt), np.nan)
+    sdd = np.where(np.isfinite(s), np.gradient(np.nan_to_num(sd), dt), np.nan)
+    durations = np.array([np.sum(seg == i) * dt for i in range(n_seg)])
+    return Trajectory(dt=dt, duration=float(t[-1] - t[0]), t=t - t[0], q=q, qd=qd, qdd=qdd, segment=seg, s=s, sd=sd,
+                      sdd=sdd, segment_durations=durations, segment_kinds=tuple(seg_kinds),
+                      joint_names=tuple(joint_names))
+
+
+def _is_float(c: str) -> bool:
+    try:
+        float(c)
+        return True
+    except ValueError:
+        return False

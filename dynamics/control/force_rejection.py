@@ -14,8 +14,15 @@ compensation tau_c = D2(F) computed by its inverse model, so the drives see tau_
    dp the drops across the open edges (from the measured pressures: ps - p1 and p2 - pt to
    raise the force, p1 - pt and ps - p2 to lower it).
 Sampling: the command is held over the period [t_k, t_k + T] and reaches the spool with the
-valve's lag (about 2 zeta / omega_v for a second-order spool), so the controller commands the
-force change the tool load will make over [t_k + d, t_k + T + d], d = 2 zeta_v / omega_v.
+valve's lag, so the controller commands the force change the tool load will make over
+[t_k + d, t_k + T + d], d the spool's phase delay at the milling tooth frequency (arg of
+w_v^2 / (w_v^2 - w^2 + 2 i zeta w_v w) over w), or its low-frequency group delay 2 zeta_v / w_v
+without a milling model. A held command can only ramp the force within a period, so the model
+force is first averaged over one period (a moving average centred on each instant, 8 points):
+the jumps of the cutting force at each tooth exit then become ramps the legs can follow, and
+the residual (force minus its average) has zero mean over every period, which keeps the beat
+between the tooth harmonics and the sampling rate (e.g. 10 x 51 Hz against 500 Hz) out of the
+compensation.
 Sources of the force:
 - ``source="model"``: the controller's disturbance model (the cutting-force model of publication
   I Eq. 4 with the spindle angle known, e.g. from an encoder) predicts the force over the next
@@ -74,6 +81,20 @@ class ForceRejection(Controller):
         Rt = R @ ca.DM(ctx.R_tool)
         return wrench_at_origin(R, ctx.model.tool, Rt @ f, Rt @ n)
 
+    def _averaged(self, ctx: ControlContext, R, t, n: int = 8):
+        T = ctx.period
+        return sum(self._wrench_about_origin(ctx, R, t + T * ((j + 0.5) / n - 0.5)) for j in range(n)) / n
+
+    def delay(self, ctx: ControlContext) -> float:
+        """Spool delay d [s] the compensation leads by (see module doc)."""
+        v = ctx.valve
+        wv, zeta = v.omega, v.spool_damping
+        mill = None if self.load_model is None else self.load_model.milling
+        if mill is None:
+            return 2.0 * zeta / wv
+        w = 2.0 * np.pi * mill.tooth_frequency_hz
+        return float(np.arctan2(2.0 * zeta * wv * w, wv * wv - w * w) / w)
+
     def law(self, ctx: ControlContext, z, meas, ref):
         nb = self.base.n_state()
         u, zb = self.base.law(ctx, z[0:nb], meas, ref)
@@ -81,10 +102,10 @@ class ForceRejection(Controller):
         T = ctx.period
         _, _, _, J = leg_kinematics(ctx.model, r.R, r.p)
         if self.source == "model":
-            d = 2.0 * ctx.valve.spool_damping / ctx.valve.omega
+            d = self.delay(ctx)
             t0 = r.t[0]
-            w1 = self._wrench_about_origin(ctx, r.R, t0 + d)
-            w2 = self._wrench_about_origin(ctx, r.R, t0 + T + d)
+            w1 = self._averaged(ctx, r.R, t0 + d)
+            w2 = self._averaged(ctx, r.R, t0 + T + d)
             w_rate = (w2 - w1) / T
         else:
             w_rate = (m.w_tool - z[nb:nb + 6]) / T

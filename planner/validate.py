@@ -1,0 +1,330 @@
+"""Validation of a planned trajectory in the closed-loop hydraulic simulation (issue 8, item 7).
+
+``validate_trajectory(robot, trajectory, settings)`` runs the six valve + cylinder legs of the
+Stewart platform under the chosen controller (dynamics.control) and disturbance
+(dynamics.disturbances) along the trajectory, and reports:
+- per-leg tracking error (reference minus simulated leg length);
+- tool pose error: the simulated platform pose (rigid, with the legs' oil-column compliance
+  simulated dynamically) through the tool mount and the serial carriage, against the planned
+  tool pose, PLUS the quasi-static deflection C w of the structure that the simulation keeps
+  rigid: the Stewart feet and the serial joints of the stiffness model (stiffness.model, thesis
+  Eq. 30-35 and 51-55, the hydraulic part of each leg's compliance removed since the simulation
+  has it). The carriage follows its commanded trajectory exactly;
+- the time fraction the valve commands are saturated, min / max chamber pressure, cavitation
+  (a pressure below the vapour pressure), the supply flow demand against the pump flow;
+- pass / fail against tolerances: by default (thesis section 1) 0.01 mm path tracking when
+  machining (``disturbance="milling"``), 0.1 mm for handling (no cutting force) on the path,
+  and 0.1 mm on the approach and retreat moves.
+This lives in planner/ because the compliance needs stiffness/ (dynamics/ must not import it).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+from dynamics.batch import Batched
+from dynamics.control.registry import make_controller
+from dynamics.description import RobotDescription
+from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, milling_force_numeric
+from dynamics.errors import InputError
+from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
+from dynamics.mechanics.rigid_body import RigidBody
+from dynamics.simulate import SimResult, SimSettings, StatePacking, simulate
+from dynamics.spatial import rot_cols
+from dynamics.trajectory import SegmentKind, Trajectory
+from stiffness.foot import foot_constants
+from stiffness.model import stiffness_expressions
+
+DISTURBANCES = ("none", "milling")
+
+
+@dataclass(frozen=True)
+class ValidationSettings:
+    """How to validate. controller: a name of dynamics.control.registry; disturbance: "none" or
+    "milling" (publication I's cutter, ``milling``); constant tool force/moment in the tool frame
+    [N, N m]; measurement noise; tolerances [m] (None = the thesis defaults, see module doc);
+    compliance: add the feet and serial joint deflection; simulation settings; ff_source/ff_gain
+    for "+ff" controllers; payload: a rigid body fixed to the platform (in X5)."""
+
+    controller: str = "phase-lag"
+    disturbance: str = "none"
+    milling: MillingForce = field(default_factory=MillingForce)
+    tool_force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    tool_moment_n_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    tolerance_path_m: float | None = None
+    tolerance_move_m: float = 1.0e-4
+    compliance: bool = True
+    sim: SimSettings = field(default_factory=lambda: SimSettings(substeps=4, chunk=250, jacobian="chunk"))
+    ff_source: str = "model"
+    ff_gain: float = 1.0
+    payload: RigidBody | None = None
+
+    @property
+    def machining(self) -> bool:
+        return self.disturbance == "milling"
+
+    @property
+    def path_tolerance(self) -> float:
+        if self.tolerance_path_m is not None:
+            return self.tolerance_path_m
+        return 1.0e-5 if self.machining else 1.0e-4
+
+    def load(self) -> ToolLoad:
+        if self.disturbance not in DISTURBANCES:
+            raise InputError(f"--disturbance: {self.disturbance!r} is not a disturbance; allowed: "
+                             f"{', '.join(DISTURBANCES)}", source="--disturbance")
+        return ToolLoad(milling=self.milling if self.machining else None, force_n=tuple(self.tool_force_n),
+                        moment_n_m=tuple(self.tool_moment_n_m))
+
+
+@dataclass(frozen=True, eq=False)
+class ValidationReport:
+    """Result of ``validate_trajectory`` (SI units). Arrays are per control sample."""
+
+    passed: bool
+    message: str
+    controller: str
+    disturbance: str
+    max_leg_error_m: float
+    max_leg_error_per_leg_m: np.ndarray
+    max_tool_error_m: float
+    max_tool_error_path_m: float
+    max_tool_error_move_m: float
+    max_tool_orientation_error_rad: float
+    tolerance_path_m: float
+    tolerance_move_m: float
+    valve_saturation_fraction: float
+    p_min_pa: float
+    p_max_pa: float
+    cavitation: bool
+    peak_flow_m3_s: float
+    pump_flow_m3_s: float
+    flow_over_pump_fraction: float
+    real_time_factor: float
+    wall_time_s: float
+    sim: SimResult
+    t: np.ndarray
+    tool_error: np.ndarray  # (K, 3) [m]
+    tool_error_rigid: np.ndarray  # (K, 3) [m] without the structural deflection
+    on_path: np.ndarray  # (K,) bool
+    supply_flow: np.ndarray  # (K,) [m^3/s]
+    dynamics_source: str
+
+    def to_dict(self) -> dict:
+        return {"passed": self.passed, "message": self.message, "controller": self.controller,
+                "disturbance": self.disturbance, "max_leg_error_m": self.max_leg_error_m,
+                "max_leg_error_per_leg_m": self.max_leg_error_per_leg_m.tolist(),
+                "max_tool_error_m": self.max_tool_error_m, "max_tool_error_path_m": self.max_tool_error_path_m,
+                "max_tool_error_move_m": self.max_tool_error_move_m,
+                "max_tool_orientation_error_rad": self.max_tool_orientation_error_rad,
+                "tolerance_path_m": self.tolerance_path_m, "tolerance_move_m": self.tolerance_move_m,
+                "valve_saturation_fraction": self.valve_saturation_fraction, "p_min_pa": self.p_min_pa,
+                "p_max_pa": self.p_max_pa, "cavitation": self.cavitation, "peak_flow_m3_s": self.peak_flow_m3_s,
+                "pump_flow_m3_s": self.pump_flow_m3_s, "flow_over_pump_fraction": self.flow_over_pump_fraction,
+                "real_time_factor": self.real_time_factor, "wall_time_s": self.wall_time_s,
+                "simulated_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0,
+                "dynamics_source": self.dynamics_source, "sim_success": self.sim.success,
+                "sim_message": self.sim.message}
+
+
+def structural_compliance_function(robot: RobotDescription) -> Batched:
+    """Batched C(q, p_tool, R_tool) (N, 6, 6): compliance at the TCP (global axes) of the feet and
+    the serial joints only (stiffness.model without the legs' hydraulic compliance 1/k_hy):
+    C = R (J_x^T diag(1/c_ft) J_x)^-1 R^T + J_s D^-1 J_s^T  (thesis Eq. 44-46, 51-55)."""
+    fc = foot_constants(robot.stewart.foot.bearing_house, robot.stewart.foot.ujoint)
+    q = ca.SX.sym("q", robot.n_serial)
+    pt = ca.SX.sym("p", 3)
+    Rv = ca.SX.sym("R", 9)
+    ex = stiffness_expressions(robot, fc, q, pt, ca.reshape(Rv, 3, 3))
+    c_feet = ex["c_leg"] - 1.0 / ex["k_hy"]
+    K4 = ex["Jx"].T @ ca.diag(1.0 / c_feet) @ ex["Jx"]
+    Rb = ca.diagcat(ex["R4"], ex["R4"])
+    C_stw = Rb @ ca.solve(K4, ca.DM.eye(6)) @ Rb.T
+    Js = ex["J_joint"]
+    C = C_stw + Js @ ca.diag(1.0 / ex["k_joint"]) @ Js.T
+    return Batched(ca.Function("structural_compliance", [q, pt, Rv], [0.5 * (C + C.T)]))
+
+
+def _rotvec(Rm: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_matrix(Rm).as_rotvec()
+
+
+def _supply_flow(plant, res: SimResult) -> np.ndarray:
+    sp = StatePacking(plant)
+    v = plant.valve
+    s = res.x[:, sp.s] if sp.spool else res.u
+    lap, leak = v.underlap - v.overlap, 0.5 * v.null_leakage
+    pos = np.maximum(s + lap, 0.0) + leak
+    neg = np.maximum(-s + lap, 0.0) + leak
+    r = v.regularisation_pa
+
+    def ss(dp):
+        return dp / (dp * dp + r * r) ** 0.25
+
+    ps = plant.supply.pressure_pa
+    q = v.kv * (pos * ss(ps - res.p1) + neg * ss(ps - res.p2))
+    return np.sum(q, axis=1)
+
+
+def validate_trajectory(robot: RobotDescription, trajectory: Trajectory, settings: ValidationSettings = ValidationSettings(),
+                        progress: Callable[[int, int], None] | None = None) -> ValidationReport:
+    """Simulate ``trajectory`` (full joint vector: serial joints then six legs) on ``robot`` in
+    closed loop and report tracking, tool error, valve and pressure figures (module doc)."""
+    n = robot.n_serial
+    if trajectory.q.shape[1] != n + 6:
+        raise InputError(f"trajectory has {trajectory.q.shape[1]} joints, robot '{robot.name}' needs {n + 6}")
+    if abs(trajectory.dt - settings.sim.period) > 1e-9:
+        from dataclasses import replace
+        settings = replace(settings, sim=replace(settings.sim, period=trajectory.dt))
+    if not 1e-4 <= settings.sim.period <= 0.1:
+        raise InputError(f"trajectory sampled at {trajectory.dt * 1e3:g} ms: the control period must be "
+                         "0.1..100 ms")
+    dyn = load_platform_dynamics(robot._source.split("'")[1] if robot._source.startswith("built-in") else robot._source)
+    plant = iwr_plant(robot, dyn, payload=settings.payload)
+    load = settings.load()
+    ref, R4, p4 = hybrid_reference(robot, plant.model, trajectory)
+    ctx = plant.context(settings.sim.period)
+    ctrl = make_controller(settings.controller, ctx, ref.packed()[:, 0], load_model=load,
+                           ff_source=settings.ff_source, ff_gain=settings.ff_gain)
+    res = simulate(plant, ctrl, ref, load=load, noise=settings.noise, settings=settings.sim, progress=progress)
+    K = len(res.t)
+    idx = np.minimum(np.arange(1, K + 1), ref.n - 1)  # reference sample at the end of each period
+    pos_s, rot_s = tool_poses(plant.model, plant.tool_rotation, R4[idx], p4[idx], res.R, res.p)
+    pos_r, rot_r = tool_poses(plant.model, plant.tool_rotation, R4[idx], p4[idx], ref.R[idx], ref.p[idx])
+    e_rigid = pos_s - pos_r
+    e_rot = _rotvec(np.swapaxes(rot_r, 1, 2) @ rot_s) if K else np.zeros((0, 3))
+    e_rot = np.einsum("kij,kj->ki", rot_r, e_rot) if K else e_rot  # in global axes
+    e = e_rigid.copy()
+    if settings.compliance and not load.is_zero and K:
+        # tool wrench in global axes at the TCP, per sample
+        f_tool = np.tile(np.asarray(load.force_n, float), (K, 1))
+        if load.milling is not None:
+            f_tool = f_tool + milling_force_numeric(load.milling, res.t)
+        m_tool = np.tile(np.asarray(load.moment_n_m, float), (K, 1))
+        w = np.hstack([np.einsum("kij,kj->ki", rot_s, f_tool), np.einsum("kij,kj->ki", rot_s, m_tool)])
+        # compliance at decimated samples (it varies slowly), interpolated
+        step = max(1, int(round(0.05 / settings.sim.period)))
+        ks = np.unique(np.concatenate([np.arange(0, K, step), [K - 1]]))
+        Cf = structural_compliance_function(robot)
+        Cs = Cf(trajectory.q[idx[ks], :n], pos_r[ks], rot_cols(rot_r[ks]))[0]
+        C = np.empty((K, 6, 6))
+        for a in range(6):
+            for b in range(6):
+                C[:, a, b] = np.interp(np.arange(K), ks, Cs[:, a, b])
+        d = np.einsum("kij,kj->ki", C, w)
+        e = e + d[:, :3]
+        e_rot = e_rot + d[:, 3:]
+    on_path = trajectory.is_kind(SegmentKind.PATH)[idx] if K else np.zeros(0, bool)
+    en = np.linalg.norm(e, axis=1)
+    tol_p, tol_m = settings.path_tolerance, settings.tolerance_move_m
+    max_path = float(en[on_path].max()) if on_path.any() else 0.0
+    max_move = float(en[~on_path].max()) if (~on_path).any() else 0.0
+    leg_err = res.leg_error
+    p_all = np.concatenate([res.p1, res.p2], axis=1)
+    flow = _supply_flow(plant, res) if K else np.zeros(0)
+    pump = dyn.supply.pump_flow_m3_s
+    cav = bool(np.any(p_all < 2.3e3)) if K else False
+    reasons = []
+    if not res.success:
+        reasons.append(res.message)
+    if max_path > tol_p:
+        reasons.append(f"tool error on the path {max_path * 1e3:.4f} mm > {tol_p * 1e3:g} mm")
+    if max_move > tol_m:
+        reasons.append(f"tool error off the path {max_move * 1e3:.4f} mm > {tol_m * 1e3:g} mm")
+    if cav:
+        reasons.append("a chamber pressure fell below the vapour pressure (cavitation)")
+    passed = not reasons
+    msg = "passed" if passed else "failed: " + "; ".join(reasons)
+    return ValidationReport(
+        passed=passed, message=msg, controller=ctrl.name, disturbance=settings.disturbance,
+        max_leg_error_m=float(np.abs(leg_err).max()) if K else math.nan,
+        max_leg_error_per_leg_m=np.abs(leg_err).max(axis=0) if K else np.full(6, np.nan),
+        max_tool_error_m=float(en.max()) if K else math.nan, max_tool_error_path_m=max_path,
+        max_tool_error_move_m=max_move,
+        max_tool_orientation_error_rad=float(np.linalg.norm(e_rot, axis=1).max()) if K else math.nan,
+        tolerance_path_m=tol_p, tolerance_move_m=tol_m,
+        valve_saturation_fraction=float(np.mean(np.any(np.abs(res.u_raw) > 1.0, axis=1))) if K else 0.0,
+        p_min_pa=float(p_all.min()) if K else math.nan, p_max_pa=float(p_all.max()) if K else math.nan,
+        cavitation=cav, peak_flow_m3_s=float(flow.max()) if K else 0.0, pump_flow_m3_s=pump,
+        flow_over_pump_fraction=float(np.mean(flow > pump)) if K else 0.0,
+        real_time_factor=res.real_time_factor, wall_time_s=res.wall_time_s, sim=res, t=res.t, tool_error=e,
+        tool_error_rigid=e_rigid, on_path=on_path, supply_flow=flow,
+        dynamics_source=getattr(dyn, "__source__", ""))
+
+
+def write_sim_csv(rep: ValidationReport, path) -> None:
+    """Per-sample CSV: t, legs, leg errors, tool error (with / without the deflection), pressures,
+    valve commands, supply flow (SI)."""
+    from planner.output import _atomic_write
+    r = rep.sim
+    cols = (["t_s"] + [f"leg{i + 1}_m" for i in range(6)] + [f"leg{i + 1}_error_m" for i in range(6)]
+            + ["tool_error_x_m", "tool_error_y_m", "tool_error_z_m", "tool_error_rigid_x_m", "tool_error_rigid_y_m",
+               "tool_error_rigid_z_m"] + [f"p1_leg{i + 1}_pa" for i in range(6)] + [f"p2_leg{i + 1}_pa" for i in range(6)]
+            + [f"u_leg{i + 1}" for i in range(6)] + ["supply_flow_m3_s", "on_path"])
+    data = np.column_stack([rep.t, r.legs, r.leg_error, rep.tool_error, rep.tool_error_rigid, r.p1, r.p2, r.u,
+                            rep.supply_flow, rep.on_path.astype(float)])
+
+    def w(fh):
+        fh.write(f"# stiffplan simulation: controller {rep.controller}, disturbance {rep.disturbance}; {rep.message}\n")
+        fh.write(",".join(cols) + "\n")
+        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
+
+    _atomic_write(Path(path), w)
+
+
+def write_validation_plots(rep: ValidationReport, directory) -> list[Path]:
+    """PNG plots: leg errors, tool error, chamber pressures, valve commands."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    r = rep.sim
+    out = []
+
+    def save(fig, name):
+        p = d / name
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        out.append(p)
+
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i in range(6):
+        ax.plot(rep.t, r.leg_error[:, i] * 1e3, lw=0.8, label=f"leg {i + 1}")
+    ax.set(xlabel="t [s]", ylabel="leg tracking error [mm]", title=f"Leg errors ({rep.controller})")
+    ax.legend(ncol=6, fontsize=7)
+    save(fig, "sim_leg_errors.png")
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(rep.t, np.linalg.norm(rep.tool_error, axis=1) * 1e3, lw=0.8, label="with feet + joint deflection")
+    ax.plot(rep.t, np.linalg.norm(rep.tool_error_rigid, axis=1) * 1e3, lw=0.8, label="legs only")
+    ax.axhline(rep.tolerance_path_m * 1e3, color="r", ls="--", lw=0.8, label="path tolerance")
+    ax.set(xlabel="t [s]", ylabel="|tool position error| [mm]", title=f"Tool error ({rep.disturbance})")
+    ax.legend(fontsize=8)
+    save(fig, "sim_tool_error.png")
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i in range(6):
+        ax.plot(rep.t, r.p1[:, i] / 1e5, lw=0.7, color=f"C{i}")
+        ax.plot(rep.t, r.p2[:, i] / 1e5, lw=0.7, ls="--", color=f"C{i}")
+    ax.set(xlabel="t [s]", ylabel="chamber pressure [bar]", title="Pressures (solid piston side, dashed rod side)")
+    save(fig, "sim_pressures.png")
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for i in range(6):
+        ax.plot(rep.t, r.u[:, i], lw=0.7, label=f"leg {i + 1}")
+    ax.set(xlabel="t [s]", ylabel="valve command [-]", title="Valve inputs (fraction of rated current)")
+    ax.legend(ncol=6, fontsize=7)
+    save(fig, "sim_valve_inputs.png")
+    return out
+
+
+def write_validation_json(rep: ValidationReport, path) -> None:
+    from planner.output import _atomic_write
+    _atomic_write(Path(path), lambda fh: json.dump(rep.to_dict(), fh, indent=2))

@@ -1,0 +1,111 @@
+"""``stiffplan simulate``: closed-loop hydraulic simulation of a planned trajectory (issue 8, item 8).
+
+Registered on the main typer app by ``register(app)``. A user's mistake prints one message and
+exits with status 2 without a traceback and without writing anything.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+err = Console(stderr=True, soft_wrap=True)
+out = Console(width=150)
+
+
+def _user_errors():
+    from dynamics.errors import InputError
+    return (InputError,)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``simulate`` command to ``app``."""
+
+    @app.command()
+    def simulate(
+        trajectory: Path = typer.Argument(..., metavar="TRAJ.csv",
+                                          help="Trajectory CSV as written by 'stiffplan plan' (SI units)."),
+        robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
+        controller: str = typer.Option("phase-lag", "--controller",
+                                       help="Leg controller: p, phase-lag, acc-fb, model-based, pd; append '+ff' "
+                                            "for the tool-force feedforward (e.g. phase-lag+ff)."),
+        disturbance: str = typer.Option("none", "--disturbance",
+                                        help="Tool load: milling (publication I's cutter, 51 Hz) or none."),
+        out_csv: Optional[Path] = typer.Option(None, "--out", help="Write the simulated samples to this CSV."),
+        plots: Optional[Path] = typer.Option(None, "--plots", help="Directory for the PNG plots."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of text."),
+    ):
+        """Simulate a planned trajectory in closed loop (six valve-controlled legs on the platform) and
+        report tracking, tool error, valve saturation, pressures and flow, pass or fail."""
+        try:
+            _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json)
+        except _user_errors() as e:
+            err.print(f"[bold red]error:[/] {e}", highlight=False)
+            raise typer.Exit(2)
+        except OSError as e:
+            err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
+            raise typer.Exit(2)
+
+
+def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from dynamics.control.registry import UnknownControllerError, controller_names
+    from dynamics.description import load_robot
+    from dynamics.errors import InputError
+    from dynamics.trajectory_io import read_trajectory_csv
+    from planner.validate import DISTURBANCES, ValidationSettings, validate_trajectory, write_sim_csv, \
+        write_validation_json, write_validation_plots
+    if controller not in controller_names():
+        raise UnknownControllerError(f"--controller: {controller!r} is not a controller; allowed: "
+                                     f"{', '.join(controller_names())}")
+    if disturbance not in DISTURBANCES:
+        raise InputError(f"--disturbance: {disturbance!r} is not a disturbance; allowed: {', '.join(DISTURBANCES)}")
+    for flag, p in (("--out", out_csv), ("--plots", plots)):
+        if p is not None and p.exists() and (p.is_dir() if flag == "--out" else not p.is_dir()):
+            raise InputError(f"{flag}: {p} exists and is a {'directory' if p.is_dir() else 'file'}")
+    rb = load_robot(robot)
+    types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
+    traj = read_trajectory_csv(trajectory, rb.full_joint_names, types)
+    settings = ValidationSettings(controller=controller, disturbance=disturbance)
+    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
+                  TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
+        task = bar.add_task("sim", total=traj.n_samples)
+
+        def progress(done, total):
+            bar.update(task, completed=done, total=total)
+
+        rep = validate_trajectory(rb, traj, settings, progress=progress)
+    written = []
+    if out_csv is not None:
+        write_sim_csv(rep, out_csv)
+        jp = out_csv.with_suffix(".json")
+        write_validation_json(rep, jp)
+        written += [str(out_csv), str(jp)]
+    if plots is not None:
+        written += [str(p) for p in write_validation_plots(rep, plots)]
+    if as_json:
+        d = rep.to_dict()
+        keys = ["max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa",
+                "passed", "real_time_factor"]
+        obj = {k: d[k] for k in keys}
+        obj.update({k: d[k] for k in d if k not in keys and k != "max_leg_error_per_leg_m"})
+        obj["written"] = written
+        print(json.dumps(obj, default=float))
+        return
+    out.print(f"[bold]{'[green]PASSED' if rep.passed else '[red]FAILED'}[/] {rep.message}")
+    out.print(f"controller {rep.controller}, disturbance {rep.disturbance}; simulated "
+              f"{rep.t[-1] - rep.t[0]:.2f} s in {rep.wall_time_s:.2f} s (real-time factor {rep.real_time_factor:.1f})")
+    out.print("max leg error per leg \\[mm]: " + ", ".join(f"{v * 1e3:.4f}" for v in rep.max_leg_error_per_leg_m))
+    out.print(f"max tool error: {rep.max_tool_error_m * 1e3:.4f} mm (on the path {rep.max_tool_error_path_m * 1e3:.4f} mm, "
+              f"tolerance {rep.tolerance_path_m * 1e3:g} mm; off the path {rep.max_tool_error_move_m * 1e3:.4f} mm, "
+              f"tolerance {rep.tolerance_move_m * 1e3:g} mm); orientation {rep.max_tool_orientation_error_rad * 1e3:.4f} mrad")
+    out.print(f"valve saturation {rep.valve_saturation_fraction * 100:.2f} % of the time; chamber pressures "
+              f"{rep.p_min_pa / 1e5:.1f} .. {rep.p_max_pa / 1e5:.1f} bar" + (" (CAVITATION)" if rep.cavitation else ""))
+    out.print(f"supply flow peak {rep.peak_flow_m3_s * 6e4:.2f} l/min against a pump of {rep.pump_flow_m3_s * 6e4:.1f} "
+              f"l/min (over it {rep.flow_over_pump_fraction * 100:.2f} % of the time)")
+    if written:
+        out.print("wrote " + ", ".join(written))

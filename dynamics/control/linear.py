@@ -17,8 +17,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import (acceleration_gain, effective_leg_masses, hydraulic_stiffness, natural_frequency,
-                                    phase_lag_design, velocity_gain)
+from dynamics.control.gains import acceleration_gain, hydraulic_stiffness, phase_lag_design, velocity_gain
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
 
@@ -34,8 +33,10 @@ class LegPlantEstimate:
 
 
 def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> LegPlantEstimate:
-    """K_qa (seed 001 Eq. 25 inverted, at the static leg loads of the start pose), omega_n from
-    the oil-column stiffness and the effective leg masses of M* (seed 001 Eq. 5a).
+    """K_qa (seed 001 Eq. 25 inverted, at the static leg loads of the start pose) and omega_n: the
+    natural frequencies of the platform on its six oil columns, sqrt(eig(M*^-1 K_h)) (seed 000
+    Eq. 10-12, with M* of seed 001 Eq. 5a and K_h = diag(A1^2/C1 + A2^2/C2)), sorted, one per
+    mode (``omega_n[0]`` the lowest, which the phase-lag rule Eq. 14 needs).
 
     ASSUMPTION: delta_n = 0.05 by default (critically centred valve, little friction: TOOLCHAIN
     reports 0.01-0.02 for such an axis; the pressure-flow coefficient of the valve raises it)."""
@@ -45,8 +46,9 @@ def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0
     x0 = np.asarray(r.l).ravel() - ctx.length_min
     kq_out = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], True)) for i in range(6)])
     kq_in = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], False)) for i in range(6)])
-    m_eff = effective_leg_masses(np.asarray(Ms))
-    wn = np.array([natural_frequency(float(hydraulic_stiffness(ctx.cylinder, x0[i])), m_eff[i]) for i in range(6)])
+    kh = np.array([float(hydraulic_stiffness(ctx.cylinder, x0[i])) for i in range(6)])
+    lam = np.linalg.eigvals(np.linalg.solve(np.asarray(Ms), np.diag(kh)))
+    wn = np.sort(np.sqrt(np.abs(lam.real)))
     return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping))
 
 
@@ -97,8 +99,8 @@ def p_controller(ctx: ControlContext, ref0, kp=None, damping: float = 0.05) -> L
     """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
     est = estimate_leg_plant(ctx, ref0, damping)
     if kp is None:
-        kp_out = 2.0 * est.damping * est.omega_n / (3.0 * est.k_qa_out)
-        kp_in = 2.0 * est.damping * est.omega_n / (3.0 * est.k_qa_in)
+        kp_out = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_out)
+        kp_in = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_in)
     else:
         kp_out = kp_in = kp
     return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
@@ -120,7 +122,7 @@ def phase_lag_controller(ctx: ControlContext, ref0, omega_min=None, damping: flo
     if acc_feedback:
         name = "acc-fb"
         ka = np.array([acceleration_gain(damping_target, est.damping[i], 0.5 * (est.k_qa_out[i] + est.k_qa_in[i]),
-                                         est.omega_n[i]) for i in range(6)])
+                                         est.omega_n[0]) for i in range(6)])
         gain = min(2.0, damping_target / max(float(np.min(est.damping)), 1e-6))
         kp_out, kp_in = kp_out * gain, kp_in * gain
     return LinearLegController(name, kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in, ka)

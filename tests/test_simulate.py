@@ -1,0 +1,177 @@
+"""Closed-loop simulation (dynamics.simulate): the integration scheme against a tight CVODES run,
+rest at the static equilibrium, the reference construction, the trajectory CSV reader and the
+``stiffplan simulate`` command."""
+import json
+import subprocess
+import sys
+import os
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from dynamics.description import load_robot
+from dynamics.disturbances import MillingForce, ToolLoad
+from dynamics.hybrid_plant import iwr_plant, load_platform_dynamics
+from dynamics.hydraulics import spool_rhs
+from dynamics.integrate import Cvodes, period_step
+from dynamics.simulate import (StatePacking, initial_state, plant_rhs, reference_from_legs, spool_transition,
+                               trapezoid_period, trapezoid_period_frozen)
+from dynamics.stewart import inverse_kinematics
+from dynamics.trajectory_io import TrajectoryFileError, read_trajectory_csv
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def iwr():
+    robot = load_robot("iwr")
+    plant = iwr_plant(robot, load_platform_dynamics("iwr"))
+    return robot, plant
+
+
+def _rest_reference(plant, legs, K=2, g=(0.0, 0.0, -9.80665)):
+    L = np.repeat(np.asarray(legs, float)[None], K, 0)
+    return reference_from_legs(plant.model, np.arange(K) * 0.002, L, 0 * L, 0 * L, np.asarray(g))
+
+
+def test_trapezoid_matches_tight_cvodes_open_loop(iwr):
+    """IWR legs with spool dynamics under milling, valves stepped open: 40 ms of the scheme
+    (4 substeps of 0.5 ms, Newton matrix per period or held) against CVODES at 1e-10."""
+    robot, plant = iwr
+    ref = _rest_reference(plant, [0.70, 0.71, 0.69, 0.72, 0.70, 0.705], g=(0.0, -5.0, -8.0))
+    x0 = initial_state(plant, ref)
+    sp = StatePacking(plant)
+    load = ToolLoad(milling=MillingForce())
+    core = plant_rhs(plant, load)
+    # full rhs for CVODES: core + the spools' own ODE
+    x = ca.SX.sym("x", sp.n)
+    u = ca.SX.sym("u", 9)
+    ds, dsd = spool_rhs(plant.valve, x[sp.s], x[sp.sd], u[0:6])
+    full = ca.Function("full", [x, u, ca.SX.sym("p", 0)],
+                       [ca.vertcat(core(x[0:sp.n_core], ca.vertcat(x[sp.s], u[6:9]), ca.DM.zeros(0)), ds, dsd)])
+    cmd = np.array([0.05, -0.05, 0.02, 0.0, -0.03, 0.04])
+    g = ref.g[0]
+    n = 20
+    cv = period_step(full, 0.002, 1, Cvodes(abstol=1e-10, reltol=1e-10))
+    xc = x0.copy()
+    traj_c = []
+    for _ in range(n):
+        xc = np.asarray(cv(xc, np.concatenate([cmd, g]), np.zeros(0))[0]).ravel()
+        traj_c.append(xc)
+    spool = spool_transition(plant.valve, 0.0005)
+    step = trapezoid_period(core, 0.002, 4, 2, False, spool)
+    stepf, jac = trapezoid_period_frozen(core, 0.002, 4, 2, spool)
+    xa, xf = x0.copy(), x0.copy()
+    Winv = np.linalg.inv(np.eye(sp.n_core) - 0.5 * 0.0005 * np.asarray(jac(x0[:sp.n_core], np.concatenate([x0[sp.s], g]))))
+    for k in range(n):
+        a, b = step(xa[:sp.n_core], xa[sp.n_core:], cmd, g)
+        xa = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
+        a, b = stepf(xf[:sp.n_core], xf[sp.n_core:], cmd, g, Winv)
+        xf = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
+        xc = traj_c[k]
+        moved = np.linalg.norm(traj_c[-1][sp.p] - x0[sp.p])
+        # Newton matrix per period: position within 0.3 % of the motion; held over all 20 periods
+        # after the valve step (the harshest case for a held matrix): 2.5 %
+        for xs, rel in ((xa, 3e-3), (xf, 2.5e-2)):
+            assert np.max(np.abs(xs[sp.p1] - xc[sp.p1])) < 5e4  # 0.5 bar
+            assert np.max(np.abs(xs[sp.p2] - xc[sp.p2])) < 5e4
+            assert np.max(np.abs(xs[sp.p] - xc[sp.p])) <= rel * moved + 1e-9
+            np.testing.assert_allclose(xs[sp.s], xc[sp.s], atol=1e-8)  # the spools are exact
+    assert moved > 1e-4  # the valves really moved the platform (not a trivial comparison)
+
+
+def test_initial_state_is_at_rest(iwr):
+    """Static leg forces from the inverse dynamics hold the platform: with the valves closed (and
+    no null leakage) it stays within 0.1 um over 20 ms (the pressures balance gravity)."""
+    from dataclasses import replace
+    robot, plant = iwr
+    plant = replace(plant, valve=replace(plant.valve, null_leakage=0.0))
+    ref = _rest_reference(plant, [0.70, 0.71, 0.69, 0.72, 0.70, 0.705], g=(0.0, -5.0, -8.0))
+    x0 = initial_state(plant, ref)
+    sp = StatePacking(plant)
+    core = plant_rhs(plant, ToolLoad())
+    step = trapezoid_period(core, 0.002, 4, 2, False, spool_transition(plant.valve, 0.0005))
+    x = x0.copy()
+    for _ in range(10):
+        a, b = step(x[:sp.n_core], x[sp.n_core:], np.zeros(6), ref.g[0])
+        x = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
+    assert np.linalg.norm(x[sp.p] - x0[sp.p]) < 1e-7
+    f = np.asarray(core(x0[:sp.n_core], np.concatenate([np.zeros(6), ref.g[0]]), np.zeros(0))).ravel()
+    assert np.max(np.abs(f[sp.xd])) < 1e-6  # zero acceleration at t = 0
+
+
+def test_reference_from_legs_inverts_kinematics(iwr):
+    robot, plant = iwr
+    m = plant.model
+    t = np.arange(200) * 0.002
+    L = 0.70 + 0.01 * np.sin(2 * np.pi * 2.0 * t[:, None] + np.arange(6)[None])
+    ld = np.gradient(L, 0.002, axis=0)
+    ldd = np.gradient(ld, 0.002, axis=0)
+    ref = reference_from_legs(m, t, L, ld, ldd, np.array([0, 0, -9.81]))
+    Lr, _ = inverse_kinematics(m.a, m.b, ref.R, ref.p)
+    np.testing.assert_allclose(Lr, L, atol=1e-11)
+    # the twist integrates to the poses: central difference of p equals v
+    v_fd = np.gradient(ref.p, 0.002, axis=0)
+    np.testing.assert_allclose(v_fd[5:-5], ref.xd[5:-5, :3], atol=2e-5)
+
+
+def _write_csv(path, robot, K=50, extra=True, bad_line=None):
+    names = robot.full_joint_names
+    units = ["m" if j.type == "prismatic" else "rad" for j in robot.serial.joints] + ["m"] * 6
+    pos = [f"{n}_{u}" for n, u in zip(names, units)]
+    vel = [f"{n}_{u}_s" for n, u in zip(names, units)]
+    q0 = np.array(robot.home)
+    rows = []
+    for k in range(K):
+        q = q0.copy()
+        q[-6:] += 1e-4 * k
+        rows.append([k * 0.002, 1 if 10 <= k < 40 else (0 if k < 10 else 2), 0.001 * k if 10 <= k < 40 else np.nan]
+                    + q.tolist() + [0.0] * (len(q) - 6) + [0.05] * 6 + ([7.0] if extra else []))
+    with open(path, "w") as fh:
+        fh.write("# stiffplan trajectory: robot iwr; segment 0 approach, 1 path, 2 retreat; SI units\n")
+        fh.write(",".join(["t_s", "segment", "s_m"] + pos + vel + (["index"] if extra else [])) + "\n")
+        for j, r in enumerate(rows):
+            cells = [f"{v:.10g}" for v in r]
+            if bad_line is not None and j == bad_line:
+                cells[5] = "abc"
+            fh.write(",".join(cells) + "\n")
+
+
+def test_trajectory_csv_reader(tmp_path, iwr):
+    robot, _ = iwr
+    types = [j.type for j in robot.serial.joints] + ["prismatic"] * 6
+    p = tmp_path / "t.csv"
+    _write_csv(p, robot)
+    tr = read_trajectory_csv(p, robot.full_joint_names, types)
+    assert tr.n_samples == 50 and abs(tr.dt - 0.002) < 1e-12
+    assert [k.value for k in tr.segment_kinds] == ["approach", "path", "retreat"]
+    np.testing.assert_allclose(tr.qd[:, -6:], 0.05)
+    np.testing.assert_allclose(tr.q[3, -6:], np.array(robot.home[-6:]) + 3e-4)
+    _write_csv(p, robot, bad_line=7)
+    with pytest.raises(TrajectoryFileError, match=r"line 10: value 'abc'"):
+        read_trajectory_csv(p, robot.full_joint_names, types)
+    p.write_text("t_s,l1_m\n0,1\n0.002,1\n")
+    with pytest.raises(TrajectoryFileError, match="missing column 'l2_m'"):
+        read_trajectory_csv(p, robot.full_joint_names, types)
+
+
+def test_cli_simulate_json_and_user_errors(tmp_path, iwr):
+    robot, _ = iwr
+    p = tmp_path / "t.csv"
+    _write_csv(p, robot, K=60)
+    env = dict(os.environ, PYTHONPATH=ROOT, MPLBACKEND="Agg")
+    cmd = [sys.executable, "-m", "service.cli", "simulate", str(p), "--json"]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    for k in ("max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa", "passed",
+              "real_time_factor"):
+        assert k in d
+    assert 0 < d["p_min_pa"] < d["p_max_pa"] < 1.4e7 * 1.01
+    out = tmp_path / "sim.csv"
+    r = subprocess.run(cmd[:-1] + ["--controller", "nope", "--out", str(out)], capture_output=True, text=True,
+                       env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 2
+    assert "nope" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()

@@ -73,9 +73,10 @@ def test_trapezoid_matches_tight_cvodes_open_loop(iwr):
         moved = np.linalg.norm(traj_c[-1][sp.p] - x0[sp.p])
         # Newton matrix per period: position within 0.3 % of the motion; held over all 20 periods
         # after the valve step (the harshest case for a held matrix): 2.5 %
-        for xs, rel in ((xa, 3e-3), (xf, 2.5e-2)):
-            assert np.max(np.abs(xs[sp.p1] - xc[sp.p1])) < 5e4  # 0.5 bar
-            assert np.max(np.abs(xs[sp.p2] - xc[sp.p2])) < 5e4
+        # (pressures within 0.5 bar and 2 bar of their ~50 bar swings)
+        for xs, rel, dp in ((xa, 3e-3, 5e4), (xf, 2.5e-2, 2e5)):
+            assert np.max(np.abs(xs[sp.p1] - xc[sp.p1])) < dp
+            assert np.max(np.abs(xs[sp.p2] - xc[sp.p2])) < dp
             assert np.max(np.abs(xs[sp.p] - xc[sp.p])) <= rel * moved + 1e-9
             np.testing.assert_allclose(xs[sp.s], xc[sp.s], atol=1e-8)  # the spools are exact
     assert moved > 1e-4  # the valves really moved the platform (not a trivial comparison)

@@ -5,10 +5,19 @@ mass and a constant force, open-loop or under proportional position control.
 
 File format (TOML, SI units; unknown keys are rejected)::
 
-    [supply]
-    pressure_pa = 14.0e6           # supply pressure p_s (required)
-    tank_pressure_pa = 0.0         # tank pressure p_t (default 0)
+    [supply]                       # pressures absolute (the vapour pressure is)
+    pressure_pa = 14.1e6           # supply pressure p_s (required)
+    tank_pressure_pa = 1.0e5       # tank pressure p_t (default 0)
     vapour_pressure_pa = 2.3e3     # cavitation flag threshold (default: water at 20 C)
+
+    [supply_line]                  # optional lumped line pump -> valve P port (seed 001 Eq. 14)
+    length_m = 2.0                 # (required in the section)
+    diameter_m = 0.01              # inner diameter (required in the section)
+    bulk_modulus_pa = 1.0e9        # effective, fluid in the hose wall (default 1e9)
+    density_kg_m3 = 998.0          # default: water at 20 C
+    viscosity_pa_s = 1.0e-3        # default: water at 20 C
+
+    [return_line]                  # optional, valve T port -> tank; same keys as [supply_line]
 
     [valve]
     rated_flow_m3_s = 1.15e-4      # flow of ONE metering edge at the rated drop (required)
@@ -35,7 +44,7 @@ File format (TOML, SI units; unknown keys are rejected)::
     bulk_modulus_hose_pa = inf     # hose wall (default rigid)
     viscous_friction_n_s_m = 760.0 # b (default: seed 001 Table 3, expansion)
     coulomb_friction_n = 71.0      # F_c0 (default: Table 3)
-    static_friction_n = 245.0      # F_s0 break-away (default: Table 3)
+    static_friction_n = 245.0      # F_s0 break-away (Table 3; default: = coulomb_friction_n)
     stribeck_velocity_m_s = 0.01   # default 0.01 (ASSUMPTION, see dynamics.hydraulics.cylinder)
     friction_smoothing_m_s = 1e-3  # tanh width of the Coulomb sign (default 1e-3)
     leakage_m3_s_pa = 0.0          # internal leakage conductance (default 0)
@@ -64,12 +73,13 @@ File format (TOML, SI units; unknown keys are rejected)::
     method = "cvodes"              # "cvodes" (default) | "trapezoid"
     abstol = 1e-8                  # CVODES tolerances (defaults 1e-8)
     reltol = 1e-8
-    substeps = 1                   # trapezoid steps per output sample (default 1)
+    substeps = 1                   # trapezoid steps per output sample (default 1) ...
+    max_step_s = 1e-4              # ... and at least sample period / max_step_s (default 1e-4)
     newton_iterations = 2          # trapezoid Newton iterations per step (default 2)
     jit = false                    # compile the trapezoid step with gcc (default false)
 
 State of the simulation: x (stroke position), v, p1 (piston side), p2 (rod side), spool, spool
-rate. Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
+rate, then the line states if any (``state_names``). Equations: dynamics.hydraulics (valve seed 001 Eq. 10, chambers Eq. 9 / 15a-b, friction
 Eq. 6-8), m x'' = F_piston - F_load.
 """
 from __future__ import annotations
@@ -86,10 +96,11 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from dynamics.errors import InputError, SolverError
-from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, piston_force,
-                                          pressure_rates)
+from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, effective_bulk_moduli, fluid_volumes,
+                                          piston_force, pressure_rates)
 from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
-from dynamics.hydraulics.valve import ServoValve, spool_rhs, valve_flows
+from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
+from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
 from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_segments
 
 Positive = Annotated[float, Field(gt=0)]
@@ -166,6 +177,9 @@ class CylinderSpec(_MInf):
         for k, v in self.__dict__.items():
             if v is not None and k not in ("bulk_modulus_wall_pa", "bulk_modulus_hose_pa") and not math.isfinite(v):
                 raise ValueError(f"{k} must be finite, got {v}")
+        if self.static_friction_n is not None and self.static_friction_n < self.coulomb_friction_n:
+            raise ValueError(f"static_friction_n {self.static_friction_n} must be >= coulomb_friction_n "
+                             f"{self.coulomb_friction_n} (break-away force)")
         if not self.rod_side_area_m2 < self.piston_area_m2:
             raise ValueError(f"rod_side_area_m2 {self.rod_side_area_m2} must be smaller than piston_area_m2 "
                              f"{self.piston_area_m2}")
@@ -217,19 +231,39 @@ class SolverSpec(_M):
     abstol: Positive = 1e-8
     reltol: Positive = 1e-8
     substeps: Annotated[int, Field(ge=1)] = 1
+    max_step_s: Positive = 1e-4
     newton_iterations: Annotated[int, Field(ge=1)] = 2
     jit: bool = False
 
-    def method_object(self) -> Cvodes | Trapezoid:
+    def method_object(self, sample_period_s: float = 1e-4) -> Cvodes | Trapezoid:
+        """The integrator settings; the trapezoid takes at least ceil(sample period / max_step_s)
+        steps per output sample (a 40-60 Hz hydraulic mode needs steps of about 1e-4 s)."""
         if self.method == "cvodes":
             return Cvodes(abstol=self.abstol, reltol=self.reltol)
-        return Trapezoid(substeps=self.substeps, newton_iterations=self.newton_iterations, jit=self.jit)
+        sub = max(self.substeps, math.ceil(sample_period_s / self.max_step_s - 1e-9))
+        return Trapezoid(substeps=sub, newton_iterations=self.newton_iterations, jit=self.jit)
+
+
+class LineSpec(_M):
+    """A lumped supply or return line (dynamics.hydraulics.hose)."""
+
+    length_m: Positive
+    diameter_m: Positive
+    bulk_modulus_pa: Positive = 1.0e9
+    density_kg_m3: Positive = 998.0
+    viscosity_pa_s: Positive = 1.0e-3
+
+    def hose(self) -> Hose:
+        return Hose.from_geometry(self.length_m, self.diameter_m, self.bulk_modulus_pa, self.density_kg_m3,
+                                  self.viscosity_pa_s)
 
 
 class AxisSpec(_M):
     """A servo axis as read from its TOML file (see the module docstring for every key)."""
 
     supply: SupplySpec
+    supply_line: LineSpec | None = None
+    return_line: LineSpec | None = None
     valve: ValveSpec
     cylinder: CylinderSpec
     load: LoadSpec
@@ -258,7 +292,7 @@ class AxisSpec(_M):
                           spool_frequency_hz=v.spool_frequency_hz, spool_damping=v.spool_damping,
                           underlap=v.lap_fraction if v.lap == "underlap" else 0.0,
                           overlap=v.lap_fraction if v.lap == "overlap" else 0.0,
-                          null_leakage=v.null_leakage, rated_current_a=v.rated_current_a,
+                          leakage=v.null_leakage, rated_current_a=v.rated_current_a,
                           regularisation_pa=v.regularisation_pa)
 
     def cylinder_object(self) -> HydraulicCylinder:
@@ -328,43 +362,150 @@ def null_pressures(supply: Supply, cyl: HydraulicCylinder, force_n: float, direc
 
 def steady_velocity(supply: Supply, valve: ServoValve, cyl: HydraulicCylinder, force_n: float, opening: float,
                     friction_n: float = 0.0, viscous_n_s_m: float = 0.0) -> float:
-    """Steady velocity [m/s] of a critically centred, leak-free axis at constant ``opening`` > 0:
-    from A1 v = K_v u sqrt(p_s - p1), A2 v = K_v u sqrt(p2 - p_t) and the force balance
-    p1 A1 - p2 A2 = F + F_c + b v:  (v / (K_v u))^2 (A1^3 + A2^3) = p_s A1 - p_t A2 - F - F_c - b v
-    (seed 001 Eq. 26's square root), solved for v (a quadratic)."""
+    """Steady velocity [m/s] of a critically centred, leak-free axis at a constant ``opening``
+    (sign = direction), from the orifice law on both metering edges and the force balance
+    (seed 001 Eq. 26's square root), friction F_c + b |v| against the motion:
+
+    extension:  (v / (K_v u))^2 (A1^3 + A2^3) = p_s A1 - p_t A2 - F - F_c - b v
+    retraction: (w / (K_v u))^2 (A1^3 + A2^3) = F - F_c - p_t A1 + p_s A2 - b w,  v = -w.
+    Each is a quadratic in the speed; 0 if the load does not let the axis move that way.
+    """
     A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
-    a = (A1**3 + A2**3) / (valve.kv * opening) ** 2
-    c = supply.pressure_pa * A1 - supply.tank_pressure_pa * A2 - force_n - friction_n
+    u = abs(opening)
+    if u == 0:
+        return 0.0
+    a = (A1**3 + A2**3) / (valve.kv * u) ** 2
+    ps, pt = supply.pressure_pa, supply.tank_pressure_pa
+    if opening > 0:
+        c = ps * A1 - pt * A2 - force_n - friction_n
+    else:
+        c = force_n - friction_n - pt * A1 + ps * A2
+    if c <= 0:
+        return 0.0
     b = viscous_n_s_m
-    return (-b + math.sqrt(b * b + 4 * a * c)) / (2 * a)
+    speed = (-b + math.sqrt(b * b + 4 * a * c)) / (2 * a)
+    return speed if opening > 0 else -speed
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    """Textbook sizing figures of the axis at its initial position (closed forms, no simulation).
+
+    natural_frequency_hz: w_h / 2 pi, w_h^2 = k / m with k = A1^2 beta1 / V1 + A2^2 beta2 / V2
+        (effective bulk moduli and volumes with hoses: the thesis Eq. 36 stiffness);
+    hydraulic_stiffness_n_m: that k;
+    velocity_gain_m_s: K_q = dv/du at null in the direction of the first motion (critically
+        centred valve, no friction; ``steady_velocity``);
+    max_velocity_m_s: steady velocity at full opening in that direction with the load and the
+        friction (Coulomb + viscous);
+    kp_stability_limit_per_m: K_p at which a P loop loses stability, B / (m K_q) (Routh on
+        m s^3 + B s^2 + k s + K_p K_q k; valve flow-pressure gain 0 at a critically centred null,
+        spool dynamics neglected); None without viscous friction;
+    null_pressures_pa: (p1, p2), see ``null_pressures``.
+    """
+
+    natural_frequency_hz: float
+    hydraulic_stiffness_n_m: float
+    velocity_gain_m_s: float
+    max_velocity_m_s: float
+    kp_stability_limit_per_m: float | None
+    null_pressures_pa: tuple[float, float]
+
+
+def axis_design(spec: AxisSpec) -> AxisDesign:
+    """Sizing figures of ``spec`` (see :class:`AxisDesign`)."""
+    supply, valve, cyl = spec.supply_object(), spec.valve_object(), spec.cylinder_object()
+    x0, m, f = spec.x0, spec.load.mass_kg, spec.load.force_n
+    b1, b2 = effective_bulk_moduli(cyl, x0)
+    v1, v2 = fluid_volumes(cyl, x0)
+    k = cyl.piston_area_m2**2 * b1 / v1 + cyl.rod_side_area_m2**2 * b2 / v2
+    d = spec.first_direction()
+    kq = abs(steady_velocity(supply, valve, cyl, f, d * 1e-6)) / 1e-6
+    fr = cyl.friction
+    vmax = steady_velocity(supply, valve, cyl, f, d, fr.coulomb_n, fr.viscous_n_s_m)
+    b = fr.viscous_n_s_m
+    return AxisDesign(natural_frequency_hz=math.sqrt(k / m) / (2 * math.pi), hydraulic_stiffness_n_m=k,
+                      velocity_gain_m_s=kq, max_velocity_m_s=vmax,
+                      kp_stability_limit_per_m=b / (m * kq) if b > 0 and kq > 0 else None,
+                      null_pressures_pa=null_pressures(supply, cyl, f, d))
 
 
 # ---- model -------------------------------------------------------------------------------------
-N_STATES = 6
+N_STATES = 6  # without lines; see state_names
 STATE_NAMES = ("position_m", "velocity_m_s", "p_piston_pa", "p_rod_pa", "spool", "spool_rate_1_s")
 
 
+def state_names(spec: AxisSpec) -> tuple[str, ...]:
+    """Names of the state vector: STATE_NAMES, then (p_supply_port_pa, q_supply_line_m3_s) with a
+    supply line, then (p_tank_port_pa, q_return_line_m3_s) with a return line."""
+    names = STATE_NAMES
+    if spec.supply_line is not None:
+        names += ("p_supply_port_pa", "q_supply_line_m3_s")
+    if spec.return_line is not None:
+        names += ("p_tank_port_pa", "q_return_line_m3_s")
+    return names
+
+
+def _port_pressures(spec: AxisSpec, x):
+    """(supply, tank) pressure at the valve's P and T ports: constant, or the line states."""
+    i = N_STATES
+    ps, pt = spec.supply.pressure_pa, spec.supply.tank_pressure_pa
+    if spec.supply_line is not None:
+        ps, i = x[i], i + 2
+    if spec.return_line is not None:
+        pt = x[i]
+    return ps, pt
+
+
 def axis_rhs(spec: AxisSpec) -> ca.Function:
-    """The axis ODE as ``f(x[6], u[1], p[0]) -> xdot`` (states: STATE_NAMES; u = valve command)."""
-    supply, valve, cyl = spec.supply_object(), spec.valve_object(), spec.cylinder_object()
+    """The axis ODE ``f(x, u[1], p[0]) -> xdot`` (states: ``state_names(spec)``; u = valve command).
+
+    m x'' = F_piston(x, x', p1, p2) - F_load; chambers seed 001 Eq. 9 / 15a-b; valve Eq. 10 with
+    second-order spool; optional supply/return lines Eq. 14 / 15c-f (dynamics.hydraulics.hose).
+    """
+    valve, cyl = spec.valve_object(), spec.cylinder_object()
     m, f_load = spec.load.mass_kg, spec.load.force_n
-    x = ca.SX.sym("x", N_STATES)
+    n = len(state_names(spec))
+    x = ca.SX.sym("x", n)
     u = ca.SX.sym("u", 1)
     p = ca.SX.sym("p", 0)
     pos, vel, p1, p2, s, sd = (x[i] for i in range(N_STATES))
-    qa, qb = valve_flows(valve, s, supply.pressure_pa, supply.tank_pressure_pa, p1, p2)
+    ps, pt = _port_pressures(spec, x)
+    q_pa, q_at, q_pb, q_bt = edge_flows(valve, s, ps, pt, p1, p2)
+    qa, qb = q_pa - q_at, q_pb - q_bt
     dp1, dp2 = pressure_rates(cyl, pos, vel, p1, p2, qa, qb)
     acc = (piston_force(cyl, pos, vel, p1, p2) - f_load) / m
     ds, dsd = spool_rhs(valve, s, sd, u[0])
-    return ca.Function("axis_rhs", [x, u, p], [ca.vertcat(vel, acc, dp1, dp2, ds, dsd)], ["x", "u", "p"], ["xdot"])
+    out = [vel, acc, dp1, dp2, ds, dsd]
+    i = N_STATES
+    if spec.supply_line is not None:
+        out += list(supply_line_rhs(spec.supply_line.hose(), spec.supply.pressure_pa, x[i], x[i + 1], q_pa + q_pb))
+        i += 2
+    if spec.return_line is not None:
+        out += list(return_line_rhs(spec.return_line.hose(), spec.supply.tank_pressure_pa, x[i], x[i + 1],
+                                    q_at + q_bt))
+    return ca.Function("axis_rhs", [x, u, p], [ca.vertcat(*out)], ["x", "u", "p"], ["xdot"])
 
 
 def axis_flows(spec: AxisSpec) -> ca.Function:
-    """``flows(x[6]) -> [Q_A, Q_B]`` [m^3/s] into the ports (for the outputs and the volume balance)."""
-    supply, valve = spec.supply_object(), spec.valve_object()
-    x = ca.SX.sym("x", N_STATES)
-    qa, qb = valve_flows(valve, x[4], supply.pressure_pa, supply.tank_pressure_pa, x[2], x[3])
+    """``flows(x) -> [Q_A, Q_B]`` [m^3/s] into the ports (for the outputs and the volume balance)."""
+    valve = spec.valve_object()
+    x = ca.SX.sym("x", len(state_names(spec)))
+    ps, pt = _port_pressures(spec, x)
+    qa, qb = valve_flows(valve, x[4], ps, pt, x[2], x[3])
     return ca.Function("axis_flows", [x], [ca.vertcat(qa, qb)])
+
+
+def initial_state(spec: AxisSpec, source: str = "<axis>") -> np.ndarray:
+    """x0: initial position, at rest, the initial chamber pressures, spool at null; lines at their
+    source pressures with no flow."""
+    p1, p2 = spec.initial_pressures(source)
+    x0 = [spec.x0, 0.0, p1, p2, 0.0, 0.0]
+    if spec.supply_line is not None:
+        x0 += [spec.supply.pressure_pa, 0.0]
+    if spec.return_line is not None:
+        x0 += [spec.supply.tank_pressure_pa, 0.0]
+    return np.array(x0)
 
 
 def _p_command(kp: float, pos, ref):
@@ -377,13 +518,15 @@ class AxisMetrics:
     """Response figures (SI; None where not defined, e.g. no oscillation).
 
     steady_velocity_m_s: mean velocity over the last 20 % of the run.
-    oscillation_hz, damping_ratio: damped frequency and damping of the velocity's oscillation
-        about its final value after the step (zero crossings and the log decrement of the
-        half-cycle peaks; None if fewer than two full cycles are visible).
+    oscillation_hz, damping_ratio: damped frequency and damping of the oscillation after the
+        step, read from the acceleration (zero crossings and the log decrement of the half-cycle
+        peaks, see ``oscillation``; None if fewer than two full cycles are visible).
     rise_time_s: 10-90 % rise time of the response (open-loop: velocity towards its steady
         value; position-p: position towards step_to_m); overshoot: fraction of the step.
     p_min_pa, p_max_pa: extreme chamber pressures; real_time_factor: simulated time / wall time
-        of the integration (model building and compilation excluded, see ``build_time_s``).
+        of the integration (model building and compilation excluded, see ``build_time_s``;
+        with continuous control the per-segment integrators are built inside the timed call);
+    tracking_error_rms_m: RMS of reference - position over the run (position-p only).
     """
 
     steady_velocity_m_s: float
@@ -403,7 +546,7 @@ class AxisResult:
 
     Arrays have one entry per sample at ``t`` (including t = 0): position [m], velocity [m/s],
     pressures [Pa], spool and command (fractions of the full opening), reference [m] (NaN in
-    open loop), flows into the ports [m^3/s].
+    open loop), flows into the ports [m^3/s]; with supply/return lines, their states (``lines``).
     """
 
     success: bool
@@ -424,25 +567,35 @@ class AxisResult:
     wall_time_s: float
     build_time_s: float
     method: str
+    lines: dict[str, np.ndarray] | None = None  # line states by name (state_names), if any
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns in order (the first seven are the fixed interface)."""
         return {"time_s": self.t, "position_m": self.position, "velocity_m_s": self.velocity,
                 "p_piston_pa": self.p_piston, "p_rod_pa": self.p_rod, "spool": self.spool, "command": self.command,
-                "reference_m": self.reference, "flow_piston_m3_s": self.q_piston, "flow_rod_m3_s": self.q_rod}
+                "reference_m": self.reference, "flow_piston_m3_s": self.q_piston, "flow_rod_m3_s": self.q_rod,
+                **(self.lines or {})}
 
 
-def _steps(duration: float, h: float, what: str) -> int:
+def _steps(duration: float, h: float, what: str, source: str) -> int:
     n = round(duration / h)
     if n < 1 or abs(n * h - duration) > 1e-9 * max(duration, h):
-        raise InputError(f"{what} = {duration!r} s must be a positive whole multiple of the sample period {h!r} s",
-                         field=what)
+        raise AxisSpecError(f"{source}: field '{what}': value {duration!r}: must be a positive whole multiple of the "
+                            f"sample period {h!r} s", source=source, field=what)
     return n
 
 
 def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e-4,
                   source: str = "<axis>") -> AxisResult:
-    """Simulate the axis for ``duration_s`` [s], sampled every ``sample_period_s`` [s]."""
+    """Simulate the axis for ``duration_s`` [s] (rounded to whole samples), sampled every
+    ``sample_period_s`` [s].
+
+    Continuous control (period_s = 0): the step acts at the sample nearest to step_time_s.
+    Sampled control: the controller runs at t = k period_s on the state there and its output is
+    held (zero-order hold); the step acts from the first control instant at or after step_time_s.
+    Raises AxisSpecError (an InputError) for a period that is not a whole multiple of the sample
+    period, SolverError if the integrator fails.
+    """
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise InputError(f"--duration: {duration_s!r} must be a positive time in s", source="--duration")
     if not (sample_period_s > 0 and math.isfinite(sample_period_s)):
@@ -452,16 +605,16 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     c = spec.control
     t0 = time.perf_counter()
     rhs = axis_rhs(spec)
-    method = spec.solver.method_object()
-    p1, p2 = spec.initial_pressures(source)
-    x0 = np.array([spec.x0, 0.0, p1, p2, 0.0, 0.0])
+    method = spec.solver.method_object(h)
+    x0 = initial_state(spec, source)
+    nx = len(x0)
     k_step = min(n_total, round(c.step_time_s / h))
     if c.period_s == 0:  # continuous: the controller lives in the rhs, r held per segment
         if c.mode == "open-loop":
             crhs = rhs
             segs = [(k_step, [0.0]), (n_total - k_step, [c.opening])]
         else:
-            xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+            xs, rs, ps_ = ca.SX.sym("x", nx), ca.SX.sym("r"), ca.SX.sym("p", 0)
             crhs = ca.Function("closed_rhs", [xs, rs, ps_], [rhs(xs, _p_command(c.kp_per_m, xs[0], rs), ps_)])
             segs = [(k_step, [spec.x0]), (n_total - k_step, [c.step_to_m])]
         build = time.perf_counter() - t0
@@ -476,10 +629,10 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
         else:
             cmd, ref = np.clip(c.kp_per_m * (r_full - X[0]), -1.0, 1.0), r_full
     else:
-        ns = _steps(c.period_s, h, "control.period_s")
+        ns = _steps(c.period_s, h, "control.period_s", source)
         n_per = math.ceil(n_total / ns)
         step = period_step(rhs, c.period_s, ns, method)
-        xs, rs, ps_ = ca.SX.sym("x", N_STATES), ca.SX.sym("r"), ca.SX.sym("p", 0)
+        xs, rs, ps_ = ca.SX.sym("x", nx), ca.SX.sym("r"), ca.SX.sym("p", 0)
         if c.mode == "open-loop":
             ctrl = ca.Function("ctrl", [xs, rs, ps_], [rs])
         else:
@@ -514,7 +667,8 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
     return AxisResult(success=ok, message=msg, n_samples=len(t), t=t, position=X[0], velocity=X[1], p_piston=X[2],
                       p_rod=X[3], spool=X[4], command=cmd, reference=ref, q_piston=flows[0], q_rod=flows[1],
                       metrics=metrics, cavitation=cav, wall_time_s=wall, build_time_s=build,
-                      method=spec.solver.method)
+                      method=spec.solver.method,
+                      lines={n: X[i] for i, n in enumerate(state_names(spec)) if i >= N_STATES} or None)
 
 
 # ---- metrics -----------------------------------------------------------------------------------
@@ -577,13 +731,15 @@ def response_metrics(t: np.ndarray, X: np.ndarray, ref: np.ndarray, spec: AxisSp
     win = t >= t_skip
     if c.mode == "open-loop":
         y, y0, y1 = vel, 0.0, v_ss
-        e = vel[win] - v_ss
         track = None
     else:
         y, y0, y1 = pos, spec.x0, c.step_to_m
-        e = vel[win] - v_ss
         track = float(np.sqrt(np.mean((ref - pos) ** 2)))
-    f_osc, zeta = oscillation(t[win], e)
+    # The oscillation is read from the acceleration (the velocity's derivative): it oscillates
+    # about zero with the same frequency and decay, while the slow trend of the velocity (the
+    # first-order approach of a P loop) is w tau times smaller there than in the velocity.
+    acc = np.gradient(vel, t)
+    f_osc, zeta = oscillation(t[win], acc[win])
     rise = overshoot = None
     d = y1 - y0
     if d != 0 and np.any(after):

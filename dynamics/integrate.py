@@ -4,13 +4,17 @@ The plant is a CasADi Function ``rhs(x, u, p) -> xdot`` (x: nx states, u: nu inp
 constant over a control period = zero-order hold, p: np parameters, np may be 0). Two schemes:
 
 - :class:`Cvodes` (default): SUNDIALS CVODES (variable-order BDF, Newton with the exact
-  Jacobian CasADi derives from ``rhs``), tolerances ``abstol``/``reltol``. Accurate; about 30x
-  real time for a hydraulic axis at a 2 ms control period (TOOLCHAIN.md), because every period
-  restarts the multistep method.
+  Jacobian CasADi derives from ``rhs``), tolerances abstol = reltol = 1e-8 by default.
+  Accurate, but every control period restarts the multistep method: about 0.2 ms per 2 ms
+  period for the 6-state servo axis (about 10x real time, benchmarks/bench_simulation.py).
 - :class:`Trapezoid`: fixed-step implicit trapezoid (A-stable, 2nd order) with ``substeps``
   steps per output sample and ``newton_iterations`` full Newton iterations per step (exact
-  Jacobian, Euler predictor), built in SX; ``jit=True`` compiles it with gcc. About ten times
-  faster; its accuracy against a tight CVODES run is shown in tests/test_integrate.py.
+  Jacobian, Euler predictor, linear systems by ``sparse_gauss_solve``), built in SX;
+  ``jit=True`` compiles the sample step with gcc (in the system temporary directory). On the
+  axis with 1e-4 s steps: about 30x real time interpreted, 50-100x compiled; within 2e-5 of
+  the step in position and 2e-4 of p_s in pressure of a CVODES run at 1e-11
+  (tests/test_integrate.py). Its step must resolve the fastest lightly damped mode
+  (1e-4 s for 40-60 Hz hydraulic modes: a 5e-4 s step drifts by 2 % in 0.2 s).
 
 API
 ---
@@ -30,10 +34,17 @@ API
     (or one mapaccum of trapezoid samples). Returns X (nx x total samples, the state at the end
     of each sample) and U (nu x total samples).
 
-The Stewart closed loop uses the same pieces with its 6-leg rhs and controller.
+``trapezoid_sample(rhs, h, method) -> sample``, ``sparse_gauss_solve(A, b)``: the pieces of the
+    trapezoid, reusable on their own.
+
+CasADi 3.8.2 note: a mapped function with an empty (0 x 1) input makes ``mapaccum``'s
+construction superlinear in N (1.5 s at N = 1500); ``closed_loop`` and ``run_segments`` leave
+an empty p out of the mapped function.
 """
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -63,10 +74,44 @@ class Trapezoid:
     substeps: int = 1
     newton_iterations: int = 2
     jit: bool = False
+    linear_solver: str = "gauss"  # "gauss" (see sparse_gauss_solve) | "qr" (CasADi's symbolic solve)
 
     def __post_init__(self):
         if self.substeps < 1 or self.newton_iterations < 1:
             raise ValueError("Trapezoid needs substeps >= 1 and newton_iterations >= 1")
+        if self.linear_solver not in ("gauss", "qr"):
+            raise ValueError(f"Trapezoid.linear_solver must be 'gauss' or 'qr', got {self.linear_solver!r}")
+
+
+def sparse_gauss_solve(A: ca.SX, b: ca.SX) -> ca.SX:
+    """Solve A x = b symbolically by Gaussian elimination without pivoting, skipping structural
+    zeros. For the Newton matrix I - dt/2 df/dx of a small step the diagonal dominates, so no
+    pivoting is needed; on the hydraulic axis it has 292 operations against 654 for CasADi's
+    symbolic QR solve, and it is more accurate when rows have very different scales (pressures in
+    Pa next to positions in m: the QR solve lost 4 digits there, this one matches LAPACK's LU).
+    """
+    n = A.shape[0]
+    a = [[A[i, j] for j in range(n)] for i in range(n)]
+    nz = [[not ca.SX(a[i][j]).is_zero() for j in range(n)] for i in range(n)]
+    y = [b[i] for i in range(n)]
+    for k in range(n):
+        for i in range(k + 1, n):
+            if not nz[i][k]:
+                continue
+            m = a[i][k] / a[k][k]
+            for j in range(k + 1, n):
+                if nz[k][j]:
+                    a[i][j] = a[i][j] - m * a[k][j]
+                    nz[i][j] = True
+            y[i] = y[i] - m * y[k]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for j in range(i + 1, n):
+            if nz[i][j]:
+                acc = acc - a[i][j] * x[j]
+        x[i] = acc / a[i][i]
+    return ca.vertcat(*x)
 
 
 Method = Cvodes | Trapezoid
@@ -96,9 +141,13 @@ def trapezoid_sample(rhs: ca.Function, h: float, method: Trapezoid) -> ca.Functi
         xn = xk + dt * fk
         for _ in range(method.newton_iterations):
             J, fn = newton(xn, u, p)
-            xn = xn - ca.solve(J, xn - xk - 0.5 * dt * (fk + fn))
+            res = xn - xk - 0.5 * dt * (fk + fn)
+            xn = xn - (sparse_gauss_solve(J, res) if method.linear_solver == "gauss" else ca.solve(J, res))
         xk = xn
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if method.jit else {}
+    # the generated C source and object go to the system temporary directory, not the cwd
+    opts = {"jit": True, "compiler": "shell", "jit_name": "stiffplan_jit",
+            "jit_options": {"flags": ["-O2"], "verbose": False, "directory": tempfile.gettempdir() + os.sep}} \
+        if method.jit else {}
     return ca.Function("trapezoid_sample", [x, u, p], [xk], opts)
 
 

@@ -11,11 +11,11 @@ with Q_N the rated flow of one edge at its rated pressure drop dp_N (seed 000: M
 opening:
 
     a_PA = max(+s + u - o, 0) + l,   a_AT = max(-s + u - o, 0) + l,
-    a_PB = max(-s + u - o, 0) + l,   a_BT = max(+s + u - o, 0) + l,
+    a_PB = max(-s + u - o, 0) + l,   a_BT = max(+s + u - o, 0) + l,    (s clipped to [-1, 1])
 
 u the underlap and o the overlap (fractions of the full opening; both 0 = critically centred,
 the default) and l the constant null-leakage opening (seed 001 Eq. 13b beyond the threshold
-current: a constant leak conductance K_0,leak on every edge; see ``ServoValve.null_leakage``).
+current: a constant leak conductance K_0,leak on every edge; see ``ServoValve.leakage``).
 Seed 001 Eq. 13a's polynomial main-path function near i = 0 is not implemented: its identified
 coefficients (Table 1) are unreadable in the seed; the linear opening above is its
 ``K_1,main i`` branch with K_0,main = 0.
@@ -45,10 +45,10 @@ class ServoValve:
     rated_flow_m3_s: flow of ONE metering edge at ``rated_pressure_drop_pa`` and full opening.
     spool_frequency_hz, spool_damping: second-order spool dynamics.
     underlap, overlap: fractions of the full opening (0 and 0 = critically centred).
-    null_leakage: total supply-to-tank flow at null with blocked ports, as a fraction of the rated
-        flow, when every edge sees the rated drop (p_s - p_t = 2 dp_N); seed 000 gives "< 4 %"
-        for the Moog 30-417. Implemented as a constant extra opening null_leakage / 2 on every
-        edge (two edges in series per path, two paths). 0 = no leakage (default).
+    leakage: null leakage, the supply-to-tank flow at null with blocked ports as a fraction of
+        the rated flow when every edge sees the rated drop (p_s - p_t = 2 dp_N); seed 000 gives
+        "< 4 %" for the Moog 30-417. Implemented as a constant extra opening leakage / 2 on
+        every edge (two edges in series per path, two paths). 0 = no leakage (default).
     rated_current_a: current of full opening (seed 000: 10 mA); used only to convert commands.
     regularisation_pa: dp_r of ``signed_sqrt``.
     """
@@ -59,7 +59,7 @@ class ServoValve:
     spool_damping: float = 0.7
     underlap: float = 0.0
     overlap: float = 0.0
-    null_leakage: float = 0.0
+    leakage: float = 0.0
     rated_current_a: float = 0.010
     regularisation_pa: float = 1.0e4
 
@@ -69,7 +69,7 @@ class ServoValve:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"ServoValve.{name} must be positive and finite, got {v!r}")
-        for name in ("underlap", "overlap", "null_leakage"):
+        for name in ("underlap", "overlap", "leakage"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 <= v < 1):
                 raise ValueError(f"ServoValve.{name} must lie in [0, 1), got {v!r}")
@@ -93,12 +93,28 @@ def signed_sqrt(dp, dp_r: float):
 
 
 def edge_openings(valve: ServoValve, spool):
-    """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening."""
+    """Openings (a_PA, a_AT, a_PB, a_BT) of the four metering edges, fractions of the full opening.
+
+    The spool's travel ends at full opening: the metering uses the spool position clipped to
+    [-1, 1] (the second-order spool may overshoot a full step command by a few per cent).
+    """
     lap = valve.underlap - valve.overlap
-    leak = 0.5 * valve.null_leakage
-    pos = ca.fmax(spool + lap, 0.0) + leak
-    neg = ca.fmax(-spool + lap, 0.0) + leak
+    leak = 0.5 * valve.leakage
+    s = ca.fmin(ca.fmax(spool, -1.0), 1.0)
+    pos = ca.fmax(s + lap, 0.0) + leak
+    neg = ca.fmax(-s + lap, 0.0) + leak
     return pos, neg, neg, pos
+
+
+def edge_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
+    """Flows (Q_PA, Q_AT, Q_PB, Q_BT) [m^3/s] through the four metering edges, each positive in
+    its nominal direction (P -> A, A -> T, P -> B, B -> T) (seed 001 Eq. 10a-d):
+    Q_e = K_v a_e ssqrt(dp_e), ssqrt = ``signed_sqrt``."""
+    a_pa, a_at, a_pb, a_bt = edge_openings(valve, spool)
+    r = valve.regularisation_pa
+    kv = valve.kv
+    return (kv * a_pa * signed_sqrt(p_supply - p_a, r), kv * a_at * signed_sqrt(p_a - p_tank, r),
+            kv * a_pb * signed_sqrt(p_supply - p_b, r), kv * a_bt * signed_sqrt(p_b - p_tank, r))
 
 
 def valve_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
@@ -107,12 +123,8 @@ def valve_flows(valve: ServoValve, spool, p_supply, p_tank, p_a, p_b):
     Q_A = K_v (a_PA ssqrt(p_s - p_A) - a_AT ssqrt(p_A - p_t)),
     Q_B = K_v (a_PB ssqrt(p_s - p_B) - a_BT ssqrt(p_B - p_t)), ssqrt = ``signed_sqrt``.
     """
-    a_pa, a_at, a_pb, a_bt = edge_openings(valve, spool)
-    r = valve.regularisation_pa
-    kv = valve.kv
-    q_a = kv * (a_pa * signed_sqrt(p_supply - p_a, r) - a_at * signed_sqrt(p_a - p_tank, r))
-    q_b = kv * (a_pb * signed_sqrt(p_supply - p_b, r) - a_bt * signed_sqrt(p_b - p_tank, r))
-    return q_a, q_b
+    q_pa, q_at, q_pb, q_bt = edge_flows(valve, spool, p_supply, p_tank, p_a, p_b)
+    return q_pa - q_at, q_pb - q_bt
 
 
 def spool_rhs(valve: ServoValve, spool, spool_rate, command):

@@ -115,7 +115,7 @@ def iwr_plant(robot: RobotDescription, dyn: PlatformDynamics, payload: RigidBody
     hv, vd = robot.hydraulics.valve, dyn.valve
     valve = ServoValve(rated_flow_m3_s=hv.rated_flow, rated_pressure_drop_pa=hv.rated_drop_per_notch,
                        spool_frequency_hz=vd.spool_frequency_hz, spool_damping=vd.spool_damping,
-                       null_leakage=vd.null_leakage, rated_current_a=vd.rated_current_a)
+                       leakage=vd.null_leakage, rated_current_a=vd.rated_current_a)
     supply = Supply(robot.hydraulics.supply_pressure, robot.hydraulics.tank_pressure)
     return StewartPlant(model=model, cylinder=cyl, valve=valve, supply=supply, length_min=st.leg.length_min,
                         tool_rotation=rpy_to_matrix(tool.rpy), spool_dynamics=spool_dynamics)

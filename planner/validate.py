@@ -161,7 +161,7 @@ def _supply_flow(plant, res: SimResult) -> np.ndarray:
     sp = StatePacking(plant)
     v = plant.valve
     s = res.x[:, sp.s] if sp.spool else res.u
-    lap, leak = v.underlap - v.overlap, 0.5 * v.null_leakage
+    lap, leak = v.underlap - v.overlap, 0.5 * v.leakage
     pos = np.maximum(s + lap, 0.0) + leak
     neg = np.maximum(-s + lap, 0.0) + leak
     r = v.regularisation_pa

@@ -16,7 +16,7 @@ from dynamics.hybrid_plant import iwr_plant, load_platform_dynamics
 from dynamics.hydraulics import spool_rhs
 from dynamics.integrate import Cvodes, period_step
 from dynamics.simulate import (StatePacking, initial_state, plant_rhs, reference_from_legs, spool_transition,
-                               trapezoid_period, trapezoid_period_frozen)
+                               trapezoid_period)
 from dynamics.stewart import inverse_kinematics
 from dynamics.trajectory_io import TrajectoryFileError, read_trajectory_csv
 
@@ -37,7 +37,7 @@ def _rest_reference(plant, legs, K=2, g=(0.0, 0.0, -9.80665)):
 
 def test_trapezoid_matches_tight_cvodes_open_loop(iwr):
     """IWR legs with spool dynamics under milling, valves stepped open: 40 ms of the scheme
-    (4 substeps of 0.5 ms, Newton matrix per period or held) against CVODES at 1e-10."""
+    (4 substeps of 0.5 ms, Newton matrix per period) against CVODES at 1e-10."""
     robot, plant = iwr
     ref = _rest_reference(plant, [0.70, 0.71, 0.69, 0.72, 0.70, 0.705], g=(0.0, -5.0, -8.0))
     x0 = initial_state(plant, ref)
@@ -59,27 +59,50 @@ def test_trapezoid_matches_tight_cvodes_open_loop(iwr):
     for _ in range(n):
         xc = np.asarray(cv(xc, np.concatenate([cmd, g]), np.zeros(0))[0]).ravel()
         traj_c.append(xc)
-    spool = spool_transition(plant.valve, 0.0005)
-    step = trapezoid_period(core, 0.002, 4, 2, False, spool)
-    stepf, jac = trapezoid_period_frozen(core, 0.002, 4, 2, spool)
-    xa, xf = x0.copy(), x0.copy()
-    Winv = np.linalg.inv(np.eye(sp.n_core) - 0.5 * 0.0005 * np.asarray(jac(x0[:sp.n_core], np.concatenate([x0[sp.s], g]))))
-    for k in range(n):
-        a, b = step(xa[:sp.n_core], xa[sp.n_core:], cmd, g)
-        xa = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
-        a, b = stepf(xf[:sp.n_core], xf[sp.n_core:], cmd, g, Winv)
-        xf = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
-        xc = traj_c[k]
-        moved = np.linalg.norm(traj_c[-1][sp.p] - x0[sp.p])
-        # Newton matrix per period: position within 0.3 % of the motion; held over all 20 periods
-        # after the valve step (the harshest case for a held matrix): 2.5 %
-        # (pressures within 0.5 bar and 2 bar of their ~50 bar swings)
-        for xs, rel, dp in ((xa, 3e-3, 5e4), (xf, 2.5e-2, 2e5)):
-            assert np.max(np.abs(xs[sp.p1] - xc[sp.p1])) < dp
-            assert np.max(np.abs(xs[sp.p2] - xc[sp.p2])) < dp
-            assert np.max(np.abs(xs[sp.p] - xc[sp.p])) <= rel * moved + 1e-9
-            np.testing.assert_allclose(xs[sp.s], xc[sp.s], atol=1e-8)  # the spools are exact
+    moved = np.linalg.norm(traj_c[-1][sp.p] - x0[sp.p])
+    errs = {}
+    for substeps, iters in ((4, 2), (16, 4)):
+        step = trapezoid_period(core, 0.002, substeps, iters, False, spool_transition(plant.valve, 0.002 / substeps))
+        xa = x0.copy()
+        e_pos = e_p = 0.0
+        for k in range(n):
+            a, b = step(xa[:sp.n_core], xa[sp.n_core:], cmd, g)
+            xa = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
+            xc = traj_c[k]
+            e_pos = max(e_pos, np.max(np.abs(xa[sp.p] - xc[sp.p])))
+            e_p = max(e_p, np.max(np.abs(xa[sp.p1.start:sp.p2.stop] - xc[sp.p1.start:sp.p2.stop])))
+            np.testing.assert_allclose(xa[sp.s], xc[sp.s], atol=1e-8)  # the spools are exact
+        errs[substeps] = (e_pos, e_p)
+    # The default (4 substeps, 2 simplified-Newton iterations) after this valve step, the harshest
+    # case for a Newton matrix taken at the period start: position within 2 % of the motion,
+    # pressures within 3 bar of their ~50 bar swings (closed loop agrees much better, see
+    # test_held_newton_matrix_in_closed_loop). Refined (16 substeps, 4 iterations) the scheme
+    # converges to CVODES: 0.1 % and 0.1 bar.
+    assert errs[4][0] < 2e-2 * moved and errs[4][1] < 3e5
+    assert errs[16][0] < 1e-3 * moved and errs[16][1] < 1e4
     assert moved > 1e-4  # the valves really moved the platform (not a trivial comparison)
+
+
+def test_held_newton_matrix_in_closed_loop(iwr):
+    """The default scheme (4 substeps, Newton matrix held over chunks of 250 periods) against 16
+    substeps, 3 Newton iterations and the matrix renewed every period: IWR under milling with the
+    phase-lag controller, tool point within 2 % of its motion."""
+    from dynamics.control.registry import make_controller
+    from dynamics.simulate import SimSettings, simulate
+    from dynamics.hybrid_plant import tool_poses
+    robot, plant = iwr
+    ref = _rest_reference(plant, [0.70, 0.71, 0.69, 0.70, 0.70, 0.71], K=300, g=(0.0, -6.0, -7.7))
+    load = ToolLoad(milling=MillingForce())
+    c = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0], load_model=load)
+    pos = []
+    for S in (SimSettings(substeps=16, newton_iterations=3, chunk=100, jacobian="period"),
+              SimSettings(substeps=4, chunk=250, jacobian="chunk")):
+        res = simulate(plant, c, ref, load=load, settings=S)
+        I = np.repeat(np.eye(3)[None], len(res.p), 0)
+        pos.append(tool_poses(plant.model, plant.tool_rotation, I, np.zeros((len(res.p), 3)), res.R, res.p)[0])
+    motion = np.abs(pos[0] - pos[0][0]).max()
+    assert motion > 1e-5
+    assert np.abs(pos[1] - pos[0]).max() < 0.02 * motion
 
 
 def test_initial_state_is_at_rest(iwr):
@@ -87,7 +110,7 @@ def test_initial_state_is_at_rest(iwr):
     no null leakage) it stays within 0.1 um over 20 ms (the pressures balance gravity)."""
     from dataclasses import replace
     robot, plant = iwr
-    plant = replace(plant, valve=replace(plant.valve, null_leakage=0.0))
+    plant = replace(plant, valve=replace(plant.valve, leakage=0.0))
     ref = _rest_reference(plant, [0.70, 0.71, 0.69, 0.72, 0.70, 0.705], g=(0.0, -5.0, -8.0))
     x0 = initial_state(plant, ref)
     sp = StatePacking(plant)

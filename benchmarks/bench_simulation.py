@@ -12,6 +12,14 @@ Cases (one function each; add new ones to CASES):
 - axis-trapezoid:     the same with the fixed-step implicit trapezoid (1e-4 s steps, 2 Newton
                       iterations), interpreted by CasADi's virtual machine;
 - axis-trapezoid-jit: the same compiled with gcc.
+- iwr-line / iwr-line-milling: the IWR closed loop (six legs with spool dynamics on the rigid
+                      platform, phase-lag controller at 2 ms, implicit trapezoid 4 x 0.5 ms with
+                      the Newton matrix held over chunks of 250 periods, CasADi VM, no jit) on the
+                      path segment (101 s) of examples/paths/thesis_line.csv as planned by
+                      ``stiffplan plan`` (planned here once, or --traj CSV), without and with the
+                      51 Hz milling force. cold = reading the CSV, building the reference and the
+                      loop, and the run; warm = the run alone (built loop reused), best of n.
+                      --duration does not apply (the whole path segment is simulated).
 
 Run:  python benchmarks/bench_simulation.py [--duration 3] [--repeat 5] [--case axis-cvodes ...]
 """
@@ -80,7 +88,78 @@ def bench_axis_trapezoid_jit(duration: float, repeat: int) -> BenchResult:
     return _axis("axis-trapezoid-jit", duration, repeat, method="trapezoid", jit=True)
 
 
+_IWR = {}
+
+
+def _iwr_setup(traj_csv: str | None):
+    """Plan the example line once (or read --traj) and cut out its path segment."""
+    if "traj" not in _IWR:
+        import tempfile
+        from dynamics.description import load_robot
+        from dynamics.trajectory import SegmentKind, Trajectory
+        from dynamics.trajectory_io import read_trajectory_csv
+        robot = load_robot("iwr")
+        if traj_csv is None:
+            from planner.output import write_trajectory_csv
+            from planner.paths import discretise, load_path
+            from planner.plan import PlanSettings, plan_path
+            ex = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
+            st = PlanSettings()
+            res = plan_path(discretise(load_path(ex, spacing=st.spacing, angle_spacing=st.angle_spacing),
+                                       st.spacing, st.angle_spacing), robot, st, discretised=True)
+            traj_csv = str(Path(tempfile.mkdtemp()) / "thesis_line_traj.csv")
+            write_trajectory_csv(res, robot, traj_csv)
+        _IWR["csv"] = traj_csv
+        _IWR["robot"] = robot
+    return _IWR["robot"], _IWR["csv"]
+
+
+def _iwr(case: str, milling: bool, repeat: int, traj_csv: str | None) -> BenchResult:
+    import numpy as np
+    from dynamics.control.registry import make_controller
+    from dynamics.disturbances import MillingForce, ToolLoad
+    from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics
+    from dynamics.simulate import Reference, SimSettings, simulate
+    from dynamics.trajectory import SegmentKind
+    from dynamics.trajectory_io import read_trajectory_csv
+    robot, csv = _iwr_setup(traj_csv)
+    t0 = time.perf_counter()
+    types = [j.type for j in robot.serial.joints] + ["prismatic"] * 6
+    tr = read_trajectory_csv(csv, robot.full_joint_names, types)
+    plant = iwr_plant(robot, load_platform_dynamics("iwr"))
+    ref, _, _ = hybrid_reference(robot, plant.model, tr)
+    on = tr.is_kind(SegmentKind.PATH)
+    k = np.flatnonzero(on)
+    sl = slice(int(k[0]), int(k[-1]) + 1)
+    ref = Reference(*(getattr(ref, f)[sl] for f in ("t", "l", "ld", "ldd", "R", "p", "xd", "xdd", "g")))
+    load = ToolLoad(milling=MillingForce() if milling else None)
+    ctrl = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0], load_model=load)
+    settings = SimSettings(substeps=4, chunk=250, jacobian="chunk")
+    first = simulate(plant, ctrl, ref, load=load, settings=settings)
+    cold = time.perf_counter() - t0
+    warm, cpu = float("inf"), float("inf")
+    for _ in range(max(1, repeat - 1)):
+        c0 = time.process_time()
+        warm = min(warm, simulate(plant, ctrl, ref, load=load, settings=settings).wall_time_s)
+        cpu = min(cpu, time.process_time() - c0)
+    dur = float(ref.t[-1] - ref.t[0])
+    note = (f"{'milling' if milling else 'no disturbance'}, {ref.n} periods, warm CPU time {cpu:.2f} s = RTF "
+            f"{dur / cpu:.1f} on CPU time, max leg error {np.abs(first.leg_error).max() * 1e6:.2f} um, "
+            f"{first.message}, build {first.build_time_s:.2f} s")
+    return BenchResult(case, dur, cold, warm, repeat, note)
+
+
+def bench_iwr_line(duration: float, repeat: int, traj_csv: str | None = None) -> BenchResult:
+    return _iwr("iwr-line", False, repeat, traj_csv)
+
+
+def bench_iwr_line_milling(duration: float, repeat: int, traj_csv: str | None = None) -> BenchResult:
+    return _iwr("iwr-line-milling", True, repeat, traj_csv)
+
+
 CASES = {
+    "iwr-line": bench_iwr_line,
+    "iwr-line-milling": bench_iwr_line_milling,
     "axis-cvodes": bench_axis_cvodes,
     "axis-trapezoid": bench_axis_trapezoid,
     "axis-trapezoid-jit": bench_axis_trapezoid_jit,
@@ -92,11 +171,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=3.0, help="simulated time per run [s]")
     ap.add_argument("--repeat", type=int, default=5, help="runs per case (warm = best of them)")
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="cases to run (default: all)")
+    ap.add_argument("--traj", default=None, help="IWR cases: trajectory CSV (default: plan the example line)")
     a = ap.parse_args()
     print(f"python {platform.python_version()}, casadi {casadi.__version__}, {platform.processor() or platform.machine()}")
     print(f"{'case':22s} {'sim [s]':>8s} {'cold [s]':>9s} {'RTF cold':>9s} {'warm [s]':>9s} {'RTF warm':>9s}")
     for name in a.case or list(CASES):
-        r = CASES[name](a.duration, max(1, a.repeat))
+        r = (CASES[name](a.duration, max(1, a.repeat), a.traj) if name.startswith("iwr")
+             else CASES[name](a.duration, max(1, a.repeat)))
         print(f"{r.case:22s} {r.simulated_s:8.2f} {r.cold_s:9.4f} {r.rtf_cold:9.1f} {r.warm_s:9.4f} {r.rtf_warm:9.1f}"
               f"   ({r.note}; warm = best of {r.repeats})")
 

@@ -158,3 +158,26 @@ def test_feedforward_rejection_of_milling_vibration():
     assert out["ff"][0] < out["fb"][0] / 10
     assert np.linalg.norm(out["ff"]) < np.linalg.norm(out["fb"]) / 5  # all tooth harmonics together
     assert out["ff10"][0] < out["fb"][0] / 5
+
+
+def test_modal_decoupling_settles_faster_than_per_leg_phase_lag():
+    """Seed 000 Eq. 10-18 generalised: tuning each oil-column mode to its own frequency lets the
+    stiff modes run faster than the per-leg design, which must respect the lowest mode (Eq. 14);
+    on a 0.1 mm ramp of one leg the decoupled loop has less than half the integrated absolute
+    error and a smaller residual error (the seal friction leaves a few micrometres in both)."""
+    robot, plant, ref0, R4, p4 = _held_pose_case(200)
+    t = ref0.t
+    L = ref0.l.copy()
+    ramp = np.clip((t - 0.05) / 0.05, 0, 1) * 1e-4
+    L[:, 0] += ramp
+    ld = np.gradient(L, 0.002, axis=0)
+    ref = reference_from_legs(plant.model, t, L, ld, np.gradient(ld, 0.002, axis=0), ref0.g[0])
+    ctx = plant.context(0.002)
+    err = {}
+    for name in ("phase-lag", "decoupled"):
+        res = simulate(plant, make_controller(name, ctx, ref.packed()[:, 0]), ref, settings=S)
+        assert res.success
+        e = res.leg_error
+        err[name] = (np.sum(np.abs(e)) * 0.002, np.abs(e[-1]).max())
+    assert err["decoupled"][0] < 0.5 * err["phase-lag"][0]
+    assert err["decoupled"][1] < err["phase-lag"][1] < 2e-5

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller
+from dynamics.control.decoupled import decoupled_controller
 from dynamics.control.force_rejection import ForceRejection
 from dynamics.control.linear import p_controller, phase_lag_controller
 from dynamics.control.model_based import ModelBasedController, pd_controller
@@ -18,6 +19,7 @@ CONTROLLERS = {
     "p": "P + velocity feedforward, KP by the rule of thumb 2 delta omega / (3 K_qa) (seed 000)",
     "phase-lag": "phase-lag P + velocity feedforward, seed 000 Eq. 14",
     "acc-fb": "phase-lag P + velocity feedforward + acceleration feedback, seed 000 Eq. 19",
+    "decoupled": "modal decoupling: phase-lag P per oil-column mode, seed 000 Eq. 10-18 generalised",
     "model-based": "model-based feedforward + PD, seed 001 Eq. 20-29",
     "pd": "PD of seed 001 Fig. 11 (K_p = 100 pi^2, K_v = 20 pi mA/m)",
 }
@@ -46,6 +48,8 @@ def make_controller(name: str, ctx: ControlContext, ref0: np.ndarray, load_model
         c = phase_lag_controller(ctx, ref0)
     elif base == "acc-fb":
         c = phase_lag_controller(ctx, ref0, acc_feedback=True)
+    elif base == "decoupled":
+        c = decoupled_controller(ctx, ref0)
     elif base == "model-based":
         c = ModelBasedController()
     else:

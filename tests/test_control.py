@@ -146,7 +146,8 @@ def test_feedforward_rejection_of_milling_vibration():
     load = ToolLoad(milling=mill)
     ctx = plant.context(0.002)
     out = {}
-    for key, name, gain in (("fb", "phase-lag", 1.0), ("ff", "phase-lag+ff", 1.0), ("ff10", "phase-lag+ff", 1.1)):
+    for key, name, gain in (("fb", "phase-lag", 1.0), ("ff", "phase-lag+ff", 1.0), ("ff+10", "phase-lag+ff", 1.1),
+                            ("ff-10", "phase-lag+ff", 0.9)):
         c = make_controller(name, ctx, ref.packed()[:, 0], load_model=load, ff_gain=gain)
         res = simulate(plant, c, ref, load=load, settings=S)
         assert res.success
@@ -157,7 +158,8 @@ def test_feedforward_rejection_of_milling_vibration():
     assert out["fb"][0] > 5e-7  # there is a vibration of about a micrometre at 51 Hz to reject
     assert out["ff"][0] < out["fb"][0] / 10
     assert np.linalg.norm(out["ff"]) < np.linalg.norm(out["fb"]) / 5  # all tooth harmonics together
-    assert out["ff10"][0] < out["fb"][0] / 5
+    # a 10 % error of the compensation either way leaves at most a fifth of the vibration
+    assert max(out["ff+10"][0], out["ff-10"][0]) < out["fb"][0] / 5
 
 
 def test_modal_decoupling_settles_faster_than_per_leg_phase_lag():

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Callable
 
 import casadi as ca
@@ -39,8 +38,7 @@ import numpy as np
 from dynamics.control.base import (MEAS_N, REF_N, REF_INDEX, ControlContext, Controller)
 from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench
 from dynamics.errors import SolverError
-from dynamics.hydraulics import (HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, spool_rhs,
-                                 valve_flows)
+from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
 from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_acceleration_bias,
                                                  leg_kinematics, matrix_to_quat, quat_rate, quat_to_matrix,
                                                  wrench_at_origin, inverse_dynamics_legs)
@@ -99,11 +97,17 @@ class SimSettings:
     once per chunk, computed numerically and held, the whole period then one SX function)."""
 
     period: float = 0.002
-    substeps: int = 8
+    substeps: int = 4
     newton_iterations: int = 2
     jit: bool = False
     chunk: int = 250
-    jacobian: str = "period"  # "period": Newton matrix per period (in the graph); "chunk": per chunk
+    jacobian: str = "chunk"  # "chunk": Newton matrix per chunk (held); "period": per period (in the graph)
+
+    def __post_init__(self):
+        if self.jacobian not in ("chunk", "period"):
+            raise ValueError(f"SimSettings.jacobian must be 'chunk' or 'period', got {self.jacobian!r}")
+        if self.substeps < 1 or self.newton_iterations < 1 or self.chunk < 1 or not self.period > 0:
+            raise ValueError("SimSettings needs period > 0 and substeps, newton_iterations, chunk >= 1")
 
 
 @dataclass(frozen=True, eq=False)
@@ -490,7 +494,6 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     meas = measurement_expr(plant, load, x, nl, npr)
     u_raw, z_next = controller.law(ctx, z, meas, r)
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
-    g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
     ctrl = ca.Function("ctrl", [x, z, r, nl, npr], [u, u_raw, ca.vertcat(z_next) if nz else ca.DM.zeros(0), meas])
     X = ca.MX.sym("x", sp.n)
     Z = ca.MX.sym("z", nz)
@@ -500,7 +503,6 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     U, Uraw, Zn, _ = ctrl(X, Z, Rr, NL, NP)
     Xc, Yn = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
     Xn = ca.vertcat(Xc, Yn)
-    del g
     one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw)])
     return one
 

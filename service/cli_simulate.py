@@ -30,7 +30,7 @@ def register(app: typer.Typer) -> None:
                                           help="Trajectory CSV as written by 'stiffplan plan' (SI units)."),
         robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
         controller: str = typer.Option("phase-lag", "--controller",
-                                       help="Leg controller: p, phase-lag, acc-fb, model-based, pd; append '+ff' "
+                                       help="Leg controller: p, phase-lag, acc-fb, decoupled, model-based, pd; append '+ff' "
                                             "for the tool-force feedforward (e.g. phase-lag+ff)."),
         disturbance: str = typer.Option("none", "--disturbance",
                                         help="Tool load: milling (publication I's cutter, 51 Hz) or none."),

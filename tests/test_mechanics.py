@@ -139,3 +139,18 @@ def test_payload_combination_parallel_axis():
     ref = RigidBody.box(20.0, (0.2, 0.4, 0.2), com=(0.0, 0.0, 0.05))  # the same two boxes, stacked
     np.testing.assert_allclose(ab.com, ref.com)
     np.testing.assert_allclose(ab.inertia, ref.inertia, rtol=1e-12)
+
+
+def test_forward_dynamics_inverts_the_mass_matrix():
+    """The closed-form block solve of forward_dynamics equals M^-1 (J^T F + w_g + w_ext - h)."""
+    m = _model()
+    R = ca.DM(rpy_to_matrix([0.2, -0.1, 0.4]))
+    p = ca.DM([0.02, 0.01, 0.57])
+    xd = ca.DM([0.1, -0.2, 0.3, 0.5, -0.4, 0.2])
+    F = ca.DM([100.0, -50.0, 300.0, 20.0, -10.0, 80.0])
+    g = ca.DM([0.5, -1.0, -9.7])
+    w = ca.DM([3.0, -2.0, 1.0, 0.5, 0.2, -0.3])
+    _, _, _, J = leg_kinematics(m, R, p)
+    ref = np.linalg.solve(_np(mass_matrix(m.body, R)),
+                          _np(J.T @ F + gravity_wrench(m.body, R, g) + w - bias_forces(m.body, R, xd[3:])))
+    np.testing.assert_allclose(_np(forward_dynamics(m, R, p, xd, F, g, w)), ref, rtol=1e-11, atol=1e-11)

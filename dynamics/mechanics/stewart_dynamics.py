@@ -158,11 +158,18 @@ def wrench_at_origin(R, point, f, n):
 
 def forward_dynamics(model: StewartModel, R, p, xdot, F, g, w_ext):
     """Platform acceleration xddot (6,) from the leg forces F (6,) [N, + pushes the platform away
-    from the base], gravity g (3,) in X4 and an external wrench w_ext (6,) about the X5 origin."""
+    from the base], gravity g (3,) in X4 and an external wrench w_ext (6,) about the X5 origin.
+
+    M xddot = r (r = J^T F + w_g + w_ext - h) solved in closed form by the block structure of M:
+    the force rows give vdot = r_f / m + c x wdot, and substituted into the moment rows
+    I_c wdot = r_n - c x r_f, so wdot = R I_com^-1 R^T (r_n - c x r_f): no 6x6 solve."""
     _, _, _, J = leg_kinematics(model, R, p)
-    M = mass_matrix(model.body, R)
-    rhs = J.T @ F + gravity_wrench(model.body, R, g) + w_ext - bias_forces(model.body, R, xdot[3:6])
-    return ca.solve(M, rhs)
+    body = model.body
+    r = J.T @ F + gravity_wrench(body, R, g) + w_ext - bias_forces(body, R, xdot[3:6])
+    c = R @ ca.DM(body.com)
+    wd = R @ (ca.DM(np.linalg.inv(body.inertia)) @ (R.T @ (r[3:6] - ca.cross(c, r[0:3]))))
+    vd = r[0:3] / body.mass + ca.cross(c, wd)
+    return ca.vertcat(vd, wd)
 
 
 def inverse_dynamics_legs(model: StewartModel, R, p, xdot, xddot, g, w_ext):

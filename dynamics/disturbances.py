@@ -123,11 +123,13 @@ def milling_force(m: MillingForce, t):
 @dataclass(frozen=True)
 class ToolLoad:
     """What acts on the tool: an optional milling force plus a constant force and moment, all in
-    the tool frame [N, N m]. ``scale`` multiplies the whole load (for model-error studies)."""
+    the tool frame [N, N m]. ``milling_window_s`` (t0, t1): the cutter is in the work only then
+    (None = always), e.g. the path segment of a planned trajectory."""
 
     milling: MillingForce | None = None
     force_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     moment_n_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    milling_window_s: tuple[float, float] | None = None
 
     @property
     def is_zero(self) -> bool:
@@ -138,8 +140,25 @@ def tool_wrench(load: ToolLoad, t):
     """(force (3,), moment (3,)) on the tool at time t in the tool frame."""
     f = ca.DM(np.asarray(load.force_n, float))
     if load.milling is not None:
-        f = f + milling_force(load.milling, t)
+        fm = milling_force(load.milling, t)
+        if load.milling_window_s is not None:
+            t0, t1 = load.milling_window_s
+            fm = ca.if_else(ca.logic_and(t >= t0, t <= t1), fm, ca.DM.zeros(3))
+        f = f + fm
     return f, ca.DM(np.asarray(load.moment_n_m, float)) + 0 * t
+
+
+def tool_force_numeric(load: ToolLoad, t) -> np.ndarray:
+    """Tool force of ``load`` over a time array t (K,) -> (K, 3) [N] in the tool frame (numpy)."""
+    t = np.atleast_1d(np.asarray(t, float))
+    f = np.tile(np.asarray(load.force_n, float), (len(t), 1))
+    if load.milling is not None:
+        fm = milling_force_numeric(load.milling, t)
+        if load.milling_window_s is not None:
+            t0, t1 = load.milling_window_s
+            fm = fm * ((t >= t0) & (t <= t1))[:, None]
+        f = f + fm
+    return f
 
 
 def milling_force_numeric(m: MillingForce, t) -> np.ndarray:

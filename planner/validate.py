@@ -15,6 +15,8 @@ Stewart platform under the chosen controller (dynamics.control) and disturbance
 - pass / fail against tolerances: by default (thesis section 1) 0.01 mm path tracking when
   machining (``disturbance="milling"``), 0.1 mm for handling (no cutting force) on the path,
   and 0.1 mm on the approach and retreat moves.
+With ``disturbance="milling"`` the cutter is in the work from the first to the last path sample
+(none on the approach and retreat moves); it enters at full engagement (a step).
 This lives in planner/ because the compliance needs stiffness/ (dynamics/ must not import it).
 """
 from __future__ import annotations
@@ -31,7 +33,7 @@ import numpy as np
 from dynamics.batch import Batched
 from dynamics.control.registry import make_controller
 from dynamics.description import RobotDescription
-from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, milling_force_numeric
+from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, tool_force_numeric
 from dynamics.errors import InputError
 from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
@@ -76,12 +78,13 @@ class ValidationSettings:
             return self.tolerance_path_m
         return 1.0e-5 if self.machining else 1.0e-4
 
-    def load(self) -> ToolLoad:
+    def load(self, window: tuple[float, float] | None = None) -> ToolLoad:
+        """The tool load; the milling force acts only within ``window`` [s] (the path segment)."""
         if self.disturbance not in DISTURBANCES:
             raise InputError(f"--disturbance: {self.disturbance!r} is not a disturbance; allowed: "
                              f"{', '.join(DISTURBANCES)}", source="--disturbance")
         return ToolLoad(milling=self.milling if self.machining else None, force_n=tuple(self.tool_force_n),
-                        moment_n_m=tuple(self.tool_moment_n_m))
+                        moment_n_m=tuple(self.tool_moment_n_m), milling_window_s=window)
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,7 +192,10 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory, setting
                          "0.1..100 ms")
     dyn = load_platform_dynamics(robot._source.split("'")[1] if robot._source.startswith("built-in") else robot._source)
     plant = iwr_plant(robot, dyn, payload=settings.payload)
-    load = settings.load()
+    on_all = trajectory.is_kind(SegmentKind.PATH)
+    # the cutter is in the work on the path segments only (from the first to the last path sample)
+    window = (float(trajectory.t[on_all][0]), float(trajectory.t[on_all][-1])) if on_all.any() else None
+    load = settings.load(window)
     ref, R4, p4 = hybrid_reference(robot, plant.model, trajectory)
     ctx = plant.context(settings.sim.period)
     ctrl = make_controller(settings.controller, ctx, ref.packed()[:, 0], load_model=load,
@@ -205,9 +211,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory, setting
     e = e_rigid.copy()
     if settings.compliance and not load.is_zero and K:
         # tool wrench in global axes at the TCP, per sample
-        f_tool = np.tile(np.asarray(load.force_n, float), (K, 1))
-        if load.milling is not None:
-            f_tool = f_tool + milling_force_numeric(load.milling, res.t)
+        f_tool = tool_force_numeric(load, res.t)
         m_tool = np.tile(np.asarray(load.moment_n_m, float), (K, 1))
         w = np.hstack([np.einsum("kij,kj->ki", rot_s, f_tool), np.einsum("kij,kj->ki", rot_s, m_tool)])
         # compliance at decimated samples (it varies slowly), interpolated

@@ -199,3 +199,29 @@ def test_cli_simulate_json_and_user_errors(tmp_path, iwr):
     assert r.returncode == 2
     assert "nope" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()
+
+
+def test_milling_force_of_publication_I():
+    """Publication I's cutter (R = 100 mm, 51 teeth, 85 mm/min, 10 mm, 60 rpm): the force repeats
+    at the tooth frequency, "about 51 Hz"; the exact chip thickness of two circles is f_z sin(phi)
+    to first order; the window keeps the cutter out of the work outside the path."""
+    from dynamics.disturbances import chip_thickness, milling_force_numeric, tool_force_numeric
+    m = MillingForce()
+    assert m.tooth_frequency_hz == pytest.approx(51.0)
+    t = np.arange(0.0, 1.0, 1e-4)
+    F = milling_force_numeric(m, t)
+    spec = np.abs(np.fft.rfft(F[:, 0] - F[:, 0].mean()))
+    assert np.fft.rfftfreq(len(t), 1e-4)[np.argmax(spec)] == pytest.approx(51.0)
+    phi = np.linspace(0.0, m.engagement_angle_rad, 7)
+    h = np.array([float(chip_thickness(m, p)) for p in phi])
+    np.testing.assert_allclose(h, m.feed_per_tooth_m * np.sin(phi), atol=1e-3 * m.feed_per_tooth_m)
+    # mean tangential force: k_c a_p times the sum over the teeth in contact of f_z sin(phi),
+    # averaged over a turn = z / (2 pi) f_z (1 - cos(phi_e)); the feed component (tangential
+    # force times cos(phi) <= 1 plus 0.3 x the radial one times sin(phi) <= 0.44) lies within
+    # -10 % / +15 % of it
+    mean_ft = m.k_c_pa * m.depth_m * m.teeth / (2 * np.pi) * m.feed_per_tooth_m * (1 - np.cos(m.engagement_angle_rad))
+    assert 0.9 * mean_ft < -F[:, 0].mean() < 1.15 * mean_ft
+    load = ToolLoad(milling=m, milling_window_s=(0.2, 0.6))
+    Fw = tool_force_numeric(load, t)
+    assert np.all(Fw[t < 0.2] == 0) and np.all(Fw[t > 0.6] == 0)
+    np.testing.assert_allclose(Fw[(t >= 0.2) & (t <= 0.6)], F[(t >= 0.2) & (t <= 0.6)])

@@ -23,6 +23,7 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
+
 def _version(value: bool) -> None:
     if value:
         from dynamics.versions import package_versions
@@ -356,9 +357,10 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis, cli_robot
+    from service import cli_axis, cli_robot, cli_simulate
     cli_axis.register(app)
     cli_robot.register(app)
+    cli_simulate.register(app)
 
 
 _register_commands()

@@ -197,6 +197,12 @@ def plan(
                                               "in deg for a G-code path without A B C words."),
     force: bool = typer.Option(False, "--force", help="Plan even when the size guard (waypoints, output size) "
                                "says the job is very large."),
+    validate: bool = typer.Option(False, "--validate", help="Simulate the planned trajectory in the closed-loop "
+                                  "hydraulic simulation and add the report (JSON and plots) to the outputs."),
+    controller: str = typer.Option("phase-lag", "--controller", help="Controller of the validation "
+                                   "(see stiffplan simulate --help)."),
+    disturbance: str = typer.Option("none", "--disturbance", help="Tool load of the validation: none or milling "
+                                    "(publication I's cutter)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -221,7 +227,8 @@ def plan(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
             smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
-            lock=lock or None, unlock=unlock or None, approach=approach, force=force,
+            lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
+            controller=controller, disturbance=disturbance,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3)))
         if dry_run:
@@ -288,6 +295,13 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
                 "or jerk limits bind")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
+    rep = art.validation
+    if rep is not None:
+        verdict = ("PASSED", "bold green") if rep.passed else ("FAILED", "bold red")
+        say("closed-loop validation ", verdict, f" ({rep.controller}, disturbance {rep.disturbance}): max leg error "
+            f"{rep.max_leg_error_m * 1e3:.4f} mm, max tool error {rep.max_tool_error_m * 1e3:.4f} mm (path tolerance "
+            f"{rep.tolerance_path_m * 1e3:g} mm), valve saturation {rep.valve_saturation_fraction * 100:.2f} %, "
+            f"pressures {rep.p_min_pa / 1e5:.1f}..{rep.p_max_pa / 1e5:.1f} bar, {rep.real_time_factor:.1f}x real time")
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))

@@ -60,6 +60,10 @@ class PlanOptions(BaseModel):
     orientation: list[float] | None = Field(None, min_length=3, max_length=3,
                                                description="fixed tool roll, pitch, yaw [deg] for G-code without A B C")
     force: bool = Field(False, description="override the size guard")
+    validate_plan: bool = Field(False, alias="validate", description="simulate the planned trajectory in closed "
+                                "loop (planner.validate) and add the report to the outputs")
+    controller: str = Field("phase-lag", description="controller of the validation (dynamics.control names)")
+    disturbance: Literal["none", "milling"] = Field("none", description="tool load of the validation")
 
 
 def option_label(name: str, style: Style) -> str:
@@ -152,6 +156,8 @@ class PlanSummary(BaseModel):
     plan_time_s: float
     n_fallback: int
     seed: int
+    limit_check: str
+    validation: dict | None = None  # the closed-loop validation's figures (``--validate``)
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,11 +169,20 @@ class PlanArtefacts:
     summary: PlanSummary
     trajectory_csv: bytes = field(repr=False)
     metadata_json: bytes = field(repr=False)
+    validation: object = field(default=None, repr=False)  # planner.validate.ValidationReport or None
 
     def render_plots(self) -> dict[str, bytes]:
-        """PNG plots, name -> bytes (rendered on demand: ~1 s)."""
+        """PNG plots, name -> bytes (rendered on demand: ~1 s); with a validation, its plots too."""
         from planner.output import render_plots
-        return render_plots(self.result, self.robot)
+        plots = render_plots(self.result, self.robot)
+        if self.validation is not None:
+            import tempfile
+
+            from planner.validate import write_validation_plots
+            with tempfile.TemporaryDirectory() as tmp:
+                for p in write_validation_plots(self.validation, tmp):
+                    plots[f"validation_{Path(p).stem}"] = Path(p).read_bytes()
+        return plots
 
 
 def resolve_robot(robot: str | Path | dict | RobotDescription, allow_files: bool = True) -> RobotDescription:
@@ -349,15 +364,40 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
         lines = [f"waypoint {u.waypoint}: {u.reason}" for u in res.unreachable] or [res.message]
         raise UnreachableError("planning failed, nothing written:\n  " + "\n  ".join(lines),
                                waypoint=res.unreachable[0].waypoint if res.unreachable else None)
+    report = None
+    if request.options.validate_plan:
+        report = validate_plan(res, robot, request.options, progress, cancel)
     if progress is not None:
-        progress("writing", 0.97)
-    summary = summarise(res, robot)
+        progress("writing", 0.99)
+    summary = summarise(res, robot, report)
+    meta = metadata_json_text(res, robot)
+    if report is not None:
+        import json
+        doc = json.loads(meta)
+        doc["validation"] = report.to_dict()
+        meta = json.dumps(doc, indent=1)
     return PlanArtefacts(result=res, robot=robot, summary=summary,
-                         trajectory_csv=trajectory_csv_text(res, robot).encode(),
-                         metadata_json=metadata_json_text(res, robot).encode())
+                         trajectory_csv=trajectory_csv_text(res, robot).encode(), metadata_json=meta.encode(),
+                         validation=report)
 
 
-def summarise(res: PlanResult, robot: RobotDescription) -> PlanSummary:
+def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions,
+                  progress: Callable[[str, float], None] | None = None,
+                  cancel: Callable[[], bool] | None = None) -> object:
+    """Simulate the planned trajectory in closed loop (planner.validate); the report."""
+    from planner.validate import ValidationSettings, validate_trajectory
+
+    def prog(done: int, total: int) -> None:
+        if cancel is not None and cancel():
+            raise Cancelled("validation cancelled")
+        if progress is not None:
+            progress("validation", 0.97 + 0.02 * done / max(total, 1))
+
+    settings = ValidationSettings(controller=options.controller, disturbance=options.disturbance)
+    return validate_trajectory(robot, res.trajectory, settings, progress=prog)
+
+
+def summarise(res: PlanResult, robot: RobotDescription, validation: object = None) -> PlanSummary:
     index = get_index(res.settings.index)
     tr = res.trajectory
     return PlanSummary(success=res.success, status=res.status.value, message=res.message, robot=robot.name,
@@ -366,7 +406,13 @@ def summarise(res: PlanResult, robot: RobotDescription) -> PlanSummary:
                        anchor_waypoint=res.anchor_index, anchor_joints=res.q[res.anchor_index].tolist(),
                        duration_s=float(tr.duration), segment_durations_s=[float(d) for d in tr.segment_durations],
                        segment_kinds=[k.value for k in tr.segment_kinds], feed_m_s=res.timing_stage.feed,
-                       plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed)
+                       plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed,
+                       limit_check=res.verification.message if res.verification is not None else "not checked",
+                       validation=None if validation is None else {
+                           k: v for k, v in validation.to_dict().items()
+                           if k in ("passed", "max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction",
+                                    "p_min_pa", "p_max_pa", "real_time_factor", "controller", "disturbance",
+                                    "message")})
 
 
 def output_paths(out_csv: Path) -> tuple[Path, Path]:

@@ -29,6 +29,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -88,6 +89,28 @@ class FunctionCache:
                 log.warning("compiled-function cache: cannot load %s (%s); using the SX function", so, e)
         self._record("function", f, so)
         return f
+
+    def derived(self, name: str, base_key: str, build: Callable[[], ca.Function]) -> ca.Function:
+        """A Function derived deterministically from another one (e.g. the KKT Jacobian of an NLP,
+        keyed by the NLP's own key ``base_key``): loaded compiled when cached, without building
+        its SX graph at all (symbolic differentiation of the IWR's NLP costs ~0.3 s); else
+        ``build()`` is called and the miss recorded."""
+        if self.enabled:
+            so = self.directory / f"{name}-{hashlib.sha256(f'{base_key}|{name}'.encode()).hexdigest()[:32]}.so"
+            if so.is_file():
+                try:
+                    g = ca.external(name, str(so))
+                    self.hits += 1
+                    log.info("compiled-function cache hit: %s", so.name)
+                    return g
+                except RuntimeError as e:
+                    log.warning("compiled-function cache: cannot load %s (%s); building it", so, e)
+            f = build()
+            if f.name() != name:
+                raise ValueError(f"derived function {f.name()!r} must be named {name!r}")
+            self._record("function", f, so)
+            return f
+        return build()
 
     def nlpsol(self, name: str, problem: ca.Function, options: dict) -> ca.Function:
         """An IPOPT solver over ``problem`` (a Function named "nlp": (x, p) -> (f, g)): from the compiled library if

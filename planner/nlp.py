@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dynamics.casadi_cache import shared_cache
+from dynamics.casadi_cache import function_key, shared_cache
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult, WarmStart
@@ -93,17 +93,19 @@ class NLPRefiner:
         # the NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it
         self._problem = ca.Function("nlp", [x, self._prob["p"]], [f, g], ["x", "p"], ["f", "g"])
         self._cache = shared_cache()
+        self._key = function_key(self._problem, "nlpsol") if self._cache.enabled else ""
         lam = ca.SX.sym("lam", g.shape[0])
-        self._kkt1 = self._cache.function(
-            ca.Function("kkt1", [x, self._prob["p"]], [ca.gradient(f, x), g, ca.jacobian(g, x)]))
+        p_sym = self._prob["p"]
+        self._kkt1 = self._cache.derived(
+            "kkt1", self._key, lambda: ca.Function("kkt1", [x, p_sym], [ca.gradient(f, x), g, ca.jacobian(g, x)]))
         # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
         # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
         lag = f + ca.dot(lam, g)
         self._lag_sym = (lag, x, q, lam)
         self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
         rest = x[n:] if x.shape[0] > n else None
-        self._hrest = None if rest is None else self._cache.function(
-            ca.Function("hrest", [x, self._prob["p"], lam], [ca.hessian(lag, rest)[0]]))
+        self._hrest = None if rest is None else self._cache.derived(
+            "hrest", self._key, lambda: ca.Function("hrest", [x, p_sym, lam], [ca.hessian(lag, rest)[0]]))
         self._solvers: dict = {}
 
     @property
@@ -271,8 +273,8 @@ class NLPRefiner:
             lag, x, q, lam = self._lag_sym
             qs = ca.vertcat(*[q[i] for i in fq])
             name = "hqq_free_" + "_".join(map(str, fq))
-            self._hqq_free[fq] = self._cache.function(
-                ca.Function(name, [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]]))
+            self._hqq_free[fq] = self._cache.derived(
+                name, self._key, lambda: ca.Function(name, [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]]))
         return self._hqq_free[fq]
 
     def solve_continuation(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,

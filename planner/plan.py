@@ -12,12 +12,18 @@ import logging
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from dynamics.description import RobotDescription
 from dynamics.versions import package_versions
 from planner.paths import ToolPath, discretise
 from planner.result import PlanResult, PlanStatus, StageTimes
 from planner.settings import PlanSettings
+from planner.carriage import carriage_reach
+from planner.result import SweepResult
 from planner.stages.anchor import resolve_anchor
+from planner.stages.pieces import (carriage_joint, carriage_result, combine, index_cost, plan_pieces, time_pieces,
+                                   unreachable_everywhere)
 from planner.stages.problem import make_problem
 from planner.stages.smooth import smooth
 from planner.stages.sweep import SweepContext, sweep
@@ -54,7 +60,23 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     _stage(progress, "anchor", 1)
     if not anchor.success:
         return done(PlanStatus.UNREACHABLE, anchor.message, anchor=anchor)
+    joint = carriage_joint(problem)
+    reach = None
+    if joint is not None:
+        # the locked carriage's reach at every waypoint: one position for the whole cut, or pieces
+        reach = carriage_reach(planner, problem.positions, problem.rotations, joint, problem.lower, problem.upper,
+                               problem.anchor, anchor.best.q, sigma=path_parameter(problem.path, s.angle_length),
+                               stride=s.carriage_stride)
+        if not reach.success:
+            failed = unreachable_everywhere(problem, reach)
+            return done(PlanStatus.UNREACHABLE, failed.message, anchor=anchor, sweep=failed)
+        c = anchor.best.q[joint]
+        if not np.all((reach.lo <= c) & (c <= reach.hi)):
+            return _plan_relocated(planner, problem, reach, progress, cancel, done)
     resolved = sweep(SweepContext.create(planner, problem, anchor), anchor, progress, cancel)
+    if not resolved.success and reach is not None:
+        log.info("the sweep with one carriage position failed (%s); planning pieces", resolved.message)
+        return _plan_relocated(planner, problem, reach, progress, cancel, done)
     if not resolved.success:
         return done(PlanStatus.UNREACHABLE, resolved.message, anchor=anchor, sweep=resolved)
     _stage(progress, "smoothing", 0)
@@ -77,24 +99,61 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     return done(PlanStatus.SUCCESS, None, **stages)
 
 
+def _plan_relocated(planner: Planner, problem, reach, progress, cancel, done) -> PlanResult:
+    """The cut in the fewest pieces with the carriage locked, relocated between them
+    (planner.stages.pieces), then timed and verified like a one-piece plan."""
+    t0 = time.perf_counter()
+    pw = plan_pieces(planner, problem, reach, progress, cancel)
+    if not pw.success:
+        failed = SweepResult(False, pw.message, None, None, None, (), pw.unreachable, 0, 0, pw.time_s)
+        return done(PlanStatus.UNREACHABLE, pw.message, sweep=failed,
+                    carriage=carriage_result(problem, pw, (), None, time.perf_counter() - t0))
+    anchor, resolved, smoothed = combine(problem, pw)
+    _stage(progress, "timing", 0)
+    timed, durations = time_pieces(problem, pw)
+    _stage(progress, "timing", 1)
+    cost = index_cost(planner, problem, pw)
+    carriage = carriage_result(problem, pw, durations, cost, time.perf_counter() - t0 + reach.time_s)
+    stages = dict(anchor=anchor, sweep=resolved, smooth=smoothed, timing_stage=timed, carriage=carriage)
+    if not timed.success:
+        return done(PlanStatus.TIMING_FAILED, timed.message, **stages)
+    if not problem.settings.verify:
+        return done(PlanStatus.SUCCESS, None, **stages)
+    _stage(progress, "verify", 0)
+    t_verify = time.perf_counter()
+    checked = verify(planner, problem, timed)
+    stages.update(verification=checked, verify_s=time.perf_counter() - t_verify)
+    if not checked.success:
+        return done(PlanStatus.LIMIT_VIOLATION, f"the timed trajectory fails the limit check: {checked.message}",
+                    **stages)
+    return done(PlanStatus.SUCCESS, None, **stages)
+
+
 def _stage(progress, name: str, done: int) -> None:
     if progress is not None:
         progress(name, done, 1)
 
 
 def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanStatus, message: str | None,
-            anchor=None, sweep=None, smooth=None, timing_stage=None, verification=None, verify_s=0.0) -> PlanResult:
+            anchor=None, sweep=None, smooth=None, timing_stage=None, verification=None, verify_s=0.0,
+            carriage=None) -> PlanResult:
     s = problem.settings
     times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
                        verify_s=verify_s)
     res = PlanResult(success=status is PlanStatus.SUCCESS, status=status, message=message or "",
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,
-                     verification=verification, nfev=planner.nfev - nfev0,
+                     verification=verification, carriage=carriage, nfev=planner.nfev - nfev0,
                      plan_time_s=time.perf_counter() - t_start, stage_times=times)
     if message is None:
         message = (f"planned {res.path.n} waypoints; index min {res.index_min:.6g}, mean {res.index_mean:.6g}; "
                    f"{res.n_fallback} DE fallback(s)")
+        if carriage is not None and carriage.success:
+            moves = ", ".join(f"{r.position_from:.4f} -> {r.position_to:.4f} m at waypoint {r.waypoint}"
+                              for r in carriage.relocations)
+            message += (f"; {carriage.n_pieces} piece(s) with {carriage.joint} locked, relocation(s): {moves}; "
+                        f"index / carriage-free index {carriage.index_cost.ratio_min:.3f} (worst), "
+                        f"{carriage.index_cost.ratio_mean:.3f} (mean)")
         object.__setattr__(res, "message", message)
     log.info("plan %s: %s", status.value, res.message)
     return res

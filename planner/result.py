@@ -31,6 +31,7 @@ class WaypointStatus:
     status: str
     nit: int
     index: float
+    jump: bool = False  # resolved only by the global search: the joints changed beyond the step window
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,7 @@ class SweepResult:
     nit: int
     n_fallback: int
     time_s: float
+    jumps: tuple = ()  # waypoints resolved only by the global search (joints changed beyond the step window)
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,6 +93,75 @@ class TimingResult:
     path: PathTiming | None
     trajectory: Trajectory | None
     time_s: float
+
+
+@dataclass(frozen=True)
+class CarriagePiece:
+    """One piece of a cut planned with the carriage locked: waypoints first..last (global,
+    inclusive; consecutive pieces share their end waypoint), the carriage position [m] and the
+    interval it was chosen from (every waypoint's reach shrunk by the margin), the anchor waypoint
+    of the piece's global search, the index min/mean over the piece (after smoothing)."""
+
+    first: int
+    last: int
+    position: float
+    interval: tuple[float, float]
+    anchor: int
+    index_min: float
+    index_mean: float
+
+
+@dataclass(frozen=True)
+class Relocation:
+    """The carriage moves at waypoint ``waypoint`` (the tool stopped at its pose) from
+    ``position_from`` to ``position_to`` [m], taking ``duration_s``; ``n_via``: configurations
+    inserted in the null-space path (planner.stages.relocation)."""
+
+    waypoint: int
+    position_from: float
+    position_to: float
+    duration_s: float
+    n_via: int
+
+
+@dataclass(frozen=True)
+class IndexCost:
+    """What locking the carriage costs in stiffness, at sample waypoints (each piece's anchor and
+    both sides of every relocation): the planned index against the index with the carriage free,
+    IPOPT over all serial joints started from the planned configuration (a local optimum of the
+    continuous plan with l1 unlocked). ratio = planned / unlocked (<= 1 up to the NLP tolerance)."""
+
+    waypoints: tuple[int, ...]
+    planned: tuple[float, ...]
+    unlocked: tuple[float, ...]
+    ratio_min: float
+    ratio_mean: float
+    reference: str = "IPOPT with the carriage free, from the planned configuration (local optimum)"
+
+
+@dataclass(frozen=True, eq=False)
+class CarriageResult:
+    """The carriage as the thesis runs it: locked during each piece, relocated between pieces.
+
+    joint : the locked joint's name; reach_lo, reach_hi : (N,) its feasible interval at every
+    waypoint [m] (planner.carriage); margin : [m] kept inside the reach; pieces, relocations as
+    above (relocations[i] joins pieces[i] and pieces[i + 1]); index_cost; time_s.
+    """
+
+    success: bool
+    message: str
+    joint: str
+    reach_lo: np.ndarray
+    reach_hi: np.ndarray
+    margin: float
+    pieces: tuple = ()  # CarriagePiece
+    relocations: tuple = ()  # Relocation
+    index_cost: IndexCost | None = None
+    time_s: float = 0.0
+
+    @property
+    def n_pieces(self) -> int:
+        return len(self.pieces)
 
 
 @dataclass(frozen=True)
@@ -124,6 +195,7 @@ class PlanResult:
     smooth: SmoothResult | None = field(default=None, repr=False)
     timing_stage: TimingResult | None = field(default=None, repr=False)
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
+    carriage: CarriageResult | None = field(default=None, repr=False)  # pieces and relocations (None: one cut)
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0
     stage_times: StageTimes = StageTimes()

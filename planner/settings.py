@@ -20,6 +20,12 @@ class PlanSettings:
     anchor: int | None = None  # waypoint index of the global search; None: the middle one
     seed: int = 0
     locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
+    # A path longer than one carriage position (one locked joint) is cut into the fewest pieces
+    # that each plan with it locked; the tool stops and the carriage moves between them
+    # (planner.carriage, planner.stages.pieces). False: a path beyond one position is unreachable.
+    relocate: bool = True
+    carriage_margin: float = 5e-3  # m: least distance of the carriage position from a waypoint's reach ends
+    carriage_stride: float = 0.02  # m of path parameter between the waypoints whose reach is solved exactly
     step_prismatic: float = 0.01  # m: largest change of a prismatic joint between waypoints
     step_revolute: float = float(np.radians(2.0))  # rad: the same for revolute joints
     fallback_drop: float = 0.02  # DE fallback when the NLP's index is this fraction below its neighbour's

@@ -56,6 +56,7 @@ class _DirectionResult:
     nit: int
     n_fallback: int
     unreachable: tuple
+    jumps: tuple = ()  # waypoints resolved only by the global search (a change beyond the step window)
 
 
 def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = None,
@@ -90,9 +91,11 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
     nit = sum(o.nit for o in outs)
     n_fb = sum(o.n_fallback for o in outs)
     unreachable = tuple(u for o in outs for u in o.unreachable)
+    jumps = tuple(sorted(j for o in outs for j in o.jumps))
     if unreachable:
         msg = "; ".join(f"waypoint {u.waypoint}: {u.reason}" for u in unreachable)
-        return SweepResult(False, msg, None, None, None, (), unreachable, nit, n_fb, time.perf_counter() - t0)
+        return SweepResult(False, msg, None, None, None, (), unreachable, nit, n_fb, time.perf_counter() - t0,
+                           jumps=jumps)
 
     results: list = [None] * N
     methods: list = [None] * N
@@ -115,9 +118,11 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
             status.append(WaypointStatus(m, an.status if an is not None else r.status,
                                          an.nit if an is not None else 0, float(idx_res[k])))
         else:
-            status.append(WaypointStatus(m, r.status or r.message, r.nit, float(idx_res[k])))
-    return SweepResult(True, f"{N} waypoints resolved", q_res, idx_res, idx_fix, tuple(status), (), nit, n_fb,
-                       time.perf_counter() - t0)
+            status.append(WaypointStatus(m, r.status or r.message, r.nit, float(idx_res[k]), jump=k in jumps))
+    msg = f"{N} waypoints resolved" + (f"; {len(jumps)} only by the global search (waypoints "
+                                       f"{', '.join(map(str, jumps))})" if jumps else "")
+    return SweepResult(True, msg, q_res, idx_res, idx_fix, tuple(status), (), nit, n_fb,
+                       time.perf_counter() - t0, jumps=jumps)
 
 
 def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp: NLPRefiner,
@@ -127,7 +132,7 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
     s = problem.settings
     P, R, N = problem.positions, problem.rotations, problem.n_waypoints
     step = problem.step
-    entries, unreachable = [], []
+    entries, unreachable, jumps = [], [], []
     nit, n_fb = 0, 0
     prev, prev2 = anchor, None
     near_anchor = True  # the frozen anchor joints are within 0.1 % of the plan's index
@@ -166,8 +171,24 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                 if r2.success:
                     cands.append(r2)
             if not cands:
-                unreachable.append(Unreachable(k, _unreachable_reason(ctx, P[k], R[k], d)))
-                break
+                # the step window may be what fails (the optimum can move faster than the bound
+                # near a stroke limit): only a global search over the free joints' full ranges
+                # decides that the pose is unreachable
+                g = _global_step(ctx, ev, nlp, k, prev)
+                nit += g.nit
+                if g.best is None:
+                    unreachable.append(Unreachable(k, _unreachable_reason(ctx, P[k], R[k], g.de)))
+                    break
+                r, method = g.best, g.method
+                jumps.append(k)
+                log.info("waypoint %d: resolved only by the global search (change %s beyond the step window)",
+                         k, np.round(r.q - prev.q, 6).tolist())
+                entries.append((k, r, method))
+                prev2, prev = None, r  # the extrapolation across the jump would be meaningless
+                near_anchor = False
+                tick()
+                k += direction
+                continue
             best = max(cands, key=lambda c: c.index)
             method = Method.NLP if best is r else (Method.DE if best is d else Method.DE_NLP)
             r = best
@@ -190,7 +211,40 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
         prev2, prev = prev, r
         tick()
         k += direction
-    return _DirectionResult(tuple(entries), nit, n_fb, tuple(unreachable))
+    return _DirectionResult(tuple(entries), nit, n_fb, tuple(unreachable), tuple(jumps))
+
+
+@dataclass(frozen=True, eq=False)
+class _GlobalStep:
+    best: PoseResult | None  # None: no feasible configuration anywhere in the free joints' ranges
+    method: Method
+    de: PoseResult
+    nit: int
+
+
+def _global_step(ctx: SweepContext, ev: IndexEvaluator, nlp: NLPRefiner, k: int, prev: PoseResult) -> _GlobalStep:
+    """Waypoint k over the FULL ranges of the free joints (locked joints fixed): IPOPT from the
+    neighbour's joints, then differential evolution (seeded) refined by IPOPT; the stiffest wins."""
+    problem = ctx.problem
+    s = problem.settings
+    p, R = problem.positions[k], problem.rotations[k]
+    lo, hi = ctx.lower, ctx.upper
+    cands, nit = [], 0
+    local = nlp.solve(prev.q, p, R, lo, hi)
+    nit += local.nit
+    if local.success:
+        cands.append((local, Method.NLP))
+    d = global_search(ev, p, R, lo, hi, seed=s.seed + k, fixed=dict(ctx.fixed))
+    if d.success:
+        cands.append((d, Method.DE))
+        r2 = nlp.solve(d.q, p, R, lo, hi)
+        nit += r2.nit
+        if r2.success:
+            cands.append((r2, Method.DE_NLP))
+    if not cands:
+        return _GlobalStep(None, Method.DE, d, nit)
+    best, method = max(cands, key=lambda c: c[0].index)
+    return _GlobalStep(best, method, d, nit)
 
 
 def _unreachable_reason(ctx: SweepContext, p, R, de: PoseResult) -> str:
@@ -198,4 +252,5 @@ def _unreachable_reason(ctx: SweepContext, p, R, de: PoseResult) -> str:
     res = planner.kin.inverse(de.q[None], p, R, margin=planner.ev.margin)
     why = res.reasons[0] or de.message
     return (f"pose x={p[0]:.4f} y={p[1]:.4f} z={p[2]:.4f} m cannot be reached with the locked joints "
-            f"within the per-waypoint change bound; best candidate: {why}")
+            f"(a global search over the free joints' full ranges found no feasible configuration); "
+            f"best candidate: {why}")

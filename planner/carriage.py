@@ -1,0 +1,255 @@
+"""The carriage's reach: for each waypoint, the interval of carriage positions (the locked joint,
+l1 on the IWR) for which the other joints can hold the tool there.
+
+The thesis locks the carriage during a cut because the track's position control is not accurate
+enough for machining (Li 2014, section 3.3.2, before Eq. 60). A path longer than the Stewart
+platform's reach is then cut into pieces, each planned with the carriage locked, and the carriage
+is moved between them (planner.stages.pieces).
+
+The reach at a tool pose (p, R) is the projection on the locked joint of the feasible set
+{q : leg_lo <= L(q, p, R) <= leg_hi, det_ratio(q, p, R) >= singularity margin, q in its bounds}
+(legs with the stroke margin, the Stewart's Jacobian determinant ratio: the NLP's own constraints,
+planner.nlp). Its ends are two small NLPs, min q_j and max q_j subject to these constraints
+(IPOPT, exact derivatives of the robot's one symbolic model), continued from waypoint to waypoint
+warm-started from the neighbour's extreme configuration. Each end comes with the configuration
+that attains it (a certificate, checked numerically).
+
+ASSUMPTION: the reach at a pose is one interval (the feasible set's projection is connected). For
+the IWR along the track this holds (the reach is the Stewart's stroke along x, a few tenths of a
+metre wide); a piece whose waypoints then fail anyway is reported by the sweep as unreachable.
+"""
+from __future__ import annotations
+
+import logging
+import time
+import weakref
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from dynamics.casadi_cache import shared_cache
+from dynamics.spatial import rot_cols
+
+log = logging.getLogger(__name__)
+
+FEAS_TOL = 1e-7  # m / (-): constraint violation accepted for a certificate (IPOPT's tolerance scale)
+
+
+@dataclass(frozen=True, eq=False)
+class ReachResult:
+    """Reach of the locked joint ``joint`` (index) at every waypoint (SI).
+
+    lo, hi : (N,) smallest and largest feasible value (NaN where the waypoint is unreachable for
+    every value); q_lo, q_hi : (N, n) the configurations attaining them; reachable : (N,) bool.
+    """
+
+    success: bool
+    message: str
+    joint: int
+    lo: np.ndarray
+    hi: np.ndarray
+    q_lo: np.ndarray
+    q_hi: np.ndarray
+    reachable: np.ndarray
+    n_solves: int
+    time_s: float
+
+
+class ReachSolver:
+    """min / max of one joint subject to the leg strokes and the singularity margin (IPOPT)."""
+
+    def __init__(self, planner, joint: int):
+        sym = planner.symbolic
+        ev = planner.ev
+        self.planner = planner
+        self.joint = joint
+        self.n = planner.robot.n_serial
+        sign = ca.SX.sym("sign")
+        q = sym.q
+        g = ca.vertcat(sym.expr.L, sym.det_ratio)
+        self._lbg = np.concatenate([np.full(6, ev.leg_lo), [ev.settings.singularity_margin]])
+        self._ubg = np.concatenate([np.full(6, ev.leg_hi), [np.inf]])
+        par = ca.vertcat(sym.p_tool, sym.R_tool, sign)
+        problem = ca.Function("nlp_reach", [q, par], [sign * q[joint], g], ["x", "p"], ["f", "g"])
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
+                "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-9,
+                "ipopt.hessian_approximation": "limited-memory"}
+        # compiled C from the on-disk cache when there (dynamics.casadi_cache), else the SX problem
+        self._solver = shared_cache().nlpsol("carriage_reach", problem, opts)
+        # from a neighbour's primal-dual solution (as planner.nlp's warm solver): 2-4 iterations
+        wopts = dict(opts)
+        wopts.update({"ipopt.mu_init": 1e-7, "ipopt.warm_start_init_point": "yes",
+                      "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
+                      "ipopt.warm_start_slack_bound_push": 1e-9})
+        self._warm = shared_cache().nlpsol("carriage_reach_warm", problem, wopts)
+        self.nit = 0
+        self._g = ca.Function("reach_g", [q, sym.p_tool, sym.R_tool], [g])
+
+    def violation(self, q, p, R) -> float:
+        """Largest constraint violation of q at the pose (legs [m], determinant ratio [-], bounds)."""
+        g = np.asarray(self._g(q, p, rot_cols(R)[0])).ravel()
+        rob = self.planner.robot
+        return float(max(np.max(self._lbg - g), np.max(g - self._ubg), np.max(rob.lower - q), np.max(q - rob.upper), 0.0))
+
+    def extreme(self, q0, p, R, lower, upper, sign: float, warm: tuple | None = None) -> tuple[bool, np.ndarray, tuple]:
+        """(success, q, warm): the configuration minimising sign * q_joint from q0 (sign = +1: the
+        smallest value); ``warm`` = (lam_g, lam_x) of a neighbour's solve warm-starts IPOPT."""
+        args = dict(x0=np.clip(q0, lower, upper), p=np.concatenate([p, rot_cols(R)[0], [sign]]),
+                    lbx=lower, ubx=upper, lbg=self._lbg, ubg=self._ubg)
+        solver = self._solver
+        if warm is not None:
+            solver = self._warm
+            args.update(lam_g0=warm[0], lam_x0=warm[1])
+        res = solver(**args)
+        q = np.asarray(res["x"]).ravel()
+        self.nit += int(solver.stats().get("iter_count", 0))
+        ok = self.violation(q, p, R) <= FEAS_TOL and solver.stats().get("success", False)
+        return ok, q, (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
+
+
+_SOLVERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def reach_solver(planner, joint: int) -> ReachSolver:
+    """The planner's reach solver for a joint (built once per planner: ~0.1 s)."""
+    per = _SOLVERS.setdefault(planner, {})
+    if joint not in per:
+        per[joint] = ReachSolver(planner, joint)
+    return per[joint]
+
+
+def _checked_waypoints(sigma: np.ndarray, stride: float, start: int) -> np.ndarray:
+    """Waypoints at most ``stride`` apart in the path parameter (both ends and ``start`` included)."""
+    N = len(sigma)
+    if stride <= 0 or N <= 2:
+        return np.arange(N)
+    keep = [0]
+    for k in range(1, N):
+        if sigma[k] - sigma[keep[-1]] > stride + 1e-12:
+            keep.append(k - 1 if k - 1 > keep[-1] else k)
+    return np.unique(np.array(keep + [N - 1, start]))
+
+
+def carriage_reach(planner, positions, rotations, joint: int, lower, upper, start: int, q_start,
+                   sigma=None, stride: float = 0.0) -> ReachResult:
+    """The reach interval of joint ``joint`` at every waypoint, continued from waypoint ``start``
+    (where ``q_start`` is feasible) in both directions, each solve warm-started from the neighbour's
+    extreme configuration (and cold from it, then from the other extreme, when that fails).
+
+    With ``stride`` > 0 [m of the path parameter ``sigma``] the two NLPs are solved only at waypoints
+    at most that far apart and the ends are interpolated linearly in sigma between them (exact for
+    a line at a constant orientation, where the reach moves with the tool; the plan's margin absorbs
+    the interpolation elsewhere, and the sweep of each piece checks every waypoint anyway).
+    """
+    t0 = time.perf_counter()
+    solver = reach_solver(planner, joint)
+    N = len(positions)
+    n = solver.n
+    sigma = np.arange(N, dtype=float) if sigma is None else np.asarray(sigma, float)
+    checked = _checked_waypoints(sigma, stride, start)
+    lo, hi = np.full(N, np.nan), np.full(N, np.nan)
+    qlo, qhi = np.full((N, n), np.nan), np.full((N, n), np.nan)
+    n_solves = 0
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    i0 = int(np.searchsorted(checked, start))
+    for direction in (-1, 1):
+        guess = [np.asarray(q_start, float)] * 2  # (smallest, largest) configurations of the neighbour
+        warm = [None, None]
+        order = checked[i0::-1] if direction == -1 else checked[i0 + 1:]
+        for k in order:
+            p, R = positions[k], rotations[k]
+            found = [None, None]
+            for i, sign in ((0, 1.0), (1, -1.0)):
+                for g0, w0 in ((guess[i], warm[i]), (guess[i], None), (guess[1 - i], None)):
+                    ok, q, w = solver.extreme(g0, p, R, lower, upper, sign, w0)
+                    n_solves += 1
+                    if ok:
+                        found[i] = q
+                        warm[i] = w
+                        break
+            if found[0] is not None and found[1] is not None:
+                qlo[k], qhi[k] = found
+                lo[k], hi[k] = found[0][joint], found[1][joint]
+                guess = found
+            else:
+                log.info("waypoint %d: no feasible carriage position found", k)
+                warm = [None, None]
+    ok_checked = np.isfinite(lo[checked])
+    if ok_checked.all() and len(checked) < N:
+        lo = np.interp(sigma, sigma[checked], lo[checked])
+        hi = np.interp(sigma, sigma[checked], hi[checked])
+    reachable = np.isfinite(lo)
+    if not ok_checked.all():  # an unreachable checked waypoint: no interpolation across it
+        reachable = np.zeros(N, bool)
+        reachable[checked[ok_checked]] = True
+    msg = "reach found at every waypoint" if reachable.all() else (
+        f"waypoint(s) {', '.join(map(str, checked[~ok_checked][:5]))} unreachable for every carriage position")
+    return ReachResult(bool(reachable.all()), msg, joint, lo, hi, qlo, qhi, reachable, n_solves,
+                       time.perf_counter() - t0)
+
+
+@dataclass(frozen=True)
+class Piece:
+    """Waypoints first..last (inclusive) share the carriage interval [lo, hi] (SI)."""
+
+    first: int
+    last: int
+    lo: float
+    hi: float
+
+
+def cover(lo: np.ndarray, hi: np.ndarray, margin: float) -> tuple[Piece, ...]:
+    """The fewest runs of consecutive waypoints that each share a carriage position at least
+    ``margin`` inside every waypoint's reach [lo_k, hi_k], consecutive runs sharing their end
+    waypoint (the tool stops there while the carriage moves).
+
+    Greedy: extend a run while the intersection of the shrunk intervals is not empty. For
+    intervals this is optimal: a sub-run of a feasible run is feasible, so a run that ends
+    earlier never lets the remaining runs end later (the exchange argument of interval covering).
+    ValueError when a waypoint's reach is narrower than 2 margin or two neighbours share no position.
+    """
+    a, b = np.asarray(lo, float) + margin, np.asarray(hi, float) - margin
+    N = len(a)
+    bad = np.flatnonzero(~(a <= b))
+    if bad.size:
+        k = int(bad[0])
+        raise ValueError(f"waypoint {k}: the carriage reach [{lo[k]:.4f}, {hi[k]:.4f}] m is narrower than twice "
+                         f"the margin {margin:g} m")
+    pieces = []
+    i = 0
+    while True:
+        ca_, cb = a[i], b[i]
+        j = i
+        while j + 1 < N and max(ca_, a[j + 1]) <= min(cb, b[j + 1]):
+            j += 1
+            ca_, cb = max(ca_, a[j]), min(cb, b[j])
+        pieces.append(Piece(i, j, float(ca_), float(cb)))
+        if j == N - 1:
+            return tuple(pieces)
+        if j == i:
+            raise ValueError(f"waypoints {i} and {i + 1} share no carriage position (reach [{lo[i]:.4f}, {hi[i]:.4f}] "
+                             f"and [{lo[i + 1]:.4f}, {hi[i + 1]:.4f}] m): use a smaller spacing")
+        i = j
+
+
+def balanced_cover(lo: np.ndarray, hi: np.ndarray, margin: float, share: float = 0.9,
+                   tol: float = 1e-4) -> tuple[tuple[Piece, ...], float]:
+    """The fewest pieces (:func:`cover` at ``margin``), then the largest margin that keeps that
+    count (bisection to ``tol`` m): the carriage then stays as far inside every waypoint's reach
+    as the count allows -- the Stewart legs furthest from their stroke ends, which is also where
+    the IWR is stiffest. The pieces are those of ``margin + share (largest - margin)``, leaving the
+    anchor's global search a little room (1 - share) for the carriage position. Returns (pieces,
+    margin used)."""
+    base = cover(lo, hi, margin)
+    m = len(base)
+    a, b = margin, margin + 0.5 * float(np.max(np.asarray(hi) - np.asarray(lo)))
+    while b - a > tol:
+        c = 0.5 * (a + b)
+        try:
+            ok = len(cover(lo, hi, c)) == m
+        except ValueError:
+            ok = False
+        a, b = (c, b) if ok else (a, c)
+    used = margin + share * (a - margin)
+    return cover(lo, hi, used), used

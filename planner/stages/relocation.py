@@ -1,0 +1,125 @@
+"""Relocation of the carriage between two pieces of a cut: a null-space motion at a fixed tool pose.
+
+The tool stops at the relocation waypoint; the carriage (the locked joint, l1 on the IWR) moves
+from the first piece's position to the next piece's while the other serial joints move so that the
+tool keeps its pose, the Stewart legs following by inverse kinematics (planner.carriage explains
+why the thesis locks the carriage during a cut).
+
+The joint path: the serial joints are a monotone cubic (PCHIP) in a parameter lambda in [0, 1] (the
+carriage's fraction of its way) through the stiffest configurations at carriage positions one
+sweep step apart (IPOPT continued from the first piece's configuration, the carriage fixed at each),
+from the first piece's configuration to the next piece's, and through "via" configurations where a
+blend between two of them would leave the feasible set; the legs are the exact inverse kinematics of the tool
+pose at every grid point (so the tool pose is held exactly there; between grid points the timed
+trajectory interpolates them with the same spline as the serial joints, planner.timing). A via is
+the stiffest configuration at the blend's carriage position (IPOPT, planner.nlp, the carriage
+fixed), inserted at the first grid point that violates a stroke, a joint bound or the singularity
+margin; the path is re-checked until every grid point is feasible.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import PchipInterpolator
+
+from planner.carriage import reach_solver
+
+MAX_VIAS = 24
+FEAS_TOL = 1e-6  # m: as the sweep's own feasibility (the NLP holds the strokes to ~1e-8 m)
+# ASSUMPTION: a grid point between two resolved configurations may enter the stroke margin by
+# 0.1 mm. The stiffest configurations lie on a stroke limit, and a straight blend between two such
+# points 10 mm of carriage apart leaves that curved boundary by ~20 um (measured on the IWR); the
+# margin (20 mm on the IWR) exists for such slack, the physical strokes are checked by planner.verify.
+CHORD_TOL = 1e-4
+INSET = 1e-6  # m | rad kept from the joint bounds by the intermediate configurations
+
+
+@dataclass(frozen=True, eq=False)
+class RelocationPath:
+    """The untimed relocation: joint path q (M, n + 6) (serial joints, legs) over the parameter
+    sigma (M,) [m, rad mixed: cumulative Euclidean norm of the serial joint steps], at the tool pose
+    of waypoint ``waypoint`` (global index); ``n_via`` configurations inserted; success False with
+    the reason when a via cannot be found."""
+
+    success: bool
+    message: str
+    waypoint: int
+    position_from: float
+    position_to: float
+    sigma: np.ndarray | None
+    q: np.ndarray | None
+    n_via: int
+    time_s: float
+
+
+def relocation_path(planner, p, R, qa: np.ndarray, qb: np.ndarray, joint: int, step: np.ndarray,
+                    waypoint: int, lower, upper) -> RelocationPath:
+    """Null-space path from serial joints qa to qb (both feasible at the pose p, R).
+
+    ``step`` (n,) bounds the change of each serial joint between grid points (a quarter of the
+    sweep's per-waypoint bound is used); ``lower``/``upper`` are the serial joint bounds.
+    """
+    t0 = time.perf_counter()
+    n = planner.robot.n_serial
+    check = reach_solver(planner, joint)  # its violation(): strokes, singularity margin, bounds
+    qa, qb = np.asarray(qa, float)[:n], np.asarray(qb, float)[:n]
+    keys = [(0.0, qa)]
+    # null-space continuation: the stiffest other joints at carriage positions one sweep step
+    # apart, each IPOPT solve warm-started from the previous one (as the sweep, planner.stages.sweep)
+    span = qb[joint] - qa[joint]
+    m = int(np.ceil(abs(span) / step[joint]))
+    prev = None
+    guess = qa.copy()
+    for i in range(1, m):
+        # bounds inset by INSET: the timing's cubic spline through a path that hugs a bound would
+        # ring across it by ~1e-9 (the verification's position tolerance)
+        lo, hi = np.array(lower, float) + INSET, np.array(upper, float) - INSET
+        lo[joint] = hi[joint] = guess[joint] = qa[joint] + span * i / m
+        r = planner.nlp.solve(guess, p, R, lo, hi, warm=None if prev is None else prev.warm, exact=False)
+        if r.success and check.violation(r.q, p, R) <= FEAS_TOL:
+            keys.append((i / m, r.q))
+            prev, guess = r, r.q.copy()
+    keys.append((1.0, qb))
+    fine = np.asarray(step, float) / 4.0
+    n_via = 0
+    while True:
+        lam_k = np.array([k[0] for k in keys])
+        q_k = np.array([k[1] for k in keys])
+        lam = [np.zeros(1)]
+        for i in range(len(keys) - 1):  # grid per key interval: each joint moves <= fine per step
+            m = int(max(2, np.ceil(np.max(np.abs(q_k[i + 1] - q_k[i]) / fine))))
+            lam.append(np.linspace(lam_k[i], lam_k[i + 1], m + 1)[1:])
+        lam = np.concatenate(lam)
+        # monotone cubic (PCHIP) through the configurations: smooth, and never beyond two neighbouring
+        # configurations (so within the joint bounds)
+        Q = PchipInterpolator(lam_k, q_k, axis=0)(lam)
+        viol = np.array([check.violation(q, p, R) for q in Q])
+        bad = np.flatnonzero(viol > CHORD_TOL)
+        if bad.size == 0:
+            break
+        if n_via >= MAX_VIAS:
+            return RelocationPath(False, f"no feasible null-space path after {n_via} via configurations",
+                                  waypoint, float(qa[joint]), float(qb[joint]), None, None, n_via,
+                                  time.perf_counter() - t0)
+        b = int(bad[0])
+        lo, hi = np.array(lower, float) + INSET, np.array(upper, float) - INSET
+        lo[joint] = hi[joint] = Q[b, joint]
+        via = planner.nlp.solve(Q[b], p, R, lo, hi)
+        if not via.success or check.violation(via.q, p, R) > FEAS_TOL:
+            return RelocationPath(False, f"no feasible configuration with the carriage at {Q[b, joint]:.4f} m "
+                                  f"on the way from {qa[joint]:.4f} to {qb[joint]:.4f} m ({via.message})",
+                                  waypoint, float(qa[joint]), float(qb[joint]), None, None, n_via,
+                                  time.perf_counter() - t0)
+        keys.append((float(lam[b]), via.q))
+        keys.sort(key=lambda k: k[0])
+        n_via += 1
+    legs = planner.kin.legs(Q, np.broadcast_to(p, (len(Q), 3)), np.broadcast_to(R, (len(Q), 3, 3)))
+    steps = np.linalg.norm(np.diff(Q, axis=0), axis=1)
+    keep = np.concatenate([[True], steps > 1e-12])  # drop repeated points (a key on the grid)
+    Q, legs = Q[keep], legs[keep]
+    sigma = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(Q, axis=0), axis=1))])
+    return RelocationPath(True, f"null-space path of {len(Q)} points, {n_via} via configuration(s)", waypoint,
+                          float(qa[joint]), float(qb[joint]), sigma, np.hstack([Q, legs]), n_via,
+                          time.perf_counter() - t0)

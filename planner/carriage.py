@@ -54,6 +54,15 @@ class ReachResult:
     reachable: np.ndarray
     n_solves: int
     time_s: float
+    solved: np.ndarray | None = None  # (N,) bool: waypoints whose reach NLPs ran (others interpolated)
+
+    @property
+    def unreachable(self) -> np.ndarray:
+        """Waypoints where the reach NLPs ran and found no feasible carriage position."""
+        solved = np.ones(len(self.lo), bool) if self.solved is None else self.solved
+        return np.flatnonzero(solved & ~np.isfinite(self.q_lo[:, 0]))
+
+
 
 
 class ReachSolver:
@@ -90,7 +99,8 @@ class ReachSolver:
         """Largest constraint violation of q at the pose (legs [m], determinant ratio [-], bounds)."""
         g = np.asarray(self._g(q, p, rot_cols(R)[0])).ravel()
         rob = self.planner.robot
-        return float(max(np.max(self._lbg - g), np.max(g - self._ubg), np.max(rob.lower - q), np.max(q - rob.upper), 0.0))
+        return float(max(np.max(self._lbg - g), np.max(g - self._ubg), np.max(rob.lower - q), np.max(q - rob.upper),
+                         0.0))
 
     def extreme(self, q0, p, R, lower, upper, sign: float, warm: tuple | None = None) -> tuple[bool, np.ndarray, tuple]:
         """(success, q, warm): the configuration minimising sign * q_joint from q0 (sign = +1: the
@@ -176,17 +186,24 @@ def carriage_reach(planner, positions, rotations, joint: int, lower, upper, star
                 log.info("waypoint %d: no feasible carriage position found", k)
                 warm = [None, None]
     ok_checked = np.isfinite(lo[checked])
-    if ok_checked.all() and len(checked) < N:
-        lo = np.interp(sigma, sigma[checked], lo[checked])
-        hi = np.interp(sigma, sigma[checked], hi[checked])
     reachable = np.isfinite(lo)
-    if not ok_checked.all():  # an unreachable checked waypoint: no interpolation across it
-        reachable = np.zeros(N, bool)
-        reachable[checked[ok_checked]] = True
+    if len(checked) < N:
+        # a waypoint between two solved ones is interpolated when both are reachable
+        pos = np.searchsorted(checked, np.arange(N))
+        left = checked[np.clip(pos - 1, 0, len(checked) - 1)]
+        right = checked[np.clip(pos, 0, len(checked) - 1)]
+        between = np.isfinite(lo[left]) & np.isfinite(lo[right])
+        fill = ~np.isin(np.arange(N), checked) & between
+        good = checked[ok_checked]
+        if good.size:
+            lo[fill] = np.interp(sigma[fill], sigma[good], lo[good])
+            hi[fill] = np.interp(sigma[fill], sigma[good], hi[good])
+        reachable = np.isfinite(lo)
     msg = "reach found at every waypoint" if reachable.all() else (
         f"waypoint(s) {', '.join(map(str, checked[~ok_checked][:5]))} unreachable for every carriage position")
+    solved = np.isin(np.arange(N), checked)
     return ReachResult(bool(reachable.all()), msg, joint, lo, hi, qlo, qhi, reachable, n_solves,
-                       time.perf_counter() - t0)
+                       time.perf_counter() - t0, solved)
 
 
 @dataclass(frozen=True)

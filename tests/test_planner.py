@@ -120,9 +120,10 @@ def test_unreachable_waypoints_reported_and_nothing_written(tmp_path):
     from service.cli import app
     p = tmp_path / "far.csv"
     rows = ["x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,feed_mm_s"]
-    # a 1.2 m line: the Stewart alone cannot cover it with the carriage locked
-    for x in np.linspace(1500, 2700, 121):
-        rows.append(f"{x},1000,0,150,0,-150,2")
+    # a 1 m line across the track: beyond y = 1.6 m no carriage position reaches it (a line along the
+    # track is no longer unreachable: the carriage is relocated between pieces, tests/test_relocation.py)
+    for y in np.linspace(1000, 2000, 101):
+        rows.append(f"1500,{y},0,150,0,-150,2")
     p.write_text("\n".join(rows) + "\n")
     out = tmp_path / "traj.csv"
     r = CliRunner().invoke(app, ["plan", str(p), "--out", str(out), "--plots", str(tmp_path / "plots"),

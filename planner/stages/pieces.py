@@ -24,9 +24,8 @@ import numpy as np
 from dynamics.trajectory import SegmentKind
 from planner.carriage import Piece, ReachResult, balanced_cover
 from planner.paths import ToolPath
-from planner.pose import Method
 from planner.result import (AnchorResult, CarriagePiece, CarriageResult, IndexCost, Relocation, SmoothResult,
-                            SweepResult, TimingResult, Unreachable, WaypointStatus)
+                            SweepResult, TimingResult, Unreachable)
 from planner.stages.anchor import resolve_anchor
 from planner.stages.problem import PlanProblem
 from planner.stages.relocation import RelocationPath, relocation_path
@@ -252,7 +251,7 @@ def carriage_result(problem: PlanProblem, pw: PiecewisePlan, durations: tuple, c
 
 def unreachable_everywhere(problem: PlanProblem, reach: ReachResult) -> SweepResult:
     """The sweep-shaped failure for waypoints that no carriage position reaches."""
-    bad = np.flatnonzero(~reach.reachable)
+    bad = reach.unreachable
     unr = tuple(Unreachable(int(k), f"pose x={problem.positions[k][0]:.4f} y={problem.positions[k][1]:.4f} "
                                     f"z={problem.positions[k][2]:.4f} m is reached by no position of the carriage "
                                     f"{problem.robot.joint_names[reach.joint]} (legs within their strokes and the "
@@ -261,4 +260,4 @@ def unreachable_everywhere(problem: PlanProblem, reach: ReachResult) -> SweepRes
 
 
 __all__ = ["carriage_joint", "plan_pieces", "combine", "time_pieces", "index_cost", "carriage_result",
-           "unreachable_everywhere", "PiecewisePlan", "PieceStages", "RelocationPath", "Method", "WaypointStatus"]
+           "unreachable_everywhere", "PiecewisePlan", "PieceStages", "RelocationPath"]

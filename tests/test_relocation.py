@@ -1,0 +1,205 @@
+"""The carriage as the thesis runs it (issue 7 item 3): locked during a cut, relocated between pieces.
+
+Lines along the track (x) through point A's orientation, 5 mm spacing, at 20 mm/s (a short
+trajectory: the verification's FK runs over every sample). Independent routes: forward kinematics
+(pinocchio serial FK + Newton Stewart FK) for the tool poses, a dense random search for the
+carriage's reach, finite differences for the limits.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from dynamics import stewart
+from dynamics.kinematics import serial_fk
+from dynamics.reference import POINT_A_P, POINT_A_R
+from dynamics.spatial import rotation_angle, rpy_to_matrix
+from dynamics.trajectory import SegmentKind
+from planner.paths import THESIS_POINT_A, ToolPath
+from planner.plan import PlanSettings, plan_path
+from planner.pose import Method
+from planner.redundancy import IndexEvaluator, ResolutionSettings
+
+SPACING = 5e-3
+FEED = 0.02
+
+
+def along_track(length: float, x0: float | None = None) -> ToolPath:
+    """A line along x at point A's y, z and orientation: centred on A, or starting at x0."""
+    a, rpy = THESIS_POINT_A
+    n = int(round(length / SPACING)) + 1
+    pos = np.tile(a, (n, 1))
+    pos[:, 0] = (a[0] - length / 2 if x0 is None else x0) + np.linspace(0.0, length, n)
+    return ToolPath.from_poses(pos, np.tile(rpy, (n, 1)), FEED, source=f"line {length} m")
+
+
+@pytest.fixture(scope="module")
+def plans(robot):
+    out = {}
+    for L in (1.0, 2.0):
+        res = plan_path(along_track(L), robot, PlanSettings(spacing=SPACING, seed=1), discretised=True)
+        assert res.success, res.message
+        out[L] = res
+    return out
+
+
+@pytest.fixture(scope="module")
+def reach_width(robot):
+    """The reach of the carriage at point A by a dense random search over all four serial joints
+    (legs within the strokes less the margin: a superset of the planner's feasible set, which also
+    keeps the singularity margin): (smallest, largest) l1 - x_A of the feasible samples."""
+    from dynamics.hybrid import HybridKinematics
+    kin = HybridKinematics(robot)
+    leg = robot.stewart.leg
+    m = robot.stewart.stroke_margin
+    rng = np.random.default_rng(5)
+    lo, hi = robot.lower, robot.upper
+    found = []
+    for _ in range(4):
+        Q = lo + rng.random((100_000, 4)) * (hi - lo)
+        Q[:, 0] = POINT_A_P[0] - 0.4 + rng.random(len(Q)) * 1.3  # l1 - x in [-0.4, 0.9] m
+        L = kin.legs(Q, np.broadcast_to(POINT_A_P, (len(Q), 3)), np.broadcast_to(POINT_A_R, (len(Q), 3, 3)))
+        ok = np.all((L >= leg.length_min + m) & (L <= leg.length_max - m), axis=1)
+        found.append(Q[ok, 0] - POINT_A_P[0])
+    f = np.concatenate(found)
+    return float(f.min()), float(f.max())
+
+
+def _tool(robot, kin, q_full):
+    """Tool pose from the serial FK and the Newton Stewart FK of the legs."""
+    st = robot.stewart
+    R4, p4 = serial_fk(kin.serial, q_full[:4])
+    fk = stewart.forward_kinematics(st.a, st.b, q_full[4:])
+    assert fk.success, fk.message
+    R5, p5 = R4 @ fk.R, p4 + R4 @ fk.p
+    return p5 + R5 @ np.asarray(robot.tool.origin), R5 @ rpy_to_matrix(robot.tool.rpy)
+
+
+def test_fewest_pieces_against_the_reach(plans, reach_width):
+    """Each piece holds one carriage position, so it spans at most the reach's width W of tool travel
+    along the track (the robot translates with l1): a line of length L needs >= L / W pieces. The
+    planner's reach (NLP extremes) agrees with the random search: no feasible sample beyond it, the
+    samples come within 2 cm of it; and the plan uses exactly ceil(L / W) pieces."""
+    lo_s, hi_s = reach_width
+    for L, res in plans.items():
+        c = res.carriage
+        x = res.path.positions[:, 0]
+        rel_lo, rel_hi = c.reach_lo - x, c.reach_hi - x
+        assert np.ptp(rel_lo) < 1e-6 and np.ptp(rel_hi) < 1e-6  # translation invariance along the track
+        assert lo_s >= rel_lo[0] - 1e-6 and hi_s <= rel_hi[0] + 1e-6
+        assert lo_s - rel_lo[0] < 0.02 and rel_hi[0] - hi_s < 0.02
+        W = rel_hi[0] - rel_lo[0]
+        print(f"line {L} m: reach l1 - x in [{rel_lo[0]:.4f}, {rel_hi[0]:.4f}] m (random search "
+              f"[{lo_s:.4f}, {hi_s:.4f}]), {c.n_pieces} pieces, margin {c.margin * 1e3:.1f} mm")
+        assert c.n_pieces == math.ceil(L / W)
+        # every piece's carriage position is inside every one of its waypoints' reach, by the margin
+        for p in c.pieces:
+            k = slice(p.first, p.last + 1)
+            assert np.all(c.reach_lo[k] + c.margin - 1e-9 <= p.position)
+            assert np.all(p.position <= c.reach_hi[k] - c.margin + 1e-9)
+        # consecutive pieces share their relocation waypoint and cover the path
+        assert c.pieces[0].first == 0 and c.pieces[-1].last == res.path.n - 1
+        for a, b, r in zip(c.pieces[:-1], c.pieces[1:], c.relocations):
+            assert a.last == b.first == r.waypoint
+            assert r.position_from == pytest.approx(a.position) and r.position_to == pytest.approx(b.position)
+
+
+def test_waypoints_reproduced_by_forward_kinematics(robot, kin, plans):
+    """Every waypoint's planned joints (serial + legs) give its tool pose; at a relocation waypoint
+    the next piece's configuration (the first sample of its path segment) too."""
+    for res in plans.values():
+        wp = res.path
+        for k in range(wp.n):
+            p, R = _tool(robot, kin, np.concatenate([res.q[k], res.legs[k]]))
+            assert np.linalg.norm(p - wp.positions[k]) < 1e-6
+            assert rotation_angle(R, wp.rotations[k]) < 1e-6
+        tr = res.trajectory
+        paths = [i for i, kd in enumerate(tr.segment_kinds) if kd is SegmentKind.PATH]
+        for i, r in zip(paths[1:], res.carriage.relocations):
+            first = np.flatnonzero(tr.segment == i)[0]
+            p, R = _tool(robot, kin, tr.q[first])
+            assert np.linalg.norm(p - wp.positions[r.waypoint]) < 1e-6
+
+
+def test_carriage_locked_on_each_piece_and_tool_held_while_it_moves(robot, kin, plans):
+    for res in plans.values():
+        tr, c = res.trajectory, res.carriage
+        kinds = tr.segment_kinds
+        paths = [i for i, kd in enumerate(kinds) if kd is SegmentKind.PATH]
+        relocs = [i for i, kd in enumerate(kinds) if kd is SegmentKind.RELOCATION]
+        assert len(paths) == c.n_pieces and len(relocs) == c.n_pieces - 1
+        assert kinds[0] is SegmentKind.APPROACH and kinds[-1] is SegmentKind.RETREAT
+        assert all(kinds[i + 1] is SegmentKind.RELOCATION for i in paths[:-1])
+        for i, p in zip(paths, c.pieces):
+            l1 = tr.q[tr.segment == i, 0]
+            assert np.ptp(l1) < 1e-9 and l1[0] == pytest.approx(p.position, abs=1e-9)
+        worst = 0.0
+        for i, r in zip(relocs, c.relocations):
+            on = np.flatnonzero(tr.segment == i)
+            l1 = tr.q[on, 0]
+            assert abs(l1[-1] - l1[0]) == pytest.approx(abs(r.position_to - r.position_from), abs=1e-9)
+            assert abs(l1[-1] - l1[0]) > 0.3  # the carriage really moves
+            target = res.path.positions[r.waypoint]
+            Rt = res.path.rotations[r.waypoint]
+            for k in on[::10]:
+                p, R = _tool(robot, kin, tr.q[k])
+                worst = max(worst, float(np.linalg.norm(p - target)))
+                assert rotation_angle(R, Rt) < 1e-5
+        print(f"tool position held within {worst * 1e6:.2f} um during the relocations")
+        assert worst < 1e-5
+
+
+def test_timed_trajectory_passes_the_limit_check(robot, plans):
+    """The plan's verify stage (planner.verify) passed; and, by finite differences here, the
+    velocities of every joint (the relocations included) are within their limits and the feed holds."""
+    vmax = np.array([j.vmax for j in robot.serial.joints] + [robot.leg_speed_max] * 6)
+    for res in plans.values():
+        assert res.verification is not None and res.verification.success, res.verification.message
+        tr = res.trajectory
+        v = np.diff(tr.q, axis=0) / tr.dt
+        assert np.all(np.abs(v) <= vmax * (1 + 1e-6))
+        np.testing.assert_allclose(tr.qd[[0, -1]], 0, atol=1e-9)
+        # index cost: the planned index against the carriage-free optimum, never above it
+        cost = res.carriage.index_cost
+        assert 0 < cost.ratio_min <= cost.ratio_mean <= 1 + 1e-6
+        print(f"{res.path.n} waypoints: {res.carriage.n_pieces} pieces, relocations "
+              f"{[(r.waypoint, round(r.duration_s, 2)) for r in res.carriage.relocations]} s, index / free "
+              f"{cost.ratio_min:.3f} worst, {cost.ratio_mean:.3f} mean; plan {res.plan_time_s:.1f} s")
+
+
+def test_unlocked_carriage_plans_one_continuous_piece(robot):
+    res = plan_path(along_track(1.0), robot, PlanSettings(spacing=SPACING, seed=1, locked=()), discretised=True)
+    assert res.success, res.message
+    assert res.carriage is None
+    tr = res.trajectory
+    assert [k for k in tr.segment_kinds] == [SegmentKind.APPROACH, SegmentKind.PATH, SegmentKind.RETREAT]
+    l1 = tr.q[tr.is_kind(SegmentKind.PATH), 0]
+    assert np.ptp(l1) == pytest.approx(1.0, abs=0.01)  # the carriage follows the tool along the track
+
+
+def test_global_search_before_unreachable(robot):
+    """With the carriage locked at the anchor's value (anchor at x = 1.5 m, the line's last waypoint),
+    the stiffest joints move faster than the step window allows near x = 1.075 m; the sweep then
+    searches the free joints' full ranges instead of declaring the waypoint unreachable (it did
+    before). A dense random search with the same carriage position confirms the first waypoint's
+    index."""
+    path = along_track(0.44, x0=1.06)
+    s = PlanSettings(spacing=SPACING, seed=0, anchor=path.n - 1, relocate=False)
+    res = plan_path(path, robot, s, discretised=True)
+    assert res.success, res.message
+    assert res.sweep.jumps, "expected waypoints resolved only by the global search"
+    assert all(res.waypoint_status[k].jump for k in res.sweep.jumps)
+    assert all(res.waypoint_status[k].method in (Method.NLP, Method.DE, Method.DE_NLP) for k in res.sweep.jumps)
+    assert np.ptp(res.q[:, 0]) == 0.0
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    rng = np.random.default_rng(2)
+    lo, hi = robot.lower, robot.upper
+    best = -np.inf
+    for _ in range(3):
+        Q = lo + rng.random((20_000, 4)) * (hi - lo)
+        Q[:, 0] = res.q[0, 0]
+        idx, _, viol, _ = ev(Q, path.positions[0], path.rotations[0])
+        best = max(best, float(np.max(np.where(viol == 0, idx, -np.inf))))
+    print(f"x = 1.06 m: planned index {res.index_resolved[0]:.6g}, random search {best:.6g}; "
+          f"jumps at {res.sweep.jumps}")
+    assert np.isfinite(best) and res.index_resolved[0] >= 0.98 * best

@@ -33,7 +33,8 @@ FEAS_TOL = 1e-6  # m: as the sweep's own feasibility (the NLP holds the strokes 
 # points 10 mm of carriage apart leaves that curved boundary by ~20 um (measured on the IWR); the
 # margin (20 mm on the IWR) exists for such slack, the physical strokes are checked by planner.verify.
 CHORD_TOL = 1e-4
-INSET = 1e-6  # m | rad kept from the joint bounds by the intermediate configurations
+RAMP = 5  # continuation steps over which the ends' smoothing offsets fade
+INSET = 1e-5  # m | rad kept from the joint bounds by the intermediate configurations
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,22 +66,38 @@ def relocation_path(planner, p, R, qa: np.ndarray, qb: np.ndarray, joint: int, s
     n = planner.robot.n_serial
     check = reach_solver(planner, joint)  # its violation(): strokes, singularity margin, bounds
     qa, qb = np.asarray(qa, float)[:n], np.asarray(qb, float)[:n]
-    keys = [(0.0, qa)]
     # null-space continuation: the stiffest other joints at carriage positions one sweep step
-    # apart, each IPOPT solve warm-started from the previous one (as the sweep, planner.stages.sweep)
+    # apart, each IPOPT solve warm-started from the previous one (as the sweep, planner.stages.sweep),
+    # from the first piece's position to the next piece's (both ends included)
     span = qb[joint] - qa[joint]
-    m = int(np.ceil(abs(span) / step[joint]))
+    m = max(int(np.ceil(abs(span) / step[joint])), 1)
     prev = None
     guess = qa.copy()
-    for i in range(1, m):
+    cont = []
+    for i in range(0, m + 1):
         # bounds inset by INSET: the timing's cubic spline through a path that hugs a bound would
-        # ring across it by ~1e-9 (the verification's position tolerance)
+        # ring across it
         lo, hi = np.array(lower, float) + INSET, np.array(upper, float) - INSET
         lo[joint] = hi[joint] = guess[joint] = qa[joint] + span * i / m
         r = planner.nlp.solve(guess, p, R, lo, hi, warm=None if prev is None else prev.warm, exact=False)
         if r.success and check.violation(r.q, p, R) <= FEAS_TOL:
-            keys.append((i / m, r.q))
+            cont.append((i / m, r.q))
             prev, guess = r, r.q.copy()
+    # The pieces' own configurations are smoothed (planner.stages.smooth), so they differ a little
+    # from the stiffest ones: the continuation is shifted by the two differences, each fading out
+    # linearly over RAMP continuation steps, so that the path starts and ends exactly at them
+    # without a kink (a kink makes the timing's spline ring across a bound the path runs along)
+    da = qa - cont[0][1] if cont and cont[0][0] == 0.0 else np.zeros(n)
+    db = qb - cont[-1][1] if cont and cont[-1][0] == 1.0 else np.zeros(n)
+    keys = [(0.0, qa)]
+    inner_lo, inner_hi = np.asarray(lower, float) + INSET, np.asarray(upper, float) - INSET
+    for lam_i, q_i in cont:
+        if 0.0 < lam_i < 1.0:
+            ramp = min(0.5, RAMP / m)
+            wa, wb = max(0.0, 1.0 - lam_i / ramp), max(0.0, 1.0 - (1.0 - lam_i) / ramp)
+            shifted = np.clip(q_i + wa * da + wb * db, inner_lo, inner_hi)
+            shifted[joint] = q_i[joint]
+            keys.append((lam_i, shifted))
     keys.append((1.0, qb))
     fine = np.asarray(step, float) / 4.0
     n_via = 0
@@ -112,8 +129,16 @@ def relocation_path(planner, p, R, qa: np.ndarray, qb: np.ndarray, joint: int, s
                                   f"on the way from {qa[joint]:.4f} to {qb[joint]:.4f} m ({via.message})",
                                   waypoint, float(qa[joint]), float(qb[joint]), None, None, n_via,
                                   time.perf_counter() - t0)
-        keys.append((float(lam[b]), via.q))
-        keys.sort(key=lambda k: k[0])
+        same = [i for i, k in enumerate(keys) if abs(k[0] - lam[b]) < 1e-12]
+        if same and 0 < same[0] < len(keys) - 1:
+            keys[same[0]] = (keys[same[0]][0], via.q)  # a key itself was infeasible: replace it
+        elif same:
+            return RelocationPath(False, f"a piece's own configuration is infeasible at the relocation pose "
+                                  f"(violation {viol[b]:.3g})", waypoint, float(qa[joint]), float(qb[joint]),
+                                  None, None, n_via, time.perf_counter() - t0)
+        else:
+            keys.append((float(lam[b]), via.q))
+            keys.sort(key=lambda k: k[0])
         n_via += 1
     legs = planner.kin.legs(Q, np.broadcast_to(p, (len(Q), 3)), np.broadcast_to(R, (len(Q), 3, 3)))
     steps = np.linalg.norm(np.diff(Q, axis=0), axis=1)

@@ -139,7 +139,8 @@ def test_carriage_locked_on_each_piece_and_tool_held_while_it_moves(robot, kin, 
             l1 = tr.q[on, 0]
             # (the seam samples belong to the path pieces: the first and last relocation samples are
             # one period from rest)
-            assert l1[0] == pytest.approx(r.position_from, abs=1e-6) and l1[-1] == pytest.approx(r.position_to, abs=1e-6)
+            assert l1[0] == pytest.approx(r.position_from, abs=1e-6)
+            assert l1[-1] == pytest.approx(r.position_to, abs=1e-6)
             assert abs(l1[-1] - l1[0]) > 0.3  # the carriage really moves
             target = res.path.positions[r.waypoint]
             Rt = res.path.rotations[r.waypoint]

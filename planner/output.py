@@ -14,6 +14,7 @@ from enum import Enum
 import numpy as np
 
 from dynamics.trajectory import SegmentKind
+from planner.carriage_output import carriage_metadata
 from planner.result import PlanResult
 from planner.stages.timelaw import path_parameter
 
@@ -102,6 +103,8 @@ def metadata(result: PlanResult, robot) -> dict:
         "nfev": result.nfev, "nit": result.nit, "n_fallback": result.n_fallback,
         "plan_time_s": result.plan_time_s, "stage_times_s": asdict(result.stage_times),
         "unreachable": [{"waypoint": u.waypoint, "reason": u.reason} for u in result.unreachable],
+        "carriage": carriage_metadata(result),  # pieces and relocations (planner.carriage_output)
+        "global_search_waypoints": [] if result.sweep is None else list(result.sweep.jumps),
         "waypoints": [{"k": k, "method": w.method.value, "status": w.status, "nit": w.nit, "index": w.index}
                       for k, w in enumerate(result.waypoint_status)],
     }

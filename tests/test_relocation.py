@@ -170,7 +170,9 @@ def test_timed_trajectory_passes_the_limit_check(robot, plans):
               f"{cost.ratio_min:.3f} worst, {cost.ratio_mean:.3f} mean; plan {res.plan_time_s:.1f} s")
 
 
-def test_unlocked_carriage_plans_one_continuous_piece(robot):
+def test_unlocked_carriage_plans_one_continuous_piece(robot, plans):
+    """With l1 unlocked the same line plans as one piece; its index (a second, continuous plan) is the
+    carriage-free reference the relocated plan's index cost reports at its sample waypoints."""
     res = plan_path(along_track(1.0), robot, PlanSettings(spacing=SPACING, seed=1, locked=()), discretised=True)
     assert res.success, res.message
     assert res.carriage is None
@@ -178,6 +180,9 @@ def test_unlocked_carriage_plans_one_continuous_piece(robot):
     assert [k for k in tr.segment_kinds] == [SegmentKind.APPROACH, SegmentKind.PATH, SegmentKind.RETREAT]
     l1 = tr.q[tr.is_kind(SegmentKind.PATH), 0]
     assert np.ptp(l1) == pytest.approx(1.0, abs=0.01)  # the carriage follows the tool along the track
+    cost = plans[1.0].carriage.index_cost
+    np.testing.assert_allclose(cost.unlocked, res.index_resolved[list(cost.waypoints)], rtol=1e-5)
+    assert np.all(np.array(cost.planned) <= res.index_resolved[list(cost.waypoints)] * (1 + 1e-6))
 
 
 def test_global_search_before_unreachable(robot):

@@ -14,9 +14,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from dynamics.expr import ArrayOrExpr, Expr
 
 
 @dataclass(frozen=True)
@@ -77,7 +83,7 @@ class MillingForce:
         return math.acos(1.0 - self.engagement_depth_m / self.radius_m)
 
 
-def chip_thickness(m: MillingForce, phi):
+def chip_thickness(m: MillingForce, phi: ArrayOrExpr) -> ArrayOrExpr:
     """Chip thickness [m] of a tooth at angle phi in its arc of contact (publication I Eq. 4).
 
     DERIVED AGAIN (Eq. 4 is garbled in the seed): the tooth of the cutter whose centre has moved
@@ -92,7 +98,7 @@ def chip_thickness(m: MillingForce, phi):
     return R + fz * ca.sin(phi) - ca.sqrt(R * R - fz * fz * ca.cos(phi) ** 2)
 
 
-def milling_force(m: MillingForce, t):
+def milling_force(m: MillingForce, t: ArrayOrExpr) -> Expr:
     """Cutting force on the tool [N] (3,) in the cutter frame at time t [s] (publication I Eq. 4).
 
     F = sum over the teeth in contact of k_c a_p h_i (-t_i - k_r r_i), tooth i at angle
@@ -136,7 +142,7 @@ class ToolLoad:
         return self.milling is None and not any(self.force_n) and not any(self.moment_n_m)
 
 
-def tool_wrench(load: ToolLoad, t):
+def tool_wrench(load: ToolLoad, t: ArrayOrExpr) -> tuple[Expr, Expr]:
     """(force (3,), moment (3,)) on the tool at time t in the tool frame."""
     f = ca.DM(np.asarray(load.force_n, float))
     if load.milling is not None:
@@ -148,7 +154,7 @@ def tool_wrench(load: ToolLoad, t):
     return f, ca.DM(np.asarray(load.moment_n_m, float)) + 0 * t
 
 
-def tool_force_numeric(load: ToolLoad, t) -> np.ndarray:
+def tool_force_numeric(load: ToolLoad, t: ArrayLike) -> np.ndarray:
     """Tool force of ``load`` over a time array t (K,) -> (K, 3) [N] in the tool frame (numpy)."""
     t = np.atleast_1d(np.asarray(t, float))
     f = np.tile(np.asarray(load.force_n, float), (len(t), 1))
@@ -161,7 +167,7 @@ def tool_force_numeric(load: ToolLoad, t) -> np.ndarray:
     return f
 
 
-def milling_force_numeric(m: MillingForce, t) -> np.ndarray:
+def milling_force_numeric(m: MillingForce, t: ArrayLike) -> np.ndarray:
     """milling_force over a time array t (K,) -> (K, 3) [N] (numpy)."""
     ts = ca.SX.sym("t")
     fn = ca.Function("milling", [ts], [milling_force(m, ts)])

@@ -15,7 +15,7 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -28,6 +28,9 @@ from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
 from dynamics.simulate import Reference, StewartPlant, reference_from_legs
 from dynamics.spatial import rpy_to_matrix
 from dynamics.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -134,7 +137,7 @@ def base_poses(robot: RobotDescription, q_serial: np.ndarray) -> tuple[np.ndarra
 
 
 def hybrid_reference(robot: RobotDescription, model: StewartModel, traj: Trajectory,
-                     gravity=(0.0, 0.0, -GRAVITY)) -> tuple[Reference, np.ndarray, np.ndarray]:
+                     gravity: ArrayLike = (0.0, 0.0, -GRAVITY)) -> tuple[Reference, np.ndarray, np.ndarray]:
     """Reference of a planned trajectory for the Stewart platform: legs (the last six joints),
     their platform poses in X4, gravity in X4 per sample; also the base poses R4, p4."""
     n = robot.n_serial
@@ -144,7 +147,8 @@ def hybrid_reference(robot: RobotDescription, model: StewartModel, traj: Traject
     return ref, R4, p4
 
 
-def tool_poses(model: StewartModel, tool_rotation: np.ndarray, R4, p4, R, p) -> tuple[np.ndarray, np.ndarray]:
+def tool_poses(model: StewartModel, tool_rotation: np.ndarray, R4: np.ndarray, p4: np.ndarray, R: np.ndarray,
+               p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tool centre point in the global frame: positions (K, 3), rotations (K, 3, 3), from the base
     poses (R4, p4) and the platform poses (R, p) in X4."""
     pt4 = p + np.einsum("kij,j->ki", R, model.tool)

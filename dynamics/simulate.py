@@ -31,6 +31,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -39,9 +40,14 @@ from dynamics.control.base import (REF_N, REF_INDEX, ControlContext, Controller)
 from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench
 from dynamics.errors import SolverError
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
-from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat, quat_rate, quat_to_matrix,
-                                                 wrench_at_origin, inverse_dynamics_legs)
+from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
+                                                 quat_rate, quat_to_matrix, wrench_at_origin, inverse_dynamics_legs)
 from dynamics.stewart import inverse_kinematics, kinematic_jacobian
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from dynamics.expr import Expr
 
 
 @dataclass(frozen=True)
@@ -115,7 +121,7 @@ class Reference:
     R (K, 3, 3), p (K, 3), twist xd, xdd (K, 6), gravity in X4 g (K, 3)."""
 
     t: np.ndarray
-    l: np.ndarray
+    l: np.ndarray  # noqa: E741 (the seeds' symbol; ``Reference.l`` is read throughout)
     ld: np.ndarray
     ldd: np.ndarray
     R: np.ndarray
@@ -135,7 +141,9 @@ class Reference:
                                 self.t[:, None]]).T
 
 
-def forward_kinematics_batch(a, b, legs, R0=None, p0=None, tol=1e-12, maxiter=30):
+def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, legs: ArrayLike, R0: ArrayLike | None = None,
+                             p0: ArrayLike | None = None, tol: float = 1e-12,
+                             maxiter: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """Stewart forward kinematics for (K, 6) leg lengths, all samples at once (Newton on Eq. 37
     with the Jacobian of Eq. 40, started from the previous solution's neighbourhood: the first
     sample's pose for all). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
@@ -166,13 +174,14 @@ def forward_kinematics_batch(a, b, legs, R0=None, p0=None, tol=1e-12, maxiter=30
     raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(np.abs(err)):.3g} m)")
 
 
-def reference_from_legs(model: StewartModel, t, l, ld, ldd, g) -> Reference:
+def reference_from_legs(model: StewartModel, t: ArrayLike, legs: ArrayLike, ld: ArrayLike, ldd: ArrayLike,
+                        g: ArrayLike) -> Reference:
     """Reference of a leg trajectory: platform poses by forward kinematics, twists from the legs
     (xd = J^-1 l', xdd = J^-1 (l'' - J' xd), seed 001 Eq. A2a-b)."""
     t = np.asarray(t, float)
-    l, ld, ldd = (np.atleast_2d(np.asarray(v, float)) for v in (l, ld, ldd))
+    legs, ld, ldd = (np.atleast_2d(np.asarray(v, float)) for v in (legs, ld, ldd))
     g = np.broadcast_to(np.asarray(g, float), (len(t), 3)).copy()
-    R, p = forward_kinematics_batch(model.a, model.b, l)
+    R, p = forward_kinematics_batch(model.a, model.b, legs)
     J = kinematic_jacobian(model.a, model.b, R, p)
     xd = np.linalg.solve(J, ld[..., None])[..., 0]
     # J' xd in closed form (dynamics.mechanics.leg_acceleration_bias), vectorised
@@ -185,7 +194,7 @@ def reference_from_legs(model: StewartModel, t, l, ld, ldd, g) -> Reference:
     ldc = np.sum(s * rd, axis=2)
     bias = np.sum(s * np.cross(w, np.cross(w, Rb)), axis=2) + (np.sum(rd * rd, axis=2) - ldc ** 2) / L
     xdd = np.linalg.solve(J, (ldd - bias)[..., None])[..., 0]
-    return Reference(t=t, l=l, ld=ld, ldd=ldd, R=R, p=p, xd=xd, xdd=xdd, g=g)
+    return Reference(t=t, l=legs, ld=ld, ldd=ldd, R=R, p=p, xd=xd, xdd=xdd, g=g)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -268,7 +277,7 @@ def plant_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
     return ca.Function("stewart_rhs", [x, u, par], [ca.vertcat(*parts)])
 
 
-def measurement_expr(plant: StewartPlant, load: ToolLoad, x, noise_l, noise_p):
+def measurement_expr(plant: StewartPlant, load: ToolLoad, x: Expr, noise_l: Expr, noise_p: Expr) -> Expr:
     """Packed sampled measurement (dynamics.control.base.MEAS_SIZES) of the plant state x."""
     sp = StatePacking(plant)
     R = quat_to_matrix(x[sp.q])
@@ -280,7 +289,7 @@ def measurement_expr(plant: StewartPlant, load: ToolLoad, x, noise_l, noise_p):
                       _wall_wrench(plant, R, pp, x[sp.xd]), w_tool)
 
 
-def null_pressures(plant: StewartPlant, F) -> tuple[np.ndarray, np.ndarray]:
+def null_pressures(plant: StewartPlant, F: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Chamber pressures holding the leg forces F (6,) at rest with equal drops over the supply
     and the tank edge (ps - p1 = p2 - pt, the limit of seed 001 Eq. 22 at zero speed)."""
     cyl, sup = plant.cylinder, plant.supply
@@ -408,7 +417,7 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
 
 
 def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iterations: int,
-                            spool: tuple[np.ndarray, np.ndarray] | None = None):
+                            spool: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[ca.Function, ca.Function]:
     """As ``trapezoid_period`` but with the Newton matrix's inverse given from outside, Winv
     (nx x nx) = (I - h/2 df/dx)^-1 evaluated at the start of a chunk of periods and held over it;
     all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y),
@@ -471,7 +480,8 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
     g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
     xc, yn = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if settings.jit else {}
+    opts = ({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
+            if settings.jit else {})
     zn = z_next if nz else ca.SX.zeros(0)
     one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi], [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw)],
                       opts)
@@ -540,7 +550,10 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     h = settings.period / settings.substeps
     Rp = ref.packed()
     x0 = initial_state(plant, ref) if x0 is None else np.asarray(x0, float)
-    nlz, npz = noise.sample(K, x0[sp.p1.start:sp.p2.stop]) if not noise.is_zero else (np.zeros((K, 6)), np.zeros((K, 12)))
+    if noise.is_zero:
+        nlz, npz = np.zeros((K, 6)), np.zeros((K, 12))
+    else:
+        nlz, npz = noise.sample(K, x0[sp.p1.start:sp.p2.stop])
     meas0 = np.asarray(ca.Function("m0", [], [measurement_expr(plant, load, ca.DM(x0), ca.DM.zeros(6),
                                                                 ca.DM.zeros(12))])()["o0"]).ravel()
     z0 = controller.initial_state(ctx, Rp[:, 0], meas0)
@@ -553,7 +566,7 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
         cols = slice(done, done + n)
         pad = chunk - n
 
-        def padded(a):
+        def padded(a: np.ndarray, pad: int = pad) -> np.ndarray:
             return a if pad == 0 else np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)])
 
         args = [y, padded(Rp[:, cols]), padded(nlz[cols].T), padded(npz[cols].T)]

@@ -8,7 +8,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -18,6 +18,9 @@ from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
 from dynamics.simulate import StewartPlant, Wall
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -135,7 +138,7 @@ class StewartRobot(_M):
                             supply=Supply(self.supply.pressure_pa, self.supply.tank_pressure_pa),
                             length_min=self.leg.length_min_m, spool_dynamics=self.valve.spool_dynamics, wall=wall)
 
-    def legs_at(self, p, R=None) -> np.ndarray:
+    def legs_at(self, p: ArrayLike, R: ArrayLike | None = None) -> np.ndarray:
         """Leg lengths (6,) at the platform pose (R, p) (centre of mass position p)."""
         from dynamics.stewart import inverse_kinematics
         a, b = self.joints()

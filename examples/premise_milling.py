@@ -90,7 +90,8 @@ def main():
               f"a4 {np.degrees(q[3]):.2f} deg; min-eig index {comp[name][1]:.4g}")
         print(f"{'':18s} static deflection along the mean cutting force {comp[name][0] * 1e6:.2f} um; "
               f"simulated tool deviation max {out[name][0] * 1e6:.2f} um, rms {out[name][1] * 1e6:.2f} um "
-              f"(legs alone max {np.linalg.norm(rep.tool_error_rigid, axis=1)[250:].max() * 1e6:.2f} um); {rep.message}")
+              f"(legs alone max {np.linalg.norm(rep.tool_error_rigid, axis=1)[250:].max() * 1e6:.2f} um); "
+              f"{rep.message}")
     a, b = "stiffness maximum", "index minimum"
     print(f"ratio poor / best: simulated deviation max {out[b][0] / out[a][0]:.2f}, rms {out[b][1] / out[a][1]:.2f}; "
           f"static compliance along the force {comp[b][0] / comp[a][0]:.2f}; 1/min-eig {comp[a][1] / comp[b][1]:.2f}")

@@ -177,7 +177,8 @@ def _supply_flow(plant, res: SimResult) -> np.ndarray:
     return np.sum(q, axis=1)
 
 
-def validate_trajectory(robot: RobotDescription, trajectory: Trajectory, settings: ValidationSettings = ValidationSettings(),
+def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
+                        settings: ValidationSettings = ValidationSettings(),
                         progress: Callable[[int, int], None] | None = None) -> ValidationReport:
     """Simulate ``trajectory`` (full joint vector: serial joints then six legs) on ``robot`` in
     closed loop and report tracking, tool error, valve and pressure figures (module doc)."""
@@ -264,14 +265,15 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory, setting
         dynamics_source=getattr(dyn, "__source__", ""))
 
 
-def write_sim_csv(rep: ValidationReport, path) -> None:
+def write_sim_csv(rep: ValidationReport, path: str | Path) -> None:
     """Per-sample CSV: t, legs, leg errors, tool error (with / without the deflection), pressures,
     valve commands, supply flow (SI)."""
     from planner.output import _atomic_write
     r = rep.sim
     cols = (["t_s"] + [f"leg{i + 1}_m" for i in range(6)] + [f"leg{i + 1}_error_m" for i in range(6)]
             + ["tool_error_x_m", "tool_error_y_m", "tool_error_z_m", "tool_error_rigid_x_m", "tool_error_rigid_y_m",
-               "tool_error_rigid_z_m"] + [f"p1_leg{i + 1}_pa" for i in range(6)] + [f"p2_leg{i + 1}_pa" for i in range(6)]
+               "tool_error_rigid_z_m"]
+            + [f"p1_leg{i + 1}_pa" for i in range(6)] + [f"p2_leg{i + 1}_pa" for i in range(6)]
             + [f"u_leg{i + 1}" for i in range(6)] + ["supply_flow_m3_s", "on_path"])
     data = np.column_stack([rep.t, r.legs, r.leg_error, rep.tool_error, rep.tool_error_rigid, r.p1, r.p2, r.u,
                             rep.supply_flow, rep.on_path.astype(float)])
@@ -284,7 +286,7 @@ def write_sim_csv(rep: ValidationReport, path) -> None:
     _atomic_write(Path(path), w)
 
 
-def write_validation_plots(rep: ValidationReport, directory) -> list[Path]:
+def write_validation_plots(rep: ValidationReport, directory: str | Path) -> list[Path]:
     """PNG plots: leg errors, tool error, chamber pressures, valve commands."""
     import matplotlib
     matplotlib.use("Agg")
@@ -329,6 +331,6 @@ def write_validation_plots(rep: ValidationReport, directory) -> list[Path]:
     return out
 
 
-def write_validation_json(rep: ValidationReport, path) -> None:
+def write_validation_json(rep: ValidationReport, path: str | Path) -> None:
     from planner.output import _atomic_write
     _atomic_write(Path(path), lambda fh: json.dump(rep.to_dict(), fh, indent=2))

@@ -29,8 +29,8 @@ def register(app: typer.Typer) -> None:
                                           help="Trajectory CSV as written by 'stiffplan plan' (SI units)."),
         robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
         controller: str = typer.Option("phase-lag", "--controller",
-                                       help="Leg controller: p, phase-lag, acc-fb, decoupled, model-based, pd; append '+ff' "
-                                            "for the tool-force feedforward (e.g. phase-lag+ff)."),
+                                       help="Leg controller: p, phase-lag, acc-fb, decoupled, model-based, pd; "
+                                            "append '+ff' for the tool-force feedforward (e.g. phase-lag+ff)."),
         disturbance: str = typer.Option("none", "--disturbance",
                                         help="Tool load: milling (publication I's cutter, 51 Hz) or none."),
         out_csv: Path | None = typer.Option(None, "--out", help="Write the simulated samples to this CSV."),
@@ -43,10 +43,10 @@ def register(app: typer.Typer) -> None:
             _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json)
         except _user_errors() as e:
             err.print(f"[bold red]error:[/] {e}", highlight=False)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
         except OSError as e:
             err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
-            raise typer.Exit(2)
+            raise typer.Exit(2) from None
 
 
 def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
@@ -99,9 +99,11 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     out.print(f"controller {rep.controller}, disturbance {rep.disturbance}; simulated "
               f"{rep.t[-1] - rep.t[0]:.2f} s in {rep.wall_time_s:.2f} s (real-time factor {rep.real_time_factor:.1f})")
     out.print("max leg error per leg \\[mm]: " + ", ".join(f"{v * 1e3:.4f}" for v in rep.max_leg_error_per_leg_m))
-    out.print(f"max tool error: {rep.max_tool_error_m * 1e3:.4f} mm (on the path {rep.max_tool_error_path_m * 1e3:.4f} mm, "
+    out.print(f"max tool error: {rep.max_tool_error_m * 1e3:.4f} mm "
+              f"(on the path {rep.max_tool_error_path_m * 1e3:.4f} mm, "
               f"tolerance {rep.tolerance_path_m * 1e3:g} mm; off the path {rep.max_tool_error_move_m * 1e3:.4f} mm, "
-              f"tolerance {rep.tolerance_move_m * 1e3:g} mm); orientation {rep.max_tool_orientation_error_rad * 1e3:.4f} mrad")
+              f"tolerance {rep.tolerance_move_m * 1e3:g} mm); "
+              f"orientation {rep.max_tool_orientation_error_rad * 1e3:.4f} mrad")
     out.print(f"valve saturation {rep.valve_saturation_fraction * 100:.2f} % of the time; chamber pressures "
               f"{rep.p_min_pa / 1e5:.1f} .. {rep.p_max_pa / 1e5:.1f} bar" + (" (CAVITATION)" if rep.cavitation else ""))
     out.print(f"supply flow peak {rep.peak_flow_m3_s * 6e4:.2f} l/min against a pump of {rep.pump_flow_m3_s * 6e4:.1f} "

@@ -68,7 +68,7 @@ def test_phase_lag_discretisation_is_exact_step_response():
     ref[0:6] = 1e-3  # 1 mm error
     ref[18:27] = np.eye(3).ravel()
     ys = []
-    for k in range(30):
+    for _k in range(30):
         u, z = c.law(ctx, z, ca.DM(meas), ca.DM(ref))
         ys.append(float(u[0]))
     k = np.arange(1, 31)

@@ -11,12 +11,16 @@ compiled loop: ``law`` receives CasADi vectors and returns CasADi expressions.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.stewart_dynamics import StewartModel
+
+if TYPE_CHECKING:
+    from dynamics.expr import ArrayOrExpr, Expr
 
 # Layout of the sampled measurement vector (``Measurement.pack``) and of the reference vector.
 MEAS_SIZES = (("l", 6), ("ld", 6), ("p1", 6), ("p2", 6), ("w_env", 6), ("w_tool", 6))
@@ -51,13 +55,13 @@ class _View:
         return ca.reshape(v, 3, 3) if name == "R" else v
 
 
-def measurement_view(vec) -> _View:
+def measurement_view(vec: ArrayOrExpr) -> _View:
     """Fields: l, ld [m, m/s] leg lengths and rates; p1, p2 [Pa] chamber pressures; w_env, w_tool
     (6,) [N, N m] measured environment and tool wrenches about the X5 origin, X4 axes."""
     return _View(vec, MEAS_INDEX)
 
 
-def reference_view(vec) -> _View:
+def reference_view(vec: ArrayOrExpr) -> _View:
     """Fields: l, ld, ldd desired legs; R (3x3), p (3,) desired platform pose in X4; xd, xdd its
     twist and twist rate; g (3,) gravity in X4 axes; t (1,) [s] the sample time."""
     return _View(vec, REF_INDEX)
@@ -92,6 +96,6 @@ class Controller:
     def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         return np.zeros(self.n_state())
 
-    def law(self, ctx: ControlContext, z, meas, ref):
+    def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         """(u (6,), z_next) from the controller state z, the packed measurement and reference."""
         raise NotImplementedError

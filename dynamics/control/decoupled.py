@@ -14,6 +14,8 @@ gain 1 / (5 tau_i) = omega_i / 10, and the mode commands are mapped back to the 
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 from scipy.linalg import eigh
@@ -23,6 +25,11 @@ from dynamics.control.gains import hydraulic_stiffness
 from dynamics.control.linear import _dir, estimate_leg_plant
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from dynamics.expr import Expr
+
 
 class ModalDecoupledController(Controller):
     """See module doc. ``omega`` (6,) modal frequencies [rad/s], ``Phi`` (6, 6) mode shapes (columns,
@@ -30,7 +37,7 @@ class ModalDecoupledController(Controller):
 
     name = "decoupled"
 
-    def __init__(self, omega, Phi, k_qa_out, k_qa_in):
+    def __init__(self, omega: ArrayLike, Phi: ArrayLike, k_qa_out: ArrayLike, k_qa_in: ArrayLike):
         self.omega = np.asarray(omega, float)
         self.Phi = np.asarray(Phi, float)
         self.Phi_inv = np.linalg.inv(self.Phi)
@@ -40,7 +47,7 @@ class ModalDecoupledController(Controller):
     def n_state(self) -> int:
         return 6
 
-    def law(self, ctx: ControlContext, z, meas, ref):
+    def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
         eta = ca.DM(self.Phi_inv) @ (r.l - m.l)
         tau = 2.0 / self.omega
@@ -52,7 +59,7 @@ class ModalDecoupledController(Controller):
         return u, y
 
 
-def decoupled_controller(ctx: ControlContext, ref0, damping: float = 0.05) -> ModalDecoupledController:
+def decoupled_controller(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> ModalDecoupledController:
     """Modes and velocity gains at the reference's first sample."""
     est = estimate_leg_plant(ctx, ref0, damping)
     r = reference_view(ca.DM(ref0))

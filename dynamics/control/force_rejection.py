@@ -33,6 +33,8 @@ Sources of the force:
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import casadi as ca
 
@@ -41,11 +43,14 @@ from dynamics.disturbances import ToolLoad, tool_wrench
 from dynamics.hydraulics import chamber_compliances
 from dynamics.mechanics.stewart_dynamics import leg_kinematics, wrench_at_origin
 
+if TYPE_CHECKING:
+    from dynamics.expr import Expr
 
-def _leg_force_rate_command(ctx: ControlContext, m, dF_rate, l):
+
+def _leg_force_rate_command(ctx: ControlContext, m, dF_rate, legs):
     """Valve command that changes the leg forces at the rate dF_rate (6,) [N/s] at rest."""
     cyl, valve, sup = ctx.cylinder, ctx.valve, ctx.supply
-    x = l - ctx.length_min
+    x = legs - ctx.length_min
     c1, c2 = chamber_compliances(cyl, x)
     A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
     ps, pt = sup.pressure_pa, sup.tank_pressure_pa
@@ -72,7 +77,7 @@ class ForceRejection(Controller):
     def n_state(self) -> int:
         return self.base.n_state() + 6  # + the previous measured tool wrench
 
-    def initial_state(self, ctx, ref0, meas0):
+    def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         m = measurement_view(np.asarray(meas0, float))
         return np.concatenate([self.base.initial_state(ctx, ref0, meas0), np.asarray(m.w_tool, float)])
 
@@ -95,7 +100,7 @@ class ForceRejection(Controller):
         w = 2.0 * np.pi * mill.tooth_frequency_hz
         return float(np.arctan2(2.0 * zeta * wv * w, wv * wv - w * w) / w)
 
-    def law(self, ctx: ControlContext, z, meas, ref):
+    def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         nb = self.base.n_state()
         u, zb = self.base.law(ctx, z[0:nb], meas, ref)
         m, r = measurement_view(meas), reference_view(ref)

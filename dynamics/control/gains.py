@@ -6,14 +6,19 @@ Commands are fractions of the rated valve current (u in [-1, 1]); gains are per 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, chamber_compliances
 
+if TYPE_CHECKING:
+    from dynamics.expr import ArrayOrExpr
 
-def velocity_gain(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply, load_force, extending: bool = True):
+
+def velocity_gain(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply, load_force: ArrayOrExpr,
+                  extending: bool = True) -> ArrayOrExpr:
     """Steady piston speed per unit command [m/s] against a load force F [N] (positive = the
     force the cylinder must push with), critically centred valve, no leakage.
 
@@ -32,7 +37,7 @@ def velocity_gain(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply, loa
     return valve.kv * ca.sqrt(ca.fmax(num, 1.0) / (A1 ** 3 + A2 ** 3))
 
 
-def hydraulic_stiffness(cyl: HydraulicCylinder, x) -> float:
+def hydraulic_stiffness(cyl: HydraulicCylinder, x: ArrayOrExpr) -> ArrayOrExpr:
     """Oil-column stiffness k_h = A1^2 / C1 + A2^2 / C2 [N/m] at stroke x (thesis Eq. 36)."""
     c1, c2 = chamber_compliances(cyl, x)
     return cyl.piston_area_m2 ** 2 / c1 + cyl.rod_side_area_m2 ** 2 / c2

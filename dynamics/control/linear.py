@@ -12,6 +12,7 @@ extending and retracting velocity gains differ for a differential cylinder.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -19,6 +20,11 @@ import numpy as np
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
 from dynamics.control.gains import acceleration_gain, hydraulic_stiffness, phase_lag_design, velocity_gain
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from dynamics.expr import Expr
 
 
 @dataclass(frozen=True)
@@ -64,7 +70,8 @@ class LinearLegController(Controller):
     feedforward gains (1 / K_qa); ka (6,) [s^2/m] acceleration feedback gain.
     """
 
-    def __init__(self, name: str, kp_out, kp_in, tau: float, kff_out, kff_in, ka=None):
+    def __init__(self, name: str, kp_out: ArrayLike, kp_in: ArrayLike, tau: float, kff_out: ArrayLike,
+                 kff_in: ArrayLike, ka: ArrayLike | None = None):
         self.name = name
         self.kp_out = np.broadcast_to(np.asarray(kp_out, float), (6,)).copy()
         self.kp_in = np.broadcast_to(np.asarray(kp_in, float), (6,)).copy()
@@ -76,11 +83,11 @@ class LinearLegController(Controller):
     def n_state(self) -> int:
         return 12  # phase-lag filter output (6), previous sampled leg velocity (6)
 
-    def initial_state(self, ctx, ref0, meas0):
+    def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         m = measurement_view(np.asarray(meas0, float))
         return np.concatenate([np.zeros(6), np.asarray(m.ld, float)])
 
-    def law(self, ctx: ControlContext, z, meas, ref):
+    def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
         e = r.l - m.l
         kp = _dir(e, ca.DM(self.kp_out), ca.DM(self.kp_in))
@@ -95,7 +102,8 @@ class LinearLegController(Controller):
         return u, ca.vertcat(y, m.ld)
 
 
-def p_controller(ctx: ControlContext, ref0, kp=None, damping: float = 0.05) -> LinearLegController:
+def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = None,
+                 damping: float = 0.05) -> LinearLegController:
     """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
     est = estimate_leg_plant(ctx, ref0, damping)
     if kp is None:
@@ -106,7 +114,7 @@ def p_controller(ctx: ControlContext, ref0, kp=None, damping: float = 0.05) -> L
     return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
 
 
-def phase_lag_controller(ctx: ControlContext, ref0, omega_min=None, damping: float = 0.05,
+def phase_lag_controller(ctx: ControlContext, ref0: np.ndarray, omega_min: float | None = None, damping: float = 0.05,
                          acc_feedback: bool = False, damping_target: float = 0.5) -> LinearLegController:
     """Phase-lag P (seed 000 Eq. 14: tau = 2 / omega_n,min, KP = 1 / (5 K_qa tau)) + velocity
     feedforward; with ``acc_feedback`` also K_a from Eq. 19 for the target damping (0.5 as in

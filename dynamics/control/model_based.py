@@ -27,6 +27,7 @@ current to give the command.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -36,11 +37,16 @@ from dynamics.control.gains import velocity_gain
 from dynamics.hydraulics import friction_force
 from dynamics.mechanics.stewart_dynamics import inverse_dynamics_legs, leg_acceleration_bias, leg_kinematics
 
+if TYPE_CHECKING:
+    from dynamics.control.base import _View
+    from dynamics.expr import Expr
+
 
 class ModelBasedController(Controller):
     """Seed 001 Eq. 18-29. ``impedance``: (M_des [kg], B_des [N s/m], K_des [N/m]) or None."""
 
-    def __init__(self, kp: float = 4 * math.pi ** 2, kv: float = 4 * math.pi, impedance=None,
+    def __init__(self, kp: float = 4 * math.pi ** 2, kv: float = 4 * math.pi,
+                 impedance: tuple[float, float, float] | None = None,
                  feedforward: bool = True, load_force: str = "model", name: str = "model-based",
                  current_unit: float = 1e-3, load_filter_hz: float = 5.0):
         if load_force not in ("model", "measured"):
@@ -56,7 +62,7 @@ class ModelBasedController(Controller):
     def n_state(self) -> int:
         return (12 if self.impedance is not None else 0) + (6 if self.load_force == "measured" else 0)
 
-    def initial_state(self, ctx, ref0, meas0):
+    def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         r = reference_view(np.asarray(ref0, float))
         m = measurement_view(np.asarray(meas0, float))
         z = [np.concatenate([r.l, r.ld])] if self.impedance is not None else []
@@ -64,7 +70,7 @@ class ModelBasedController(Controller):
             z.append(ctx.cylinder.piston_area_m2 * m.p1 - ctx.cylinder.rod_side_area_m2 * m.p2)
         return np.concatenate(z) if z else np.zeros(0)
 
-    def feedforward_force(self, ctx: ControlContext, r, le_d, le_dd, meas):
+    def feedforward_force(self, ctx: ControlContext, r: _View, le_d: Expr, le_dd: Expr, meas: _View) -> Expr:
         """F_p (6,) [N] of Eq. 24-25 (model or measured, see module doc)."""
         model = ctx.model
         _, _, _, J = leg_kinematics(model, r.R, r.p)
@@ -73,7 +79,7 @@ class ModelBasedController(Controller):
         F = inverse_dynamics_legs(model, r.R, r.p, xd, xdd, r.g, ca.DM.zeros(6))
         return F + friction_force(ctx.cylinder.friction, le_d)
 
-    def law(self, ctx: ControlContext, z, meas, ref):
+    def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
         T = ctx.period
         ni = 12 if self.impedance is not None else 0

@@ -6,8 +6,12 @@ the body's own frame (for the Stewart platform: the end-effector frame X5).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True, eq=False)
@@ -21,21 +25,21 @@ class RigidBody:
 
     def __post_init__(self):
         object.__setattr__(self, "com", np.asarray(self.com, float).reshape(3))
-        I = np.asarray(self.inertia, float).reshape(3, 3)
-        object.__setattr__(self, "inertia", 0.5 * (I + I.T))
+        inertia = np.asarray(self.inertia, float).reshape(3, 3)
+        object.__setattr__(self, "inertia", 0.5 * (inertia + inertia.T))
         if not self.mass > 0:
             raise ValueError(f"RigidBody.mass must be > 0, got {self.mass}")
         if np.min(np.linalg.eigvalsh(self.inertia)) < -1e-12:
             raise ValueError("RigidBody.inertia must be positive semi-definite")
 
     @staticmethod
-    def box(mass: float, size, com=(0.0, 0.0, 0.0)) -> RigidBody:
+    def box(mass: float, size: ArrayLike, com: ArrayLike = (0.0, 0.0, 0.0)) -> RigidBody:
         """Solid box of edge lengths ``size`` (3,) [m] centred at ``com``."""
         a, b, c = size
-        I = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
-        return RigidBody(mass, np.asarray(com, float), I)
+        inertia = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+        return RigidBody(mass, np.asarray(com, float), inertia)
 
-    def inertia_about(self, point) -> np.ndarray:
+    def inertia_about(self, point: ArrayLike) -> np.ndarray:
         """Inertia about ``point`` (body frame) by the parallel-axis theorem."""
         d = self.com - np.asarray(point, float)
         return self.inertia + self.mass * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
@@ -49,5 +53,5 @@ def combine(*bodies: RigidBody) -> RigidBody:
     """One rigid body equivalent to several bodies fixed together (e.g. platform + payload)."""
     m = sum(b.mass for b in bodies)
     com = sum(b.mass * b.com for b in bodies) / m
-    I = sum(b.inertia_about(com) for b in bodies)
-    return RigidBody(m, com, I)
+    inertia = sum(b.inertia_about(com) for b in bodies)
+    return RigidBody(m, com, inertia)

@@ -24,12 +24,16 @@ import logging
 import time
 import weakref
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from dynamics.casadi_cache import shared_cache
 from dynamics.spatial import rot_cols
+
+if TYPE_CHECKING:
+    from planner.warm import Planner
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +72,7 @@ class ReachResult:
 class ReachSolver:
     """min / max of one joint subject to the leg strokes and the singularity margin (IPOPT)."""
 
-    def __init__(self, planner, joint: int):
+    def __init__(self, planner: Planner, joint: int):
         sym = planner.symbolic
         ev = planner.ev
         self.planner = planner
@@ -95,14 +99,15 @@ class ReachSolver:
         self.nit = 0
         self._g = ca.Function("reach_g", [q, sym.p_tool, sym.R_tool], [g])
 
-    def violation(self, q, p, R) -> float:
+    def violation(self, q: np.ndarray, p: np.ndarray, R: np.ndarray) -> float:
         """Largest constraint violation of q at the pose (legs [m], determinant ratio [-], bounds)."""
         g = np.asarray(self._g(q, p, rot_cols(R)[0])).ravel()
         rob = self.planner.robot
         return float(max(np.max(self._lbg - g), np.max(g - self._ubg), np.max(rob.lower - q), np.max(q - rob.upper),
                          0.0))
 
-    def extreme(self, q0, p, R, lower, upper, sign: float, warm: tuple | None = None) -> tuple[bool, np.ndarray, tuple]:
+    def extreme(self, q0: np.ndarray, p: np.ndarray, R: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                sign: float, warm: tuple | None = None) -> tuple[bool, np.ndarray, tuple]:
         """(success, q, warm): the configuration minimising sign * q_joint from q0 (sign = +1: the
         smallest value); ``warm`` = (lam_g, lam_x) of a neighbour's solve warm-starts IPOPT."""
         args = dict(x0=np.clip(q0, lower, upper), p=np.concatenate([p, rot_cols(R)[0], [sign]]),
@@ -121,7 +126,7 @@ class ReachSolver:
 _SOLVERS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def reach_solver(planner, joint: int) -> ReachSolver:
+def reach_solver(planner: Planner, joint: int) -> ReachSolver:
     """The planner's reach solver for a joint (built once per planner: ~0.1 s)."""
     per = _SOLVERS.setdefault(planner, {})
     if joint not in per:
@@ -141,8 +146,9 @@ def _checked_waypoints(sigma: np.ndarray, stride: float, start: int) -> np.ndarr
     return np.unique(np.array(keep + [N - 1, start]))
 
 
-def carriage_reach(planner, positions, rotations, joint: int, lower, upper, start: int, q_start,
-                   sigma=None, stride: float = 0.0) -> ReachResult:
+def carriage_reach(planner: Planner, positions: np.ndarray, rotations: np.ndarray, joint: int, lower: np.ndarray,
+                   upper: np.ndarray, start: int, q_start: np.ndarray, sigma: np.ndarray | None = None,
+                   stride: float = 0.0) -> ReachResult:
     """The reach interval of joint ``joint`` at every waypoint, continued from waypoint ``start``
     (where ``q_start`` is feasible) in both directions, each solve warm-started from the neighbour's
     extreme configuration (and cold from it, then from the other extreme, when that fails).

@@ -20,11 +20,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
 from planner.carriage import reach_solver
+
+if TYPE_CHECKING:
+    from planner.warm import Planner
 
 MAX_VIAS = 24
 FEAS_TOL = 1e-6  # m: as the sweep's own feasibility (the NLP holds the strokes to ~1e-8 m)
@@ -55,8 +59,8 @@ class RelocationPath:
     time_s: float
 
 
-def relocation_path(planner, p, R, qa: np.ndarray, qb: np.ndarray, joint: int, step: np.ndarray,
-                    waypoint: int, lower, upper) -> RelocationPath:
+def relocation_path(planner: Planner, p: np.ndarray, R: np.ndarray, qa: np.ndarray, qb: np.ndarray, joint: int,
+                    step: np.ndarray, waypoint: int, lower: np.ndarray, upper: np.ndarray) -> RelocationPath:
     """Null-space path from serial joints qa to qb (both feasible at the pose p, R).
 
     ``step`` (n,) bounds the change of each serial joint between grid points (a quarter of the

@@ -68,11 +68,14 @@ def best_of(n: int, fn):
     return min(runs, key=lambda r: r[0]), [r[0] for r in runs]
 
 
-def cold_cli(cache_dir: str | None, repeat: int) -> list[float]:
-    """Wall times of the whole command in new processes."""
+def cold_cli(cache_dir: str | None, repeat: int, compile_after: bool = True) -> list[float]:
+    """Wall times of the whole command in new processes (``compile_after=False``: no background
+    compilation afterwards, which would load the machine during the next measurements)."""
     env = dict(os.environ)
     if cache_dir is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache_dir
+    if not compile_after:
+        env["STIFFPLAN_CACHE_COMPILE"] = "off"
     times = []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeat):
@@ -132,7 +135,7 @@ def main() -> None:
         cli_cold = []
         for _ in range(args.repeat):  # an empty cache every time (the background compile is not waited for)
             d = tempfile.mkdtemp(dir=empty)
-            cli_cold += cold_cli(d, 1)
+            cli_cold += cold_cli(d, 1, compile_after=False)
     cli_off = cold_cli("off", args.repeat)
 
     # 2001 waypoints (0.1 mm) on the reused planner

@@ -16,7 +16,8 @@ cache keeps, per Function, a shared library in a directory on disk:
   of gcc time once; it never delays a command. ``stiffplan cache build`` compiles and waits.
 
 Location: ``$STIFFPLAN_CACHE_DIR`` or ``~/.cache/stiffplan/casadi``; ``STIFFPLAN_CACHE_DIR=off``
-disables the cache (the test suite does, except the cache's own test). Libraries are written to
+disables the cache (the test suite does, except the cache's own test);
+``STIFFPLAN_CACHE_COMPILE=off`` keeps the lookups but never starts a background compilation. Libraries are written to
 a temporary name and renamed, so concurrent builders and readers never see a partial file.
 Thread-safety: lookups only read files; recording a miss is guarded by a lock.
 """
@@ -37,6 +38,7 @@ import casadi as ca
 log = logging.getLogger(__name__)
 
 ENV = "STIFFPLAN_CACHE_DIR"
+COMPILE_ENV = "STIFFPLAN_CACHE_COMPILE"  # "off": look libraries up, never compile in the background
 CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
@@ -148,6 +150,8 @@ class FunctionCache:
         The child holds the Functions already (no saving or rebuilding); the caller goes on at
         once. Where fork is unavailable, nothing is built (``stiffplan cache build`` still is).
         """
+        if os.environ.get(COMPILE_ENV, "").strip().lower() in ("off", "0", "no"):
+            return 0
         pending = self._take()
         if not pending or not hasattr(os, "fork"):
             return 0

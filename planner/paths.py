@@ -365,8 +365,12 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
     d = np.linalg.norm(np.diff(P, axis=0), axis=1)
     ang = relative_angles(R[:-1], R[1:])
     pieces = [(P[:1], A[:1], R[:1], None if F is None else F[:1])]
+    src = path.labels
+    labels = [src[0]] if src else []
     for i in range(path.n - 1):
         k = _n_steps(d[i], ang[i], spacing, angle_spacing)
+        if src:  # where each new sample lies in the file: "line 7", or "between line 7 and line 8"
+            labels += [f"between {src[i]} and {src[i + 1]}"] * (k - 1) + [src[i + 1]]
         t = np.arange(1, k + 1) / k
         pos = P[i] + (P[i + 1] - P[i]) * t[:, None]
         pos[-1] = P[i + 1]
@@ -376,7 +380,9 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
             feed = F[i] + (F[i + 1] - F[i]) * t
             feed[-1] = F[i + 1]
         pieces.append((pos, rpy, rot, feed))
-    return _assemble(pieces, path.source)
+    out = _assemble(pieces, path.source)
+    object.__setattr__(out, "labels", tuple(labels))
+    return out
 
 
 # ----------------------------------------------------------------------------- segment files

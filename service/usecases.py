@@ -361,7 +361,11 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
     with cache.checkout(robot, settings.resolution()) as planner:
         res = plan_path(wp, robot, settings, progress=prog, planner=planner, discretised=True, cancel=cancel)
     if not res.success:
-        lines = [f"waypoint {u.waypoint}: {u.reason}" for u in res.unreachable] or [res.message]
+        def where(k: int) -> str:
+            lab = res.path.labels[k] if k < len(res.path.labels) else ""
+            return f"waypoint {k} ({res.path.source} {lab})" if lab else f"waypoint {k}"
+        unreachable = sorted(res.unreachable, key=lambda u: u.waypoint)
+        lines = [f"{where(u.waypoint)}: {u.reason}" for u in unreachable] or [res.message]
         raise UnreachableError("planning failed, nothing written:\n  " + "\n  ".join(lines),
                                waypoint=res.unreachable[0].waypoint if res.unreachable else None)
     report = None

@@ -117,8 +117,12 @@ class FunctionCache:
     def nlpsol(self, name: str, problem: ca.Function, options: dict) -> ca.Function:
         """An IPOPT solver over ``problem`` (a Function named "nlp": (x, p) -> (f, g)): from the compiled library if
         cached (~2 ms), else built from the SX problem (~0.2 s) and the miss recorded."""
+        label = problem.name()
+        if label != "nlp":  # nlpsol loads a compiled NLP by the symbol prefix "nlp": rename it so
+            ins = problem.sx_in() if problem.is_a("SXFunction") else problem.mx_in()
+            problem = ca.Function("nlp", ins, problem(*ins), problem.name_in(), problem.name_out())
         if self.enabled:
-            so = self.directory / f"nlp_{problem.name()}-{function_key(problem, 'nlpsol')}.so"
+            so = self.directory / f"nlp_{label}-{function_key(problem, 'nlpsol')}.so"
             if so.is_file():
                 try:
                     s = ca.nlpsol(name, "ipopt", str(so), options)

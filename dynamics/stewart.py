@@ -108,17 +108,21 @@ def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, R0:
     from initial poses R0 (K, 3, 3), p0 (K, 3). Returns (R, p, residual (K,) [m])."""
     R, p = np.array(R0, float), np.array(p0, float)
     lengths = np.asarray(lengths, float)
-    for _ in range(maxiter):
-        L, _ = inverse_kinematics(a, b, R, p)
+    a, bT = np.asarray(a, float), np.asarray(b, float).T
+    for _ in range(maxiter + 1):
+        Rb = np.swapaxes(R @ bT, -1, -2)  # (K, 6, 3): R b_i, shared by the legs and J_x (Eq. 37, 40)
+        r = p[..., None, :] + Rb - a
+        L = np.sqrt(np.einsum("...ij,...ij->...i", r, r))
         err = L - lengths
         res = np.max(np.abs(err), axis=-1)
-        if np.all(res < tol):
+        if np.all(res < tol) or _ == maxiter:
             break
-        dx = np.linalg.solve(kinematic_jacobian(a, b, R, p), -err[..., None])[..., 0]
+        sv = r / L[..., None]
+        J = np.concatenate([sv, np.cross(Rb, sv)], axis=-1)
+        dx = np.linalg.solve(J, -err[..., None])[..., 0]
         p = p + dx[..., :3]
         R = _exp_so3_batch(dx[..., 3:]) @ R
-    L, _ = inverse_kinematics(a, b, R, p)
-    return R, p, np.max(np.abs(L - lengths), axis=-1)
+    return R, p, res
 
 
 def nominal_pose(a: ArrayLike, b: ArrayLike, length_mid: float) -> np.ndarray:

@@ -20,6 +20,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
+from service.cli_service import register as _reg_srv  # noqa: E402
+_reg_srv(app)
+
 
 @app.callback()
 def _group():

@@ -1,0 +1,384 @@
+"""Job store of the planning service (SQLAlchemy 2; SQLite by default, PostgreSQL by URL).
+
+Tables (schema created and upgraded by Alembic, ``service/migrations``):
+- ``jobs``: one row per job (plan, stiffness map, simulation): kind, state, progress and stage,
+  timestamps, the stored input (JSON), the idempotency key and a hash of its request, the number
+  of attempts (restart recovery), the cancel flag, the summary or the error (JSON).
+- ``artefacts``: the large results of a job (trajectory CSV, metadata JSON, plot PNGs, the HTML
+  report), stored IN the database as binary rows (so a result is written in the same
+  transaction as its job's ``succeeded`` state: after a kill -9 a job is either finished with
+  all its artefacts or not finished at all).
+- ``batches``: a group of plan jobs submitted together.
+
+States: queued -> running -> succeeded | failed | cancelled; queued -> cancelled.
+Recovery (:meth:`JobStore.recover`): a job found ``running`` at start-up ran in a server that
+died; it is queued again once, and marked failed (with the reason) when it was already retried.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Iterable, Optional
+
+from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine,
+                        event, func, select, update)
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
+
+STATES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINAL_STATES = ("succeeded", "failed", "cancelled")
+MAX_ATTEMPTS = 2  # a job whose server died twice while running it is failed, not retried again
+
+
+def default_db_path() -> Path:
+    """The embedded database used when no URL is given: ``./stiffplan-service.db`` (the working
+    directory of ``stiffplan serve``); artefacts live inside it."""
+    return Path("stiffplan-service.db")
+
+
+def sqlite_url(path: Path) -> str:
+    return f"sqlite:///{Path(path).resolve()}"
+
+
+def normalise_url(url: str) -> str:
+    """``postgresql://`` -> the psycopg 3 driver; anything else unchanged."""
+    if url.startswith("postgresql://") or url.startswith("postgres://"):
+        return "postgresql+psycopg://" + url.split("://", 1)[1]
+    return url
+
+
+def now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def iso(t: Optional[datetime]) -> Optional[str]:
+    if t is None:
+        return None
+    if t.tzinfo is None:  # SQLite drops the zone; every time stored is UTC
+        t = t.replace(tzinfo=timezone.utc)
+    return t.isoformat().replace("+00:00", "Z")
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class BatchRow(Base):
+    __tablename__ = "batches"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    idempotency_key: Mapped[Optional[str]] = mapped_column(String(200), unique=True, nullable=True)
+    request_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+
+
+class JobRow(Base):
+    __tablename__ = "jobs"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    kind: Mapped[str] = mapped_column(String(32))
+    state: Mapped[str] = mapped_column(String(16), index=True)
+    progress: Mapped[float] = mapped_column(Float, default=0.0)
+    stage: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    started_at: Mapped[Optional[datetime]] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[Optional[datetime]] = mapped_column(DateTime(timezone=True), nullable=True)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    input_json: Mapped[str] = mapped_column(Text)
+    idempotency_key: Mapped[Optional[str]] = mapped_column(String(200), unique=True, nullable=True)
+    request_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
+    summary_json: Mapped[Optional[str]] = mapped_column(Text, nullable=True)
+    error_json: Mapped[Optional[str]] = mapped_column(Text, nullable=True)
+    batch_id: Mapped[Optional[str]] = mapped_column(String(32), ForeignKey("batches.id"), nullable=True, index=True)
+
+
+class ArtefactRow(Base):
+    __tablename__ = "artefacts"
+    job_id: Mapped[str] = mapped_column(String(32), ForeignKey("jobs.id", ondelete="CASCADE"), primary_key=True)
+    name: Mapped[str] = mapped_column(String(128), primary_key=True)
+    media_type: Mapped[str] = mapped_column(String(64))
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+
+
+@dataclass(frozen=True)
+class Job:
+    """A snapshot of one job row (what the API and the executors read)."""
+
+    id: str
+    kind: str
+    state: str
+    progress: float
+    stage: Optional[str]
+    created_at: Optional[str]
+    started_at: Optional[str]
+    finished_at: Optional[str]
+    updated_at: Optional[str]
+    input: dict
+    attempts: int
+    cancel_requested: bool
+    summary: Optional[dict]
+    error: Optional[dict]
+    batch_id: Optional[str]
+
+    @property
+    def final(self) -> bool:
+        return self.state in FINAL_STATES
+
+
+def _snap(r: JobRow) -> Job:
+    return Job(r.id, r.kind, r.state, float(r.progress or 0.0), r.stage, iso(r.created_at), iso(r.started_at),
+               iso(r.finished_at), iso(r.updated_at), json.loads(r.input_json), int(r.attempts or 0),
+               bool(r.cancel_requested), json.loads(r.summary_json) if r.summary_json else None,
+               json.loads(r.error_json) if r.error_json else None, r.batch_id)
+
+
+def request_hash(payload: Any) -> str:
+    """SHA-256 of the canonical JSON of a request (an idempotency key must not change meaning)."""
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+class IdempotencyConflict(Exception):
+    """The Idempotency-Key was used before with a different request."""
+
+
+def make_engine(url: str) -> Engine:
+    url = normalise_url(url)
+    if url.startswith("sqlite"):
+        eng = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
+
+        @event.listens_for(eng, "connect")
+        def _pragmas(dbapi_conn, _):  # durability against kill -9 and concurrent readers
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA synchronous=FULL")
+            cur.execute("PRAGMA foreign_keys=ON")
+            cur.execute("PRAGMA busy_timeout=30000")
+            cur.close()
+        return eng
+    return create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+
+
+def migrate(url: str) -> None:
+    """Bring the database at ``url`` to the newest schema (Alembic ``upgrade head``)."""
+    from alembic import command
+    from alembic.config import Config
+    cfg = Config()
+    cfg.set_main_option("script_location", str(Path(__file__).with_name("migrations")))
+    cfg.set_main_option("sqlalchemy.url", normalise_url(url).replace("%", "%%"))
+    command.upgrade(cfg, "head")
+
+
+class JobStore:
+    """All reads and writes of jobs, batches and artefacts (thread-safe: a session per call)."""
+
+    def __init__(self, url: str, run_migrations: bool = True):
+        self.url = normalise_url(url)
+        if run_migrations:
+            migrate(self.url)
+        self.engine = make_engine(self.url)
+        self._session = sessionmaker(self.engine, expire_on_commit=False)
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def ping(self) -> bool:
+        with self.engine.connect() as c:
+            c.exec_driver_sql("SELECT 1")
+        return True
+
+    # ------------------------------------------------------------------ creation
+    def create(self, kind: str, payload: dict, idempotency_key: str | None = None,
+               batch_id: str | None = None, session: Session | None = None) -> tuple[Job, bool]:
+        """Insert a queued job; with an idempotency key seen before return (that job, False)."""
+        h = request_hash({"kind": kind, **payload})
+        own = session is None
+        s = session or self._session()
+        try:
+            if idempotency_key is not None:
+                old = s.scalar(select(JobRow).where(JobRow.idempotency_key == idempotency_key))
+                if old is not None:
+                    if old.request_hash != h:
+                        raise IdempotencyConflict(idempotency_key)
+                    return _snap(old), False
+            t = now()
+            row = JobRow(id=uuid.uuid4().hex, kind=kind, state="queued", progress=0.0, stage="queued",
+                         created_at=t, updated_at=t, input_json=json.dumps(payload), attempts=0,
+                         idempotency_key=idempotency_key, request_hash=h, cancel_requested=False,
+                         batch_id=batch_id)
+            s.add(row)
+            if own:
+                try:
+                    s.commit()
+                except Exception:  # a concurrent request with the same key won the race
+                    s.rollback()
+                    if idempotency_key is None:
+                        raise
+                    old = s.scalar(select(JobRow).where(JobRow.idempotency_key == idempotency_key))
+                    if old is None:
+                        raise
+                    if old.request_hash != h:
+                        raise IdempotencyConflict(idempotency_key) from None
+                    return _snap(old), False
+            else:
+                s.flush()
+            return _snap(row), True
+        finally:
+            if own:
+                s.close()
+
+    def create_batch(self, items: list[tuple[str, dict]], idempotency_key: str | None = None
+                     ) -> tuple[str, list[Job], bool]:
+        """A batch of jobs [(kind, payload)] in one transaction; returns (batch id, jobs, created)."""
+        h = request_hash([[k, p] for k, p in items])
+        with self._session() as s:
+            if idempotency_key is not None:
+                old = s.scalar(select(BatchRow).where(BatchRow.idempotency_key == idempotency_key))
+                if old is not None:
+                    if old.request_hash != h:
+                        raise IdempotencyConflict(idempotency_key)
+                    return old.id, self.batch_jobs(old.id), False
+            b = BatchRow(id=uuid.uuid4().hex, created_at=now(), idempotency_key=idempotency_key, request_hash=h)
+            s.add(b)
+            s.flush()
+            jobs = [self.create(k, p, batch_id=b.id, session=s)[0] for k, p in items]
+            s.commit()
+            return b.id, jobs, True
+
+    # ------------------------------------------------------------------ reads
+    def get(self, job_id: str) -> Optional[Job]:
+        with self._session() as s:
+            r = s.get(JobRow, job_id)
+            return _snap(r) if r is not None else None
+
+    def list_jobs(self, limit: int = 100, kind: str | None = None) -> list[Job]:
+        with self._session() as s:
+            q = select(JobRow).order_by(JobRow.created_at.desc()).limit(limit)
+            if kind is not None:
+                q = q.where(JobRow.kind == kind)
+            return [_snap(r) for r in s.scalars(q)]
+
+    def batch_exists(self, batch_id: str) -> bool:
+        with self._session() as s:
+            return s.get(BatchRow, batch_id) is not None
+
+    def batch_jobs(self, batch_id: str) -> list[Job]:
+        with self._session() as s:
+            q = select(JobRow).where(JobRow.batch_id == batch_id).order_by(JobRow.created_at, JobRow.id)
+            return [_snap(r) for r in s.scalars(q)]
+
+    def queued(self, limit: int = 50) -> list[Job]:
+        with self._session() as s:
+            q = (select(JobRow).where(JobRow.state == "queued").order_by(JobRow.created_at, JobRow.id)
+                 .limit(limit))
+            return [_snap(r) for r in s.scalars(q)]
+
+    def count(self, state: str | None = None) -> int:
+        with self._session() as s:
+            q = select(func.count()).select_from(JobRow)
+            if state is not None:
+                q = q.where(JobRow.state == state)
+            return int(s.scalar(q))
+
+    def artefact(self, job_id: str, name: str) -> Optional[tuple[str, bytes]]:
+        with self._session() as s:
+            r = s.get(ArtefactRow, (job_id, name))
+            return (r.media_type, r.data) if r is not None else None
+
+    def artefact_names(self, job_id: str) -> list[str]:
+        with self._session() as s:
+            return list(s.scalars(select(ArtefactRow.name).where(ArtefactRow.job_id == job_id)
+                                  .order_by(ArtefactRow.name)))
+
+    # ------------------------------------------------------------------ transitions
+    def claim(self, job_id: str) -> Optional[Job]:
+        """queued -> running (atomically; None when another claimer won or it was cancelled)."""
+        t = now()
+        with self._session() as s:
+            n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "queued")
+                          .values(state="running", started_at=t, updated_at=t, stage="starting", progress=0.0,
+                                  attempts=JobRow.attempts + 1)).rowcount
+            s.commit()
+            return _snap(s.get(JobRow, job_id)) if n == 1 else None
+
+    def set_progress(self, job_id: str, stage: str, fraction: float) -> None:
+        with self._session() as s:
+            s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
+                      .values(stage=stage[:64], progress=min(max(float(fraction), 0.0), 1.0), updated_at=now()))
+            s.commit()
+
+    def succeed(self, job_id: str, summary: dict, artefacts: Iterable[tuple[str, str, bytes]]) -> bool:
+        """running -> succeeded with its summary and artefacts [(name, media type, data)], in one
+        transaction; False (nothing written) when the job is no longer running (cancelled)."""
+        t = now()
+        with self._session() as s:
+            n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
+                          .values(state="succeeded", progress=1.0, stage="done", finished_at=t, updated_at=t,
+                                  summary_json=json.dumps(summary))).rowcount
+            if n != 1:
+                s.rollback()
+                return False
+            for name, media, data in artefacts:
+                s.merge(ArtefactRow(job_id=job_id, name=name, media_type=media, data=data))
+            s.commit()
+            return True
+
+    def fail(self, job_id: str, error: dict, state: str = "failed") -> bool:
+        """running|queued -> failed (or cancelled) with the error body."""
+        t = now()
+        with self._session() as s:
+            n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state.in_(("running", "queued")))
+                          .values(state=state, finished_at=t, updated_at=t, error_json=json.dumps(error),
+                                  stage=state)).rowcount
+            s.commit()
+            return n == 1
+
+    def request_cancel(self, job_id: str) -> Optional[Job]:
+        """Queued: cancelled at once. Running: the cancel flag is set (the executor stops it)."""
+        with self._session() as s:
+            t = now()
+            s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "queued")
+                      .values(state="cancelled", stage="cancelled", finished_at=t, updated_at=t,
+                              cancel_requested=True,
+                              error_json=json.dumps({"code": "cancelled", "message": "cancelled before it started",
+                                                     "field": None, "line": None})))
+            s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
+                      .values(cancel_requested=True, updated_at=t))
+            s.commit()
+            r = s.get(JobRow, job_id)
+            return _snap(r) if r is not None else None
+
+    def cancel_requested(self) -> list[str]:
+        """Ids of running jobs whose cancellation was asked for."""
+        with self._session() as s:
+            return list(s.scalars(select(JobRow.id).where(JobRow.state == "running",
+                                                          JobRow.cancel_requested.is_(True))))
+
+    def recover(self) -> tuple[list[str], list[str]]:
+        """At start-up: jobs left ``running`` by a dead server are queued again (first death) or
+        failed (second death). Returns (requeued ids, failed ids)."""
+        requeued, failed = [], []
+        t = now()
+        with self._session() as s:
+            for r in s.scalars(select(JobRow).where(JobRow.state == "running")):
+                if r.cancel_requested:
+                    r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
+                    r.error_json = json.dumps({"code": "cancelled", "message": "cancelled (the server stopped "
+                                               "while the job was being cancelled)", "field": None, "line": None})
+                    failed.append(r.id)
+                elif r.attempts >= MAX_ATTEMPTS:
+                    r.state, r.stage, r.finished_at = "failed", "failed", t
+                    r.error_json = json.dumps({
+                        "code": "server_died", "field": None, "line": None,
+                        "message": f"the server stopped {r.attempts} times while running this job; "
+                                   "it is not retried again"})
+                    failed.append(r.id)
+                else:
+                    r.state, r.stage, r.progress, r.started_at = "queued", "queued (server restarted)", 0.0, None
+                    requeued.append(r.id)
+                r.updated_at = t
+            s.commit()
+        return requeued, failed

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.config import ServiceConfig, key_ok
+from service.maps import StiffnessMapRequest
 from service.store import IdempotencyConflict, Job, JobStore
 
 log = logging.getLogger("stiffplan.service")
@@ -406,6 +407,9 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
         from service.tasks import resolve_robot
         try:
             rb = resolve_robot(req.robot)
+            if len(req.joints) != rb.n_serial:
+                raise ApiError(422, "invalid_input", f"joints: {len(req.joints)} values; {rb.name} has "
+                               f"{rb.n_serial} serial joints ({', '.join(rb.joint_names)})", "joints")
             return stiffness_job(rb, req.joints, req.pose, req.load).model_dump(mode="json")
         except StiffplanError as e:
             raise _stiffplan_error(e) from None
@@ -593,8 +597,6 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
         return {"id": batch_id, "state": st, "counts": counts, "jobs": [status_of(j) for j in jobs]}
 
     # ------------------------------------------------------------------ stiffness maps
-    from service.maps import StiffnessMapRequest
-
     @app.post("/v1/stiffness-maps", tags=["stiffness maps"], status_code=202, dependencies=[Depends(require_key)],
               response_model=JobAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
     def submit_map(req: StiffnessMapRequest, idempotency_key: Optional[str] = Header(None)):

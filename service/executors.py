@@ -75,6 +75,9 @@ def _die_with_parent() -> None:
 def worker_main(conn, cancel_event, warm: bool) -> None:
     """Loop of one worker process: receive (task id, kind, payload), send progress and result."""
     _die_with_parent()
+    # one thread per worker: the pool is the parallelism (BLAS threads would oversubscribe the cores)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     ppid = os.getppid()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C goes to the server, which stops us
     from dynamics.errors import Cancelled, StiffplanError

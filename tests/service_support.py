@@ -82,13 +82,13 @@ class Server:
             self.proc.wait(5)
 
 
-def wait_final(client: httpx.Client, loc: str, timeout: float = 120.0) -> dict:
+def wait_final(client: httpx.Client, loc: str, timeout: float = 120.0, every: float = 0.1) -> dict:
     t_end = time.monotonic() + timeout
     while time.monotonic() < t_end:
         st = client.get(loc).json()
         if st["state"] in ("succeeded", "failed", "cancelled"):
             return st
-        time.sleep(0.1)
+        time.sleep(every)
     raise TimeoutError(f"{loc} not finished after {timeout} s: {st}")
 
 

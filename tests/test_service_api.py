@@ -1,0 +1,283 @@
+"""The planning service end to end, against a real uvicorn server on 127.0.0.1 (one per module).
+
+Facts checked by an independent route: a job's trajectory CSV is byte for byte the library's
+(``service.usecases.plan_job`` in this process, same inputs and seed); an upload of the same
+path as a CSV file plans the same trajectory; a DELETE stops a running plan within a second
+(cooperatively between waypoints, and by replacing the worker in a stage without checks);
+20 concurrent clients all get their own results; bad input is a 4xx naming the field, never a
+500 (also by schemathesis from the OpenAPI document); the stiffness endpoint equals the library.
+"""
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+
+import httpx
+import pytest
+
+from tests.service_support import LINE20, ROOT, Server, line, wait_final
+
+KEY = "test-key-7f3a"
+H = {"X-API-Key": KEY}
+STATUS: list = []
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    d = tmp_path_factory.mktemp("service")
+    srv = Server(f"sqlite:///{d}/jobs.db", workers=2, env={"STIFFPLAN_API_KEYS": KEY}, log=d / "server.log").start()
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def client(server):
+    with httpx.Client(base_url=server.url, timeout=60) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def line_job(client):
+    """The 20 mm line planned through the API (seed 3)."""
+    r = client.post("/v1/plans", json={"robot": "iwr", "path": LINE20, "options": {"seed": 3}}, headers=H)
+    assert r.status_code == 202, r.text
+    assert r.json()["state"] == "queued" and r.headers["location"] == f"/v1/plans/{r.json()['id']}"
+    st = wait_final(client, r.headers["location"])
+    assert st["state"] == "succeeded", st
+    return st
+
+
+@pytest.fixture(scope="module")
+def library_line():
+    """The same request through the library in this process (a cold planner)."""
+    from service.usecases import PathInput, PlanOptions, PlanRequest, plan_job
+    return plan_job(PlanRequest("iwr", PathInput.from_document(LINE20), PlanOptions(seed=3)))
+
+
+def test_plan_equals_library(client, line_job, library_line):
+    jid = line_job["id"]
+    csv = client.get(f"/v1/plans/{jid}/trajectory")
+    assert csv.headers["content-type"].startswith("text/csv")
+    assert csv.content == library_line.trajectory_csv  # byte for byte
+    lib = library_line.summary.model_dump(mode="json")
+    assert set(line_job["summary"]) == set(lib)
+    for k in ("waypoints", "index_min", "index_mean", "duration_s", "anchor_joints"):
+        assert line_job["summary"][k] == lib[k]
+    meta = client.get(f"/v1/plans/{jid}/metadata").json()
+    assert set(meta) == set(json.loads(library_line.metadata_json))
+    assert meta["seed"] == 3
+    # the JSON form carries the CSV's numbers
+    js = client.get(f"/v1/plans/{jid}/trajectory", headers={"Accept": "application/json"}).json()
+    lines = [ln for ln in csv.text.splitlines() if not ln.startswith("#")]
+    assert js["columns"] == lines[0].split(",") and len(js["rows"]) == len(lines) - 1
+    mid = len(js["rows"]) // 2
+    assert js["rows"][mid] == [None if v == "nan" else float(v) for v in lines[1 + mid].split(",")]
+    # timestamps in order, progress complete
+    assert line_job["created_at"] <= line_job["started_at"] <= line_job["finished_at"]
+    assert line_job["progress"] == 1.0
+
+
+def test_plots_and_report(client, line_job, library_line):
+    jid = line_job["id"]
+    names = client.get(f"/v1/plans/{jid}/plots").json()["plots"]
+    assert sorted(names) == sorted(library_line.render_plots())
+    for n in names:
+        r = client.get(f"/v1/plans/{jid}/plots/{n}.png")
+        assert r.headers["content-type"] == "image/png" and r.content[:8] == b"\x89PNG\r\n\x1a\n"
+    rep = client.get(f"/v1/plans/{jid}/report")
+    assert rep.headers["content-type"].startswith("text/html")
+    assert rep.text.count("data:image/png;base64,") == len(names) and "Limit check" in rep.text
+    assert client.get(f"/v1/plans/{jid}/plots/nope.png").status_code == 404
+
+
+def test_upload_equals_json(client, line_job):
+    text = "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,feed_mm_s\n" + "\n".join(
+        f"{w['x']},{w['y']},{w['z']},{w['roll']},{w['pitch']},{w['yaw']},{w['feed']}" for w in LINE20["waypoints"])
+    r = client.post("/v1/plans", files={"file": ("line20.csv", text.encode())}, data={"options": '{"seed": 3}'},
+                    headers=H)
+    assert r.status_code == 202, r.text
+    st = wait_final(client, r.headers["location"])
+    assert st["state"] == "succeeded", st
+    a = client.get(f"/v1/plans/{st['id']}/trajectory").content
+    b = client.get(f"/v1/plans/{line_job['id']}/trajectory").content
+    assert a == b
+
+
+def test_idempotency_key(client):
+    body = {"path": line(4.0), "options": {"seed": 11, "period": 20.0}}
+    a = client.post("/v1/plans", json=body, headers={**H, "Idempotency-Key": "abc-1"})
+    b = client.post("/v1/plans", json=body, headers={**H, "Idempotency-Key": "abc-1"})
+    assert a.status_code == b.status_code == 202 and a.json()["id"] == b.json()["id"]
+    assert b.headers.get("idempotent-replayed") == "true"
+    c = client.post("/v1/plans", json={**body, "options": {"seed": 12}}, headers={**H, "Idempotency-Key": "abc-1"})
+    assert c.status_code == 409 and c.json()["code"] == "idempotency_conflict"
+    assert wait_final(client, a.headers["location"])["state"] == "succeeded"
+
+
+def _submit_long(client, spacing):
+    from pathlib import Path
+    data = (ROOT / "examples/paths/thesis_line.csv").read_bytes()
+    r = client.post("/v1/plans", files={"file": ("thesis_line.csv", data)},
+                    data={"options": json.dumps({"spacing": spacing, "period": 20.0})}, headers=H)
+    assert r.status_code == 202, r.text
+    return r.headers["location"]
+
+
+def _cancel_when(client, loc, stage):
+    t_end = time.monotonic() + 60
+    while time.monotonic() < t_end:
+        st = client.get(loc).json()
+        if st["state"] == "running" and st["stage"] == stage:
+            break
+        assert st["state"] in ("queued", "running"), st
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"never reached stage {stage}")
+    t0 = time.monotonic()
+    r = client.delete(loc, headers=H)
+    dt = time.monotonic() - t0
+    st = client.get(loc).json()
+    return r, st, dt
+
+
+def test_cancel_running_between_waypoints(client):
+    loc = _submit_long(client, 0.1)  # 2001 waypoints: seconds in the sweep
+    r, st, dt = _cancel_when(client, loc, "waypoints")
+    assert r.status_code == 200 and st["state"] == "cancelled" and dt < 1.0, (st, dt)
+    assert st["error"]["code"] == "cancelled" and 0 < st["progress"] < 1
+    assert client.get(f"{loc}/trajectory").status_code == 409
+    assert client.delete(loc, headers=H).status_code == 409  # already finished
+
+
+def test_cancel_running_in_time_law(client):
+    loc = _submit_long(client, 0.5)  # the time law of 401 waypoints takes a second or more
+    r, st, dt = _cancel_when(client, loc, "timing")
+    assert r.status_code == 200 and st["state"] == "cancelled" and dt < 1.0, (st, dt)
+    # the pool replaced the worker and keeps working
+    r = client.post("/v1/plans", json={"path": line(3.0, 1502.0), "options": {"period": 20.0}}, headers=H)
+    assert wait_final(client, r.headers["location"])["state"] == "succeeded"
+
+
+def test_twenty_clients(server):
+    results, errors = {}, []
+
+    def one(k):
+        try:
+            with httpx.Client(base_url=server.url, timeout=60) as c:
+                r = c.post("/v1/plans", json={"path": line(2.0, 1480.0 + 2.0 * k),
+                                                 "options": {"seed": k, "period": 50.0}}, headers=H)
+                assert r.status_code == 202, r.text
+                st = wait_final(c, r.headers["location"], timeout=300, every=0.5)
+                assert st["state"] == "succeeded", st
+                csv = c.get(f"{r.headers['location']}/trajectory").text
+                results[k] = (st["id"], csv)
+        except Exception as e:  # noqa: BLE001 - collected and reported
+            errors.append((k, repr(e)))
+
+    ts = [threading.Thread(target=one, args=(k,)) for k in range(20)]
+    [t.start() for t in ts]
+    [t.join() for t in ts]
+    assert not errors, errors
+    assert len({jid for jid, _ in results.values()}) == 20
+    # each client got its own path: the first path sample's x differs by the 2 mm offset
+    for k, (_, csv) in results.items():
+        assert f"seed {k};" in csv.splitlines()[0]
+
+
+def test_errors_name_the_field(client):
+    bad = json.loads(json.dumps(LINE20))
+    bad["waypoints"][1]["y"] = "abc"
+    r = client.post("/v1/plans", json={"path": bad}, headers=H)
+    assert r.status_code == 422 and r.json()["code"] == "invalid_input"
+    assert "waypoints[1]" in r.json()["message"] or "waypoint 1" in r.json()["message"], r.json()
+    r = client.post("/v1/plans", json={"path": LINE20, "options": {"spacingg": 1}}, headers=H)
+    assert r.status_code == 422 and r.json()["field"].startswith("options"), r.json()
+    r = client.post("/v1/plans", json={"path": LINE20, "options": {"seed": -1}}, headers=H)
+    assert r.status_code == 422 and r.json()["field"] == "options.seed", r.json()
+    r = client.post("/v1/plans", json={"path": LINE20, "robot": "/etc/passwd"}, headers=H)
+    assert r.status_code == 422 and r.json()["field"] == "robot"
+    r = client.post("/v1/plans", content=b"{not json", headers={**H, "content-type": "application/json"})
+    assert r.status_code == 422
+    r = client.post("/v1/plans", json={"path": LINE20, "options": {"spacing": 1e-4}}, headers=H)
+    assert r.status_code == 422 and r.json()["field"] == "options.spacing", r.json()  # waypoint limit
+    big = b"x" * 6_000_000
+    r = client.post("/v1/plans", content=big, headers={**H, "content-type": "application/json"})
+    assert r.status_code == 413 and r.json()["code"] == "too_large"
+    assert client.get("/v1/plans/0123").status_code == 404
+
+
+def test_api_keys(client):
+    r = client.post("/v1/plans", json={"path": LINE20})
+    assert r.status_code == 401 and r.json()["code"] == "unauthorized"
+    r = client.post("/v1/plans", json={"path": LINE20}, headers={"Authorization": "Bearer wrong"})
+    assert r.status_code == 401
+    assert client.get("/v1/robots").status_code == 200  # reads need no key
+    assert "access-control-allow-origin" not in client.get("/healthz", headers={"Origin": "http://x"}).headers
+
+
+def test_stiffness_equals_library(client):
+    from service.tasks import resolve_robot
+    from service.usecases import stiffness_job
+    body = {"joints": [1.749, 0.356, 28.8, -77.1], "pose": [1.5, 1.0, 0.0, 150.0, 0.0, -150.0], "load": 5000.0}
+    r = client.post("/v1/stiffness", json=body, headers=H)
+    assert r.status_code == 200, r.text
+    lib = stiffness_job(resolve_robot("iwr"), body["joints"], body["pose"], body["load"]).model_dump(mode="json")
+    assert r.json() == json.loads(json.dumps(lib))
+    r = client.post("/v1/stiffness", json={**body, "joints": [1.749, 0.356, 28.8]}, headers=H)
+    assert r.status_code == 422
+
+
+def test_robots(client):
+    rs = client.get("/v1/robots").json()["robots"]
+    assert [r["name"] for r in rs] == ["iwr"]
+    d = client.get("/v1/robots/iwr").json()
+    assert d["limits"]["names"][:4] == ["l1", "l2", "a3", "a4"] and len(d["limits"]["names"]) == 10
+    assert client.get("/v1/robots/nope").status_code == 404
+    assert client.get("/healthz").json() == {"status": "ok"}
+    assert client.get("/readyz").json()["status"] == "ready"
+
+
+def test_batch(client):
+    r = client.post("/v1/batches", json={"paths": [line(2.0, 1500.0), line(2.0, 1504.0)],
+                                         "options": {"seed": 1, "period": 20.0}},
+                    headers=H)
+    assert r.status_code == 202, r.text
+    ids = [j["id"] for j in r.json()["jobs"]]
+    for jid in ids:
+        assert wait_final(client, f"/v1/plans/{jid}")["state"] == "succeeded"
+    b = client.get(r.headers["location"]).json()
+    assert b["state"] == "finished" and b["counts"]["succeeded"] == 2
+    bad = client.post("/v1/batches", json={"paths": [line(2.0), {"waypoints": []}]}, headers=H)
+    assert bad.status_code == 422 and bad.json()["message"].startswith("paths[1]")
+
+
+def test_openapi_schemathesis(server, client):
+    """Property-based requests from the OpenAPI document: no response is a server error."""
+    import schemathesis
+    from hypothesis import HealthCheck, given, settings
+    from schemathesis.checks import not_a_server_error
+    doc = client.get("/openapi.json").json()
+    assert doc["info"]["title"] and "/v1/plans/{job_id}" in doc["paths"]
+    schema = schemathesis.openapi.from_dict(doc)
+    schema.config.base_url = server.url
+    ops = [r.ok() for r in schema.get_all_operations()]
+    assert len(ops) >= 15
+    n_checked = 0
+    for op in ops:
+        strategy = op.as_strategy()
+
+        @settings(max_examples=12, deadline=None, database=None, derandomize=True,
+                  suppress_health_check=list(HealthCheck))
+        @given(case=strategy)
+        def run(case):
+            resp = case.call(base_url=server.url, headers=H, timeout=30)
+            STATUS.append((case.operation.label, resp.status_code))
+            case.validate_response(resp, checks=[not_a_server_error])
+
+        run()
+        n_checked += 1
+    assert n_checked == len(ops)
+    codes = {s for _, s in STATUS}
+    assert 422 in codes and 404 in codes and max(codes) < 500

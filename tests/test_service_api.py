@@ -253,6 +253,54 @@ def test_batch(client):
     assert bad.status_code == 422 and bad.json()["message"].startswith("paths[1]")
 
 
+def test_web_page_in_chromium(server, tmp_path):
+    """The web page in a real headless Chromium: submit a path file, wait, open the report,
+    and the plots are there (decoded images); a screenshot is kept in pytest's tmp dir."""
+    import shutil
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service as ChromeService
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as EC
+    from selenium.webdriver.support.ui import WebDriverWait
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver_bin = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+    assert chromium, "Chromium is not installed (apt-get install chromium chromium-driver; .ci/run does it)"
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = chromium
+    for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+              "--disable-background-networking", "--disable-component-update", "--disable-sync",
+              "--disable-dev-shm-usage", f"--user-data-dir={tmp_path / 'chromium-profile'}", "--window-size=1200,1600"):
+        opts.add_argument(a)
+    pf = tmp_path / "line6.json"
+    pf.write_text(json.dumps(line(6.0, 1496.0)))
+    drv = webdriver.Chrome(service=ChromeService(executable_path=driver_bin), options=opts)
+    try:
+        drv.get(server.url + "/")
+        drv.find_element(By.ID, "apikey").send_keys(KEY)
+        drv.find_element(By.ID, "file").send_keys(str(pf))
+        drv.find_element(By.ID, "submit").click()
+        wait = WebDriverWait(drv, 120, poll_frequency=0.2)
+        wait.until(lambda d: (d.find_element(By.ID, "msg").get_attribute("data-id") or "") != "")
+        jid = drv.find_element(By.ID, "msg").get_attribute("data-id")
+        # the list updates without a reload until the job has succeeded and offers its report
+        link = wait.until(EC.element_to_be_clickable((By.CSS_SELECTOR, f"#job-{jid} a.report")))
+        assert drv.find_element(By.CSS_SELECTOR, f"#job-{jid}").get_attribute("data-state") == "succeeded"
+        drv.save_screenshot(str(tmp_path / "jobs.png"))
+        link.click()
+        wait.until(EC.presence_of_element_located((By.ID, "summary")))
+        imgs = drv.find_elements(By.CSS_SELECTOR, "figure.plot img")
+        assert len(imgs) >= 3
+        for img in imgs:  # decoded by the browser: a real image with pixels
+            assert drv.execute_script("return arguments[0].complete && arguments[0].naturalWidth", img) > 100
+        ids = {f.get_attribute("id") for f in drv.find_elements(By.CSS_SELECTOR, "figure.plot")}
+        assert {"plot-index_along_path", "plot-joint_trajectories", "plot-leg_lengths"} <= ids
+        assert drv.find_elements(By.ID, "limits")
+        drv.save_screenshot(str(tmp_path / "report.png"))
+        assert (tmp_path / "report.png").stat().st_size > 10_000
+    finally:
+        drv.quit()
+
+
 def test_openapi_schemathesis(server, client):
     """Property-based requests from the OpenAPI document: no response is a server error."""
     import schemathesis

@@ -21,11 +21,29 @@ from dynamics.kinematics import build_model, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
 
 
-def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:
+@dataclass(frozen=True)
+class HybridIKExpressions:
+    """CasADi expressions of the hybrid IK of one configuration (see :func:`hybrid_ik_casadi`)."""
+
+    R4: object
+    p4: object
+    R45: object
+    p45: object
+    r: object
+    L: object
+    s: object
+    rb_tool: object
+    p_tool4: object
+    axes: list
+    origins: list
+    RB: object
+
+
+def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> HybridIKExpressions:
     """CasADi expressions of the hybrid inverse kinematics for one configuration.
 
     q: serial joints (n x 1); p_tool (3 x 1) [m] and R_tool (3 x 3) tool pose in the global frame.
-    Returns a dict with, in the base frame X4 unless said otherwise:
+    Returns, in the base frame X4 unless said otherwise:
       R4, p4        Stewart base pose in the global frame (serial FK)
       R45, p45      end-effector frame X5 relative to X4
       r (3x6), L (6x1), s (3x6)   leg vectors, lengths, unit vectors (Eq. 37)
@@ -50,18 +68,18 @@ def hybrid_ik_casadi(robot: RobotDescription, q, p_tool, R_tool) -> dict:
     s = r / ca.repmat(L.T, 3, 1)
     p_tool4 = R4.T @ (p_tool - p4)
     rb_tool = ca.repmat(p45 - p_tool4, 1, 6) + RB
-    return dict(R4=R4, p4=p4, R45=R45, p45=p45, r=r, L=L, s=s, rb_tool=rb_tool,
-                p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
+    return HybridIKExpressions(R4=R4, p4=p4, R45=R45, p45=p45, r=r, L=L, s=s, rb_tool=rb_tool,
+                               p_tool4=p_tool4, axes=axes, origins=origins, RB=RB)
 
 
-def stewart_singularity_measure_casadi(ik: dict, scale: float):
+def stewart_singularity_measure_casadi(ik: HybridIKExpressions, scale: float):
     """det of the Stewart kinematic Jacobian J_x (Eq. 40) with the rotation columns scaled
     by a length ``scale`` [m] so the measure is dimensionless; it vanishes at singularities."""
-    s = ik["s"]
+    s = ik.s
     rows = []
     for i in range(6):
         si = s[:, i]
-        rows.append(ca.horzcat(si.T, ca.cross(ik["RB"][:, i], si).T / scale))
+        rows.append(ca.horzcat(si.T, ca.cross(ik.RB[:, i], si).T / scale))
     return ca.det(ca.vertcat(*rows))
 
 
@@ -86,7 +104,9 @@ class HybridKinematics:
         pt = ca.SX.sym("p_tool", 3)
         Rv = ca.SX.sym("R_tool", 9)
         ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
-        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik["L"]]))
+        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
+        R4, p4, _, _ = serial_fk_casadi(robot, q)
+        self._fk = Batched(ca.Function("serial_fk", [q], [ca.reshape(R4, 9, 1), p4]))
 
     @cached_property
     def leg_range(self) -> tuple[float, float]:
@@ -119,6 +139,28 @@ class HybridKinematics:
                     for i in range(6) if not m[k, i] >= margin]
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
+
+    def tool_poses(self, q_full, R_guess, p_guess) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of the hybrid robot: tool positions (K, 3) [m] and rotations (K, 3, 3)
+        from full joint vectors (K, n + 6) (serial joints, then legs), by the serial FK and a
+        batched Newton Stewart FK started from guessed tool poses; also the leg residual (K,) [m]."""
+        from dynamics.stewart import forward_kinematics_batch
+        q_full = np.atleast_2d(np.asarray(q_full, float))
+        n = self.robot.n_serial
+        R4c, p4 = self._fk(q_full[:, :n])
+        R4 = R4c.reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major 9-vector -> matrix
+        Rt = rpy_to_matrix(self.robot.tool.rpy)
+        pt = np.asarray(self.robot.tool.origin, float)
+        R5 = np.asarray(R_guess) @ Rt.T
+        p5 = np.asarray(p_guess) - R5 @ pt
+        R4T = np.swapaxes(R4, 1, 2)
+        R45 = R4T @ R5
+        p45 = (R4T @ (p5 - p4)[..., None])[..., 0]
+        st = self.robot.stewart
+        R45, p45, res = forward_kinematics_batch(st.a, st.b, q_full[:, n:], R45, p45)
+        R5 = R4 @ R45
+        p5 = p4 + (R4 @ p45[..., None])[..., 0]
+        return p5 + R5 @ pt, R5 @ Rt, res
 
     def check(self, q, p_tool, R_tool, margin: float = 0.0) -> np.ndarray:
         """Leg lengths for one configuration; raises UnreachableError naming the legs."""

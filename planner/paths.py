@@ -12,6 +12,7 @@ File forms (see examples/paths/):
 - JSON segments: ``{"units", "start": {pose}, "feed": f, "segments": [{"type": "line", "to":
   {pose}}, {"type": "arc", "center": [x, y, z], "to": {pose}, "normal": [nx, ny, nz] (default +z),
   "direction": "ccw"|"cw" (default ccw, right-handed about normal)}]}``; discretised on load.
+- G-code programs (.nc, .gcode, .ngc, .tap): a documented RS274 subset, see planner.gcode.
 Units can also be passed as ``length_unit=`` / ``angle_unit=``; when both header and argument give
 a unit they must agree. A feed column without a unit is taken in <length unit>/s.
 Orientations are roll-pitch-yaw, R = Rz(yaw) Ry(pitch) Rx(roll) (dynamics.spatial).
@@ -201,18 +202,17 @@ def _pose(values: dict, where: str, units, text: bool = False):
 
 # ----------------------------------------------------------------------------- waypoint files
 
-def _read_csv(path: Path, length_unit, angle_unit):
-    """(labels, positions, rpy, feeds, length unit) from a CSV waypoint file."""
-    name, header, rows = path.name, None, []
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        for ln, line in enumerate(fh, 1):
-            if not line.strip() or line.lstrip().startswith("#"):
-                continue
-            fields = [f.strip() for f in next(csv.reader([line]))]
-            if header is None:
-                header = (ln, fields)
-            else:
-                rows.append((ln, fields))
+def _read_csv(name: str, text: str, length_unit, angle_unit):
+    """(labels, positions, rpy, feeds, length unit) from the text of a CSV waypoint file."""
+    header, rows = None, []
+    for ln, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        fields = [f.strip() for f in next(csv.reader([line]))]
+        if header is None:
+            header = (ln, fields)
+        else:
+            rows.append((ln, fields))
     if header is None:
         raise PathError(f"{name}: no header row (expected columns {_POSE_HINT}[, feed])")
     hln, cols = header
@@ -440,28 +440,87 @@ def _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing) -
 
 # ----------------------------------------------------------------------------- entry points
 
+PATH_EXTENSIONS = (".csv", ".json")
+GCODE_EXTENSIONS = (".nc", ".gcode", ".ngc", ".tap")  # read by planner.gcode
+
+
+def read_text_file(file, what: str = "path file") -> str:
+    """The UTF-8 text of a file (a BOM is dropped); InputError for a missing, non-regular or
+    non-UTF-8 file, naming the file and the byte offset."""
+    path = Path(file)
+    if path.is_dir():
+        raise PathError(f"{path}: is a directory, not a {what}", source=str(path))
+    if not path.is_file():
+        raise PathError(f"{path}: no such {what}", source=str(path))
+    return decode_text(path.read_bytes(), str(path))
+
+
+def decode_text(data: bytes, name: str) -> str:
+    """UTF-8 text of ``data`` (a BOM is dropped); PathError names the first bad byte's line."""
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise PathError(f"{name} line {line}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}); "
+                        "save the file as UTF-8", source=name, line=line) from None
+
+
 def load_path(file, length_unit: str | None = None, angle_unit: str | None = None, *,
               spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
-              max_jump: float | None = None) -> ToolPath:
-    """Load a .csv / .json waypoint file (returned as its waypoints, SI) or a .json segment file
-    (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]).
-    length_unit 'm'|'mm' and angle_unit 'deg'|'rad' supply or confirm the file's units;
-    max_jump [m] limits consecutive waypoint distance (default 10 x median spacing, >= 1e-6 m)."""
+              max_jump: float | None = None, orientation_rpy=None) -> ToolPath:
+    """Load a .csv / .json waypoint file (returned as its waypoints, SI), a .json segment file
+    (a JSON with "segments", returned discretised at spacing [m] / angle_spacing [rad]) or a
+    G-code program (.nc, .gcode, .ngc, .tap; planner.gcode.read_gcode, discretised likewise).
+    length_unit 'm'|'mm' ('mm'|'in' for G-code) and angle_unit 'deg'|'rad' ('deg' for G-code)
+    supply or confirm the file's units; max_jump [m] limits consecutive waypoint distance
+    (default 10 x median spacing, >= 1e-6 m); orientation_rpy (3,) [rad] fixes the tool
+    orientation of a G-code program without A B C words (G-code only)."""
     path = Path(file)
-    name, ext = path.name, path.suffix.lower()
-    if not path.is_file():
-        raise PathError(f"{path}: no such path file")
+    ext = path.suffix.lower()
+    if ext not in PATH_EXTENSIONS + GCODE_EXTENSIONS:
+        raise PathError(f"{path.name}: unknown extension {ext!r} (allowed: "
+                        f"{', '.join(PATH_EXTENSIONS + GCODE_EXTENSIONS)})", source=str(path))
+    return parse_path_text(read_text_file(path), path.name, ext, length_unit, angle_unit, spacing=spacing,
+                           angle_spacing=angle_spacing, max_jump=max_jump, orientation_rpy=orientation_rpy)
+
+
+def parse_path_text(text: str, name: str, ext: str, length_unit: str | None = None, angle_unit: str | None = None,
+                    *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
+                    max_jump: float | None = None, orientation_rpy=None) -> ToolPath:
+    """A path from the text of a path file of type ``ext`` (.csv, .json or a G-code extension);
+    ``name`` is used in messages. See :func:`load_path`."""
+    ext = ext.lower()
+    if ext in GCODE_EXTENSIONS:
+        from planner.gcode import read_gcode
+        if angle_unit not in (None, "deg"):
+            raise PathError(f"{name}: angle unit {angle_unit!r} is not allowed for G-code "
+                            f"(A B C words are in degrees: deg)", source=name)
+        return read_gcode(text, name, orientation_rpy=orientation_rpy, length_unit=length_unit, spacing=spacing,
+                          angle_spacing=angle_spacing)
+    if orientation_rpy is not None:
+        raise PathError(f"{name}: a fixed tool orientation applies to G-code files only "
+                        f"({', '.join(GCODE_EXTENSIONS)})", source=name)
     if ext == ".csv":
-        labels, poses, unit = _read_csv(path, length_unit, angle_unit)
+        labels, poses, unit = _read_csv(name, text, length_unit, angle_unit)
         return _build_waypoints(name, labels, poses, unit, max_jump)
     if ext != ".json":
-        raise PathError(f"{name}: unknown extension {ext!r} (allowed: .csv, .json)")
+        raise PathError(f"{name}: unknown extension {ext!r} (allowed: "
+                        f"{', '.join(PATH_EXTENSIONS + GCODE_EXTENSIONS)})", source=name)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8-sig"))
+        doc = json.loads(text)
     except json.JSONDecodeError as e:
-        raise PathError(f"{name} line {e.lineno}, column {e.colno}: invalid JSON ({e.msg})") from None
+        raise PathError(f"{name} line {e.lineno}, column {e.colno}: invalid JSON ({e.msg})", source=name,
+                        line=e.lineno) from None
+    return parse_path_document(doc, name, length_unit, angle_unit, spacing=spacing, angle_spacing=angle_spacing,
+                               max_jump=max_jump)
+
+
+def parse_path_document(doc, name: str = "path", length_unit: str | None = None, angle_unit: str | None = None,
+                        *, spacing: float = 1e-3, angle_spacing: float = np.radians(0.5),
+                        max_jump: float | None = None) -> ToolPath:
+    """A path from a JSON document (what a JSON path file holds: "waypoints" or "segments")."""
     if not isinstance(doc, dict):
-        raise PathError(f"{name}: top level is not an object (expected 'waypoints' or 'segments')")
+        raise PathError(f"{name}: top level is not an object (expected 'waypoints' or 'segments')", source=name)
     if "segments" in doc:
         return _read_segments(name, doc, length_unit, angle_unit, spacing, angle_spacing)
     labels, poses, unit = _read_json_waypoints(name, doc, length_unit, angle_unit)

@@ -14,10 +14,12 @@ global grid number, so the split does not change any value).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
-from planner.redundancy import global_search
+from dynamics.errors import Cancelled
+from planner.global_search import global_search
 
 
 @dataclass(frozen=True)
@@ -65,10 +67,12 @@ def map_anchor(planner, p_center, R, seed: int, locked: tuple[str, ...] = ("l1",
     return MapAnchor(True, best.message, best.q, float(best.index), locked)
 
 
-def stiffness_map(planner, points, R, anchor: MapAnchor, seed: int, first: int = 0) -> StiffnessMapResult:
+def stiffness_map(planner, points, R, anchor: MapAnchor, seed: int, first: int = 0,
+                  cancel: Callable[[], bool] | None = None) -> StiffnessMapResult:
     """Best index at each tool position of ``points`` (M, 3) [m] with orientation R and the
     ``anchor.locked`` joints at the anchor's values. ``first`` is the global number of
-    points[0] in its grid (the seed of point k is seed + first + k)."""
+    points[0] in its grid (the seed of point k is seed + first + k). ``cancel()`` returning
+    True stops between points (dynamics.errors.Cancelled)."""
     rb = planner.robot
     names = rb.joint_names
     fixed = {names.index(nm): float(anchor.q[names.index(nm)]) for nm in anchor.locked}
@@ -83,6 +87,8 @@ def stiffness_map(planner, points, R, anchor: MapAnchor, seed: int, first: int =
     methods = []
     nfev0 = planner.ev.nfev
     for k, p in enumerate(P):
+        if cancel is not None and cancel():
+            raise Cancelled("stiffness map cancelled")
         de = global_search(planner.ev, p, R, lo, hi, seed=seed + first + k, fixed=fixed)
         cands = [de] if de.success else []
         if de.success:

@@ -167,33 +167,36 @@ def _stiffplan_error(e) -> ApiError:
 
 
 def validate_plan(robot, path_payload: dict, options: dict, limits) -> dict:
-    """Check a plan request before it is queued (robot, options, path and its size); returns the
-    options as stored. Raises ApiError (422) naming the field."""
+    """Check a plan request before it is queued, as the library does before planning (robot,
+    options, path, size guard), plus the service's limits; returns the options as stored.
+    ``force`` cannot lift the service's limits (the check runs without it). Raises ApiError."""
     from dynamics.errors import StiffplanError
-    from service.usecases import PlanOptions
-    from service.tasks import resolve_robot
+    from service.tasks import check_plan
+    if not isinstance(options, dict):
+        raise ApiError(422, "invalid_input", "options: expected an object", "options")
+    doc = path_payload.get("document")
+    if doc is not None:
+        n_in = max((len(v) for k in ("waypoints", "segments") if isinstance(v := doc.get(k), list)), default=0)
+        if n_in > limits.max_input_waypoints:
+            raise ApiError(422, "too_large", f"path: {n_in} waypoints or segments; at most "
+                           f"{limits.max_input_waypoints} are accepted", "path")
+    check = {k: v for k, v in options.items() if k != "force"}
     try:
-        opts = PlanOptions(**options)
-    except ValidationError as e:
-        raise _validation_error(e, "options") from None
-    except TypeError as e:
-        raise ApiError(422, "invalid_input", f"options: {e}", "options") from None
-    try:
-        resolve_robot(robot)
-        from service.tasks import path_size
-        n_in, n_wp, length = path_size(path_payload, opts)
+        _, wp = check_plan({"robot": robot, "path": path_payload, "options": check})
     except StiffplanError as e:
-        raise _stiffplan_error(e) from None
-    if n_in > limits.max_input_waypoints:
-        raise ApiError(422, "too_large", f"path: {n_in} waypoints; at most {limits.max_input_waypoints} are "
-                       "accepted", "path.waypoints")
+        err = _stiffplan_error(e)
+        from service.usecases import PlanOptions
+        if err.field in PlanOptions.model_fields:  # a bare option name: say where it is in the request
+            err.field = f"options.{err.field}"
+        raise err from None
+    length = float(wp.s[-1])
     if length > limits.max_path_length_m:
         raise ApiError(422, "too_large", f"path: {length:.4g} m long; at most {limits.max_path_length_m:g} m are "
                        "accepted", "path")
-    if n_wp > limits.max_waypoints:
-        raise ApiError(422, "too_large", f"path: {n_wp} waypoints at spacing {opts.spacing:g} mm; at most "
+    if wp.n > limits.max_waypoints:
+        raise ApiError(422, "too_large", f"path: {wp.n} waypoints at the requested spacing; at most "
                        f"{limits.max_waypoints} are accepted (increase options.spacing)", "options.spacing")
-    return opts.model_dump(mode="json", exclude_unset=True)
+    return dict(options)
 
 
 def _csv_to_json(data: bytes) -> dict:
@@ -403,14 +406,13 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
     def stiffness(req: StiffnessRequest) -> dict:
         """The stiffness at the tool for given joints and pose (the keys of `stiffplan stiffness --json`)."""
         from dynamics.errors import StiffplanError
-        from service.usecases import stiffness_job
-        from service.tasks import resolve_robot
+        from service.tasks import resolve_robot, stiffness_summary
         try:
             rb = resolve_robot(req.robot)
             if len(req.joints) != rb.n_serial:
                 raise ApiError(422, "invalid_input", f"joints: {len(req.joints)} values; {rb.name} has "
                                f"{rb.n_serial} serial joints ({', '.join(rb.joint_names)})", "joints")
-            return stiffness_job(rb, req.joints, req.pose, req.load).model_dump(mode="json")
+            return stiffness_summary(rb, req.joints, req.pose, req.load)
         except StiffplanError as e:
             raise _stiffplan_error(e) from None
 

@@ -106,12 +106,12 @@ def worker_main(conn, cancel_event, warm: bool) -> None:
         if msg is None:
             return
         tid, kind, payload = msg
-        last = [0.0]
+        last = [0.0, None]
 
         def progress(stage, fraction, tid=tid):
             t = time.monotonic()
-            if t - last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0:
-                last[0] = t
+            if t - last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0 or stage != last[1]:
+                last[0], last[1] = t, stage
                 send(("progress", tid, str(stage), float(fraction)))
 
         def cancel():

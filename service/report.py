@@ -28,21 +28,14 @@ th{background:#f3f3f3}td.k{text-align:left;font-family:monospace}.ok{color:#060}
 img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}figure{margin:1em 0}h2{border-bottom:1px solid #ccc}"""
 
 
-def limit_check(result, robot) -> list[dict]:
-    """Per joint of the full vector: the range used, the peak |speed| and |acceleration| of the
-    sampled trajectory as a fraction of the description's limits (``robot.limits()``)."""
-    lim = robot.limits()
-    tr = result.trajectory
-    rows = []
-    for k, name in enumerate(lim.names):
-        q = tr.q[:, k]
-        pos_ok = bool(q.min() >= lim.lower[k] - 1e-9 and q.max() <= lim.upper[k] + 1e-9)
-        v = float(np.max(np.abs(tr.qd[:, k])) / lim.velocity[k]) if np.isfinite(lim.velocity[k]) else 0.0
-        a = float(np.max(np.abs(tr.qdd[:, k])) / lim.acceleration[k]) if np.isfinite(lim.acceleration[k]) else 0.0
-        rows.append({"joint": name, "min": float(q.min()), "max": float(q.max()), "lower": float(lim.lower[k]),
-                     "upper": float(lim.upper[k]), "position_ok": pos_ok, "speed_fraction": v,
-                     "acceleration_fraction": a})
-    return rows
+def verification(result, robot):
+    """The library's own limit check of the plan (planner.verify): the plan's when it carries
+    one, else checked here against the description's limits."""
+    v = getattr(result, "verification", None)
+    if v is None and result.trajectory is not None:
+        from planner.verify import verify_trajectory
+        v = verify_trajectory(result.trajectory, robot.limits())
+    return v
 
 
 def _fmt(v) -> str:
@@ -73,27 +66,34 @@ def render_report(artefacts, plots: Optional[Mapping[str, bytes]] = None, title:
     parts.append("</table>")
     s = res.settings
     parts.append("<h2>Stiffness index along the path</h2>")
-    parts.append(f"<p>index <b>{e(s.index)}</b>: min {res.index_min:.6g}, mean {res.index_mean:.6g} over "
+    parts.append(f"<p>index <b>{e(str(summary.get('index', '')))}</b>: min {res.index_min:.6g}, mean {res.index_mean:.6g} over "
                  f"{res.path.n} waypoints (anchor waypoint {res.anchor_index}); seed {res.seed}.</p>")
     order = [n for n in PLOT_TITLES if n in plots] + [n for n in plots if n not in PLOT_TITLES]
     for name in order:
         parts.append(f"<figure class='plot' id='plot-{e(name)}'>{_img(plots[name], name)}"
                      f"<figcaption>{e(PLOT_TITLES.get(name, name))}</figcaption></figure>")
-    if res.trajectory is not None:
-        parts.append("<h2>Limit check</h2><p>Sampled trajectory against the robot description's limits "
-                     f"(period {s.dt * 1e3:g} ms; 100 % = the limit).</p><table id='limits'><tr><th>joint</th>"
-                     "<th>min</th><th>max</th><th>lower</th><th>upper</th><th>position</th><th>peak speed</th>"
-                     "<th>peak acceleration</th></tr>")
-        for r in limit_check(res, robot):
-            ok = r["position_ok"]
-            cls = lambda f: "ok" if f <= 1.0 + 1e-6 else "bad"  # noqa: E731
-            parts.append(
-                f"<tr><td class='k'>{e(r['joint'])}</td><td>{r['min']:.6g}</td><td>{r['max']:.6g}</td>"
-                f"<td>{r['lower']:.6g}</td><td>{r['upper']:.6g}</td>"
-                f"<td class='{'ok' if ok else 'bad'}'>{'within' if ok else 'OUTSIDE'}</td>"
-                f"<td class='{cls(r['speed_fraction'])}'>{r['speed_fraction'] * 100:.1f} %</td>"
-                f"<td class='{cls(r['acceleration_fraction'])}'>{r['acceleration_fraction'] * 100:.1f} %</td></tr>")
+    v = verification(res, robot)
+    if v is not None:
+        parts.append(f"<h2>Limit check</h2><p id='limit-message' class='{'ok' if v.success else 'bad'}'>"
+                     f"{e(str(v.message))}</p><p>Peak of every sample against the robot description's limits "
+                     f"({v.n_samples} samples at {v.dt * 1e3:g} ms; 100 % = the limit; planner.verify).</p>"
+                     "<table id='limits'><tr><th>joint</th>" + "".join(f"<th>{e(k)}</th>" for k in v.checked
+                                                                       if k != "feed") + "</tr>")
+        for n, name in enumerate(v.names):
+            cells = []
+            for k in v.checked:
+                if k == "feed":
+                    continue
+                r = float(v.peak(k)[n])
+                cls = "ok" if not np.isfinite(r) or r <= 1.0 + 1e-3 else "bad"
+                cells.append(f"<td class='{cls}'>{r * 100:.1f} %</td>" if np.isfinite(r) else "<td>-</td>")
+            parts.append(f"<tr><td class='k'>{e(name)}</td>{''.join(cells)}</tr>")
         parts.append("</table>")
+        if "feed" in v.checked and np.isfinite(v.peak_feed):
+            parts.append(f"<p>tool speed against the feed: peak {v.peak_feed * 100:.1f} %</p>")
+        if v.violations:
+            parts.append("<ul id='violations'>" + "".join(f"<li>{e(x.describe())}</li>" for x in v.violations)
+                         + "</ul>")
     validation = getattr(artefacts, "validation", None)
     if validation is not None:
         parts.append("<h2>Validation (simulation)</h2><pre id='validation'>")

@@ -21,46 +21,26 @@ ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
 
 _lock = threading.Lock()
-_plan_cache = None
-_planners: dict = {}
+_cache = None
 
 
 def plan_cache():
-    """This process's PlannerCache (warm planners for plan jobs)."""
-    global _plan_cache
+    """This process's PlannerCache (warm planners for plan jobs and stiffness maps)."""
+    global _cache
     with _lock:
-        if _plan_cache is None:
-            from service.usecases import PlannerCache
-            _plan_cache = PlannerCache()
-        return _plan_cache
+        if _cache is None:
+            from planner.warm import PlannerCache
+            _cache = PlannerCache()
+        return _cache
 
 
 def resolve_robot(robot):
-    """A built-in name or a description dict (never a file on the server) -> RobotDescription."""
-    from dynamics.description import BUILTIN, load_robot, parse_robot
+    """A built-in name or a description dict -> RobotDescription; never a file on the server."""
     from dynamics.errors import InputError
-    if isinstance(robot, str):
-        if robot not in BUILTIN:
-            raise InputError(f"robot: {robot!r} is not a built-in robot (built-ins: {', '.join(BUILTIN)}); "
-                             "send a description as a JSON object instead", field="robot")
-        return load_robot(robot)
-    if isinstance(robot, dict):
-        return parse_robot(robot, source="request.robot")
-    raise InputError("robot: expected a built-in name or a description object", field="robot")
-
-
-def map_planner(robot, index: str, load: float):
-    """A warm planner.plan.Planner for stiffness maps, cached per (robot, index, load)."""
-    import json
-    from planner.plan import Planner
-    key = (json.dumps(robot, sort_keys=True), index, float(load))
-    with _lock:
-        pl = _planners.get(key)
-    if pl is None:
-        pl = Planner(resolve_robot(robot), index=index, tool_load=load)
-        with _lock:
-            _planners[key] = pl
-    return pl
+    from service.usecases import resolve_robot as _resolve
+    if not isinstance(robot, (str, dict)):
+        raise InputError("robot: expected a built-in name or a description object", field="robot")
+    return _resolve(robot, allow_files=False)
 
 
 WARM_UP_PATH = {"units": {"length": "mm", "angle": "deg", "feed": "mm/s"}, "waypoints": [
@@ -71,56 +51,56 @@ WARM_UP_PATH = {"units": {"length": "mm", "angle": "deg", "feed": "mm/s"}, "wayp
 def warm_up() -> None:
     """A worker's first act: plan a 2 mm line at point A with the default options, so that the
     built-in robot's planner (model, solvers) is compiled and cached before the first job."""
-    from service.usecases import PathInput, PlanOptions, PlanRequest, plan_job
-    req = PlanRequest(robot="iwr", path=PathInput.from_document(WARM_UP_PATH, name="warm-up"), options=PlanOptions())
-    plan_job(req, cache=plan_cache())
+    from service.usecases import PathInput, PlanRequest, plan_job
+    plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
+                         allow_robot_files=False), cache=plan_cache())
 
 
-def path_size(path_payload: dict, options) -> tuple[int, int, float]:
-    """(waypoints as sent, waypoints after discretisation at the options' spacing, length [m]) of a
-    stored path payload, for the service's input limits. Raises the path's InputError."""
-    import json
-    import tempfile
-    from pathlib import Path
-    from planner.paths import discretise, load_path
+def path_input(path_payload: dict):
+    """The stored path of a job -> service.usecases.PathInput (a document or an upload's bytes)."""
+    from service.usecases import PathInput
     if "document" in path_payload:
-        doc = path_payload["document"]
-        n_in = len(doc.get("waypoints") or doc.get("segments") or [])
-        name, data = path_payload.get("name", "request") + ".json", json.dumps(doc).encode()
-    else:
-        data = base64.b64decode(path_payload["bytes_b64"])
-        name = path_payload["filename"]
-        n_in = data.count(b"\n")
-    ext = Path(name).suffix.lower()
-    if ext not in (".csv", ".json"):
-        return n_in, 0, 0.0  # other formats (G-code): their size is checked by the job itself
-    with tempfile.TemporaryDirectory(prefix="stiffplan-check-") as d:
-        f = Path(d) / ("path" + ext)  # never a name chosen by the client
-        f.write_bytes(data)
-        sp, asp = options.spacing * 1e-3, float(np.radians(options.angle_spacing))
-        path = load_path(f, length_unit=options.length_unit, angle_unit=options.angle_unit, spacing=sp,
-                         angle_spacing=asp)
-    if "document" not in path_payload:
-        n_in = path.n
-    length = float(path.s[-1])
-    # the resampled count from the path's length and turning before resampling (cheap upper bound)
-    from planner.paths import relative_angles
-    turn = float(np.sum(relative_angles(path.rotations[:-1], path.rotations[1:]))) if path.n > 1 else 0.0
-    n_est = int(max(length / sp, turn / asp)) + path.n
-    if n_est > 200_000:
-        return n_in, n_est, length
-    return n_in, discretise(path, sp, asp).n, length
+        return PathInput.from_document(path_payload["document"], name=path_payload.get("name", "request path"))
+    return PathInput.from_bytes(base64.b64decode(path_payload["bytes_b64"]), path_payload["filename"])
 
 
 def plan_request(payload: dict):
-    """The stored payload of a plan job -> service.usecases.PlanRequest."""
-    from service.usecases import PathInput, PlanOptions, PlanRequest
-    p = payload["path"]
-    if "document" in p:
-        path = PathInput.from_document(p["document"], name=p.get("name", "request"))
-    else:
-        path = PathInput.from_bytes(base64.b64decode(p["bytes_b64"]), p["filename"])
-    return PlanRequest(robot=payload["robot"], path=path, options=PlanOptions(**payload.get("options", {})))
+    """The stored payload of a plan job -> service.usecases.PlanRequest (API naming of options)."""
+    from service.usecases import PlanRequest, parse_plan_options
+    return PlanRequest(robot=payload["robot"], path=path_input(payload["path"]),
+                       options=parse_plan_options(payload.get("options", {}), style="api"), style="api",
+                       allow_robot_files=False)
+
+
+def check_plan(payload: dict):
+    """Everything the library checks before planning (robot, options, path, size guard), without
+    planning: (request, discretised waypoints). Raises the library's InputError."""
+    from service.usecases import prepare
+    req = plan_request(payload)
+    robot, wp, settings = prepare(req)
+    return req, wp
+
+
+def stiffness_summary(robot, joints, pose, load: float) -> dict:
+    """What ``stiffplan stiffness --json`` prints, from the same inputs in the same units
+    (serial joints: prismatic m, revolute deg; pose x, y, z m and roll, pitch, yaw deg; load N)."""
+    from dynamics.errors import InputError
+    from dynamics.spatial import rpy_to_matrix
+    from stiffness.report import stiffness_report
+    vals = [float(v) for v in list(joints) + list(pose) + [load]]
+    if not all(np.isfinite(vals)):
+        raise InputError("joints, pose, load: every value must be finite", field="joints")
+    if not 0 < load < 1e9:
+        raise InputError(f"load: {load} must be a positive force in N (below 1e9)", field="load")
+    q = np.array([v if j.type == "prismatic" else np.radians(v) for v, j in zip(joints, robot.serial.joints)])
+    pv = np.asarray(pose, float)
+    return stiffness_report(robot, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load).to_dict()
+
+
+def map_planner(robot, index: str, load: float):
+    """Check out a warm planner for a stiffness map (context manager of the process's cache)."""
+    from planner.evaluator import ResolutionSettings
+    return plan_cache().checkout(resolve_robot(robot), ResolutionSettings(index=index, tool_load=load))
 
 
 def plan_artefacts(art) -> list[tuple[str, str, bytes]]:
@@ -138,6 +118,8 @@ def run_plan(payload: dict, progress: Optional[ProgressFn] = None, cancel: Optio
     """Plan job: (summary dict, artefacts)."""
     from service.usecases import plan_job
     art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
+    if progress is not None:
+        progress("rendering", 0.98)
     return art.summary.model_dump(mode="json"), plan_artefacts(art)
 
 
@@ -150,9 +132,9 @@ def _map_pose(payload: dict):
 
 def run_map_anchor(payload: dict, progress=None, cancel=None) -> dict:
     from planner.stiffness_map import map_anchor
-    pl = map_planner(payload["robot"], payload["index"], payload["load"])
     c, R = _map_pose(payload)
-    a = map_anchor(pl, c, R, seed=payload["seed"], locked=tuple(payload["lock"]))
+    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
+        a = map_anchor(pl, c, R, seed=payload["seed"], locked=tuple(payload["lock"]))
     return {"success": a.success, "message": str(a.message), "q": a.q.tolist(), "index": a.index,
             "locked": list(a.locked)}
 
@@ -160,13 +142,13 @@ def run_map_anchor(payload: dict, progress=None, cancel=None) -> dict:
 def run_map_chunk(payload: dict, progress=None, cancel=None) -> dict:
     """payload: the map request plus "anchor" (from run_map_anchor) and "first", "count"."""
     from planner.stiffness_map import MapAnchor, grid_points, stiffness_map
-    pl = map_planner(payload["robot"], payload["index"], payload["load"])
     c, R = _map_pose(payload)
     pts = grid_points(c, payload["size_mm"] * 1e-3, payload["points_per_side"])
     first, count = payload["first"], payload["count"]
     a = payload["anchor"]
     anchor = MapAnchor(True, a["message"], np.asarray(a["q"]), a["index"], tuple(a["locked"]))
-    r = stiffness_map(pl, pts[first:first + count], R, anchor, seed=payload["seed"], first=first)
+    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
+        r = stiffness_map(pl, pts[first:first + count], R, anchor, seed=payload["seed"], first=first, cancel=cancel)
     return {"first": first, "index": [None if not np.isfinite(v) else float(v) for v in r.index],
             "q": [[None if not np.isfinite(v) else float(v) for v in row] for row in r.q],
             "method": list(r.method), "nfev": r.nfev}

@@ -53,7 +53,8 @@ def line_job(client):
 def library_line():
     """The same request through the library in this process (a cold planner)."""
     from service.usecases import PathInput, PlanOptions, PlanRequest, plan_job
-    return plan_job(PlanRequest("iwr", PathInput.from_document(LINE20), PlanOptions(seed=3)))
+    from planner.warm import PlannerCache
+    return plan_job(PlanRequest("iwr", PathInput.from_document(LINE20), PlanOptions(seed=3)), cache=PlannerCache())
 
 
 def test_plan_equals_library(client, line_job, library_line):
@@ -151,9 +152,9 @@ def test_cancel_running_between_waypoints(client):
     assert client.delete(loc, headers=H).status_code == 409  # already finished
 
 
-def test_cancel_running_in_time_law(client):
-    loc = _submit_long(client, 0.5)  # the time law of 401 waypoints takes a second or more
-    r, st, dt = _cancel_when(client, loc, "timing")
+def test_cancel_running_while_rendering(client):
+    loc = _submit_long(client, 0.5)  # rendering the plots (no cancel checks) takes about a second
+    r, st, dt = _cancel_when(client, loc, "rendering")
     assert r.status_code == 200 and st["state"] == "cancelled" and dt < 1.0, (st, dt)
     # the pool replaced the worker and keeps working
     r = client.post("/v1/plans", json={"path": line(3.0, 1502.0), "options": {"period": 20.0}}, headers=H)
@@ -218,13 +219,16 @@ def test_api_keys(client):
 
 
 def test_stiffness_equals_library(client):
-    from service.tasks import resolve_robot
-    from service.usecases import stiffness_job
+    import subprocess
+    import sys
     body = {"joints": [1.749, 0.356, 28.8, -77.1], "pose": [1.5, 1.0, 0.0, 150.0, 0.0, -150.0], "load": 5000.0}
     r = client.post("/v1/stiffness", json=body, headers=H)
     assert r.status_code == 200, r.text
-    lib = stiffness_job(resolve_robot("iwr"), body["joints"], body["pose"], body["load"]).model_dump(mode="json")
-    assert r.json() == json.loads(json.dumps(lib))
+    cli = subprocess.run([sys.executable, "-m", "service.cli", "stiffness", "--joints", "1.749,0.356,28.8,-77.1",
+                          "--pose", "1.5,1.0,0,150,0,-150", "--load", "5000", "--json"], cwd=str(ROOT),
+                         capture_output=True, text=True, check=True, env={**__import__("os").environ,
+                                                                          "PYTHONPATH": str(ROOT)})
+    assert r.json() == json.loads(cli.stdout)  # the same keys and values as the CLI
     r = client.post("/v1/stiffness", json={**body, "joints": [1.749, 0.356, 28.8]}, headers=H)
     assert r.status_code == 422
 

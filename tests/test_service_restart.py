@@ -60,5 +60,6 @@ def test_kill9_during_plan_then_restart(tmp_path):
     finally:
         srv2.stop()
     from service.usecases import PathInput, PlanOptions, PlanRequest, plan_job
-    lib = plan_job(PlanRequest("iwr", PathInput.from_document(path), PlanOptions(**opts)))
+    from planner.warm import PlannerCache
+    lib = plan_job(PlanRequest("iwr", PathInput.from_document(path), PlanOptions(**opts)), cache=PlannerCache())
     assert csv == lib.trajectory_csv

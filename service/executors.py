@@ -304,6 +304,7 @@ class DaskBackend:
         self.futures: dict[str, tuple] = {}  # task id -> (future, task)
         self._ready = False
         self._cancelled: list[str] = []
+        self._last_progress = 0.0
 
     def start(self) -> None:
         from distributed import Client
@@ -338,40 +339,44 @@ class DaskBackend:
             self._cancelled.append(task_id)
 
     def poll(self, timeout: float) -> list[tuple]:
+        from distributed import wait as dask_wait
         out: list[tuple] = []
-        t_end = time.monotonic() + timeout
-        while True:
-            for tid in list(self._cancelled):
-                if tid in self.futures:
-                    del self.futures[tid]
-                    out.append(("cancelled", tid))
-            self._cancelled = []
+        for tid in self._cancelled:
+            if self.futures.pop(tid, None) is not None:
+                out.append(("cancelled", tid))
+        self._cancelled = []
+        t = time.monotonic()
+        if t - self._last_progress >= 0.5 and self.futures:  # progress: one scheduler round trip per 0.5 s
+            self._last_progress = t
             try:
                 n = self.queue.qsize()
                 items = self.queue.get(batch=n) if n else []
-            except Exception:  # noqa: BLE001
+            except Exception:  # noqa: BLE001 - progress is best effort
                 items = []
-            by_job = {t.job_id: tid for tid, (_, t) in self.futures.items()}
-            for job_id, stage, frac in items:
-                if job_id in by_job:
-                    out.append(("progress", by_job[job_id], stage, frac))
-            for tid, (fut, task) in list(self.futures.items()):
-                if fut.done():
-                    del self.futures[tid]
-                    try:
-                        r = fut.result()
-                    except Exception as e:  # noqa: BLE001 - lost worker, cancelled future, ...
-                        out.append(("error", tid, error_of(e)))
-                        continue
-                    if r[0] == "done":
-                        out.append(("done", tid, r[1]))
-                    elif r[0] == "cancelled":
-                        out.append(("cancelled", tid))
-                    else:
-                        out.append(("error", tid, r[1]))
-            if out or time.monotonic() >= t_end:
-                return out
-            time.sleep(0.02)
+            by_job = {task.job_id: tid for tid, (_, task) in self.futures.items()}
+            out.extend(("progress", by_job[j], stage, frac) for j, stage, frac in items if j in by_job)
+        if not out and self.futures:
+            try:
+                dask_wait([f for f, _ in self.futures.values()], timeout=timeout, return_when="FIRST_COMPLETED")
+            except Exception:  # noqa: BLE001 - a timeout: nothing finished
+                pass
+        elif not self.futures:
+            time.sleep(timeout)
+        for tid, (fut, task) in list(self.futures.items()):
+            if fut.done():
+                del self.futures[tid]
+                try:
+                    r = fut.result()
+                except Exception as e:  # noqa: BLE001 - lost worker, cancelled future, ...
+                    out.append(("error", tid, error_of(e)))
+                    continue
+                if r[0] == "done":
+                    out.append(("done", tid, r[1]))
+                elif r[0] == "cancelled":
+                    out.append(("cancelled", tid))
+                else:
+                    out.append(("error", tid, r[1]))
+        return out
 
     def close(self) -> None:
         if self.client is not None and not hasattr(self.address, "submit"):

@@ -257,6 +257,29 @@ def test_batch(client):
     assert bad.status_code == 422 and bad.json()["message"].startswith("paths[1]")
 
 
+def test_submit_cli(server, tmp_path, line_job, client):
+    """``stiffplan submit --out`` waits with a progress bar and downloads the results."""
+    import os
+    import subprocess
+    import sys
+    pf = tmp_path / "line20.json"
+    pf.write_text(json.dumps(LINE20))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(pf), "--server", server.url,
+                        "--options", '{"seed": 3}', "--out", str(out)], cwd=str(ROOT), capture_output=True,
+                       text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT), "STIFFPLAN_API_KEY": KEY})
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.splitlines()[-1])["state"] == "succeeded"
+    assert (out / "trajectory.csv").read_bytes() == client.get(f"/v1/plans/{line_job['id']}/trajectory").content
+    assert json.loads((out / "trajectory.json").read_text())["seed"] == 3
+    assert sorted(p.name for p in (out / "plots").iterdir()) == sorted(
+        f"{n}.png" for n in client.get(f"/v1/plans/{line_job['id']}/plots").json()["plots"])
+    bad = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(pf), "--server", server.url],
+                         cwd=str(ROOT), capture_output=True, text=True, timeout=120,
+                         env={**os.environ, "PYTHONPATH": str(ROOT), "STIFFPLAN_API_KEY": ""})
+    assert bad.returncode == 2 and "401" in bad.stderr
+
+
 def test_web_page_in_chromium(server, tmp_path):
     """The web page in a real headless Chromium: submit a path file, wait, open the report,
     and the plots are there (decoded images); a screenshot is kept in pytest's tmp dir."""

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import typer
@@ -52,7 +51,7 @@ def _floats(text: str, flag: str, n: int | None, names: list[str], units: list[s
     return vals
 
 
-def _state_values(text: Optional[str], flag: str, rb) -> Optional[list[float]]:
+def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     if text is None:
         return None
     names = rb.full_joint_names
@@ -66,7 +65,9 @@ def _run(fn, verbose: bool = False):
     from service import errors
     _logging(verbose)
     try:
-        return fn()
+        out_value = fn()
+        _compile_missing()
+        return out_value
     except typer.Exit:
         raise
     except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
@@ -74,6 +75,17 @@ def _run(fn, verbose: bool = False):
             raise
         err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
         raise typer.Exit(errors.exit_code(e))
+
+
+def _compile_missing() -> None:
+    """Start the background compilation of the model functions this process had to build (the
+    next command then loads them compiled: dynamics.casadi_cache)."""
+    from dynamics.casadi_cache import shared_cache
+    try:
+        shared_cache().build_in_background()
+    except OSError as e:  # an unwritable cache directory only costs speed
+        import logging
+        logging.getLogger(__name__).warning("compiled-function cache not written: %s", e)
 
 
 def _logging(verbose: bool) -> None:
@@ -150,21 +162,21 @@ def plan(
     angle_spacing: float = typer.Option(0.5, "--angle-spacing", help="Waypoint orientation spacing in deg."),
     out_csv: Path = typer.Option(Path("out/trajectory.csv"), "--out", help="Trajectory CSV (SI units); a JSON "
                                  "file with the metadata is written beside it (.json)."),
-    plots: Optional[Path] = typer.Option(None, "--plots", help="Directory for the PNG plots."),
+    plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots."),
     seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution), 0..2^32-1."),
-    feed: Optional[float] = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
+    feed: float | None = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
     load: float = typer.Option(5000.0, "--load", help="Tool load in N along the tool axis (deflection index)."),
-    length_unit: Optional[str] = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
-    angle_unit: Optional[str] = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
+    length_unit: str | None = typer.Option(None, "--length-unit", help="Path file length unit: m or mm."),
+    angle_unit: str | None = typer.Option(None, "--angle-unit", help="Path file angle unit: deg or rad."),
     smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
     max_loss: float = typer.Option(1.0, "--max-loss", help="Largest index loss the smoothing may trade, in %."),
     period: float = typer.Option(2.0, "--period", help="Control period of the sampled trajectory, in ms."),
-    anchor: Optional[int] = typer.Option(None, "--anchor", help="Waypoint index of the global search "
+    anchor: int | None = typer.Option(None, "--anchor", help="Waypoint index of the global search "
                                          "(default: the middle one)."),
-    start: Optional[str] = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
+    start: str | None = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
-    end: Optional[str] = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
+    end: str | None = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
     force: bool = typer.Option(False, "--force", help="Plan even when the size guard (waypoints, output size) "
                                "says the job is very large."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -204,7 +216,6 @@ def plan(
 
 
 def _print_plan(art, rb, path_file, written, plots) -> None:
-    from dynamics.trajectory import SegmentKind
     from stiffness.indices import get_index
     res = art.result
     idx = get_index(res.settings.index)
@@ -224,6 +235,76 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))
+
+
+cache_app = typer.Typer(no_args_is_help=True, help="The on-disk cache of compiled model functions "
+                        "($STIFFPLAN_CACHE_DIR, default ~/.cache/stiffplan/casadi; 'off' disables it).")
+app.add_typer(cache_app, name="cache")
+
+
+@cache_app.command("build")
+def cache_build(
+    robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
+    index: str = typer.Option("min-eig", "--index", help="Stiffness index whose NLP to compile."),
+    verbose: bool = typer.Option(False, "--verbose", help="Log cache hits and misses."),
+):
+    """Compile the robot's model functions now and wait (a minute or two for the IWR's NLP)."""
+
+    def go():
+        from dynamics.casadi_cache import shared_cache
+        from planner.warm import Planner
+        from service.usecases import parse_plan_options, plan_settings, resolve_robot
+        cache = shared_cache()
+        if not cache.enabled:
+            raise InputError("the cache is disabled (STIFFPLAN_CACHE_DIR=off)", field="STIFFPLAN_CACHE_DIR")
+        rb = resolve_robot(robot)
+        settings = plan_settings(parse_plan_options({"index": index}), rb)
+        planner = Planner(rb, settings.resolution())
+        _ = planner.nlp.solver, planner.nlp.warm_solver
+        for fq in ([1, 2, 3], [0, 1, 2, 3]):  # the Newton step's Hessians: carriage locked or free
+            planner.nlp._hessian_free(tuple(fq))
+        n = cache.build_now()
+        out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
+                       f"every function already compiled in {cache.directory}"))
+
+    _run(go, verbose)
+
+
+@cache_app.command("info")
+def cache_info():
+    """Show the cache directory and what it holds."""
+    from dynamics.casadi_cache import default_directory
+    d = default_directory()
+    if d is None:
+        out.print(Text("the cache is disabled (STIFFPLAN_CACHE_DIR=off)"))
+        return
+    libs = sorted(d.glob("*.so")) if d.is_dir() else []
+    size = sum(p.stat().st_size for p in libs)
+    out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
+    for p in libs:
+        out.print(Text(f"  {p.name}"))
+
+
+@cache_app.command("clear")
+def cache_clear():
+    """Delete every compiled function of the cache."""
+    from dynamics.casadi_cache import default_directory
+    d = default_directory()
+    n = 0
+    if d is not None and d.is_dir():
+        for p in d.glob("*.so"):
+            p.unlink()
+            n += 1
+    out.print(Text(f"removed {n} compiled function(s)"))
+
+
+def _register_commands() -> None:
+    """Commands that live in their own modules (each defines ``register(app)``)."""
+    from service import cli_axis
+    cli_axis.register(app)
+
+
+_register_commands()
 
 
 def main():  # console-script entry point

@@ -14,7 +14,7 @@ global grid number, so the split does not change any value).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

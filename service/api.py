@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import base64
 import csv
-import io
 import json
 import logging
 import math
 import time
 from contextlib import asynccontextmanager
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 from fastapi import Depends, FastAPI, Header, Query, Request
 from fastapi.exceptions import RequestValidationError
@@ -48,8 +47,8 @@ def _body(code, message, field=None, line=None) -> dict:
 class ErrorBody(BaseModel):
     code: str
     message: str
-    field: Optional[str] = None
-    line: Optional[int] = None
+    field: str | None = None
+    line: int | None = None
 
 
 class PlanSubmission(BaseModel):
@@ -73,15 +72,15 @@ class JobStatus(BaseModel):
     kind: str
     state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
     progress: float
-    stage: Optional[str]
-    created_at: Optional[str]
-    started_at: Optional[str]
-    finished_at: Optional[str]
-    updated_at: Optional[str]
+    stage: str | None
+    created_at: str | None
+    started_at: str | None
+    finished_at: str | None
+    updated_at: str | None
     attempts: int
-    summary: Optional[dict[str, Any]]
-    error: Optional[ErrorBody]
-    batch_id: Optional[str] = None
+    summary: dict[str, Any] | None
+    error: ErrorBody | None
+    batch_id: str | None = None
     links: dict[str, str] = {}
 
 
@@ -149,9 +148,12 @@ def _validation_error(err: ValidationError, prefix: str) -> ApiError:
     first = errs[0]
     loc = ".".join(str(x) for x in first.get("loc", ()))
     field = f"{prefix}.{loc}" if loc else prefix
-    msg = "; ".join(f"{prefix}{'.' if e.get('loc') else ''}{'.'.join(str(x) for x in e.get('loc', ()))}: {e['msg']}"
-                    + (f" (got {e['input']!r})" if not isinstance(e.get("input"), (dict, list)) and "input" in e else "")
-                    for e in errs[:5])
+    def one(e):
+        where = ".".join([prefix] + [str(x) for x in e.get("loc", ())])
+        got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], (dict, list)) else ""
+        return f"{where}: {e['msg']}{got}"
+
+    msg = "; ".join(one(e) for e in errs[:5])
     return ApiError(422, "invalid_input", msg, field)
 
 
@@ -319,8 +321,8 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
         log.exception("internal error on %s", request.url.path)
         return JSONResponse(_body("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
 
-    def require_key(x_api_key: Optional[str] = Header(None, description="API key"),
-                    authorization: Optional[str] = Header(None)):
+    def require_key(x_api_key: str | None = Header(None, description="API key"),
+                    authorization: str | None = Header(None)):
         if not config.auth:
             return
         key = x_api_key
@@ -428,7 +430,7 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
               openapi_extra=plan_body, response_model=JobAccepted,
               responses={202: {"headers": {"Location": {"schema": {"type": "string"}}}},
                          409: {"model": ErrorBody}, 413: {"model": ErrorBody}, 422: {"model": ErrorBody}})
-    async def submit_plan(request: Request, idempotency_key: Optional[str] = Header(None)):
+    async def submit_plan(request: Request, idempotency_key: str | None = Header(None)):
         """Queue a plan: a JSON body (robot, path document, options) or a multipart upload of a
         path file. 202 with the job id and a Location header."""
         ctype = request.headers.get("content-type", "")
@@ -502,7 +504,7 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
     @app.get("/v1/plans/{job_id}/trajectory", tags=["plans"],
              responses={200: {"content": {"text/csv": {}, "application/json": {}}}, 404: {"model": ErrorBody},
                         409: {"model": ErrorBody}})
-    def trajectory(job_id: str, accept: Optional[str] = Header(None)):
+    def trajectory(job_id: str, accept: str | None = Header(None)):
         """The trajectory CSV (SI; byte for byte the library's), or as JSON with Accept: application/json."""
         media, data = artefact(job_id, "plan", "trajectory.csv")
         if accept and "application/json" in accept and "text/csv" not in accept:
@@ -560,7 +562,7 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
     # ------------------------------------------------------------------ batches
     @app.post("/v1/batches", tags=["batches"], status_code=202, dependencies=[Depends(require_key)],
               response_model=BatchAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
-    def submit_batch(sub: BatchSubmission, idempotency_key: Optional[str] = Header(None)):
+    def submit_batch(sub: BatchSubmission, idempotency_key: str | None = Header(None)):
         """Queue many paths (one plan job each, run in parallel across the workers)."""
         if len(sub.paths) > limits.max_batch:
             raise ApiError(422, "too_large", f"paths: {len(sub.paths)} paths; at most {limits.max_batch} per batch",
@@ -601,7 +603,7 @@ def create_app(config: ServiceConfig, backend=None) -> FastAPI:
     # ------------------------------------------------------------------ stiffness maps
     @app.post("/v1/stiffness-maps", tags=["stiffness maps"], status_code=202, dependencies=[Depends(require_key)],
               response_model=JobAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
-    def submit_map(req: StiffnessMapRequest, idempotency_key: Optional[str] = Header(None)):
+    def submit_map(req: StiffnessMapRequest, idempotency_key: str | None = Header(None)):
         """Queue a stiffness map: the best index over a grid of tool positions with l1 locked at
         the centre's optimum (thesis Fig. 22); split into tasks across the workers."""
         from dynamics.errors import StiffplanError

@@ -22,8 +22,6 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
-from service.cli_service import register as _reg_srv  # noqa: E402
-_reg_srv(app)
 
 
 @app.callback()
@@ -300,8 +298,9 @@ def cache_clear():
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis
+    from service import cli_axis, cli_service
     cli_axis.register(app)
+    cli_service.register(app)
 
 
 _register_commands()

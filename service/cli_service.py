@@ -6,18 +6,16 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from service.store import default_db_path
 
 
-def _serve(host: str, port: int, db: Optional[str], workers: int, dask_scheduler: Optional[str],
-           api_key_file: Optional[Path], cors: list[str], max_body: int, insecure: bool, log_level: str) -> None:
+def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: str | None,
+           api_key_file: Path | None, cors: list[str], max_body: int, insecure: bool, log_level: str) -> None:
     import uvicorn
     from service.api import create_app
     from service.config import Limits, ServiceConfig, is_loopback, load_key_hashes
@@ -28,7 +26,7 @@ def _serve(host: str, port: int, db: Optional[str], workers: int, dask_scheduler
         hashes = load_key_hashes(api_key_file)
     except (OSError, ValueError) as e:
         err.print(f"[bold red]error:[/] API keys: {e}")
-        raise typer.Exit(2)
+        raise typer.Exit(2) from None
     if not hashes and not is_loopback(host) and not insecure:
         err.print(f"[bold red]error:[/] --host {host} is not a loopback address and no API key is configured; "
                   "set STIFFPLAN_API_KEYS or --api-key-file (or --insecure-no-auth)")
@@ -50,13 +48,13 @@ def register(app: typer.Typer) -> None:
     def serve(
         host: str = typer.Option("127.0.0.1", "--host", help="Address to bind; anything but loopback needs API keys."),
         port: int = typer.Option(8000, "--port", help="TCP port."),
-        db: Optional[str] = typer.Option(None, "--db", help=f"Database URL (postgresql://user@host/db or "
+        db: str | None = typer.Option(None, "--db", help=f"Database URL (postgresql://user@host/db or "
                                          f"sqlite:///file); default: the SQLite file ./{default_db_path()} "
                                          "(results are stored inside it)."),
         workers: int = typer.Option(2, "--workers", help="Worker processes (each keeps warm planners)."),
-        dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler", help="Run jobs on this Dask "
+        dask_scheduler: str | None = typer.Option(None, "--dask-scheduler", help="Run jobs on this Dask "
                                                      "distributed scheduler (tcp://host:8786) instead."),
-        api_key_file: Optional[Path] = typer.Option(None, "--api-key-file", help="API keys, one a line "
+        api_key_file: Path | None = typer.Option(None, "--api-key-file", help="API keys, one a line "
                                                     "(plaintext or sha256:<hex>); also $STIFFPLAN_API_KEYS "
                                                     "(comma-separated) and $STIFFPLAN_API_KEY_FILE."),
         cors: list[str] = typer.Option([], "--cors-origin", help="Allow this browser origin (CORS is off "
@@ -74,14 +72,14 @@ def register(app: typer.Typer) -> None:
                                          help="Path file (.csv, .json) to plan."),
         server: str = typer.Option(..., "--server", help="Service URL, e.g. http://127.0.0.1:8000"),
         robot: str = typer.Option("iwr", "--robot", help="Built-in robot name."),
-        options: Optional[str] = typer.Option(None, "--options", help="Plan options as JSON "
+        options: str | None = typer.Option(None, "--options", help="Plan options as JSON "
                                               "(e.g. '{\"spacing\": 1, \"seed\": 0}')."),
         wait: bool = typer.Option(False, "--wait", help="Wait for the job (progress bar) and download results."),
-        out: Optional[Path] = typer.Option(None, "--out", help="Directory for trajectory.csv, trajectory.json "
+        out: Path | None = typer.Option(None, "--out", help="Directory for trajectory.csv, trajectory.json "
                                            "and plots/ (implies --wait)."),
-        api_key: Optional[str] = typer.Option(None, "--api-key", envvar="STIFFPLAN_API_KEY",
+        api_key: str | None = typer.Option(None, "--api-key", envvar="STIFFPLAN_API_KEY",
                                               help="API key (or $STIFFPLAN_API_KEY)."),
-        idempotency_key: Optional[str] = typer.Option(None, "--idempotency-key",
+        idempotency_key: str | None = typer.Option(None, "--idempotency-key",
                                                       help="Repeat-safe submission key."),
         timeout: float = typer.Option(3600.0, "--timeout", help="Seconds to wait at most."),
     ):
@@ -91,8 +89,8 @@ def register(app: typer.Typer) -> None:
         raise typer.Exit(code)
 
 
-def submit_file(path_file: Path, server: str, robot: str, options: Optional[str], wait: bool,
-                out: Optional[Path], api_key: Optional[str], idempotency_key: Optional[str],
+def submit_file(path_file: Path, server: str, robot: str, options: str | None, wait: bool,
+                out: Path | None, api_key: str | None, idempotency_key: str | None,
                 timeout: float) -> int:
     """The work of ``stiffplan submit``; returns the exit status (0 ok, 1 job failed, 2 user error)."""
     import httpx

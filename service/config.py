@@ -7,7 +7,6 @@ import ipaddress
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 from service.store import default_db_path, sqlite_url
 
@@ -20,7 +19,7 @@ def hash_key(key: str) -> str:
     return hashlib.sha256(key.strip().encode()).hexdigest()
 
 
-def load_key_hashes(file: Optional[Path] = None, env: Optional[dict] = None) -> frozenset[str]:
+def load_key_hashes(file: Path | None = None, env: dict | None = None) -> frozenset[str]:
     """Hashes of the API keys from ``$STIFFPLAN_API_KEYS`` and a key file (``file`` or
     ``$STIFFPLAN_API_KEY_FILE``); '#' lines and blanks in the file are skipped."""
     env = os.environ if env is None else env
@@ -41,7 +40,7 @@ def load_key_hashes(file: Optional[Path] = None, env: Optional[dict] = None) -> 
     return frozenset(out)
 
 
-def key_ok(key: Optional[str], hashes: frozenset[str]) -> bool:
+def key_ok(key: str | None, hashes: frozenset[str]) -> bool:
     if not key:
         return False
     h = hash_key(key)
@@ -73,7 +72,7 @@ class Limits:
 class ServiceConfig:
     db_url: str = field(default_factory=lambda: sqlite_url(default_db_path()))
     workers: int = 2
-    dask_scheduler: Optional[str] = None
+    dask_scheduler: str | None = None
     api_key_hashes: frozenset = frozenset()
     cors_origins: tuple[str, ...] = ()
     limits: Limits = Limits()

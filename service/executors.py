@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import collections
 import ctypes
-import json
 import logging
 import multiprocessing as mp
 import os
@@ -30,7 +29,6 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from multiprocessing.connection import wait as mp_wait
-from typing import Optional
 
 log = logging.getLogger("stiffplan.service")
 
@@ -108,7 +106,7 @@ def worker_main(conn, cancel_event, warm: bool) -> None:
         tid, kind, payload = msg
         last = [0.0, None]
 
-        def progress(stage, fraction, tid=tid):
+        def progress(stage, fraction, tid=tid, last=last):
             t = time.monotonic()
             if t - last[0] >= PROGRESS_INTERVAL_S or fraction >= 1.0 or stage != last[1]:
                 last[0], last[1] = t, stage
@@ -137,9 +135,9 @@ class _Worker:
                                 name="stiffplan-worker")
         self.proc.start()
         child.close()
-        self.task: Optional[Task] = None
+        self.task: Task | None = None
         self.ready = False
-        self.deadline: Optional[float] = None
+        self.deadline: float | None = None
 
     def stop(self, hard: bool = False) -> None:
         if not hard:
@@ -310,8 +308,10 @@ class DaskBackend:
         from distributed import Client
         self.client = self.address if hasattr(self.address, "submit") else Client(self.address, timeout=30)
         self.queue = __import__("distributed").Queue("stiffplan-progress", client=self.client)
-        if self.warm:
-            self._warm = self.client.run(_dask_warm, wait=False)
+        if self.warm:  # one warm-up task pinned to each worker present now
+            self._warm = [self.client.submit(_dask_warm, workers=[w], allow_other_workers=False, pure=False,
+                                             key=f"stiffplan-warm-{uuid.uuid4().hex[:8]}")
+                          for w in self.client.scheduler_info(n_workers=-1)["workers"]]
         self._ready = True
 
     def capacity(self) -> int:
@@ -362,7 +362,7 @@ class DaskBackend:
                 pass
         elif not self.futures:
             time.sleep(timeout)
-        for tid, (fut, task) in list(self.futures.items()):
+        for tid, (fut, _task) in list(self.futures.items()):
             if fut.done():
                 del self.futures[tid]
                 try:
@@ -394,7 +394,7 @@ class _Active:
     running: set = field(default_factory=set)
     cancelling: bool = False
     n_tasks: int = 0
-    anchor: Optional[dict] = None
+    anchor: dict | None = None
     chunks: dict = field(default_factory=dict)  # first -> chunk result
     t_cancel: float = 0.0
 
@@ -410,9 +410,9 @@ class Supervisor:
         self.task_job: dict[str, str] = {}
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._thread: threading.Thread | None = None
         self._started = threading.Event()
-        self.start_error: Optional[BaseException] = None
+        self.start_error: BaseException | None = None
         self._last_scan = 0.0
 
     # -- control (any thread)
@@ -499,7 +499,7 @@ class Supervisor:
             self._finish_error(a, _error("internal_error", f"unknown job kind {a.kind!r}"))
         a.n_tasks = len(a.pending)
 
-    def _next_pending(self) -> Optional[Task]:
+    def _next_pending(self) -> Task | None:
         for a in self.active.values():
             if a.pending and not a.cancelling:
                 return a.pending.popleft()

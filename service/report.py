@@ -11,7 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import json
-from typing import Mapping, Optional
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -50,7 +50,7 @@ def _img(data: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
 
 
-def render_report(artefacts, plots: Optional[Mapping[str, bytes]] = None, title: str | None = None) -> str:
+def render_report(artefacts, plots: Mapping[str, bytes] | None = None, title: str | None = None) -> str:
     """HTML page of one plan from its PlanArtefacts (``plots``: already rendered PNGs, name ->
     bytes; rendered here when None)."""
     plots = dict(artefacts.render_plots() if plots is None else plots)
@@ -64,10 +64,10 @@ def render_report(artefacts, plots: Optional[Mapping[str, bytes]] = None, title:
     for k, v in summary.items():
         parts.append(f"<tr><td class='k'>{e(k)}</td><td>{_fmt(v)}</td></tr>")
     parts.append("</table>")
-    s = res.settings
     parts.append("<h2>Stiffness index along the path</h2>")
-    parts.append(f"<p>index <b>{e(str(summary.get('index', '')))}</b>: min {res.index_min:.6g}, mean {res.index_mean:.6g} over "
-                 f"{res.path.n} waypoints (anchor waypoint {res.anchor_index}); seed {res.seed}.</p>")
+    parts.append(f"<p>index <b>{e(str(summary.get('index', '')))}</b>: min {res.index_min:.6g}, "
+                 f"mean {res.index_mean:.6g} over {res.path.n} waypoints (anchor waypoint {res.anchor_index}); "
+                 f"seed {res.seed}.</p>")
     order = [n for n in PLOT_TITLES if n in plots] + [n for n in plots if n not in PLOT_TITLES]
     for name in order:
         parts.append(f"<figure class='plot' id='plot-{e(name)}'>{_img(plots[name], name)}"

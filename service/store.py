@@ -20,9 +20,10 @@ import hashlib
 import json
 import uuid
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any
+from collections.abc import Iterable
 
 from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine,
                         event, func, select, update)
@@ -52,14 +53,14 @@ def normalise_url(url: str) -> str:
 
 
 def now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
-def iso(t: Optional[datetime]) -> Optional[str]:
+def iso(t: datetime | None) -> str | None:
     if t is None:
         return None
     if t.tzinfo is None:  # SQLite drops the zone; every time stored is UTC
-        t = t.replace(tzinfo=timezone.utc)
+        t = t.replace(tzinfo=UTC)
     return t.isoformat().replace("+00:00", "Z")
 
 
@@ -71,8 +72,8 @@ class BatchRow(Base):
     __tablename__ = "batches"
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
-    idempotency_key: Mapped[Optional[str]] = mapped_column(String(200), unique=True, nullable=True)
-    request_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True, nullable=True)
+    request_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
 
 
 class JobRow(Base):
@@ -81,19 +82,19 @@ class JobRow(Base):
     kind: Mapped[str] = mapped_column(String(32))
     state: Mapped[str] = mapped_column(String(16), index=True)
     progress: Mapped[float] = mapped_column(Float, default=0.0)
-    stage: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    stage: Mapped[str | None] = mapped_column(String(64), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
-    started_at: Mapped[Optional[datetime]] = mapped_column(DateTime(timezone=True), nullable=True)
-    finished_at: Mapped[Optional[datetime]] = mapped_column(DateTime(timezone=True), nullable=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     input_json: Mapped[str] = mapped_column(Text)
-    idempotency_key: Mapped[Optional[str]] = mapped_column(String(200), unique=True, nullable=True)
-    request_hash: Mapped[Optional[str]] = mapped_column(String(64), nullable=True)
+    idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True, nullable=True)
+    request_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     cancel_requested: Mapped[bool] = mapped_column(Boolean, default=False)
-    summary_json: Mapped[Optional[str]] = mapped_column(Text, nullable=True)
-    error_json: Mapped[Optional[str]] = mapped_column(Text, nullable=True)
-    batch_id: Mapped[Optional[str]] = mapped_column(String(32), ForeignKey("batches.id"), nullable=True, index=True)
+    summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    error_json: Mapped[str | None] = mapped_column(Text, nullable=True)
+    batch_id: Mapped[str | None] = mapped_column(String(32), ForeignKey("batches.id"), nullable=True, index=True)
 
 
 class ArtefactRow(Base):
@@ -112,17 +113,17 @@ class Job:
     kind: str
     state: str
     progress: float
-    stage: Optional[str]
-    created_at: Optional[str]
-    started_at: Optional[str]
-    finished_at: Optional[str]
-    updated_at: Optional[str]
+    stage: str | None
+    created_at: str | None
+    started_at: str | None
+    finished_at: str | None
+    updated_at: str | None
     input: dict
     attempts: int
     cancel_requested: bool
-    summary: Optional[dict]
-    error: Optional[dict]
-    batch_id: Optional[str]
+    summary: dict | None
+    error: dict | None
+    batch_id: str | None
 
     @property
     def final(self) -> bool:
@@ -151,10 +152,13 @@ def make_engine(url: str) -> Engine:
         eng = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30})
 
         @event.listens_for(eng, "connect")
-        def _pragmas(dbapi_conn, _):  # durability against kill -9 and concurrent readers
+        def _pragmas(dbapi_conn, _):
+            # WAL: readers never block the writer. synchronous=NORMAL: a commit is in the WAL file
+            # when it returns, so a killed process (kill -9) loses nothing; only a power loss may
+            # lose the last commits (FULL would fsync every commit, ~5 ms each).
             cur = dbapi_conn.cursor()
             cur.execute("PRAGMA journal_mode=WAL")
-            cur.execute("PRAGMA synchronous=FULL")
+            cur.execute("PRAGMA synchronous=NORMAL")
             cur.execute("PRAGMA foreign_keys=ON")
             cur.execute("PRAGMA busy_timeout=30000")
             cur.close()
@@ -249,7 +253,7 @@ class JobStore:
             return b.id, jobs, True
 
     # ------------------------------------------------------------------ reads
-    def get(self, job_id: str) -> Optional[Job]:
+    def get(self, job_id: str) -> Job | None:
         with self._session() as s:
             r = s.get(JobRow, job_id)
             return _snap(r) if r is not None else None
@@ -283,7 +287,7 @@ class JobStore:
                 q = q.where(JobRow.state == state)
             return int(s.scalar(q))
 
-    def artefact(self, job_id: str, name: str) -> Optional[tuple[str, bytes]]:
+    def artefact(self, job_id: str, name: str) -> tuple[str, bytes] | None:
         with self._session() as s:
             r = s.get(ArtefactRow, (job_id, name))
             return (r.media_type, r.data) if r is not None else None
@@ -294,7 +298,7 @@ class JobStore:
                                   .order_by(ArtefactRow.name)))
 
     # ------------------------------------------------------------------ transitions
-    def claim(self, job_id: str) -> Optional[Job]:
+    def claim(self, job_id: str) -> Job | None:
         """queued -> running (atomically; None when another claimer won or it was cancelled)."""
         t = now()
         with self._session() as s:
@@ -336,7 +340,7 @@ class JobStore:
             s.commit()
             return n == 1
 
-    def request_cancel(self, job_id: str) -> Optional[Job]:
+    def request_cancel(self, job_id: str) -> Job | None:
         """Queued: cancelled at once. Running: the cancel flag is set (the executor stops it)."""
         with self._session() as s:
             t = now()

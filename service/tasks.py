@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import base64
 import threading
-from typing import Callable, Optional
+from collections.abc import Callable
 
 import numpy as np
 
@@ -34,11 +34,23 @@ def plan_cache():
         return _cache
 
 
+_builtin: dict = {}
+
+
 def resolve_robot(robot):
-    """A built-in name or a description dict -> RobotDescription; never a file on the server."""
+    """A built-in name or a description dict -> RobotDescription; never a file on the server.
+    Built-in descriptions are parsed once per process (they are immutable)."""
     from dynamics.errors import InputError
     from service.usecases import resolve_robot as _resolve
-    if not isinstance(robot, (str, dict)):
+    if isinstance(robot, str):
+        with _lock:
+            rb = _builtin.get(robot)
+        if rb is None:
+            rb = _resolve(robot, allow_files=False)
+            with _lock:
+                _builtin[robot] = rb
+        return rb
+    if not isinstance(robot, dict):
         raise InputError("robot: expected a built-in name or a description object", field="robot")
     return _resolve(robot, allow_files=False)
 
@@ -114,7 +126,7 @@ def plan_artefacts(art) -> list[tuple[str, str, bytes]]:
     return out
 
 
-def run_plan(payload: dict, progress: Optional[ProgressFn] = None, cancel: Optional[CancelFn] = None):
+def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None):
     """Plan job: (summary dict, artefacts)."""
     from service.usecases import plan_job
     art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())

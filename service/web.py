@@ -24,7 +24,8 @@ form{border:1px solid #ccc;padding:1em;margin:1em 0}label{margin-right:1em}#msg{
 const keyBox = document.getElementById('apikey');
 keyBox.value = localStorage.getItem('stiffplan-key') || '';
 function headers() { const k = keyBox.value.trim(); return k ? {'X-API-Key': k} : {}; }
-function esc(s) { return String(s ?? '').replace(/[&<>"']/g, c => ({'&':'&amp;','<':'&lt;','>':'&gt;','"':'&quot;',"'":'&#39;'}[c])); }
+const ENT = {'&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;'};
+function esc(s) { return String(s ?? '').replace(/[&<>"']/g, c => ENT[c]); }
 async function refresh() {
   try {
     const r = await fetch('v1/plans?limit=50');
@@ -32,7 +33,8 @@ async function refresh() {
     const rows = jobs.map(j => {
       const link = j.kind === 'plan' && j.state === 'succeeded'
         ? `<a class="report" href="v1/plans/${j.id}/report">report</a>` : '';
-      const res = j.error ? esc(j.error.message) : (j.summary ? 'index min ' + Number(j.summary.index_min).toPrecision(6) : '');
+      const res = j.error ? esc(j.error.message)
+        : (j.summary ? 'index min ' + Number(j.summary.index_min).toPrecision(6) : '');
       const cancel = (j.state === 'queued' || j.state === 'running')
         ? `<button class="cancel" data-id="${j.id}">cancel</button>` : '';
       return `<tr id="job-${j.id}" data-state="${j.state}"><td>${esc(j.created_at)}</td><td>${esc(j.id)}</td>` +

@@ -9,7 +9,6 @@ path as a CSV file plans the same trajectory; a DELETE stops a running plan with
 """
 from __future__ import annotations
 
-import io
 import json
 import threading
 import time
@@ -118,7 +117,6 @@ def test_idempotency_key(client):
 
 
 def _submit_long(client, spacing):
-    from pathlib import Path
     data = (ROOT / "examples/paths/thesis_line.csv").read_bytes()
     r = client.post("/v1/plans", files={"file": ("thesis_line.csv", data)},
                     data={"options": json.dumps({"spacing": spacing, "period": 20.0})}, headers=H)
@@ -173,7 +171,7 @@ def test_twenty_clients(server):
                 st = wait_final(c, r.headers["location"], timeout=300, every=0.5)
                 assert st["state"] == "succeeded", st
                 csv = c.get(f"{r.headers['location']}/trajectory").text
-                results[k] = (st["id"], csv)
+                results[k] = (st["id"], csv, st["summary"])
         except Exception as e:  # noqa: BLE001 - collected and reported
             errors.append((k, repr(e)))
 
@@ -181,10 +179,15 @@ def test_twenty_clients(server):
     [t.start() for t in ts]
     [t.join() for t in ts]
     assert not errors, errors
-    assert len({jid for jid, _ in results.values()}) == 20
-    # each client got its own path: the first path sample's x differs by the 2 mm offset
-    for k, (_, csv) in results.items():
-        assert f"seed {k};" in csv.splitlines()[0]
+    assert len({jid for jid, _, _ in results.values()}) == 20
+    # each client got its own plan: its seed, and its path (the first path sample at its start x)
+    for k, (_, csv, summary) in results.items():
+        assert summary["seed"] == k
+        lines = [ln for ln in csv.splitlines() if not ln.startswith("#")]
+        head = lines[0].split(",")
+        rows = (ln.split(",") for ln in lines[1:])
+        first = next(r for r in rows if summary["segment_kinds"][int(float(r[head.index("segment")]))] == "path")
+        assert float(first[head.index("x_m")]) == pytest.approx((1479.0 + 2.0 * k) * 1e-3, abs=1e-9)
 
 
 def test_errors_name_the_field(client):

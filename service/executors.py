@@ -303,6 +303,7 @@ class DaskBackend:
         self._ready = False
         self._cancelled: list[str] = []
         self._last_progress = 0.0
+        self._nthreads, self._nthreads_at = 0, -1e9
 
     def start(self) -> None:
         from distributed import Client
@@ -315,8 +316,10 @@ class DaskBackend:
         self._ready = True
 
     def capacity(self) -> int:
-        n = sum(self.client.nthreads().values()) if self.client is not None else 0
-        return max(0, 2 * max(n, 1) - len(self.futures))
+        t = time.monotonic()
+        if self.client is not None and t - self._nthreads_at > 2.0:  # a scheduler round trip: cached 2 s
+            self._nthreads, self._nthreads_at = sum(self.client.nthreads().values()), t
+        return max(0, 2 * max(self._nthreads, 1) - len(self.futures))
 
     def ready(self) -> bool:
         return self._ready and bool(self.client.nthreads())

@@ -31,12 +31,13 @@ async function refresh() {
     const r = await fetch('v1/plans?limit=50');
     const jobs = (await r.json()).jobs;
     const rows = jobs.map(j => {
-      const link = j.kind === 'plan' && j.state === 'succeeded'
-        ? `<a class="report" href="v1/plans/${j.id}/report">report</a>` : '';
+      const link = j.state !== 'succeeded' ? ''
+        : j.kind === 'plan' ? `<a class="report" href="v1/plans/${j.id}/report">report</a>`
+        : `<a class="map" href="v1/stiffness-maps/${j.id}/map.png">map</a>`;
       const res = j.error ? esc(j.error.message)
         : (j.summary ? 'index min ' + Number(j.summary.index_min).toPrecision(6) : '');
       const cancel = (j.state === 'queued' || j.state === 'running')
-        ? `<button class="cancel" data-id="${j.id}">cancel</button>` : '';
+        ? `<button class="cancel" data-id="${j.id}" data-kind="${j.kind}">cancel</button>` : '';
       return `<tr id="job-${j.id}" data-state="${j.state}"><td>${esc(j.created_at)}</td><td>${esc(j.id)}</td>` +
         `<td>${esc(j.kind)}</td><td class="state ${esc(j.state)}">${esc(j.state)}</td>` +
         `<td><progress max="1" value="${j.progress}"></progress> ${(100 * j.progress).toFixed(0)} %</td>` +
@@ -47,7 +48,8 @@ async function refresh() {
 }
 document.addEventListener('click', async ev => {
   if (!ev.target.classList.contains('cancel')) return;
-  await fetch('v1/plans/' + ev.target.dataset.id, {method: 'DELETE', headers: headers()});
+  const base = ev.target.dataset.kind === 'plan' ? 'v1/plans/' : 'v1/stiffness-maps/';
+  await fetch(base + ev.target.dataset.id, {method: 'DELETE', headers: headers()});
   refresh();
 });
 document.getElementById('submit-form').addEventListener('submit', async ev => {

@@ -32,7 +32,7 @@ import pytest
 
 from dynamics.spatial import block_rotation
 from stiffness.foot import foot_constants, load_foot_specs, ujoint_frame, ujoint_stiffness
-from stiffness.model import _foot_frames, foot_compliance_casadi
+from stiffness.model import foot_frames, foot_compliance_casadi
 from stiffness.msa import Element, assemble, condense, section_from_spec
 from stiffness.vjm import transport
 
@@ -96,7 +96,7 @@ def _directions(robot):
     extra[:, 2] = np.abs(extra[:, 2]) + 0.3  # legs lean upwards from the base
     extra /= np.linalg.norm(extra, axis=1, keepdims=True)
     a = robot.stewart.a
-    frames = _foot_frames(a)
+    frames = foot_frames(a)
     legs = _legs_at_point_a(robot)
     cases = [(frames[i], legs[i]) for i in range(6)]
     cases += [(frames[i % 6], s) for i, s in enumerate(extra)]

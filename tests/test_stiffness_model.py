@@ -17,7 +17,7 @@ from dynamics.spatial import rpy_to_matrix, skew
 from stiffness import indices
 from stiffness.foot import ujoint_frame
 from stiffness.limb import crank_geometry, crank_joint_stiffness, cylinder_stiffness
-from stiffness.model import _foot_frames
+from stiffness.model import foot_frames
 from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
 
@@ -111,7 +111,7 @@ class Mechanism:
         res = model.evaluate(self.q[None], p_tool, R_tool)
         self.k_hy = res.k_hy[0]
         self.k_joint = res.k_joint[0]
-        frames = _foot_frames(self.a)
+        frames = foot_frames(self.a)
         self.K_ft = [np.linalg.inv(_foot_compliance_numpy(model.foot, frames[i], s[i])) for i in range(6)]
         n = robot.n_serial if serial_flexible else 0
         self.n = n

@@ -15,11 +15,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dynamics.errors import Cancelled
 from planner.global_search import global_search
+
+if TYPE_CHECKING:
+    from planner.warm import Planner
 
 
 @dataclass(frozen=True)
@@ -45,7 +49,7 @@ class StiffnessMapResult:
     nfev: int
 
 
-def grid_points(center, size: float, n: int) -> np.ndarray:
+def grid_points(center: np.ndarray | list[float], size: float, n: int) -> np.ndarray:
     """(n*n, 3) tool positions [m] of an n x n grid of side ``size`` [m] centred on ``center``
     in the global x-y plane (z held); row-major: x varies fastest (point k = i_y * n + i_x)."""
     if n < 1:
@@ -56,7 +60,8 @@ def grid_points(center, size: float, n: int) -> np.ndarray:
     return np.column_stack([X.ravel(), Y.ravel(), np.full(n * n, c[2])])
 
 
-def map_anchor(planner, p_center, R, seed: int, locked: tuple[str, ...] = ("l1",)) -> MapAnchor:
+def map_anchor(planner: Planner, p_center: np.ndarray, R: np.ndarray, seed: int,
+               locked: tuple[str, ...] = ("l1",)) -> MapAnchor:
     """DE over all serial joints at the centre, refined by the NLP (thesis Fig. 21)."""
     rb = planner.robot
     de = global_search(planner.ev, np.asarray(p_center, float), R, rb.lower, rb.upper, seed=seed)
@@ -67,7 +72,7 @@ def map_anchor(planner, p_center, R, seed: int, locked: tuple[str, ...] = ("l1",
     return MapAnchor(True, best.message, best.q, float(best.index), locked)
 
 
-def stiffness_map(planner, points, R, anchor: MapAnchor, seed: int, first: int = 0,
+def stiffness_map(planner: Planner, points: np.ndarray, R: np.ndarray, anchor: MapAnchor, seed: int, first: int = 0,
                   cancel: Callable[[], bool] | None = None) -> StiffnessMapResult:
     """Best index at each tool position of ``points`` (M, 3) [m] with orientation R and the
     ``anchor.locked`` joints at the anchor's values. ``first`` is the global number of

@@ -23,7 +23,8 @@ from fastapi.responses import HTMLResponse, JSONResponse, Response
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.config import ServiceConfig, key_ok
+from service.config import Limits, ServiceConfig, key_ok
+from service.executors import DaskBackend, ProcessBackend
 from service.maps import StiffnessMapRequest
 from service.store import IdempotencyConflict, Job, JobStore
 
@@ -168,7 +169,7 @@ def _stiffplan_error(e) -> ApiError:
         return ApiError(status, e.code, str(e), getattr(e, "field", None), getattr(e, "line", None))
 
 
-def validate_plan(robot, path_payload: dict, options: dict, limits) -> dict:
+def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: Limits) -> dict:
     """Check a plan request before it is queued, as the library does before planning (robot,
     options, path, size guard), plus the service's limits; returns the options as stored.
     ``force`` cannot lift the service's limits (the check runs without it). Raises ApiError."""
@@ -260,10 +261,10 @@ class _TooLarge(Exception):
     pass
 
 
-def create_app(config: ServiceConfig, backend=None) -> FastAPI:
+def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | None = None) -> FastAPI:
     """The FastAPI application; the job store is opened (and migrated) and the executor started
     in its lifespan. ``backend``: a ProcessBackend/DaskBackend to use instead of the config's."""
-    from service.executors import DaskBackend, ProcessBackend, Supervisor
+    from service.executors import Supervisor
     state: dict = {}
 
     @asynccontextmanager

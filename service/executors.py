@@ -28,7 +28,12 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as mp_wait
+from multiprocessing.synchronize import Event as EventType
+from typing import Any
+
+from service.store import JobStore
 
 log = logging.getLogger("stiffplan.service")
 
@@ -70,7 +75,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def worker_main(conn, cancel_event, warm: bool) -> None:
+def worker_main(conn: Connection, cancel_event: EventType, warm: bool) -> None:
     """Loop of one worker process: receive (task id, kind, payload), send progress and result."""
     _die_with_parent()
     # one thread per worker: the pool is the parallelism (BLAS threads would oversubscribe the cores)
@@ -295,7 +300,7 @@ def _dask_warm():
 class DaskBackend:
     """Tasks on a Dask distributed cluster (scheduler address or an existing Client)."""
 
-    def __init__(self, address, warm: bool = True):
+    def __init__(self, address: Any, warm: bool = True):
         self.address = address
         self.warm = warm
         self.client = None
@@ -405,7 +410,7 @@ class _Active:
 class Supervisor:
     """Runs the jobs of a JobStore on a backend; all writes of running jobs happen here."""
 
-    def __init__(self, store, backend, poll_interval: float = 0.1):
+    def __init__(self, store: JobStore, backend: ProcessBackend | DaskBackend, poll_interval: float = 0.1):
         self.store = store
         self.backend = backend
         self.poll_interval = poll_interval

@@ -12,8 +12,15 @@ import base64
 import html
 import json
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from dynamics.description import RobotDescription
+    from planner.result import PlanResult
+    from planner.verify import VerificationResult
+    from service.usecases import PlanArtefacts
 
 PLOT_TITLES = {
     "index_along_path": "Stiffness index along the path (cf. thesis Fig. 23)",
@@ -28,7 +35,7 @@ th{background:#f3f3f3}td.k{text-align:left;font-family:monospace}.ok{color:#060}
 img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}figure{margin:1em 0}h2{border-bottom:1px solid #ccc}"""
 
 
-def verification(result, robot):
+def verification(result: PlanResult, robot: RobotDescription) -> VerificationResult | None:
     """The library's own limit check of the plan (planner.verify): the plan's when it carries
     one, else checked here against the description's limits."""
     v = getattr(result, "verification", None)
@@ -50,7 +57,7 @@ def _img(data: bytes, alt: str) -> str:
     return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(data).decode()}">'
 
 
-def render_report(artefacts, plots: Mapping[str, bytes] | None = None, title: str | None = None) -> str:
+def render_report(artefacts: PlanArtefacts, plots: Mapping[str, bytes] | None = None, title: str | None = None) -> str:
     """HTML page of one plan from its PlanArtefacts (``plots``: already rendered PNGs, name ->
     bytes; rendered here when None)."""
     plots = dict(artefacts.render_plots() if plots is None else plots)

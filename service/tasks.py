@@ -14,8 +14,16 @@ from __future__ import annotations
 import base64
 import threading
 from collections.abc import Callable
+from contextlib import AbstractContextManager
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from dynamics.description import RobotDescription
+    from planner.paths import ToolPath
+    from planner.warm import Planner, PlannerCache
+    from service.usecases import PathInput, PlanArtefacts, PlanRequest
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
@@ -24,7 +32,7 @@ _lock = threading.Lock()
 _cache = None
 
 
-def plan_cache():
+def plan_cache() -> PlannerCache:
     """This process's PlannerCache (warm planners for plan jobs and stiffness maps)."""
     global _cache
     with _lock:
@@ -37,7 +45,7 @@ def plan_cache():
 _builtin: dict = {}
 
 
-def resolve_robot(robot):
+def resolve_robot(robot: str | dict) -> RobotDescription:
     """A built-in name or a description dict -> RobotDescription; never a file on the server.
     Built-in descriptions are parsed once per process (they are immutable)."""
     from dynamics.errors import InputError
@@ -68,7 +76,7 @@ def warm_up() -> None:
                          allow_robot_files=False), cache=plan_cache())
 
 
-def path_input(path_payload: dict):
+def path_input(path_payload: dict) -> PathInput:
     """The stored path of a job -> service.usecases.PathInput (a document or an upload's bytes)."""
     from service.usecases import PathInput
     if "document" in path_payload:
@@ -76,7 +84,7 @@ def path_input(path_payload: dict):
     return PathInput.from_bytes(base64.b64decode(path_payload["bytes_b64"]), path_payload["filename"])
 
 
-def plan_request(payload: dict):
+def plan_request(payload: dict) -> PlanRequest:
     """The stored payload of a plan job -> service.usecases.PlanRequest (API naming of options)."""
     from service.usecases import PlanRequest, parse_plan_options
     return PlanRequest(robot=payload["robot"], path=path_input(payload["path"]),
@@ -84,7 +92,7 @@ def plan_request(payload: dict):
                        allow_robot_files=False)
 
 
-def check_plan(payload: dict):
+def check_plan(payload: dict) -> tuple[PlanRequest, ToolPath]:
     """Everything the library checks before planning (robot, options, path, size guard), without
     planning: (request, discretised waypoints). Raises the library's InputError."""
     from service.usecases import prepare
@@ -93,7 +101,7 @@ def check_plan(payload: dict):
     return req, wp
 
 
-def stiffness_summary(robot, joints, pose, load: float) -> dict:
+def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[float], load: float) -> dict:
     """What ``stiffplan stiffness --json`` prints, from the same inputs in the same units
     (serial joints: prismatic m, revolute deg; pose x, y, z m and roll, pitch, yaw deg; load N)."""
     from dynamics.errors import InputError
@@ -109,13 +117,13 @@ def stiffness_summary(robot, joints, pose, load: float) -> dict:
     return stiffness_report(robot, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load).to_dict()
 
 
-def map_planner(robot, index: str, load: float):
+def map_planner(robot: str | dict, index: str, load: float) -> AbstractContextManager[Planner]:
     """Check out a warm planner for a stiffness map (context manager of the process's cache)."""
     from planner.evaluator import ResolutionSettings
     return plan_cache().checkout(resolve_robot(robot), ResolutionSettings(index=index, tool_load=load))
 
 
-def plan_artefacts(art) -> list[tuple[str, str, bytes]]:
+def plan_artefacts(art: PlanArtefacts) -> list[tuple[str, str, bytes]]:
     """PlanArtefacts -> [(name, media type, bytes)] as the store keeps them."""
     from service.report import render_report
     plots = art.render_plots()
@@ -126,7 +134,8 @@ def plan_artefacts(art) -> list[tuple[str, str, bytes]]:
     return out
 
 
-def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None):
+def run_plan(payload: dict, progress: ProgressFn | None = None,
+             cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
     """Plan job: (summary dict, artefacts)."""
     from service.usecases import plan_job
     art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
@@ -142,7 +151,7 @@ def _map_pose(payload: dict):
     return c, R
 
 
-def run_map_anchor(payload: dict, progress=None, cancel=None) -> dict:
+def run_map_anchor(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
     from planner.stiffness_map import map_anchor
     c, R = _map_pose(payload)
     with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
@@ -151,7 +160,7 @@ def run_map_anchor(payload: dict, progress=None, cancel=None) -> dict:
             "locked": list(a.locked)}
 
 
-def run_map_chunk(payload: dict, progress=None, cancel=None) -> dict:
+def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
     """payload: the map request plus "anchor" (from run_map_anchor) and "first", "count"."""
     from planner.stiffness_map import MapAnchor, grid_points, stiffness_map
     c, R = _map_pose(payload)
@@ -169,5 +178,5 @@ def run_map_chunk(payload: dict, progress=None, cancel=None) -> dict:
 TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk}
 
 
-def run_task(kind: str, payload: dict, progress=None, cancel=None):
+def run_task(kind: str, payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> Any:
     return TASKS[kind](payload, progress=progress, cancel=cancel)

@@ -458,10 +458,14 @@ class Supervisor:
         self._started.set()
         try:
             while not self._stop.is_set():
-                self._dispatch()
-                for msg in self.backend.poll(self.poll_interval):
-                    self._handle(msg)
-                self._cancellations()
+                try:
+                    self._dispatch()
+                    for msg in self.backend.poll(self.poll_interval):
+                        self._handle(msg)
+                    self._cancellations()
+                except Exception:  # noqa: BLE001 - e.g. the database is briefly unreachable: retry, never die
+                    log.exception("supervisor round failed; retrying in 1 s")
+                    self._stop.wait(1.0)
         finally:
             self.backend.close()
 

@@ -87,7 +87,7 @@ def path_input(path_payload: dict) -> PathInput:
 def plan_request(payload: dict) -> PlanRequest:
     """The stored payload of a plan job -> service.usecases.PlanRequest (API naming of options)."""
     from service.usecases import PlanRequest, parse_plan_options
-    return PlanRequest(robot=payload["robot"], path=path_input(payload["path"]),
+    return PlanRequest(robot=resolve_robot(payload["robot"]), path=path_input(payload["path"]),
                        options=parse_plan_options(payload.get("options", {}), style="api"), style="api",
                        allow_robot_files=False)
 

@@ -23,9 +23,19 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
+def _version(value: bool) -> None:
+    if value:
+        from dynamics.versions import package_versions
+        v = package_versions()
+        print(f"stiffplan {v.get('stiffplan')} (numpy {v.get('numpy')}, scipy {v.get('scipy')}, casadi "
+              f"{v.get('casadi')}, pinocchio {v.get('pin') or v.get('pinocchio')}, toppra {v.get('toppra')}, "
+              f"ruckig {v.get('ruckig')})")
+        raise typer.Exit()
+
 
 @app.callback()
-def _group():
+def _group(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                        help="Print the version and those of the core packages, then exit.")) -> None:
     """stiffplan: plan joint trajectories that keep a redundant hybrid robot as stiff as it can be."""
 
 
@@ -72,7 +82,7 @@ def _run(fn, verbose: bool = False):
         if not errors.is_user_error(e):
             raise
         err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
-        raise typer.Exit(errors.exit_code(e))
+        raise typer.Exit(errors.exit_code(e)) from None
 
 
 def _compile_missing() -> None:
@@ -132,7 +142,7 @@ def _print_report(rep, rb):
     t = Table(title=f"K at the TCP, global axes ({rep.robot}) [N/m | N/rad | N m/rad]")
     for c in ["dx", "dy", "dz", "rx", "ry", "rz"]:
         t.add_column(c, justify="right")
-    for row, name in zip(rep.K, ["fx", "fy", "fz", "mx", "my", "mz"]):
+    for row in rep.K:
         t.add_row(*[f"{v:.4e}" for v in row])
     out.print(t)
     out.print("eigenvalues: " + ", ".join(f"{v:.4e}" for v in rep.eigenvalues))
@@ -272,8 +282,9 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
         v[1:] = np.linalg.norm(np.diff(res.tool.positions, axis=0), axis=1) / tr.dt
         reached = float(np.max(v[on]))
         if reached < 0.98 * feed:
-            say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, {reached / feed * 100:.0f} % of "
-                f"the feed {feed * 1e3:g} mm/s: the joint speed, acceleration or jerk limits bind")
+            say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, "
+                f"{reached / feed * 100:.0f} % of the feed {feed * 1e3:g} mm/s: the joint speed, acceleration "
+                "or jerk limits bind")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
     n_png = sum(1 for p in written if p.suffix == ".png")
@@ -344,8 +355,9 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis, cli_service
+    from service import cli_axis, cli_robot, cli_service
     cli_axis.register(app)
+    cli_robot.register(app)
     cli_service.register(app)
 
 

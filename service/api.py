@@ -192,6 +192,11 @@ def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: 
         if err.field in PlanOptions.model_fields:  # a bare option name: say where it is in the request
             err.field = f"options.{err.field}"
         raise err from None
+    except (ValueError, TypeError, KeyError, AttributeError, IndexError) as e:
+        # input the library's checks did not name (a bug to fix there), still the user's input: 422
+        log.warning("unnamed input error in a plan request: %r", e)
+        raise ApiError(422, "invalid_input", f"path or options not understood: {type(e).__name__}: {e}",
+                       "path") from None
     length = float(wp.s[-1])
     if length > limits.max_path_length_m:
         raise ApiError(422, "too_large", f"path: {length:.4g} m long; at most {limits.max_path_length_m:g} m are "

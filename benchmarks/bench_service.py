@@ -54,6 +54,13 @@ def submit_latency(url: str, c: httpx.Client, clients: int = 50, per_client: int
     bg = [c.post("/v1/plans", files={"file": ("thesis_line.csv", data)},
                  data={"options": json.dumps({"spacing": 0.5})}).headers["location"] for _ in range(3)]
     time.sleep(1.0)
+    single = []
+    for j in range(20):  # one client alone, for comparison
+        t0 = time.perf_counter()
+        r = c.post("/v1/plans", json={"path": line(2.0, 1440.0 + 0.1 * j)})
+        single.append(time.perf_counter() - t0)
+        c.delete(r.headers["location"])
+    print(f"   (one client alone while plans run: median {statistics.median(single) * 1e3:.1f} ms per POST)")
     lat, locs, lock = [], [], threading.Lock()
     barrier = threading.Barrier(clients)
 
@@ -105,7 +112,12 @@ def main() -> None:
             p = lambda q: sl[min(len(sl) - 1, int(round(q * (len(sl) - 1))))]  # noqa: E731
             print(f"2. submit latency, 50 concurrent clients x 4 POSTs while plans run: p50 {p(0.5) * 1e3:.1f} ms, "
                   f"p99 {p(0.99) * 1e3:.1f} ms (max {sl[-1] * 1e3:.1f} ms, n = {len(sl)})")
-            time.sleep(2.0)
+            t_end = time.monotonic() + 120  # all workers idle and warm again (cancelled ones are replaced)
+            while time.monotonic() < t_end:
+                ex = c.get("/readyz").json()["executor"]
+                if ex["busy"] == 0 and ex["warm"] == a.workers:
+                    break
+                time.sleep(0.5)
             pps, n, dt = map_throughput(c, a.grid)
             print(f"3a. stiffness map on the worker pool ({a.workers} processes): {pps:.2f} points/s "
                   f"({n} points in {dt:.1f} s)")

@@ -114,8 +114,9 @@ def main() -> None:
                   f"p99 {p(0.99) * 1e3:.1f} ms (max {sl[-1] * 1e3:.1f} ms, n = {len(sl)})")
             t_end = time.monotonic() + 120  # all workers idle and warm again (cancelled ones are replaced)
             while time.monotonic() < t_end:
-                ex = c.get("/readyz").json()["executor"]
-                if ex["busy"] == 0 and ex["warm"] == a.workers:
+                r = c.get("/readyz")
+                ex = r.json().get("executor", {}) if r.status_code == 200 else {}
+                if ex.get("busy") == 0 and ex.get("warm") == a.workers:
                     break
                 time.sleep(0.5)
             pps, n, dt = map_throughput(c, a.grid)

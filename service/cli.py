@@ -172,6 +172,9 @@ def plan(
     out_csv: Path = typer.Option(Path("out/trajectory.csv"), "--out", help="Trajectory CSV (SI units); a JSON "
                                  "file with the metadata is written beside it (.json)."),
     plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots."),
+    report: Path | None = typer.Option(None, "--report", help="Write the plan's HTML report (the summary, the "
+                                       "index along the path, joint and leg plots, the limit check, the "
+                                       "validation) to this file, as the service's /report page."),
     seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution), 0..2^32-1."),
     feed: float | None = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
     load: float = typer.Option(5000.0, "--load", help="Tool load in N along the tool axis (deflection index)."),
@@ -240,7 +243,10 @@ def plan(
                 out.print(Text(est.text()))
             return
         csv_path, meta_path = output_paths(out_csv)
-        check_targets({"--out": csv_path, "--out (metadata)": meta_path}, inputs=[path_file])
+        targets = {"--out": csv_path, "--out (metadata)": meta_path}
+        if report is not None:
+            targets["--report"] = report
+        check_targets(targets, inputs=[path_file])
         if plots is not None:
             check_directory_target("--plots", plots)
         request = PlanRequest(robot=rb, path=PathInput.from_file(path_file), options=options)
@@ -248,7 +254,7 @@ def plan(
                       TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
             task = bar.add_task("planning", total=1.0)
             art = plan_job(request, progress=lambda stage, f: bar.update(task, description=stage, completed=f))
-            written = write_plan_outputs(art, csv_path, plots)
+            written = write_plan_outputs(art, csv_path, plots, report=report)
         if as_json:
             summary = art.summary.model_dump()
             summary.update(trajectory_csv=str(csv_path), metadata_json=str(meta_path))
@@ -371,10 +377,11 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis, cli_robot, cli_simulate
+    from service import cli_axis, cli_robot, cli_service, cli_simulate
     cli_axis.register(app)
     cli_robot.register(app)
     cli_simulate.register(app)
+    cli_service.register(app)
 
 
 _register_commands()

@@ -1,0 +1,182 @@
+"""The work of the service's jobs as plain functions (run in a worker process or a Dask worker).
+
+Each task takes its stored JSON payload and returns JSON-able data and artefacts; it never
+touches the job store. A process keeps its warm planners in module-level caches (one per worker
+process: the compiled CasADi model and solvers are built once per robot and index).
+
+Task kinds:
+- ``plan``: ``service.usecases.plan_job`` on the stored request; returns (summary, artefacts).
+- ``map_anchor``: the 10-DOF optimum at the centre of a stiffness map (thesis Fig. 21).
+- ``map_chunk``: the best index at a slice of the map's grid points (thesis Fig. 22).
+"""
+from __future__ import annotations
+
+import base64
+import threading
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from dynamics.description import RobotDescription
+    from planner.paths import ToolPath
+    from planner.warm import Planner, PlannerCache
+    from service.usecases import PathInput, PlanArtefacts, PlanRequest
+
+ProgressFn = Callable[[str, float], None]
+CancelFn = Callable[[], bool]
+
+_lock = threading.Lock()
+_cache = None
+
+
+def plan_cache() -> PlannerCache:
+    """This process's PlannerCache (warm planners for plan jobs and stiffness maps)."""
+    global _cache
+    with _lock:
+        if _cache is None:
+            from planner.warm import PlannerCache
+            _cache = PlannerCache()
+        return _cache
+
+
+_builtin: dict = {}
+
+
+def resolve_robot(robot: str | dict) -> RobotDescription:
+    """A built-in name or a description dict -> RobotDescription; never a file on the server.
+    Built-in descriptions are parsed once per process (they are immutable)."""
+    from dynamics.errors import InputError
+    from service.usecases import resolve_robot as _resolve
+    if isinstance(robot, str):
+        with _lock:
+            rb = _builtin.get(robot)
+        if rb is None:
+            rb = _resolve(robot, allow_files=False)
+            with _lock:
+                _builtin[robot] = rb
+        return rb
+    if not isinstance(robot, dict):
+        raise InputError("robot: expected a built-in name or a description object", field="robot")
+    return _resolve(robot, allow_files=False)
+
+
+WARM_UP_PATH = {"units": {"length": "mm", "angle": "deg", "feed": "mm/s"}, "waypoints": [
+    {"x": 1499.0, "y": 1000.0, "z": 0.0, "roll": 150.0, "pitch": 0.0, "yaw": -150.0, "feed": 2.0},
+    {"x": 1501.0, "y": 1000.0, "z": 0.0, "roll": 150.0, "pitch": 0.0, "yaw": -150.0, "feed": 2.0}]}
+
+
+def warm_up() -> None:
+    """A worker's first act: plan a 2 mm line at point A with the default options, so that the
+    built-in robot's planner (model, solvers) is compiled and cached before the first job."""
+    from service.usecases import PathInput, PlanRequest, plan_job
+    plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
+                         allow_robot_files=False), cache=plan_cache())
+
+
+def path_input(path_payload: dict) -> PathInput:
+    """The stored path of a job -> service.usecases.PathInput (a document or an upload's bytes)."""
+    from service.usecases import PathInput
+    if "document" in path_payload:
+        return PathInput.from_document(path_payload["document"], name=path_payload.get("name", "request path"))
+    return PathInput.from_bytes(base64.b64decode(path_payload["bytes_b64"]), path_payload["filename"])
+
+
+def plan_request(payload: dict) -> PlanRequest:
+    """The stored payload of a plan job -> service.usecases.PlanRequest (API naming of options)."""
+    from service.usecases import PlanRequest, parse_plan_options
+    return PlanRequest(robot=resolve_robot(payload["robot"]), path=path_input(payload["path"]),
+                       options=parse_plan_options(payload.get("options", {}), style="api"), style="api",
+                       allow_robot_files=False)
+
+
+def check_plan(payload: dict) -> tuple[PlanRequest, ToolPath]:
+    """Everything the library checks before planning (robot, options, path, size guard), without
+    planning: (request, discretised waypoints). Raises the library's InputError."""
+    from service.usecases import prepare
+    req = plan_request(payload)
+    robot, wp, settings = prepare(req)
+    return req, wp
+
+
+def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[float], load: float) -> dict:
+    """What ``stiffplan stiffness --json`` prints, from the same inputs in the same units
+    (serial joints: prismatic m, revolute deg; pose x, y, z m and roll, pitch, yaw deg; load N)."""
+    from dynamics.errors import InputError
+    from dynamics.spatial import rpy_to_matrix
+    from stiffness.report import stiffness_report
+    vals = [float(v) for v in list(joints) + list(pose) + [load]]
+    if not all(np.isfinite(vals)):
+        raise InputError("joints, pose, load: every value must be finite", field="joints")
+    if not 0 < load < 1e9:
+        raise InputError(f"load: {load} must be a positive force in N (below 1e9)", field="load")
+    q = np.array([v if j.type == "prismatic" else np.radians(v) for v, j in zip(joints, robot.serial.joints)])
+    pv = np.asarray(pose, float)
+    return stiffness_report(robot, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load).to_dict()
+
+
+def map_planner(robot: str | dict, index: str, load: float) -> AbstractContextManager[Planner]:
+    """Check out a warm planner for a stiffness map (context manager of the process's cache)."""
+    from planner.evaluator import ResolutionSettings
+    return plan_cache().checkout(resolve_robot(robot), ResolutionSettings(index=index, tool_load=load))
+
+
+def plan_artefacts(art: PlanArtefacts) -> list[tuple[str, str, bytes]]:
+    """PlanArtefacts -> [(name, media type, bytes)] as the store keeps them."""
+    from service.report import render_report
+    plots = art.render_plots()
+    out = [("trajectory.csv", "text/csv", art.trajectory_csv),
+           ("metadata.json", "application/json", art.metadata_json)]
+    out += [(f"plots/{name}.png", "image/png", data) for name, data in plots.items()]
+    out.append(("report.html", "text/html", render_report(art, plots=plots).encode("utf-8")))
+    return out
+
+
+def run_plan(payload: dict, progress: ProgressFn | None = None,
+             cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
+    """Plan job: (summary dict, artefacts)."""
+    from service.usecases import plan_job
+    art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
+    if progress is not None:
+        progress("rendering", 0.98)
+    return art.summary.model_dump(mode="json"), plan_artefacts(art)
+
+
+def _map_pose(payload: dict):
+    from dynamics.spatial import rpy_to_matrix
+    c = np.asarray(payload["center_mm"], float) * 1e-3
+    R = rpy_to_matrix(np.radians(np.asarray(payload["rpy_deg"], float)))
+    return c, R
+
+
+def run_map_anchor(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
+    from planner.stiffness_map import map_anchor
+    c, R = _map_pose(payload)
+    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
+        a = map_anchor(pl, c, R, seed=payload["seed"], locked=tuple(payload["lock"]))
+    return {"success": a.success, "message": str(a.message), "q": a.q.tolist(), "index": a.index,
+            "locked": list(a.locked)}
+
+
+def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
+    """payload: the map request plus "anchor" (from run_map_anchor) and "first", "count"."""
+    from planner.stiffness_map import MapAnchor, grid_points, stiffness_map
+    c, R = _map_pose(payload)
+    pts = grid_points(c, payload["size_mm"] * 1e-3, payload["points_per_side"])
+    first, count = payload["first"], payload["count"]
+    a = payload["anchor"]
+    anchor = MapAnchor(True, a["message"], np.asarray(a["q"]), a["index"], tuple(a["locked"]))
+    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
+        r = stiffness_map(pl, pts[first:first + count], R, anchor, seed=payload["seed"], first=first, cancel=cancel)
+    return {"first": first, "index": [None if not np.isfinite(v) else float(v) for v in r.index],
+            "q": [[None if not np.isfinite(v) else float(v) for v in row] for row in r.q],
+            "method": list(r.method), "nfev": r.nfev}
+
+
+TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk}
+
+
+def run_task(kind: str, payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> Any:
+    return TASKS[kind](payload, progress=progress, cancel=cancel)

@@ -16,7 +16,8 @@ cache keeps, per Function, a shared library in a directory on disk:
   of gcc time once; it never delays a command. ``stiffplan cache build`` compiles and waits.
 
 Location: ``$STIFFPLAN_CACHE_DIR`` or ``~/.cache/stiffplan/casadi``; ``STIFFPLAN_CACHE_DIR=off``
-disables the cache (the test suite does, except the cache's own test). Libraries are written to
+disables the cache (the test suite does, except the cache's own test);
+``STIFFPLAN_CACHE_COMPILE=off`` keeps the lookups but never starts a background compilation. Libraries are written to
 a temporary name and renamed, so concurrent builders and readers never see a partial file.
 Thread-safety: lookups only read files; recording a miss is guarded by a lock.
 """
@@ -29,6 +30,7 @@ import shutil
 import subprocess
 import tempfile
 import threading
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -36,6 +38,7 @@ import casadi as ca
 log = logging.getLogger(__name__)
 
 ENV = "STIFFPLAN_CACHE_DIR"
+COMPILE_ENV = "STIFFPLAN_CACHE_COMPILE"  # "off": look libraries up, never compile in the background
 CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
@@ -89,11 +92,37 @@ class FunctionCache:
         self._record("function", f, so)
         return f
 
+    def derived(self, name: str, base_key: str, build: Callable[[], ca.Function]) -> ca.Function:
+        """A Function derived deterministically from another one (e.g. the KKT Jacobian of an NLP,
+        keyed by the NLP's own key ``base_key``): loaded compiled when cached, without building
+        its SX graph at all (symbolic differentiation of the IWR's NLP costs ~0.3 s); else
+        ``build()`` is called and the miss recorded."""
+        if self.enabled:
+            so = self.directory / f"{name}-{hashlib.sha256(f'{base_key}|{name}'.encode()).hexdigest()[:32]}.so"
+            if so.is_file():
+                try:
+                    g = ca.external(name, str(so))
+                    self.hits += 1
+                    log.info("compiled-function cache hit: %s", so.name)
+                    return g
+                except RuntimeError as e:
+                    log.warning("compiled-function cache: cannot load %s (%s); building it", so, e)
+            f = build()
+            if f.name() != name:
+                raise ValueError(f"derived function {f.name()!r} must be named {name!r}")
+            self._record("function", f, so)
+            return f
+        return build()
+
     def nlpsol(self, name: str, problem: ca.Function, options: dict) -> ca.Function:
         """An IPOPT solver over ``problem`` (a Function named "nlp": (x, p) -> (f, g)): from the compiled library if
         cached (~2 ms), else built from the SX problem (~0.2 s) and the miss recorded."""
+        label = problem.name()
+        if label != "nlp":  # nlpsol loads a compiled NLP by the symbol prefix "nlp": rename it so
+            ins = problem.sx_in() if problem.is_a("SXFunction") else problem.mx_in()
+            problem = ca.Function("nlp", ins, problem(*ins), problem.name_in(), problem.name_out())
         if self.enabled:
-            so = self.directory / f"nlp_{problem.name()}-{function_key(problem, 'nlpsol')}.so"
+            so = self.directory / f"nlp_{label}-{function_key(problem, 'nlpsol')}.so"
             if so.is_file():
                 try:
                     s = ca.nlpsol(name, "ipopt", str(so), options)
@@ -125,6 +154,8 @@ class FunctionCache:
         The child holds the Functions already (no saving or rebuilding); the caller goes on at
         once. Where fork is unavailable, nothing is built (``stiffplan cache build`` still is).
         """
+        if os.environ.get(COMPILE_ENV, "").strip().lower() in ("off", "0", "no"):
+            return 0
         pending = self._take()
         if not pending or not hasattr(os, "fork"):
             return 0

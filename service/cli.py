@@ -23,6 +23,7 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
+
 def _version(value: bool) -> None:
     if value:
         from dynamics.versions import package_versions
@@ -196,6 +197,12 @@ def plan(
                                               "in deg for a G-code path without A B C words."),
     force: bool = typer.Option(False, "--force", help="Plan even when the size guard (waypoints, output size) "
                                "says the job is very large."),
+    validate: bool = typer.Option(False, "--validate", help="Simulate the planned trajectory in the closed-loop "
+                                  "hydraulic simulation and add the report (JSON and plots) to the outputs."),
+    controller: str = typer.Option("phase-lag", "--controller", help="Controller of the validation "
+                                   "(see stiffplan simulate --help)."),
+    disturbance: str = typer.Option("none", "--disturbance", help="Tool load of the validation: none or milling "
+                                    "(publication I's cutter)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -220,7 +227,8 @@ def plan(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
             smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
-            lock=lock or None, unlock=unlock or None, approach=approach, force=force,
+            lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
+            controller=controller, disturbance=disturbance,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3)))
         if dry_run:
@@ -287,6 +295,13 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
                 "or jerk limits bind")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
+    rep = art.validation
+    if rep is not None:
+        verdict = ("PASSED", "bold green") if rep.passed else ("FAILED", "bold red")
+        say("closed-loop validation ", verdict, f" ({rep.controller}, disturbance {rep.disturbance}): max leg error "
+            f"{rep.max_leg_error_m * 1e3:.4f} mm, max tool error {rep.max_tool_error_m * 1e3:.4f} mm (path tolerance "
+            f"{rep.tolerance_path_m * 1e3:g} mm), valve saturation {rep.valve_saturation_fraction * 100:.2f} %, "
+            f"pressures {rep.p_min_pa / 1e5:.1f}..{rep.p_max_pa / 1e5:.1f} bar, {rep.real_time_factor:.1f}x real time")
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))
@@ -316,8 +331,9 @@ def cache_build(
         settings = plan_settings(parse_plan_options({"index": index}), rb)
         planner = Planner(rb, settings.resolution())
         _ = planner.nlp.solver, planner.nlp.warm_solver
-        for fq in ([1, 2, 3], [0, 1, 2, 3]):  # the Newton step's Hessians: carriage locked or free
-            planner.nlp._hessian_free(tuple(fq))
+        locked = [rb.joint_names.index(n) for n in settings.locked]
+        free = tuple(k for k in range(rb.n_serial) if k not in locked)
+        planner.nlp.hessian_free(free)  # the Newton step's Hessian with the default locked joints
         n = cache.build_now()
         out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
                        f"every function already compiled in {cache.directory}"))
@@ -355,9 +371,10 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis, cli_robot, cli_service
+    from service import cli_axis, cli_robot, cli_service, cli_simulate
     cli_axis.register(app)
     cli_robot.register(app)
+    cli_simulate.register(app)
     cli_service.register(app)
 
 

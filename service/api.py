@@ -108,6 +108,18 @@ class BatchStatus(BaseModel):
     jobs: list[JobStatus]
 
 
+class SimulationSubmission(BaseModel):
+    """As `stiffplan simulate`: the trajectory of a succeeded plan of this service (``plan_id``)
+    or a trajectory CSV's text (``trajectory_csv``, as `stiffplan plan` writes it)."""
+
+    model_config = ConfigDict(extra="forbid")
+    robot: str | dict[str, Any] = "iwr"
+    plan_id: str | None = Field(None, max_length=64)
+    trajectory_csv: str | None = None
+    controller: str = "phase-lag"
+    disturbance: str = "none"
+
+
 class StiffnessRequest(BaseModel):
     """As `stiffplan stiffness`: serial joints (prismatic m, revolute deg), the tool pose
     (x, y, z in m; roll, pitch, yaw in deg) and the tool load in N."""
@@ -122,10 +134,12 @@ class StiffnessRequest(BaseModel):
 # ----------------------------------------------------------------------------- helpers
 
 def _links(j: Job) -> dict:
-    base = "/v1/plans" if j.kind == "plan" else "/v1/stiffness-maps"
+    base = {"plan": "/v1/plans", "simulation": "/v1/simulations"}.get(j.kind, "/v1/stiffness-maps")
     out = {"self": f"{base}/{j.id}"}
     if j.state == "succeeded":
-        if j.kind == "plan":
+        if j.kind == "simulation":
+            out.update(result=f"{base}/{j.id}/result")
+        elif j.kind == "plan":
             out.update(trajectory=f"{base}/{j.id}/trajectory", metadata=f"{base}/{j.id}/metadata",
                        report=f"{base}/{j.id}/report")
         else:
@@ -605,6 +619,52 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         st = "running" if counts["running"] or (counts["queued"] and len(jobs) > counts["queued"]) else \
             "queued" if counts["queued"] else "finished"
         return {"id": batch_id, "state": st, "counts": counts, "jobs": [status_of(j) for j in jobs]}
+
+    # ------------------------------------------------------------------ simulations
+    @app.post("/v1/simulations", tags=["simulations"], status_code=202, dependencies=[Depends(require_key)],
+              response_model=JobAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
+    def submit_simulation(sub: SimulationSubmission, idempotency_key: str | None = Header(None)):
+        """Queue a closed-loop simulation (`stiffplan simulate`) of a plan's trajectory."""
+        from dynamics.control.registry import controller_names
+        from dynamics.errors import StiffplanError
+        from planner.validate import DISTURBANCES
+        from service.tasks import resolve_robot
+        if (sub.plan_id is None) == (sub.trajectory_csv is None):
+            raise ApiError(422, "invalid_input", "give exactly one of plan_id and trajectory_csv", "plan_id")
+        if sub.controller not in controller_names():
+            raise ApiError(422, "invalid_input", f"controller: {sub.controller!r} is not a controller; allowed: "
+                           f"{', '.join(controller_names())}", "controller")
+        if sub.disturbance not in DISTURBANCES:
+            raise ApiError(422, "invalid_input", f"disturbance: {sub.disturbance!r}; allowed: "
+                           f"{', '.join(DISTURBANCES)}", "disturbance")
+        try:
+            resolve_robot(sub.robot)
+        except StiffplanError as e:
+            raise _stiffplan_error(e) from None
+        if sub.plan_id is not None:
+            data = artefact(sub.plan_id, "plan", "trajectory.csv")[1]
+        else:
+            data = sub.trajectory_csv.encode()
+        payload = {"robot": sub.robot, "controller": sub.controller, "disturbance": sub.disturbance,
+                   "plan_id": sub.plan_id, "trajectory_b64": base64.b64encode(data).decode()}
+        return create("simulation", payload, idempotency_key, "/v1/simulations")
+
+    @app.get("/v1/simulations/{job_id}", tags=["simulations"], response_model=JobStatus,
+             responses={404: {"model": ErrorBody}})
+    def simulation_status(job_id: str):
+        """State and progress; the summary has the keys of `stiffplan simulate --json`."""
+        return status_of(get_job(job_id, "simulation"))
+
+    @app.get("/v1/simulations/{job_id}/result", tags=["simulations"],
+             responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+    def simulation_result(job_id: str):
+        """The validation JSON (tracking, tool error, valve saturation, pressures, pass or fail)."""
+        return Response(artefact(job_id, "simulation", "validation.json")[1], media_type="application/json")
+
+    @app.delete("/v1/simulations/{job_id}", tags=["simulations"], dependencies=[Depends(require_key)],
+                response_model=JobStatus, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+    async def cancel_simulation(job_id: str):
+        return await _cancel(job_id, "simulation")
 
     # ------------------------------------------------------------------ stiffness maps
     @app.post("/v1/stiffness-maps", tags=["stiffness maps"], status_code=202, dependencies=[Depends(require_key)],

@@ -503,8 +503,8 @@ class Supervisor:
                 self._submit(task)
 
     def _plan_tasks(self, a: _Active) -> None:
-        if a.kind == "plan":
-            a.pending.append(Task(f"{a.job_id}.0", a.job_id, "plan", a.payload))
+        if a.kind in ("plan", "simulation"):
+            a.pending.append(Task(f"{a.job_id}.0", a.job_id, a.kind, a.payload))
         elif a.kind == "stiffness_map":
             a.pending.append(Task(f"{a.job_id}.anchor", a.job_id, "map_anchor", a.payload))
         else:
@@ -529,7 +529,7 @@ class Supervisor:
         a = self.active.get(job_id) if job_id else None
         if kind == "progress":
             if a is not None and not a.cancelling:
-                if a.kind == "plan":
+                if a.kind in ("plan", "simulation"):
                     self.store.set_progress(job_id, msg[2], msg[3])
             return
         self.task_job.pop(tid, None)
@@ -547,7 +547,7 @@ class Supervisor:
             return
         result = msg[2]
         try:
-            if a.kind == "plan":
+            if a.kind in ("plan", "simulation"):
                 summary, artefacts = result
                 self.store.succeed(a.job_id, summary, artefacts)
                 self._drop(a)

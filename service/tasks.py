@@ -175,7 +175,52 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
             "method": list(r.method), "nfev": r.nfev}
 
 
-TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk}
+def run_simulation(payload: dict, progress: ProgressFn | None = None,
+                   cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
+    """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
+    ``simulate --json``, [validation.json, plots])."""
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from dynamics.control.registry import controller_names
+    from dynamics.errors import InputError
+    from dynamics.trajectory_io import read_trajectory_csv
+    from planner.validate import DISTURBANCES, ValidationSettings, validate_trajectory, write_validation_plots
+    if payload["controller"] not in controller_names():
+        raise InputError(f"controller: {payload['controller']!r} is not a controller; allowed: "
+                         f"{', '.join(controller_names())}", field="controller")
+    if payload["disturbance"] not in DISTURBANCES:
+        raise InputError(f"disturbance: {payload['disturbance']!r}; allowed: {', '.join(DISTURBANCES)}",
+                         field="disturbance")
+    rb = resolve_robot(payload["robot"])
+    types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
+    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:
+        f = Path(d) / "trajectory.csv"
+        f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
+        traj = read_trajectory_csv(f, rb.full_joint_names, types)
+        settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
+
+        def prog(done: int, total: int) -> None:
+            if cancel is not None and cancel():
+                from dynamics.errors import Cancelled
+                raise Cancelled("simulation cancelled")
+            if progress is not None:
+                progress("simulating", done / max(total, 1))
+
+        rep = validate_trajectory(rb, traj, settings, progress=prog)
+        pngs = write_validation_plots(rep, Path(d) / "plots")
+        # the validation JSON as `stiffplan simulate --out` writes it (planner.validate.write_validation_json
+        # content; written here from the report because that writer needs a file path)
+        arts = [("validation.json", "application/json", json.dumps(rep.to_dict(), indent=2).encode())]
+        arts += [(f"plots/{p.stem}.png", "image/png", p.read_bytes()) for p in pngs]
+    summary = json.loads(json.dumps({k: v for k, v in rep.to_dict().items()
+                                     if not isinstance(v, (list, dict)) or k == "max_leg_error_per_leg_m"},
+                                    default=float))
+    return summary, arts
+
+
+TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk, "simulation": run_simulation}
 
 
 def run_task(kind: str, payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> Any:

@@ -33,6 +33,7 @@ async function refresh() {
     const rows = jobs.map(j => {
       const link = j.state !== 'succeeded' ? ''
         : j.kind === 'plan' ? `<a class="report" href="v1/plans/${j.id}/report">report</a>`
+        : j.kind === 'simulation' ? `<a class="sim" href="v1/simulations/${j.id}/result">validation</a>`
         : `<a class="map" href="v1/stiffness-maps/${j.id}/map.png">map</a>`;
       const res = j.error ? esc(j.error.message)
         : (j.summary ? 'index min ' + Number(j.summary.index_min).toPrecision(6) : '');
@@ -48,7 +49,7 @@ async function refresh() {
 }
 document.addEventListener('click', async ev => {
   if (!ev.target.classList.contains('cancel')) return;
-  const base = ev.target.dataset.kind === 'plan' ? 'v1/plans/' : 'v1/stiffness-maps/';
+  const base = {plan: 'v1/plans/', simulation: 'v1/simulations/'}[ev.target.dataset.kind] || 'v1/stiffness-maps/';
   await fetch(base + ev.target.dataset.id, {method: 'DELETE', headers: headers()});
   refresh();
 });

@@ -283,6 +283,33 @@ def test_submit_cli(server, tmp_path, line_job, client):
     assert bad.returncode == 2 and "401" in bad.stderr
 
 
+def test_simulation_equals_cli(client, tmp_path):
+    """POST /v1/simulations of a plan's trajectory gives what `stiffplan simulate --json` prints."""
+    import os
+    import subprocess
+    import sys
+    r = client.post("/v1/plans", json={"path": line(4.0, 1506.0), "options": {"period": 10.0}}, headers=H)
+    plan = wait_final(client, r.headers["location"])
+    assert plan["state"] == "succeeded", plan
+    r = client.post("/v1/simulations", json={"plan_id": plan["id"]}, headers=H)
+    assert r.status_code == 202, r.text
+    st = wait_final(client, r.headers["location"], timeout=300)
+    assert st["state"] == "succeeded", st
+    csv = tmp_path / "t.csv"
+    csv.write_bytes(client.get(f"/v1/plans/{plan['id']}/trajectory").content)
+    cli = subprocess.run([sys.executable, "-m", "service.cli", "simulate", str(csv), "--json"], cwd=str(ROOT),
+                         capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert cli.returncode == 0, cli.stderr
+    ref = json.loads(cli.stdout)
+    for k in ("passed", "max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa"):
+        assert st["summary"][k] == ref[k], k
+    res = client.get(f"{r.headers['location']}/result").json()
+    assert res["max_tool_error_m"] == ref["max_tool_error_m"]
+    bad = client.post("/v1/simulations", json={"plan_id": plan["id"], "controller": "nope"}, headers=H)
+    assert bad.status_code == 422 and bad.json()["field"] == "controller"
+    assert client.post("/v1/simulations", json={}, headers=H).status_code == 422
+
+
 def test_web_page_in_chromium(server, tmp_path):
     """The web page in a real headless Chromium: submit a path file, wait, open the report,
     and the plots are there (decoded images); a screenshot is kept in pytest's tmp dir."""

@@ -141,6 +141,9 @@ def _json_default(o):
     return str(o)
 
 
+PLOT_POINTS = 4000  # samples drawn per curve at most
+
+
 def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes]:
     """PNG plots (name -> bytes): index along the path (Fig. 23), joint trajectories (Fig. 24),
     leg lengths against their strokes, joint speeds against their limits."""
@@ -169,15 +172,16 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     files["index_along_path"] = _png(fig)
 
     tr = result.trajectory
-    t = tr.t
+    k = max(1, len(tr.t) // PLOT_POINTS)  # every k-th sample: legible, and fast to draw
+    t, q, qd = tr.t[::k], tr.q[::k], tr.qd[::k]
     fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    for k, j in enumerate(robot.serial.joints):
+    for i, j in enumerate(robot.serial.joints):
         if j.type == "prismatic":
-            axs[0].plot(t, tr.q[:, k] * 1e3, label=f"{j.name} [mm]")
+            axs[0].plot(t, q[:, i] * 1e3, label=f"{j.name} [mm]")
         else:
-            axs[1].plot(t, np.degrees(tr.q[:, k]), label=f"{j.name} [deg]")
+            axs[1].plot(t, np.degrees(q[:, i]), label=f"{j.name} [deg]")
     for i in range(6):
-        axs[2].plot(t, tr.q[:, robot.n_serial + i] * 1e3, label=f"leg {i + 1}")
+        axs[2].plot(t, q[:, robot.n_serial + i] * 1e3, label=f"leg {i + 1}")
     axs[0].set_ylabel("prismatic [mm]")
     axs[1].set_ylabel("revolute [deg]")
     axs[2].set_ylabel("leg length [mm]")
@@ -210,8 +214,8 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     fig, ax = plt.subplots(figsize=(10, 4.5))
     vmax = robot.motion_limits()[0]
     labels = robot.joint_names + [f"leg {i + 1}" for i in range(6)]
-    for k in range(len(vmax)):
-        ax.plot(t, np.abs(tr.qd[:, k]) / vmax[k] * 100, lw=1, label=labels[k])
+    for i in range(len(vmax)):
+        ax.plot(t, np.abs(qd[:, i]) / vmax[i] * 100, lw=1, label=labels[i])
     ax.axhline(100, ls="--", label="limit", **limit_style)
     ax.set_xlabel(f"time [s] ({kinds}; the path shaded)")
     ax.set_ylabel("|joint speed| / limit [%]")

@@ -265,10 +265,10 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         dynamics_source=getattr(dyn, "__source__", ""))
 
 
-def write_sim_csv(rep: ValidationReport, path: str | Path) -> None:
-    """Per-sample CSV: t, legs, leg errors, tool error (with / without the deflection), pressures,
-    valve commands, supply flow (SI)."""
-    from planner.output import _atomic_write
+def sim_csv_text(rep: ValidationReport) -> str:
+    """Per-sample CSV (header first): t, legs, leg errors, tool error (with / without the
+    deflection), pressures, valve commands, supply flow, on-path flag (SI)."""
+    import io
     r = rep.sim
     cols = (["t_s"] + [f"leg{i + 1}_m" for i in range(6)] + [f"leg{i + 1}_error_m" for i in range(6)]
             + ["tool_error_x_m", "tool_error_y_m", "tool_error_z_m", "tool_error_rigid_x_m", "tool_error_rigid_y_m",
@@ -277,60 +277,77 @@ def write_sim_csv(rep: ValidationReport, path: str | Path) -> None:
             + [f"u_leg{i + 1}" for i in range(6)] + ["supply_flow_m3_s", "on_path"])
     data = np.column_stack([rep.t, r.legs, r.leg_error, rep.tool_error, rep.tool_error_rigid, r.p1, r.p2, r.u,
                             rep.supply_flow, rep.on_path.astype(float)])
-
-    def w(fh):
-        fh.write(f"# stiffplan simulation: controller {rep.controller}, disturbance {rep.disturbance}; {rep.message}\n")
-        fh.write(",".join(cols) + "\n")
-        np.savetxt(fh, data, delimiter=",", fmt="%.10g")
-
-    _atomic_write(Path(path), w)
+    fh = io.StringIO()
+    fh.write(",".join(cols) + "\n")
+    fmt = ",".join(["%.10g"] * data.shape[1])
+    fh.write("\n".join([fmt % tuple(row) for row in data.tolist()]) + "\n")
+    return fh.getvalue()
 
 
-def write_validation_plots(rep: ValidationReport, directory: str | Path) -> list[Path]:
-    """PNG plots: leg errors, tool error, chamber pressures, valve commands."""
+def validation_json_text(rep: ValidationReport) -> str:
+    """The report's figures as a JSON document."""
+    return json.dumps(rep.to_dict(), indent=2)
+
+
+PLOT_POINTS = 4000  # samples drawn per curve at most (every k-th sample; the figures stay legible and fast)
+
+
+def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
+    """PNG plots (name -> bytes): leg errors, tool error, chamber pressures, valve commands."""
+    import io
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
     r = rep.sim
-    out = []
+    k = max(1, len(rep.t) // PLOT_POINTS)
+    t = rep.t[::k]
+    out: dict[str, bytes] = {}
+    outside = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 
-    def save(fig, name):
-        p = d / name
+    def save(fig: object, name: str) -> None:
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
         plt.close(fig)
-        out.append(p)
+        out[name] = buf.getvalue()
 
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(10, 4))
     for i in range(6):
-        ax.plot(rep.t, r.leg_error[:, i] * 1e3, lw=0.8, label=f"leg {i + 1}")
+        ax.plot(t, r.leg_error[::k, i] * 1e3, lw=0.8, label=f"leg {i + 1}")
     ax.set(xlabel="t [s]", ylabel="leg tracking error [mm]", title=f"Leg errors ({rep.controller})")
-    ax.legend(ncol=6, fontsize=7)
-    save(fig, "sim_leg_errors.png")
-    fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(rep.t, np.linalg.norm(rep.tool_error, axis=1) * 1e3, lw=0.8, label="with feet + joint deflection")
-    ax.plot(rep.t, np.linalg.norm(rep.tool_error_rigid, axis=1) * 1e3, lw=0.8, label="legs only")
-    ax.axhline(rep.tolerance_path_m * 1e3, color="r", ls="--", lw=0.8, label="path tolerance")
+    ax.legend(**outside)
+    save(fig, "sim_leg_errors")
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(t, np.linalg.norm(rep.tool_error[::k], axis=1) * 1e3, lw=0.8, label="with feet + joint deflection")
+    ax.plot(t, np.linalg.norm(rep.tool_error_rigid[::k], axis=1) * 1e3, lw=0.8, label="legs only")
+    ax.axhline(rep.tolerance_path_m * 1e3, color="0.25", ls="--", lw=0.8, label="path tolerance")
     ax.set(xlabel="t [s]", ylabel="|tool position error| [mm]", title=f"Tool error ({rep.disturbance})")
-    ax.legend(fontsize=8)
-    save(fig, "sim_tool_error.png")
-    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.legend(**outside)
+    save(fig, "sim_tool_error")
+    fig, ax = plt.subplots(figsize=(10, 4))
     for i in range(6):
-        ax.plot(rep.t, r.p1[:, i] / 1e5, lw=0.7, color=f"C{i}")
-        ax.plot(rep.t, r.p2[:, i] / 1e5, lw=0.7, ls="--", color=f"C{i}")
+        ax.plot(t, r.p1[::k, i] / 1e5, lw=0.7, color=f"C{i}", label=f"leg {i + 1}")
+        ax.plot(t, r.p2[::k, i] / 1e5, lw=0.7, ls="--", color=f"C{i}")
     ax.set(xlabel="t [s]", ylabel="chamber pressure [bar]", title="Pressures (solid piston side, dashed rod side)")
-    save(fig, "sim_pressures.png")
-    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.legend(**outside)
+    save(fig, "sim_pressures")
+    fig, ax = plt.subplots(figsize=(10, 4))
     for i in range(6):
-        ax.plot(rep.t, r.u[:, i], lw=0.7, label=f"leg {i + 1}")
+        ax.plot(t, r.u[::k, i], lw=0.7, label=f"leg {i + 1}")
     ax.set(xlabel="t [s]", ylabel="valve command [-]", title="Valve inputs (fraction of rated current)")
-    ax.legend(ncol=6, fontsize=7)
-    save(fig, "sim_valve_inputs.png")
+    ax.legend(**outside)
+    save(fig, "sim_valve_inputs")
     return out
 
 
-def write_validation_json(rep: ValidationReport, path: str | Path) -> None:
-    from planner.output import _atomic_write
-    _atomic_write(Path(path), lambda fh: json.dump(rep.to_dict(), fh, indent=2))
+def write_validation_plots(rep: ValidationReport, directory: str | Path) -> list[Path]:
+    """The plots of :func:`render_validation_plots` as files ``<name>.png`` in ``directory`` (a
+    scratch directory: callers that write for a user go through service.writers)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, png in render_validation_plots(rep).items():
+        (d / f"{name}.png").write_bytes(png)
+        paths.append(d / f"{name}.png")
+    return paths

@@ -56,16 +56,20 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     from dynamics.description import load_robot
     from dynamics.errors import InputError
     from dynamics.trajectory_io import read_trajectory_csv
-    from planner.validate import DISTURBANCES, ValidationSettings, validate_trajectory, write_sim_csv, \
-        write_validation_json, write_validation_plots
+    from planner.validate import (DISTURBANCES, ValidationSettings, render_validation_plots, sim_csv_text,
+                                  validate_trajectory, validation_json_text)
+    from service.usecases import output_paths
+    from service.writers import check_directory_target, check_targets, write_all
     if controller not in controller_names():
         raise UnknownControllerError(f"--controller: {controller!r} is not a controller; allowed: "
                                      f"{', '.join(controller_names())}")
     if disturbance not in DISTURBANCES:
         raise InputError(f"--disturbance: {disturbance!r} is not a disturbance; allowed: {', '.join(DISTURBANCES)}")
-    for flag, p in (("--out", out_csv), ("--plots", plots)):
-        if p is not None and p.exists() and (p.is_dir() if flag == "--out" else not p.is_dir()):
-            raise InputError(f"{flag}: {p} exists and is a {'directory' if p.is_dir() else 'file'}")
+    if out_csv is not None:
+        csv_path, json_path = output_paths(out_csv)
+        check_targets({"--out": csv_path, "--out (report)": json_path}, inputs=[trajectory])
+    if plots is not None:
+        check_directory_target("--plots", plots)
     rb = load_robot(robot)
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
     traj = read_trajectory_csv(trajectory, rb.full_joint_names, types)
@@ -78,14 +82,13 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
             bar.update(task, completed=done, total=total)
 
         rep = validate_trajectory(rb, traj, settings, progress=progress)
-    written = []
+    files: dict[Path, bytes] = {}  # every output together or none (service.writers)
     if out_csv is not None:
-        write_sim_csv(rep, out_csv)
-        jp = out_csv.with_suffix(".json")
-        write_validation_json(rep, jp)
-        written += [str(out_csv), str(jp)]
+        files[csv_path] = sim_csv_text(rep).encode()
+        files[json_path] = validation_json_text(rep).encode()
     if plots is not None:
-        written += [str(p) for p in write_validation_plots(rep, plots)]
+        files.update({plots / f"{name}.png": png for name, png in render_validation_plots(rep).items()})
+    written = [str(p) for p in write_all(files)] if files else []
     if as_json:
         d = rep.to_dict()
         keys = ["max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa",

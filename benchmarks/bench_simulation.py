@@ -98,7 +98,7 @@ def _iwr_setup(traj_csv: str | None):
         from dynamics.description import load_robot
         robot = load_robot("iwr")
         if traj_csv is None:
-            from planner.output import write_trajectory_csv
+            from planner.output import trajectory_csv_text
             from planner.paths import discretise, load_path
             from planner.plan import PlanSettings, plan_path
             ex = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
@@ -106,7 +106,7 @@ def _iwr_setup(traj_csv: str | None):
             res = plan_path(discretise(load_path(ex, spacing=st.spacing, angle_spacing=st.angle_spacing),
                                        st.spacing, st.angle_spacing), robot, st, discretised=True)
             traj_csv = str(Path(tempfile.mkdtemp()) / "thesis_line_traj.csv")
-            write_trajectory_csv(res, robot, traj_csv)
+            Path(traj_csv).write_text(trajectory_csv_text(res, robot))
         _IWR["csv"] = traj_csv
         _IWR["robot"] = robot
     return _IWR["robot"], _IWR["csv"]

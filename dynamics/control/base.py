@@ -10,6 +10,8 @@ compiled loop: ``law`` receives CasADi vectors and returns CasADi expressions.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -85,7 +87,7 @@ class ControlContext:
         return np.eye(3) if self.tool_rotation is None else np.asarray(self.tool_rotation, float)
 
 
-class Controller:
+class Controller(ABC):
     """Base class: ``n_state``, ``initial_state`` and ``law`` (see module doc)."""
 
     name = "controller"
@@ -96,6 +98,6 @@ class Controller:
     def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         return np.zeros(self.n_state())
 
+    @abstractmethod
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         """(u (6,), z_next) from the controller state z, the packed measurement and reference."""
-        raise NotImplementedError

@@ -370,7 +370,8 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
     for i in range(path.n - 1):
         k = _n_steps(d[i], ang[i], spacing, angle_spacing)
         if src:  # where each new sample lies in the file: "line 7", or "between line 7 and line 8"
-            labels += [f"between {src[i]} and {src[i + 1]}"] * (k - 1) + [src[i + 1]]
+            inner = src[i + 1] if src[i] == src[i + 1] else f"between {src[i]} and {src[i + 1]}"
+            labels += [inner] * (k - 1) + [src[i + 1]]
         t = np.arange(1, k + 1) / k
         pos = P[i] + (P[i + 1] - P[i]) * t[:, None]
         pos[-1] = P[i + 1]
@@ -442,6 +443,7 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
         raise PathError(f"{name}, field 'segments': expected a non-empty list of segment objects")
     R0 = rpy_to_matrix(a0)
     pieces = [(p0[None], a0[None], R0[None], None)]
+    labels = ["start"]  # where each sample comes from, for messages
     for i, seg in enumerate(segs):
         where = f"{name} segments[{i}]"
         kind = seg.get("type") if isinstance(seg, dict) else None
@@ -467,11 +469,13 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
         pos[-1] = p1
         rpy, rot = _orient(a0, a1, R0, R1, t)
         pieces.append((pos, rpy, rot, None))
+        labels += [f"segments[{i}]"] * len(pos)
         p0, a0, R0 = p1, a1, R1
     path = _assemble(pieces, name)
-    if feed is None:
-        return path
-    return ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name)
+    if feed is not None:
+        path = ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name)
+    object.__setattr__(path, "labels", tuple(labels))
+    return path
 
 
 # ----------------------------------------------------------------------------- entry points

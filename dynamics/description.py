@@ -19,8 +19,9 @@ from typing import Annotated, Literal
 import numpy as np
 import hashlib
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
+from dynamics.description_base import DescriptionModel
 from dynamics.errors import InputError
 from dynamics.structures import BeamFrameSpec
 from dynamics.trajectory import MotionLimits
@@ -34,22 +35,7 @@ class RobotDescriptionError(InputError):
     """A robot description file that cannot be used; the message names file, field and value."""
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _no_booleans(cls, data: object) -> object:
-        """TOML's true/false are not numbers (pydantic would read true as 1.0): no field of a
-        robot description is a boolean."""
-        def has_bool(v: object) -> bool:
-            return isinstance(v, bool) or (isinstance(v, (list, tuple)) and any(map(has_bool, v)))
-
-        if isinstance(data, dict):
-            for key, v in data.items():
-                if has_bool(v):
-                    raise ValueError(f"field '{key}': {v!r} holds a boolean; a number is expected")
-        return data
+_Model = DescriptionModel  # the base of every model of a description file
 
 
 # ---------------------------------------------------------------------------------------------

@@ -405,20 +405,21 @@ def parse_robot(data: dict, source: str = "<dict>") -> RobotDescription:
         raise RobotDescriptionError(_format_errors(source, err), source=source, field=field) from None
 
 
-def load_robot(robot: str | Path = "iwr") -> RobotDescription:
-    """Load a robot description: a built-in name (``iwr``) or a path to a TOML file."""
+def read_description(robot: str | Path, builtins: dict[str, str], what: str = "robot") -> tuple[dict, str, str]:
+    """(TOML data, source, text) of a built-in description (a name in ``builtins``) or a TOML
+    file; RobotDescriptionError for a directory, a missing file, non-UTF-8 text or invalid TOML."""
     key = str(robot)
-    if key in BUILTIN:
-        text = resources.files("dynamics.robots").joinpath(BUILTIN[key]).read_text()
-        source = f"built-in robot '{key}'"
+    if key in builtins:
+        text = resources.files("dynamics.robots").joinpath(builtins[key]).read_text()
+        source = f"built-in {what} '{key}'"
     else:
         path = Path(key)
         if path.is_dir():
-            raise RobotDescriptionError(f"robot '{key}': is a directory; give a TOML file or a built-in robot "
-                                        f"({', '.join(BUILTIN)})", source=key)
+            raise RobotDescriptionError(f"robot '{key}': is a directory; give a TOML file or a built-in {what} "
+                                        f"({', '.join(builtins)})", source=key)
         if not path.is_file():
-            raise RobotDescriptionError(
-                f"robot '{key}': no such file, and not a built-in robot (built-ins: {', '.join(BUILTIN)})", source=key)
+            raise RobotDescriptionError(f"robot '{key}': no such file, and not a built-in {what} "
+                                        f"(built-ins: {', '.join(builtins)})", source=key)
         data = path.read_bytes()
         try:
             text = data.decode("utf-8-sig")
@@ -428,9 +429,14 @@ def load_robot(robot: str | Path = "iwr") -> RobotDescription:
                                         "description as UTF-8", source=str(path), line=line) from None
         source = str(path)
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), source, text
     except tomllib.TOMLDecodeError as err:
-        raise RobotDescriptionError(f"{source}: not valid TOML: {err}") from None
+        raise RobotDescriptionError(f"{source}: not valid TOML: {err}", source=source) from None
+
+
+def load_robot(robot: str | Path = "iwr") -> RobotDescription:
+    """Load a robot description: a built-in name (``iwr``) or a path to a TOML file."""
+    data, source, text = read_description(robot, BUILTIN)
     robot = parse_robot(data, source)
     robot._source = source
     robot._sha256 = hashlib.sha256(text.encode()).hexdigest()

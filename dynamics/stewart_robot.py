@@ -5,15 +5,13 @@ simulation plant built from it. The hybrid robots (IWR) keep dynamics.descriptio
 from __future__ import annotations
 
 import math
-import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from dynamics.description import RobotDescriptionError, _format_errors
+from dynamics.description import RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
@@ -154,20 +152,7 @@ BUILTIN = {"davliakos": "davliakos_stewart.toml", "davliakos_stewart": "davliako
 
 def load_stewart_robot(robot: str | Path = "davliakos") -> StewartRobot:
     """Load a pure Stewart robot: built-in name or TOML path (errors name file, field, value)."""
-    key = str(robot)
-    if key in BUILTIN:
-        text = resources.files("dynamics.robots").joinpath(BUILTIN[key]).read_text()
-        source = f"built-in robot '{key}'"
-    else:
-        path = Path(key)
-        if not path.is_file():
-            raise RobotDescriptionError(f"robot '{key}': no such file, and not a built-in Stewart robot "
-                                        f"(built-ins: {', '.join(BUILTIN)})")
-        text, source = path.read_text(), str(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise RobotDescriptionError(f"{source}: not valid TOML: {err}") from None
+    data, source, _ = read_description(robot, BUILTIN, "Stewart robot")
     try:
         return StewartRobot.model_validate(data)
     except ValidationError as err:

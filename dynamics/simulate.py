@@ -390,21 +390,37 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     y0 = ca.MX.sym("y0", ny)
     c = ca.MX.sym("c", 6)
     g = ca.MX.sym("g", 3)
-    if spool is not None:
-        Phi, Gam = spool
-        P = ca.DM(np.kron(Phi, np.eye(6)))  # acts on [s (6); s' (6)]
-        G = ca.DM(np.kron(Gam.reshape(2, 1), np.eye(6)))
-        ys = [y0]
-        for _ in range(substeps):
-            ys.append(P @ ys[-1] + G @ c)
-        openings = [y[0:6] for y in ys]
-    else:
-        openings = [c] * (substeps + 1)
+    ys, openings = _spool_openings(spool, y0, c, substeps)
     W = ca.MX.eye(nx) - 0.5 * h * jac(x0, ca.vertcat(openings[0], g))
     Winv = ca.solve(W, ca.MX.eye(nx), "lapacklu")
+    xk = _trapezoid_substeps(f, x0, openings, g, Winv, h, iterations)
+    yf = ys[-1] if spool is not None else ca.MX.zeros(0)
+    return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf])
+
+
+def _spool_openings(spool: tuple[np.ndarray, np.ndarray] | None, y0: Expr, c: Expr,
+                    substeps: int) -> tuple[list, list]:
+    """Spool states [s (6); s' (6)] at the substeps by the exact discretisation (Phi, Gam) of
+    their linear dynamics under the held command c, and the openings s; without spool dynamics
+    the opening is c throughout. Returns (states, openings), substeps + 1 entries each."""
+    if spool is None:
+        return [y0], [c] * (substeps + 1)
+    Phi, Gam = spool
+    P = ca.DM(np.kron(Phi, np.eye(6)))  # acts on [s (6); s' (6)]
+    G = ca.DM(np.kron(Gam.reshape(2, 1), np.eye(6)))
+    ys = [y0]
+    for _ in range(substeps):
+        ys.append(P @ ys[-1] + G @ c)
+    return ys, [y[0:6] for y in ys]
+
+
+def _trapezoid_substeps(f: ca.Function, x0: Expr, openings: list, g: Expr, Winv: Expr, h: float,
+                        iterations: int) -> Expr:
+    """The implicit trapezoid over the substeps with the simplified Newton matrix inverse Winv:
+    first iterate x_k + Winv h f(x_k, u_k), then x <- x - Winv (x - x_k - h/2 (f_k + f(x)))."""
     xk = x0
     fk = f(xk, ca.vertcat(openings[0], g))
-    for k in range(substeps):
+    for k in range(len(openings) - 1):
         un = ca.vertcat(openings[k + 1], g)
         xn = xk + Winv @ (h * fk)
         fn = f(xn, un)
@@ -412,8 +428,7 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
             xn = xn - Winv @ (xn - xk - 0.5 * h * (fk + fn))
             fn = f(xn, un)
         xk, fk = xn, fn
-    yf = ys[-1] if spool is not None else ca.MX.zeros(0)
-    return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf])
+    return xk
 
 
 def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iterations: int,
@@ -436,26 +451,8 @@ def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iter
     c = ca.SX.sym("c", 6)
     g = ca.SX.sym("g", 3)
     Wi = ca.SX.sym("Winv", nx, nx)
-    if spool is not None:
-        Phi, Gam = spool
-        P = ca.DM(np.kron(Phi, np.eye(6)))
-        G = ca.DM(np.kron(Gam.reshape(2, 1), np.eye(6)))
-        ys = [y0]
-        for _ in range(substeps):
-            ys.append(P @ ys[-1] + G @ c)
-        openings = [y[0:6] for y in ys]
-    else:
-        openings = [c] * (substeps + 1)
-    xk = x0
-    fk = f(xk, ca.vertcat(openings[0], g))
-    for k in range(substeps):
-        un = ca.vertcat(openings[k + 1], g)
-        xn = xk + Wi @ (h * fk)
-        fn = f(xn, un)
-        for _ in range(iterations - 1):
-            xn = xn - Wi @ (xn - xk - 0.5 * h * (fk + fn))
-            fn = f(xn, un)
-        xk, fk = xn, fn
+    ys, openings = _spool_openings(spool, y0, c, substeps)
+    xk = _trapezoid_substeps(f, x0, openings, g, Wi, h, iterations)
     yf = ys[-1] if spool is not None else ca.SX.zeros(0)
     return ca.Function("trapezoid_period_frozen", [x0, y0, c, g, Wi], [xk, yf]), jac
 

@@ -1,6 +1,6 @@
 """The base of every pydantic model of a robot description file (dynamics.description,
 dynamics.structures): unknown keys, infinities and NaN rejected, frozen, and no booleans where
-numbers belong (TOML's ``true`` would otherwise be read as 1.0)."""
+numbers belong (TOML's ``true`` would otherwise be read as 1.0; fields typed ``bool`` take them)."""
 from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, model_validator
@@ -14,12 +14,15 @@ class DescriptionModel(BaseModel):
     @model_validator(mode="before")
     @classmethod
     def _no_booleans(cls, data: object) -> object:
-        """No field of a robot description is a boolean: reject true/false anywhere in the values."""
+        """Reject true/false anywhere in the values of a field that is not a boolean."""
         def has_bool(v: object) -> bool:
             return isinstance(v, bool) or (isinstance(v, (list, tuple)) and any(map(has_bool, v)))
 
         if isinstance(data, dict):
             for key, v in data.items():
+                field = cls.model_fields.get(key)
+                if field is not None and field.annotation is bool:
+                    continue
                 if has_bool(v):
                     raise ValueError(f"field '{key}': {v!r} holds a boolean; a number is expected")
         return data

@@ -18,13 +18,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.kinematics import build_model, serial_fk
 from dynamics.mechanics.rigid_body import RigidBody, combine
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
+from dynamics.description_base import DescriptionModel
 from dynamics.simulate import Reference, StewartPlant, reference_from_legs
 from dynamics.spatial import rpy_to_matrix
 from dynamics.trajectory import Trajectory
@@ -36,8 +37,7 @@ Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
 
 
-class _M(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_M = DescriptionModel  # strict, as every description file (dynamics.description_base)
 
 
 class PlatformSpec(_M):

@@ -9,12 +9,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from dynamics.description import RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
+from dynamics.description_base import DescriptionModel
 from dynamics.simulate import StewartPlant, Wall
 
 if TYPE_CHECKING:
@@ -24,8 +25,7 @@ Positive = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
 
 
-class _M(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+_M = DescriptionModel  # strict, as every description file (dynamics.description_base)
 
 
 class Geometry(_M):

@@ -46,9 +46,8 @@ def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[lis
     L = tr.q[:, -6:]
     margin = np.minimum(L - leg.length_min, leg.length_max - L)
     tool = result.tool
-    speed = np.zeros(len(tr.t))
-    speed[1:] = np.linalg.norm(np.diff(tool.positions, axis=0), axis=1) / tr.dt
-    feed = np.where(on, result.timing_stage.feed, np.nan)
+    speed = result.tool_speed()
+    feed = np.where(on, result.feed, np.nan)  # the feed limit (the requested feed)
     rates = [n.replace("_m", "_m_s").replace("_rad", "_rad_s") for n in names]
     accels = [n.replace("_m", "_m_s2").replace("_rad", "_rad_s2") for n in names]
     header = (["t_s", "segment", "s_m", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad", "tool_speed_m_s",

@@ -274,6 +274,19 @@ class PlanResult:
         return 0 if self.sweep is None else self.sweep.n_fallback
 
     @property
+    def feed(self) -> float:
+        """The requested feed [m/s] (the settings' or the path file's smallest); the time law may
+        have timed the path at a slightly lower one (``timing_stage.feed``)."""
+        if self.settings.feed is not None:
+            return float(self.settings.feed)
+        return float(np.min(self.path.feed)) if self.path.feed is not None else float("nan")
+
+    def tool_speed(self) -> np.ndarray:
+        """(K,) tool speed [m/s] per sample from the forward-kinematics tool poses."""
+        from planner.stages.verify import tool_speed
+        return tool_speed(self.tool, self.trajectory)
+
+    @property
     def index_min(self) -> float:
         return float(np.min(self.index)) if self.index is not None else float("nan")
 

@@ -289,12 +289,10 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
     tr = res.trajectory
     parts = ", ".join(f"{k.value} {d:.2f} s" for k, d in zip(tr.segment_kinds, tr.segment_durations))
     say(f"trajectory: {tr.duration:.2f} s ({parts}) at {res.settings.dt * 1e3:g} ms; DE fallbacks: {res.n_fallback}")
-    feed = res.timing_stage.feed
+    feed = res.feed
     on = tr.is_kind(SegmentKind.PATH)
     if on.any():
-        v = np.zeros(len(tr.t))
-        v[1:] = np.linalg.norm(np.diff(res.tool.positions, axis=0), axis=1) / tr.dt
-        reached = float(np.max(v[on]))
+        reached = float(np.max(res.tool_speed()[on]))
         if reached < 0.98 * feed:
             say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, "
                 f"{reached / feed * 100:.0f} % of the feed {feed * 1e3:g} mm/s: the joint speed, acceleration "

@@ -409,7 +409,7 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                        index_unit=index.unit, index_min=res.index_min, index_mean=res.index_mean,
                        anchor_waypoint=res.anchor_index, anchor_joints=res.q[res.anchor_index].tolist(),
                        duration_s=float(tr.duration), segment_durations_s=[float(d) for d in tr.segment_durations],
-                       segment_kinds=[k.value for k in tr.segment_kinds], feed_m_s=res.timing_stage.feed,
+                       segment_kinds=[k.value for k in tr.segment_kinds], feed_m_s=res.feed,
                        plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed,
                        limit_check=res.verification.message if res.verification is not None else "not checked",
                        validation=None if validation is None else {

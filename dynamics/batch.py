@@ -10,24 +10,28 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dynamics.fastcall import BufferedFunction
+
 
 class Batched:
     """Evaluate a CasADi function with column-vector inputs on (N, n_i) numpy arrays.
 
     Each input i of ``fun`` must be a dense column (n_i x 1); each output a dense matrix
-    (r x c), returned as an (N, r, c) array (or (N, r) when c == 1).
+    (r x c), returned as an (N, r, c) array (or (N, r) when c == 1). The maps are called on
+    numpy buffers (:class:`dynamics.fastcall.BufferedFunction`), so an instance is not
+    thread-safe: one per thread.
     """
 
     def __init__(self, fun: ca.Function, chunk: int = 256):
         self.fun = fun
         self.chunk = chunk
-        self._maps: dict[int, ca.Function] = {}
+        self._maps: dict[int, BufferedFunction] = {}
         self.out_shapes = [(fun.size1_out(k), fun.size2_out(k)) for k in range(fun.n_out())]
         self.in_sizes = [fun.size1_in(k) for k in range(fun.n_in())]
 
-    def _map(self, n: int) -> ca.Function:
+    def _map(self, n: int) -> BufferedFunction:
         if n not in self._maps:
-            self._maps[n] = self.fun.map(n, "serial")
+            self._maps[n] = BufferedFunction(self.fun.map(n, "serial"))
         return self._maps[n]
 
     def __call__(self, *args: ArrayLike) -> list[np.ndarray]:
@@ -49,11 +53,15 @@ class Batched:
                 blk = a[start:start + m]
                 if m < size:
                     blk = np.concatenate([blk, np.repeat(blk[-1:], size - m, axis=0)])
-                cols.append(blk.T)
-            res = f(*cols)
-            res = res if isinstance(res, (list, tuple)) else [res]
-            for k, (r, c) in enumerate(self.out_shapes):
-                # a mapped r x c output is r x (c*size): evaluation e owns columns e*c..e*c+c-1
-                blk = res[k].full().reshape(r, size, c)[:, :m, :]
-                outs[k][start:start + m] = blk.transpose(1, 0, 2)
+                cols.append(blk)  # the C-order ravel of (size, n_i) is the mapped (n_i x size) input
+            if f.dense_outputs:
+                res = f.raw(*cols)
+                for k, (r, c) in enumerate(self.out_shapes):
+                    # a mapped r x c output is r x (c*size), column-major: entry (i, e*c + j) of
+                    # evaluation e sits at i + r (e c + j)
+                    outs[k][start:start + m] = res[k].reshape(size, c, r)[:m].transpose(0, 2, 1)
+            else:
+                res = f(*cols)
+                for k, (r, c) in enumerate(self.out_shapes):
+                    outs[k][start:start + m] = res[k].reshape(r, size, c)[:, :m, :].transpose(1, 0, 2)
         return [o if c > 1 else o[..., 0] for o, (r, c) in zip(outs, self.out_shapes)]

@@ -12,11 +12,13 @@ from planner.pose import Method, PoseResult
 
 def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lower: ArrayLike, upper: ArrayLike,
                   seed: int, popsize: int | None = None,
-                  fixed: dict | None = None) -> PoseResult:
+                  fixed: dict | None = None, tol: float | None = None) -> PoseResult:
     """Differential evolution over the free serial joints (thesis Eq. 59-60).
 
     ``fixed`` maps joint index -> value for locked joints (the carriage l1 after the anchor).
     Infeasible candidates score 1 + violation [m], worse than any feasible one (-index/scale).
+    ``tol`` (default: the settings' thesis value 1e-5) is scipy's relative convergence tolerance
+    of the population's objective spread; a search that an NLP polishes needs only the basin.
     """
     s = ev.settings
     n = ev.robot.n_serial
@@ -46,7 +48,7 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
     res = differential_evolution(
         objective, bounds=list(zip(lo[free], hi[free])), strategy="rand1bin",
         popsize=s.de_popsize if popsize is None else popsize, mutation=s.de_mutation,
-        recombination=s.de_recombination, tol=s.de_tol, maxiter=s.de_maxiter, seed=seed,
+        recombination=s.de_recombination, tol=s.de_tol if tol is None else tol, maxiter=s.de_maxiter, seed=seed,
         polish=False, init="latinhypercube", vectorized=True, updating="deferred")
     q = full(res.x[:, None])[0]
     idx, L, viol, _ = ev(q[None], p_tool, R_tool)

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.casadi_cache import function_key, shared_cache
+from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult, WarmStart
@@ -107,6 +108,10 @@ class NLPRefiner:
         self._hrest = None if rest is None else self._cache.derived(
             "hrest", self._key, lambda: ca.Function("hrest", [x, p_sym, lam], [ca.hessian(lag, rest)[0]]))
         self._solvers: dict = {}
+        # the continuation's evaluations on numpy buffers (a plain call costs ~75 us of conversions)
+        self._kkt1_b = BufferedFunction(self._kkt1)
+        self._hrest_b = None if self._hrest is None else BufferedFunction(self._hrest)
+        self._hqq_b: dict = {}
 
     @property
     def solver(self) -> ca.Function:
@@ -222,10 +227,14 @@ class NLPRefiner:
         p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm.kref]])
         lam[~A] = 0.0
         Kkt = np.zeros((nf + na, nf + na))
-        gf, g, J = (v.full() for v in self._kkt1(x, p))
+        hqq = self._hqq_b.get(tuple(fq))
+        if hqq is None:
+            hqq = self._hqq_b[tuple(fq)] = BufferedFunction(self.hessian_free(tuple(fq)))
+        fr_n = fr - n
+        gf, g, J = self._kkt1_b(x, p)
         gf, g = gf.ravel(), g.ravel()
         for it in range(max_iter + 1):
-            JA = J[np.ix_(ia, fidx)]
+            JA = J[ia][:, fidx]
             c = g[ia] - target
             stat = gf[fidx] + JA.T @ lam[ia]
             # KKT residual of the scaled problem: stationarity to 1e-8, constraints (entries of
@@ -234,11 +243,11 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Kkt[:nq, :nq] = self.hessian_free(tuple(fq))(x, p, lam).full()
+            Kkt[:nq, :nq] = hqq(x, p, lam)[0]
             Kkt[:nq, nq:nf] = 0.0
             Kkt[nq:nf, :nq] = 0.0
-            if self._hrest is not None and len(fr):
-                Kkt[nq:nf, nq:nf] = self._hrest(x, p, lam).full()[np.ix_(fr - n, fr - n)]
+            if self._hrest_b is not None and len(fr):
+                Kkt[nq:nf, nq:nf] = self._hrest_b(x, p, lam)[0][fr_n][:, fr_n]
             Kkt[:nf, nf:] = JA.T
             Kkt[nf:, :nf] = JA
             Kkt[nf:, nf:] = 0.0
@@ -248,7 +257,7 @@ class NLPRefiner:
                 return None
             x[fidx] += sol[:nf]
             lam[ia] = sol[nf:]
-            gf, g, J = (v.full() for v in self._kkt1(x, p))
+            gf, g, J = self._kkt1_b(x, p)
             gf, g = gf.ravel(), g.ravel()
         # verify: inactive constraints and bounds hold, multipliers have the right signs
         slack = 1e-9

@@ -62,30 +62,47 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     if not anchor.success:
         return done(PlanStatus.UNREACHABLE, anchor.message, anchor=anchor)
     joint = carriage_joint(problem)
-    reach = None
-    if joint is not None:
-        # the locked carriage's reach at every waypoint: one position for the whole cut, or pieces
-        reach = carriage_reach(planner, problem.positions, problem.rotations, joint, problem.lower, problem.upper,
-                               problem.anchor, anchor.best.q, sigma=path_parameter(problem.path, s.angle_length),
-                               stride=s.carriage_stride)
-        if not reach.success:
-            failed = unreachable_everywhere(problem, reach)
-            return done(PlanStatus.UNREACHABLE, failed.message, anchor=anchor, sweep=failed)
-        c = anchor.best.q[joint]
-        if not np.all((reach.lo <= c) & (c <= reach.hi)):
-            return _plan_relocated(planner, problem, reach, progress, cancel, done)
-    resolved = sweep(SweepContext.create(planner, problem, anchor), anchor, progress, cancel)
-    if not resolved.success and reach is not None:
-        log.info("the sweep with one carriage position failed (%s); planning pieces", resolved.message)
-        return _plan_relocated(planner, problem, reach, progress, cancel, done)
+    # A one-piece sweep with the carriage locked at the anchor's position serves most cuts; only
+    # when it stops is the carriage's reach along the path solved, to choose one position or pieces.
+    resolved = sweep(SweepContext.create(planner, problem, anchor, fail_fast=joint is not None), anchor, progress,
+                     cancel)
+    if not resolved.success and joint is not None:
+        log.info("the sweep with the carriage at the anchor's position stopped (%s); solving its reach",
+                 resolved.message)
+        return _plan_by_reach(planner, problem, anchor, joint, progress, cancel, done)
     if not resolved.success:
         return done(PlanStatus.UNREACHABLE, resolved.message, anchor=anchor, sweep=resolved)
+    return _smooth_time_verify(planner, problem, anchor, resolved, progress, done)
+
+
+def _smooth_time_verify(planner: Planner, problem, anchor, resolved, progress, done) -> PlanResult:
+    """Stages 3-5 of a one-piece plan."""
     _stage(progress, "smoothing", 0)
     smoothed = smooth(planner, problem, resolved)
     _stage(progress, "timing", 0)
     timed = time_law(problem, smoothed)
     return _time_checked(planner, problem, timed, lambda feed: time_law(problem, smoothed, feed=feed), progress,
                          done, anchor=anchor, sweep=resolved, smooth=smoothed)
+
+
+def _plan_by_reach(planner: Planner, problem, anchor, joint: int, progress, cancel, done) -> PlanResult:
+    """The carriage's reach at every waypoint (planner.carriage) decides: one position (the sweep
+    again, with the global search over the free joints' full ranges) or pieces."""
+    s = problem.settings
+    reach = carriage_reach(planner, problem.positions, problem.rotations, joint, problem.lower, problem.upper,
+                           problem.anchor, anchor.best.q, sigma=path_parameter(problem.path, s.angle_length),
+                           stride=s.carriage_stride)
+    if not reach.success:
+        failed = unreachable_everywhere(problem, reach)
+        return done(PlanStatus.UNREACHABLE, failed.message, anchor=anchor, sweep=failed)
+    c = anchor.best.q[joint]
+    if not np.all((reach.lo <= c) & (c <= reach.hi)):
+        return _plan_relocated(planner, problem, reach, progress, cancel, done)
+    resolved = sweep(SweepContext.create(planner, problem, anchor), anchor, progress, cancel)
+    if not resolved.success:
+        log.info("the sweep with one carriage position failed (%s); planning pieces", resolved.message)
+        return _plan_relocated(planner, problem, reach, progress, cancel, done)
+    return _smooth_time_verify(planner, problem, anchor, resolved, progress, done)
 
 
 def _plan_relocated(planner: Planner, problem, reach, progress, cancel, done) -> PlanResult:

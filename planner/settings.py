@@ -19,6 +19,12 @@ class PlanSettings:
     angle_spacing: float = float(np.radians(0.5))  # rad between waypoints
     anchor: int | None = None  # waypoint index of the global search; None: the middle one
     seed: int = 0
+    # Relative tolerance of the anchor's DE. The thesis's 1e-5 polishes the optimum with DE alone
+    # (about 200 generations); here IPOPT polishes it, so DE only has to find the basin. 1e-3
+    # (about 80 generations) reached the same IPOPT optimum as 1e-5 at every pose tried: the
+    # 25 anchors of the example paths and 20 random tool poses (+-0.3 m, +-20 deg) with 2 seeds
+    # each, as did 1e-2 (tests/test_planner.py checks it on a few poses).
+    anchor_tol: float = 1e-3
     locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
     # A path longer than one carriage position (one locked joint) is cut into the fewest pieces
     # that each plan with it locked; the tool stops and the carriage moves between them

@@ -269,3 +269,32 @@ def test_path_with_changing_orientation(robot, kin):
         ptool = p4 + R4 @ fk.p + R5 @ np.asarray(robot.tool.origin)
         assert np.linalg.norm(ptool - res.path.positions[k]) < 1e-6
         assert rotation_angle(R5 @ rpy_to_matrix(robot.tool.rpy), res.path.rotations[k]) < 1e-6
+
+
+def test_loose_anchor_tolerance_reaches_the_thesis_tolerance_optimum(robot):
+    """The anchor's DE stops at PlanSettings.anchor_tol and IPOPT polishes: at random tool poses
+    around point A it reaches the same optimum as DE at the thesis's 1e-5 polished the same way."""
+    from planner.global_search import global_search
+    from planner.redundancy import NLPRefiner
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    nlp = NLPRefiner(ev)
+    rng = np.random.default_rng(5)
+    tol = PlanSettings().anchor_tol
+    assert tol > ev.settings.de_tol
+    done = 0
+    while done < 3:
+        P = POINT_A_P + rng.uniform(-0.3, 0.3, 3)
+        R = rpy_to_matrix(rng.uniform(-0.35, 0.35, 3)) @ POINT_A_R
+        out = []
+        for t in (None, tol):
+            de = global_search(ev, P, R, robot.lower, robot.upper, seed=1, tol=t)
+            if not de.success:
+                break
+            an = nlp.solve(de.q, P, R, robot.lower, robot.upper)
+            out.append((de.nit, max(an.index if an.success else -np.inf, de.index)))
+        if len(out) < 2:
+            continue
+        done += 1
+        (nit_tight, tight), (nit_loose, loose) = out
+        assert loose == pytest.approx(tight, rel=1e-6)
+        assert nit_loose < nit_tight

@@ -11,11 +11,13 @@ from planner.warm import Planner
 
 
 def resolve_anchor(planner: Planner, problem: PlanProblem) -> AnchorResult:
-    """DE (seeded with the settings' seed) at the anchor waypoint, refined by IPOPT; the better wins."""
+    """DE (seeded with the settings' seed, to the settings' ``anchor_tol``) at the anchor waypoint,
+    refined by IPOPT; the better wins."""
     t0 = time.perf_counter()
     ka = problem.anchor
     p, R = problem.positions[ka], problem.rotations[ka]
-    de = global_search(planner.ev, p, R, problem.lower, problem.upper, seed=problem.settings.seed)
+    de = global_search(planner.ev, p, R, problem.lower, problem.upper, seed=problem.settings.seed,
+                       tol=problem.settings.anchor_tol)
     if not de.success:
         return AnchorResult(False, f"anchor waypoint {ka} unreachable: {de.message}", ka, de, None, de,
                             time.perf_counter() - t0)

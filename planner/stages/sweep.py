@@ -40,14 +40,18 @@ class SweepContext:
     lower: np.ndarray  # (n,) joint bounds with the locked joints fixed at the anchor
     upper: np.ndarray
     fixed: Mapping[int, float]  # locked joint index -> value (for the DE fallback)
+    # True: a waypoint that the step window cannot serve ends the sweep at once (no global search
+    # over the free joints' full ranges): the plan then decides with the carriage's reach
+    fail_fast: bool = False
 
     @classmethod
-    def create(cls, planner: Planner, problem: PlanProblem, anchor: AnchorResult) -> SweepContext:
+    def create(cls, planner: Planner, problem: PlanProblem, anchor: AnchorResult,
+               fail_fast: bool = False) -> SweepContext:
         best = anchor.best
         lo, hi = problem.lower.copy(), problem.upper.copy()
         for k in problem.locked:
             lo[k] = hi[k] = best.q[k]
-        return cls(planner, problem, best, lo, hi, {j: float(best.q[j]) for j in problem.locked})
+        return cls(planner, problem, best, lo, hi, {j: float(best.q[j]) for j in problem.locked}, fail_fast)
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +174,10 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                 nit += r2.nit
                 if r2.success:
                     cands.append(r2)
+            if not cands and ctx.fail_fast:
+                unreachable.append(Unreachable(k, "no feasible configuration within the step window with the "
+                                                  "locked joints at the anchor's values"))
+                break
             if not cands:
                 # the step window may be what fails (the optimum can move faster than the bound
                 # near a stroke limit): only a global search over the free joints' full ranges

@@ -18,6 +18,7 @@ The NLP's expressions come from the robot's one symbolic model (stiffness.symbol
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -31,6 +32,26 @@ from planner.pose import Method, PoseResult, WarmStart
 from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class _StepStructure:
+    """The Newton step's index arrays for one active set (NLPRefiner.continuation_step)."""
+
+    act_lo: np.ndarray  # (ng,) inequality active at its lower bound
+    act_hi: np.ndarray
+    inactive: np.ndarray  # (ng,) not in the Newton system
+    ia: np.ndarray  # active constraint indices
+    fidx: np.ndarray  # free variables: joints, then epigraph variables
+    nq: int
+    nf: int
+    target: np.ndarray  # values of the active constraints
+    rows: np.ndarray  # ia[:, None] and fidx[None, :]: J[rows, cols] is the active Jacobian
+    cols: np.ndarray
+    kkt: np.ndarray  # zero KKT matrix of the right size (copied per step)
+    hqq: BufferedFunction  # Lagrangian Hessian over the free joints
+    hrest_rows: np.ndarray | None  # rows/cols of the free epigraph variables in the epigraph Hessian
+    hrest_cols: np.ndarray | None
 
 
 class NLPRefiner:
@@ -112,6 +133,9 @@ class NLPRefiner:
         self._kkt1_b = BufferedFunction(self._kkt1)
         self._hrest_b = None if self._hrest is None else BufferedFunction(self._hrest)
         self._hqq_b: dict = {}
+        self._structures: dict = {}
+        nx = self._problem.size1_in(0)
+        self._free_lo, self._free_hi = np.full(nx - n, -np.inf), np.full(nx - n, np.inf)
 
     @property
     def solver(self) -> ca.Function:
@@ -201,41 +225,28 @@ class NLPRefiner:
         verify (residuals, feasibility of the inactive constraints, multiplier signs), in which
         case the caller solves with IPOPT.
         """
-        x = warm.x.copy()
-        lam = warm.lam_g.copy()
         if prev_warm is not None and prev_warm.kref == warm.kref:
-            x = 2.0 * x - prev_warm.x
-            lam = 2.0 * lam - prev_warm.lam_g
-        n, nx = self.n, len(x)
-        lbx = np.concatenate([lower, np.full(nx - n, -np.inf)])
-        ubx = np.concatenate([upper, np.full(nx - n, np.inf)])
-        lbg, ubg = self._lbg_arr, self._ubg_arr
+            x = 2.0 * warm.x - prev_warm.x
+            lam = 2.0 * warm.lam_g - prev_warm.lam_g
+        else:
+            x, lam = warm.x.copy(), warm.lam_g.copy()
+        lbx = np.concatenate([lower, self._free_lo])
+        ubx = np.concatenate([upper, self._free_hi])
         thr = 1e-5
-        act_lo = ~self._eq & (warm.lam_g < -thr)
-        act_hi = ~self._eq & (warm.lam_g > thr)
-        A = self._eq | act_lo | act_hi
-        ia = np.flatnonzero(A)
-        target = np.where(act_hi, ubg, lbg)[ia]
         lamx = warm.lam_x
         fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
+        st = self._structure(warm.lam_g > thr, warm.lam_g < -thr, fixed)
+        ia, fidx, nq, nf = st.ia, st.fidx, st.nq, st.nf
         xb = np.where(lamx > thr, ubx, lbx)
         x[fixed] = xb[fixed]
-        fq = np.flatnonzero(~fixed[:n])  # free joints
-        fr = n + np.flatnonzero(~fixed[n:])  # free epigraph variables
-        fidx = np.concatenate([fq, fr])
-        nq, nf, na = len(fq), len(fidx), len(ia)
         p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm.kref]])
-        lam[~A] = 0.0
-        Kkt = np.zeros((nf + na, nf + na))
-        hqq = self._hqq_b.get(tuple(fq))
-        if hqq is None:
-            hqq = self._hqq_b[tuple(fq)] = BufferedFunction(self.hessian_free(tuple(fq)))
-        fr_n = fr - n
+        lam[st.inactive] = 0.0
+        Kkt = st.kkt.copy()
         gf, g, J = self._kkt1_b(x, p)
-        gf, g = gf.ravel(), g.ravel()
+        gf, g = gf[:, 0], g[:, 0]
         for it in range(max_iter + 1):
-            JA = J[ia][:, fidx]
-            c = g[ia] - target
+            JA = J[st.rows, st.cols]
+            c = g[ia] - st.target
             stat = gf[fidx] + JA.T @ lam[ia]
             # KKT residual of the scaled problem: stationarity to 1e-8, constraints (entries of
             # K/k_ref, O(1..100)) to 1e-6, i.e. the index to ~1e-7 relative
@@ -243,14 +254,11 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Kkt[:nq, :nq] = hqq(x, p, lam)[0]
-            Kkt[:nq, nq:nf] = 0.0
-            Kkt[nq:nf, :nq] = 0.0
-            if self._hrest_b is not None and len(fr):
-                Kkt[nq:nf, nq:nf] = self._hrest_b(x, p, lam)[0][fr_n][:, fr_n]
+            Kkt[:nq, :nq] = st.hqq(x, p, lam)[0]
+            if st.hrest_rows is not None:
+                Kkt[nq:nf, nq:nf] = self._hrest_b(x, p, lam)[0][st.hrest_rows, st.hrest_cols]
             Kkt[:nf, nf:] = JA.T
             Kkt[nf:, :nf] = JA
-            Kkt[nf:, nf:] = 0.0
             try:
                 sol = np.linalg.solve(Kkt, -np.concatenate([gf[fidx], c]))
             except np.linalg.LinAlgError:
@@ -258,10 +266,12 @@ class NLPRefiner:
             x[fidx] += sol[:nf]
             lam[ia] = sol[nf:]
             gf, g, J = self._kkt1_b(x, p)
-            gf, g = gf.ravel(), g.ravel()
+            gf, g = gf[:, 0], g[:, 0]
+        act_lo, act_hi = st.act_lo, st.act_hi
+        lbg, ubg = self._lbg_arr, self._ubg_arr
         # verify: inactive constraints and bounds hold, multipliers have the right signs
         slack = 1e-9
-        inact = ~A
+        inact = st.inactive
         if np.any(g[inact] < lbg[inact] - slack) or np.any(g[inact] > ubg[inact] + slack):
             return None
         if np.any(x < lbx - slack) or np.any(x > ubx + slack):
@@ -275,6 +285,33 @@ class NLPRefiner:
         if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
             return None
         return x, lam, lam_x, it, g
+
+    def _structure(self, up: np.ndarray, down: np.ndarray, fixed: np.ndarray) -> _StepStructure:
+        """Index arrays of the Newton step for an active set (cached: it rarely changes)."""
+        key = (up.tobytes(), down.tobytes(), fixed.tobytes())
+        st = self._structures.get(key)
+        if st is None:
+            act_lo, act_hi = ~self._eq & down, ~self._eq & up
+            A = self._eq | act_lo | act_hi
+            ia = np.flatnonzero(A)
+            n = self.n
+            fq = np.flatnonzero(~fixed[:n])  # free joints
+            fr = n + np.flatnonzero(~fixed[n:])  # free epigraph variables
+            fidx = np.concatenate([fq, fr])
+            nq, nf, na = len(fq), len(fidx), len(ia)
+            hqq = self._hqq_b.get(tuple(fq))
+            if hqq is None:
+                hqq = self._hqq_b[tuple(fq)] = BufferedFunction(self.hessian_free(tuple(fq)))
+            has_rest = self._hrest_b is not None and len(fr) > 0
+            st = _StepStructure(
+                act_lo=act_lo, act_hi=act_hi, inactive=~A, ia=ia, fidx=fidx, nq=nq, nf=nf,
+                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia], rows=ia[:, None], cols=fidx[None, :],
+                kkt=np.zeros((nf + na, nf + na)), hqq=hqq,
+                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None)
+            if len(self._structures) > 64:
+                self._structures.clear()
+            self._structures[key] = st
+        return st
 
     def hessian_free(self, fq: tuple) -> ca.Function:
         """Lagrangian Hessian over the joints ``fq`` only (the locked carriage drops out)."""

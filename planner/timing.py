@@ -531,25 +531,31 @@ def _coordinate_limits(P1: np.ndarray, P2: np.ndarray, P3: np.ndarray, v: np.nda
 def _pieces(bounds: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
             feed: float) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray, np.ndarray]:
     """Greedy merge of grid intervals into pieces: [(first, stop) interval ranges] and the
-    piece limits (V, A, J) each (P,), from the worst-case derivative bounds over each piece."""
+    piece limits (V, A, J) each (P,), from the worst-case derivative bounds over each piece.
+
+    A piece starting at interval i takes intervals i+1, i+2, ... while the limits of the merged
+    bounds (their running maximum) stay within _MERGE_TOL of the best limits of its intervals
+    taken one by one (their running maximum). The candidates ahead of i are evaluated together,
+    in windows that double until the piece ends.
+    """
     P1, P2, P3 = bounds
-    Vi, Ai, Ji = _coordinate_limits(P1, P2, P3, v, a, j, feed)
+    indiv = np.stack(_coordinate_limits(P1, P2, P3, v, a, j, feed), axis=-1)  # (M, 3)
     ranges, lims = [], []
     i, M = 0, P1.shape[0]
     while i < M:
-        hi = [P1[i].copy(), P2[i].copy(), P3[i].copy()]
-        best = np.array([Vi[i], Ai[i], Ji[i]])
-        cur = best.copy()
-        k = i + 1
-        while k < M:
-            cand_hi = [np.maximum(h, P[k]) for h, P in zip(hi, (P1, P2, P3))]
-            cand = np.array(_coordinate_limits(*cand_hi, v, a, j, feed), dtype=float)
-            cand_best = np.maximum(best, [Vi[k], Ai[k], Ji[k]])
-            if np.any(cand < (1.0 - _MERGE_TOL) * cand_best):
+        w = 32
+        while True:
+            stop = min(M, i + w)
+            his = [np.maximum.accumulate(P[i:stop], axis=0) for P in (P1, P2, P3)]
+            cand = np.stack(_coordinate_limits(*his, v, a, j, feed), axis=-1)  # merged i..k, k = i..stop-1
+            best = np.maximum.accumulate(indiv[i:stop], axis=0)
+            fail = np.flatnonzero(np.any(cand[1:] < (1.0 - _MERGE_TOL) * best[1:], axis=1))
+            if fail.size or stop == M:
+                k = i + 1 + int(fail[0]) if fail.size else M
                 break
-            hi, best, cur, k = cand_hi, cand_best, cand, k + 1
+            w *= 2
         ranges.append((i, k))
-        lims.append(cur)
+        lims.append(cand[k - 1 - i])
         i = k
     L = np.array(lims)
     return ranges, L[:, 0], L[:, 1], L[:, 2]

@@ -1,8 +1,9 @@
 """Rendering a plan: trajectory CSV, metadata JSON and PNG plots (thesis Figs. 23-24 style).
 
-Pure renderers: each returns the file's content (text or PNG bytes); writing them (atomically,
-all or nothing) is the use-case layer's job (service.usecases). Units in files are SI; column
-names carry the unit.
+Renderers: each returns the file's content (text or PNG bytes) or, for the large trajectory CSV,
+writes it to the path or file it is given (:func:`write_trajectory_csv`); making the outputs
+appear atomically, all or nothing, is the use-case layer's job (service.usecases,
+service.writers). Units in files are SI; column names carry the unit.
 """
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import io
 import json
 from dataclasses import asdict
 from enum import Enum
+from pathlib import Path
+from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +22,9 @@ from dynamics.trajectory import SegmentKind
 from planner.carriage_output import carriage_metadata
 from planner.result import PlanResult
 from planner.stages.timelaw import path_parameter
+
+if TYPE_CHECKING:
+    import polars as pl
 
 
 def joint_labels(result: PlanResult, robot: RobotDescription) -> list[str]:
@@ -57,15 +63,70 @@ def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[lis
     return header, data
 
 
-def trajectory_csv_text(result: PlanResult, robot: RobotDescription) -> str:
-    """The trajectory CSV (see :func:`trajectory_columns`)."""
+# Decimals each trajectory-CSV column is rounded to, by the unit its name ends with (x_m, l1_m_s,
+# a4_rad_s2, t_s): the rounding step is 10**-d, the round-trip error at most half a step.
+CSV_DECIMALS = {
+    "m": 10,  # positions, lengths, strokes, path parameter: 1e-10 m
+    "rad": 10,  # angles: 1e-10 rad
+    "s": 9,  # time: 1 ns (the control period is 2 ms)
+    "m_s": 12, "rad_s": 12,  # velocities: 1e-12; 10 significant digits at 0.01 m/s (limits 0.02-0.09)
+    "m_s2": 12, "rad_s2": 12,  # accelerations: 1e-12; 10 significant digits at 0.01 m/s2 (limits 0.1-0.17)
+}
+INDEX_DIGITS = 10  # significant digits of the index column's largest value (its unit depends on the index)
+
+
+def csv_decimals(header: list[str], data: np.ndarray) -> list[int | None]:
+    """Decimals each trajectory-CSV column is written with (None: the integer ``segment`` column).
+
+    A column named ``<quantity>_<unit>`` takes :data:`CSV_DECIMALS` [unit] (m, rad: 10; s: 9;
+    m/s, rad/s, m/s^2, rad/s^2: 12). The ``index`` column, whose unit depends on the stiffness
+    index, is rounded to :data:`INDEX_DIGITS` significant digits of its largest magnitude (e.g.
+    4 decimals for a least eigenvalue of 9.6e5 N/m; never fewer than 0 decimals). A value x is
+    written as round(x, d) in the shortest decimal that reads back as that double, so the file
+    holds at most d decimals and |read - x| <= 0.5 * 10**-d plus one unit in the last place of x
+    (tests/test_trajectory_csv.py). The 17-digit noise of the arithmetic is not written.
+    """
+    out: list[int | None] = []
+    for name, col in zip(header, data.T):
+        if name == "segment":
+            out.append(None)
+        elif name == "index":
+            finite = np.abs(col[np.isfinite(col)])
+            top = float(finite.max()) if finite.size else 0.0
+            out.append(max(0, INDEX_DIGITS - 1 - (int(np.floor(np.log10(top))) if top > 0 else 0)))
+        else:
+            unit = next((u for u in sorted(CSV_DECIMALS, key=len, reverse=True) if name.endswith("_" + u)), None)
+            if unit is None:
+                raise ValueError(f"trajectory CSV column {name!r} has no unit suffix ({', '.join(CSV_DECIMALS)})")
+            out.append(CSV_DECIMALS[unit])
+    return out
+
+
+def trajectory_frame(result: PlanResult, robot: RobotDescription) -> pl.DataFrame:
+    """The trajectory CSV's table (see :func:`trajectory_columns`) as a polars DataFrame, each
+    column rounded to its :func:`csv_decimals` (``segment`` as integers; -0.0 written as 0.0)."""
+    import polars as pl  # imported only where a CSV is written (~0.15 s)
+
     header, data = trajectory_columns(result, robot)
-    fh = io.StringIO()
-    fh.write(",".join(header) + "\n")
-    fmt = ",".join(["%.10g"] * data.shape[1])
-    fh.write("\n".join([fmt % tuple(row) for row in data.tolist()]))  # as np.savetxt, ~2x faster
-    fh.write("\n")
-    return fh.getvalue()
+    decimals = csv_decimals(header, data)
+    scale = 10.0 ** np.array([0 if d is None else d for d in decimals])
+    rounded = np.rint(data * scale) / scale + 0.0  # np.round(x, d) column by column; + 0.0 turns -0.0 into 0.0
+    return pl.DataFrame({name: rounded[:, i].astype(np.int64) if d is None else rounded[:, i]
+                         for i, (name, d) in enumerate(zip(header, decimals))})
+
+
+def write_trajectory_csv(result: PlanResult, robot: RobotDescription, target: str | Path | IO[bytes]) -> None:
+    """Write the trajectory CSV (header line, then one row per sample; NaN where a column does not
+    apply; see :func:`trajectory_columns` and :func:`csv_decimals`) to a path or binary file."""
+    # check_extension=False: polars refuses an uncompressed file named *.gz; any --out name is plain CSV here
+    trajectory_frame(result, robot).write_csv(target, check_extension=False)
+
+
+def trajectory_csv_text(result: PlanResult, robot: RobotDescription) -> str:
+    """The trajectory CSV as text, byte for byte what :func:`write_trajectory_csv` writes."""
+    buf = io.BytesIO()
+    write_trajectory_csv(result, robot, buf)
+    return buf.getvalue().decode()
 
 
 def metadata(result: PlanResult, robot: RobotDescription) -> dict:

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import typer
 from rich.console import Console
-from rich.table import Table
 from rich.text import Text
 
 from dynamics.errors import InputError
@@ -140,6 +139,7 @@ def stiffness(
 
 
 def _print_report(rep, rb):
+    from rich.table import Table  # here: the plan command never draws a table
     t = Table(title=f"K at the TCP, global axes ({rep.robot}) [N/m | N/rad | N m/rad]")
     for c in ["dx", "dy", "dz", "rx", "ry", "rz"]:
         t.add_column(c, justify="right")

@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 import typer
 from rich.console import Console
-from rich.table import Table
 from rich.text import Text
 
 if TYPE_CHECKING:
@@ -82,6 +81,7 @@ def robot_summary(rb: RobotDescription) -> dict:
 
 
 def _print(rb: RobotDescription, rep: dict) -> None:
+    from rich.table import Table  # here: other commands never draw a table
     out.print(Text(f"{rb.name}: a valid robot description ({rb.provenance['source']}, "
                    f"sha256 {rb.provenance['sha256'][:12]})"))
     t = Table(title="joints (serial, then legs): ranges and limits")

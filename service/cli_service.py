@@ -11,15 +11,14 @@ from pathlib import Path
 
 import typer
 
-from service.store import default_db_path
+from service.config import default_db_path  # not service.store: sqlalchemy is imported only to serve
 
 
 def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: str | None,
            api_key_file: Path | None, cors: list[str], max_body: int, insecure: bool, log_level: str) -> None:
     import uvicorn
     from service.api import create_app
-    from service.config import Limits, ServiceConfig, is_loopback, load_key_hashes
-    from service.store import sqlite_url
+    from service.config import Limits, ServiceConfig, is_loopback, load_key_hashes, sqlite_url
     from rich.console import Console
     err = Console(stderr=True)
     try:

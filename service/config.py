@@ -8,8 +8,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from service.store import default_db_path, sqlite_url
-
 ENV_KEYS = "STIFFPLAN_API_KEYS"  # comma-separated plaintext keys (hashed on load, never kept)
 ENV_KEY_FILE = "STIFFPLAN_API_KEY_FILE"  # a file: one key per line, plaintext or "sha256:<hex>"
 
@@ -66,6 +64,16 @@ class Limits:
     max_path_length_m: float = 50.0  # tool path length
     max_batch: int = 100  # paths per batch
     max_map_points: int = 10_201  # grid points of a stiffness map (101 x 101)
+
+
+def default_db_path() -> Path:
+    """The embedded database used when no URL is given: ``./stiffplan-service.db`` (the working
+    directory of ``stiffplan serve``); artefacts live inside it."""
+    return Path("stiffplan-service.db")
+
+
+def sqlite_url(path: Path) -> str:
+    return f"sqlite:///{Path(path).resolve()}"
 
 
 @dataclass(frozen=True)

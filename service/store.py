@@ -30,19 +30,11 @@ from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBina
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
+from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
+
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL_STATES = ("succeeded", "failed", "cancelled")
 MAX_ATTEMPTS = 2  # a job whose server died twice while running it is failed, not retried again
-
-
-def default_db_path() -> Path:
-    """The embedded database used when no URL is given: ``./stiffplan-service.db`` (the working
-    directory of ``stiffplan serve``); artefacts live inside it."""
-    return Path("stiffplan-service.db")
-
-
-def sqlite_url(path: Path) -> str:
-    return f"sqlite:///{Path(path).resolve()}"
 
 
 def normalise_url(url: str) -> str:

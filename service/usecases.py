@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 from collections.abc import Callable, Mapping
@@ -167,9 +168,21 @@ class PlanArtefacts:
     result: PlanResult
     robot: RobotDescription
     summary: PlanSummary
-    trajectory_csv: bytes = field(repr=False)
     metadata_json: bytes = field(repr=False)
     validation: object = field(default=None, repr=False)  # planner.validate.ValidationReport or None
+
+    @cached_property
+    def trajectory_csv(self) -> bytes:
+        """The trajectory CSV's bytes (rendered on first use; a file is better written directly by
+        :meth:`write_trajectory_csv`)."""
+        from planner.output import trajectory_csv_text
+        return trajectory_csv_text(self.result, self.robot).encode()
+
+    def write_trajectory_csv(self, path: Path) -> None:
+        """Write the trajectory CSV to ``path`` (planner.output.write_trajectory_csv), the same
+        bytes as :attr:`trajectory_csv` without holding them in memory."""
+        from planner.output import write_trajectory_csv
+        write_trajectory_csv(self.result, self.robot, path)
 
     def render_plots(self) -> dict[str, bytes]:
         """PNG plots, name -> bytes (rendered on demand: ~1 s); with a validation, its plots too."""
@@ -296,7 +309,7 @@ def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:
 
 
 PLAN_S_PER_WAYPOINT = 2.5e-3  # measured: ~0.5 s for the 201 waypoints of the example, warm
-CSV_BYTES_PER_VALUE = 12.0  # "%.10g" and a comma
+CSV_BYTES_PER_VALUE = 12.0  # a rounded value (planner.output.csv_decimals) and a comma: 11.5 on the thesis line
 
 
 class DryRun(BaseModel):
@@ -344,7 +357,7 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
     ``progress(stage, fraction)`` with fraction in 0..1; ``cancel()`` returning True stops the
     job between waypoints (Cancelled); ``cache`` holds warm planners (default: this process's).
     """
-    from planner.output import metadata_json_text, trajectory_csv_text
+    from planner.output import metadata_json_text
     from planner.plan import plan_path
     robot, wp, settings = prepare(request)
 
@@ -380,9 +393,7 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
         doc = json.loads(meta)
         doc["validation"] = report.to_dict()
         meta = json.dumps(doc, indent=1)
-    return PlanArtefacts(result=res, robot=robot, summary=summary,
-                         trajectory_csv=trajectory_csv_text(res, robot).encode(), metadata_json=meta.encode(),
-                         validation=report)
+    return PlanArtefacts(result=res, robot=robot, summary=summary, metadata_json=meta.encode(), validation=report)
 
 
 def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions,
@@ -434,7 +445,8 @@ def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None
     """Write the CSV, the metadata JSON beside it, the plots and the HTML report, all or nothing."""
     from service.writers import write_all
     csv_path, meta_path = output_paths(out_csv)
-    files: dict[Path, bytes] = {csv_path: art.trajectory_csv, meta_path: art.metadata_json}
+    files: dict[Path, bytes | Callable[[Path], None]] = {csv_path: art.write_trajectory_csv,
+                                                         meta_path: art.metadata_json}
     if plots_dir is not None:
         for name, png in art.render_plots().items():
             files[Path(plots_dir) / f"{name}.png"] = png

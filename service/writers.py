@@ -1,9 +1,10 @@
 """All-or-nothing output: every file of a result appears together, or none does.
 
-:func:`write_all` writes each file into a temporary directory beside its target, then renames
-them into place with Ctrl-C deferred; any failure before that removes the temporary files and
-leaves the targets untouched. :func:`check_targets` refuses, before any work is done, targets
-that are the input, that collide, or that are not regular files (a FIFO, a device, a symlink).
+:func:`write_all` writes each file (its bytes, or by a function given the path) into a temporary
+directory beside its target, then renames them into place with Ctrl-C deferred; any failure
+before that removes the temporary files and leaves the targets untouched. :func:`check_targets`
+refuses, before any work is done, targets that are the input, that collide, or that are not
+regular files (a FIFO, a device, a symlink).
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 
 from dynamics.errors import InputError
 
@@ -70,8 +71,12 @@ def _resolved(p: Path) -> Path:
         return Path(os.path.abspath(p))
 
 
-def write_all(files: Mapping[Path, bytes]) -> list[Path]:
-    """Write every (path -> content) or none; returns the paths written."""
+def write_all(files: Mapping[Path, bytes | Callable[[Path], None]]) -> list[Path]:
+    """Write every (path -> content) or none; returns the paths written.
+
+    A content is the file's bytes or a function that writes the file at the (temporary) path it
+    is given, for outputs too large to hold in memory twice (the trajectory CSV).
+    """
     staged: list[tuple[Path, Path]] = []
     temps: dict[Path, Path] = {}
     created: list[Path] = []
@@ -86,8 +91,11 @@ def write_all(files: Mapping[Path, bytes]) -> list[Path]:
             if parent not in temps:
                 temps[parent] = Path(tempfile.mkdtemp(prefix=".stiffplan-", dir=parent))
             tmp = temps[parent] / path.name
-            with open(tmp, "wb") as fh:
-                fh.write(data)
+            if callable(data):
+                data(tmp)
+            else:
+                with open(tmp, "wb") as fh:
+                    fh.write(data)
             os.chmod(tmp, 0o644)
             staged.append((tmp, path))
         with _deferred_interrupt():

@@ -84,6 +84,23 @@ def test_all_files_or_none(tmp_path):
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["t.csv", "t.json"]  # no temporary left
 
 
+
+def test_a_writer_that_fails_halfway_leaves_nothing(tmp_path):
+    """A file written by a function (the trajectory CSV, written by polars at the staged path) that
+    fails after writing part of it leaves neither it nor the other files behind."""
+    def half(path):
+        path.write_bytes(b"t_s,segment\n0.0,0\n")
+        raise OSError("disk full")
+
+    files = {tmp_path / "a" / "t.json": b"{}", tmp_path / "a" / "t.csv": half}
+    with pytest.raises(OSError, match="disk full"):
+        write_all(files)
+    assert not any(tmp_path.iterdir())
+    files[tmp_path / "a" / "t.csv"] = lambda path: path.write_bytes(b"t_s\n0.0\n")
+    assert sorted(write_all(files)) == sorted(files)
+    assert (tmp_path / "a" / "t.csv").read_bytes() == b"t_s\n0.0\n"
+    assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["t.csv", "t.json"]  # no temporary left
+
 def test_a_good_plan_writes_every_file_at_once(tmp_path):
     r = run("plan", EXAMPLE, "--out", tmp_path / "o" / "t.csv", "--plots", tmp_path / "o" / "plots", *FAST)
     assert r.exit_code == 0, r.output

@@ -19,8 +19,9 @@ from dynamics.batch import Batched
 from dynamics.description import RobotDescription
 from dynamics.errors import UnreachableError
 from dynamics.expr import Expr
-from dynamics.kinematics import build_model, serial_fk_casadi
+from dynamics.kinematics import SerialModel, serial_fk_casadi, serial_fk_cols
 from dynamics.spatial import rot_cols, rpy_to_matrix
+from dynamics.stewart import nominal_pose
 
 
 @dataclass(frozen=True)
@@ -95,20 +96,43 @@ class IKResult:
     reasons: list  # (N,) '' or a sentence naming the leg(s)
 
 
+_CHUNK = 8192  # samples per piece of HybridKinematics.tool_poses (about 1 MB of intermediates)
+
+
+def compose_cols(R1: np.ndarray, p1: np.ndarray, R2: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame composition (R1 R2, p1 + R1 p2) for rotations stored as columns (9, m) (row-major
+    entries R_rc at 3 r + c) and positions (3, m), per column."""
+    R = np.empty_like(R2)
+    p = p1.copy()
+    for r in range(3):
+        a0, a1, a2 = R1[3 * r], R1[3 * r + 1], R1[3 * r + 2]
+        out = R[3 * r:3 * r + 3]
+        np.multiply(R2[0:3], a0, out=out)
+        out += R2[3:6] * a1
+        out += R2[6:9] * a2
+        p[r] += a0 * p2[0]
+        p[r] += a1 * p2[1]
+        p[r] += a2 * p2[2]
+    return R, p
+
+
 class HybridKinematics:
     """Numerical hybrid kinematics of a robot description (batched through CasADi)."""
 
     def __init__(self, robot: RobotDescription):
         self.robot = robot
-        self.serial = build_model(robot)
         n = robot.n_serial
         q = ca.SX.sym("q", n)
         pt = ca.SX.sym("p_tool", 3)
         Rv = ca.SX.sym("R_tool", 9)
         ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
         self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
-        R4, p4, _, _ = serial_fk_casadi(robot, q)
-        self._fk = Batched(ca.Function("serial_fk", [q], [ca.reshape(R4, 9, 1), p4]))
+
+    @cached_property
+    def serial(self) -> SerialModel:
+        """pinocchio model of the serial chain (built, and pinocchio imported, on first use)."""
+        from dynamics.kinematics import build_model
+        return build_model(self.robot)
 
     @cached_property
     def leg_range(self) -> tuple[float, float]:
@@ -142,36 +166,46 @@ class HybridKinematics:
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 
-    def tool_poses(self, q_full: np.ndarray, block: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @cached_property
+    def _fk_frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The Stewart's joints in the frames tool_poses solves in: base joints a_J (6, 3) in the
+        last serial joint's frame J (X4 = J placed by the mount (R_m, p_m): a_J = R_m a + p_m),
+        platform joints b_T (6, 3) in the tool frame (X5 -> tool by (R_t, p_t): b_T = R_t^T (b - p_t));
+        and the nominal platform pose (Eq. 37 at mid stroke, unrotated in X4) in those frames."""
+        st, mount, tool = self.robot.stewart, self.robot.serial.stewart_base, self.robot.tool
+        Rm, pm = rpy_to_matrix(mount.rpy), np.asarray(mount.origin, float)
+        Rt, pt = rpy_to_matrix(tool.rpy), np.asarray(tool.origin, float)
+        a_J = st.a @ Rm.T + pm
+        b_T = (st.b - pt) @ Rt
+        lo, hi = self.leg_range
+        p45 = nominal_pose(st.a, st.b, 0.5 * (lo + hi))
+        return a_J, b_T, Rm @ Rt, pm + Rm @ (p45 + pt)
+
+    def tool_poses(self, q_full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the hybrid robot along a sampled trajectory: tool positions
         (K, 3) [m], rotations (K, 3, 3) and the leg residual (K,) [m] from full joint vectors
         (K, n + 6) (serial joints, then legs), in time order.
 
-        Serial FK for all samples at once; the Stewart FK by batched Newton in blocks of ``block``
-        samples, each block started from the previous block's last pose (the first from the
-        platform's nominal pose), so every start is close to the solution.
+        The Stewart FK (thesis Eq. 37, 40) of all samples at once
+        (:func:`dynamics.stewart_path.forward_kinematics_path`, residual below 1e-12 m wherever it
+        converges) solved between the last serial joint's frame J and the tool frame (see
+        :attr:`_fk_frames`), so it gives the tool pose in J; the serial FK of all samples at once
+        (:func:`dynamics.kinematics.serial_fk_cols`) places J; tool = J (R_Jt, p_Jt).
         """
-        from dynamics.stewart import forward_kinematics_batch, nominal_pose
+        from dynamics.stewart_path import forward_kinematics_path
         q_full = np.atleast_2d(np.asarray(q_full, float))
         n = self.robot.n_serial
-        R4c, p4 = self._fk(q_full[:, :n])
-        R4 = R4c.reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major 9-vector -> matrix
-        st = self.robot.stewart
-        legs = q_full[:, n:]
-        K = len(q_full)
-        R45, p45, res = np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
-        Rg, pg = np.eye(3), nominal_pose(st.a, st.b, float(np.mean(legs[0])))
-        for k0 in range(0, K, block):
-            sl = slice(k0, min(k0 + block, K))
-            m = sl.stop - sl.start
-            R45[sl], p45[sl], res[sl] = forward_kinematics_batch(st.a, st.b, legs[sl], np.broadcast_to(Rg, (m, 3, 3)),
-                                                                 np.broadcast_to(pg, (m, 3)), tol=1e-10)
-            Rg, pg = R45[sl.stop - 1], p45[sl.stop - 1]
-        Rt = rpy_to_matrix(self.robot.tool.rpy)
-        pt = np.asarray(self.robot.tool.origin, float)
-        R5 = R4 @ R45
-        p5 = p4 + (R4 @ p45[..., None])[..., 0]
-        return p5 + R5 @ pt, R5 @ Rt, res
+        a_J, b_T, R0, p0 = self._fk_frames
+        fk = forward_kinematics_path(a_J, b_T, q_full[:, n:], R0=R0, p0=p0)
+        K = q_full.shape[0]
+        P, Rt = np.empty((K, 3)), np.empty((K, 3, 3))
+        for k0 in range(0, K, _CHUNK):  # cache-sized pieces: the intermediates stay in cache
+            sl = slice(k0, min(k0 + _CHUNK, K))
+            RJ, pJ = serial_fk_cols(self.robot, q_full[sl, :n], mount=False)
+            R, p = compose_cols(RJ, pJ, fk.R_cols[:, sl], fk.p_cols[:, sl])
+            P[sl] = p.T
+            Rt[sl] = R.T.reshape(-1, 3, 3)
+        return P, Rt, fk.residual
 
     def check(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """Leg lengths for one configuration; raises UnreachableError naming the legs."""

@@ -1,11 +1,14 @@
 """Serial-chain kinematics of the carriage, built from the robot description.
 
-Two implementations of the same chain:
+Three implementations of the same chain:
 - :func:`build_model` / :func:`serial_fk` / :func:`serial_jacobian`: pinocchio (numeric, the
-  reference), algorithms as free functions over Model and Data.
+  reference), algorithms as free functions over Model and Data. pinocchio is imported by these
+  functions only (about 0.2 s), so that planning, which does not need it, does not import it.
 - :func:`serial_fk_casadi`: the same chain written with CasADi expressions, so that the
-  planner's NLP gets exact derivatives (pinocchio's wheel here has no CasADi bindings). The two
-  are tested against each other.
+  planner's NLP gets exact derivatives (pinocchio's wheel here has no CasADi bindings).
+- :func:`serial_fk_cols`: numpy, vectorised over many configurations (component-first arrays),
+  for the forward kinematics of whole sampled trajectories.
+All three are tested against each other.
 
 Frames: joint k's frame is placed in joint k-1's frame by (origin, rpy) at q = 0 and then moves
 along/about its axis; the Stewart base frame X4 is a fixed frame on the last joint.
@@ -13,11 +16,14 @@ along/about its axis; the Stewart base frame X4 is a fixed frame on the last joi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
-import pinocchio as pin
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 from dynamics.description import RobotDescription
 from dynamics.expr import Expr
@@ -36,6 +42,7 @@ class SerialModel:
 
 
 def _joint_model(jtype: str, axis: ArrayLike) -> pin.JointModel:
+    import pinocchio as pin
     axis = np.asarray(axis, dtype=float)
     aligned = {0: "X", 1: "Y", 2: "Z"}
     k = int(np.argmax(np.abs(axis)))
@@ -48,6 +55,7 @@ def _joint_model(jtype: str, axis: ArrayLike) -> pin.JointModel:
 
 def build_model(robot: RobotDescription) -> SerialModel:
     """Build the pinocchio model of the serial chain (joints in description order)."""
+    import pinocchio as pin
     model = pin.Model()
     model.name = robot.name
     parent = 0
@@ -73,6 +81,7 @@ def serial_fk(sm: SerialModel, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 
     ``q`` (..., n) serial joints [m, rad]; loops over the batch (pinocchio is per-configuration).
     """
+    import pinocchio as pin
     q = np.asarray(q, dtype=float)
     flat = q.reshape(-1, q.shape[-1])
     data = sm.model.createData()
@@ -87,6 +96,7 @@ def serial_fk(sm: SerialModel, q: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
 
 def serial_jacobian(sm: SerialModel, q: ArrayLike) -> np.ndarray:
     """6xn frame Jacobian of X4, LOCAL_WORLD_ALIGNED: [v of X4's origin; omega], global axes."""
+    import pinocchio as pin
     data = sm.model.createData()
     return pin.computeFrameJacobian(sm.model, data, np.asarray(q, float), sm.base_frame_id,
                                     pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
@@ -127,3 +137,120 @@ def serial_fk_casadi(robot: RobotDescription, q: Expr) -> tuple[Expr, Expr, list
     p4 = p + R @ ca.DM(np.asarray(mount.origin, float))
     R4 = R @ ca.DM(rpy_to_matrix(mount.rpy))
     return R4, p4, axes, origins
+
+
+# ---------------------------------------------------------------------------------------------
+# numpy version, vectorised over configurations
+# ---------------------------------------------------------------------------------------------
+Entry = "float | np.ndarray"  # a constant, or one value per configuration (m,)
+
+
+def _mul(x: Entry, y: Entry) -> Entry:
+    """x * y for entries that are constants or (m,) arrays, skipping products by 0 and 1."""
+    if isinstance(x, float) and isinstance(y, float):
+        return x * y
+    if isinstance(x, float) or isinstance(y, float):
+        w, v = (x, y) if isinstance(x, float) else (y, x)
+        return 0.0 if w == 0.0 else v if w == 1.0 else -v if w == -1.0 else v * w
+    return x * y
+
+
+def _sum(terms: list[Entry]) -> Entry:
+    """Sum of entries (constants or (m,) arrays), skipping zeros."""
+    out: Entry = 0.0
+    for t in terms:
+        if isinstance(t, float) and t == 0.0:
+            continue
+        out = t if isinstance(out, float) and out == 0.0 else out + t
+    return out
+
+
+def _matmul(A: list[list[Entry]], B: list[list[Entry]]) -> list[list[Entry]]:
+    """3x3 product of matrices of entries."""
+    return [[_sum([_mul(A[r][k], B[k][c]) for k in range(3)]) for c in range(3)] for r in range(3)]
+
+
+def _matvec(A: list[list[Entry]], v: list[Entry]) -> list[Entry]:
+    return [_sum([_mul(A[r][k], v[k]) for k in range(3)]) for r in range(3)]
+
+
+def _const(M: ArrayLike) -> list:
+    return [[float(x) for x in row] for row in np.asarray(M, float)] if np.ndim(M) == 2 else [float(x) for x in M]
+
+
+def _axis_rotation(u: ArrayLike, c: np.ndarray, s: np.ndarray) -> list[list[Entry]]:
+    """Rotation about the unit axis u by angles with cosines c and sines s (m,):
+    R = c I + s [u]x + (1 - c) u u^T (Rodrigues); for u = +-e_k the familiar R_x, R_y, R_z."""
+    u = [float(x) for x in u]
+    k = next((i for i in range(3) if abs(u[i]) == 1.0), None)
+    if k is not None:
+        R: list[list[Entry]] = [[0.0] * 3 for _ in range(3)]
+        i, j = (k + 1) % 3, (k + 2) % 3
+        R[k][k], R[i][i], R[j][j] = 1.0, c, c
+        R[j][i], R[i][j] = _mul(u[k], s), _mul(-u[k], s)
+        return R
+    omc = 1.0 - c
+    sk = [[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]]
+    return [[_sum([c if i == j else 0.0, _mul(sk[i][j], s), _mul(u[i] * u[j], omc)]) for j in range(3)]
+            for i in range(3)]
+
+
+def serial_fk_cols(robot: RobotDescription, q: ArrayLike, *, mount: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of the Stewart base frame X4 in the global frame for many configurations at once:
+    (R4 (9, m) row-major entries R_rc at 3 r + c, p4 (3, m) [m]) from the serial joints q (m, n).
+    With ``mount=False`` the pose of the last joint's frame instead (X4 without the fixed
+    Stewart mount, ``robot.serial.stewart_base``).
+
+    The chain of :func:`serial_fk_casadi`: joint k is placed by (origin, rpy) in frame k-1, then
+    moves along its axis by q_k (prismatic) or rotates about it by q_k (revolute, Rodrigues
+    R(u, q) = cos q I + sin q [u]x + (1 - cos q) u u^T). Entries are carried as constants until
+    a joint makes them vary, so the products skip what the fixed frames make zero.
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    m = q.shape[0]
+    R: list[list[Entry]] = _const(np.eye(3))
+    p: list[Entry] = [0.0, 0.0, 0.0]
+    for k, j in enumerate(robot.serial.joints):
+        qk = q[:, k]
+        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(j.origin)))]
+        R = _matmul(R, _const(rpy_to_matrix(j.rpy)))
+        if j.type == "prismatic":
+            p = [_sum([pi, _mul(ai, qk)]) for pi, ai in zip(p, _matvec(R, _const(j.axis)))]
+        else:
+            R = _matmul(R, _axis_rotation(j.axis, np.cos(qk), np.sin(qk)))
+    if mount:
+        m_ = robot.serial.stewart_base
+        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(m_.origin)))]
+        R = _matmul(R, _const(rpy_to_matrix(m_.rpy)))
+    R9 = np.empty((9, m))
+    for r in range(3):
+        for c in range(3):
+            R9[3 * r + c] = R[r][c]
+    p3 = np.empty((3, m))
+    for r in range(3):
+        p3[r] = p[r]
+    return R9, p3
+
+
+def right_multiply_cols(R9: np.ndarray, M: ArrayLike) -> np.ndarray:
+    """R @ M (9, m) for rotations stored as columns R9 (9, m) (row-major entries R_rc at 3 r + c)
+    and a constant 3x3 M: (R M)_rc = sum_k R_rk M_kc (row by row: a multithreaded matrix product
+    over many columns is slow on a shared machine)."""
+    rows = [[R9[3 * r + c] for c in range(3)] for r in range(3)]
+    out = _matmul(rows, _const(M))
+    R = np.empty_like(R9)
+    for r in range(3):
+        for c in range(3):
+            R[3 * r + c] = out[r][c]
+    return R
+
+
+def apply_cols(R9: np.ndarray, v: ArrayLike) -> np.ndarray:
+    """R @ v (3, m) for rotations R9 (9, m) (as in :func:`right_multiply_cols`) and a constant
+    vector v (3,): (R v)_r = sum_c R_rc v_c."""
+    rows = [[R9[3 * r + c] for c in range(3)] for r in range(3)]
+    out = _matvec(rows, _const(v))
+    P = np.empty((3, R9.shape[1]))
+    for r in range(3):
+        P[r] = out[r]
+    return P

@@ -19,7 +19,7 @@ from dynamics.batch import Batched
 from dynamics.description import RobotDescription
 from dynamics.errors import UnreachableError
 from dynamics.expr import Expr
-from dynamics.kinematics import SerialModel, serial_fk_casadi, serial_fk_cols
+from dynamics.kinematics import SerialModel, chain_frame_cols, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
 from dynamics.stewart import nominal_pose
 
@@ -99,23 +99,6 @@ class IKResult:
 _CHUNK = 8192  # samples per piece of HybridKinematics.tool_poses (about 1 MB of intermediates)
 
 
-def compose_cols(R1: np.ndarray, p1: np.ndarray, R2: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Frame composition (R1 R2, p1 + R1 p2) for rotations stored as columns (9, m) (row-major
-    entries R_rc at 3 r + c) and positions (3, m), per column."""
-    R = np.empty_like(R2)
-    p = p1.copy()
-    for r in range(3):
-        a0, a1, a2 = R1[3 * r], R1[3 * r + 1], R1[3 * r + 2]
-        out = R[3 * r:3 * r + 3]
-        np.multiply(R2[0:3], a0, out=out)
-        out += R2[3:6] * a1
-        out += R2[6:9] * a2
-        p[r] += a0 * p2[0]
-        p[r] += a1 * p2[1]
-        p[r] += a2 * p2[2]
-    return R, p
-
-
 class HybridKinematics:
     """Numerical hybrid kinematics of a robot description (batched through CasADi)."""
 
@@ -184,13 +167,14 @@ class HybridKinematics:
     def tool_poses(self, q_full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the hybrid robot along a sampled trajectory: tool positions
         (K, 3) [m], rotations (K, 3, 3) and the leg residual (K,) [m] from full joint vectors
-        (K, n + 6) (serial joints, then legs), in time order.
+        (K, n + 6) (serial joints, then legs), in time order. The positions and rotations are views
+        of component-first arrays (Fortran order along the sample axis).
 
         The Stewart FK (thesis Eq. 37, 40) of all samples at once
         (:func:`dynamics.stewart_path.forward_kinematics_path`, residual below 1e-12 m wherever it
         converges) solved between the last serial joint's frame J and the tool frame (see
         :attr:`_fk_frames`), so it gives the tool pose in J; the serial FK of all samples at once
-        (:func:`dynamics.kinematics.serial_fk_cols`) places J; tool = J (R_Jt, p_Jt).
+        (:func:`dynamics.kinematics.chain_frame_cols`) places J: tool = J (R_Jt, p_Jt).
         """
         from dynamics.stewart_path import forward_kinematics_path
         q_full = np.atleast_2d(np.asarray(q_full, float))
@@ -198,13 +182,12 @@ class HybridKinematics:
         a_J, b_T, R0, p0 = self._fk_frames
         fk = forward_kinematics_path(a_J, b_T, q_full[:, n:], R0=R0, p0=p0)
         K = q_full.shape[0]
-        P, Rt = np.empty((K, 3)), np.empty((K, 3, 3))
+        R, p = np.empty((9, K)), np.empty((3, K))
         for k0 in range(0, K, _CHUNK):  # cache-sized pieces: the intermediates stay in cache
             sl = slice(k0, min(k0 + _CHUNK, K))
-            RJ, pJ = serial_fk_cols(self.robot, q_full[sl, :n], mount=False)
-            R, p = compose_cols(RJ, pJ, fk.R_cols[:, sl], fk.p_cols[:, sl])
-            P[sl] = p.T
-            Rt[sl] = R.T.reshape(-1, 3, 3)
+            chain_frame_cols(self.robot, q_full[sl, :n], fk.R_cols[:, sl], fk.p_cols[:, sl], R[:, sl], p[:, sl])
+        # (K, 3) and (K, 3, 3) views of the component-first arrays (Fortran-ordered, no copy)
+        P, Rt = p.T, R.T.reshape(K, 3, 3)
         return P, Rt, fk.residual
 
     def check(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, margin: float = 0.0) -> np.ndarray:

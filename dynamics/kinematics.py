@@ -195,6 +195,25 @@ def _axis_rotation(u: ArrayLike, c: np.ndarray, s: np.ndarray) -> list[list[Entr
             for i in range(3)]
 
 
+def _serial_entries(robot: RobotDescription, q: np.ndarray, mount: bool) -> tuple[list[list[Entry]], list[Entry]]:
+    """(R, p) of :func:`serial_fk_cols` as 3x3 / 3 lists of entries (constants or (m,) arrays)."""
+    R: list[list[Entry]] = _const(np.eye(3))
+    p: list[Entry] = [0.0, 0.0, 0.0]
+    for k, j in enumerate(robot.serial.joints):
+        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(j.origin)))]
+        R = _matmul(R, _const(rpy_to_matrix(j.rpy)))
+        if j.type == "prismatic":
+            p = [_sum([pi, _mul(ai, q[:, k])]) for pi, ai in zip(p, _matvec(R, _const(j.axis)))]
+        else:
+            qk = np.ascontiguousarray(q[:, k])
+            R = _matmul(R, _axis_rotation(j.axis, np.cos(qk), np.sin(qk)))
+    if mount:
+        m_ = robot.serial.stewart_base
+        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(m_.origin)))]
+        R = _matmul(R, _const(rpy_to_matrix(m_.rpy)))
+    return R, p
+
+
 def serial_fk_cols(robot: RobotDescription, q: ArrayLike, *, mount: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Pose of the Stewart base frame X4 in the global frame for many configurations at once:
     (R4 (9, m) row-major entries R_rc at 3 r + c, p4 (3, m) [m]) from the serial joints q (m, n).
@@ -208,20 +227,7 @@ def serial_fk_cols(robot: RobotDescription, q: ArrayLike, *, mount: bool = True)
     """
     q = np.atleast_2d(np.asarray(q, float))
     m = q.shape[0]
-    R: list[list[Entry]] = _const(np.eye(3))
-    p: list[Entry] = [0.0, 0.0, 0.0]
-    for k, j in enumerate(robot.serial.joints):
-        qk = q[:, k]
-        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(j.origin)))]
-        R = _matmul(R, _const(rpy_to_matrix(j.rpy)))
-        if j.type == "prismatic":
-            p = [_sum([pi, _mul(ai, qk)]) for pi, ai in zip(p, _matvec(R, _const(j.axis)))]
-        else:
-            R = _matmul(R, _axis_rotation(j.axis, np.cos(qk), np.sin(qk)))
-    if mount:
-        m_ = robot.serial.stewart_base
-        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(m_.origin)))]
-        R = _matmul(R, _const(rpy_to_matrix(m_.rpy)))
+    R, p = _serial_entries(robot, q, mount)
     R9 = np.empty((9, m))
     for r in range(3):
         for c in range(3):
@@ -230,6 +236,38 @@ def serial_fk_cols(robot: RobotDescription, q: ArrayLike, *, mount: bool = True)
     for r in range(3):
         p3[r] = p[r]
     return R9, p3
+
+
+def _accumulate(out: np.ndarray, terms: list[tuple[Entry, np.ndarray]], tmp: np.ndarray) -> None:
+    """out = sum of w * x over (w, x) in terms (w a constant or (m,) array), zeros skipped."""
+    first = True
+    for w, x in terms:
+        if isinstance(w, float) and w == 0.0:
+            continue
+        if first:
+            np.multiply(x, w, out=out) if not (isinstance(w, float) and w == 1.0) else np.copyto(out, x)
+            first = False
+        else:
+            out += np.multiply(x, w, out=tmp)
+    if first:
+        out.fill(0.0)
+
+
+def chain_frame_cols(robot: RobotDescription, q: ArrayLike, R_rel: np.ndarray, p_rel: np.ndarray,
+                     R_out: np.ndarray, p_out: np.ndarray, *, mount: bool = False) -> None:
+    """Global pose of a frame given relative to the end of the serial chain, for many
+    configurations: (R, p) = (R_c R_rel, p_c + R_c p_rel) with (R_c, p_c) of
+    :func:`serial_fk_cols` (``mount`` as there), written into R_out (9, m) and p_out (3, m);
+    R_rel (9, m), p_rel (3, m) as columns (row-major rotation entries)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    R, p = _serial_entries(robot, q, mount)
+    tmp = np.empty(q.shape[0])
+    for r in range(3):
+        for c in range(3):
+            _accumulate(R_out[3 * r + c], [(R[r][k], R_rel[3 * k + c]) for k in range(3)], tmp)
+        _accumulate(p_out[r], [(R[r][k], p_rel[k]) for k in range(3)], tmp)
+        if not (isinstance(p[r], float) and p[r] == 0.0):
+            p_out[r] += p[r]
 
 
 def right_multiply_cols(R9: np.ndarray, M: ArrayLike) -> np.ndarray:

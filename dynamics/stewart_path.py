@@ -30,6 +30,7 @@ closure, a matrix product (see :func:`leg_lengths_cols`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,7 +93,7 @@ def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = No
     """R <- exp([w]x) R in place for rotations R9 (9, m) (row-major entries) and rotation vectors
     w (3, m) [rad] in the base frame (Eq. 39-40's left perturbation). Rodrigues:
     exp([w]x) = I + c1 [w]x + c2 (w w^T - |w|^2 I), c1 = sin|w| / |w|, c2 = (1 - cos|w|) / |w|^2,
-    as series below |w| = 1e-2 (truncation below |w|^8 / 9! < 1e-21). When every |w| < 1e-7
+    as series below |w| = 1e-2 (truncated where the next term is below 1e-17). When every |w| < 1e-7
     (the last chord steps), R + [w]x R: the dropped term is below |w|^2 / 2 < 5e-15 (in R, and
     in R^T R - I). ``work`` (31, m): optional scratch buffer (no allocation when given)."""
     m = R9.shape[1]
@@ -112,16 +113,14 @@ def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = No
             Ri += np.multiply(Ra, wa, out=T3)
             Ri -= np.multiply(Rb, wb, out=T3)
         return
-    if big < 1e-4:  # c1 = 1 - t/6 (1 - t/20 (1 - t/42)), c2 = 1/2 - t/24 (1 - t/30 (1 - t/56)), t = |w|^2
-        for cc, k1, k2, k3, c0 in ((c1, 42.0, 20.0, 6.0, 1.0), (c2, 56.0, 30.0, 24.0, 0.5)):
-            np.multiply(th2, -1.0 / k1, out=cc)
-            cc += 1.0
-            cc *= th2
-            cc *= -1.0 / k2
-            cc += 1.0
-            cc *= th2
-            cc *= -1.0 / k3
-            cc += c0
+    if big < 1e-4:  # |w| < 1e-2: c1 = 1 - t/6 + t^2/120 - ..., c2 = 1/2 - t/24 + t^2/720 - ..., t = |w|^2,
+        # as many terms as make the first one left out below 1e-17 (times |w| in E)
+        n = next(k for k in range(1, 5) if big ** (k + 0.5) / math.factorial(2 * k + 1) < 1e-17)
+        for cc, first in ((c1, 1), (c2, 2)):  # Horner: c = sum_k (-t)^k / (2k + first)!
+            cc.fill(1.0 / math.factorial(2 * n + first))
+            for k in range(n - 1, -1, -1):
+                cc *= th2
+                np.subtract(1.0 / math.factorial(2 * k + first), cc, out=cc)
     else:
         th = np.sqrt(th2)
         small = th < 1e-8
@@ -184,8 +183,9 @@ class StewartPathFKResult:
 
 
 def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R0: ArrayLike | None = None,
-                            p0: ArrayLike | None = None, stride: int = 32, tol: float = 1e-12, maxiter: int = 6,
-                            full_fraction: float = 0.25, chunk: int = 8192, direct: int = 128) -> StewartPathFKResult:
+                            p0: ArrayLike | None = None, stride: int = 64, tol: float = 1e-12, maxiter: int = 6,
+                            full_fraction: float = 0.25, chunk: int = 8192, direct: int = 128,
+                            coarse_stride: int = 32) -> StewartPathFKResult:
     """Platform poses (R, p) of the Stewart for leg lengths (K, 6) [m] of consecutive samples
     (thesis Eq. 37; Newton and chord steps with J_x of Eq. 40; see the module docstring).
 
@@ -202,7 +202,7 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
     step runs over the whole chunk (grouped matrix products), else over the unsolved ones only.
     chunk : samples processed together (cache-sized: 8192 x 15 doubles = 1 MB). direct : up to
     this many groups the coarse samples are solved by Newton from the nominal pose, above by a
-    coarser level of this function.
+    coarser level of this function (with ``coarse_stride`` samples per group).
     """
     a = np.asarray(a, float)
     b = np.asarray(b, float)
@@ -221,8 +221,8 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
     p0 = nominal_pose(a, b, float(np.mean(legs[0]))) if p0 is None else np.asarray(p0, float)
     lcoarse = legs[np.minimum(np.arange(ng) * stride + stride // 2, K - 1)]
     if ng > max(direct, stride):
-        sub = forward_kinematics_path(a, b, lcoarse, R0=R0, p0=p0, stride=stride, tol=tol, maxiter=maxiter,
-                                      full_fraction=full_fraction, chunk=chunk, direct=direct)
+        sub = forward_kinematics_path(a, b, lcoarse, R0=R0, p0=p0, stride=coarse_stride, tol=tol,
+                                      maxiter=maxiter, full_fraction=full_fraction, chunk=chunk, direct=direct)
         Rc, pc = np.ascontiguousarray(sub.R), np.ascontiguousarray(sub.p)
         n_coarse = sub.n_coarse + ng
     else:
@@ -331,6 +331,7 @@ class _Work:
         self.ok = np.empty(m, bool)
         self.rot = np.empty((_ROT_WORK, m))
         self.gd = np.empty((ng, 12, m // max(ng, 1)))
+        self.eg = np.empty((ng, 6, m // max(ng, 1)))
 
 
 def _chord_chunk(geom: LegGeometry, wk: _Work, m: int, Lc0: np.ndarray, GD: np.ndarray, tau: np.ndarray,
@@ -347,16 +348,16 @@ def _chord_chunk(geom: LegGeometry, wk: _Work, m: int, Lc0: np.ndarray, GD: np.n
     """
     ng, stride = GD.shape[0], tau.size
     X, lc, err, L, w, res = wk.X[:, :m], wk.lc[:, :m], wk.err[:, :m], wk.L[:, :m], wk.w[:, :m], wk.res[:m]
-    tmp, ok, gd = wk.tmp[:m], wk.ok[:m], wk.gd[:ng]
+    tmp, ok, gd, eg = wk.tmp[:m], wk.ok[:m], wk.gd[:ng], wk.eg[:ng]
     # l(x) - l at the start: the coarse poses' legs, no evaluation needed
     np.subtract(Lc0.T[:, :, None], lc.reshape(6, ng, stride), out=err.reshape(6, ng, stride))
     nit = 0
     while True:  # over all samples of the chunk: grouped matrix products
-        np.matmul(GD, err.reshape(6, ng, stride).transpose(1, 0, 2), out=gd)  # (ng, 12, stride)
-        dx = gd[:, 6:]
-        dx *= tau
-        dx += gd[:, :6]
-        dxT = dx.transpose(1, 0, 2)  # (6, ng, stride)
+        np.copyto(eg, err.reshape(6, ng, stride).transpose(1, 0, 2))  # (ng, 6, stride), contiguous
+        np.matmul(GD, eg, out=gd)  # (ng, 12, stride): G_g e and dG/dg e
+        np.multiply(gd[:, 6:], tau, out=eg)
+        eg += gd[:, :6]  # dx = (G_g + tau dG/dg) e
+        dxT = eg.transpose(1, 0, 2)  # (6, ng, stride)
         X[0:3].reshape(3, ng, stride)[...] -= dxT[0:3]
         np.negative(dxT[3:6], out=w.reshape(3, ng, stride))
         rotate_left_cols(X[3:12], w, wk.rot)

@@ -357,10 +357,8 @@ class RobotDescription(_Model):
         longest leg, the platform radius and the tool offset (a coarse bound for input checks)."""
         from itertools import product
 
-        from dynamics.kinematics import build_model, serial_fk
-        sm = build_model(self)
-        pts = [serial_fk(sm, np.array(c))[1] for c in product(*zip(self.lower, self.upper))]
-        pts = np.array(pts)
+        from dynamics.kinematics import serial_fk_cols
+        pts = serial_fk_cols(self, np.array(list(product(*zip(self.lower, self.upper)))))[1].T
         centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
         arm = self.stewart.leg.length_max + float(np.max(np.linalg.norm(self.stewart.b, axis=1))) \
             + float(np.linalg.norm(self.tool.origin))

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dynamics.stewart import forward_kinematics_batch, kinematic_jacobian, nominal_pose
+from dynamics.stewart import forward_kinematics, forward_kinematics_batch, kinematic_jacobian, nominal_pose
 
 
 @dataclass(frozen=True)
@@ -226,8 +226,7 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
         Rc, pc = np.ascontiguousarray(sub.R), np.ascontiguousarray(sub.p)
         n_coarse = sub.n_coarse + ng
     else:
-        Rc, pc, _ = forward_kinematics_batch(a, b, lcoarse, np.broadcast_to(R0, (ng, 3, 3)),
-                                             np.broadcast_to(p0, (ng, 3)), tol=tol, maxiter=50)
+        Rc, pc, _ = _newton(a, b, lcoarse, np.broadcast_to(R0, (ng, 3, 3)), np.broadcast_to(p0, (ng, 3)), tol)
         n_coarse = ng
     G = _inverse_jacobians(a, b, Rc, pc)  # (ng, 6, 6); NaN where J_x is singular
     GD = np.concatenate([G, _central_difference(G)], axis=1)  # (ng, 12, 6): G_g and dG/dg
@@ -260,18 +259,19 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
     n_fallback = int(todo.size)
     if n_fallback:
         g = todo // stride
-        Rn, pn, rn = forward_kinematics_batch(a, b, legs[todo], Rc[g], pc[g], tol=tol, maxiter=50)
+        Rn, pn, rn = _newton(a, b, legs[todo], Rc[g], pc[g], tol)
         bad = ~(rn < tol)
         if np.any(bad):
             nb = int(bad.sum())
-            R2, p2, r2 = forward_kinematics_batch(a, b, legs[todo[bad]], np.broadcast_to(R0, (nb, 3, 3)),
-                                                  np.broadcast_to(p0, (nb, 3)), tol=tol, maxiter=50)
+            R2, p2, r2 = _newton(a, b, legs[todo[bad]], np.broadcast_to(R0, (nb, 3, 3)),
+                                 np.broadcast_to(p0, (nb, 3)), tol)
             better = r2 < rn[bad]
             idx = np.flatnonzero(bad)[better]
             Rn[idx], pn[idx], rn[idx] = R2[better], p2[better], r2[better]
         R_out[:, todo] = Rn.reshape(-1, 9).T
         p_out[:, todo] = pn.T
         res[todo] = rn
+    res[~np.isfinite(res)] = np.inf  # a pose that ran away (NaN) counts as unsolved, visibly
     worst = float(np.max(res))
     ok = bool(worst < tol)
     if ok:
@@ -282,6 +282,22 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
                f"sample {k})")
     return StewartPathFKResult(success=ok, message=msg, R_cols=R_out, p_cols=p_out, residual=res, nit=nit,
                                n_coarse=n_coarse, n_fallback=n_fallback)
+
+
+def _newton(a: np.ndarray, b: np.ndarray, legs: np.ndarray, R0: np.ndarray, p0: np.ndarray,
+            tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Newton's method (Eq. 37, 40) for each row of legs (m, 6) from R0 (m, 3, 3), p0 (m, 3):
+    batched, or sample by sample when a singular J_x stops the batch (its sample then keeps the
+    pose it reached, with its residual). Returns (R, p, residual [m]), residual inf if not finite."""
+    try:
+        R, p, r = forward_kinematics_batch(a, b, legs, R0, p0, tol=tol, maxiter=50)
+    except np.linalg.LinAlgError:
+        out = [forward_kinematics(a, b, lk, Rk, pk, tol=tol, maxiter=50) for lk, Rk, pk in zip(legs, R0, p0)]
+        R = np.array([o.R for o in out]).reshape(-1, 3, 3)
+        p = np.array([o.p for o in out]).reshape(-1, 3)
+        r = np.array([o.residual for o in out], float)
+    r = np.where(np.isfinite(r), r, np.inf)
+    return R, p, r
 
 
 def _legs_aos(a: np.ndarray, b: np.ndarray, R: np.ndarray, p: np.ndarray) -> np.ndarray:

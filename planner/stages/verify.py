@@ -40,7 +40,7 @@ def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) ->
     res = verify_trajectory(timing.trajectory, limits, feed=path_feed(problem),  # the requested feed
                             tool_speed=tool_speed(tool, timing.trajectory))
     worst = float(np.max(tool.residual)) if tool.n else 0.0
-    if worst > FK_TOLERANCE:
+    if not worst <= FK_TOLERANCE:  # NaN fails too
         k = int(np.argmax(tool.residual))
         object.__setattr__(res, "success", False)
         object.__setattr__(res, "message", f"forward kinematics did not converge at sample {k} (leg residual "

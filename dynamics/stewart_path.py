@@ -14,15 +14,24 @@ all samples, in three steps:
    convention of Eq. 39-40), with G the inverse Jacobian interpolated linearly in time between
    the coarse poses (G = G_g + tau (G_g+1 - G_g-1) / 2, tau the offset from the group's middle in
    groups). G then differs from J_x(x)^-1 by O(h^2) (h the group spacing) plus O(|x - x*|), so
-   after the first step, whose error is the O(|x* - x_g|^2) curvature of Eq. 37 (about 3e-7 m
-   for 32 samples of 2 ms on the IWR example), one more step reaches about 1e-13 m. The first
-   step needs no evaluation of l(x): at the coarse pose it is the coarse sample's legs;
+   after the first step, whose error is the O(|x* - x_g|^2) curvature of Eq. 37, one or two more
+   steps reach 1e-12 m. On the IWR example (groups of 64 samples of 2 ms) the residual after the
+   first step is at most 1.5e-8 m on the path and 1e-6 m on the approach and retreat, after the
+   second 4e-16 m and 8e-11 m, after the third 1e-13 m. The first step needs no evaluation of
+   l(x): at the coarse pose it is the coarse sample's legs;
 3. fallback: samples that have not converged after ``maxiter`` chord steps (a jump in the legs
    between samples of one group, a pose far from the coarse one) are solved by Newton's method
    with their own Jacobian from the coarse pose and then, if still needed, from the start pose.
 
 The residual max_i |l_i(R, p) - l_i| [m] of the returned pose is reported for every sample;
-nothing that did not converge is hidden (``success`` is False and the residual shows it).
+nothing that did not converge is hidden (``success`` is False and the residual shows it; a
+pose that ran away reports an infinite residual).
+
+ASSUMPTION: Eq. 37 has several solutions (assembly modes). Newton from the nominal pose lands on
+the working one everywhere in the stroke-limited workspace of the IWR (checked against
+per-sample Newton from the unrotated start in tests/test_hybrid_fk.py), as the block-wise
+Newton before this module assumed for its first block; a pose of another mode would still
+satisfy Eq. 37, so the residual cannot tell.
 
 Arrays inside are component-first ("columns": R as (9, K) row-major entries, p as (3, K)) so that
 every numpy operation runs over the K samples, and the leg lengths come from the expanded loop

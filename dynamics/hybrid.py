@@ -96,9 +96,6 @@ class IKResult:
     reasons: list  # (N,) '' or a sentence naming the leg(s)
 
 
-_CHUNK = 8192  # samples per piece of HybridKinematics.tool_poses (about 1 MB of intermediates)
-
-
 class HybridKinematics:
     """Numerical hybrid kinematics of a robot description (batched through CasADi)."""
 
@@ -183,9 +180,7 @@ class HybridKinematics:
         fk = forward_kinematics_path(a_J, b_T, q_full[:, n:], R0=R0, p0=p0)
         K = q_full.shape[0]
         R, p = np.empty((9, K)), np.empty((3, K))
-        for k0 in range(0, K, _CHUNK):  # cache-sized pieces: the intermediates stay in cache
-            sl = slice(k0, min(k0 + _CHUNK, K))
-            chain_frame_cols(self.robot, q_full[sl, :n], fk.R_cols[:, sl], fk.p_cols[:, sl], R[:, sl], p[:, sl])
+        chain_frame_cols(self.robot, q_full[:, :n], fk.R_cols, fk.p_cols, R, p)
         # (K, 3) and (K, 3, 3) views of the component-first arrays (Fortran-ordered, no copy)
         P, Rt = p.T, R.T.reshape(K, 3, 3)
         return P, Rt, fk.residual

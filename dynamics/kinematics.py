@@ -195,22 +195,32 @@ def _axis_rotation(u: ArrayLike, c: np.ndarray, s: np.ndarray) -> list[list[Entr
             for i in range(3)]
 
 
-def _serial_entries(robot: RobotDescription, q: np.ndarray, mount: bool) -> tuple[list[list[Entry]], list[Entry]]:
+def _chain_steps(robot: RobotDescription, mount: bool) -> list[tuple]:
+    """The chain as steps over constants (Python floats): ("place", origin, R) for a fixed
+    placement, ("prismatic" | "revolute", joint index, axis) for a joint's motion."""
+    steps: list[tuple] = []
+    for k, j in enumerate(robot.serial.joints):
+        steps.append(("place", _const(j.origin), _const(rpy_to_matrix(j.rpy))))
+        steps.append((j.type, k, [float(x) for x in j.axis]))
+    if mount:
+        m_ = robot.serial.stewart_base
+        steps.append(("place", _const(m_.origin), _const(rpy_to_matrix(m_.rpy))))
+    return steps
+
+
+def _serial_entries(steps: list[tuple], q: np.ndarray) -> tuple[list[list[Entry]], list[Entry]]:
     """(R, p) of :func:`serial_fk_cols` as 3x3 / 3 lists of entries (constants or (m,) arrays)."""
     R: list[list[Entry]] = _const(np.eye(3))
     p: list[Entry] = [0.0, 0.0, 0.0]
-    for k, j in enumerate(robot.serial.joints):
-        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(j.origin)))]
-        R = _matmul(R, _const(rpy_to_matrix(j.rpy)))
-        if j.type == "prismatic":
-            p = [_sum([pi, _mul(ai, q[:, k])]) for pi, ai in zip(p, _matvec(R, _const(j.axis)))]
+    for kind, x, y in steps:
+        if kind == "place":
+            p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, x))]
+            R = _matmul(R, y)
+        elif kind == "prismatic":
+            p = [_sum([pi, _mul(ai, q[:, x])]) for pi, ai in zip(p, _matvec(R, y))]
         else:
-            qk = np.ascontiguousarray(q[:, k])
-            R = _matmul(R, _axis_rotation(j.axis, np.cos(qk), np.sin(qk)))
-    if mount:
-        m_ = robot.serial.stewart_base
-        p = [_sum([pi, oi]) for pi, oi in zip(p, _matvec(R, _const(m_.origin)))]
-        R = _matmul(R, _const(rpy_to_matrix(m_.rpy)))
+            qk = np.ascontiguousarray(q[:, x])
+            R = _matmul(R, _axis_rotation(y, np.cos(qk), np.sin(qk)))
     return R, p
 
 
@@ -227,7 +237,7 @@ def serial_fk_cols(robot: RobotDescription, q: ArrayLike, *, mount: bool = True)
     """
     q = np.atleast_2d(np.asarray(q, float))
     m = q.shape[0]
-    R, p = _serial_entries(robot, q, mount)
+    R, p = _serial_entries(_chain_steps(robot, mount), q)
     R9 = np.empty((9, m))
     for r in range(3):
         for c in range(3):
@@ -254,20 +264,26 @@ def _accumulate(out: np.ndarray, terms: list[tuple[Entry, np.ndarray]], tmp: np.
 
 
 def chain_frame_cols(robot: RobotDescription, q: ArrayLike, R_rel: np.ndarray, p_rel: np.ndarray,
-                     R_out: np.ndarray, p_out: np.ndarray, *, mount: bool = False) -> None:
+                     R_out: np.ndarray, p_out: np.ndarray, *, mount: bool = False, chunk: int = 8192) -> None:
     """Global pose of a frame given relative to the end of the serial chain, for many
     configurations: (R, p) = (R_c R_rel, p_c + R_c p_rel) with (R_c, p_c) of
     :func:`serial_fk_cols` (``mount`` as there), written into R_out (9, m) and p_out (3, m);
-    R_rel (9, m), p_rel (3, m) as columns (row-major rotation entries)."""
+    R_rel (9, m), p_rel (3, m) as columns (row-major rotation entries). Works on ``chunk``
+    configurations at a time (cache-sized intermediates)."""
     q = np.atleast_2d(np.asarray(q, float))
-    R, p = _serial_entries(robot, q, mount)
-    tmp = np.empty(q.shape[0])
-    for r in range(3):
-        for c in range(3):
-            _accumulate(R_out[3 * r + c], [(R[r][k], R_rel[3 * k + c]) for k in range(3)], tmp)
-        _accumulate(p_out[r], [(R[r][k], p_rel[k]) for k in range(3)], tmp)
-        if not (isinstance(p[r], float) and p[r] == 0.0):
-            p_out[r] += p[r]
+    steps = _chain_steps(robot, mount)
+    m = q.shape[0]
+    tmp = np.empty(min(chunk, m))
+    for k0 in range(0, m, chunk):
+        sl = slice(k0, min(k0 + chunk, m))
+        R, p = _serial_entries(steps, q[sl])
+        t = tmp[:sl.stop - sl.start]
+        for r in range(3):
+            for c in range(3):
+                _accumulate(R_out[3 * r + c, sl], [(R[r][k], R_rel[3 * k + c, sl]) for k in range(3)], t)
+            _accumulate(p_out[r, sl], [(R[r][k], p_rel[k, sl]) for k in range(3)], t)
+            if not (isinstance(p[r], float) and p[r] == 0.0):
+                p_out[r, sl] += p[r]
 
 
 def right_multiply_cols(R9: np.ndarray, M: ArrayLike) -> np.ndarray:

@@ -243,7 +243,7 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
     Rc9, pc3 = np.ascontiguousarray(Rc.reshape(ng, 9).T), np.ascontiguousarray(pc.T)
     # 2. fine: chord steps from the coarse pose of each sample's group, one cache-sized chunk of
     # whole groups at a time (its arrays stay in the processor cache over its steps)
-    R_out, p_out, res = np.empty((9, K)), np.empty((3, K)), np.empty(K)
+    Xall, res = np.empty((15, ng * stride)), np.empty(K)  # poses as columns (see leg_lengths_cols)
     tau = (np.arange(stride) - stride // 2) / stride  # offset from the group's middle [groups]
     gpc = max(1, chunk // stride)  # groups per chunk
     wk = _Work(gpc * stride, gpc)
@@ -252,17 +252,16 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
         g1 = min(g0 + gpc, ng)
         s0, m = g0 * stride, (g1 - g0) * stride
         n_in = min(m, K - s0)  # samples of the chunk inside the data (the rest is padding)
-        X = wk.X[:, :m]
+        X = Xall[:, s0:s0 + m]
         X[0:3].reshape(3, g1 - g0, stride)[...] = pc3[:, g0:g1, None]
         X[3:12].reshape(9, g1 - g0, stride)[...] = Rc9[:, g0:g1, None]
         wk.lc[:, :n_in] = legs[s0:s0 + n_in].T
         wk.lc[:, n_in:m] = legs[-1][:, None]
-        todo, it = _chord_chunk(geom, wk, m, Lc0[g0:g1], GD[g0:g1], tau, tol, maxiter, full_fraction)
-        R_out[:, s0:s0 + n_in] = X[3:12, :n_in]
-        p_out[:, s0:s0 + n_in] = X[0:3, :n_in]
+        todo, it = _chord_chunk(geom, X, wk, m, Lc0[g0:g1], GD[g0:g1], tau, tol, maxiter, full_fraction)
         res[s0:s0 + n_in] = wk.res[:n_in]
         todo_all.append(todo[todo < n_in] + s0)
         nit = max(nit, it)
+    R_out, p_out = Xall[3:12, :K], Xall[0:3, :K]
     todo = np.concatenate(todo_all)
     # 3. fallback: Newton with each sample's own Jacobian, from the coarse pose, then the start pose
     n_fallback = int(todo.size)
@@ -346,7 +345,6 @@ class _Work:
     allocations of fresh temporaries cost more than the arithmetic at this size)."""
 
     def __init__(self, m: int, ng: int):
-        self.X = np.empty((15, m))
         self.lc = np.empty((6, m))
         self.err = np.empty((6, m))
         self.L = np.empty((6, m))
@@ -359,12 +357,12 @@ class _Work:
         self.eg = np.empty((ng, 6, m // max(ng, 1)))
 
 
-def _chord_chunk(geom: LegGeometry, wk: _Work, m: int, Lc0: np.ndarray, GD: np.ndarray, tau: np.ndarray,
-                 tol: float, maxiter: int, full_fraction: float) -> tuple[np.ndarray, int]:
+def _chord_chunk(geom: LegGeometry, X: np.ndarray, wk: _Work, m: int, Lc0: np.ndarray, GD: np.ndarray,
+                 tau: np.ndarray, tol: float, maxiter: int, full_fraction: float) -> tuple[np.ndarray, int]:
     """Chord steps x <- x - G (l(x) - l) (Eq. 37, 40) for the m samples of consecutive groups in
-    the buffers of ``wk``, in place.
+    X and the buffers of ``wk``, in place.
 
-    wk.X[:, :m] (15, m): the poses as columns (:func:`leg_lengths_cols`), each group's samples
+    X (15, m): the poses as columns (:func:`leg_lengths_cols`), each group's samples
     starting at its coarse pose, whose legs are Lc0 (groups, 6); wk.lc[:, :m] the legs to reach;
     GD (groups, 12, 6) J_x^-1 at the coarse poses (rows 0-5) and its derivative per group
     (rows 6-11); tau (stride,) the samples' offsets from the middle of their group [groups]
@@ -372,7 +370,7 @@ def _chord_chunk(geom: LegGeometry, wk: _Work, m: int, Lc0: np.ndarray, GD: np.n
     chunk) of the samples still above tol, and the steps taken.
     """
     ng, stride = GD.shape[0], tau.size
-    X, lc, err, L, w, res = wk.X[:, :m], wk.lc[:, :m], wk.err[:, :m], wk.L[:, :m], wk.w[:, :m], wk.res[:m]
+    lc, err, L, w, res = wk.lc[:, :m], wk.err[:, :m], wk.L[:, :m], wk.w[:, :m], wk.res[:m]
     tmp, ok, gd, eg = wk.tmp[:m], wk.ok[:m], wk.gd[:ng], wk.eg[:ng]
     # l(x) - l at the start: the coarse poses' legs, no evaluation needed
     np.subtract(Lc0.T[:, :, None], lc.reshape(6, ng, stride), out=err.reshape(6, ng, stride))

@@ -166,9 +166,12 @@ class StewartPathFKResult:
     """Result of :func:`forward_kinematics_path` (scipy.optimize style).
 
     success : every sample's residual below tol; message : summary. R_cols (9, K): row-major
-    entries of the platform rotations; p_cols (3, K) [m]: positions (frame X5 in X4);
-    residual (K,) [m]: max_i |l_i(R, p) - l_i|. nit : chord steps over the whole batch;
-    n_coarse : samples solved by Newton first; n_fallback : samples solved by Newton at the end.
+    entries of the platform rotations; p_cols (3, K) [m]: positions (of the platform frame of b
+    in the base frame of a);
+    residual (K,) [m]: max_i |l_i(R, p) - l_i| (inf where not finite). nit : most chord steps of
+    a chunk;
+    n_coarse : coarse samples (all levels); n_fallback : samples solved by Newton at the end
+    (all levels).
     """
 
     success: bool
@@ -233,10 +236,10 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
         sub = forward_kinematics_path(a, b, lcoarse, R0=R0, p0=p0, stride=coarse_stride, tol=tol,
                                       maxiter=maxiter, full_fraction=full_fraction, chunk=chunk, direct=direct)
         Rc, pc = np.ascontiguousarray(sub.R), np.ascontiguousarray(sub.p)
-        n_coarse = sub.n_coarse + ng
+        n_coarse, n_sub_fallback = sub.n_coarse + ng, sub.n_fallback
     else:
         Rc, pc, _ = _newton(a, b, lcoarse, np.broadcast_to(R0, (ng, 3, 3)), np.broadcast_to(p0, (ng, 3)), tol)
-        n_coarse = ng
+        n_coarse, n_sub_fallback = ng, 0
     G = _inverse_jacobians(a, b, Rc, pc)  # (ng, 6, 6); NaN where J_x is singular
     GD = np.concatenate([G, _central_difference(G)], axis=1)  # (ng, 12, 6): G_g and dG/dg
     Lc0 = _legs_aos(a, b, Rc, pc)  # (ng, 6): l(x) at the coarse poses
@@ -289,7 +292,7 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
         msg = (f"{int(np.sum(~(res < tol)))} of {K} samples did not converge (worst residual {worst:.3g} m at "
                f"sample {k})")
     return StewartPathFKResult(success=ok, message=msg, R_cols=R_out, p_cols=p_out, residual=res, nit=nit,
-                               n_coarse=n_coarse, n_fallback=n_fallback)
+                               n_coarse=n_coarse, n_fallback=n_fallback + n_sub_fallback)
 
 
 def _newton(a: np.ndarray, b: np.ndarray, legs: np.ndarray, R0: np.ndarray, p0: np.ndarray,

@@ -98,13 +98,16 @@ def leg_lengths_cols(geom: LegGeometry, X: np.ndarray, out: np.ndarray | None = 
 _ROT_WORK = 31  # rows of the scratch buffer of rotate_left_cols
 
 
-def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = None) -> None:
+def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = None,
+                     base: np.ndarray | None = None) -> None:
     """R <- exp([w]x) R in place for rotations R9 (9, m) (row-major entries) and rotation vectors
     w (3, m) [rad] in the base frame (Eq. 39-40's left perturbation). Rodrigues:
     exp([w]x) = I + c1 [w]x + c2 (w w^T - |w|^2 I), c1 = sin|w| / |w|, c2 = (1 - cos|w|) / |w|^2,
     as series below |w| = 1e-2 (truncated where the next term is below 1e-17). When every |w| < 1e-7
     (the last chord steps), R + [w]x R: the dropped term is below |w|^2 / 2 < 5e-15 (in R, and
-    in R^T R - I). ``work`` (31, m): optional scratch buffer (no allocation when given)."""
+    in R^T R - I). ``work`` (31, m): optional scratch buffer (no allocation when given).
+    ``base`` (9, g): when given, the rotations rotated are these, each the same for a group of
+    m / g consecutive columns (R9 is then only written: R9 = exp([w]x) base)."""
     m = R9.shape[1]
     work = np.empty((_ROT_WORK, m)) if work is None else work[:, :m]
     w0, w1, w2 = w[0], w[1], w[2]
@@ -114,13 +117,26 @@ def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = No
     th2 += np.multiply(w1, w1, out=A)
     th2 += np.multiply(w2, w2, out=A)
     big = float(th2.max()) if m else 0.0
-    np.copyto(old, R9)
+    if base is None:  # rows of the rotations before the update, each (3, *shape), and how to view
+        np.copyto(old, R9)  # an (m,) row of coefficients against them
+        shape: tuple[int, ...] = (m,)
+        src = (old[0:3], old[3:6], old[6:9])
+    else:
+        g = base.shape[1]
+        shape = (g, m // g)
+        src = (base[0:3, :, None], base[3:6, :, None], base[6:9, :, None])
+    T3 = T3.reshape((3,) + shape)
+
+    def row(A: np.ndarray, i: int) -> np.ndarray:
+        return A[3 * i:3 * i + 3].reshape((3,) + shape)
+
     if big < 1e-14:  # R + [w]x R, rows of [w]x R: w1 R2 - w2 R1, w2 R0 - w0 R2, w0 R1 - w1 R0
-        O0, O1, O2 = old[0:3], old[3:6], old[6:9]
+        O0, O1, O2 = src
         for i, (wa, Ra, wb, Rb) in enumerate(((w1, O2, w2, O1), (w2, O0, w0, O2), (w0, O1, w1, O0))):
-            Ri = R9[3 * i:3 * i + 3]
-            Ri += np.multiply(Ra, wa, out=T3)
-            Ri -= np.multiply(Rb, wb, out=T3)
+            Ri = row(R9, i)
+            np.multiply(Ra, wa.reshape(shape), out=Ri)
+            Ri -= np.multiply(Rb, wb.reshape(shape), out=T3)
+            Ri += src[i]
         return
     if big < 1e-4:  # |w| < 1e-2: c1 = 1 - t/6 + t^2/120 - ..., c2 = 1/2 - t/24 + t^2/720 - ..., t = |w|^2,
         # as many terms as make the first one left out below 1e-17 (times |w| in E)
@@ -155,10 +171,10 @@ def rotate_left_cols(R9: np.ndarray, w: np.ndarray, work: np.ndarray | None = No
                 np.add(S, B, out=E[3 * i + j])
                 np.subtract(S, B, out=E[3 * j + i])
     for i in range(3):  # row i of E R = sum_k E_ik (row k of R)
-        Ri = R9[3 * i:3 * i + 3]
-        np.multiply(old[0:3], E[3 * i], out=Ri)
-        Ri += np.multiply(old[3:6], E[3 * i + 1], out=T3)
-        Ri += np.multiply(old[6:9], E[3 * i + 2], out=T3)
+        Ri = row(R9, i)
+        np.multiply(src[0], E[3 * i].reshape(shape), out=Ri)
+        Ri += np.multiply(src[1], E[3 * i + 1].reshape(shape), out=T3)
+        Ri += np.multiply(src[2], E[3 * i + 2].reshape(shape), out=T3)
 
 
 @dataclass(frozen=True)
@@ -255,12 +271,10 @@ def forward_kinematics_path(a: ArrayLike, b: ArrayLike, lengths: ArrayLike, *, R
         g1 = min(g0 + gpc, ng)
         s0, m = g0 * stride, (g1 - g0) * stride
         n_in = min(m, K - s0)  # samples of the chunk inside the data (the rest is padding)
-        X = Xall[:, s0:s0 + m]
-        X[0:3].reshape(3, g1 - g0, stride)[...] = pc3[:, g0:g1, None]
-        X[3:12].reshape(9, g1 - g0, stride)[...] = Rc9[:, g0:g1, None]
         wk.lc[:, :n_in] = legs[s0:s0 + n_in].T
         wk.lc[:, n_in:m] = legs[-1][:, None]
-        todo, it = _chord_chunk(geom, X, wk, m, Lc0[g0:g1], GD[g0:g1], tau, tol, maxiter, full_fraction)
+        todo, it = _chord_chunk(geom, Xall[:, s0:s0 + m], wk, m, Rc9[:, g0:g1], pc3[:, g0:g1], Lc0[g0:g1],
+                                GD[g0:g1], tau, tol, maxiter, full_fraction)
         res[s0:s0 + n_in] = wk.res[:n_in]
         todo_all.append(todo[todo < n_in] + s0)
         nit = max(nit, it)
@@ -360,8 +374,9 @@ class _Work:
         self.eg = np.empty((ng, 6, m // max(ng, 1)))
 
 
-def _chord_chunk(geom: LegGeometry, X: np.ndarray, wk: _Work, m: int, Lc0: np.ndarray, GD: np.ndarray,
-                 tau: np.ndarray, tol: float, maxiter: int, full_fraction: float) -> tuple[np.ndarray, int]:
+def _chord_chunk(geom: LegGeometry, X: np.ndarray, wk: _Work, m: int, Rc: np.ndarray, pc: np.ndarray,
+                 Lc0: np.ndarray, GD: np.ndarray, tau: np.ndarray, tol: float, maxiter: int,
+                 full_fraction: float) -> tuple[np.ndarray, int]:
     """Chord steps x <- x - G (l(x) - l) (Eq. 37, 40) for the m samples of consecutive groups in
     X and the buffers of ``wk``, in place.
 
@@ -384,9 +399,13 @@ def _chord_chunk(geom: LegGeometry, X: np.ndarray, wk: _Work, m: int, Lc0: np.nd
         np.multiply(gd[:, 6:], tau, out=eg)
         eg += gd[:, :6]  # dx = (G_g + tau dG/dg) e
         dxT = eg.transpose(1, 0, 2)  # (6, ng, stride)
-        X[0:3].reshape(3, ng, stride)[...] -= dxT[0:3]
         np.negative(dxT[3:6], out=w.reshape(3, ng, stride))
-        rotate_left_cols(X[3:12], w, wk.rot)
+        if nit == 0:  # from the coarse poses
+            np.subtract(pc[:, :, None], dxT[0:3], out=X[0:3].reshape(3, ng, stride))
+            rotate_left_cols(X[3:12], w, wk.rot, base=Rc)
+        else:
+            X[0:3].reshape(3, ng, stride)[...] -= dxT[0:3]
+            rotate_left_cols(X[3:12], w, wk.rot)
         nit += 1
         leg_lengths_cols(geom, X, L, tmp)
         np.subtract(L, lc, out=err)

@@ -166,6 +166,18 @@ def test_rotate_left_cols_is_the_rotation_vector_exponential(scale):
     assert np.max(np.abs(np.einsum("kji,kjl->kil", Rn, Rn) - np.eye(3))) < err
 
 
+@pytest.mark.parametrize("scale", [1e-9, 1e-3, 0.5])
+def test_rotate_left_cols_from_group_rotations(scale):
+    """With ``base`` (one rotation per group of 7 columns) the result is exp([w]x) base."""
+    rng = np.random.default_rng(2)
+    base = Rotation.random(5, random_state=6).as_matrix()
+    w = rng.normal(size=(35, 3)) * scale
+    R9 = np.full((9, 35), np.nan)  # only written
+    rotate_left_cols(R9, np.ascontiguousarray(w.T), base=np.ascontiguousarray(base.reshape(5, 9).T))
+    ref = Rotation.from_rotvec(w).as_matrix() @ np.repeat(base, 7, axis=0)
+    assert np.max(np.abs(R9.T.reshape(35, 3, 3) - ref)) < 2e-15
+
+
 def test_leg_lengths_cols_is_the_loop_closure(robot):
     st = robot.stewart
     rng = np.random.default_rng(9)

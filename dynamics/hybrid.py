@@ -22,6 +22,7 @@ from dynamics.expr import Expr
 from dynamics.kinematics import SerialModel, chain_frame_cols, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
 from dynamics.stewart import nominal_pose
+from dynamics.stewart_path import forward_kinematics_path
 
 
 @dataclass(frozen=True)
@@ -173,7 +174,6 @@ class HybridKinematics:
         :attr:`_fk_frames`), so it gives the tool pose in J; the serial FK of all samples at once
         (:func:`dynamics.kinematics.chain_frame_cols`) places J: tool = J (R_Jt, p_Jt).
         """
-        from dynamics.stewart_path import forward_kinematics_path
         q_full = np.atleast_2d(np.asarray(q_full, float))
         n = self.robot.n_serial
         a_J, b_T, R0, p0 = self._fk_frames

@@ -297,27 +297,3 @@ def chain_frame_cols(robot: RobotDescription, q: ArrayLike, R_rel: np.ndarray, p
             _accumulate(p_out[r, sl], [(R[r][k], p_rel[k, sl]) for k in range(3)], t)
             if not (isinstance(p[r], float) and p[r] == 0.0):
                 p_out[r, sl] += p[r]
-
-
-def right_multiply_cols(R9: np.ndarray, M: ArrayLike) -> np.ndarray:
-    """R @ M (9, m) for rotations stored as columns R9 (9, m) (row-major entries R_rc at 3 r + c)
-    and a constant 3x3 M: (R M)_rc = sum_k R_rk M_kc (row by row: a multithreaded matrix product
-    over many columns is slow on a shared machine)."""
-    rows = [[R9[3 * r + c] for c in range(3)] for r in range(3)]
-    out = _matmul(rows, _const(M))
-    R = np.empty_like(R9)
-    for r in range(3):
-        for c in range(3):
-            R[3 * r + c] = out[r][c]
-    return R
-
-
-def apply_cols(R9: np.ndarray, v: ArrayLike) -> np.ndarray:
-    """R @ v (3, m) for rotations R9 (9, m) (as in :func:`right_multiply_cols`) and a constant
-    vector v (3,): (R v)_r = sum_c R_rc v_c."""
-    rows = [[R9[3 * r + c] for c in range(3)] for r in range(3)]
-    out = _matvec(rows, _const(v))
-    P = np.empty((3, R9.shape[1]))
-    for r in range(3):
-        P[r] = out[r]
-    return P

@@ -7,12 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from dynamics import stewart
-from dynamics.kinematics import serial_fk, serial_fk_cols
+from dynamics.kinematics import build_model, serial_fk, serial_fk_casadi, serial_fk_cols
 from dynamics.spatial import rpy_to_matrix
 from dynamics.stewart_path import LegGeometry, forward_kinematics_path, leg_lengths_cols, rotate_left_cols
 from planner.paths import thesis_line
@@ -150,6 +151,27 @@ def test_serial_fk_cols_matches_pinocchio(robot, kin):
         RJ = Rj9[:, k].reshape(3, 3)  # the last joint's frame, then the fixed mount gives X4
         np.testing.assert_allclose(RJ @ Rm, Rp, rtol=0, atol=1e-14)
         np.testing.assert_allclose(pj3[:, k] + RJ @ pm, pp, rtol=0, atol=1e-14)
+
+
+def test_serial_fk_cols_with_oblique_axes_and_tilted_frames(robot):
+    """A variant of the chain with axes off x, y, z and rotated joint placements (the general
+    Rodrigues branch): serial_fk_cols against pinocchio and the CasADi chain."""
+    axes = [(0.6, 0.8, 0.0), (0.0, 0.6, -0.8), (0.48, 0.6, 0.64), (0.8, 0.0, 0.6)]
+    rpys = [(10.0, -20.0, 30.0), (0.0, 0.0, 0.0), (-15.0, 5.0, 90.0), (0.0, 40.0, 0.0)]
+    joints = [j.model_copy(update={"axis": ax, "rpy_deg": rp}) for j, ax, rp in zip(robot.serial.joints, axes, rpys)]
+    oblique = robot.model_copy(update={"serial": robot.serial.model_copy(update={"joints": joints})})
+    sm = build_model(oblique)
+    q = oblique.lower + np.random.default_rng(8).random((25, 4)) * (oblique.upper - oblique.lower)
+    R9, p3 = serial_fk_cols(oblique, q)
+    qs = ca.SX.sym("q", 4)
+    R4, p4, _, _ = serial_fk_casadi(oblique, qs)
+    f = ca.Function("fk", [qs], [R4, p4])
+    for k in range(len(q)):
+        Rp, pp = serial_fk(sm, q[k])
+        Rc, pc = (np.asarray(v) for v in f(q[k]))
+        np.testing.assert_allclose(Rp, Rc, rtol=0, atol=1e-13)  # the two references agree
+        np.testing.assert_allclose(R9[:, k].reshape(3, 3), Rp, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(p3[:, k], pp, rtol=0, atol=1e-14)
 
 
 @pytest.mark.parametrize("scale", [1e-9, 1e-6, 1e-3, 8e-3, 0.05, 1.5])

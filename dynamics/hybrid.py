@@ -19,8 +19,10 @@ from dynamics.batch import Batched
 from dynamics.description import RobotDescription
 from dynamics.errors import UnreachableError
 from dynamics.expr import Expr
-from dynamics.kinematics import build_model, serial_fk_casadi
+from dynamics.kinematics import SerialModel, chain_frame_cols, serial_fk_casadi
 from dynamics.spatial import rot_cols, rpy_to_matrix
+from dynamics.stewart import nominal_pose
+from dynamics.stewart_path import forward_kinematics_path
 
 
 @dataclass(frozen=True)
@@ -100,15 +102,18 @@ class HybridKinematics:
 
     def __init__(self, robot: RobotDescription):
         self.robot = robot
-        self.serial = build_model(robot)
         n = robot.n_serial
         q = ca.SX.sym("q", n)
         pt = ca.SX.sym("p_tool", 3)
         Rv = ca.SX.sym("R_tool", 9)
         ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
         self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
-        R4, p4, _, _ = serial_fk_casadi(robot, q)
-        self._fk = Batched(ca.Function("serial_fk", [q], [ca.reshape(R4, 9, 1), p4]))
+
+    @cached_property
+    def serial(self) -> SerialModel:
+        """pinocchio model of the serial chain (built, and pinocchio imported, on first use)."""
+        from dynamics.kinematics import build_model
+        return build_model(self.robot)
 
     @cached_property
     def leg_range(self) -> tuple[float, float]:
@@ -142,36 +147,43 @@ class HybridKinematics:
             reasons.append("; ".join(bad))
         return IKResult(legs=L, stroke_margin=m, reachable=ok, reasons=reasons)
 
-    def tool_poses(self, q_full: np.ndarray, block: int = 512) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @cached_property
+    def _fk_frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The Stewart's joints in the frames tool_poses solves in: base joints a_J (6, 3) in the
+        last serial joint's frame J (X4 = J placed by the mount (R_m, p_m): a_J = R_m a + p_m),
+        platform joints b_T (6, 3) in the tool frame (X5 -> tool by (R_t, p_t): b_T = R_t^T (b - p_t));
+        and the nominal platform pose (Eq. 37 at mid stroke, unrotated in X4) in those frames."""
+        st, mount, tool = self.robot.stewart, self.robot.serial.stewart_base, self.robot.tool
+        Rm, pm = rpy_to_matrix(mount.rpy), np.asarray(mount.origin, float)
+        Rt, pt = rpy_to_matrix(tool.rpy), np.asarray(tool.origin, float)
+        a_J = st.a @ Rm.T + pm
+        b_T = (st.b - pt) @ Rt
+        lo, hi = self.leg_range
+        p45 = nominal_pose(st.a, st.b, 0.5 * (lo + hi))
+        return a_J, b_T, Rm @ Rt, pm + Rm @ (p45 + pt)
+
+    def tool_poses(self, q_full: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Forward kinematics of the hybrid robot along a sampled trajectory: tool positions
         (K, 3) [m], rotations (K, 3, 3) and the leg residual (K,) [m] from full joint vectors
-        (K, n + 6) (serial joints, then legs), in time order.
+        (K, n + 6) (serial joints, then legs), in time order. The positions and rotations are views
+        of component-first arrays (Fortran order along the sample axis).
 
-        Serial FK for all samples at once; the Stewart FK by batched Newton in blocks of ``block``
-        samples, each block started from the previous block's last pose (the first from the
-        platform's nominal pose), so every start is close to the solution.
+        The Stewart FK (thesis Eq. 37, 40) of all samples at once
+        (:func:`dynamics.stewart_path.forward_kinematics_path`, residual below 1e-12 m wherever it
+        converges) solved between the last serial joint's frame J and the tool frame (see
+        :attr:`_fk_frames`), so it gives the tool pose in J; the serial FK of all samples at once
+        (:func:`dynamics.kinematics.chain_frame_cols`) places J: tool = J (R_Jt, p_Jt).
         """
-        from dynamics.stewart import forward_kinematics_batch, nominal_pose
         q_full = np.atleast_2d(np.asarray(q_full, float))
         n = self.robot.n_serial
-        R4c, p4 = self._fk(q_full[:, :n])
-        R4 = R4c.reshape(-1, 3, 3).transpose(0, 2, 1)  # column-major 9-vector -> matrix
-        st = self.robot.stewart
-        legs = q_full[:, n:]
-        K = len(q_full)
-        R45, p45, res = np.empty((K, 3, 3)), np.empty((K, 3)), np.empty(K)
-        Rg, pg = np.eye(3), nominal_pose(st.a, st.b, float(np.mean(legs[0])))
-        for k0 in range(0, K, block):
-            sl = slice(k0, min(k0 + block, K))
-            m = sl.stop - sl.start
-            R45[sl], p45[sl], res[sl] = forward_kinematics_batch(st.a, st.b, legs[sl], np.broadcast_to(Rg, (m, 3, 3)),
-                                                                 np.broadcast_to(pg, (m, 3)), tol=1e-10)
-            Rg, pg = R45[sl.stop - 1], p45[sl.stop - 1]
-        Rt = rpy_to_matrix(self.robot.tool.rpy)
-        pt = np.asarray(self.robot.tool.origin, float)
-        R5 = R4 @ R45
-        p5 = p4 + (R4 @ p45[..., None])[..., 0]
-        return p5 + R5 @ pt, R5 @ Rt, res
+        a_J, b_T, R0, p0 = self._fk_frames
+        fk = forward_kinematics_path(a_J, b_T, q_full[:, n:], R0=R0, p0=p0)
+        K = q_full.shape[0]
+        R, p = np.empty((9, K)), np.empty((3, K))
+        chain_frame_cols(self.robot, q_full[:, :n], fk.R_cols, fk.p_cols, R, p)
+        # (K, 3) and (K, 3, 3) views of the component-first arrays (Fortran-ordered, no copy)
+        P, Rt = p.T, R.T.reshape(K, 3, 3)
+        return P, Rt, fk.residual
 
     def check(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, margin: float = 0.0) -> np.ndarray:
         """Leg lengths for one configuration; raises UnreachableError naming the legs."""

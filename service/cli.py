@@ -7,6 +7,8 @@ message and exits with status 2; no traceback.
 from __future__ import annotations
 
 import json
+import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -386,7 +388,31 @@ _register_commands()
 
 
 def main() -> None:  # console-script entry point
-    app()
+    """Run the command line, then end the process without the interpreter's teardown.
+
+    Tearing down the loaded modules (scipy, osqp, polars, casadi) costs 0.1-0.2 s after every
+    command. The command's files are closed by then, so once its output is flushed and the exit
+    handlers have run, the process ends with the command's status (as ``sys.exit`` reports it).
+    A bug's exception still propagates with its traceback.
+    """
+    try:
+        app()
+        code = 0
+    except SystemExit as e:
+        code = e.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    import atexit
+    atexit._run_exitfuncs()  # logging.shutdown and the libraries' handlers (what sys.exit would run)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be written anyway
+            pass
+    os._exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,7 +11,8 @@ Printed in one run (wall times; this VM varies by +-20 %, so best-of-N is report
 - the thesis method, both variants (one run each, ~15 s each);
 - stiffplan in this process: a fresh Planner (model build + plan) and a reused Planner;
 - the cold command line `stiffplan plan examples/paths/thesis_line.csv` in a new process, with the
-  compiled-function cache warm (built first if needed) and cold (an empty cache directory);
+  compiled-function cache warm (built first if needed) and cold (an empty cache directory), the
+  modules' bytecode cached as Python does by default;
 - the per-waypoint index ratio stiffplan / thesis (min and mean) and the ratio of the minima;
 - a 2001-waypoint path (the same line at 0.1 mm spacing) on a reused Planner.
 
@@ -72,6 +73,9 @@ def cold_cli(cache_dir: str | None, repeat: int, compile_after: bool = True) -> 
     """Wall times of the whole command in new processes (``compile_after=False``: no background
     compilation afterwards, which would load the machine during the next measurements)."""
     env = dict(os.environ)
+    # as Python runs by default: the modules' bytecode cached in __pycache__ (this sandbox sets
+    # PYTHONDONTWRITEBYTECODE, which would recompile every project module in every process)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     if cache_dir is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache_dir
     if not compile_after:
@@ -127,8 +131,9 @@ def main() -> None:
     from dynamics.casadi_cache import default_directory
     warm_dir = os.environ.get("STIFFPLAN_CACHE_DIR") or str(default_directory())
     t0 = time.perf_counter()
+    build_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}  # also writes the bytecode
     subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], check=True, cwd=ROOT,
-                   env=dict(os.environ, STIFFPLAN_CACHE_DIR=warm_dir), stdout=subprocess.DEVNULL)
+                   env=dict(build_env, STIFFPLAN_CACHE_DIR=warm_dir), stdout=subprocess.DEVNULL)
     t_cache = time.perf_counter() - t0
     cli_warm = cold_cli(warm_dir, args.repeat)
     with tempfile.TemporaryDirectory() as empty:
@@ -171,8 +176,11 @@ def main() -> None:
               f"mean {np.mean(ratio[ok]):.5f}; ratio of the minima {res.index_min / np.nanmin(idx_de):.5f}")
     r_mid = res.index / idx_mid
     speed = t_first / t_plan
-    print(f"  target: >= 60x the thesis method at a per-waypoint index ratio >= 0.998: "
-          f"{speed:.1f}x at {np.nanmin(r_mid):.5f} -> {'PASS' if speed >= 60 and np.nanmin(r_mid) >= 0.998 else 'MISS'}")
+    speed_med = t_first / float(np.median(plan_runs))
+    print(f"  target: >= 60x the thesis method (l1 at waypoint 0, one run) at a per-waypoint index ratio >= 0.998 "
+          f"(against l1 at the anchor): {speed:.1f}x with the best plan, {speed_med:.1f}x with the median plan, at "
+          f"{np.nanmin(r_mid):.5f} -> {'PASS' if speed_med >= 60 and np.nanmin(r_mid) >= 0.998 else 'MISS'} "
+          "(judged on the median)")
     print(f"  2001 waypoints (0.1 mm), reused Planner: {t_dense:.2f} s best of {len(dense_runs)} "
           f"({', '.join(f'{t:.2f}' for t in dense_runs)} s); success {res01.success}; "
           f"target < 1.5 s: {'PASS' if t_dense < 1.5 else 'MISS'}")

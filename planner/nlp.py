@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.casadi_cache import function_key, shared_cache
+from dynamics.batch import Batched
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator
@@ -32,6 +33,13 @@ from planner.pose import Method, PoseResult, WarmStart
 from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
 
 log = logging.getLogger(__name__)
+
+
+def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(K, r)
+    except np.linalg.LinAlgError:
+        return np.full(r.shape, np.nan)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +142,7 @@ class NLPRefiner:
         self._hrest_b = None if self._hrest is None else BufferedFunction(self._hrest)
         self._hqq_b: dict = {}
         self._structures: dict = {}
+        self._batches: dict = {}
         nx = self._problem.size1_in(0)
         self._free_lo, self._free_hi = np.full(nx - n, -np.inf), np.full(nx - n, np.inf)
 
@@ -285,6 +294,99 @@ class NLPRefiner:
         if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
             return None
         return x, lam, lam_x, it, g
+
+    def continuation_batch(self, x0: np.ndarray, lam0: np.ndarray, like: WarmStart, p_tool: np.ndarray,
+                           R_tool: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iter: int = 3,
+                           tol: float = 1e-8, tol_c: float = 1e-6) -> tuple[np.ndarray, list[PoseResult | None]]:
+        """:meth:`continuation_step` at m waypoints at once, all with the active set of ``like``.
+
+        x0 (m, nx), lam0 (m, ng): the starting primal-dual points (e.g. interpolated between two
+        solved neighbours that share ``like``'s active set); p_tool (m, 3), R_tool (m, 3, 3);
+        lower, upper (m, n) joint bounds. The KKT functions run mapped over the waypoints and the
+        m Newton systems are solved together; each waypoint is verified as in the single step.
+        Returns (ok (m,) bool, [PoseResult or None]); None where the step did not verify.
+        """
+        m, n = len(x0), self.n
+        thr = 1e-5
+        lbx = np.concatenate([lower, np.broadcast_to(self._free_lo, (m, self._free_lo.size))], axis=1)
+        ubx = np.concatenate([upper, np.broadcast_to(self._free_hi, (m, self._free_hi.size))], axis=1)
+        lamx = like.lam_x
+        fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
+        fixed_any = fixed[0]
+        if not np.all(fixed == fixed_any):
+            return np.zeros(m, bool), [None] * m
+        st = self._structure(like.lam_g > thr, like.lam_g < -thr, fixed_any)
+        ia, fidx, nq, nf = st.ia, st.fidx, st.nq, st.nf
+        na = len(ia)
+        x, lam = np.array(x0, float), np.array(lam0, float)
+        xb = np.where(lamx > thr, ubx, lbx)
+        x[:, fixed_any] = xb[:, fixed_any]
+        lam[:, st.inactive] = 0.0
+        P = np.concatenate([p_tool, rot_cols(R_tool), np.full((m, 1), like.kref)], axis=1)
+        kkt1 = self._batched("kkt1", self._kkt1)
+        hqq = self._batched(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
+        hrest = None if st.hrest_rows is None else self._batched("hrest", self._hrest)
+        rest = fidx[nq:] - n
+        gf, g, J = kkt1(x, P)  # (m, nx), (m, ng), (m, ng, nx)
+        done = np.zeros(m, bool)
+        nit = np.zeros(m, int)
+        for it in range(max_iter + 1):
+            JA = J[:, ia][:, :, fidx]  # (m, na, nf)
+            c = g[:, ia] - st.target
+            stat = gf[:, fidx] + np.einsum("kij,ki->kj", JA, lam[:, ia])
+            conv = (np.abs(stat).max(axis=1, initial=0) < tol) & (np.abs(c).max(axis=1, initial=0) < tol_c)
+            done |= conv
+            todo = np.flatnonzero(~done)
+            if todo.size == 0 or it == max_iter:
+                break
+            nit[todo] += 1
+            xs, Ps, ls = x[todo], P[todo], lam[todo]
+            K = np.zeros((todo.size, nf + na, nf + na))
+            K[:, :nq, :nq] = hqq(xs, Ps, ls)[0]
+            if hrest is not None:
+                K[:, nq:nf, nq:nf] = hrest(xs, Ps, ls)[0][:, rest][:, :, rest]
+            JAt = JA[todo]
+            K[:, :nf, nf:] = JAt.transpose(0, 2, 1)
+            K[:, nf:, :nf] = JAt
+            rhs = -np.concatenate([gf[todo][:, fidx], c[todo]], axis=1)
+            try:
+                sol = np.linalg.solve(K, rhs[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                sol = np.stack([_solve_or_nan(Kk, r) for Kk, r in zip(K, rhs)])
+            x[np.ix_(todo, fidx)] += sol[:, :nf]
+            lam[np.ix_(todo, ia)] = sol[:, nf:]
+            gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
+        ok = done & np.all(np.isfinite(x), axis=1)
+        # verify as the single step: inactive constraints and bounds hold, multipliers' signs
+        slack = 1e-9
+        lbg, ubg = self._lbg_arr, self._ubg_arr
+        inact = st.inactive
+        ok &= ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
+        ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
+        ok &= ~np.any(lam[:, st.act_lo] > 0, axis=1) & ~np.any(lam[:, st.act_hi] < 0, axis=1)
+        mu = -(gf + np.einsum("kij,ki->kj", J, lam))
+        lam_x = np.where(fixed, mu, 0.0)
+        at_lo = fixed & (lbx != ubx) & (xb == lbx)
+        at_hi = fixed & (lbx != ubx) & (xb == ubx)
+        ok &= ~np.any(at_lo & (lam_x > 0), axis=1) & ~np.any(at_hi & (lam_x < 0), axis=1)
+        out: list[PoseResult | None] = []
+        for k in range(m):
+            if not ok[k]:
+                out.append(None)
+                continue
+            q = np.clip(x[k, :n], lower[k], upper[k])
+            idx = x[k, n] * like.kref if self.m else float("nan")
+            out.append(PoseResult(True, "newton", q, float(idx), g[k, self.nl:self.nl + 6].copy(), Method.NLP,
+                                  nit=int(nit[k]), status="Newton_Converged",
+                                  warm=WarmStart(x=x[k].copy(), lam_g=lam[k].copy(), lam_x=lam_x[k].copy(),
+                                                 kref=like.kref)))
+        return ok, out
+
+    def _batched(self, key: object, f: ca.Function) -> Batched:
+        b = self._batches.get(key)
+        if b is None:
+            b = self._batches[key] = Batched(f)
+        return b
 
     def _structure(self, up: np.ndarray, down: np.ndarray, fixed: np.ndarray) -> _StepStructure:
         """Index arrays of the Newton step for an active set (cached: it rarely changes)."""

@@ -32,6 +32,10 @@ class PlanSettings:
     relocate: bool = True
     carriage_margin: float = 5e-3  # m: least distance of the carriage position from a waypoint's reach ends
     carriage_stride: float = 0.02  # m of path parameter between the waypoints whose reach is solved exactly
+    # m of path parameter between the waypoints the sweep resolves one after another once the
+    # frozen anchor joints are no longer competitive; the waypoints between them are resolved
+    # together by one batched Newton step (planner.stages.sweep). 0: every waypoint one by one.
+    sweep_stride: float = 4e-3
     step_prismatic: float = 0.01  # m: largest change of a prismatic joint between waypoints
     step_revolute: float = float(np.radians(2.0))  # rad: the same for revolute joints
     fallback_drop: float = 0.02  # DE fallback when the NLP's index is this fraction below its neighbour's

@@ -298,3 +298,59 @@ def test_loose_anchor_tolerance_reaches_the_thesis_tolerance_optimum(robot):
         (nit_tight, tight), (nit_loose, loose) = out
         assert loose == pytest.approx(tight, rel=1e-6)
         assert nit_loose < nit_tight
+
+
+def test_strided_sweep_with_batched_gaps_equals_the_one_by_one_sweep(robot):
+    """The sweep resolving every 4th waypoint in sequence and the ones between by one batched
+    Newton step reaches the same optimum at every waypoint as resolving them one by one."""
+    from planner.stages import sweep as sw
+    from planner.stages.anchor import resolve_anchor
+    from planner.stages.problem import make_problem
+    from planner.warm import Planner
+    from planner.paths import discretise
+    path = discretise(thesis_line(), 1e-3, np.radians(0.5))
+    out = {}
+    planner = Planner(robot, PlanSettings().resolution())
+    for length in (0.0, 4e-3):
+        s = PlanSettings(sweep_stride=length)
+        prob = make_problem(path, robot, s)
+        anchor = resolve_anchor(planner, prob)
+        assert sw.sweep_stride(prob) == (1 if length == 0 else 4)
+        out[length] = sw.sweep(sw.SweepContext.create(planner, prob, anchor), anchor)
+    one, batched = out[0.0], out[4e-3]
+    assert one.success and batched.success
+    np.testing.assert_allclose(batched.q, one.q, atol=1e-7)
+    np.testing.assert_allclose(batched.index, one.index, rtol=1e-8)
+
+
+def test_batched_newton_step_matches_the_single_steps(robot):
+    """NLPRefiner.continuation_batch from points interpolated between two solved waypoints 4 apart
+    verifies at every waypoint between them and equals the one-by-one Newton/IPOPT solutions."""
+    from planner.paths import discretise
+    from planner.stages import sweep as sw
+    from planner.stages.anchor import resolve_anchor
+    from planner.stages.problem import make_problem
+    from planner.warm import Planner
+    path = discretise(thesis_line(), 1e-3, np.radians(0.5))
+    s = PlanSettings(sweep_stride=0.0)
+    planner = Planner(robot, s.resolution())
+    prob = make_problem(path, robot, s)
+    anchor = resolve_anchor(planner, prob)
+    ctx = sw.SweepContext.create(planner, prob, anchor)
+    o = sw._sweep_direction(ctx, 1, planner.ev, planner.nlp, lambda: None)
+    by_k = {k: r for k, r, _ in o.entries}
+    k0, k1 = 130, 134
+    w0, w1 = by_k[k0].warm, by_k[k1].warm
+    f = (np.arange(k0 + 1, k1) - k0)[:, None] / (k1 - k0)
+    x0, l0 = (1 - f) * w0.x + f * w1.x, (1 - f) * w0.lam_g + f * w1.lam_g
+    js = np.arange(k0 + 1, k1)
+    lo = np.maximum(ctx.lower, x0[:, :4] - prob.step)
+    hi = np.minimum(ctx.upper, x0[:, :4] + prob.step)
+    ok, res = planner.nlp.continuation_batch(x0, l0, w0, prob.positions[js], prob.rotations[js], lo, hi)
+    assert ok.all()
+    for j, r in zip(js, res):
+        np.testing.assert_allclose(r.q, by_k[j].q, atol=1e-7)
+        assert r.index == pytest.approx(by_k[j].index, rel=1e-7)
+        # the batch's own legs are the hybrid IK of its joints
+        np.testing.assert_allclose(r.legs, planner.kin.legs(r.q[None], prob.positions[j], prob.rotations[j])[0],
+                                   atol=1e-9)

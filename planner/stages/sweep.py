@@ -24,6 +24,7 @@ from planner.nlp import NLPRefiner
 from planner.pose import Method, PoseResult
 from planner.result import AnchorResult, SweepResult, Unreachable, WaypointStatus
 from planner.stages.problem import PlanProblem
+from planner.stages.timelaw import path_parameter
 from planner.warm import Planner
 
 Progress = Callable[[str, int, int], None]
@@ -61,6 +62,7 @@ class _DirectionResult:
     n_fallback: int
     unreachable: tuple
     jumps: tuple = ()  # waypoints resolved only by the global search (a change beyond the step window)
+    gaps: tuple = ()  # (k0, k1): waypoints strictly between two strided NLP results, still to resolve
 
 
 def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = None,
@@ -86,7 +88,12 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
     # Newton continuation, which is mostly Python).
     sw = planner.sweepers(s.threads)
     jobs = [(1, sw[0]), (-1, sw[1])]
-    run = lambda job: _sweep_direction(ctx, job[0], job[1][0], job[1][1], tick)  # noqa: E731
+    stride = sweep_stride(problem)
+
+    def run(job: tuple) -> _DirectionResult:
+        d, (ev, nlp) = job
+        return _fill_gaps(ctx, _sweep_direction(ctx, d, ev, nlp, tick, stride=stride), d, ev, nlp)
+
     if s.threads > 1:
         with ThreadPoolExecutor(max_workers=2) as pool:
             outs = list(pool.map(run, jobs))
@@ -130,25 +137,47 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
 
 
 def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp: NLPRefiner,
-                     tick: Callable[[], None]) -> _DirectionResult:
-    """Resolve waypoints ka+direction, ka+2 direction, ... warm-starting each from its neighbour."""
+                     tick: Callable[[], None], stride: int = 1, start: tuple | None = None,
+                     stop: int | None = None) -> _DirectionResult:
+    """Resolve waypoints ka+direction, ka+2 direction, ... warm-starting each from its neighbour.
+
+    With ``stride`` > 1, once the frozen anchor joints are no longer competitive, only every
+    stride-th waypoint is resolved here (the window scaled by the gap) and the gaps between two
+    plain NLP results are returned for :func:`_fill_gaps`; a strided step that needs more than
+    the NLP (a DE fallback, a jump) is redone waypoint by waypoint. ``start`` = (k, prev) and
+    ``stop`` resolve waypoints k, k+direction, ... before ``stop`` from ``prev`` only (a gap
+    redone waypoint by waypoint).
+    """
     problem, anchor = ctx.problem, ctx.anchor
     s = problem.settings
     P, R, N = problem.positions, problem.rotations, problem.n_waypoints
     step = problem.step
-    entries, unreachable, jumps = [], [], []
+    entries, unreachable, jumps, gaps = [], [], [], []
     nit, n_fb = 0, 0
     prev, prev2 = anchor, None
     near_anchor = True  # the frozen anchor joints are within 0.1 % of the plan's index
     k = problem.anchor + direction
-    while 0 <= k < N:
-        wlo = np.maximum(ctx.lower, prev.q - step)
-        whi = np.minimum(ctx.upper, prev.q + step)
+    if start is not None:
+        (k, prev), near_anchor = start, False
+    end = (N - 1 if direction > 0 else 0) if stop is None else stop - direction
+    gap_prev = 1
+    seq_until = None  # waypoints to take one by one after a strided step needed more than the NLP
+    while 0 <= k < N and (stop is None or k != stop):
+        # the strided waypoint (never past the end), with the window and the predictor scaled
+        gap = 1
+        if stride > 1 and not near_anchor and (seq_until is None or (k - seq_until) * direction > 0):
+            k_next = k - direction + direction * stride
+            k_next = min(k_next, end) if direction > 0 else max(k_next, end)
+            gap = abs(k_next - (k - direction))
+            k = k_next
+        wlo = np.maximum(ctx.lower, prev.q - step * gap)
+        whi = np.minimum(ctx.upper, prev.q + step * gap)
         # predictor: linear extrapolation of the last two solutions (the optimum is smooth in s)
-        guess = prev.q if prev2 is None else 2.0 * prev.q - prev2.q
+        same = prev2 is not None and gap == gap_prev
+        guess = 2.0 * prev.q - prev2.q if same else prev.q
         r = None
         if prev.warm is not None:
-            r = nlp.solve_continuation(prev.warm, prev2.warm if prev2 is not None else None, P[k], R[k], wlo, whi)
+            r = nlp.solve_continuation(prev.warm, prev2.warm if same else None, P[k], R[k], wlo, whi)
         if r is None:
             log.debug("waypoint %d: Newton step did not verify; warm IPOPT", k)
             r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
@@ -162,6 +191,12 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
             ci, cl, cv, _ = ev(np.stack([r.q, anchor.q]), P[k], R[k])
             r = PoseResult(r.success and cv[0] <= 1e-6 and bool(np.isfinite(ci[0])), r.message, r.q, float(ci[0]),
                            cl[0], r.method, nit=r.nit, status=r.status, warm=r.warm)
+        if gap > 1 and (not r.success or r.index < (1.0 - s.fallback_drop) * prev.index):
+            # redo this stretch waypoint by waypoint with the full logic (fallbacks, jumps)
+            k = k - direction * (gap - 1)
+            seq_until = k + direction * (stride - 1)
+            gap_prev = 1
+            continue
         if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
             n_fb += 1
             log.info("waypoint %d: NLP %s (index %.6g vs neighbour %.6g); DE fallback", k,
@@ -216,9 +251,89 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                                    warm=r.warm)
                     method = Method.FIXED
         entries.append((k, r, method))
+        if gap > 1:
+            gaps.append((k - direction * gap, k))
         prev2, prev = prev, r
-        tick()
+        gap_prev = gap
+        for _ in range(gap):
+            tick()
         k += direction
+    return _DirectionResult(tuple(entries), nit, n_fb, tuple(unreachable), tuple(jumps), tuple(gaps))
+
+
+def sweep_stride(problem: PlanProblem) -> int:
+    """Waypoints per strided step of the sweep: PlanSettings.sweep_stride [m of path parameter]
+    over the mean waypoint spacing (1: every waypoint one by one)."""
+    N, length = problem.n_waypoints, problem.settings.sweep_stride
+    if length <= 0 or N < 3:
+        return 1
+    sigma = path_parameter(problem.path, problem.settings.angle_length)
+    mean = sigma[-1] / (N - 1)
+    return max(1, int(round(length / mean))) if mean > 0 else 1
+
+
+def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: IndexEvaluator,
+               nlp: NLPRefiner) -> _DirectionResult:
+    """Resolve the waypoints inside the strided gaps: one batched Newton step
+    (:meth:`planner.nlp.NLPRefiner.continuation_batch`) from the primal-dual points interpolated
+    linearly between the gap's two ends, for all gaps that share an active set; a gap where a
+    waypoint does not verify or loses more than the fallback drop against the gap's start is
+    redone waypoint by waypoint (:func:`_sweep_direction` from the start of the gap)."""
+    if not out.gaps:
+        return out
+    problem = ctx.problem
+    P, R, step, drop = problem.positions, problem.rotations, problem.step, problem.settings.fallback_drop
+    thr = 1e-5
+    by_k = {k: r for k, r, _ in out.entries}
+    by_k[problem.anchor] = ctx.anchor
+    groups: dict = {}
+    for k0, k1 in out.gaps:
+        r0, r1 = by_k[k0], by_k[k1]
+        w0, w1 = r0.warm, r1.warm
+        same = (w0 is not None and w1 is not None and w0.kref == w1.kref
+                and np.array_equal(w0.lam_g > thr, w1.lam_g > thr) and np.array_equal(w0.lam_g < -thr, w1.lam_g < -thr)
+                and np.array_equal(w0.lam_x > thr, w1.lam_x > thr) and np.array_equal(w0.lam_x < -thr, w1.lam_x < -thr))
+        key = ((w0.lam_g > thr).tobytes(), (w0.lam_g < -thr).tobytes(), (w0.lam_x > thr).tobytes(),
+               (w0.lam_x < -thr).tobytes(), w0.kref) if same else ("redo", k0)
+        groups.setdefault(key, []).append((k0, k1))
+    entries, redo = list(out.entries), []
+    nit, n_fb, jumps, unreachable = out.nit, out.n_fallback, list(out.jumps), list(out.unreachable)
+    for key, gaps in groups.items():
+        if key[0] == "redo":
+            redo += gaps
+            continue
+        rows, x0, l0, lo, hi = [], [], [], [], []
+        for k0, k1 in gaps:
+            w0, w1 = by_k[k0].warm, by_k[k1].warm
+            for j in range(k0 + direction, k1, direction):
+                f = (j - k0) / (k1 - k0)
+                x = (1.0 - f) * w0.x + f * w1.x
+                rows.append((j, k0, k1))
+                x0.append(x)
+                l0.append((1.0 - f) * w0.lam_g + f * w1.lam_g)
+                q = x[: problem.robot.n_serial]
+                lo.append(np.maximum(ctx.lower, q - step))
+                hi.append(np.minimum(ctx.upper, q + step))
+        js = np.array([r[0] for r in rows])
+        ok, res = nlp.continuation_batch(np.array(x0), np.array(l0), by_k[gaps[0][0]].warm, P[js], R[js],
+                                         np.array(lo), np.array(hi))
+        bad = set()
+        for (_, k0, k1), r in zip(rows, res):
+            if r is None or not r.index >= (1.0 - drop) * by_k[k0].index:
+                bad.add((k0, k1))
+        for (j, k0, k1), r in zip(rows, res):
+            if (k0, k1) not in bad:
+                entries.append((j, r, Method.NLP))
+                nit += r.nit
+        redo += sorted(bad)
+    for k0, k1 in redo:
+        log.debug("waypoints %d..%d: the batched Newton step did not verify; one by one", k0 + direction,
+                  k1 - direction)
+        o = _sweep_direction(ctx, direction, ev, nlp, lambda: None, start=(k0 + direction, by_k[k0]), stop=k1)
+        entries += list(o.entries)
+        nit, n_fb = nit + o.nit, n_fb + o.n_fallback
+        jumps += list(o.jumps)
+        unreachable += list(o.unreachable)
     return _DirectionResult(tuple(entries), nit, n_fb, tuple(unreachable), tuple(jumps))
 
 

@@ -224,7 +224,8 @@ class NLPRefiner:
 
     def continuation_step(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,
                           lower: np.ndarray, upper: np.ndarray, max_iter: int = 3, tol: float = 1e-8,
-                          tol_c: float = 1e-6) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray] | None:
+                          tol_c: float = 1e-6, prev2_warm: WarmStart | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray] | None:
         """Newton corrector on the KKT conditions with the neighbour's active set.
 
         Between neighbouring waypoints the solution moves smoothly and the active set rarely
@@ -232,9 +233,14 @@ class NLPRefiner:
         extrapolation of the last two solutions (primal and dual), converges in one step; no
         barrier is needed. Returns (x, lam_g, lam_x, nit, g) or None when the step does not
         verify (residuals, feasibility of the inactive constraints, multiplier signs), in which
-        case the caller solves with IPOPT.
+        case the caller solves with IPOPT. With ``prev2_warm`` too (three equally spaced
+        solutions) the extrapolation is quadratic.
         """
-        if prev_warm is not None and prev_warm.kref == warm.kref:
+        if (prev_warm is not None and prev2_warm is not None
+                and prev_warm.kref == warm.kref == prev2_warm.kref):
+            x = 3.0 * (warm.x - prev_warm.x) + prev2_warm.x
+            lam = 3.0 * (warm.lam_g - prev_warm.lam_g) + prev2_warm.lam_g
+        elif prev_warm is not None and prev_warm.kref == warm.kref:
             x = 2.0 * warm.x - prev_warm.x
             lam = 2.0 * warm.lam_g - prev_warm.lam_g
         else:
@@ -426,9 +432,10 @@ class NLPRefiner:
         return self._hqq_free[fq]
 
     def solve_continuation(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,
-                           lower: np.ndarray, upper: np.ndarray) -> PoseResult | None:
+                           lower: np.ndarray, upper: np.ndarray,
+                           prev2_warm: WarmStart | None = None) -> PoseResult | None:
         """:meth:`continuation_step` wrapped as a PoseResult (index from the epigraph variable)."""
-        out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper)
+        out = self.continuation_step(warm, prev_warm, p_tool, R_tool, lower, upper, prev2_warm=prev2_warm)
         if out is None:
             return None
         x, lam_g, lam_x, it, g = out

@@ -160,7 +160,8 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
     if start is not None:
         (k, prev), near_anchor = start, False
     end = (N - 1 if direction > 0 else 0) if stop is None else stop - direction
-    gap_prev = 1
+    gap_prev = gap_prev2 = 1
+    prev3 = None
     seq_until = None  # waypoints to take one by one after a strided step needed more than the NLP
     while 0 <= k < N and (stop is None or k != stop):
         # the strided waypoint (never past the end), with the window and the predictor scaled
@@ -177,7 +178,10 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
         guess = 2.0 * prev.q - prev2.q if same else prev.q
         r = None
         if prev.warm is not None:
-            r = nlp.solve_continuation(prev.warm, prev2.warm if same else None, P[k], R[k], wlo, whi)
+            # strided steps extrapolate quadratically from three equally spaced solutions
+            quad = same and gap > 1 and prev3 is not None and gap_prev2 == gap and prev3.warm is not None
+            r = nlp.solve_continuation(prev.warm, prev2.warm if same else None, P[k], R[k], wlo, whi,
+                                       prev2_warm=prev3.warm if quad else None)
         if r is None:
             log.debug("waypoint %d: Newton step did not verify; warm IPOPT", k)
             r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
@@ -195,7 +199,8 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
             # redo this stretch waypoint by waypoint with the full logic (fallbacks, jumps)
             k = k - direction * (gap - 1)
             seq_until = k + direction * (stride - 1)
-            gap_prev = 1
+            gap_prev = gap_prev2 = 1
+            prev2 = prev3 = None  # their spacing is the stride's, not the next step's
             continue
         if not r.success or r.index < (1.0 - s.fallback_drop) * prev.index:
             n_fb += 1
@@ -227,7 +232,7 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                 log.info("waypoint %d: resolved only by the global search (change %s beyond the step window)",
                          k, np.round(r.q - prev.q, 6).tolist())
                 entries.append((k, r, method))
-                prev2, prev = None, r  # the extrapolation across the jump would be meaningless
+                prev3, prev2, prev = None, None, r  # the extrapolation across the jump would be meaningless
                 near_anchor = False
                 tick()
                 k += direction
@@ -253,8 +258,8 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
         entries.append((k, r, method))
         if gap > 1:
             gaps.append((k - direction * gap, k))
-        prev2, prev = prev, r
-        gap_prev = gap
+        prev3, prev2, prev = prev2, prev, r
+        gap_prev2, gap_prev = gap_prev, gap
         for _ in range(gap):
             tick()
         k += direction

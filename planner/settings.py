@@ -21,9 +21,10 @@ class PlanSettings:
     seed: int = 0
     # Relative tolerance of the anchor's DE. The thesis's 1e-5 polishes the optimum with DE alone
     # (about 200 generations); here IPOPT polishes it, so DE only has to find the basin. 1e-3
-    # (about 80 generations) reached the same IPOPT optimum as 1e-5 at every pose tried: the
-    # 25 anchors of the example paths and 20 random tool poses (+-0.3 m, +-20 deg) with 2 seeds
-    # each, as did 1e-2 (tests/test_planner.py checks it on a few poses).
+    # (about 80 generations) reached the same IPOPT optimum as 1e-5 at the 25 anchors of the
+    # example paths (2 seeds). At 60 random tool poses around point A (+-0.3 m, +-20 deg, 3 seeds
+    # each) 4 of 180 runs ended below the best optimum found: 2 in a basin of half the index, as 1e-5
+    # did in the same 2 runs, and 2 within 1.3 % (1e-5: none). tests/test_planner.py checks a few poses.
     anchor_tol: float = 1e-3
     locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
     # A path longer than one carriage position (one locked joint) is cut into the fewest pieces

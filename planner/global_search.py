@@ -48,7 +48,8 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
     res = differential_evolution(
         objective, bounds=list(zip(lo[free], hi[free])), strategy="rand1bin",
         popsize=s.de_popsize if popsize is None else popsize, mutation=s.de_mutation,
-        recombination=s.de_recombination, tol=s.de_tol if tol is None else tol, maxiter=s.de_maxiter, seed=seed,
+        recombination=s.de_recombination, tol=s.de_tol if tol is None else tol, maxiter=s.de_maxiter,
+        seed=seed % 2**32,  # derived seeds (seed + waypoint) may pass numpy's legacy range
         polish=False, init="latinhypercube", vectorized=True, updating="deferred")
     q = full(res.x[:, None])[0]
     idx, L, viol, _ = ev(q[None], p_tool, R_tool)

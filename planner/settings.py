@@ -26,6 +26,10 @@ class PlanSettings:
     # each) 4 of 180 runs ended below the best optimum found: 2 in a basin of half the index, as 1e-5
     # did in the same 2 runs, and 2 within 1.3 % (1e-5: none). tests/test_planner.py checks a few poses.
     anchor_tol: float = 1e-3
+    # Independent global searches at the anchor (seeds seed, seed + 1, ...), each refined by IPOPT;
+    # the stiffest wins. The thesis runs one; DE at its settings can end in a basin of half the
+    # index (2 of 60 random poses around point A with seed 0), which a second seed found.
+    anchor_restarts: int = 1
     locked: tuple[str, ...] = ("l1",)  # joints locked at their anchor value along a cut
     # A path longer than one carriage position (one locked joint) is cut into the fewest pieces
     # that each plan with it locked; the tool stops and the carriage moves between them

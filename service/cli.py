@@ -187,6 +187,9 @@ def plan(
     period: float = typer.Option(2.0, "--period", help="Control period of the sampled trajectory, in ms."),
     anchor: int | None = typer.Option(None, "--anchor", help="Waypoint index of the global search "
                                          "(default: the middle one)."),
+    anchor_restarts: int = typer.Option(1, "--anchor-restarts", help="Independent global searches at the anchor "
+                                        "(seeds --seed, --seed + 1, ...); the stiffest wins. The thesis runs one; "
+                                        "more guard against a poor basin at the cost of ~0.05 s each."),
     start: str | None = typer.Option(None, "--start", help="Start joint state for the approach move: serial "
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
@@ -230,7 +233,8 @@ def plan(
         rb = resolve_robot(robot)
         options = parse_plan_options(dict(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
-            smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, length_unit=length_unit,
+            smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, anchor_restarts=anchor_restarts,
+            length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
             controller=controller, disturbance=disturbance,

@@ -51,6 +51,8 @@ class PlanOptions(BaseModel):
     max_loss: float = Field(1.0, ge=0, lt=100, description="largest index loss the smoothing may trade [%]")
     period: float = Field(2.0, ge=0.1, le=100, description="control period of the sampled trajectory [ms]")
     anchor: int | None = Field(None, ge=0, description="waypoint index of the global search")
+    anchor_restarts: int = Field(1, ge=1, le=20, description="independent global searches at the anchor "
+                                 "(seeds seed, seed+1, ...); the stiffest wins")
     start: list[float] | None = Field(None, description="start state: serial joints (m, deg) then 6 legs (m)")
     end: list[float] | None = Field(None, description="end state (as start)")
     length_unit: Literal["m", "mm"] | None = Field(None, description="path file length unit")
@@ -249,6 +251,7 @@ def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = 
                         angle_spacing=math.radians(options.angle_spacing), seed=options.seed,
                         feed=None if options.feed is None else options.feed * 1e-3, smoothing=options.smoothing,
                         smoothing_loss=options.max_loss / 100.0, dt=options.period * 1e-3, anchor=options.anchor,
+                        anchor_restarts=options.anchor_restarts,
                         start=joint_state(options.start, option_label("start", style), robot),
                         end=joint_state(options.end, option_label("end", style), robot),
                         locked=locked, approach=options.approach)

@@ -354,3 +354,34 @@ def test_batched_newton_step_matches_the_single_steps(robot):
         # the batch's own legs are the hybrid IK of its joints
         np.testing.assert_allclose(r.legs, planner.kin.legs(r.q[None], prob.positions[j], prob.rotations[j])[0],
                                    atol=1e-9)
+
+
+def test_anchor_restarts_recover_a_missed_basin(robot):
+    """At a tool pose near point A where DE (thesis settings, seed 0) ends in a basin of half the
+    index, a second independent search (anchor_restarts = 2) reaches the optimum that DE with
+    other seeds find (the independent route: the best of three seeds at the thesis's 1e-5)."""
+    from dynamics.spatial import matrix_to_rpy
+    from planner.global_search import global_search
+    from planner.paths import ToolPath
+    from planner.redundancy import NLPRefiner
+    from planner.stages.anchor import resolve_anchor
+    from planner.stages.problem import make_problem
+    from planner.warm import Planner
+    P = POINT_A_P + np.array([0.17064746, -0.29190641, 0.29960283])
+    R = rpy_to_matrix(np.array([0.31868648, 0.1249505, -0.21222963])) @ POINT_A_R
+    pos = P + np.outer(np.array([-1e-3, 0.0, 1e-3]), [1.0, 0.0, 0.0])
+    path = ToolPath.from_poses(pos, np.tile(matrix_to_rpy(R), (3, 1)), feed=0.002, source="pose")
+    planner = Planner(robot, PlanSettings().resolution())
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    nlp = NLPRefiner(ev)
+    best = -np.inf
+    for seed in range(3):
+        de = global_search(ev, P, R, robot.lower, robot.upper, seed=seed)
+        an = nlp.solve(de.q, P, R, robot.lower, robot.upper)
+        best = max(best, de.index, an.index if an.success else -np.inf)
+    one = resolve_anchor(planner, make_problem(path, robot, PlanSettings(seed=0, anchor_restarts=1)))
+    two = resolve_anchor(planner, make_problem(path, robot, PlanSettings(seed=0, anchor_restarts=2)))
+    assert one.success and two.success
+    assert one.best.index < 0.6 * best  # the basin the single search ends in (the case this guards)
+    # the optimum's basin (within 0.1 %: the second search, at anchor_tol 1e-3, ends 0.09 % below)
+    assert two.best.index >= 0.998 * best

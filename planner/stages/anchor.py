@@ -12,15 +12,23 @@ from planner.warm import Planner
 
 def resolve_anchor(planner: Planner, problem: PlanProblem) -> AnchorResult:
     """DE (seeded with the settings' seed, to the settings' ``anchor_tol``) at the anchor waypoint,
-    refined by IPOPT; the better wins."""
+    refined by IPOPT; the better wins. With ``anchor_restarts`` = m the search runs m times (seeds
+    seed .. seed + m - 1) and the stiffest refined result wins."""
     t0 = time.perf_counter()
     ka = problem.anchor
     p, R = problem.positions[ka], problem.rotations[ka]
-    de = global_search(planner.ev, p, R, problem.lower, problem.upper, seed=problem.settings.seed,
-                       tol=problem.settings.anchor_tol)
-    if not de.success:
+    s = problem.settings
+    best_pair = None
+    for i in range(max(1, s.anchor_restarts)):
+        de = global_search(planner.ev, p, R, problem.lower, problem.upper, seed=s.seed + i, tol=s.anchor_tol)
+        if not de.success:
+            continue
+        an = planner.nlp.solve(de.q, p, R, problem.lower, problem.upper)
+        best = an if (an.success and an.index >= de.index) else de
+        if best_pair is None or best.index > best_pair[2].index:
+            best_pair = (de, an, best)
+    if best_pair is None:
         return AnchorResult(False, f"anchor waypoint {ka} unreachable: {de.message}", ka, de, None, de,
                             time.perf_counter() - t0)
-    an = planner.nlp.solve(de.q, p, R, problem.lower, problem.upper)
-    best = an if (an.success and an.index >= de.index) else de
+    de, an, best = best_pair
     return AnchorResult(True, "anchor resolved", ka, de, an, best, time.perf_counter() - t0)

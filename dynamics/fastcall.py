@@ -43,18 +43,10 @@ class BufferedFunction:
                 rows, cols = sp.get_triplet()
                 self._scatter.append((np.asarray(rows, np.intp), np.asarray(cols, np.intp)))
 
-    @property
-    def input_sizes(self) -> list[int]:
-        return [a.size for a in self._in]
-
     def __call__(self, *args: ArrayLike) -> list[np.ndarray]:
         """Dense outputs (r, c) for column-major flattened inputs (any array with nnz_in entries)."""
-        for a, v in zip(self._in, args):
-            # a column-major (n x m) input is the C-order ravel of its (m, n) transpose
-            a[:] = np.ravel(v)
-        self._eval()
         outs = []
-        for o, (r, c), sc in zip(self._out, self._shapes, self._scatter):
+        for o, (r, c), sc in zip(self.raw(*args), self._shapes, self._scatter):
             if sc is None:
                 outs.append(o.reshape(c, r).T.copy() if c > 1 else o.reshape(r, 1).copy())
             else:
@@ -66,6 +58,7 @@ class BufferedFunction:
     def raw(self, *args: ArrayLike) -> list[np.ndarray]:
         """The outputs' nonzeros in column-major order (views of the buffers: copy to keep)."""
         for a, v in zip(self._in, args):
+            # a column-major (n x m) input is the C-order ravel of its (m, n) transpose
             a[:] = np.ravel(v)
         self._eval()
         return self._out

@@ -33,6 +33,7 @@ from planner.pose import Method, PoseResult, WarmStart
 from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
 
 log = logging.getLogger(__name__)
+ACTIVE = 1e-5  # |multiplier| above which a constraint or bound counts as active in the Newton step
 
 
 def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -247,7 +248,7 @@ class NLPRefiner:
             x, lam = warm.x.copy(), warm.lam_g.copy()
         lbx = np.concatenate([lower, self._free_lo])
         ubx = np.concatenate([upper, self._free_hi])
-        thr = 1e-5
+        thr = ACTIVE
         lamx = warm.lam_x
         fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
         st = self._structure(warm.lam_g > thr, warm.lam_g < -thr, fixed)
@@ -282,23 +283,11 @@ class NLPRefiner:
             lam[ia] = sol[nf:]
             gf, g, J = self._kkt1_b(x, p)
             gf, g = gf[:, 0], g[:, 0]
-        act_lo, act_hi = st.act_lo, st.act_hi
-        lbg, ubg = self._lbg_arr, self._ubg_arr
-        # verify: inactive constraints and bounds hold, multipliers have the right signs
-        slack = 1e-9
-        inact = st.inactive
-        if np.any(g[inact] < lbg[inact] - slack) or np.any(g[inact] > ubg[inact] + slack):
+        ok, lam_x = self._verified(st, x[None], lam[None], gf[None], g[None], J[None], lbx[None], ubx[None],
+                                   fixed[None], xb[None])
+        if not ok[0]:
             return None
-        if np.any(x < lbx - slack) or np.any(x > ubx + slack):
-            return None
-        if np.any(lam[act_lo] > 0) or np.any(lam[act_hi] < 0):
-            return None
-        mu = -(gf + J.T @ lam)  # bound multipliers of the fixed variables
-        lam_x = np.where(fixed, mu, 0.0)
-        at_lo = fixed & (lbx != ubx) & (xb == lbx)
-        at_hi = fixed & (lbx != ubx) & (xb == ubx)
-        if np.any(lam_x[at_lo] > 0) or np.any(lam_x[at_hi] < 0):
-            return None
+        lam_x = lam_x[0]
         return x, lam, lam_x, it, g
 
     def continuation_batch(self, x0: np.ndarray, lam0: np.ndarray, like: WarmStart, p_tool: np.ndarray,
@@ -313,7 +302,7 @@ class NLPRefiner:
         Returns (ok (m,) bool, [PoseResult or None]); None where the step did not verify.
         """
         m, n = len(x0), self.n
-        thr = 1e-5
+        thr = ACTIVE
         lbx = np.concatenate([lower, np.broadcast_to(self._free_lo, (m, self._free_lo.size))], axis=1)
         ubx = np.concatenate([upper, np.broadcast_to(self._free_hi, (m, self._free_hi.size))], axis=1)
         lamx = like.lam_x
@@ -362,19 +351,8 @@ class NLPRefiner:
             x[np.ix_(todo, fidx)] += sol[:, :nf]
             lam[np.ix_(todo, ia)] = sol[:, nf:]
             gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
-        ok = done & np.all(np.isfinite(x), axis=1)
-        # verify as the single step: inactive constraints and bounds hold, multipliers' signs
-        slack = 1e-9
-        lbg, ubg = self._lbg_arr, self._ubg_arr
-        inact = st.inactive
-        ok &= ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
-        ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
-        ok &= ~np.any(lam[:, st.act_lo] > 0, axis=1) & ~np.any(lam[:, st.act_hi] < 0, axis=1)
-        mu = -(gf + np.einsum("kij,ki->kj", J, lam))
-        lam_x = np.where(fixed, mu, 0.0)
-        at_lo = fixed & (lbx != ubx) & (xb == lbx)
-        at_hi = fixed & (lbx != ubx) & (xb == ubx)
-        ok &= ~np.any(at_lo & (lam_x > 0), axis=1) & ~np.any(at_hi & (lam_x < 0), axis=1)
+        ok, lam_x = self._verified(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
+        ok &= done & np.all(np.isfinite(x), axis=1)
         out: list[PoseResult | None] = []
         for k in range(m):
             if not ok[k]:
@@ -387,6 +365,30 @@ class NLPRefiner:
                                   warm=WarmStart(x=x[k].copy(), lam_g=lam[k].copy(), lam_x=lam_x[k].copy(),
                                                  kref=like.kref)))
         return ok, out
+
+    def _verified(self, st: _StepStructure, x: np.ndarray, lam: np.ndarray, gf: np.ndarray, g: np.ndarray,
+                  J: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, fixed: np.ndarray,
+                  xb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ok (m,), lam_x (m, nx)) of m Newton points (rows): the inactive constraints and the
+        bounds hold (to 1e-9), the active constraints' multipliers and the fixed variables' bound
+        multipliers -(grad f + J^T lam) have the signs of their bounds."""
+        slack = 1e-9
+        lbg, ubg, inact = self._lbg_arr, self._ubg_arr, st.inactive
+        ok = ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
+        ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
+        ok &= ~np.any(lam[:, st.act_lo] > 0, axis=1) & ~np.any(lam[:, st.act_hi] < 0, axis=1)
+        lam_x = np.where(fixed, -(gf + np.einsum("kij,ki->kj", J, lam)), 0.0)
+        at_lo = fixed & (lbx != ubx) & (xb == lbx)
+        at_hi = fixed & (lbx != ubx) & (xb == ubx)
+        ok &= ~np.any(at_lo & (lam_x > 0), axis=1) & ~np.any(at_hi & (lam_x < 0), axis=1)
+        return ok, lam_x
+
+    @staticmethod
+    def active_set(warm: WarmStart) -> tuple:
+        """Hashable active set of a solution: the signs of its active multipliers and its k_ref
+        (solutions with equal active sets share one :meth:`continuation_batch`)."""
+        return ((warm.lam_g > ACTIVE).tobytes(), (warm.lam_g < -ACTIVE).tobytes(),
+                (warm.lam_x > ACTIVE).tobytes(), (warm.lam_x < -ACTIVE).tobytes(), warm.kref)
 
     def _batched(self, key: object, f: ca.Function) -> Batched:
         b = self._batches.get(key)

@@ -288,18 +288,13 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
         return out
     problem = ctx.problem
     P, R, step, drop = problem.positions, problem.rotations, problem.step, problem.settings.fallback_drop
-    thr = 1e-5
     by_k = {k: r for k, r, _ in out.entries}
     by_k[problem.anchor] = ctx.anchor
     groups: dict = {}
     for k0, k1 in out.gaps:
-        r0, r1 = by_k[k0], by_k[k1]
-        w0, w1 = r0.warm, r1.warm
-        same = (w0 is not None and w1 is not None and w0.kref == w1.kref
-                and np.array_equal(w0.lam_g > thr, w1.lam_g > thr) and np.array_equal(w0.lam_g < -thr, w1.lam_g < -thr)
-                and np.array_equal(w0.lam_x > thr, w1.lam_x > thr) and np.array_equal(w0.lam_x < -thr, w1.lam_x < -thr))
-        key = ((w0.lam_g > thr).tobytes(), (w0.lam_g < -thr).tobytes(), (w0.lam_x > thr).tobytes(),
-               (w0.lam_x < -thr).tobytes(), w0.kref) if same else ("redo", k0)
+        w0, w1 = by_k[k0].warm, by_k[k1].warm
+        same = w0 is not None and w1 is not None and nlp.active_set(w0) == nlp.active_set(w1)
+        key = nlp.active_set(w0) if same else ("redo", k0)
         groups.setdefault(key, []).append((k0, k1))
     entries, redo = list(out.entries), []
     nit, n_fb, jumps, unreachable = out.nit, out.n_fallback, list(out.jumps), list(out.unreachable)

@@ -95,6 +95,7 @@ import casadi as ca
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from dynamics.description_base import NonNeg, Positive
 from dynamics.errors import InputError, SolverError
 from dynamics.expr import Expr
 from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, effective_bulk_moduli, fluid_volumes,
@@ -104,8 +105,6 @@ from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
 from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
 from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_segments
 
-Positive = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
 Fraction = Annotated[float, Field(ge=0, lt=1)]
 
 

@@ -21,14 +21,12 @@ import hashlib
 
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from dynamics.description_base import DescriptionModel
+from dynamics.description_base import DescriptionModel, NonNeg, Positive
 from dynamics.errors import InputError
 from dynamics.structures import BeamFrameSpec
 from dynamics.trajectory import MotionLimits
 
 Vec3 = tuple[float, float, float]
-Positive = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
 
 
 class RobotDescriptionError(InputError):

@@ -3,7 +3,12 @@ dynamics.structures): unknown keys, infinities and NaN rejected, frozen, and no 
 numbers belong (TOML's ``true`` would otherwise be read as 1.0; fields typed ``bool`` take them)."""
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, model_validator
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Positive = Annotated[float, Field(gt=0)]  # a number > 0
+NonNeg = Annotated[float, Field(ge=0)]  # a number >= 0
 
 
 class DescriptionModel(BaseModel):

@@ -25,7 +25,7 @@ from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.kinematics import build_model, serial_fk
 from dynamics.mechanics.rigid_body import RigidBody, combine
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
-from dynamics.description_base import DescriptionModel
+from dynamics.description_base import DescriptionModel, NonNeg, Positive
 from dynamics.simulate import Reference, StewartPlant, reference_from_legs
 from dynamics.spatial import rpy_to_matrix
 from dynamics.trajectory import Trajectory
@@ -33,8 +33,6 @@ from dynamics.trajectory import Trajectory
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-Positive = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
 
 
 _M = DescriptionModel  # strict, as every description file (dynamics.description_base)

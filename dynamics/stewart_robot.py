@@ -6,23 +6,21 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import ValidationError
 
 from dynamics.description import RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
-from dynamics.description_base import DescriptionModel
+from dynamics.description_base import DescriptionModel, NonNeg, Positive
 from dynamics.simulate import StewartPlant, Wall
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-Positive = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
 
 
 _M = DescriptionModel  # strict, as every description file (dynamics.description_base)

@@ -12,15 +12,13 @@ X4, and gravity is expressed in X4 for every sample (the IWR's base is tipped by
 """
 from __future__ import annotations
 
-import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from pydantic import Field, ValidationError
 
-from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors
+from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.kinematics import build_model, serial_fk
 from dynamics.mechanics.rigid_body import RigidBody, combine
@@ -77,20 +75,15 @@ def load_platform_dynamics(robot: str | Path = "iwr") -> PlatformDynamics:
     the validation report through ``source``)."""
     key = str(robot)
     if key in BUILTIN_DYNAMICS:
-        text = resources.files("dynamics.robots").joinpath(BUILTIN_DYNAMICS[key]).read_text()
-        source = f"built-in dynamics '{key}'"
+        data, source, _ = read_description(key, BUILTIN_DYNAMICS, "dynamics")
     else:
         p = Path(key)
         cand = p if p.name.endswith("_dynamics.toml") else p.with_name(p.stem + "_dynamics.toml")
         if cand.is_file():
-            text, source = cand.read_text(), str(cand)
+            data, source, _ = read_description(cand, BUILTIN_DYNAMICS, "dynamics")
         else:
-            text = resources.files("dynamics.robots").joinpath("iwr_dynamics.toml").read_text()
+            data, _, _ = read_description("iwr", BUILTIN_DYNAMICS, "dynamics")
             source = f"built-in dynamics 'iwr' (no {cand.name} beside {p.name})"
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise RobotDescriptionError(f"{source}: not valid TOML: {err}") from None
     try:
         out = PlatformDynamics.model_validate(data)
     except ValidationError as err:

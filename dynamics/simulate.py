@@ -363,6 +363,16 @@ class SimResult:
         return lref - self.legs
 
 
+def _rhs_and_jacobian(rhs: ca.Function, opts: dict | None = None) -> tuple[ca.Function, ca.Function]:
+    """The plant's right-hand side without parameters as SX functions f(x, u) and df/dx(x, u)
+    (``opts``: CasADi function options, e.g. jit)."""
+    xs = ca.SX.sym("x", rhs.size1_in(0))
+    us = ca.SX.sym("u", rhs.size1_in(1))
+    fx = rhs(xs, us, ca.DM.zeros(0))
+    opts = opts or {}
+    return ca.Function("f", [xs, us], [fx], opts), ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
+
+
 def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False,
                      spool: tuple[np.ndarray, np.ndarray] | None = None) -> ca.Function:
     """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k, u_k) + f(x_{k+1}, u_{k+1})),
@@ -376,14 +386,9 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
     (a linearly implicit step), further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
     ``jit`` compiles f and df/dx with gcc."""
-    nx = rhs.size1_in(0)
-    nu = rhs.size1_in(1)
-    xs = ca.SX.sym("x", nx)
-    us = ca.SX.sym("u", nu)
-    fx = rhs(xs, us, ca.DM.zeros(0))
     opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit else {}
-    f = ca.Function("f", [xs, us], [fx], opts)
-    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
+    f, jac = _rhs_and_jacobian(rhs, opts)
+    nx = rhs.size1_in(0)
     h = period / substeps
     x0 = ca.MX.sym("x0", nx)
     ny = 12 if spool is not None else 0
@@ -437,13 +442,8 @@ def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iter
     (nx x nx) = (I - h/2 df/dx)^-1 evaluated at the start of a chunk of periods and held over it;
     all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y),
     SX function dfdx(x, u))."""
+    f, jac = _rhs_and_jacobian(rhs)
     nx = rhs.size1_in(0)
-    nu = rhs.size1_in(1)
-    xs = ca.SX.sym("x", nx)
-    us = ca.SX.sym("u", nu)
-    fx = rhs(xs, us, ca.DM.zeros(0))
-    f = ca.Function("f", [xs, us], [fx])
-    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)])
     h = period / substeps
     x0 = ca.SX.sym("x0", nx)
     ny = 12 if spool is not None else 0

@@ -89,10 +89,6 @@ class StewartPlant:
                               valve=self.valve, supply=self.supply, length_min=self.length_min, period=period,
                               tool_rotation=self.tool_rotation)
 
-    @property
-    def nx(self) -> int:
-        return 13 + 12 + (12 if self.spool_dynamics else 0) + 1
-
 
 @dataclass(frozen=True)
 class SimSettings:

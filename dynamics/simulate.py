@@ -359,6 +359,9 @@ class SimResult:
         return lref - self.legs
 
 
+_JIT_OPTS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}  # gcc -O1
+
+
 def _rhs_and_jacobian(rhs: ca.Function, opts: dict | None = None) -> tuple[ca.Function, ca.Function]:
     """The plant's right-hand side without parameters as SX functions f(x, u) and df/dx(x, u)
     (``opts``: CasADi function options, e.g. jit)."""
@@ -382,8 +385,7 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
     (a linearly implicit step), further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
     ``jit`` compiles f and df/dx with gcc."""
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit else {}
-    f, jac = _rhs_and_jacobian(rhs, opts)
+    f, jac = _rhs_and_jacobian(rhs, _JIT_OPTS if jit else {})
     nx = rhs.size1_in(0)
     h = period / substeps
     x0 = ca.MX.sym("x0", nx)
@@ -473,8 +475,7 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
     g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
     xc, yn = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
-    opts = ({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
-            if settings.jit else {})
+    opts = _JIT_OPTS if settings.jit else {}
     zn = z_next if nz else ca.SX.zeros(0)
     one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi], [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw)],
                       opts)

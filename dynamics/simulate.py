@@ -42,7 +42,8 @@ from dynamics.errors import SolverError
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
 from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
                                                  quat_rate, quat_to_matrix, wrench_at_origin, inverse_dynamics_legs)
-from dynamics.stewart import inverse_kinematics, kinematic_jacobian
+from dynamics.stewart import forward_kinematics, inverse_kinematics, kinematic_jacobian
+from dynamics.stewart import forward_kinematics_batch as _fk_batch
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -141,33 +142,18 @@ def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, legs: ArrayLike, R0: Ar
                              p0: ArrayLike | None = None, tol: float = 1e-12,
                              maxiter: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """Stewart forward kinematics for (K, 6) leg lengths, all samples at once (Newton on Eq. 37
-    with the Jacobian of Eq. 40, started from the previous solution's neighbourhood: the first
-    sample's pose for all). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
+    with the Jacobian of Eq. 40, dynamics.stewart.forward_kinematics_batch, every sample started
+    from the first sample's pose). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
     legs = np.atleast_2d(np.asarray(legs, float))
     K = len(legs)
-    from dynamics.stewart import forward_kinematics
     first = forward_kinematics(a, b, legs[0], R0, p0)
     if not first.success:
         raise SolverError(f"forward kinematics failed at the first sample: {first.message}")
-    R = np.repeat(first.R[None], K, axis=0)
-    p = np.repeat(first.p[None], K, axis=0)
-    for _ in range(maxiter):
-        L, _ = inverse_kinematics(a, b, R, p)
-        err = L - legs
-        if np.max(np.abs(err)) < tol:
-            return R, p
-        J = kinematic_jacobian(a, b, R, p)
-        dx = np.linalg.solve(J, -err[..., None])[..., 0]
-        p = p + dx[:, :3]
-        w = dx[:, 3:]
-        th = np.linalg.norm(w, axis=1)[:, None, None]
-        Kx = np.zeros((K, 3, 3))
-        Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-        Kx = Kx - Kx.transpose(0, 2, 1)
-        ths = np.where(th < 1e-12, 1.0, th)
-        E = np.eye(3) + np.sin(ths) / ths * Kx + (1 - np.cos(ths)) / ths ** 2 * (Kx @ Kx)
-        R = E @ R
-    raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(np.abs(err)):.3g} m)")
+    R, p, res = _fk_batch(a, b, legs, np.repeat(first.R[None], K, axis=0), np.repeat(first.p[None], K, axis=0),
+                          tol=tol, maxiter=maxiter)
+    if not np.max(res) < tol:
+        raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(res):.3g} m)")
+    return R, p
 
 
 def reference_from_legs(model: StewartModel, t: ArrayLike, legs: ArrayLike, ld: ArrayLike, ldd: ArrayLike,

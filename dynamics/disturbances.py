@@ -19,6 +19,8 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
+from dynamics.mechanics.stewart_dynamics import wrench_at_origin
+
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
@@ -152,6 +154,14 @@ def tool_wrench(load: ToolLoad, t: ArrayOrExpr) -> tuple[Expr, Expr]:
             fm = ca.if_else(ca.logic_and(t >= t0, t <= t1), fm, ca.DM.zeros(3))
         f = f + fm
     return f, ca.DM(np.asarray(load.moment_n_m, float)) + 0 * t
+
+
+def tool_wrench_x4(load: ToolLoad, R: Expr, tool_point: ArrayLike, tool_rotation: ArrayLike, t: ArrayOrExpr) -> Expr:
+    """The tool load as a wrench (6,) [N, N m] about the X5 origin in X4 axes: the tool-frame
+    force and moment turned by R R_tool and applied at ``tool_point`` (3,) of X5."""
+    f, n = tool_wrench(load, t)
+    Rt = R @ ca.DM(np.asarray(tool_rotation, float))
+    return wrench_at_origin(R, tool_point, Rt @ f, Rt @ n)
 
 
 def tool_force_numeric(load: ToolLoad, t: ArrayLike) -> np.ndarray:

@@ -37,11 +37,11 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import (REF_N, REF_INDEX, ControlContext, Controller)
-from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench
+from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench_x4
 from dynamics.errors import SolverError
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
 from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
-                                                 quat_rate, quat_to_matrix, wrench_at_origin, inverse_dynamics_legs)
+                                                 quat_rate, quat_to_matrix, inverse_dynamics_legs)
 from dynamics.stewart import forward_kinematics, inverse_kinematics, kinematic_jacobian
 from dynamics.stewart import forward_kinematics_batch as _fk_batch
 
@@ -210,9 +210,7 @@ def spool_transition(valve: ServoValve, h: float) -> tuple[np.ndarray, np.ndarra
 
 
 def _tool_wrench_x4(plant: StewartPlant, load: ToolLoad, R, t):
-    f, n = tool_wrench(load, t)
-    Rt = R @ ca.DM(plant.tool_rotation)
-    return wrench_at_origin(R, plant.model.tool, Rt @ f, Rt @ n)
+    return tool_wrench_x4(load, R, plant.model.tool, plant.tool_rotation, t)
 
 
 def _wall_wrench(plant: StewartPlant, R, p, xd):

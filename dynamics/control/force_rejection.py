@@ -39,9 +39,9 @@ import numpy as np
 import casadi as ca
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.disturbances import ToolLoad, tool_wrench
+from dynamics.disturbances import ToolLoad, tool_wrench_x4
 from dynamics.hydraulics import chamber_compliances
-from dynamics.mechanics.stewart_dynamics import leg_kinematics, wrench_at_origin
+from dynamics.mechanics.stewart_dynamics import leg_kinematics
 
 if TYPE_CHECKING:
     from dynamics.expr import Expr
@@ -82,9 +82,7 @@ class ForceRejection(Controller):
         return np.concatenate([self.base.initial_state(ctx, ref0, meas0), np.asarray(m.w_tool, float)])
 
     def _wrench_about_origin(self, ctx: ControlContext, R, t):
-        f, n = tool_wrench(self.load_model, t)
-        Rt = R @ ca.DM(ctx.R_tool)
-        return wrench_at_origin(R, ctx.model.tool, Rt @ f, Rt @ n)
+        return tool_wrench_x4(self.load_model, R, ctx.model.tool, ctx.R_tool, t)
 
     def _averaged(self, ctx: ControlContext, R, t, n: int = 8):
         T = ctx.period

@@ -22,7 +22,6 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 
-
 _M = DescriptionModel  # strict, as every description file (dynamics.description_base)
 
 

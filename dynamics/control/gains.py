@@ -14,6 +14,8 @@ import numpy as np
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, chamber_compliances
 
 if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
     from dynamics.expr import ArrayOrExpr
 
 
@@ -52,8 +54,9 @@ def kp_desired(hysteresis: float, accuracy: float, load_force: float, cyl: Hydra
     return u_max * (hysteresis / (100.0 * accuracy) + load_force / (20.0 * (A1 + A2) * supply.pressure_pa * accuracy))
 
 
-def kp_rule_of_thumb(damping: float, omega_n: float, k_qa: float) -> float:
-    """Seed 000 (Virvalo and Mattila): KP = 2 delta_n omega_n / (3 K_qa) for M_r <= 1 dB [1/m]."""
+def kp_rule_of_thumb(damping: ArrayLike, omega_n: ArrayLike, k_qa: ArrayLike) -> np.ndarray | float:
+    """Seed 000 (Virvalo and Mattila): KP = 2 delta_n omega_n / (3 K_qa) for M_r <= 1 dB [1/m]
+    (elementwise on arrays)."""
     return 2.0 * damping * omega_n / (3.0 * k_qa)
 
 

@@ -18,7 +18,8 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import acceleration_gain, hydraulic_stiffness, phase_lag_design, velocity_gain
+from dynamics.control.gains import (acceleration_gain, hydraulic_stiffness, kp_rule_of_thumb, phase_lag_design,
+                                    velocity_gain)
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
 if TYPE_CHECKING:
@@ -107,8 +108,8 @@ def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = N
     """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
     est = estimate_leg_plant(ctx, ref0, damping)
     if kp is None:
-        kp_out = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_out)
-        kp_in = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_in)
+        kp_out = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_out)
+        kp_in = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_in)
     else:
         kp_out = kp_in = kp
     return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)

@@ -21,9 +21,7 @@ import numpy as np
 from scipy.linalg import eigh
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import hydraulic_stiffness
 from dynamics.control.linear import _dir, estimate_leg_plant
-from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -62,9 +60,5 @@ class ModalDecoupledController(Controller):
 def decoupled_controller(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> ModalDecoupledController:
     """Modes and velocity gains at the reference's first sample."""
     est = estimate_leg_plant(ctx, ref0, damping)
-    r = reference_view(ca.DM(ref0))
-    Ms, _, _ = leg_space_terms(ctx.model, r.R, r.p, ca.DM.zeros(6), r.g)
-    x0 = np.asarray(r.l).ravel() - ctx.length_min
-    kh = np.array([float(hydraulic_stiffness(ctx.cylinder, x0[i])) for i in range(6)])
-    w2, Phi = eigh(np.diag(kh), np.asarray(Ms))
+    w2, Phi = eigh(np.diag(est.stiffness), est.mass_matrix)
     return ModalDecoupledController(np.sqrt(w2), Phi, est.k_qa_out, est.k_qa_in)

@@ -31,12 +31,16 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class LegPlantEstimate:
     """Per-leg linear plant figures at the reference start: K_qa extending / retracting [m/s per
-    unit command], hydraulic natural frequency omega_n [rad/s], damping ratio delta_n."""
+    unit command], hydraulic natural frequency omega_n [rad/s], damping ratio delta_n; the
+    leg-space mass matrix M* (6, 6) [kg] and the oil-column stiffnesses k_h (6,) [N/m] they
+    come from."""
 
     k_qa_out: np.ndarray
     k_qa_in: np.ndarray
     omega_n: np.ndarray
     damping: np.ndarray
+    mass_matrix: np.ndarray
+    stiffness: np.ndarray
 
 
 def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> LegPlantEstimate:
@@ -54,9 +58,10 @@ def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0
     kq_out = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], True)) for i in range(6)])
     kq_in = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], False)) for i in range(6)])
     kh = np.array([float(hydraulic_stiffness(ctx.cylinder, x0[i])) for i in range(6)])
-    lam = np.linalg.eigvals(np.linalg.solve(np.asarray(Ms), np.diag(kh)))
+    Ms = np.asarray(Ms)
+    lam = np.linalg.eigvals(np.linalg.solve(Ms, np.diag(kh)))
     wn = np.sort(np.sqrt(np.abs(lam.real)))
-    return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping))
+    return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping), Ms, kh)
 
 
 def _dir(u, pos, neg):

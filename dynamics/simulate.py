@@ -37,12 +37,13 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import (REF_N, REF_INDEX, ControlContext, Controller)
-from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench
+from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench_x4
 from dynamics.errors import SolverError
 from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
 from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
-                                                 quat_rate, quat_to_matrix, wrench_at_origin, inverse_dynamics_legs)
-from dynamics.stewart import inverse_kinematics, kinematic_jacobian
+                                                 quat_rate, quat_to_matrix, inverse_dynamics_legs)
+from dynamics.stewart import forward_kinematics, inverse_kinematics, kinematic_jacobian
+from dynamics.stewart import forward_kinematics_batch as _fk_batch
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -88,10 +89,6 @@ class StewartPlant:
         return ControlContext(model=self.model if model is None else model, cylinder=self.cylinder,
                               valve=self.valve, supply=self.supply, length_min=self.length_min, period=period,
                               tool_rotation=self.tool_rotation)
-
-    @property
-    def nx(self) -> int:
-        return 13 + 12 + (12 if self.spool_dynamics else 0) + 1
 
 
 @dataclass(frozen=True)
@@ -145,33 +142,18 @@ def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, legs: ArrayLike, R0: Ar
                              p0: ArrayLike | None = None, tol: float = 1e-12,
                              maxiter: int = 30) -> tuple[np.ndarray, np.ndarray]:
     """Stewart forward kinematics for (K, 6) leg lengths, all samples at once (Newton on Eq. 37
-    with the Jacobian of Eq. 40, started from the previous solution's neighbourhood: the first
-    sample's pose for all). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
+    with the Jacobian of Eq. 40, dynamics.stewart.forward_kinematics_batch, every sample started
+    from the first sample's pose). Returns R (K, 3, 3), p (K, 3); raises SolverError if it fails."""
     legs = np.atleast_2d(np.asarray(legs, float))
     K = len(legs)
-    from dynamics.stewart import forward_kinematics
     first = forward_kinematics(a, b, legs[0], R0, p0)
     if not first.success:
         raise SolverError(f"forward kinematics failed at the first sample: {first.message}")
-    R = np.repeat(first.R[None], K, axis=0)
-    p = np.repeat(first.p[None], K, axis=0)
-    for _ in range(maxiter):
-        L, _ = inverse_kinematics(a, b, R, p)
-        err = L - legs
-        if np.max(np.abs(err)) < tol:
-            return R, p
-        J = kinematic_jacobian(a, b, R, p)
-        dx = np.linalg.solve(J, -err[..., None])[..., 0]
-        p = p + dx[:, :3]
-        w = dx[:, 3:]
-        th = np.linalg.norm(w, axis=1)[:, None, None]
-        Kx = np.zeros((K, 3, 3))
-        Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-        Kx = Kx - Kx.transpose(0, 2, 1)
-        ths = np.where(th < 1e-12, 1.0, th)
-        E = np.eye(3) + np.sin(ths) / ths * Kx + (1 - np.cos(ths)) / ths ** 2 * (Kx @ Kx)
-        R = E @ R
-    raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(np.abs(err)):.3g} m)")
+    R, p, res = _fk_batch(a, b, legs, np.repeat(first.R[None], K, axis=0), np.repeat(first.p[None], K, axis=0),
+                          tol=tol, maxiter=maxiter)
+    if not np.max(res) < tol:
+        raise SolverError(f"forward kinematics did not converge (max leg residual {np.max(res):.3g} m)")
+    return R, p
 
 
 def reference_from_legs(model: StewartModel, t: ArrayLike, legs: ArrayLike, ld: ArrayLike, ldd: ArrayLike,
@@ -228,9 +210,7 @@ def spool_transition(valve: ServoValve, h: float) -> tuple[np.ndarray, np.ndarra
 
 
 def _tool_wrench_x4(plant: StewartPlant, load: ToolLoad, R, t):
-    f, n = tool_wrench(load, t)
-    Rt = R @ ca.DM(plant.tool_rotation)
-    return wrench_at_origin(R, plant.model.tool, Rt @ f, Rt @ n)
+    return tool_wrench_x4(load, R, plant.model.tool, plant.tool_rotation, t)
 
 
 def _wall_wrench(plant: StewartPlant, R, p, xd):
@@ -363,6 +343,19 @@ class SimResult:
         return lref - self.legs
 
 
+_JIT_OPTS = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}  # gcc -O1
+
+
+def _rhs_and_jacobian(rhs: ca.Function, opts: dict | None = None) -> tuple[ca.Function, ca.Function]:
+    """The plant's right-hand side without parameters as SX functions f(x, u) and df/dx(x, u)
+    (``opts``: CasADi function options, e.g. jit)."""
+    xs = ca.SX.sym("x", rhs.size1_in(0))
+    us = ca.SX.sym("u", rhs.size1_in(1))
+    fx = rhs(xs, us, ca.DM.zeros(0))
+    opts = opts or {}
+    return ca.Function("f", [xs, us], [fx], opts), ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
+
+
 def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False,
                      spool: tuple[np.ndarray, np.ndarray] | None = None) -> ca.Function:
     """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k, u_k) + f(x_{k+1}, u_{k+1})),
@@ -376,14 +369,8 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
     (a linearly implicit step), further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
     ``jit`` compiles f and df/dx with gcc."""
+    f, jac = _rhs_and_jacobian(rhs, _JIT_OPTS if jit else {})
     nx = rhs.size1_in(0)
-    nu = rhs.size1_in(1)
-    xs = ca.SX.sym("x", nx)
-    us = ca.SX.sym("u", nu)
-    fx = rhs(xs, us, ca.DM.zeros(0))
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit else {}
-    f = ca.Function("f", [xs, us], [fx], opts)
-    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)], opts)
     h = period / substeps
     x0 = ca.MX.sym("x0", nx)
     ny = 12 if spool is not None else 0
@@ -437,13 +424,8 @@ def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iter
     (nx x nx) = (I - h/2 df/dx)^-1 evaluated at the start of a chunk of periods and held over it;
     all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y),
     SX function dfdx(x, u))."""
+    f, jac = _rhs_and_jacobian(rhs)
     nx = rhs.size1_in(0)
-    nu = rhs.size1_in(1)
-    xs = ca.SX.sym("x", nx)
-    us = ca.SX.sym("u", nu)
-    fx = rhs(xs, us, ca.DM.zeros(0))
-    f = ca.Function("f", [xs, us], [fx])
-    jac = ca.Function("dfdx", [xs, us], [ca.jacobian(fx, xs)])
     h = period / substeps
     x0 = ca.SX.sym("x0", nx)
     ny = 12 if spool is not None else 0
@@ -477,8 +459,7 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
     g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
     xc, yn = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
-    opts = ({"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}}
-            if settings.jit else {})
+    opts = _JIT_OPTS if settings.jit else {}
     zn = z_next if nz else ca.SX.zeros(0)
     one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi], [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw)],
                       opts)

@@ -18,7 +18,8 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import acceleration_gain, hydraulic_stiffness, phase_lag_design, velocity_gain
+from dynamics.control.gains import (acceleration_gain, hydraulic_stiffness, kp_rule_of_thumb, phase_lag_design,
+                                    velocity_gain)
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
 if TYPE_CHECKING:
@@ -30,12 +31,16 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class LegPlantEstimate:
     """Per-leg linear plant figures at the reference start: K_qa extending / retracting [m/s per
-    unit command], hydraulic natural frequency omega_n [rad/s], damping ratio delta_n."""
+    unit command], hydraulic natural frequency omega_n [rad/s], damping ratio delta_n; the
+    leg-space mass matrix M* (6, 6) [kg] and the oil-column stiffnesses k_h (6,) [N/m] they
+    come from."""
 
     k_qa_out: np.ndarray
     k_qa_in: np.ndarray
     omega_n: np.ndarray
     damping: np.ndarray
+    mass_matrix: np.ndarray
+    stiffness: np.ndarray
 
 
 def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0.05) -> LegPlantEstimate:
@@ -53,9 +58,10 @@ def estimate_leg_plant(ctx: ControlContext, ref0: np.ndarray, damping: float = 0
     kq_out = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], True)) for i in range(6)])
     kq_in = np.array([float(velocity_gain(ctx.cylinder, ctx.valve, ctx.supply, F0[i], False)) for i in range(6)])
     kh = np.array([float(hydraulic_stiffness(ctx.cylinder, x0[i])) for i in range(6)])
-    lam = np.linalg.eigvals(np.linalg.solve(np.asarray(Ms), np.diag(kh)))
+    Ms = np.asarray(Ms)
+    lam = np.linalg.eigvals(np.linalg.solve(Ms, np.diag(kh)))
     wn = np.sort(np.sqrt(np.abs(lam.real)))
-    return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping))
+    return LegPlantEstimate(kq_out, kq_in, wn, np.full(6, damping), Ms, kh)
 
 
 def _dir(u, pos, neg):
@@ -107,8 +113,8 @@ def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = N
     """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
     est = estimate_leg_plant(ctx, ref0, damping)
     if kp is None:
-        kp_out = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_out)
-        kp_in = 2.0 * est.damping * est.omega_n[0] / (3.0 * est.k_qa_in)
+        kp_out = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_out)
+        kp_in = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_in)
     else:
         kp_out = kp_in = kp
     return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)

@@ -148,10 +148,8 @@ def _links(j: Job) -> dict:
 
 
 def status_of(j: Job) -> dict:
-    return {"id": j.id, "kind": j.kind, "state": j.state, "progress": j.progress, "stage": j.stage,
-            "created_at": j.created_at, "started_at": j.started_at, "finished_at": j.finished_at,
-            "updated_at": j.updated_at, "attempts": j.attempts, "summary": j.summary, "error": j.error,
-            "batch_id": j.batch_id, "links": _links(j)}
+    """The JobStatus of a job: its fields of that name (the model's order) and the links."""
+    return {**{k: getattr(j, k) for k in JobStatus.model_fields if k != "links"}, "links": _links(j)}
 
 
 def _loc(e: dict) -> str:

@@ -171,14 +171,10 @@ def _validation_error(err: ValidationError, prefix: str) -> ApiError:
 
 
 def _stiffplan_error(e) -> ApiError:
-    try:
-        from service.errors import error_body, http_status
-        b = error_body(e)
-        return ApiError(http_status(e), b.get("code", "error"), b.get("message", str(e)), b.get("field"),
-                        b.get("line"))
-    except ImportError:  # pragma: no cover - before service.errors lands
-        status = 422 if getattr(e, "code", "") in ("invalid_input", "unreachable", "limit_violation") else 500
-        return ApiError(status, e.code, str(e), getattr(e, "field", None), getattr(e, "line", None))
+    """A library error as the API's error (status and body from service.errors)."""
+    from service.errors import error_body, http_status
+    b = error_body(e)
+    return ApiError(http_status(e), b["code"], b["message"], b["field"], b["line"])
 
 
 def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: Limits) -> dict:

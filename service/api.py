@@ -619,19 +619,12 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
               response_model=JobAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
     def submit_simulation(sub: SimulationSubmission, idempotency_key: str | None = Header(None)):
         """Queue a closed-loop simulation (`stiffplan simulate`) of a plan's trajectory."""
-        from dynamics.control.registry import controller_names
         from dynamics.errors import StiffplanError
-        from planner.validate import DISTURBANCES
-        from service.tasks import resolve_robot
+        from service.tasks import check_simulation_options, resolve_robot
         if (sub.plan_id is None) == (sub.trajectory_csv is None):
             raise ApiError(422, "invalid_input", "give exactly one of plan_id and trajectory_csv", "plan_id")
-        if sub.controller not in controller_names():
-            raise ApiError(422, "invalid_input", f"controller: {sub.controller!r} is not a controller; allowed: "
-                           f"{', '.join(controller_names())}", "controller")
-        if sub.disturbance not in DISTURBANCES:
-            raise ApiError(422, "invalid_input", f"disturbance: {sub.disturbance!r}; allowed: "
-                           f"{', '.join(DISTURBANCES)}", "disturbance")
         try:
+            check_simulation_options(sub.controller, sub.disturbance)
             resolve_robot(sub.robot)
         except StiffplanError as e:
             raise _stiffplan_error(e) from None

@@ -175,6 +175,19 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
             "method": list(r.method), "nfev": r.nfev}
 
 
+def check_simulation_options(controller: str, disturbance: str) -> None:
+    """The controller and disturbance of a simulation job are known names; raises InputError
+    naming the field and the allowed values (the API before queueing, the task before running)."""
+    from dynamics.control.registry import controller_names
+    from dynamics.errors import InputError
+    from planner.validate import DISTURBANCES
+    if controller not in controller_names():
+        raise InputError(f"controller: {controller!r} is not a controller; allowed: "
+                         f"{', '.join(controller_names())}", field="controller")
+    if disturbance not in DISTURBANCES:
+        raise InputError(f"disturbance: {disturbance!r}; allowed: {', '.join(DISTURBANCES)}", field="disturbance")
+
+
 def run_simulation(payload: dict, progress: ProgressFn | None = None,
                    cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
     """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
@@ -183,16 +196,9 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
     import tempfile
     from pathlib import Path
 
-    from dynamics.control.registry import controller_names
-    from dynamics.errors import InputError
     from dynamics.trajectory_io import read_trajectory_csv
-    from planner.validate import DISTURBANCES, ValidationSettings, validate_trajectory, write_validation_plots
-    if payload["controller"] not in controller_names():
-        raise InputError(f"controller: {payload['controller']!r} is not a controller; allowed: "
-                         f"{', '.join(controller_names())}", field="controller")
-    if payload["disturbance"] not in DISTURBANCES:
-        raise InputError(f"disturbance: {payload['disturbance']!r}; allowed: {', '.join(DISTURBANCES)}",
-                         field="disturbance")
+    from planner.validate import ValidationSettings, validate_trajectory, write_validation_plots
+    check_simulation_options(payload["controller"], payload["disturbance"])
     rb = resolve_robot(payload["robot"])
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
     with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:

@@ -57,11 +57,8 @@ def error_of(exc: BaseException) -> dict:
     """A JSON error body for an exception raised by a task."""
     from dynamics.errors import StiffplanError
     if isinstance(exc, StiffplanError):
-        try:
-            from service.errors import error_body
-            return error_body(exc)
-        except ImportError:  # pragma: no cover - before service.errors exists
-            return _error(exc.code, str(exc), getattr(exc, "field", None), getattr(exc, "line", None))
+        from service.errors import error_body
+        return error_body(exc)
     return _error("internal_error", f"{type(exc).__name__}: {exc}")
 
 

@@ -26,7 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from service.config import Limits, ServiceConfig, key_ok
 from service.executors import DaskBackend, ProcessBackend
 from service.maps import StiffnessMapRequest
-from service.store import IdempotencyConflict, Job, JobStore
+from service.store import STATES, IdempotencyConflict, Job, JobStore
 
 log = logging.getLogger("stiffplan.service")
 
@@ -71,7 +71,7 @@ class JobAccepted(BaseModel):
 class JobStatus(BaseModel):
     id: str
     kind: str
-    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    state: Literal[STATES]  # the store's states, in their order
     progress: float
     stage: str | None
     created_at: str | None
@@ -608,8 +608,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         if len(batch_id) > 64 or not store().batch_exists(batch_id):
             raise ApiError(404, "not_found", f"no batch {batch_id!r}", "id")
         jobs = store().batch_jobs(batch_id)
-        counts = {s: sum(j.state == s for j in jobs) for s in ("queued", "running", "succeeded", "failed",
-                                                               "cancelled")}
+        counts = {s: sum(j.state == s for j in jobs) for s in STATES}
         st = "running" if counts["running"] or (counts["queued"] and len(jobs) > counts["queued"]) else \
             "queued" if counts["queued"] else "finished"
         return {"id": batch_id, "state": st, "counts": counts, "jobs": [status_of(j) for j in jobs]}

@@ -156,6 +156,11 @@ def _loc(e: dict) -> str:
     return ".".join(str(x) for x in e.get("loc", ()) if x != "body") or None
 
 
+def _idempotency_conflict() -> ApiError:
+    return ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
+                    "Idempotency-Key")
+
+
 def _validation_error(err: ValidationError, prefix: str) -> ApiError:
     errs = err.errors()
     first = errs[0]
@@ -365,8 +370,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             j, created = store().create(kind, payload, idempotency_key=key)
         except IdempotencyConflict:
-            raise ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
-                           "Idempotency-Key") from None
+            raise _idempotency_conflict() from None
         return accepted(j, base, created)
 
     # ------------------------------------------------------------------ pages and health
@@ -595,8 +599,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             bid, jobs, created = store().create_batch(items, idempotency_key=idempotency_key)
         except IdempotencyConflict:
-            raise ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
-                           "Idempotency-Key") from None
+            raise _idempotency_conflict() from None
         supervisor().wake()
         return JSONResponse({"id": bid, "jobs": [{"id": j.id, "state": j.state} for j in jobs]}, status_code=202,
                             headers={"Location": f"/v1/batches/{bid}"})

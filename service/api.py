@@ -519,6 +519,11 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
             raise ApiError(404, "not_found", f"job {job_id} has no {name}", "name")
         return a
 
+    def served(job_id: str, kind: str, name: str) -> Response:
+        """A succeeded job's artefact as a response of the media type it was stored with."""
+        media, data = artefact(job_id, kind, name)
+        return Response(data, media_type=media)
+
     @app.get("/v1/plans/{job_id}/trajectory", tags=["plans"],
              responses={200: {"content": {"text/csv": {}, "application/json": {}}}, 404: {"model": ErrorBody},
                         409: {"model": ErrorBody}})
@@ -533,8 +538,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
                                                                         409: {"model": ErrorBody}})
     def plan_metadata(job_id: str):
         """The metadata JSON the CLI writes beside the CSV."""
-        media, data = artefact(job_id, "plan", "metadata.json")
-        return Response(data, media_type="application/json")
+        return served(job_id, "plan", "metadata.json")
 
     @app.get("/v1/plans/{job_id}/plots", tags=["plans"])
     def plot_list(job_id: str) -> dict:
@@ -547,15 +551,13 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={200: {"content": {"image/png": {}}}, 404: {"model": ErrorBody}})
     def plot(job_id: str, name: str):
         """One plot (PNG)."""
-        media, data = artefact(job_id, "plan", f"plots/{name}.png")
-        return Response(data, media_type="image/png")
+        return served(job_id, "plan", f"plots/{name}.png")
 
     @app.get("/v1/plans/{job_id}/report", tags=["plans"], response_class=HTMLResponse,
              responses={404: {"model": ErrorBody}})
     def report(job_id: str):
         """The plan's report (HTML)."""
-        media, data = artefact(job_id, "plan", "report.html")
-        return HTMLResponse(data)
+        return served(job_id, "plan", "report.html")
 
     async def _cancel(job_id: str, kind: str):
         from starlette.concurrency import run_in_threadpool
@@ -648,7 +650,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def simulation_result(job_id: str):
         """The validation JSON (tracking, tool error, valve saturation, pressures, pass or fail)."""
-        return Response(artefact(job_id, "simulation", "validation.json")[1], media_type="application/json")
+        return served(job_id, "simulation", "validation.json")
 
     @app.delete("/v1/simulations/{job_id}", tags=["simulations"], dependencies=[Depends(require_key)],
                 response_model=JobStatus, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
@@ -685,14 +687,12 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def map_json(job_id: str):
         """The grid (x, y in mm), the best index per point (row-major index[i_y][i_x]) and the joints."""
-        media, data = artefact(job_id, "stiffness_map", "map.json")
-        return Response(data, media_type="application/json")
+        return served(job_id, "stiffness_map", "map.json")
 
     @app.get("/v1/stiffness-maps/{job_id}/map.png", tags=["stiffness maps"],
              responses={200: {"content": {"image/png": {}}}, 404: {"model": ErrorBody}})
     def map_png(job_id: str):
-        media, data = artefact(job_id, "stiffness_map", "map.png")
-        return Response(data, media_type="image/png")
+        return served(job_id, "stiffness_map", "map.png")
 
     @app.delete("/v1/stiffness-maps/{job_id}", tags=["stiffness maps"], dependencies=[Depends(require_key)],
                 response_model=JobStatus, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})

@@ -198,7 +198,7 @@ def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: 
                            f"{limits.max_input_waypoints} are accepted", "path")
     check = {k: v for k, v in options.items() if k != "force"}
     try:
-        _, wp = check_plan({"robot": robot, "path": path_payload, "options": check})
+        wp = check_plan({"robot": robot, "path": path_payload, "options": check})
     except StiffplanError as e:
         err = _stiffplan_error(e)
         from service.usecases import PlanOptions

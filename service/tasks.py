@@ -92,13 +92,11 @@ def plan_request(payload: dict) -> PlanRequest:
                        allow_robot_files=False)
 
 
-def check_plan(payload: dict) -> tuple[PlanRequest, ToolPath]:
+def check_plan(payload: dict) -> ToolPath:
     """Everything the library checks before planning (robot, options, path, size guard), without
-    planning: (request, discretised waypoints). Raises the library's InputError."""
+    planning: the discretised waypoints. Raises the library's InputError."""
     from service.usecases import prepare
-    req = plan_request(payload)
-    robot, wp, settings = prepare(req)
-    return req, wp
+    return prepare(plan_request(payload))[1]
 
 
 def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[float], load: float) -> dict:

@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.config import Limits, ServiceConfig, key_ok
+from service.errors import error_dict
 from service.executors import DaskBackend, ProcessBackend
 from service.maps import StiffnessMapRequest
 from service.store import STATES, IdempotencyConflict, Job, JobStore
@@ -37,10 +38,6 @@ class ApiError(Exception):
         super().__init__(message)
         self.status, self.code, self.message, self.field, self.line = status, code, message, field, line
         self.headers = headers
-
-
-def _body(code, message, field=None, line=None) -> dict:
-    return {"code": code, "message": message, "field": field, "line": line}
 
 
 # ----------------------------------------------------------------------------- models
@@ -268,7 +265,7 @@ class _BodyLimit:
             await self._refuse(send, seen[0])
 
     async def _refuse(self, send, n):
-        body = json.dumps(_body("too_large", f"request body of {n} bytes; at most {self.limit} are accepted"
+        body = json.dumps(error_dict("too_large", f"request body of {n} bytes; at most {self.limit} are accepted"
                                 if n >= 0 else "invalid Content-Length")).encode()
         await send({"type": "http.response.start", "status": 413 if n >= 0 else 400,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
@@ -320,25 +317,25 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
 
     @app.exception_handler(ApiError)
     async def _api_error(request, exc: ApiError):
-        return JSONResponse(_body(exc.code, exc.message, exc.field, exc.line), status_code=exc.status,
+        return JSONResponse(error_dict(exc.code, exc.message, exc.field, exc.line), status_code=exc.status,
                             headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _req_error(request, exc: RequestValidationError):
         errs = exc.errors()
         msg = "; ".join(f"{_loc(e) or 'body'}: {e.get('msg')}" for e in errs[:5])
-        return JSONResponse(_body("invalid_input", msg, _loc(errs[0]) if errs else None), status_code=422)
+        return JSONResponse(error_dict("invalid_input", msg, _loc(errs[0]) if errs else None), status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request, exc: StarletteHTTPException):
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
-        return JSONResponse(_body(code, str(exc.detail)), status_code=exc.status_code,
+        return JSONResponse(error_dict(code, str(exc.detail)), status_code=exc.status_code,
                             headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
     async def _internal(request, exc: Exception):  # pragma: no cover - a bug, logged
         log.exception("internal error on %s", request.url.path)
-        return JSONResponse(_body("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
+        return JSONResponse(error_dict("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
 
     def require_key(x_api_key: str | None = Header(None, description="API key"),
                     authorization: str | None = Header(None)):
@@ -390,10 +387,10 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             store().ping()
         except Exception as e:  # noqa: BLE001
-            return JSONResponse(_body("not_ready", f"database: {e}"), status_code=503)
+            return JSONResponse(error_dict("not_ready", f"database: {e}"), status_code=503)
         sup = supervisor()
         if not sup.ready():
-            return JSONResponse(_body("not_ready", "no worker is ready yet"), status_code=503)
+            return JSONResponse(error_dict("not_ready", "no worker is ready yet"), status_code=503)
         return {"status": "ready", "executor": sup.backend.describe(),
                 "queued": store().count("queued"), "running": store().count("running")}
 

@@ -51,8 +51,13 @@ def message(err: BaseException) -> str:
     return str(err)
 
 
+def error_dict(code: str, message: str, field: str | None = None, line: int | None = None) -> dict:
+    """The JSON error body {"code", "message", "field", "line"} (HTTP answers, stored job errors)."""
+    return {"code": code, "message": message, "field": field, "line": line}
+
+
 def error_body(err: BaseException) -> dict:
     """JSON body of an HTTP error: {"code", "message", "field", "line"}."""
     code = getattr(err, "code", "internal_error") if isinstance(err, StiffplanError) else "internal_error"
-    return {"code": code, "message": message(err) if is_user_error(err) else "internal error",
-            "field": getattr(err, "field", None), "line": getattr(err, "line", None)}
+    return error_dict(code, message(err) if is_user_error(err) else "internal error", getattr(err, "field", None),
+                      getattr(err, "line", None))

@@ -33,6 +33,7 @@ from multiprocessing.connection import wait as mp_wait
 from multiprocessing.synchronize import Event as EventType
 from typing import Any
 
+from service.errors import error_dict
 from service.store import JobStore
 
 log = logging.getLogger("stiffplan.service")
@@ -49,17 +50,13 @@ class Task:
     payload: dict
 
 
-def _error(code: str, message: str, field: str | None = None, line: int | None = None) -> dict:
-    return {"code": code, "message": message, "field": field, "line": line}
-
-
 def error_of(exc: BaseException) -> dict:
     """A JSON error body for an exception raised by a task."""
     from dynamics.errors import StiffplanError
     if isinstance(exc, StiffplanError):
         from service.errors import error_body
         return error_body(exc)
-    return _error("internal_error", f"{type(exc).__name__}: {exc}")
+    return error_dict("internal_error", f"{type(exc).__name__}: {exc}")
 
 
 # ----------------------------------------------------------------------------- worker process
@@ -221,7 +218,7 @@ class ProcessBackend:
                     if w.deadline is not None:
                         out.append(("cancelled", tid))
                     else:
-                        out.append(("error", tid, _error(
+                        out.append(("error", tid, error_dict(
                             "worker_died", f"the worker process stopped (exit code {w.proc.exitcode}) "
                                            "while running this task")))
                 w.stop(hard=True)
@@ -505,7 +502,7 @@ class Supervisor:
         elif a.kind == "stiffness_map":
             a.pending.append(Task(f"{a.job_id}.anchor", a.job_id, "map_anchor", a.payload))
         else:
-            self._finish_error(a, _error("internal_error", f"unknown job kind {a.kind!r}"))
+            self._finish_error(a, error_dict("internal_error", f"unknown job kind {a.kind!r}"))
         a.n_tasks = len(a.pending)
 
     def _next_pending(self) -> Task | None:
@@ -552,13 +549,13 @@ class Supervisor:
                 self._map_result(a, tid, result)
         except Exception as e:  # noqa: BLE001 - a result that cannot be stored fails its job
             log.exception("storing the result of %s failed", tid)
-            self._finish_error(a, _error("internal_error", f"storing the result failed: {e}"))
+            self._finish_error(a, error_dict("internal_error", f"storing the result failed: {e}"))
 
     def _map_result(self, a: _Active, tid: str, result: dict) -> None:
         p = a.payload
         if tid.endswith(".anchor"):
             if not result["success"]:
-                self._finish_error(a, _error("unreachable", f"stiffness map: {result['message']}", "center_mm"))
+                self._finish_error(a, error_dict("unreachable", f"stiffness map: {result['message']}", "center_mm"))
                 return
             a.anchor = result
             total = p["points_per_side"] ** 2
@@ -587,7 +584,7 @@ class Supervisor:
         for job_id in ids:
             a = self.active.get(job_id)
             if a is None:  # running in the store but not here (should not happen): stop it there
-                self.store.fail(job_id, _error("cancelled", "cancelled"), state="cancelled")
+                self.store.fail(job_id, error_dict("cancelled", "cancelled"), state="cancelled")
             elif not a.cancelling:
                 self._cancel_job(a)
 
@@ -602,7 +599,7 @@ class Supervisor:
             self.backend.cancel(tid)
 
     def _finish_cancelled(self, a: _Active) -> None:
-        self.store.fail(a.job_id, _error("cancelled", "cancelled by the client"), state="cancelled")
+        self.store.fail(a.job_id, error_dict("cancelled", "cancelled by the client"), state="cancelled")
         self._drop(a)
 
     def _finish_error(self, a: _Active, body: dict) -> None:

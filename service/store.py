@@ -31,6 +31,7 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
+from service.errors import error_dict
 
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL_STATES = ("succeeded", "failed", "cancelled")
@@ -339,8 +340,7 @@ class JobStore:
             s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "queued")
                       .values(state="cancelled", stage="cancelled", finished_at=t, updated_at=t,
                               cancel_requested=True,
-                              error_json=json.dumps({"code": "cancelled", "message": "cancelled before it started",
-                                                     "field": None, "line": None})))
+                              error_json=json.dumps(error_dict("cancelled", "cancelled before it started"))))
             s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
                       .values(cancel_requested=True, updated_at=t))
             s.commit()
@@ -362,15 +362,14 @@ class JobStore:
             for r in s.scalars(select(JobRow).where(JobRow.state == "running")):
                 if r.cancel_requested:
                     r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
-                    r.error_json = json.dumps({"code": "cancelled", "message": "cancelled (the server stopped "
-                                               "while the job was being cancelled)", "field": None, "line": None})
+                    r.error_json = json.dumps(error_dict("cancelled", "cancelled (the server stopped while the job "
+                                                         "was being cancelled)"))
                     failed.append(r.id)
                 elif r.attempts >= MAX_ATTEMPTS:
                     r.state, r.stage, r.finished_at = "failed", "failed", t
-                    r.error_json = json.dumps({
-                        "code": "server_died", "field": None, "line": None,
-                        "message": f"the server stopped {r.attempts} times while running this job; "
-                                   "it is not retried again"})
+                    r.error_json = json.dumps(error_dict(
+                        "server_died", f"the server stopped {r.attempts} times while running this job; "
+                                       "it is not retried again"))
                     failed.append(r.id)
                 else:
                     r.state, r.stage, r.progress, r.started_at = "queued", "queued (server restarted)", 0.0, None

@@ -149,7 +149,7 @@ def status_of(j: Job) -> dict:
     return {**{k: getattr(j, k) for k in JobStatus.model_fields if k != "links"}, "links": _links(j)}
 
 
-def _loc(e: dict) -> str:
+def _loc(e: dict) -> str | None:
     return ".".join(str(x) for x in e.get("loc", ()) if x != "body") or None
 
 

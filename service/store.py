@@ -124,10 +124,12 @@ class Job:
 
 
 def _snap(r: JobRow) -> Job:
-    return Job(r.id, r.kind, r.state, float(r.progress or 0.0), r.stage, iso(r.created_at), iso(r.started_at),
-               iso(r.finished_at), iso(r.updated_at), json.loads(r.input_json), int(r.attempts or 0),
-               bool(r.cancel_requested), json.loads(r.summary_json) if r.summary_json else None,
-               json.loads(r.error_json) if r.error_json else None, r.batch_id)
+    return Job(id=r.id, kind=r.kind, state=r.state, progress=float(r.progress or 0.0), stage=r.stage,
+               created_at=iso(r.created_at), started_at=iso(r.started_at), finished_at=iso(r.finished_at),
+               updated_at=iso(r.updated_at), input=json.loads(r.input_json), attempts=int(r.attempts or 0),
+               cancel_requested=bool(r.cancel_requested),
+               summary=json.loads(r.summary_json) if r.summary_json else None,
+               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id)
 
 
 def request_hash(payload: Any) -> str:

@@ -195,29 +195,28 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
     from pathlib import Path
 
     from dynamics.trajectory_io import read_trajectory_csv
-    from planner.validate import ValidationSettings, validate_trajectory, write_validation_plots
+    from planner.validate import (ValidationSettings, render_validation_plots, validate_trajectory,
+                                  validation_json_text)
     check_simulation_options(payload["controller"], payload["disturbance"])
     rb = resolve_robot(payload["robot"])
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
-    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:
+    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:  # the reader takes a file
         f = Path(d) / "trajectory.csv"
         f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
         traj = read_trajectory_csv(f, rb.full_joint_names, types)
-        settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
+    settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
 
-        def prog(done: int, total: int) -> None:
-            if cancel is not None and cancel():
-                from dynamics.errors import Cancelled
-                raise Cancelled("simulation cancelled")
-            if progress is not None:
-                progress("simulating", done / max(total, 1))
+    def prog(done: int, total: int) -> None:
+        if cancel is not None and cancel():
+            from dynamics.errors import Cancelled
+            raise Cancelled("simulation cancelled")
+        if progress is not None:
+            progress("simulating", done / max(total, 1))
 
-        rep = validate_trajectory(rb, traj, settings, progress=prog)
-        pngs = write_validation_plots(rep, Path(d) / "plots")
-        # the validation JSON as `stiffplan simulate --out` writes it (planner.validate.write_validation_json
-        # content; written here from the report because that writer needs a file path)
-        arts = [("validation.json", "application/json", json.dumps(rep.to_dict(), indent=2).encode())]
-        arts += [(f"plots/{p.stem}.png", "image/png", p.read_bytes()) for p in pngs]
+    rep = validate_trajectory(rb, traj, settings, progress=prog)
+    # the validation JSON and plots as `stiffplan simulate --out/--plots` writes them
+    arts = [("validation.json", "application/json", validation_json_text(rep).encode())]
+    arts += [(f"plots/{name}.png", "image/png", png) for name, png in render_validation_plots(rep).items()]
     summary = json.loads(json.dumps({k: v for k, v in rep.to_dict().items()
                                      if not isinstance(v, (list, dict)) or k == "max_leg_error_per_leg_m"},
                                     default=float))

@@ -191,12 +191,8 @@ class PlanArtefacts:
         from planner.output import render_plots
         plots = render_plots(self.result, self.robot)
         if self.validation is not None:
-            import tempfile
-
-            from planner.validate import write_validation_plots
-            with tempfile.TemporaryDirectory() as tmp:
-                for p in write_validation_plots(self.validation, tmp):
-                    plots[f"validation_{Path(p).stem}"] = Path(p).read_bytes()
+            from planner.validate import render_validation_plots
+            plots.update({f"validation_{name}": png for name, png in render_validation_plots(self.validation).items()})
         return plots
 
 

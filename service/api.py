@@ -24,9 +24,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.config import Limits, ServiceConfig, key_ok
+from service.errors import error_dict
 from service.executors import DaskBackend, ProcessBackend
 from service.maps import StiffnessMapRequest
-from service.store import IdempotencyConflict, Job, JobStore
+from service.store import STATES, IdempotencyConflict, Job, JobStore
 
 log = logging.getLogger("stiffplan.service")
 
@@ -37,10 +38,6 @@ class ApiError(Exception):
         super().__init__(message)
         self.status, self.code, self.message, self.field, self.line = status, code, message, field, line
         self.headers = headers
-
-
-def _body(code, message, field=None, line=None) -> dict:
-    return {"code": code, "message": message, "field": field, "line": line}
 
 
 # ----------------------------------------------------------------------------- models
@@ -71,7 +68,7 @@ class JobAccepted(BaseModel):
 class JobStatus(BaseModel):
     id: str
     kind: str
-    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    state: Literal[STATES]  # the store's states, in their order
     progress: float
     stage: str | None
     created_at: str | None
@@ -148,14 +145,17 @@ def _links(j: Job) -> dict:
 
 
 def status_of(j: Job) -> dict:
-    return {"id": j.id, "kind": j.kind, "state": j.state, "progress": j.progress, "stage": j.stage,
-            "created_at": j.created_at, "started_at": j.started_at, "finished_at": j.finished_at,
-            "updated_at": j.updated_at, "attempts": j.attempts, "summary": j.summary, "error": j.error,
-            "batch_id": j.batch_id, "links": _links(j)}
+    """The JobStatus of a job: its fields of that name (the model's order) and the links."""
+    return {**{k: getattr(j, k) for k in JobStatus.model_fields if k != "links"}, "links": _links(j)}
 
 
-def _loc(e: dict) -> str:
+def _loc(e: dict) -> str | None:
     return ".".join(str(x) for x in e.get("loc", ()) if x != "body") or None
+
+
+def _idempotency_conflict() -> ApiError:
+    return ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
+                    "Idempotency-Key")
 
 
 def _validation_error(err: ValidationError, prefix: str) -> ApiError:
@@ -173,14 +173,10 @@ def _validation_error(err: ValidationError, prefix: str) -> ApiError:
 
 
 def _stiffplan_error(e) -> ApiError:
-    try:
-        from service.errors import error_body, http_status
-        b = error_body(e)
-        return ApiError(http_status(e), b.get("code", "error"), b.get("message", str(e)), b.get("field"),
-                        b.get("line"))
-    except ImportError:  # pragma: no cover - before service.errors lands
-        status = 422 if getattr(e, "code", "") in ("invalid_input", "unreachable", "limit_violation") else 500
-        return ApiError(status, e.code, str(e), getattr(e, "field", None), getattr(e, "line", None))
+    """A library error as the API's error (status and body from service.errors)."""
+    from service.errors import error_body, http_status
+    b = error_body(e)
+    return ApiError(http_status(e), b["code"], b["message"], b["field"], b["line"])
 
 
 def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: Limits) -> dict:
@@ -199,7 +195,7 @@ def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: 
                            f"{limits.max_input_waypoints} are accepted", "path")
     check = {k: v for k, v in options.items() if k != "force"}
     try:
-        _, wp = check_plan({"robot": robot, "path": path_payload, "options": check})
+        wp = check_plan({"robot": robot, "path": path_payload, "options": check})
     except StiffplanError as e:
         err = _stiffplan_error(e)
         from service.usecases import PlanOptions
@@ -269,7 +265,7 @@ class _BodyLimit:
             await self._refuse(send, seen[0])
 
     async def _refuse(self, send, n):
-        body = json.dumps(_body("too_large", f"request body of {n} bytes; at most {self.limit} are accepted"
+        body = json.dumps(error_dict("too_large", f"request body of {n} bytes; at most {self.limit} are accepted"
                                 if n >= 0 else "invalid Content-Length")).encode()
         await send({"type": "http.response.start", "status": 413 if n >= 0 else 400,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
@@ -321,25 +317,25 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
 
     @app.exception_handler(ApiError)
     async def _api_error(request, exc: ApiError):
-        return JSONResponse(_body(exc.code, exc.message, exc.field, exc.line), status_code=exc.status,
+        return JSONResponse(error_dict(exc.code, exc.message, exc.field, exc.line), status_code=exc.status,
                             headers=exc.headers)
 
     @app.exception_handler(RequestValidationError)
     async def _req_error(request, exc: RequestValidationError):
         errs = exc.errors()
         msg = "; ".join(f"{_loc(e) or 'body'}: {e.get('msg')}" for e in errs[:5])
-        return JSONResponse(_body("invalid_input", msg, _loc(errs[0]) if errs else None), status_code=422)
+        return JSONResponse(error_dict("invalid_input", msg, _loc(errs[0]) if errs else None), status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request, exc: StarletteHTTPException):
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
-        return JSONResponse(_body(code, str(exc.detail)), status_code=exc.status_code,
+        return JSONResponse(error_dict(code, str(exc.detail)), status_code=exc.status_code,
                             headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
     async def _internal(request, exc: Exception):  # pragma: no cover - a bug, logged
         log.exception("internal error on %s", request.url.path)
-        return JSONResponse(_body("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
+        return JSONResponse(error_dict("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
 
     def require_key(x_api_key: str | None = Header(None, description="API key"),
                     authorization: str | None = Header(None)):
@@ -371,8 +367,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             j, created = store().create(kind, payload, idempotency_key=key)
         except IdempotencyConflict:
-            raise ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
-                           "Idempotency-Key") from None
+            raise _idempotency_conflict() from None
         return accepted(j, base, created)
 
     # ------------------------------------------------------------------ pages and health
@@ -392,10 +387,10 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             store().ping()
         except Exception as e:  # noqa: BLE001
-            return JSONResponse(_body("not_ready", f"database: {e}"), status_code=503)
+            return JSONResponse(error_dict("not_ready", f"database: {e}"), status_code=503)
         sup = supervisor()
         if not sup.ready():
-            return JSONResponse(_body("not_ready", "no worker is ready yet"), status_code=503)
+            return JSONResponse(error_dict("not_ready", "no worker is ready yet"), status_code=503)
         return {"status": "ready", "executor": sup.backend.describe(),
                 "queued": store().count("queued"), "running": store().count("running")}
 
@@ -521,6 +516,11 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
             raise ApiError(404, "not_found", f"job {job_id} has no {name}", "name")
         return a
 
+    def served(job_id: str, kind: str, name: str) -> Response:
+        """A succeeded job's artefact as a response of the media type it was stored with."""
+        media, data = artefact(job_id, kind, name)
+        return Response(data, media_type=media)
+
     @app.get("/v1/plans/{job_id}/trajectory", tags=["plans"],
              responses={200: {"content": {"text/csv": {}, "application/json": {}}}, 404: {"model": ErrorBody},
                         409: {"model": ErrorBody}})
@@ -535,8 +535,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
                                                                         409: {"model": ErrorBody}})
     def plan_metadata(job_id: str):
         """The metadata JSON the CLI writes beside the CSV."""
-        media, data = artefact(job_id, "plan", "metadata.json")
-        return Response(data, media_type="application/json")
+        return served(job_id, "plan", "metadata.json")
 
     @app.get("/v1/plans/{job_id}/plots", tags=["plans"])
     def plot_list(job_id: str) -> dict:
@@ -549,15 +548,13 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={200: {"content": {"image/png": {}}}, 404: {"model": ErrorBody}})
     def plot(job_id: str, name: str):
         """One plot (PNG)."""
-        media, data = artefact(job_id, "plan", f"plots/{name}.png")
-        return Response(data, media_type="image/png")
+        return served(job_id, "plan", f"plots/{name}.png")
 
     @app.get("/v1/plans/{job_id}/report", tags=["plans"], response_class=HTMLResponse,
              responses={404: {"model": ErrorBody}})
     def report(job_id: str):
         """The plan's report (HTML)."""
-        media, data = artefact(job_id, "plan", "report.html")
-        return HTMLResponse(data)
+        return served(job_id, "plan", "report.html")
 
     async def _cancel(job_id: str, kind: str):
         from starlette.concurrency import run_in_threadpool
@@ -601,8 +598,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         try:
             bid, jobs, created = store().create_batch(items, idempotency_key=idempotency_key)
         except IdempotencyConflict:
-            raise ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
-                           "Idempotency-Key") from None
+            raise _idempotency_conflict() from None
         supervisor().wake()
         return JSONResponse({"id": bid, "jobs": [{"id": j.id, "state": j.state} for j in jobs]}, status_code=202,
                             headers={"Location": f"/v1/batches/{bid}"})
@@ -614,8 +610,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         if len(batch_id) > 64 or not store().batch_exists(batch_id):
             raise ApiError(404, "not_found", f"no batch {batch_id!r}", "id")
         jobs = store().batch_jobs(batch_id)
-        counts = {s: sum(j.state == s for j in jobs) for s in ("queued", "running", "succeeded", "failed",
-                                                               "cancelled")}
+        counts = {s: sum(j.state == s for j in jobs) for s in STATES}
         st = "running" if counts["running"] or (counts["queued"] and len(jobs) > counts["queued"]) else \
             "queued" if counts["queued"] else "finished"
         return {"id": batch_id, "state": st, "counts": counts, "jobs": [status_of(j) for j in jobs]}
@@ -625,19 +620,12 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
               response_model=JobAccepted, responses={409: {"model": ErrorBody}, 422: {"model": ErrorBody}})
     def submit_simulation(sub: SimulationSubmission, idempotency_key: str | None = Header(None)):
         """Queue a closed-loop simulation (`stiffplan simulate`) of a plan's trajectory."""
-        from dynamics.control.registry import controller_names
         from dynamics.errors import StiffplanError
-        from planner.validate import DISTURBANCES
-        from service.tasks import resolve_robot
+        from service.tasks import check_simulation_options, resolve_robot
         if (sub.plan_id is None) == (sub.trajectory_csv is None):
             raise ApiError(422, "invalid_input", "give exactly one of plan_id and trajectory_csv", "plan_id")
-        if sub.controller not in controller_names():
-            raise ApiError(422, "invalid_input", f"controller: {sub.controller!r} is not a controller; allowed: "
-                           f"{', '.join(controller_names())}", "controller")
-        if sub.disturbance not in DISTURBANCES:
-            raise ApiError(422, "invalid_input", f"disturbance: {sub.disturbance!r}; allowed: "
-                           f"{', '.join(DISTURBANCES)}", "disturbance")
         try:
+            check_simulation_options(sub.controller, sub.disturbance)
             resolve_robot(sub.robot)
         except StiffplanError as e:
             raise _stiffplan_error(e) from None
@@ -659,7 +647,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def simulation_result(job_id: str):
         """The validation JSON (tracking, tool error, valve saturation, pressures, pass or fail)."""
-        return Response(artefact(job_id, "simulation", "validation.json")[1], media_type="application/json")
+        return served(job_id, "simulation", "validation.json")
 
     @app.delete("/v1/simulations/{job_id}", tags=["simulations"], dependencies=[Depends(require_key)],
                 response_model=JobStatus, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
@@ -696,14 +684,12 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
              responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def map_json(job_id: str):
         """The grid (x, y in mm), the best index per point (row-major index[i_y][i_x]) and the joints."""
-        media, data = artefact(job_id, "stiffness_map", "map.json")
-        return Response(data, media_type="application/json")
+        return served(job_id, "stiffness_map", "map.json")
 
     @app.get("/v1/stiffness-maps/{job_id}/map.png", tags=["stiffness maps"],
              responses={200: {"content": {"image/png": {}}}, 404: {"model": ErrorBody}})
     def map_png(job_id: str):
-        media, data = artefact(job_id, "stiffness_map", "map.png")
-        return Response(data, media_type="image/png")
+        return served(job_id, "stiffness_map", "map.png")
 
     @app.delete("/v1/stiffness-maps/{job_id}", tags=["stiffness maps"], dependencies=[Depends(require_key)],
                 response_model=JobStatus, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})

@@ -31,6 +31,7 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
+from service.errors import error_dict
 
 STATES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL_STATES = ("succeeded", "failed", "cancelled")
@@ -123,10 +124,12 @@ class Job:
 
 
 def _snap(r: JobRow) -> Job:
-    return Job(r.id, r.kind, r.state, float(r.progress or 0.0), r.stage, iso(r.created_at), iso(r.started_at),
-               iso(r.finished_at), iso(r.updated_at), json.loads(r.input_json), int(r.attempts or 0),
-               bool(r.cancel_requested), json.loads(r.summary_json) if r.summary_json else None,
-               json.loads(r.error_json) if r.error_json else None, r.batch_id)
+    return Job(id=r.id, kind=r.kind, state=r.state, progress=float(r.progress or 0.0), stage=r.stage,
+               created_at=iso(r.created_at), started_at=iso(r.started_at), finished_at=iso(r.finished_at),
+               updated_at=iso(r.updated_at), input=json.loads(r.input_json), attempts=int(r.attempts or 0),
+               cancel_requested=bool(r.cancel_requested),
+               summary=json.loads(r.summary_json) if r.summary_json else None,
+               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id)
 
 
 def request_hash(payload: Any) -> str:
@@ -339,8 +342,7 @@ class JobStore:
             s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "queued")
                       .values(state="cancelled", stage="cancelled", finished_at=t, updated_at=t,
                               cancel_requested=True,
-                              error_json=json.dumps({"code": "cancelled", "message": "cancelled before it started",
-                                                     "field": None, "line": None})))
+                              error_json=json.dumps(error_dict("cancelled", "cancelled before it started"))))
             s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
                       .values(cancel_requested=True, updated_at=t))
             s.commit()
@@ -362,15 +364,14 @@ class JobStore:
             for r in s.scalars(select(JobRow).where(JobRow.state == "running")):
                 if r.cancel_requested:
                     r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
-                    r.error_json = json.dumps({"code": "cancelled", "message": "cancelled (the server stopped "
-                                               "while the job was being cancelled)", "field": None, "line": None})
+                    r.error_json = json.dumps(error_dict("cancelled", "cancelled (the server stopped while the job "
+                                                         "was being cancelled)"))
                     failed.append(r.id)
                 elif r.attempts >= MAX_ATTEMPTS:
                     r.state, r.stage, r.finished_at = "failed", "failed", t
-                    r.error_json = json.dumps({
-                        "code": "server_died", "field": None, "line": None,
-                        "message": f"the server stopped {r.attempts} times while running this job; "
-                                   "it is not retried again"})
+                    r.error_json = json.dumps(error_dict(
+                        "server_died", f"the server stopped {r.attempts} times while running this job; "
+                                       "it is not retried again"))
                     failed.append(r.id)
                 else:
                     r.state, r.stage, r.progress, r.started_at = "queued", "queued (server restarted)", 0.0, None

@@ -92,13 +92,11 @@ def plan_request(payload: dict) -> PlanRequest:
                        allow_robot_files=False)
 
 
-def check_plan(payload: dict) -> tuple[PlanRequest, ToolPath]:
+def check_plan(payload: dict) -> ToolPath:
     """Everything the library checks before planning (robot, options, path, size guard), without
-    planning: (request, discretised waypoints). Raises the library's InputError."""
+    planning: the discretised waypoints. Raises the library's InputError."""
     from service.usecases import prepare
-    req = plan_request(payload)
-    robot, wp, settings = prepare(req)
-    return req, wp
+    return prepare(plan_request(payload))[1]
 
 
 def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[float], load: float) -> dict:
@@ -175,6 +173,19 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
             "method": list(r.method), "nfev": r.nfev}
 
 
+def check_simulation_options(controller: str, disturbance: str) -> None:
+    """The controller and disturbance of a simulation job are known names; raises InputError
+    naming the field and the allowed values (the API before queueing, the task before running)."""
+    from dynamics.control.registry import controller_names
+    from dynamics.errors import InputError
+    from planner.validate import DISTURBANCES
+    if controller not in controller_names():
+        raise InputError(f"controller: {controller!r} is not a controller; allowed: "
+                         f"{', '.join(controller_names())}", field="controller")
+    if disturbance not in DISTURBANCES:
+        raise InputError(f"disturbance: {disturbance!r}; allowed: {', '.join(DISTURBANCES)}", field="disturbance")
+
+
 def run_simulation(payload: dict, progress: ProgressFn | None = None,
                    cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
     """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
@@ -183,37 +194,29 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
     import tempfile
     from pathlib import Path
 
-    from dynamics.control.registry import controller_names
-    from dynamics.errors import InputError
     from dynamics.trajectory_io import read_trajectory_csv
-    from planner.validate import DISTURBANCES, ValidationSettings, validate_trajectory, write_validation_plots
-    if payload["controller"] not in controller_names():
-        raise InputError(f"controller: {payload['controller']!r} is not a controller; allowed: "
-                         f"{', '.join(controller_names())}", field="controller")
-    if payload["disturbance"] not in DISTURBANCES:
-        raise InputError(f"disturbance: {payload['disturbance']!r}; allowed: {', '.join(DISTURBANCES)}",
-                         field="disturbance")
+    from planner.validate import (ValidationSettings, render_validation_plots, validate_trajectory,
+                                  validation_json_text)
+    check_simulation_options(payload["controller"], payload["disturbance"])
     rb = resolve_robot(payload["robot"])
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
-    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:
+    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:  # the reader takes a file
         f = Path(d) / "trajectory.csv"
         f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
         traj = read_trajectory_csv(f, rb.full_joint_names, types)
-        settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
+    settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
 
-        def prog(done: int, total: int) -> None:
-            if cancel is not None and cancel():
-                from dynamics.errors import Cancelled
-                raise Cancelled("simulation cancelled")
-            if progress is not None:
-                progress("simulating", done / max(total, 1))
+    def prog(done: int, total: int) -> None:
+        if cancel is not None and cancel():
+            from dynamics.errors import Cancelled
+            raise Cancelled("simulation cancelled")
+        if progress is not None:
+            progress("simulating", done / max(total, 1))
 
-        rep = validate_trajectory(rb, traj, settings, progress=prog)
-        pngs = write_validation_plots(rep, Path(d) / "plots")
-        # the validation JSON as `stiffplan simulate --out` writes it (planner.validate.write_validation_json
-        # content; written here from the report because that writer needs a file path)
-        arts = [("validation.json", "application/json", json.dumps(rep.to_dict(), indent=2).encode())]
-        arts += [(f"plots/{p.stem}.png", "image/png", p.read_bytes()) for p in pngs]
+    rep = validate_trajectory(rb, traj, settings, progress=prog)
+    # the validation JSON and plots as `stiffplan simulate --out/--plots` writes them
+    arts = [("validation.json", "application/json", validation_json_text(rep).encode())]
+    arts += [(f"plots/{name}.png", "image/png", png) for name, png in render_validation_plots(rep).items()]
     summary = json.loads(json.dumps({k: v for k, v in rep.to_dict().items()
                                      if not isinstance(v, (list, dict)) or k == "max_leg_error_per_leg_m"},
                                     default=float))

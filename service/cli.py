@@ -12,11 +12,16 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import typer
-from rich.console import Console
-from rich.text import Text
 
-from dynamics.errors import InputError
+from service.startup import defer_numpy_submodules
+
+defer_numpy_submodules()  # before anything imports scipy (see service/startup.py)
+
+import typer  # noqa: E402
+from rich.console import Console  # noqa: E402
+from rich.text import Text  # noqa: E402
+
+from dynamics.errors import InputError  # noqa: E402
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")

@@ -34,3 +34,27 @@ def test_heavy_packages_are_not_imported(code):
     assert "numpy" in loaded and "typer" in loaded  # the probe saw a real import
     assert not loaded & set(HEAVY), f"{code!r} imported {sorted(loaded & set(HEAVY))}"
 
+
+
+def test_numpy_submodules_are_deferred_and_still_work():
+    """After the command line's start-up, scipy's ``from numpy import *`` has not executed
+    numpy.f2py or numpy.testing (their own submodules are not loaded), and the first use of each
+    deferred module runs the real one: the same functions, the same results as an eager import."""
+    probe = (
+        "import sys, json\n"
+        "import service.cli, scipy.optimize, scipy.interpolate\n"
+        "before = sorted(m for m in ('numpy.f2py.f2py2e', 'numpy.testing._private', 'numpy.ma.core') "
+        "if m in sys.modules)\n"
+        "import numpy as np\n"
+        "np.testing.assert_allclose(np.ma.masked_array([1.0, 2.0, 4.0], [0, 1, 0]).sum(), 5.0)\n"
+        "print(json.dumps({'before': before, 'poly': float(np.polynomial.Polynomial([1, 2, 3])(2.0)),\n"
+        "                  'after': 'numpy.testing._private' in sys.modules and 'numpy.ma.core' in sys.modules,\n"
+        "                  'f2py': callable(np.f2py.run_main)}))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=120, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["before"] == []
+    assert got["poly"] == 1 + 2 * 2 + 3 * 4  # 1 + 2x + 3x^2 at x = 2
+    assert got["after"] and got["f2py"]

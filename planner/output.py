@@ -32,8 +32,8 @@ def joint_labels(result: PlanResult, robot: RobotDescription) -> list[str]:
         [f"leg{i + 1}_m" for i in range(6)]
 
 
-def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[list[str], np.ndarray]:
-    """Header and (K, C) array of the trajectory CSV, SI units in the column names:
+def trajectory_column_list(result: PlanResult, robot: RobotDescription) -> tuple[list[str], list[np.ndarray]]:
+    """Header and the columns (each of length K, SI units in the column names) of the trajectory CSV:
 
     t_s; segment (index into the metadata's segment_kinds: approach, path, relocation, retreat);
     s_m (path parameter on path samples, NaN elsewhere); the tool pose by forward kinematics
@@ -58,9 +58,16 @@ def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[lis
     accels = [n.replace("_m", "_m_s2").replace("_rad", "_rad_s2") for n in names]
     header = (["t_s", "segment", "s_m", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad", "tool_speed_m_s",
                "feed_m_s"] + names + rates + accels + ["index"] + [f"leg{i + 1}_margin_m" for i in range(6)])
-    data = np.column_stack([tr.t, tr.segment, tr.s, tool.positions, matrix_to_rpy(tool.rotations), speed, feed,
-                            tr.q, tr.qd, tr.qdd, idx, margin])
-    return header, data
+    blocks = [tr.t, tr.segment, tr.s, tool.positions, matrix_to_rpy(tool.rotations), speed, feed,
+              tr.q, tr.qd, tr.qdd, idx, margin]
+    columns = [c for b in blocks for c in (np.asarray(b, dtype=float).T if np.ndim(b) == 2 else [b])]
+    return header, columns
+
+
+def trajectory_columns(result: PlanResult, robot: RobotDescription) -> tuple[list[str], np.ndarray]:
+    """Header and (K, C) array of the trajectory CSV (the columns of :func:`trajectory_column_list`)."""
+    header, columns = trajectory_column_list(result, robot)
+    return header, np.column_stack(columns)
 
 
 # Decimals each trajectory-CSV column is rounded to, by the unit its name ends with (x_m, l1_m_s,
@@ -75,8 +82,9 @@ CSV_DECIMALS = {
 INDEX_DIGITS = 10  # significant digits of the index column's largest value (its unit depends on the index)
 
 
-def csv_decimals(header: list[str], data: np.ndarray) -> list[int | None]:
-    """Decimals each trajectory-CSV column is written with (None: the integer ``segment`` column).
+def csv_decimals(header: list[str], data: np.ndarray | list[np.ndarray]) -> list[int | None]:
+    """Decimals each trajectory-CSV column is written with (None: the integer ``segment`` column);
+    ``data`` is the (K, C) array or the list of C columns.
 
     A column named ``<quantity>_<unit>`` takes :data:`CSV_DECIMALS` [unit] (m, rad: 10; s: 9;
     m/s, rad/s, m/s^2, rad/s^2: 12). The ``index`` column, whose unit depends on the stiffness
@@ -87,7 +95,7 @@ def csv_decimals(header: list[str], data: np.ndarray) -> list[int | None]:
     (tests/test_trajectory_csv.py). The 17-digit noise of the arithmetic is not written.
     """
     out: list[int | None] = []
-    for name, col in zip(header, data.T):
+    for name, col in zip(header, data.T if isinstance(data, np.ndarray) else data):
         if name == "segment":
             out.append(None)
         elif name == "index":
@@ -107,12 +115,20 @@ def trajectory_frame(result: PlanResult, robot: RobotDescription) -> pl.DataFram
     column rounded to its :func:`csv_decimals` (``segment`` as integers; -0.0 written as 0.0)."""
     import polars as pl  # imported only where a CSV is written (~0.15 s)
 
-    header, data = trajectory_columns(result, robot)
-    decimals = csv_decimals(header, data)
-    scale = 10.0 ** np.array([0 if d is None else d for d in decimals])
-    rounded = np.rint(data * scale) / scale + 0.0  # np.round(x, d) column by column; + 0.0 turns -0.0 into 0.0
-    return pl.DataFrame({name: rounded[:, i].astype(np.int64) if d is None else rounded[:, i]
-                         for i, (name, d) in enumerate(zip(header, decimals))})
+    header, columns = trajectory_column_list(result, robot)
+    decimals = csv_decimals(header, columns)
+    frame = {}
+    for name, col, d in zip(header, columns, decimals):
+        if d is None:
+            frame[name] = np.asarray(col).astype(np.int64)
+        else:  # np.round(x, d), one contiguous column at a time; + 0.0 turns -0.0 into 0.0
+            scale = 10.0 ** d
+            r = np.multiply(col, scale)
+            np.rint(r, out=r)
+            np.divide(r, scale, out=r)
+            r += 0.0
+            frame[name] = r
+    return pl.DataFrame(frame)
 
 
 def write_trajectory_csv(result: PlanResult, robot: RobotDescription, target: str | Path | IO[bytes]) -> None:

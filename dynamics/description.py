@@ -293,6 +293,14 @@ class RobotDescription(_Model):
     home: list[float] | None = None  # serial joints (SI: m, rad) then six leg lengths (m)
     _source: str = PrivateAttr(default="<dict>")  # built-in name or file it was loaded from
     _sha256: str = PrivateAttr(default="")  # of the description text, to record with results
+    _origin: str = PrivateAttr(default="<dict>")  # what load_robot was given: a built-in name or a file path
+
+    @property
+    def origin(self) -> str:
+        """What :func:`load_robot` was given: a built-in name (``iwr``) or the TOML file's path
+        (``<dict>`` for a description validated from a dict). Files that belong to the robot,
+        such as its ``<stem>_dynamics.toml``, are looked up from it."""
+        return self._origin
 
     @property
     def provenance(self) -> dict:
@@ -432,8 +440,10 @@ def read_description(robot: str | Path, builtins: dict[str, str], what: str = "r
 
 def load_robot(robot: str | Path = "iwr") -> RobotDescription:
     """Load a robot description: a built-in name (``iwr``) or a path to a TOML file."""
+    robot_arg = robot
     data, source, text = read_description(robot, BUILTIN)
     robot = parse_robot(data, source)
     robot._source = source
+    robot._origin = str(robot_arg)
     robot._sha256 = hashlib.sha256(text.encode()).hexdigest()
     return robot

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import Field, PrivateAttr, ValidationError
 
 from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
@@ -63,6 +63,12 @@ class PlatformDynamics(_M):
     valve: ValveDynamicsSpec = ValveDynamicsSpec()
     friction: FrictionSpec
     supply: PumpSpec
+    _source: str = PrivateAttr(default="<dict>")  # the file or built-in name the data came from
+
+    @property
+    def source(self) -> str:
+        """Where these dynamics data came from (a file, a built-in name, or the fallback's reason)."""
+        return self._source
 
 
 BUILTIN_DYNAMICS = {"iwr": "iwr_dynamics.toml"}
@@ -87,7 +93,7 @@ def load_platform_dynamics(robot: str | Path = "iwr") -> PlatformDynamics:
         out = PlatformDynamics.model_validate(data)
     except ValidationError as err:
         raise RobotDescriptionError(_format_errors(source, err)) from None
-    object.__setattr__(out, "__source__", source)
+    out._source = source
     return out
 
 

@@ -191,7 +191,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     if not 1e-4 <= settings.sim.period <= 0.1:
         raise InputError(f"trajectory sampled at {trajectory.dt * 1e3:g} ms: the control period must be "
                          "0.1..100 ms")
-    dyn = load_platform_dynamics(robot._source.split("'")[1] if robot._source.startswith("built-in") else robot._source)
+    dyn = load_platform_dynamics(robot.origin)
     plant = iwr_plant(robot, dyn, payload=settings.payload)
     on_all = trajectory.is_kind(SegmentKind.PATH)
     # the cutter is in the work on the path segments only (from the first to the last path sample)
@@ -262,7 +262,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         flow_over_pump_fraction=float(np.mean(flow > pump)) if K else 0.0,
         real_time_factor=res.real_time_factor, wall_time_s=res.wall_time_s, sim=res, t=res.t, tool_error=e,
         tool_error_rigid=e_rigid, on_path=on_path, supply_flow=flow,
-        dynamics_source=getattr(dyn, "__source__", ""))
+        dynamics_source=dyn.source)
 
 
 def sim_csv_text(rep: ValidationReport) -> str:

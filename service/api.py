@@ -179,7 +179,7 @@ def _stiffplan_error(e) -> ApiError:
     return ApiError(http_status(e), b["code"], b["message"], b["field"], b["line"])
 
 
-def validate_plan(robot: str | dict, path_payload: dict, options: dict, limits: Limits) -> dict:
+def check_plan_request(robot: str | dict, path_payload: dict, options: dict, limits: Limits) -> dict:
     """Check a plan request before it is queued, as the library does before planning (robot,
     options, path, size guard), plus the service's limits; returns the options as stored.
     ``force`` cannot lift the service's limits (the check runs without it). Raises ApiError."""
@@ -464,7 +464,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
             robot, options = sub.robot, sub.options
             path_payload = {"document": sub.path, "name": "request"}
         from starlette.concurrency import run_in_threadpool
-        opts = await run_in_threadpool(validate_plan, robot, path_payload, options, limits)
+        opts = await run_in_threadpool(check_plan_request, robot, path_payload, options, limits)
         payload = {"robot": robot, "path": path_payload, "options": opts}
         return await run_in_threadpool(create, "plan", payload, idempotency_key, "/v1/plans")
 
@@ -588,7 +588,7 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         for k, doc in enumerate(sub.paths):
             p = {"document": doc, "name": f"paths[{k}]"}
             try:
-                opts = validate_plan(sub.robot, p, sub.options, limits)
+                opts = check_plan_request(sub.robot, p, sub.options, limits)
             except ApiError as e:
                 if e.field and e.field.startswith("path"):
                     e.field = f"paths[{k}]" + e.field[4:]

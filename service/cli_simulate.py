@@ -52,19 +52,14 @@ def register(app: typer.Typer) -> None:
 def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from dynamics.control.registry import UnknownControllerError, controller_names
     from dynamics.description import load_robot
-    from dynamics.errors import InputError
     from dynamics.trajectory_io import read_trajectory_csv
-    from planner.validate import (DISTURBANCES, ValidationSettings, render_validation_plots, sim_csv_text,
+    from planner.validate import (ValidationSettings, render_validation_plots, sim_csv_text,
                                   validate_trajectory, validation_json_text)
     from service.usecases import output_paths
     from service.writers import check_directory_target, check_targets, write_all
-    if controller not in controller_names():
-        raise UnknownControllerError(f"--controller: {controller!r} is not a controller; allowed: "
-                                     f"{', '.join(controller_names())}")
-    if disturbance not in DISTURBANCES:
-        raise InputError(f"--disturbance: {disturbance!r} is not a disturbance; allowed: {', '.join(DISTURBANCES)}")
+    from service.tasks import check_simulation_options
+    check_simulation_options(controller, disturbance, prefix="--")
     if out_csv is not None:
         csv_path, json_path = output_paths(out_csv)
         check_targets({"--out": csv_path, "--out (report)": json_path}, inputs=[trajectory])

@@ -173,17 +173,19 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
             "method": list(r.method), "nfev": r.nfev}
 
 
-def check_simulation_options(controller: str, disturbance: str) -> None:
+def check_simulation_options(controller: str, disturbance: str, prefix: str = "") -> None:
     """The controller and disturbance of a simulation job are known names; raises InputError
-    naming the field and the allowed values (the API before queueing, the task before running)."""
-    from dynamics.control.registry import controller_names
+    naming the field (``prefix`` + name: ``--controller`` on the command line) and the allowed
+    values (the CLI and the API before queueing, the task before running)."""
+    from dynamics.control.registry import UnknownControllerError, controller_names
     from dynamics.errors import InputError
     from planner.validate import DISTURBANCES
     if controller not in controller_names():
-        raise InputError(f"controller: {controller!r} is not a controller; allowed: "
-                         f"{', '.join(controller_names())}", field="controller")
+        raise UnknownControllerError(f"{prefix}controller: {controller!r} is not a controller; allowed: "
+                                     f"{', '.join(controller_names())}", field=f"{prefix}controller")
     if disturbance not in DISTURBANCES:
-        raise InputError(f"disturbance: {disturbance!r}; allowed: {', '.join(DISTURBANCES)}", field="disturbance")
+        raise InputError(f"{prefix}disturbance: {disturbance!r} is not a disturbance; allowed: "
+                         f"{', '.join(DISTURBANCES)}", field=f"{prefix}disturbance")
 
 
 def run_simulation(payload: dict, progress: ProgressFn | None = None,

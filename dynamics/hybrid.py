@@ -102,12 +102,16 @@ class HybridKinematics:
 
     def __init__(self, robot: RobotDescription):
         self.robot = robot
-        n = robot.n_serial
+
+    @cached_property
+    def _ik(self) -> Batched:
+        """Batched legs of the hybrid IK (its SX graph built on first use: ~13 ms for the IWR)."""
+        n = self.robot.n_serial
         q = ca.SX.sym("q", n)
         pt = ca.SX.sym("p_tool", 3)
         Rv = ca.SX.sym("R_tool", 9)
-        ik = hybrid_ik_casadi(robot, q, pt, ca.reshape(Rv, 3, 3))
-        self._ik = Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
+        ik = hybrid_ik_casadi(self.robot, q, pt, ca.reshape(Rv, 3, 3))
+        return Batched(ca.Function("hybrid_ik", [q, pt, Rv], [ik.L]))
 
     @cached_property
     def serial(self) -> SerialModel:

@@ -29,11 +29,14 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from dynamics.casadi_cache import shared_cache
+from dynamics.casadi_cache import model_key, shared_cache
 from dynamics.spatial import rot_cols
+from planner.nlp import SOURCE_PACKAGES
 
 if TYPE_CHECKING:
+    from planner.evaluator import ResolutionSettings
     from planner.warm import Planner
+    from stiffness.symbolic import SymbolicModel
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +72,28 @@ class ReachResult:
 
 
 
+def reach_key(sym: SymbolicModel, settings: ResolutionSettings, joint: int) -> str | None:
+    """Key of the reach NLP's compiled library for ``joint``, computed without its graph
+    (dynamics.casadi_cache.model_key): the symbolic model's key, the resolution settings, the
+    joint and the planner's source. None: nothing is cached."""
+    if sym.key is None:
+        return None
+    return model_key("nlpsol", "nlp_reach", [sym.key, settings.cache_token(), f"joint={joint}"], SOURCE_PACKAGES)
+
+
+def _reach_constraints(sym: SymbolicModel) -> ca.SX:
+    """The reach NLP's constraints: the legs (6) and the determinant ratio."""
+    return ca.vertcat(sym.expr.L, sym.det_ratio)
+
+
+def _reach_problem(sym: SymbolicModel, joint: int) -> ca.Function:
+    """(x = q, p = (p_tool, R_tool, sign)) -> (f = sign q_joint, g): the reach NLP's SX graph."""
+    sign = ca.SX.sym("sign")
+    q = sym.q
+    par = ca.vertcat(sym.p_tool, sym.R_tool, sign)
+    return ca.Function("nlp_reach", [q, par], [sign * q[joint], _reach_constraints(sym)], ["x", "p"], ["f", "g"])
+
+
 class ReachSolver:
     """min / max of one joint subject to the leg strokes and the singularity margin (IPOPT)."""
 
@@ -78,26 +103,24 @@ class ReachSolver:
         self.planner = planner
         self.joint = joint
         self.n = planner.robot.n_serial
-        sign = ca.SX.sym("sign")
-        q = sym.q
-        g = ca.vertcat(sym.expr.L, sym.det_ratio)
         self._lbg = np.concatenate([np.full(6, ev.leg_lo), [ev.settings.singularity_margin]])
         self._ubg = np.concatenate([np.full(6, ev.leg_hi), [np.inf]])
-        par = ca.vertcat(sym.p_tool, sym.R_tool, sign)
-        problem = ca.Function("nlp_reach", [q, par], [sign * q[joint], g], ["x", "p"], ["f", "g"])
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.hessian_approximation": "limited-memory"}
         # compiled C from the on-disk cache when there (dynamics.casadi_cache), else the SX problem
-        self._solver = shared_cache().nlpsol("carriage_reach", problem, opts)
+        cache = shared_cache()
+        key = reach_key(sym, planner.res_settings, joint) if cache.enabled else None
+        self._solver = cache.nlpsol_keyed("carriage_reach", "nlp_reach", key, lambda: _reach_problem(sym, joint), opts)
         # from a neighbour's primal-dual solution (as planner.nlp's warm solver): 2-4 iterations
         wopts = dict(opts)
         wopts.update({"ipopt.mu_init": 1e-7, "ipopt.warm_start_init_point": "yes",
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
                       "ipopt.warm_start_slack_bound_push": 1e-9})
-        self._warm = shared_cache().nlpsol("carriage_reach_warm", problem, wopts)
+        self._warm = cache.nlpsol_keyed("carriage_reach_warm", "nlp_reach", key, lambda: _reach_problem(sym, joint),
+                                        wopts)
         self.nit = 0
-        self._g = ca.Function("reach_g", [q, sym.p_tool, sym.R_tool], [g])
+        self._g = cache.derived("reach_g", key, lambda: ca.Function("reach_g", sym.inputs, [_reach_constraints(sym)]))
 
     def violation(self, q: np.ndarray, p: np.ndarray, R: np.ndarray) -> float:
         """Largest constraint violation of q at the pose (legs [m], determinant ratio [-], bounds)."""

@@ -1,7 +1,7 @@
 """Batched numerical index with feasibility: the planner's hot path over the stiffness model."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -29,6 +29,17 @@ class ResolutionSettings:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "index", get_index(self.index))
+
+    def cache_token(self) -> str:
+        """Every field as text, the index by its class's full name and its attributes: the
+        settings' part of the compiled-function cache keys (dynamics.casadi_cache.model_key)."""
+        parts = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, StiffnessIndex):
+                v = f"{type(v).__module__}.{type(v).__qualname__}{sorted(vars(v).items())!r}"
+            parts.append(f"{f.name}={v!r}")
+        return ";".join(parts)
 
 
 class IndexEvaluator:

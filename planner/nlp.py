@@ -13,26 +13,35 @@ Along a path (waypoints 1 mm apart) the solution moves smoothly: :meth:`NLPRefin
 corrects a linear extrapolation of the neighbours' primal-dual solutions with one Newton step on
 the KKT conditions of the neighbour's active set (verified: residuals, inactive constraints,
 multiplier signs), and IPOPT, warm-started, takes over whenever that step does not verify.
-The NLP's expressions come from the robot's one symbolic model (stiffness.symbolic).
+The NLP's expressions come from the robot's one symbolic model (stiffness.symbolic). Its graph is
+built only when needed: the compiled libraries (the solvers' NLP, the Newton step's functions)
+are found in the on-disk cache by :func:`nlp_key`, which needs no graph, and an IPOPT solver
+loaded from a compiled library needs nothing but the library and its options.
 """
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dynamics.casadi_cache import function_key, shared_cache
+from dynamics.casadi_cache import model_key, shared_cache
 from dynamics.batch import Batched
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
-from planner.evaluator import IndexEvaluator
+from planner.evaluator import IndexEvaluator, ResolutionSettings
 from planner.pose import Method, PoseResult, WarmStart
 from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
 
+if TYPE_CHECKING:
+    from stiffness.symbolic import SymbolicModel
+
 log = logging.getLogger(__name__)
+# the packages whose code builds the NLP's graphs (its cache key fingerprints their source)
+SOURCE_PACKAGES = ("dynamics", "stiffness", "planner")
 ACTIVE = 1e-5  # |multiplier| above which a constraint or bound counts as active in the Newton step
 
 
@@ -63,29 +72,38 @@ class _StepStructure:
     hrest_cols: np.ndarray | None
 
 
-class NLPRefiner:
-    """IPOPT refinement of the serial joints at a tool pose with exact derivatives.
+def nlp_key(sym: SymbolicModel, settings: ResolutionSettings) -> str | None:
+    """Key of the refinement NLP's compiled library, computed without its graph
+    (dynamics.casadi_cache.model_key): the symbolic model's key (the description's digest, the
+    dynamics and stiffness source), every resolution setting and the planner's source. The
+    Newton step's derived Functions are keyed by it. None: nothing is cached."""
+    if sym.key is None:
+        return None
+    return model_key("nlpsol", "nlp", [sym.key, settings.cache_token()], SOURCE_PACKAGES)
 
-    Decision variables: q (n), the epigraph variable t and the Cholesky-like factor L (see the
-    module docstring). Parameters: tool pose, the index scale k_ref, and the joint bounds
-    (passed as variable bounds, so a locked joint simply has lbx = ubx).
-    """
 
-    def __init__(self, ev: IndexEvaluator):
-        self.ev = ev
-        robot, s = ev.robot, ev.settings
-        sym = ev.model.symbolic  # the robot's one symbolic model: its symbols and expressions
-        index = ev.index
-        n = robot.n_serial
+@dataclass(frozen=True, eq=False)
+class _NLPGraph:
+    """The SX graph of the refinement NLP (see :class:`NLPRefiner`): x, p = (p_tool, R_tool,
+    k_ref), objective f, constraints g, multipliers lam and the Lagrangian f + lam^T g."""
+
+    x: ca.SX
+    p: ca.SX
+    f: ca.SX
+    g: ca.SX
+    q: ca.SX
+    lam: ca.SX
+    lag: ca.SX
+
+    @staticmethod
+    def build(ev: IndexEvaluator, sym: SymbolicModel, m: int) -> _NLPGraph:
+        s, index = ev.settings, ev.index
         q, pt, Rv = sym.q, sym.p_tool, sym.R_tool
         kref = ca.SX.sym("kref")
         K = sym.expr.K
         g_extra = [sym.expr.L, sym.det_ratio]
-        lbg_extra = [np.full(6, ev.leg_lo), [s.singularity_margin]]
-        ubg_extra = [np.full(6, ev.leg_hi), [np.inf]]
-        if isinstance(index, EigenvalueIndex):
+        if m:
             M = index.matrix(K)
-            m = M.shape[0]
             nl = m * (m + 1) // 2
             t = ca.SX.sym("t")
             Lv = ca.SX.sym("L", nl)
@@ -100,19 +118,60 @@ class NLPRefiner:
             x = ca.vertcat(q, t, Lv)
             f = -t
             g = ca.vertcat(*eqs, *g_extra)
-            self._lbg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in lbg_extra])
-            self._ubg = np.concatenate([np.zeros(nl)] + [np.ravel(v) for v in ubg_extra])
-            self.m, self.nl = m, nl
         else:
             w = tool_wrench_casadi(sym.R, s.tool_load)
             x = q
             # kref holds the reference objective (e.g. deflection^2) so the objective is O(1)
             f = index.nlp_objective(K, w) / kref
             g = ca.vertcat(*g_extra)
-            self._lbg = np.concatenate([np.ravel(v) for v in lbg_extra])
-            self._ubg = np.concatenate([np.ravel(v) for v in ubg_extra])
-            self.m, self.nl = 0, 0
-        self.n = n
+        lam = ca.SX.sym("lam", g.shape[0])
+        return _NLPGraph(x=x, p=ca.vertcat(pt, Rv, kref), f=f, g=g, q=q, lam=lam, lag=f + ca.dot(lam, g))
+
+    @property
+    def problem(self) -> ca.Function:
+        """The NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it."""
+        return ca.Function("nlp", [self.x, self.p], [self.f, self.g], ["x", "p"], ["f", "g"])
+
+    def kkt1(self) -> ca.Function:
+        """(x, p) -> (grad f, g, dg/dx): the Newton step's first-order terms."""
+        return ca.Function("kkt1", [self.x, self.p], [ca.gradient(self.f, self.x), self.g,
+                                                      ca.jacobian(self.g, self.x)])
+
+    def hrest(self) -> ca.Function:
+        """(x, p, lam) -> the Lagrangian Hessian over the epigraph variables (t, L)."""
+        n = self.q.shape[0]
+        return ca.Function("hrest", [self.x, self.p, self.lam], [ca.hessian(self.lag, self.x[n:])[0]])
+
+    def hqq(self, name: str, fq: tuple) -> ca.Function:
+        """(x, p, lam) -> the Lagrangian Hessian over the joints ``fq``."""
+        qs = ca.vertcat(*[self.q[i] for i in fq])
+        return ca.Function(name, [self.x, self.p, self.lam], [ca.hessian(self.lag, qs)[0]])
+
+
+class NLPRefiner:
+    """IPOPT refinement of the serial joints at a tool pose with exact derivatives.
+
+    Decision variables: q (n), the epigraph variable t and the Cholesky-like factor L (see the
+    module docstring). Parameters: tool pose, the index scale k_ref, and the joint bounds
+    (passed as variable bounds, so a locked joint simply has lbx = ubx).
+    """
+
+    def __init__(self, ev: IndexEvaluator):
+        self.ev = ev
+        robot, s = ev.robot, ev.settings
+        self._sym = sym = ev.model.symbolic  # the robot's one symbolic model: its symbols and expressions
+        index = ev.index
+        n = robot.n_serial
+        if isinstance(index, EigenvalueIndex):
+            # the size of M(K) from a numerical K: the sizes are known without the graph
+            m = int(np.shape(index.matrix(np.eye(6)))[-1])
+            nl = m * (m + 1) // 2
+        else:
+            m, nl = 0, 0
+        self.n, self.m, self.nl = n, m, nl
+        self._nx = n + (1 + nl if m else 0)  # x = (q, t, L) for an eigenvalue index, else q
+        self._lbg = np.concatenate([np.zeros(nl), np.full(6, ev.leg_lo), [s.singularity_margin]])
+        self._ubg = np.concatenate([np.zeros(nl), np.full(6, ev.leg_hi), [np.inf]])
         self._lbg_arr = np.asarray(self._lbg, float)
         self._ubg_arr = np.asarray(self._ubg, float)
         self._eq = self._lbg_arr == self._ubg_arr
@@ -120,23 +179,14 @@ class NLPRefiner:
         self._opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                       "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
                       "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
-        self._prob = {"x": x, "p": ca.vertcat(pt, Rv, kref), "f": f, "g": g}
-        # the NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it
-        self._problem = ca.Function("nlp", [x, self._prob["p"]], [f, g], ["x", "p"], ["f", "g"])
         self._cache = shared_cache()
-        self._key = function_key(self._problem, "nlpsol") if self._cache.enabled else ""
-        lam = ca.SX.sym("lam", g.shape[0])
-        p_sym = self._prob["p"]
-        self._kkt1 = self._cache.derived(
-            "kkt1", self._key, lambda: ca.Function("kkt1", [x, p_sym], [ca.gradient(f, x), g, ca.jacobian(g, x)]))
+        self._key = nlp_key(sym, s) if self._cache.enabled else None
+        self._graph_built: _NLPGraph | None = None
+        self._kkt1 = self._cache.derived("kkt1", self._key, lambda: self._graph.kkt1())
         # The Lagrangian Hessian is block-diagonal: q-q (through K(q), the legs and det J_x:
         # expensive) and the epigraph block (t, L: cheap, linear in the multipliers).
-        lag = f + ca.dot(lam, g)
-        self._lag_sym = (lag, x, q, lam)
         self._hqq_free: dict = {}  # Hessian over a subset of the joints (the unlocked ones), built on demand
-        rest = x[n:] if x.shape[0] > n else None
-        self._hrest = None if rest is None else self._cache.derived(
-            "hrest", self._key, lambda: ca.Function("hrest", [x, p_sym, lam], [ca.hessian(lag, rest)[0]]))
+        self._hrest = None if self._nx == n else self._cache.derived("hrest", self._key, lambda: self._graph.hrest())
         self._solvers: dict = {}
         # the continuation's evaluations on numpy buffers (a plain call costs ~75 us of conversions)
         self._kkt1_b = BufferedFunction(self._kkt1)
@@ -144,14 +194,23 @@ class NLPRefiner:
         self._hqq_b: dict = {}
         self._structures: dict = {}
         self._batches: dict = {}
-        nx = self._problem.size1_in(0)
-        self._free_lo, self._free_hi = np.full(nx - n, -np.inf), np.full(nx - n, np.inf)
+        self._free_lo, self._free_hi = np.full(self._nx - n, -np.inf), np.full(self._nx - n, np.inf)
+
+    @property
+    def _graph(self) -> _NLPGraph:
+        """The NLP's SX graph, built on first need (a cache miss, or the cache disabled)."""
+        if self._graph_built is None:
+            self._graph_built = _NLPGraph.build(self.ev, self._sym, self.m)
+            if self._graph_built.x.shape[0] != self._nx or self._graph_built.g.shape[0] != len(self._lbg):
+                raise AssertionError("the NLP's sizes differ from those computed without its graph")
+        return self._graph_built
 
     @property
     def solver(self) -> ca.Function:
         """Cold-start IPOPT (created on first use: ~0.2 s)."""
         if "cold" not in self._solvers:
-            self._solvers["cold"] = self._cache.nlpsol("refine", self._problem, self._opts)
+            self._solvers["cold"] = self._cache.nlpsol_keyed("refine", "nlp", self._key, lambda: self._graph.problem,
+                                                             self._opts)
         return self._solvers["cold"]
 
     @property
@@ -167,7 +226,8 @@ class NLPRefiner:
             wopts.update({"ipopt.mu_init": 1e-6, "ipopt.tol": min(1e-5, 1e3 * self.ev.settings.nlp_tol),
                           "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                           "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.warm_start_slack_bound_push": 1e-9})
-            self._solvers["warm"] = self._cache.nlpsol("refine_warm", self._problem, wopts)
+            self._solvers["warm"] = self._cache.nlpsol_keyed("refine_warm", "nlp", self._key,
+                                                             lambda: self._graph.problem, wopts)
         return self._solvers["warm"]
 
     def _initial_factor(self, K: np.ndarray, kref: float) -> tuple[np.ndarray, float]:
@@ -426,11 +486,8 @@ class NLPRefiner:
     def hessian_free(self, fq: tuple) -> ca.Function:
         """Lagrangian Hessian over the joints ``fq`` only (the locked carriage drops out)."""
         if fq not in self._hqq_free:
-            lag, x, q, lam = self._lag_sym
-            qs = ca.vertcat(*[q[i] for i in fq])
             name = "hqq_free_" + "_".join(map(str, fq))
-            self._hqq_free[fq] = self._cache.derived(
-                name, self._key, lambda: ca.Function(name, [x, self._prob["p"], lam], [ca.hessian(lag, qs)[0]]))
+            self._hqq_free[fq] = self._cache.derived(name, self._key, lambda: self._graph.hqq(name, fq))
         return self._hqq_free[fq]
 
     def solve_continuation(self, warm: WarmStart, prev_warm: WarmStart | None, p_tool: ArrayLike, R_tool: ArrayLike,

@@ -176,9 +176,13 @@ class StiffnessModel:
         from stiffness.symbolic import SymbolicModel
         self.robot = robot
         self.symbolic = symbolic if symbolic is not None else SymbolicModel(robot)
-        self.foot = self.symbolic.foot
         self._batched = Batched(self.symbolic.compiled("stiffness"))
         self._K_only = Batched(self.symbolic.compiled("stiffness_K"))
+
+    @property
+    def foot(self) -> FootConstants:
+        """The foot's constants of the symbolic model (stiffness.foot, thesis Eq. 18-29)."""
+        return self.symbolic.foot
 
     def evaluate(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike) -> StiffnessBatch:
         """All quantities for serial joints q (N, n) and tool poses p (N, 3), R (N, 3, 3)."""

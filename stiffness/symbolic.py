@@ -17,13 +17,22 @@ the quantities are exposed as named ``casadi.Function`` objects with named input
 
 The evaluator (:class:`stiffness.model.StiffnessModel`), the planner's NLP and its Newton
 continuation step, and the smoothing QP's leg Jacobian all take their expressions or Functions
-from the same instance, so no consumer rebuilds the graph. A ``SymbolicModel`` is immutable
-after construction; its Functions are created once (on first use) under a lock, so sharing one
-instance between threads is safe. Building costs ~50 ms for the IWR.
+from the same instance, so no consumer rebuilds the graph.
+
+Lazy graph: constructing a ``SymbolicModel`` builds nothing. The symbols and expressions (~50 ms
+for the IWR, the singularity determinant alone ~16 ms) are created on first access to any of
+them, and :meth:`SymbolicModel.compiled` asks the on-disk cache (dynamics.casadi_cache) by
+:attr:`SymbolicModel.key` -- the SHA-256 of the description's content (:func:`description_digest`),
+the fingerprint of the source of :data:`SOURCE_PACKAGES` and the versions -- so a process that
+finds every library compiled never builds a graph. A ``SymbolicModel`` is immutable once built;
+the graph and its Functions are created once, under a lock, so sharing one instance between
+threads is safe.
 """
 from __future__ import annotations
 
+import hashlib
 import threading
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -31,7 +40,7 @@ import numpy as np
 from dynamics.description import RobotDescription
 from dynamics.hybrid import stewart_singularity_measure_casadi
 from dynamics.stewart import length_scale, nominal_pose, singularity_measure
-from stiffness.foot import foot_constants
+from stiffness.foot import FootConstants, foot_constants
 from stiffness.model import StiffnessExpressions, stiffness_expressions
 
 INPUT_NAMES = ("q", "p_tool", "R_tool")
@@ -44,29 +53,116 @@ FUNCTION_OUTPUTS = {
 }
 
 
+SOURCE_PACKAGES = ("dynamics", "stiffness")  # the packages whose code builds this model's graphs
+
+
+def description_digest(robot: RobotDescription) -> str:
+    """SHA-256 of a robot description's content (its validated model as JSON): equal for equal
+    descriptions however they were made (a file, a dict, a copy with changes), unlike the
+    provenance hash of the file's text."""
+    return hashlib.sha256(robot.model_dump_json().encode()).hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class _Graph:
+    """The symbols and expressions of a SymbolicModel (built together, on first need)."""
+
+    q: object
+    p_tool: object
+    R_tool: object
+    R: object
+    expr: StiffnessExpressions
+
+
 class SymbolicModel:
-    """CasADi symbols, expressions and named Functions of one robot description."""
+    """CasADi symbols, expressions and named Functions of one robot description (built lazily)."""
 
     def __init__(self, robot: RobotDescription):
         self.robot = robot
-        self.foot = foot_constants(robot.stewart.foot.bearing_house, robot.stewart.foot.ujoint)
-        n = robot.n_serial
-        self.q = ca.SX.sym("q", n)
-        self.p_tool = ca.SX.sym("p_tool", 3)
-        self.R_tool = ca.SX.sym("R_tool", 9)
-        self.R = ca.reshape(self.R_tool, 3, 3)
-        self.expr: StiffnessExpressions = stiffness_expressions(robot, self.foot, self.q, self.p_tool, self.R)
-        st = robot.stewart
-        nominal = float(singularity_measure(st.a, st.b, np.eye(3),
-                                            nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2)))
-        self.det_ratio = stewart_singularity_measure_casadi(self.expr.ik, length_scale(st.b)) / nominal
+        self._graph: _Graph | None = None
+        self._det_ratio = None
+        self._foot: FootConstants | None = None
+        self._key: str | None = None
+        self._keyed = False
         self._functions: dict[str, ca.Function] = {}
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
+
+    @property
+    def key(self) -> str | None:
+        """Base key of this model's compiled Functions (dynamics.casadi_cache.model_key over
+        the description's digest and the source of SOURCE_PACKAGES); None when the source cannot
+        be fingerprinted (then nothing is cached)."""
+        with self._lock:
+            if not self._keyed:
+                from dynamics.casadi_cache import model_key
+                self._key = model_key("symbolic", "SymbolicModel", [description_digest(self.robot)],
+                                      SOURCE_PACKAGES)
+                self._keyed = True
+            return self._key
+
+    @property
+    def foot(self) -> FootConstants:
+        """The foot's constants (stiffness.foot, thesis Eq. 18-29), computed on first use."""
+        with self._lock:
+            if self._foot is None:
+                ft = self.robot.stewart.foot
+                self._foot = foot_constants(ft.bearing_house, ft.ujoint)
+            return self._foot
+
+    def _built(self) -> _Graph:
+        with self._lock:
+            if self._graph is None:
+                n = self.robot.n_serial
+                q = ca.SX.sym("q", n)
+                p_tool = ca.SX.sym("p_tool", 3)
+                R_tool = ca.SX.sym("R_tool", 9)
+                R = ca.reshape(R_tool, 3, 3)
+                expr = stiffness_expressions(self.robot, self.foot, q, p_tool, R)
+                self._graph = _Graph(q=q, p_tool=p_tool, R_tool=R_tool, R=R, expr=expr)
+            return self._graph
+
+    @property
+    def q(self) -> ca.SX:
+        """Serial joints (n x 1) [m, rad]."""
+        return self._built().q
+
+    @property
+    def p_tool(self) -> ca.SX:
+        """Tool position (3 x 1) [m]."""
+        return self._built().p_tool
+
+    @property
+    def R_tool(self) -> ca.SX:
+        """Tool rotation, 9 column-major entries."""
+        return self._built().R_tool
+
+    @property
+    def R(self) -> ca.SX:
+        """Tool rotation as a 3 x 3 expression of R_tool."""
+        return self._built().R
+
+    @property
+    def expr(self) -> StiffnessExpressions:
+        """The stiffness expressions over (q, p_tool, R) (stiffness.model, thesis Eq. 36-55)."""
+        return self._built().expr
+
+    @property
+    def det_ratio(self) -> ca.SX:
+        """det J_x (rotation columns scaled by the platform radius) over its value at the nominal
+        pose (dynamics.hybrid.stewart_singularity_measure_casadi); 0 at a singularity."""
+        with self._lock:
+            if self._det_ratio is None:
+                st = self.robot.stewart
+                nominal = float(singularity_measure(st.a, st.b, np.eye(3),
+                                                    nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2)))
+                self._det_ratio = stewart_singularity_measure_casadi(self.expr.ik, length_scale(st.b)) / nominal
+            return self._det_ratio
 
     @property
     def inputs(self) -> list:
         """The input symbols [q, p_tool, R_tool] shared by every Function of this model."""
-        return [self.q, self.p_tool, self.R_tool]
+        g = self._built()
+        return [g.q, g.p_tool, g.R_tool]
 
     def _outputs(self, name: str) -> list:
         e = self.expr
@@ -80,13 +176,16 @@ class SymbolicModel:
         return table[name]()
 
     def compiled(self, name: str) -> ca.Function:
-        """The named Function as compiled C from the on-disk cache when there (dynamics.casadi_cache),
-        else the SX Function (same inputs, outputs and values)."""
+        """The named Function as compiled C from the on-disk cache when there (dynamics.casadi_cache;
+        the graph is not built then), else the SX Function (same inputs, outputs and values)."""
+        if name not in FUNCTION_OUTPUTS:
+            raise KeyError(f"no function {name!r}; available: {', '.join(FUNCTION_OUTPUTS)}")
         from dynamics.casadi_cache import shared_cache
-        return shared_cache().function(self.function(name))
+        cache = shared_cache()
+        return cache.derived(name, self.key if cache.enabled else None, lambda: self.function(name))
 
     def function(self, name: str) -> ca.Function:
-        """The named Function (see the module docstring), created on first use."""
+        """The named SX Function (see the module docstring), created on first use."""
         if name not in FUNCTION_OUTPUTS:
             raise KeyError(f"no function {name!r}; available: {', '.join(FUNCTION_OUTPUTS)}")
         with self._lock:

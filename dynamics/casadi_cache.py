@@ -29,10 +29,12 @@ the SHA-256 of everything that shapes the compiled function:
 Why nothing stale can be loaded: a library is only ever written under the key of the process that
 built its graph, and that key covers the versions, the flags, the name, the inputs and the code
 that built it; a process whose inputs or code differ in anything computes another key and misses.
-What the fingerprint cannot see is code changed under a running process; so the files are
-stat-ed when the fingerprint is taken and again before any compilation, and a process that finds
-a fingerprinted file changed since (or modified after this module was imported) compiles nothing
-and stops looking libraries up under model keys (it falls back to the SX Functions).
+What a fingerprint cannot see is code changed under a running process (its modules imported
+before the change, the fingerprint read after it, or the other way round). So a source file
+modified after this module was imported makes the fingerprint unusable: that process looks
+nothing up and compiles nothing under model keys (the SX Functions serve). And the files are
+stat-ed again before every compilation: if any changed since the fingerprint was taken, nothing
+is compiled.
 :func:`function_key` (the SHA-256 of a built Function's serialisation) remains for
 :meth:`FunctionCache.function` and :meth:`FunctionCache.nlpsol`, which take a built Function.
 
@@ -109,37 +111,40 @@ def _package_dirs(package: str) -> list[str]:
     return list(spec.submodule_search_locations)
 
 
-def _package_files(package: str) -> list[str]:
-    """Every source file of a package (SOURCE_SUFFIXES; no __pycache__, no hidden files), sorted."""
-    files = []
-    for root in _package_dirs(package):
+def _package_files(package: str) -> list[tuple[str, str]]:
+    """(name relative to the package, path) of every source file of a package (SOURCE_SUFFIXES;
+    no __pycache__, no hidden files), sorted."""
+    out = []
+    for i, root in enumerate(_package_dirs(package)):
+        cut = len(os.path.join(root, ""))
         for dirpath, dirnames, filenames in os.walk(root):
             dirnames[:] = [d for d in dirnames if d != "__pycache__" and not d.startswith(".")]
-            files += [os.path.join(dirpath, f) for f in filenames
-                      if f.endswith(SOURCE_SUFFIXES) and not f.startswith(".")]
-    return sorted(files)
+            for f in filenames:
+                if f.endswith(SOURCE_SUFFIXES) and not f.startswith("."):
+                    path = os.path.join(dirpath, f)
+                    out.append((f"{i}/{path[cut:]}", path))
+    out.sort()
+    return out
 
 
-def _stats(files: Iterable[str]) -> tuple[tuple[str, int, int], ...]:
+def _stats(files: Iterable[tuple[str, str]]) -> tuple[tuple[str, int, int], ...]:
     out = []
-    for path in files:
+    for _, path in files:
         st = os.stat(path)
         out.append((path, st.st_mtime_ns, st.st_size))
     return tuple(out)
 
 
 def _read_package(package: str) -> _PackageSource | None:
-    """SHA-256 of the relative paths and bytes of a package's source files; None (with a warning)
+    """SHA-256 of the relative names and bytes of a package's source files; None (with a warning)
     when they cannot all be read or one was modified after this module was imported."""
     h = hashlib.sha256()
     stats = []
     try:
-        dirs = _package_dirs(package)
-        for path in _package_files(package):
+        for rel, path in _package_files(package):
             with open(path, "rb") as fh:
                 st = os.fstat(fh.fileno())
                 data = fh.read()
-            rel = next((os.path.relpath(path, d) for d in dirs if path.startswith(d + os.sep)), path)
             h.update(f"{rel}\0{len(data)}\0".encode())
             h.update(data)
             stats.append((path, st.st_mtime_ns, st.st_size))

@@ -34,11 +34,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.trajectory import SegmentKind, Trajectory
+from planner.cubic import CubicTable, cubic_derivatives, cubic_path_kinematics, cubic_table
 
 if TYPE_CHECKING:
     from ruckig import InputParameter, Profile
     from ruckig import Trajectory as RuckigTrajectory
-    from scipy.interpolate import CubicSpline
     from toppra.interpolator import AbstractGeometricPath
 
 log = logging.getLogger(__name__)
@@ -320,12 +320,30 @@ def _fd_acceleration(x: np.ndarray, dt: float) -> np.ndarray:
     return (xp[2:] - 2.0 * xp[1:-1] + xp[:-2]) / dt**2
 
 
+def _column_abs_max(x: np.ndarray) -> np.ndarray:
+    """max over the rows of |x| (K, n) per column, as max(max x, -min x) (exact, no |x| array).
+
+    numpy reduces a C-ordered (K, n) array over axis 0 with an inner loop of length n per row,
+    slow for the few joint columns; the rows are therefore first taken r at a time as rows of
+    length r n (a view), reduced over those, then the r partial results per column."""
+    K, n = x.shape
+    r = max(1, 4096 // max(n, 1))
+    m = K // r * r
+    parts = []
+    if m:
+        wide = x[:m].reshape(m // r, r * n)
+        parts += [wide.max(axis=0).reshape(r, n).max(axis=0), -wide.min(axis=0).reshape(r, n).min(axis=0)]
+    if m < K:
+        parts += [x[m:].max(axis=0), -x[m:].min(axis=0)]
+    return np.maximum.reduce(parts) + 0.0  # + 0.0: no -0.0, as |x|
+
+
 def _peak_ratio(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """Per column max |x| / limit (0 for an infinite limit)."""
     x = np.asarray(x).reshape(len(x), -1)
     if x.shape[0] == 0:
         return np.zeros(x.shape[1])
-    return np.max(np.abs(x), axis=0) / limit
+    return _column_abs_max(x) / limit
 
 
 def _path_ratios(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, s: np.ndarray, sd: np.ndarray, dt: float,
@@ -497,15 +515,14 @@ _MERGE_TOL = 0.1  # a piece may lose this fraction of V, A or J against its best
 _BIG = 1e9  # finite stand-in for an unbounded path-coordinate limit (Ruckig needs finite ones)
 
 
-def _derivative_bounds(spline: CubicSpline, grid: np.ndarray, sub: int = 4) -> np.ndarray:
-    """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline,
-    from sub+1 points per interval (ends included)."""
+def _derivative_bounds(table: CubicTable, grid: np.ndarray, sub: int = 4) -> np.ndarray:
+    """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline
+    (its coefficient tables, planner.cubic), from sub+1 points per interval (ends included)."""
     u = np.linspace(0.0, 1.0, sub + 1)
     pts = (grid[:-1, None] + np.diff(grid)[:, None] * u[None, :]).ravel()
     out = []
-    for m in (1, 2, 3):
-        d = np.abs(spline(pts, m)).reshape(grid.size - 1, sub + 1, -1)
-        out.append(d.max(axis=1))
+    for d in cubic_derivatives(table, pts, (1, 2, 3)):
+        out.append(np.abs(d, out=d).reshape(grid.size - 1, sub + 1, -1).max(axis=1))
     return np.stack(out)
 
 
@@ -632,12 +649,16 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
     t = np.arange(K + 1) * dt
     tau = np.minimum(t * c, T)
     starts = np.concatenate([[0.0], np.cumsum(durations)])
-    idx = np.clip(np.searchsorted(starts, tau, side="right") - 1, 0, len(profiles) - 1)
+    # tau is sorted: piece k holds the samples starts[k] <= tau < starts[k+1] (the last piece also
+    # those beyond its end, the first those before 0), a slice
+    first = np.searchsorted(tau, starts[:-1], side="left")
+    first[0] = 0
+    stop = np.append(first[1:], K + 1)
     s, sd, sdd = np.empty(K + 1), np.empty(K + 1), np.empty(K + 1)
     for k, pr in enumerate(profiles):
-        sel = idx == k
-        if np.any(sel):
-            s[sel], sd[sel], sdd[sel] = _profile_state(pr, tau[sel] - starts[k])
+        a, b = first[k], stop[k]
+        if b > a:
+            _profile_state(pr, tau[a:b] - starts[k], s[a:b], sd[a:b], sdd[a:b])
     return t, s, sd * c, sdd * c**2, c
 
 
@@ -652,8 +673,8 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
     from planner.verify import verify_trajectory
 
     n = q.shape[1]
-    spline = CubicSpline(s, q, bc_type=bc_type)
-    bounds = _derivative_bounds(spline, grid)
+    table = cubic_table(CubicSpline(s, q, bc_type=bc_type))
+    bounds = _derivative_bounds(table, grid)
     names = tuple(f"q{i}" for i in range(n))
     scale = {"velocity": np.ones(n), "acceleration": np.ones(n), "jerk": np.ones(n)}
     scale_f = 1.0
@@ -675,10 +696,7 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
         s_t = np.clip(s_t, grid[0], grid[-1])
         s_t[0], s_t[-1] = grid[0], grid[-1]  # the ends are at rest with zero acceleration (Ruckig
         sd_t[[0, -1]] = sdd_t[[0, -1]] = 0.0  # targets); remove the float noise of the sampling
-        q_t = spline(s_t)
-        dq = spline(s_t, 1)
-        qd_t = dq * sd_t[:, None]
-        qdd_t = spline(s_t, 2) * (sd_t**2)[:, None] + dq * sdd_t[:, None]
+        q_t, qd_t, qdd_t = cubic_path_kinematics(table, s_t, sd_t, sdd_t)
         nan = np.full(t.size, np.nan)
         tr = Trajectory(dt=dt, duration=float(t[-1]), t=t, q=q_t, qd=qd_t, qdd=qdd_t, segment=np.zeros(t.size, int),
                         s=nan, sd=nan, sdd=nan, segment_durations=np.array([t[-1]]))
@@ -742,23 +760,30 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
     for d, pr in enumerate(profiles):
-        q[:, d], qd[:, d], qdd[:, d] = _profile_state(pr, t)
+        _profile_state(pr, t, q[:, d], qd[:, d], qdd[:, d])
     return t, q, qd, qdd
 
 
-def _profile_state(pr: Profile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk) at times t [s] from its
-    start; past the profile's end it holds its final state (a DOF that finishes early)."""
+def _profile_state(pr: Profile, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
+    """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk j: p0 + v0 tau + a0 tau^2/2
+    + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from the phase start) at the sorted times
+    t [s] from its start, written into p, v, a (K,); past the profile's end it holds its final
+    state (a DOF that finishes early), before its start the first phase is extrapolated."""
     starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
-    k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, 6)
-    tau = t - starts[k]
-    j, a0, v0, p0 = np.asarray(pr.j)[k], np.asarray(pr.a)[k], np.asarray(pr.v)[k], np.asarray(pr.p)[k]
-    p = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
-    v = v0 + tau * (a0 + tau * j / 2.0)
-    a = a0 + tau * j
-    done = t >= starts[-1]
-    p[done], v[done], a[done] = pr.p[-1], pr.v[-1], pr.a[-1]
-    return p, v, a
+    # phase k holds the samples starts[k] <= t < starts[k+1] (the latest phase of equal starts), a
+    # slice of the sorted t; from first[7] on the profile has ended
+    first = np.searchsorted(t, starts, side="left")
+    first[0] = 0
+    j, a0, v0, p0 = pr.j, pr.a, pr.v, pr.p
+    for k in range(7):
+        lo, hi = first[k], max(first[k], first[k + 1])
+        if hi > lo:
+            tau = t[lo:hi] - starts[k]
+            p[lo:hi] = p0[k] + tau * (v0[k] + tau * (a0[k] / 2.0 + tau * j[k] / 6.0))
+            v[lo:hi] = v0[k] + tau * (a0[k] + tau * j[k] / 2.0)
+            a[lo:hi] = a0[k] + tau * j[k]
+    end = first[7]
+    p[end:], v[end:], a[end:] = p0[-1], v0[-1], a0[-1]
 
 
 def point_to_point(

@@ -651,14 +651,9 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
     starts = np.concatenate([[0.0], np.cumsum(durations)])
     # tau is sorted: piece k holds the samples starts[k] <= tau < starts[k+1] (the last piece also
     # those beyond its end, the first those before 0), a slice
-    first = np.searchsorted(tau, starts[:-1], side="left")
-    first[0] = 0
-    stop = np.append(first[1:], K + 1)
-    s, sd, sdd = np.empty(K + 1), np.empty(K + 1), np.empty(K + 1)
-    for k, pr in enumerate(profiles):
-        a, b = first[k], stop[k]
-        if b > a:
-            _profile_state(pr, tau[a:b] - starts[k], s[a:b], sd[a:b], sdd[a:b])
+    groups = np.append(np.searchsorted(tau, starts[:-1], side="left"), K + 1)
+    groups[0] = 0
+    s, sd, sdd = _profile_state(profiles, tau - np.repeat(starts[:-1], np.diff(groups)), groups)
     return t, s, sd * c, sdd * c**2, c
 
 
@@ -753,37 +748,51 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
     K = int(round(T / dt))
     t = np.arange(K + 1) * dt
     t[-1] = T
-    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
     profiles = traj.profiles[0] if len(traj.profiles) == 1 else None
     if profiles is None or any(getattr(pr.brake, "duration", 0.0) > 0.0 for pr in profiles):
+        q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
         for k in range(K + 1):
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
-    for d, pr in enumerate(profiles):
-        _profile_state(pr, t, q[:, d], qd[:, d], qdd[:, d])
-    return t, q, qd, qdd
+    p, v, a = _profile_state(profiles, np.tile(t, n), np.arange(n + 1) * (K + 1))
+    return t, *(np.ascontiguousarray(x.reshape(n, K + 1).T) for x in (p, v, a))
 
 
-def _profile_state(pr: Profile, t: np.ndarray, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-    """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk j: p0 + v0 tau + a0 tau^2/2
-    + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from the phase start) at the sorted times
-    t [s] from its start, written into p, v, a (K,); past the profile's end it holds its final
-    state (a DOF that finishes early), before its start the first phase is extrapolated."""
-    starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
-    # phase k holds the samples starts[k] <= t < starts[k+1] (the latest phase of equal starts), a
-    # slice of the sorted t; from first[7] on the profile has ended
-    first = np.searchsorted(t, starts, side="left")
-    first[0] = 0
-    j, a0, v0, p0 = pr.j, pr.a, pr.v, pr.p
-    for k in range(7):
-        lo, hi = first[k], max(first[k], first[k + 1])
-        if hi > lo:
-            tau = t[lo:hi] - starts[k]
-            p[lo:hi] = p0[k] + tau * (v0[k] + tau * (a0[k] / 2.0 + tau * j[k] / 6.0))
-            v[lo:hi] = v0[k] + tau * (a0[k] + tau * j[k] / 2.0)
-            a[lo:hi] = a0[k] + tau * j[k]
-    end = first[7]
-    p[end:], v[end:], a[end:] = p0[-1], v0[-1], a0[-1]
+_HOLD = np.array([False] * 7 + [True])  # phase 7: after the profile's end
+
+
+def _profile_state(profiles: Sequence[Profile], t: np.ndarray,
+                   groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p, v, a) of Ruckig DOF profiles (7 phases of constant jerk j each: p0 + v0 tau + a0 tau^2/2
+    + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from the phase start) at times t [s].
+
+    t (K,) holds the samples of profile g in t[groups[g]:groups[g+1]], sorted, as times from that
+    profile's start; past a profile's end it holds its final state (a DOF that finishes early),
+    before its start its first phase is extrapolated. The phase of a sample is the latest phase
+    that has started (a slice of the sorted times), and the state at each phase's start is
+    repeated over its slice (np.repeat: no gather, one pass per quantity for all profiles)."""
+    m = len(profiles)
+    starts = np.zeros((m, 8))  # phase start times
+    starts[:, 1:] = np.cumsum([pr.t for pr in profiles], axis=1)
+    p0, v0, a0 = (np.array([getattr(pr, k) for pr in profiles]) for k in ("p", "v", "a"))  # (m, 8)
+    jerk = np.zeros((m, 8))
+    jerk[:, :7] = [pr.j for pr in profiles]
+    bounds = np.empty((m, 9), dtype=np.intp)  # first sample of each phase; [:, 7]: the hold; [:, 8]: the end
+    for g in range(m):
+        lo, hi = groups[g], groups[g + 1]
+        bounds[g, 0], bounds[g, 8] = lo, hi
+        bounds[g, 1:8] = lo + np.searchsorted(t[lo:hi], starts[g, 1:], side="left")
+    counts = np.diff(bounds, axis=1).ravel()
+    P0, V0, A0 = (np.repeat(x.ravel(), counts) for x in (p0, v0, a0))
+    tau = t - np.repeat(starts.ravel(), counts)
+    tj = tau * np.repeat(jerk.ravel(), counts)
+    p = P0 + tau * (V0 + tau * (A0 / 2.0 + tj / 6.0))
+    v = V0 + tau * (A0 + tj / 2.0)
+    a = A0 + tj
+    hold = np.repeat(np.tile(_HOLD, m), counts)
+    for x, x0 in ((p, P0), (v, V0), (a, A0)):
+        np.copyto(x, x0, where=hold)
+    return p, v, a
 
 
 def point_to_point(

@@ -143,18 +143,25 @@ def cubic_derivatives(table: CubicTable, s: np.ndarray, orders: tuple[int, ...] 
     return out
 
 
-def cubic_path_kinematics(table: CubicTable, s: np.ndarray, sd: np.ndarray,
-                          sdd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def cubic_path_kinematics(table: CubicTable, s: np.ndarray, sd: np.ndarray, sdd: np.ndarray,
+                          out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q, qd, qdd), each (K, n), of the path q(s) timed by s(t): q(s), q'(s) sd and
     q''(s) sd^2 + q'(s) sdd (chain rule) for s, sd, sdd (K,) [path unit, /s, /s^2].
 
     Bit-identical to ``q = spline(s)``, ``dq = spline(s, 1)``, ``qd = dq * sd[:, None]``,
-    ``qdd = spline(s, 2) * (sd**2)[:, None] + dq * sdd[:, None]``; q' and q'' exist only per block."""
+    ``qdd = spline(s, 2) * (sd**2)[:, None] + dq * sdd[:, None]``; q' and q'' exist only per block.
+    ``out``: three float64 (K, n) arrays to write into (e.g. views into larger arrays), else new ones."""
     s, sd, sdd = (np.asarray(v, dtype=float) for v in (s, sd, sdd))
     if s.ndim != 1 or sd.shape != s.shape or sdd.shape != s.shape:
         raise ValueError(f"s, sd, sdd must be 1-D of one length, got {s.shape}, {sd.shape}, {sdd.shape}")
     K, n = s.size, table.n
-    q, qd, qdd = np.empty((K, n)), np.empty((K, n)), np.empty((K, n))
+    if out is None:
+        q, qd, qdd = np.empty((K, n)), np.empty((K, n)), np.empty((K, n))
+    else:
+        q, qd, qdd = out
+        if any(x.shape != (K, n) or x.dtype != np.float64 for x in out):
+            raise ValueError(f"out must be three float64 arrays of shape {(K, n)}")
     d1, d2 = np.empty((BLOCK, n)), np.empty((BLOCK, n))
     sd2 = sd**2
     blocks = _Blocks(table, s)

@@ -369,6 +369,7 @@ def time_parameterise_path(
     shrink: float = 0.99,
     min_grid_points: int = 200,
     j_max: ArrayLike | None = None,
+    pad_rows: tuple[int, int] = (0, 0),
 ) -> PathTiming:
     """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt;
     with ``j_max`` a jerk-limited timing instead (see Notes).
@@ -401,6 +402,9 @@ def time_parameterise_path(
         zero at both ends, so that the seams with Ruckig moves are jerk-bounded too. Checked on
         the sampled output with planner.verify (third differences padded with rest,
         |jerk| <= j_max (1+1e-3)), retried with shrunk limits like the toppra path.
+    pad_rows : (before, after) >= 0, jerk-limited method only: the sampled q, qd, qdd are then views
+        into (before + K + after, n) arrays, whose free rows :func:`concatenate` (into_padding) fills
+        with the moves to and from the path instead of copying the path into new arrays.
 
     Notes
     -----
@@ -437,10 +441,13 @@ def time_parameterise_path(
     dt = _period(dt)
     if max_tries < 1:
         raise ValueError(f"max_tries = {max_tries!r} must be >= 1")
+    pad = tuple(int(r) for r in pad_rows)
+    if len(pad) != 2 or min(pad) < 0:
+        raise ValueError(f"pad_rows = {pad_rows!r} must be two rows counts >= 0")
     if j_max is not None:
         j_max = _limits(j_max, "j_max", n, allow_inf=True)
         grid = _initial_grid(s, grid_points, min_grid_points)
-        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink)
+        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink, pad)
 
     from planner.toppra_import import import_toppra
     toppra = import_toppra()
@@ -659,8 +666,9 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
 
 def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
                        feed: float, dt: float, grid: np.ndarray, bc_type: str, max_tries: int,
-                       shrink: float) -> PathTiming:
-    """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify."""
+                       shrink: float, pad: tuple[int, int] = (0, 0)) -> PathTiming:
+    """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify;
+    the sampled q, qd, qdd are rows pad[0]: pad[0] + K of (pad[0] + K + pad[1], n) arrays."""
     import ruckig
     from scipy.interpolate import CubicSpline
 
@@ -691,7 +699,10 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
         s_t = np.clip(s_t, grid[0], grid[-1])
         s_t[0], s_t[-1] = grid[0], grid[-1]  # the ends are at rest with zero acceleration (Ruckig
         sd_t[[0, -1]] = sdd_t[[0, -1]] = 0.0  # targets); remove the float noise of the sampling
-        q_t, qd_t, qdd_t = cubic_path_kinematics(table, s_t, sd_t, sdd_t)
+        out = None
+        if pad != (0, 0):
+            out = tuple(np.empty((pad[0] + t.size + pad[1], n))[pad[0]:pad[0] + t.size] for _ in range(3))
+        q_t, qd_t, qdd_t = cubic_path_kinematics(table, s_t, sd_t, sdd_t, out=out)
         nan = np.full(t.size, np.nan)
         tr = Trajectory(dt=dt, duration=float(t[-1]), t=t, q=q_t, qd=qd_t, qdd=qdd_t, segment=np.zeros(t.size, int),
                         s=nan, sd=nan, sdd=nan, segment_durations=np.array([t[-1]]))
@@ -895,7 +906,7 @@ def _kept_ranges(segments: Sequence[Segment]) -> list[list[int]]:
 
 
 def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None = None,
-                joint_names: Sequence[str] = ()) -> Trajectory:
+                joint_names: Sequence[str] = (), *, into_padding: bool = False) -> Trajectory:
     """Join timed segments, e.g. [approach P2P, path, retreat P2P], into one Trajectory.
 
     All segments must have succeeded, share dt and the joint count, and meet end to
@@ -905,6 +916,11 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
     path samples and NaN elsewhere. ``kinds`` (default: PathTiming segments are PATH, a
     point-to-point move before the first path segment APPROACH, after the last RETREAT, between
     two path segments RELOCATION) labels the segments of the returned Trajectory.
+
+    ``into_padding``: when a path segment's q, qd, qdd are views into arrays of exactly the joined
+    length at its place in them (time_parameterise_path pad_rows), the other segments are written
+    into those arrays' free rows and they become the trajectory's (the path is not copied); the
+    path segment must then not be concatenated again (its padding belongs to this trajectory).
     """
     if len(segments) == 0:
         raise ValueError("no segments to concatenate")
@@ -922,15 +938,25 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
 
     durations = np.array([seg.duration for seg in segments], dtype=float)
     offsets = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
-    parts = {k: [] for k in ("t", "q", "qd", "qdd", "segment", "s", "sd", "sdd")}
-    for i, (seg, (a, b)) in enumerate(zip(segments, _kept_ranges(segments))):
+    ranges = _kept_ranges(segments)
+    rows = np.concatenate([[0], np.cumsum([b - a for a, b in ranges])])  # first output row of each segment
+    parts = {k: [] for k in ("t", "segment", "s", "sd", "sdd")}
+    for i, (seg, (a, b)) in enumerate(zip(segments, ranges)):
         parts["t"].append(offsets[i] + seg.t[a:b])
-        for k in ("q", "qd", "qdd"):
-            parts[k].append(getattr(seg, k)[a:b])
         parts["segment"].append(np.full(b - a, i, dtype=int))
         for k in ("s", "sd", "sdd"):
             parts[k].append(getattr(seg, k)[a:b] if isinstance(seg, PathTiming) else np.full(b - a, np.nan))
     out = {k: np.concatenate(v, axis=0) for k, v in parts.items()}
+    host = _padded_path(segments, ranges, rows) if into_padding else None
+    for k in ("q", "qd", "qdd"):
+        if host is None:
+            out[k] = np.concatenate([getattr(seg, k)[a:b] for seg, (a, b) in zip(segments, ranges)], axis=0)
+            continue
+        full = getattr(segments[host], k).base
+        for i, (seg, (a, b)) in enumerate(zip(segments, ranges)):
+            if i != host:
+                full[rows[i]:rows[i + 1]] = getattr(seg, k)[a:b]
+        out[k] = full
     steps = np.diff(out["t"])
     if steps.size and np.max(np.abs(steps - dt)) > 1e-9:
         raise ValueError("concatenated samples are not uniformly spaced by dt")
@@ -940,6 +966,25 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
         raise ValueError(f"{len(kinds)} segment kinds for {len(segments)} segments")
     return Trajectory(dt=dt, duration=float(out["t"][-1]), segment_durations=durations,
                       segment_kinds=tuple(SegmentKind(k) for k in kinds), joint_names=tuple(joint_names), **out)
+
+
+def _padded_path(segments: Sequence[Segment], ranges: Sequence[Sequence[int]], rows: np.ndarray) -> int | None:
+    """Index of the path segment whose q, qd, qdd (kept rows) sit at their output rows in arrays
+    of the joined length (time_parameterise_path pad_rows), or None."""
+    total, n = int(rows[-1]), segments[0].q.shape[1]
+    for i, seg in enumerate(segments):
+        if not isinstance(seg, PathTiming):
+            continue
+        a, b = ranges[i]
+        fits = True
+        for x in (seg.q, seg.qd, seg.qdd):
+            base, kept = x.base, x[a:b]
+            fits = fits and (isinstance(base, np.ndarray) and base.shape == (total, n) and base.dtype == np.float64
+                             and base.flags.c_contiguous and kept.strides == base.strides
+                             and kept.ctypes.data - base.ctypes.data == int(rows[i]) * base.strides[0])
+        if fits:
+            return i
+    return None
 
 
 def _default_kinds(segments: Sequence[Segment]) -> list[SegmentKind]:

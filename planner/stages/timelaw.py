@@ -44,24 +44,33 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     sigma = path_parameter(wp, s.angle_length)
     vmax, amax, jmax = robot.motion_limits()
     feed = path_feed(problem) if feed is None else float(feed)
-    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt, j_max=jmax if s.jerk_limit else None)
+    start = s.start if s.start is not None else robot.home
+    end = s.end if s.end is not None else robot.home
+    # the moves first: the path samples are then placed between them in the trajectory's arrays
+    # (pad_rows, concatenate into_padding) instead of being copied there
+    approach = retreat = None
+    if s.approach and start is not None:
+        approach = point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt)
+    if s.approach and end is not None:
+        retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
+    pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))
+    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt, j_max=jmax if s.jerk_limit else None,
+                                pad_rows=pad)
     if not pt.success:
         return TimingResult(False, f"time parameterisation failed: {pt.message}", feed, pt, None,
                             time.perf_counter() - t0)
-    start = s.start if s.start is not None else robot.home
-    end = s.end if s.end is not None else robot.home
     segs, kinds = [], []
-    if s.approach and start is not None:
-        segs.append(point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt))
+    if approach is not None:
+        segs.append(approach)
         kinds.append(SegmentKind.APPROACH)
     segs.append(pt)
     kinds.append(SegmentKind.PATH)
-    if s.approach and end is not None:
-        segs.append(point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt))
+    if retreat is not None:
+        segs.append(retreat)
         kinds.append(SegmentKind.RETREAT)
     for g in segs:
         if not g.success:
             return TimingResult(False, f"joint-space move failed: {g.message}", feed, pt, None,
                                 time.perf_counter() - t0)
-    traj = concatenate(segs, kinds, joint_names=robot.full_joint_names)
+    traj = concatenate(segs, kinds, joint_names=robot.full_joint_names, into_padding=True)
     return TimingResult(True, pt.message, feed, pt, traj, time.perf_counter() - t0)

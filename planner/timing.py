@@ -320,7 +320,7 @@ def _fd_acceleration(x: np.ndarray, dt: float) -> np.ndarray:
     return (xp[2:] - 2.0 * xp[1:-1] + xp[:-2]) / dt**2
 
 
-def _column_abs_max(x: np.ndarray) -> np.ndarray:
+def column_abs_max(x: np.ndarray) -> np.ndarray:
     """max over the rows of |x| (K, n) per column, as max(max x, -min x) (exact, no |x| array).
 
     numpy reduces a C-ordered (K, n) array over axis 0 with an inner loop of length n per row,
@@ -343,7 +343,7 @@ def _peak_ratio(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
     x = np.asarray(x).reshape(len(x), -1)
     if x.shape[0] == 0:
         return np.zeros(x.shape[1])
-    return _column_abs_max(x) / limit
+    return column_abs_max(x) / limit
 
 
 def _path_ratios(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, s: np.ndarray, sd: np.ndarray, dt: float,

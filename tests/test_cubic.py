@@ -74,7 +74,7 @@ def test_path_kinematics_of_a_cubic_polynomial_timed_by_a_closed_form_law():
     np.testing.assert_allclose(qdd[:, 0], d2 * sd**2 + d1 * sdd, rtol=0, atol=1e-10)
 
 
-def testcolumn_abs_max_equals_numpys_reduction():
+def test_column_abs_max_equals_numpys_reduction():
     rng = np.random.default_rng(6)
     for K, n in ((1, 3), (409, 10), (410, 10), (50_001, 10), (5000, 1)):
         x = rng.normal(size=(K, n))

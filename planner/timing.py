@@ -660,7 +660,12 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
     # those beyond its end, the first those before 0), a slice
     groups = np.append(np.searchsorted(tau, starts[:-1], side="left"), K + 1)
     groups[0] = 0
-    s, sd, sdd = _profile_state(profiles, tau - np.repeat(starts[:-1], np.diff(groups)), groups)
+    s, sd, sdd = np.empty(K + 1), np.empty(K + 1), np.empty(K + 1)
+    tables = _profile_tables(profiles)
+    for k in range(len(profiles)):
+        a, b = groups[k], groups[k + 1]
+        if b > a:
+            _profile_state(tables, k, tau[a:b], starts[k], s[a:b], sd[a:b], sdd[a:b])
     return t, s, sd * c, sdd * c**2, c
 
 
@@ -765,45 +770,63 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
         for k in range(K + 1):
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
-    p, v, a = _profile_state(profiles, np.tile(t, n), np.arange(n + 1) * (K + 1))
-    return t, *(np.ascontiguousarray(x.reshape(n, K + 1).T) for x in (p, v, a))
+    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
+    tables = _profile_tables(profiles)
+    for d in range(n):
+        _profile_state(tables, d, t, 0.0, q[:, d], qd[:, d], qdd[:, d])
+    return t, q, qd, qdd
 
 
-_HOLD = np.array([False] * 7 + [True])  # phase 7: after the profile's end
+_CHUNK = 4096  # samples per pass of _profile_state: its temporaries stay small (no fresh pages)
 
 
-def _profile_state(profiles: Sequence[Profile], t: np.ndarray,
-                   groups: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, v, a) of Ruckig DOF profiles (7 phases of constant jerk j each: p0 + v0 tau + a0 tau^2/2
-    + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from the phase start) at times t [s].
-
-    t (K,) holds the samples of profile g in t[groups[g]:groups[g+1]], sorted, as times from that
-    profile's start; past a profile's end it holds its final state (a DOF that finishes early),
-    before its start its first phase is extrapolated. The phase of a sample is the latest phase
-    that has started (a slice of the sorted times), and the state at each phase's start is
-    repeated over its slice (np.repeat: no gather, one pass per quantity for all profiles)."""
+def _profile_tables(profiles: Sequence[Profile]) -> tuple[np.ndarray, ...]:
+    """(starts, p, v, a, a/2, j), each (m, 8), of m Ruckig DOF profiles: the phase start times [s],
+    the state at each phase start (index 7: the end) and the jerk of each phase (0 after the end)."""
     m = len(profiles)
-    starts = np.zeros((m, 8))  # phase start times
+    starts = np.zeros((m, 8))
     starts[:, 1:] = np.cumsum([pr.t for pr in profiles], axis=1)
-    p0, v0, a0 = (np.array([getattr(pr, k) for pr in profiles]) for k in ("p", "v", "a"))  # (m, 8)
+    p0, v0, a0 = (np.array([getattr(pr, k) for pr in profiles]) for k in ("p", "v", "a"))
     jerk = np.zeros((m, 8))
     jerk[:, :7] = [pr.j for pr in profiles]
-    bounds = np.empty((m, 9), dtype=np.intp)  # first sample of each phase; [:, 7]: the hold; [:, 8]: the end
-    for g in range(m):
-        lo, hi = groups[g], groups[g + 1]
-        bounds[g, 0], bounds[g, 8] = lo, hi
-        bounds[g, 1:8] = lo + np.searchsorted(t[lo:hi], starts[g, 1:], side="left")
-    counts = np.diff(bounds, axis=1).ravel()
-    P0, V0, A0 = (np.repeat(x.ravel(), counts) for x in (p0, v0, a0))
-    tau = t - np.repeat(starts.ravel(), counts)
-    tj = tau * np.repeat(jerk.ravel(), counts)
-    p = P0 + tau * (V0 + tau * (A0 / 2.0 + tj / 6.0))
-    v = V0 + tau * (A0 + tj / 2.0)
-    a = A0 + tj
-    hold = np.repeat(np.tile(_HOLD, m), counts)
-    for x, x0 in ((p, P0), (v, V0), (a, A0)):
-        np.copyto(x, x0, where=hold)
-    return p, v, a
+    return starts, p0, v0, a0, a0 / 2.0, jerk
+
+
+def _profile_state(tables: tuple[np.ndarray, ...], g: int, t: np.ndarray, offset: float, p: np.ndarray,
+                   v: np.ndarray, a: np.ndarray) -> None:
+    """(p, v, a) of Ruckig DOF profile g of ``tables`` (:func:`_profile_tables`; 7 phases of constant
+    jerk j each: p0 + v0 tau + a0 tau^2/2 + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from
+    the phase start) at the sorted times t - offset [s] from the profile's start, written into p, v,
+    a (K,); past the profile's end it holds its final state (a DOF that finishes early), before its
+    start its first phase is extrapolated.
+
+    The phase of a sample is the latest phase that has started, a slice of the sorted times, so
+    the phase start states are repeated over their slices (np.repeat, no gather); the times are
+    taken _CHUNK at a time."""
+    starts, p0, v0, a0, a0h, jerk = (x[g] for x in tables)
+    for c0 in range(0, t.size, _CHUNK):
+        c1 = min(t.size, c0 + _CHUNK)
+        tau = t[c0:c1] - offset if offset else t[c0:c1].copy()
+        cuts = np.searchsorted(tau, starts[1:], side="left")  # first sample of phases 1..7
+        counts = np.diff(cuts, prepend=0, append=c1 - c0)
+        tau -= np.repeat(starts, counts)
+        tj = np.repeat(jerk, counts)
+        tj *= tau
+        A0, V0 = np.repeat(a0, counts), np.repeat(v0, counts)
+        pk, vk, ak = p[c0:c1], v[c0:c1], a[c0:c1]
+        x = tj / 6.0  # p0 + tau (v0 + tau (a0/2 + (tau j)/6))
+        x += np.repeat(a0h, counts)
+        x *= tau
+        x += V0
+        x *= tau
+        np.add(np.repeat(p0, counts), x, out=pk)
+        np.divide(tj, 2.0, out=x)  # v0 + tau (a0 + (tau j)/2)
+        x += A0
+        x *= tau
+        np.add(V0, x, out=vk)
+        np.add(A0, tj, out=ak)
+        end = cuts[6]  # from here on the profile has ended
+        pk[end:], vk[end:], ak[end:] = p0[7], v0[7], a0[7]
 
 
 def point_to_point(

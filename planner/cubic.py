@@ -97,11 +97,11 @@ class _Blocks:
         return self.table.coef[k].take(self.i, axis=0)
 
     def value(self, c3: np.ndarray, c2: np.ndarray, c1: np.ndarray, c0: np.ndarray, out: np.ndarray) -> None:
-        """q = (((0 + c3) + c2 h) + c1 h^2) + c0 h^3 into out (c1 is overwritten)."""
+        """q = (((0 + c3) + c2 h) + c1 h^2) + c0 h^3 into out."""
         np.multiply(c2, self.h, out=out)
         out += c3
-        c1 *= self.h2
-        out += c1
+        np.multiply(c1, self.h2, out=self.t)
+        out += self.t
         np.multiply(c0, self.h3, out=self.t)
         out += self.t
 
@@ -114,10 +114,10 @@ class _Blocks:
         out += self.t
 
     def curvature(self, c1x2: np.ndarray, c0: np.ndarray, out: np.ndarray) -> None:
-        """q'' = (0 + 2 c1) + (c0 h) 6 into out (c0 is overwritten)."""
-        c0 *= self.h
-        c0 *= 6.0
-        np.add(c1x2, c0, out=out)
+        """q'' = (0 + 2 c1) + (c0 h) 6 into out."""
+        np.multiply(c0, self.h, out=out)
+        out *= 6.0
+        out += c1x2
 
 
 def cubic_derivatives(table: CubicTable, s: np.ndarray, orders: tuple[int, ...] = (0, 1, 2)) -> tuple[np.ndarray, ...]:
@@ -129,17 +129,20 @@ def cubic_derivatives(table: CubicTable, s: np.ndarray, orders: tuple[int, ...] 
     if any(o not in (0, 1, 2, 3) for o in orders):
         raise ValueError(f"orders {orders!r}: a cubic has derivatives of order 0 to 3")
     out = tuple(np.empty((s.size, table.n)) for _ in orders)
+    uses = {0: (_C3, _C2, _C1, _C0), 1: (_C2, _C1X2, _C0), 2: (_C1X2, _C0), 3: (_C0X6,)}
+    needed = sorted({k for o in orders for k in uses[o]})
     blocks = _Blocks(table, s)
     for a, b in blocks:
+        c = {k: blocks.coef(k) for k in needed}  # each table gathered once per block
         for o, res in zip(orders, out):
             if o == 0:
-                blocks.value(blocks.coef(_C3), blocks.coef(_C2), blocks.coef(_C1), blocks.coef(_C0), res[a:b])
+                blocks.value(c[_C3], c[_C2], c[_C1], c[_C0], res[a:b])
             elif o == 1:
-                blocks.slope(blocks.coef(_C2), blocks.coef(_C1X2), blocks.coef(_C0), res[a:b])
+                blocks.slope(c[_C2], c[_C1X2], c[_C0], res[a:b])
             elif o == 2:
-                blocks.curvature(blocks.coef(_C1X2), blocks.coef(_C0), res[a:b])
+                blocks.curvature(c[_C1X2], c[_C0], res[a:b])
             else:
-                res[a:b] = blocks.coef(_C0X6)
+                res[a:b] = c[_C0X6]
     return out
 
 

@@ -527,10 +527,13 @@ def _derivative_bounds(table: CubicTable, grid: np.ndarray, sub: int = 4) -> np.
     (its coefficient tables, planner.cubic), from sub+1 points per interval (ends included)."""
     u = np.linspace(0.0, 1.0, sub + 1)
     pts = (grid[:-1, None] + np.diff(grid)[:, None] * u[None, :]).ravel()
-    out = []
-    for d in cubic_derivatives(table, pts, (1, 2, 3)):
-        out.append(np.abs(d, out=d).reshape(grid.size - 1, sub + 1, -1).max(axis=1))
-    return np.stack(out)
+    out = np.empty((3, grid.size - 1, table.n))
+    for d, o in zip(cubic_derivatives(table, pts, (1, 2, 3)), out):
+        d = np.abs(d, out=d).reshape(grid.size - 1, sub + 1, -1)
+        np.maximum(d[:, 0], d[:, 1], out=o)  # the max over the sub+1 points, one point at a time
+        for k in range(2, sub + 1):
+            np.maximum(o, d[:, k], out=o)
+    return out
 
 
 def _coordinate_limits(P1: np.ndarray, P2: np.ndarray, P3: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,

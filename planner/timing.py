@@ -563,18 +563,24 @@ def _pieces(bounds: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
     A piece starting at interval i takes intervals i+1, i+2, ... while the limits of the merged
     bounds (their running maximum) stay within _MERGE_TOL of the best limits of its intervals
     taken one by one (their running maximum). The candidates ahead of i are evaluated together,
-    in windows that double until the piece ends.
+    in windows that double until the piece ends; each window evaluates only its new rows (the
+    running maxima continued from the previous window's last row; the limits are row-wise).
     """
     P1, P2, P3 = bounds
     indiv = np.stack(_coordinate_limits(P1, P2, P3, v, a, j, feed), axis=-1)  # (M, 3)
     ranges, lims = [], []
     i, M = 0, P1.shape[0]
     while i < M:
-        w = 32
+        w, done, last, parts = 32, i, None, []  # rows i..done-1 evaluated: their limits in parts
         while True:
             stop = min(M, i + w)
-            his = [np.maximum.accumulate(P[i:stop], axis=0) for P in (P1, P2, P3)]
-            cand = np.stack(_coordinate_limits(*his, v, a, j, feed), axis=-1)  # merged i..k, k = i..stop-1
+            his = [np.maximum.accumulate(P[done:stop], axis=0) for P in (P1, P2, P3)]
+            if last is not None:
+                his = [np.maximum(h, hl, out=h) for h, hl in zip(his, last)]
+            last = [h[-1] for h in his]
+            parts.append(np.stack(_coordinate_limits(*his, v, a, j, feed), axis=-1))
+            cand = parts[0] if len(parts) == 1 else np.concatenate(parts)  # merged i..k, k = i..stop-1
+            done = stop
             best = np.maximum.accumulate(indiv[i:stop], axis=0)
             fail = np.flatnonzero(np.any(cand[1:] < (1.0 - _MERGE_TOL) * best[1:], axis=1))
             if fail.size or stop == M:

@@ -786,7 +786,7 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
     return t, q, qd, qdd
 
 
-_CHUNK = 4096  # samples per pass of _profile_state: its temporaries stay small (no fresh pages)
+_CHUNK = 8192  # samples per pass of _profile_state: its temporaries stay small (no fresh pages)
 
 
 def _profile_tables(profiles: Sequence[Profile]) -> tuple[np.ndarray, ...]:
@@ -813,28 +813,30 @@ def _profile_state(tables: tuple[np.ndarray, ...], g: int, t: np.ndarray, offset
     the phase start states are repeated over their slices (np.repeat, no gather); the times are
     taken _CHUNK at a time."""
     starts, p0, v0, a0, a0h, jerk = (x[g] for x in tables)
+    edges = np.zeros(9, dtype=np.intp)
     for c0 in range(0, t.size, _CHUNK):
         c1 = min(t.size, c0 + _CHUNK)
         tau = t[c0:c1] - offset if offset else t[c0:c1].copy()
-        cuts = np.searchsorted(tau, starts[1:], side="left")  # first sample of phases 1..7
-        counts = np.diff(cuts, prepend=0, append=c1 - c0)
-        tau -= np.repeat(starts, counts)
-        tj = np.repeat(jerk, counts)
+        edges[1:8] = tau.searchsorted(starts[1:], side="left")  # first sample of phases 1..7
+        edges[8] = c1 - c0
+        counts = edges[1:] - edges[:-1]
+        tau -= starts.repeat(counts)
+        tj = jerk.repeat(counts)
         tj *= tau
-        A0, V0 = np.repeat(a0, counts), np.repeat(v0, counts)
+        A0, V0 = a0.repeat(counts), v0.repeat(counts)
         pk, vk, ak = p[c0:c1], v[c0:c1], a[c0:c1]
         x = tj / 6.0  # p0 + tau (v0 + tau (a0/2 + (tau j)/6))
-        x += np.repeat(a0h, counts)
+        x += a0h.repeat(counts)
         x *= tau
         x += V0
         x *= tau
-        np.add(np.repeat(p0, counts), x, out=pk)
+        np.add(p0.repeat(counts), x, out=pk)
         np.divide(tj, 2.0, out=x)  # v0 + tau (a0 + (tau j)/2)
         x += A0
         x *= tau
         np.add(V0, x, out=vk)
         np.add(A0, tj, out=ak)
-        end = cuts[6]  # from here on the profile has ended
+        end = edges[7]  # from here on the profile has ended
         pk[end:], vk[end:], ak[end:] = p0[7], v0[7], a0[7]
 
 

@@ -34,11 +34,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.trajectory import SegmentKind, Trajectory
+from planner.cubic import CubicTable, cubic_derivatives, cubic_path_kinematics, cubic_table
 
 if TYPE_CHECKING:
     from ruckig import InputParameter, Profile
     from ruckig import Trajectory as RuckigTrajectory
-    from scipy.interpolate import CubicSpline
     from toppra.interpolator import AbstractGeometricPath
 
 log = logging.getLogger(__name__)
@@ -320,12 +320,30 @@ def _fd_acceleration(x: np.ndarray, dt: float) -> np.ndarray:
     return (xp[2:] - 2.0 * xp[1:-1] + xp[:-2]) / dt**2
 
 
+def column_abs_max(x: np.ndarray) -> np.ndarray:
+    """max over the rows of |x| (K, n) per column, as max(max x, -min x) (exact, no |x| array).
+
+    numpy reduces a C-ordered (K, n) array over axis 0 with an inner loop of length n per row,
+    slow for the few joint columns; the rows are therefore first taken r at a time as rows of
+    length r n (a view), reduced over those, then the r partial results per column."""
+    K, n = x.shape
+    r = max(1, 4096 // max(n, 1))
+    m = K // r * r
+    parts = []
+    if m:
+        wide = x[:m].reshape(m // r, r * n)
+        parts += [wide.max(axis=0).reshape(r, n).max(axis=0), -wide.min(axis=0).reshape(r, n).min(axis=0)]
+    if m < K:
+        parts += [x[m:].max(axis=0), -x[m:].min(axis=0)]
+    return np.maximum.reduce(parts) + 0.0  # + 0.0: no -0.0, as |x|
+
+
 def _peak_ratio(x: np.ndarray, limit: np.ndarray) -> np.ndarray:
     """Per column max |x| / limit (0 for an infinite limit)."""
     x = np.asarray(x).reshape(len(x), -1)
     if x.shape[0] == 0:
         return np.zeros(x.shape[1])
-    return np.max(np.abs(x), axis=0) / limit
+    return column_abs_max(x) / limit
 
 
 def _path_ratios(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, s: np.ndarray, sd: np.ndarray, dt: float,
@@ -351,6 +369,7 @@ def time_parameterise_path(
     shrink: float = 0.99,
     min_grid_points: int = 200,
     j_max: ArrayLike | None = None,
+    pad_rows: tuple[int, int] = (0, 0),
 ) -> PathTiming:
     """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt;
     with ``j_max`` a jerk-limited timing instead (see Notes).
@@ -383,6 +402,9 @@ def time_parameterise_path(
         zero at both ends, so that the seams with Ruckig moves are jerk-bounded too. Checked on
         the sampled output with planner.verify (third differences padded with rest,
         |jerk| <= j_max (1+1e-3)), retried with shrunk limits like the toppra path.
+    pad_rows : (before, after) >= 0, jerk-limited method only: the sampled q, qd, qdd are then views
+        into (before + K + after, n) arrays, whose free rows :func:`concatenate` (into_padding) fills
+        with the moves to and from the path instead of copying the path into new arrays.
 
     Notes
     -----
@@ -419,10 +441,13 @@ def time_parameterise_path(
     dt = _period(dt)
     if max_tries < 1:
         raise ValueError(f"max_tries = {max_tries!r} must be >= 1")
+    pad = tuple(int(r) for r in pad_rows)
+    if len(pad) != 2 or min(pad) < 0:
+        raise ValueError(f"pad_rows = {pad_rows!r} must be two rows counts >= 0")
     if j_max is not None:
         j_max = _limits(j_max, "j_max", n, allow_inf=True)
         grid = _initial_grid(s, grid_points, min_grid_points)
-        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink)
+        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink, pad)
 
     from planner.toppra_import import import_toppra
     toppra = import_toppra()
@@ -497,16 +522,18 @@ _MERGE_TOL = 0.1  # a piece may lose this fraction of V, A or J against its best
 _BIG = 1e9  # finite stand-in for an unbounded path-coordinate limit (Ruckig needs finite ones)
 
 
-def _derivative_bounds(spline: CubicSpline, grid: np.ndarray, sub: int = 4) -> np.ndarray:
-    """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline,
-    from sub+1 points per interval (ends included)."""
+def _derivative_bounds(table: CubicTable, grid: np.ndarray, sub: int = 4) -> np.ndarray:
+    """(3, M, n): max over each of the M grid intervals of |q'|, |q''|, |q'''| of the spline
+    (its coefficient tables, planner.cubic), from sub+1 points per interval (ends included)."""
     u = np.linspace(0.0, 1.0, sub + 1)
     pts = (grid[:-1, None] + np.diff(grid)[:, None] * u[None, :]).ravel()
-    out = []
-    for m in (1, 2, 3):
-        d = np.abs(spline(pts, m)).reshape(grid.size - 1, sub + 1, -1)
-        out.append(d.max(axis=1))
-    return np.stack(out)
+    out = np.empty((3, grid.size - 1, table.n))
+    for d, o in zip(cubic_derivatives(table, pts, (1, 2, 3)), out):
+        d = np.abs(d, out=d).reshape(grid.size - 1, sub + 1, -1)
+        np.maximum(d[:, 0], d[:, 1], out=o)  # the max over the sub+1 points, one point at a time
+        for k in range(2, sub + 1):
+            np.maximum(o, d[:, k], out=o)
+    return out
 
 
 def _coordinate_limits(P1: np.ndarray, P2: np.ndarray, P3: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
@@ -536,18 +563,24 @@ def _pieces(bounds: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray,
     A piece starting at interval i takes intervals i+1, i+2, ... while the limits of the merged
     bounds (their running maximum) stay within _MERGE_TOL of the best limits of its intervals
     taken one by one (their running maximum). The candidates ahead of i are evaluated together,
-    in windows that double until the piece ends.
+    in windows that double until the piece ends; each window evaluates only its new rows (the
+    running maxima continued from the previous window's last row; the limits are row-wise).
     """
     P1, P2, P3 = bounds
     indiv = np.stack(_coordinate_limits(P1, P2, P3, v, a, j, feed), axis=-1)  # (M, 3)
     ranges, lims = [], []
     i, M = 0, P1.shape[0]
     while i < M:
-        w = 32
+        w, done, last, parts = 32, i, None, []  # rows i..done-1 evaluated: their limits in parts
         while True:
             stop = min(M, i + w)
-            his = [np.maximum.accumulate(P[i:stop], axis=0) for P in (P1, P2, P3)]
-            cand = np.stack(_coordinate_limits(*his, v, a, j, feed), axis=-1)  # merged i..k, k = i..stop-1
+            his = [np.maximum.accumulate(P[done:stop], axis=0) for P in (P1, P2, P3)]
+            if last is not None:
+                his = [np.maximum(h, hl, out=h) for h, hl in zip(his, last)]
+            last = [h[-1] for h in his]
+            parts.append(np.stack(_coordinate_limits(*his, v, a, j, feed), axis=-1))
+            cand = parts[0] if len(parts) == 1 else np.concatenate(parts)  # merged i..k, k = i..stop-1
+            done = stop
             best = np.maximum.accumulate(indiv[i:stop], axis=0)
             fail = np.flatnonzero(np.any(cand[1:] < (1.0 - _MERGE_TOL) * best[1:], axis=1))
             if fail.size or stop == M:
@@ -632,19 +665,24 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
     t = np.arange(K + 1) * dt
     tau = np.minimum(t * c, T)
     starts = np.concatenate([[0.0], np.cumsum(durations)])
-    idx = np.clip(np.searchsorted(starts, tau, side="right") - 1, 0, len(profiles) - 1)
+    # tau is sorted: piece k holds the samples starts[k] <= tau < starts[k+1] (the last piece also
+    # those beyond its end, the first those before 0), a slice
+    groups = np.append(np.searchsorted(tau, starts[:-1], side="left"), K + 1)
+    groups[0] = 0
     s, sd, sdd = np.empty(K + 1), np.empty(K + 1), np.empty(K + 1)
-    for k, pr in enumerate(profiles):
-        sel = idx == k
-        if np.any(sel):
-            s[sel], sd[sel], sdd[sel] = _profile_state(pr, tau[sel] - starts[k])
+    tables = _profile_tables(profiles)
+    for k in range(len(profiles)):
+        a, b = groups[k], groups[k + 1]
+        if b > a:
+            _profile_state(tables, k, tau[a:b], starts[k], s[a:b], sd[a:b], sdd[a:b])
     return t, s, sd * c, sdd * c**2, c
 
 
 def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
                        feed: float, dt: float, grid: np.ndarray, bc_type: str, max_tries: int,
-                       shrink: float) -> PathTiming:
-    """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify."""
+                       shrink: float, pad: tuple[int, int] = (0, 0)) -> PathTiming:
+    """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify;
+    the sampled q, qd, qdd are rows pad[0]: pad[0] + K of (pad[0] + K + pad[1], n) arrays."""
     import ruckig
     from scipy.interpolate import CubicSpline
 
@@ -652,8 +690,8 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
     from planner.verify import verify_trajectory
 
     n = q.shape[1]
-    spline = CubicSpline(s, q, bc_type=bc_type)
-    bounds = _derivative_bounds(spline, grid)
+    table = cubic_table(CubicSpline(s, q, bc_type=bc_type))
+    bounds = _derivative_bounds(table, grid)
     names = tuple(f"q{i}" for i in range(n))
     scale = {"velocity": np.ones(n), "acceleration": np.ones(n), "jerk": np.ones(n)}
     scale_f = 1.0
@@ -675,10 +713,10 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
         s_t = np.clip(s_t, grid[0], grid[-1])
         s_t[0], s_t[-1] = grid[0], grid[-1]  # the ends are at rest with zero acceleration (Ruckig
         sd_t[[0, -1]] = sdd_t[[0, -1]] = 0.0  # targets); remove the float noise of the sampling
-        q_t = spline(s_t)
-        dq = spline(s_t, 1)
-        qd_t = dq * sd_t[:, None]
-        qdd_t = spline(s_t, 2) * (sd_t**2)[:, None] + dq * sdd_t[:, None]
+        out = None
+        if pad != (0, 0):
+            out = tuple(np.empty((pad[0] + t.size + pad[1], n))[pad[0]:pad[0] + t.size] for _ in range(3))
+        q_t, qd_t, qdd_t = cubic_path_kinematics(table, s_t, sd_t, sdd_t, out=out)
         nan = np.full(t.size, np.nan)
         tr = Trajectory(dt=dt, duration=float(t[-1]), t=t, q=q_t, qd=qd_t, qdd=qdd_t, segment=np.zeros(t.size, int),
                         s=nan, sd=nan, sdd=nan, segment_durations=np.array([t[-1]]))
@@ -735,30 +773,71 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
     K = int(round(T / dt))
     t = np.arange(K + 1) * dt
     t[-1] = T
-    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
     profiles = traj.profiles[0] if len(traj.profiles) == 1 else None
     if profiles is None or any(getattr(pr.brake, "duration", 0.0) > 0.0 for pr in profiles):
+        q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
         for k in range(K + 1):
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
-    for d, pr in enumerate(profiles):
-        q[:, d], qd[:, d], qdd[:, d] = _profile_state(pr, t)
+    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
+    tables = _profile_tables(profiles)
+    for d in range(n):
+        _profile_state(tables, d, t, 0.0, q[:, d], qd[:, d], qdd[:, d])
     return t, q, qd, qdd
 
 
-def _profile_state(pr: Profile, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, v, a) of one Ruckig DOF profile (7 phases of constant jerk) at times t [s] from its
-    start; past the profile's end it holds its final state (a DOF that finishes early)."""
-    starts = np.concatenate([[0.0], np.cumsum(pr.t)])  # phase start times, 8 entries
-    k = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, 6)
-    tau = t - starts[k]
-    j, a0, v0, p0 = np.asarray(pr.j)[k], np.asarray(pr.a)[k], np.asarray(pr.v)[k], np.asarray(pr.p)[k]
-    p = p0 + tau * (v0 + tau * (a0 / 2.0 + tau * j / 6.0))
-    v = v0 + tau * (a0 + tau * j / 2.0)
-    a = a0 + tau * j
-    done = t >= starts[-1]
-    p[done], v[done], a[done] = pr.p[-1], pr.v[-1], pr.a[-1]
-    return p, v, a
+_CHUNK = 8192  # samples per pass of _profile_state: its temporaries stay small (no fresh pages)
+
+
+def _profile_tables(profiles: Sequence[Profile]) -> tuple[np.ndarray, ...]:
+    """(starts, p, v, a, a/2, j), each (m, 8), of m Ruckig DOF profiles: the phase start times [s],
+    the state at each phase start (index 7: the end) and the jerk of each phase (0 after the end)."""
+    m = len(profiles)
+    starts = np.zeros((m, 8))
+    starts[:, 1:] = np.cumsum([pr.t for pr in profiles], axis=1)
+    p0, v0, a0 = (np.array([getattr(pr, k) for pr in profiles]) for k in ("p", "v", "a"))
+    jerk = np.zeros((m, 8))
+    jerk[:, :7] = [pr.j for pr in profiles]
+    return starts, p0, v0, a0, a0 / 2.0, jerk
+
+
+def _profile_state(tables: tuple[np.ndarray, ...], g: int, t: np.ndarray, offset: float, p: np.ndarray,
+                   v: np.ndarray, a: np.ndarray) -> None:
+    """(p, v, a) of Ruckig DOF profile g of ``tables`` (:func:`_profile_tables`; 7 phases of constant
+    jerk j each: p0 + v0 tau + a0 tau^2/2 + j tau^3/6, v0 + a0 tau + j tau^2/2, a0 + j tau, tau from
+    the phase start) at the sorted times t - offset [s] from the profile's start, written into p, v,
+    a (K,); past the profile's end it holds its final state (a DOF that finishes early), before its
+    start its first phase is extrapolated.
+
+    The phase of a sample is the latest phase that has started, a slice of the sorted times, so
+    the phase start states are repeated over their slices (np.repeat, no gather); the times are
+    taken _CHUNK at a time."""
+    starts, p0, v0, a0, a0h, jerk = (x[g] for x in tables)
+    edges = np.zeros(9, dtype=np.intp)
+    for c0 in range(0, t.size, _CHUNK):
+        c1 = min(t.size, c0 + _CHUNK)
+        tau = t[c0:c1] - offset if offset else t[c0:c1].copy()
+        edges[1:8] = tau.searchsorted(starts[1:], side="left")  # first sample of phases 1..7
+        edges[8] = c1 - c0
+        counts = edges[1:] - edges[:-1]
+        tau -= starts.repeat(counts)
+        tj = jerk.repeat(counts)
+        tj *= tau
+        A0, V0 = a0.repeat(counts), v0.repeat(counts)
+        pk, vk, ak = p[c0:c1], v[c0:c1], a[c0:c1]
+        x = tj / 6.0  # p0 + tau (v0 + tau (a0/2 + (tau j)/6))
+        x += a0h.repeat(counts)
+        x *= tau
+        x += V0
+        x *= tau
+        np.add(p0.repeat(counts), x, out=pk)
+        np.divide(tj, 2.0, out=x)  # v0 + tau (a0 + (tau j)/2)
+        x += A0
+        x *= tau
+        np.add(V0, x, out=vk)
+        np.add(A0, tj, out=ak)
+        end = edges[7]  # from here on the profile has ended
+        pk[end:], vk[end:], ak[end:] = p0[7], v0[7], a0[7]
 
 
 def point_to_point(
@@ -861,7 +940,7 @@ def _kept_ranges(segments: Sequence[Segment]) -> list[list[int]]:
 
 
 def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None = None,
-                joint_names: Sequence[str] = ()) -> Trajectory:
+                joint_names: Sequence[str] = (), *, into_padding: bool = False) -> Trajectory:
     """Join timed segments, e.g. [approach P2P, path, retreat P2P], into one Trajectory.
 
     All segments must have succeeded, share dt and the joint count, and meet end to
@@ -871,6 +950,11 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
     path samples and NaN elsewhere. ``kinds`` (default: PathTiming segments are PATH, a
     point-to-point move before the first path segment APPROACH, after the last RETREAT, between
     two path segments RELOCATION) labels the segments of the returned Trajectory.
+
+    ``into_padding``: when a path segment's q, qd, qdd are views into arrays of exactly the joined
+    length at its place in them (time_parameterise_path pad_rows), the other segments are written
+    into those arrays' free rows and they become the trajectory's (the path is not copied); the
+    path segment must then not be concatenated again (its padding belongs to this trajectory).
     """
     if len(segments) == 0:
         raise ValueError("no segments to concatenate")
@@ -888,15 +972,25 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
 
     durations = np.array([seg.duration for seg in segments], dtype=float)
     offsets = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
-    parts = {k: [] for k in ("t", "q", "qd", "qdd", "segment", "s", "sd", "sdd")}
-    for i, (seg, (a, b)) in enumerate(zip(segments, _kept_ranges(segments))):
+    ranges = _kept_ranges(segments)
+    rows = np.concatenate([[0], np.cumsum([b - a for a, b in ranges])])  # first output row of each segment
+    parts = {k: [] for k in ("t", "segment", "s", "sd", "sdd")}
+    for i, (seg, (a, b)) in enumerate(zip(segments, ranges)):
         parts["t"].append(offsets[i] + seg.t[a:b])
-        for k in ("q", "qd", "qdd"):
-            parts[k].append(getattr(seg, k)[a:b])
         parts["segment"].append(np.full(b - a, i, dtype=int))
         for k in ("s", "sd", "sdd"):
             parts[k].append(getattr(seg, k)[a:b] if isinstance(seg, PathTiming) else np.full(b - a, np.nan))
     out = {k: np.concatenate(v, axis=0) for k, v in parts.items()}
+    host = _padded_path(segments, ranges, rows) if into_padding else None
+    for k in ("q", "qd", "qdd"):
+        if host is None:
+            out[k] = np.concatenate([getattr(seg, k)[a:b] for seg, (a, b) in zip(segments, ranges)], axis=0)
+            continue
+        full = getattr(segments[host], k).base
+        for i, (seg, (a, b)) in enumerate(zip(segments, ranges)):
+            if i != host:
+                full[rows[i]:rows[i + 1]] = getattr(seg, k)[a:b]
+        out[k] = full
     steps = np.diff(out["t"])
     if steps.size and np.max(np.abs(steps - dt)) > 1e-9:
         raise ValueError("concatenated samples are not uniformly spaced by dt")
@@ -906,6 +1000,25 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
         raise ValueError(f"{len(kinds)} segment kinds for {len(segments)} segments")
     return Trajectory(dt=dt, duration=float(out["t"][-1]), segment_durations=durations,
                       segment_kinds=tuple(SegmentKind(k) for k in kinds), joint_names=tuple(joint_names), **out)
+
+
+def _padded_path(segments: Sequence[Segment], ranges: Sequence[Sequence[int]], rows: np.ndarray) -> int | None:
+    """Index of the path segment whose q, qd, qdd (kept rows) sit at their output rows in arrays
+    of the joined length (time_parameterise_path pad_rows), or None."""
+    total, n = int(rows[-1]), segments[0].q.shape[1]
+    for i, seg in enumerate(segments):
+        if not isinstance(seg, PathTiming):
+            continue
+        a, b = ranges[i]
+        fits = True
+        for x in (seg.q, seg.qd, seg.qdd):
+            base, kept = x.base, x[a:b]
+            fits = fits and (isinstance(base, np.ndarray) and base.shape == (total, n) and base.dtype == np.float64
+                             and base.flags.c_contiguous and kept.strides == base.strides
+                             and kept.ctypes.data - base.ctypes.data == int(rows[i]) * base.strides[0])
+        if fits:
+            return i
+    return None
 
 
 def _default_kinds(segments: Sequence[Segment]) -> list[SegmentKind]:

@@ -11,9 +11,11 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
+from service.startup import defer_numpy_submodules, tune_gc
 
-from service.startup import defer_numpy_submodules
+tune_gc()  # before the imports (see service/startup.py)
+
+import numpy as np  # noqa: E402
 
 defer_numpy_submodules()  # before anything imports scipy (see service/startup.py)
 

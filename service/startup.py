@@ -1,4 +1,12 @@
-"""Process start-up of the command line: numpy submodules that no command uses are loaded lazily.
+"""Process start-up of the command line: fewer garbage collections, and numpy submodules that no
+command uses loaded lazily.
+
+:func:`tune_gc`: a cold ``stiffplan plan`` creates millions of objects while it imports ~1,100
+modules and builds its models, and with CPython's default thresholds (700, 10, 10) it ran 231
+collections that found almost nothing to free: 0.07-0.12 s of the command (measured with
+``gc.callbacks``). With mypy's thresholds (200,000, 30, 30; mypy/main.py, "otherwise we can spend
+a large fraction of cpu in gc") it ran none. Collection still happens, only less often; the
+memory a plan holds is numpy arrays, which reference counting frees.
 
 scipy 1.15 vendors ``array_api_compat``, whose numpy namespace runs ``from numpy import *``
 (scipy/_lib/array_api_compat/numpy/__init__.py). numpy 2.x lists its submodules in ``__all__`` and
@@ -19,13 +27,23 @@ the command line does that from one thread (3.12 added a lock).
 """
 from __future__ import annotations
 
+import gc
 import importlib.util
+import platform
 import sys
+
+GC_THRESHOLDS = (200_000, 30, 30)  # generation 0, 1, 2 (mypy's)
 
 # numpy submodules reached only through ``from numpy import *`` in a stiffplan command (numpy.random,
 # numpy.linalg and numpy.fft are used and stay eager)
 DEFERRED = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial", "numpy.char", "numpy.rec",
             "numpy.ctypeslib")
+
+
+def tune_gc(thresholds: tuple[int, int, int] = GC_THRESHOLDS) -> None:
+    """Collect garbage less often (see the module docstring); CPython only."""
+    if platform.python_implementation() == "CPython":
+        gc.set_threshold(*thresholds)
 
 
 def defer_numpy_submodules(names: tuple[str, ...] = DEFERRED) -> list[str]:

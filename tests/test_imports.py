@@ -58,3 +58,27 @@ def test_numpy_submodules_are_deferred_and_still_work():
     assert got["before"] == []
     assert got["poly"] == 1 + 2 * 2 + 3 * 4  # 1 + 2x + 3x^2 at x = 2
     assert got["after"] and got["f2py"]
+
+
+def test_the_command_line_collects_garbage_less_often_but_still_collects():
+    """After ``import service.cli`` the collector runs at mypy's thresholds (service.startup), and
+    a reference cycle is still freed: by an explicit collection and by the automatic one once
+    generation 0 passes its threshold."""
+    probe = (
+        "import gc, json, weakref\n"
+        "import service.cli\n"
+        "class Node: pass\n"
+        "def cycle():\n"
+        "    a, b = Node(), Node(); a.b, b.a = b, a\n"
+        "    return weakref.ref(a)\n"
+        "r = cycle(); gc.collect(); explicit = r() is None\n"
+        "r = cycle(); junk = [[] for _ in range(gc.get_threshold()[0] + 10)]; automatic = r() is None\n"
+        "print(json.dumps({'thresholds': gc.get_threshold(), 'explicit': explicit, 'automatic': automatic}))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=120, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    from service.startup import GC_THRESHOLDS
+    assert tuple(got["thresholds"]) == GC_THRESHOLDS
+    assert got["explicit"] and got["automatic"]

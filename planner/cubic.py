@@ -7,9 +7,10 @@ blocks of samples that stay in the processor cache (no (K, n) temporaries); the 
 q(s), q'(s) sd and q''(s) sd^2 + q'(s) sdd (the chain rule of a path q(s) timed by s(t)) are
 formed in the same blocks.
 
-The results are bit-identical to scipy's ``spline(s, nu)`` (scipy 1.17, ``_ppoly.evaluate``),
-because the same floating-point operations are made in the same order. For the local
-coordinate h = s - x[i] and the coefficients c[0..3] (highest power first, ``CubicSpline.c``)
+The results are bit-identical to scipy's ``spline(s, nu)`` (scipy 1.15, ``_ppoly.evaluate``;
+tests/test_cubic.py checks it against the installed scipy), because the same floating-point
+operations are made in the same order. For the local coordinate h = s - x[i] and the
+coefficients c[0..3] (highest power first, ``CubicSpline.c``)
 scipy sums the power series from the constant term up, each term
 (c[3 - k] * h^(k - nu)) * k!/(k - nu)! with h^m formed by repeated multiplication, from 0.0:
 

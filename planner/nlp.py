@@ -43,6 +43,7 @@ log = logging.getLogger(__name__)
 # the packages whose code builds the NLP's graphs (its cache key fingerprints their source)
 SOURCE_PACKAGES = ("dynamics", "stiffness", "planner")
 ACTIVE = 1e-5  # |multiplier| above which a constraint or bound counts as active in the Newton step
+_SLACK = 1e-9  # feasibility slack of the Newton step's verification (NLPRefiner._verified)
 
 
 def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -64,12 +65,16 @@ class _StepStructure:
     nq: int
     nf: int
     target: np.ndarray  # values of the active constraints
+    lbg_in: np.ndarray  # lower/upper bounds of the inactive constraints, widened by the verification slack
+    ubg_in: np.ndarray
     rows: np.ndarray  # ia[:, None] and fidx[None, :]: J[rows, cols] is the active Jacobian
     cols: np.ndarray
     kkt: np.ndarray  # zero KKT matrix of the right size (copied per step)
     hqq: BufferedFunction  # Lagrangian Hessian over the free joints
     hrest_rows: np.ndarray | None  # rows/cols of the free epigraph variables in the epigraph Hessian
     hrest_cols: np.ndarray | None
+    hrest_src: np.ndarray | None  # the epigraph Hessian's nonzeros in the free epigraph block ...
+    hrest_dst: tuple | None  # ... and their (row, column) in the KKT matrix
 
 
 def nlp_key(sym: SymbolicModel, settings: ResolutionSettings) -> str | None:
@@ -192,6 +197,15 @@ class NLPRefiner:
         self._kkt1_b = BufferedFunction(self._kkt1)
         self._hrest_b = None if self._hrest is None else BufferedFunction(self._hrest)
         self._hqq_b: dict = {}
+        # kkt1's outputs on the buffers: a dense output is read in place, a sparse one is scattered
+        # into a dense array of its own whose structural zeros stay zero (continuation_step)
+        self._kkt1_dense = [None if self._kkt1.sparsity_out(i).is_dense() else
+                            (np.zeros(self._kkt1.sparsity_out(i).shape),
+                             tuple(np.asarray(t, np.intp) for t in self._kkt1.sparsity_out(i).get_triplet()))
+                            for i in range(3)]
+        # the epigraph Hessian's nonzeros (row, column) for the Newton system's epigraph block
+        self._hrest_nz = None if self._hrest is None else tuple(
+            np.asarray(t, np.intp) for t in self._hrest.sparsity_out(0).get_triplet())
         self._structures: dict = {}
         self._batches: dict = {}
         self._free_lo, self._free_hi = np.full(self._nx - n, -np.inf), np.full(self._nx - n, np.inf)
@@ -318,8 +332,7 @@ class NLPRefiner:
         p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm.kref]])
         lam[st.inactive] = 0.0
         Kkt = st.kkt.copy()
-        gf, g, J = self._kkt1_b(x, p)
-        gf, g = gf[:, 0], g[:, 0]
+        gf, g, J = self._kkt1_eval(x, p)
         for it in range(max_iter + 1):
             JA = J[st.rows, st.cols]
             c = g[ia] - st.target
@@ -330,9 +343,15 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Kkt[:nq, :nq] = st.hqq(x, p, lam)[0]
-            if st.hrest_rows is not None:
-                Kkt[nq:nf, nq:nf] = self._hrest_b(x, p, lam)[0][st.hrest_rows, st.hrest_cols]
+            if st.hqq.dense_outputs:
+                # column-major nonzeros of the dense (nq x nq) Hessian
+                Kkt[:nq, :nq] = st.hqq.raw(x, p, lam)[0].reshape(nq, nq).T
+            else:
+                Kkt[:nq, :nq] = st.hqq(x, p, lam)[0]
+            if st.hrest_dst is not None:
+                # the epigraph Hessian's nonzeros that fall in the free epigraph block (the
+                # others of that block are structural zeros: Kkt holds zeros there)
+                Kkt[st.hrest_dst] = self._hrest_b.raw(x, p, lam)[0][st.hrest_src]
             Kkt[:nf, nf:] = JA.T
             Kkt[nf:, :nf] = JA
             try:
@@ -341,14 +360,23 @@ class NLPRefiner:
                 return None
             x[fidx] += sol[:nf]
             lam[ia] = sol[nf:]
-            gf, g, J = self._kkt1_b(x, p)
-            gf, g = gf[:, 0], g[:, 0]
-        ok, lam_x = self._verified(st, x[None], lam[None], gf[None], g[None], J[None], lbx[None], ubx[None],
-                                   fixed[None], xb[None])
-        if not ok[0]:
+            gf, g, J = self._kkt1_eval(x, p)
+        lam_x = self._verified1(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
+        if lam_x is None:
             return None
-        lam_x = lam_x[0]
         return x, lam, lam_x, it, g
+
+    def _kkt1_eval(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(grad f (nx,), g (ng,), dg/dx (ng, nx)) at x: g is a new array, grad f and dg/dx may
+        be buffers that the next call overwrites."""
+        out = []
+        for i, (o, d) in enumerate(zip(self._kkt1_b.raw(x, p), self._kkt1_dense)):
+            if d is None:
+                out.append(o.copy() if i == 1 else o)
+            else:
+                d[0][d[1]] = o
+                out.append(d[0] if i != 1 else d[0][:, 0].copy())
+        return out[0], out[1], out[2]
 
     def continuation_batch(self, x0: np.ndarray, lam0: np.ndarray, like: WarmStart, p_tool: np.ndarray,
                            R_tool: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iter: int = 3,
@@ -413,17 +441,15 @@ class NLPRefiner:
             gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
         ok, lam_x = self._verified(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
         ok &= done & np.all(np.isfinite(x), axis=1)
-        out: list[PoseResult | None] = []
-        for k in range(m):
-            if not ok[k]:
-                out.append(None)
-                continue
-            q = np.clip(x[k, :n], lower[k], upper[k])
-            idx = x[k, n] * like.kref if self.m else float("nan")
-            out.append(PoseResult(True, "newton", q, float(idx), g[k, self.nl:self.nl + 6].copy(), Method.NLP,
-                                  nit=int(nit[k]), status="Newton_Converged",
-                                  warm=WarmStart(x=x[k].copy(), lam_g=lam[k].copy(), lam_x=lam_x[k].copy(),
-                                                 kref=like.kref)))
+        # the rows of fresh arrays owned by the results (x, lam, lam_x are this call's own)
+        Q = np.clip(x[:, :n], lower, upper)
+        legs = g[:, self.nl:self.nl + 6].copy()
+        idx = (x[:, n] * like.kref).tolist() if self.m else [float("nan")] * m
+        kref, nits = like.kref, nit.tolist()
+        out: list[PoseResult | None] = [
+            PoseResult(True, "newton", Q[k], idx[k], legs[k], Method.NLP, nit=nits[k], status="Newton_Converged",
+                       warm=WarmStart(x=x[k], lam_g=lam[k], lam_x=lam_x[k], kref=kref)) if good else None
+            for k, good in enumerate(ok.tolist())]
         return ok, out
 
     def _verified(self, st: _StepStructure, x: np.ndarray, lam: np.ndarray, gf: np.ndarray, g: np.ndarray,
@@ -432,7 +458,7 @@ class NLPRefiner:
         """(ok (m,), lam_x (m, nx)) of m Newton points (rows): the inactive constraints and the
         bounds hold (to 1e-9), the active constraints' multipliers and the fixed variables' bound
         multipliers -(grad f + J^T lam) have the signs of their bounds."""
-        slack = 1e-9
+        slack = _SLACK
         lbg, ubg, inact = self._lbg_arr, self._ubg_arr, st.inactive
         ok = ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
         ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
@@ -442,6 +468,26 @@ class NLPRefiner:
         at_hi = fixed & (lbx != ubx) & (xb == ubx)
         ok &= ~np.any(at_lo & (lam_x > 0), axis=1) & ~np.any(at_hi & (lam_x < 0), axis=1)
         return ok, lam_x
+
+    @staticmethod
+    def _verified1(st: _StepStructure, x: np.ndarray, lam: np.ndarray, gf: np.ndarray, g: np.ndarray,
+                   J: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, fixed: np.ndarray,
+                   xb: np.ndarray) -> np.ndarray | None:
+        """:meth:`_verified` of one Newton point (1-D arrays), stopping at the first failed test:
+        its bound multipliers lam_x (nx,), or None when the point does not verify. The same tests
+        and the same arithmetic for lam_x (its einsum over a batch of one), in fewer numpy calls."""
+        gi = g[st.inactive]
+        if (gi < st.lbg_in).any() or (gi > st.ubg_in).any():
+            return None
+        if (x < lbx - _SLACK).any() or (x > ubx + _SLACK).any():
+            return None
+        if (lam[st.act_lo] > 0).any() or (lam[st.act_hi] < 0).any():
+            return None
+        lam_x = np.where(fixed, -(gf + np.einsum("kij,ki->kj", J[None], lam[None])[0]), 0.0)
+        bounded = fixed & (lbx != ubx)
+        if (lam_x[bounded & (xb == lbx)] > 0).any() or (lam_x[bounded & (xb == ubx)] < 0).any():
+            return None
+        return lam_x
 
     @staticmethod
     def active_set(warm: WarmStart) -> tuple:
@@ -473,11 +519,21 @@ class NLPRefiner:
             if hqq is None:
                 hqq = self._hqq_b[tuple(fq)] = BufferedFunction(self.hessian_free(tuple(fq)))
             has_rest = self._hrest_b is not None and len(fr) > 0
+            src = dst = None
+            if has_rest:
+                # position in the free epigraph block of each epigraph variable (-1: fixed)
+                pos = np.full(self._nx - n, -1)
+                pos[fr - n] = np.arange(len(fr))
+                hr, hc = self._hrest_nz
+                src = np.flatnonzero((pos[hr] >= 0) & (pos[hc] >= 0))
+                dst = (nq + pos[hr[src]], nq + pos[hc[src]])
             st = _StepStructure(
                 act_lo=act_lo, act_hi=act_hi, inactive=~A, ia=ia, fidx=fidx, nq=nq, nf=nf,
-                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia], rows=ia[:, None], cols=fidx[None, :],
+                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia],
+                lbg_in=self._lbg_arr[~A] - _SLACK, ubg_in=self._ubg_arr[~A] + _SLACK, rows=ia[:, None], cols=fidx[None, :],
                 kkt=np.zeros((nf + na, nf + na)), hqq=hqq,
-                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None)
+                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None,
+                hrest_src=src, hrest_dst=dst)
             if len(self._structures) > 64:
                 self._structures.clear()
             self._structures[key] = st

@@ -302,21 +302,19 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
         if key[0] == "redo":
             redo += gaps
             continue
-        rows, x0, l0, lo, hi = [], [], [], [], []
+        rows, jl, x0, l0 = [], [], [], []
         for k0, k1 in gaps:
             w0, w1 = by_k[k0].warm, by_k[k1].warm
-            for j in range(k0 + direction, k1, direction):
-                f = (j - k0) / (k1 - k0)
-                x = (1.0 - f) * w0.x + f * w1.x
-                rows.append((j, k0, k1))
-                x0.append(x)
-                l0.append((1.0 - f) * w0.lam_g + f * w1.lam_g)
-                q = x[: problem.robot.n_serial]
-                lo.append(np.maximum(ctx.lower, q - step))
-                hi.append(np.minimum(ctx.upper, q + step))
-        js = np.array([r[0] for r in rows])
-        ok, res = nlp.continuation_batch(np.array(x0), np.array(l0), by_k[gaps[0][0]].warm, P[js], R[js],
-                                         np.array(lo), np.array(hi))
+            j = np.arange(k0 + direction, k1, direction)
+            f = ((j - k0) / (k1 - k0))[:, None]  # the same divisions and products as one waypoint at a time
+            x0.append((1.0 - f) * w0.x + f * w1.x)
+            l0.append((1.0 - f) * w0.lam_g + f * w1.lam_g)
+            jl.append(j)
+            rows += [(jj, k0, k1) for jj in j.tolist()]
+        js, x0 = np.concatenate(jl), np.concatenate(x0)
+        q = x0[:, : problem.robot.n_serial]
+        ok, res = nlp.continuation_batch(x0, np.concatenate(l0), by_k[gaps[0][0]].warm, P[js], R[js],
+                                         np.maximum(ctx.lower, q - step), np.minimum(ctx.upper, q + step))
         bad = set()
         for (_, k0, k1), r in zip(rows, res):
             if r is None or not r.index >= (1.0 - drop) * by_k[k0].index:

@@ -530,7 +530,8 @@ class NLPRefiner:
             st = _StepStructure(
                 act_lo=act_lo, act_hi=act_hi, inactive=~A, ia=ia, fidx=fidx, nq=nq, nf=nf,
                 target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia],
-                lbg_in=self._lbg_arr[~A] - _SLACK, ubg_in=self._ubg_arr[~A] + _SLACK, rows=ia[:, None], cols=fidx[None, :],
+                lbg_in=self._lbg_arr[~A] - _SLACK, ubg_in=self._ubg_arr[~A] + _SLACK,
+                rows=ia[:, None], cols=fidx[None, :],
                 kkt=np.zeros((nf + na, nf + na)), hqq=hqq,
                 hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None,
                 hrest_src=src, hrest_dst=dst)

@@ -409,12 +409,11 @@ class NLPRefiner:
         kkt1 = self._batched("kkt1", self._kkt1)
         hqq = self._batched(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
         hrest = None if st.hrest_rows is None else self._batched("hrest", self._hrest)
-        rest = fidx[nq:] - n
         gf, g, J = kkt1(x, P)  # (m, nx), (m, ng), (m, ng, nx)
         done = np.zeros(m, bool)
         nit = np.zeros(m, int)
         for it in range(max_iter + 1):
-            JA = J[:, ia][:, :, fidx]  # (m, na, nf)
+            JA = J[:, st.rows, st.cols]  # (m, na, nf)
             c = g[:, ia] - st.target
             stat = gf[:, fidx] + np.einsum("kij,ki->kj", JA, lam[:, ia])
             conv = (np.abs(stat).max(axis=1, initial=0) < tol) & (np.abs(c).max(axis=1, initial=0) < tol_c)
@@ -422,23 +421,31 @@ class NLPRefiner:
             todo = np.flatnonzero(~done)
             if todo.size == 0 or it == max_iter:
                 break
-            nit[todo] += 1
-            xs, Ps, ls = x[todo], P[todo], lam[todo]
+            # every waypoint still to do (the usual first iteration): whole arrays, no row gathers
+            full = todo.size == m
+            sel = slice(None) if full else todo
+            nit[sel] += 1
+            xs, Ps, ls = x[sel], P[sel], lam[sel]
             K = np.zeros((todo.size, nf + na, nf + na))
             K[:, :nq, :nq] = hqq(xs, Ps, ls)[0]
             if hrest is not None:
-                K[:, nq:nf, nq:nf] = hrest(xs, Ps, ls)[0][:, rest][:, :, rest]
-            JAt = JA[todo]
+                K[:, nq:nf, nq:nf] = hrest(xs, Ps, ls)[0][:, st.hrest_rows, st.hrest_cols]
+            JAt = JA[sel]
             K[:, :nf, nf:] = JAt.transpose(0, 2, 1)
             K[:, nf:, :nf] = JAt
-            rhs = -np.concatenate([gf[todo][:, fidx], c[todo]], axis=1)
+            rhs = -np.concatenate([gf[sel][:, fidx], c[sel]], axis=1)
             try:
                 sol = np.linalg.solve(K, rhs[..., None])[..., 0]
             except np.linalg.LinAlgError:
                 sol = np.stack([_solve_or_nan(Kk, r) for Kk, r in zip(K, rhs)])
-            x[np.ix_(todo, fidx)] += sol[:, :nf]
-            lam[np.ix_(todo, ia)] = sol[:, nf:]
-            gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
+            if full:
+                x[:, fidx] += sol[:, :nf]
+                lam[:, ia] = sol[:, nf:]
+                gf, g, J = kkt1(x, P)
+            else:
+                x[np.ix_(todo, fidx)] += sol[:, :nf]
+                lam[np.ix_(todo, ia)] = sol[:, nf:]
+                gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
         ok, lam_x = self._verified(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
         ok &= done & np.all(np.isfinite(x), axis=1)
         # the rows of fresh arrays owned by the results (x, lam, lam_x are this call's own)

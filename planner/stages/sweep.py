@@ -291,10 +291,18 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
     by_k = {k: r for k, r, _ in out.entries}
     by_k[problem.anchor] = ctx.anchor
     groups: dict = {}
+    sets: dict = {}  # waypoint -> active set of its solution (each gap end is shared by two gaps)
+
+    def active(k: int) -> tuple:
+        a = sets.get(k)
+        if a is None:
+            a = sets[k] = nlp.active_set(by_k[k].warm)
+        return a
+
     for k0, k1 in out.gaps:
         w0, w1 = by_k[k0].warm, by_k[k1].warm
-        same = w0 is not None and w1 is not None and nlp.active_set(w0) == nlp.active_set(w1)
-        key = nlp.active_set(w0) if same else ("redo", k0)
+        same = w0 is not None and w1 is not None and active(k0) == active(k1)
+        key = active(k0) if same else ("redo", k0)
         groups.setdefault(key, []).append((k0, k1))
     entries, redo = list(out.entries), []
     nit, n_fb, jumps, unreachable = out.nit, out.n_fallback, list(out.jumps), list(out.unreachable)

@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.casadi_cache import model_key, shared_cache
-from dynamics.batch import Batched
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator, ResolutionSettings
@@ -51,6 +50,51 @@ def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
         return np.linalg.solve(K, r)
     except np.linalg.LinAlgError:
         return np.full(r.shape, np.nan)
+
+
+class _MappedNonzeros:
+    """A Function evaluated at m points (rows of its column inputs) through serial maps on
+    numpy buffers, returning each output's nonzeros per point, (m, nnz) in the Function's own
+    column-major nonzero order (:attr:`triplets` gives their (row, column)). The callers scatter
+    them straight into their dense arrays, so no dense copy of a sparse mapped output is made.
+    The chunks are those of :class:`dynamics.batch.Batched` (each point is evaluated alone, so
+    the chunking does not change a value). Not thread-safe (its buffers): one per thread."""
+
+    def __init__(self, f: ca.Function, chunk: int = 256):
+        self.function, self.chunk = f, chunk
+        self.nnz = [f.nnz_out(i) for i in range(f.n_out())]
+        self.triplets = [tuple(np.asarray(t, np.intp) for t in f.sparsity_out(i).get_triplet())
+                         for i in range(f.n_out())]
+        self._maps: dict[int, BufferedFunction] = {}
+
+    def _map(self, size: int) -> BufferedFunction:
+        b = self._maps.get(size)
+        if b is None:
+            fm = self.function.map(size, "serial")
+            for i, nz in enumerate(self.nnz):
+                # a serial map's output i is the horizontal concatenation of the size outputs: the
+                # nonzeros of point e are the e-th block of nnz_i
+                if fm.nnz_out(i) != size * nz:
+                    raise AssertionError(f"{fm.name()}: output {i} is not {size} blocks of {nz} nonzeros")
+            b = self._maps[size] = BufferedFunction(fm)
+        return b
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        m = len(args[0])
+        size = m if m <= 64 else min(self.chunk, 1 << max(m - 1, 0).bit_length())
+        f = self._map(size)
+        outs = [np.empty((m, nz)) for nz in self.nnz]
+        for start in range(0, m, size):
+            k = min(size, m - start)
+            cols = []
+            for a in args:
+                blk = a[start:start + k]
+                if k < size:
+                    blk = np.concatenate([blk, np.repeat(blk[-1:], size - k, axis=0)])
+                cols.append(blk)  # the C-order ravel of (size, n_i) is the mapped (n_i x size) input
+            for o, r, nz in zip(outs, f.raw(*cols), self.nnz):
+                o[start:start + k] = r.reshape(size, nz)[:k]
+        return outs
 
 
 @dataclass(frozen=True, eq=False)
@@ -406,10 +450,27 @@ class NLPRefiner:
         x[:, fixed_any] = xb[:, fixed_any]
         lam[:, st.inactive] = 0.0
         P = np.concatenate([p_tool, rot_cols(R_tool), np.full((m, 1), like.kref)], axis=1)
-        kkt1 = self._batched("kkt1", self._kkt1)
-        hqq = self._batched(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
-        hrest = None if st.hrest_rows is None else self._batched("hrest", self._hrest)
-        gf, g, J = kkt1(x, P)  # (m, nx), (m, ng), (m, ng, nx)
+        kkt1 = self._mapped("kkt1", self._kkt1)
+        hqq = self._mapped(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
+        hq_r, hq_c = hqq.triplets[0]
+        hrest = None if st.hrest_dst is None else self._mapped("hrest", self._hrest)
+        nx, ng = self._nx, len(self._lbg)
+        (gf_r, _), (g_r, _), (j_r, j_c) = kkt1.triplets
+
+        def kkt1_dense(xs: np.ndarray, Ps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            # (grad f (k, nx), g (k, ng), dg/dx (k, ng, nx)) from the nonzeros
+            a, b, c = kkt1(xs, Ps)
+            if a.shape[1] != nx:  # a sparse gradient (not the IWR's)
+                a_nz, a = a, np.zeros((len(xs), nx))
+                a[:, gf_r] = a_nz
+            if b.shape[1] != ng:
+                b_nz, b = b, np.zeros((len(xs), ng))
+                b[:, g_r] = b_nz
+            Jd = np.zeros((len(xs), ng, nx))
+            Jd[:, j_r, j_c] = c
+            return a, b, Jd
+
+        gf, g, J = kkt1_dense(x, P)  # (m, nx), (m, ng), (m, ng, nx)
         done = np.zeros(m, bool)
         nit = np.zeros(m, int)
         for it in range(max_iter + 1):
@@ -427,9 +488,10 @@ class NLPRefiner:
             nit[sel] += 1
             xs, Ps, ls = x[sel], P[sel], lam[sel]
             K = np.zeros((todo.size, nf + na, nf + na))
-            K[:, :nq, :nq] = hqq(xs, Ps, ls)[0]
+            K[:, hq_r, hq_c] = hqq(xs, Ps, ls)[0]
             if hrest is not None:
-                K[:, nq:nf, nq:nf] = hrest(xs, Ps, ls)[0][:, st.hrest_rows, st.hrest_cols]
+                # the nonzeros in the free epigraph block (the block's other entries are zero)
+                K[:, st.hrest_dst[0], st.hrest_dst[1]] = hrest(xs, Ps, ls)[0][:, st.hrest_src]
             JAt = JA[sel]
             K[:, :nf, nf:] = JAt.transpose(0, 2, 1)
             K[:, nf:, :nf] = JAt
@@ -441,11 +503,11 @@ class NLPRefiner:
             if full:
                 x[:, fidx] += sol[:, :nf]
                 lam[:, ia] = sol[:, nf:]
-                gf, g, J = kkt1(x, P)
+                gf, g, J = kkt1_dense(x, P)
             else:
                 x[np.ix_(todo, fidx)] += sol[:, :nf]
                 lam[np.ix_(todo, ia)] = sol[:, nf:]
-                gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
+                gf[todo], g[todo], J[todo] = kkt1_dense(x[todo], P[todo])
         ok, lam_x = self._verified(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
         ok &= done & np.all(np.isfinite(x), axis=1)
         # the rows of fresh arrays owned by the results (x, lam, lam_x are this call's own)
@@ -503,10 +565,10 @@ class NLPRefiner:
         return ((warm.lam_g > ACTIVE).tobytes(), (warm.lam_g < -ACTIVE).tobytes(),
                 (warm.lam_x > ACTIVE).tobytes(), (warm.lam_x < -ACTIVE).tobytes(), warm.kref)
 
-    def _batched(self, key: object, f: ca.Function) -> Batched:
+    def _mapped(self, key: object, f: ca.Function) -> _MappedNonzeros:
         b = self._batches.get(key)
         if b is None:
-            b = self._batches[key] = Batched(f)
+            b = self._batches[key] = _MappedNonzeros(f)
         return b
 
     def _structure(self, up: np.ndarray, down: np.ndarray, fixed: np.ndarray) -> _StepStructure:

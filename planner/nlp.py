@@ -247,6 +247,7 @@ class NLPRefiner:
                             (np.zeros(self._kkt1.sparsity_out(i).shape),
                              tuple(np.asarray(t, np.intp) for t in self._kkt1.sparsity_out(i).get_triplet()))
                             for i in range(3)]
+        self._kkt1_shapes = [self._kkt1.sparsity_out(i).shape for i in range(3)]
         # the epigraph Hessian's nonzeros (row, column) for the Newton system's epigraph block
         self._hrest_nz = None if self._hrest is None else tuple(
             np.asarray(t, np.intp) for t in self._hrest.sparsity_out(0).get_triplet())
@@ -414,12 +415,14 @@ class NLPRefiner:
         """(grad f (nx,), g (ng,), dg/dx (ng, nx)) at x: g is a new array, grad f and dg/dx may
         be buffers that the next call overwrites."""
         out = []
-        for i, (o, d) in enumerate(zip(self._kkt1_b.raw(x, p), self._kkt1_dense)):
+        for i, (o, d, (r, c)) in enumerate(zip(self._kkt1_b.raw(x, p), self._kkt1_dense, self._kkt1_shapes)):
             if d is None:
-                out.append(o.copy() if i == 1 else o)
+                # a dense matrix: its column-major nonzeros, as BufferedFunction.__call__
+                v = o.reshape(c, r).T.copy() if c > 1 else o
             else:
                 d[0][d[1]] = o
-                out.append(d[0] if i != 1 else d[0][:, 0].copy())
+                v = d[0] if c > 1 else d[0][:, 0]
+            out.append(v.copy() if i == 1 else v)
         return out[0], out[1], out[2]
 
     def continuation_batch(self, x0: np.ndarray, lam0: np.ndarray, like: WarmStart, p_tool: np.ndarray,

@@ -29,7 +29,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.casadi_cache import model_key, shared_cache
-from dynamics.batch import Batched
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator, ResolutionSettings
@@ -43,6 +42,7 @@ log = logging.getLogger(__name__)
 # the packages whose code builds the NLP's graphs (its cache key fingerprints their source)
 SOURCE_PACKAGES = ("dynamics", "stiffness", "planner")
 ACTIVE = 1e-5  # |multiplier| above which a constraint or bound counts as active in the Newton step
+_SLACK = 1e-9  # feasibility slack of the Newton step's verification (NLPRefiner._verified)
 
 
 def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -50,6 +50,51 @@ def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
         return np.linalg.solve(K, r)
     except np.linalg.LinAlgError:
         return np.full(r.shape, np.nan)
+
+
+class _MappedNonzeros:
+    """A Function evaluated at m points (rows of its column inputs) through serial maps on
+    numpy buffers, returning each output's nonzeros per point, (m, nnz) in the Function's own
+    column-major nonzero order (:attr:`triplets` gives their (row, column)). The callers scatter
+    them straight into their dense arrays, so no dense copy of a sparse mapped output is made.
+    The chunks are those of :class:`dynamics.batch.Batched` (each point is evaluated alone, so
+    the chunking does not change a value). Not thread-safe (its buffers): one per thread."""
+
+    def __init__(self, f: ca.Function, chunk: int = 256):
+        self.function, self.chunk = f, chunk
+        self.nnz = [f.nnz_out(i) for i in range(f.n_out())]
+        self.triplets = [tuple(np.asarray(t, np.intp) for t in f.sparsity_out(i).get_triplet())
+                         for i in range(f.n_out())]
+        self._maps: dict[int, BufferedFunction] = {}
+
+    def _map(self, size: int) -> BufferedFunction:
+        b = self._maps.get(size)
+        if b is None:
+            fm = self.function.map(size, "serial")
+            for i, nz in enumerate(self.nnz):
+                # a serial map's output i is the horizontal concatenation of the size outputs: the
+                # nonzeros of point e are the e-th block of nnz_i
+                if fm.nnz_out(i) != size * nz:
+                    raise AssertionError(f"{fm.name()}: output {i} is not {size} blocks of {nz} nonzeros")
+            b = self._maps[size] = BufferedFunction(fm)
+        return b
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        m = len(args[0])
+        size = m if m <= 64 else min(self.chunk, 1 << max(m - 1, 0).bit_length())
+        f = self._map(size)
+        outs = [np.empty((m, nz)) for nz in self.nnz]
+        for start in range(0, m, size):
+            k = min(size, m - start)
+            cols = []
+            for a in args:
+                blk = a[start:start + k]
+                if k < size:
+                    blk = np.concatenate([blk, np.repeat(blk[-1:], size - k, axis=0)])
+                cols.append(blk)  # the C-order ravel of (size, n_i) is the mapped (n_i x size) input
+            for o, r, nz in zip(outs, f.raw(*cols), self.nnz):
+                o[start:start + k] = r.reshape(size, nz)[:k]
+        return outs
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,12 +109,16 @@ class _StepStructure:
     nq: int
     nf: int
     target: np.ndarray  # values of the active constraints
+    lbg_in: np.ndarray  # lower/upper bounds of the inactive constraints, widened by the verification slack
+    ubg_in: np.ndarray
     rows: np.ndarray  # ia[:, None] and fidx[None, :]: J[rows, cols] is the active Jacobian
     cols: np.ndarray
     kkt: np.ndarray  # zero KKT matrix of the right size (copied per step)
     hqq: BufferedFunction  # Lagrangian Hessian over the free joints
     hrest_rows: np.ndarray | None  # rows/cols of the free epigraph variables in the epigraph Hessian
     hrest_cols: np.ndarray | None
+    hrest_src: np.ndarray | None  # the epigraph Hessian's nonzeros in the free epigraph block ...
+    hrest_dst: tuple | None  # ... and their (row, column) in the KKT matrix
 
 
 def nlp_key(sym: SymbolicModel, settings: ResolutionSettings) -> str | None:
@@ -192,6 +241,16 @@ class NLPRefiner:
         self._kkt1_b = BufferedFunction(self._kkt1)
         self._hrest_b = None if self._hrest is None else BufferedFunction(self._hrest)
         self._hqq_b: dict = {}
+        # kkt1's outputs on the buffers: a dense output is read in place, a sparse one is scattered
+        # into a dense array of its own whose structural zeros stay zero (continuation_step)
+        self._kkt1_dense = [None if self._kkt1.sparsity_out(i).is_dense() else
+                            (np.zeros(self._kkt1.sparsity_out(i).shape),
+                             tuple(np.asarray(t, np.intp) for t in self._kkt1.sparsity_out(i).get_triplet()))
+                            for i in range(3)]
+        self._kkt1_shapes = [self._kkt1.sparsity_out(i).shape for i in range(3)]
+        # the epigraph Hessian's nonzeros (row, column) for the Newton system's epigraph block
+        self._hrest_nz = None if self._hrest is None else tuple(
+            np.asarray(t, np.intp) for t in self._hrest.sparsity_out(0).get_triplet())
         self._structures: dict = {}
         self._batches: dict = {}
         self._free_lo, self._free_hi = np.full(self._nx - n, -np.inf), np.full(self._nx - n, np.inf)
@@ -318,8 +377,7 @@ class NLPRefiner:
         p = np.concatenate([p_tool, rot_cols(R_tool)[0], [warm.kref]])
         lam[st.inactive] = 0.0
         Kkt = st.kkt.copy()
-        gf, g, J = self._kkt1_b(x, p)
-        gf, g = gf[:, 0], g[:, 0]
+        gf, g, J = self._kkt1_eval(x, p)
         for it in range(max_iter + 1):
             JA = J[st.rows, st.cols]
             c = g[ia] - st.target
@@ -330,9 +388,15 @@ class NLPRefiner:
                 break
             if it == max_iter:
                 return None
-            Kkt[:nq, :nq] = st.hqq(x, p, lam)[0]
-            if st.hrest_rows is not None:
-                Kkt[nq:nf, nq:nf] = self._hrest_b(x, p, lam)[0][st.hrest_rows, st.hrest_cols]
+            if st.hqq.dense_outputs:
+                # column-major nonzeros of the dense (nq x nq) Hessian
+                Kkt[:nq, :nq] = st.hqq.raw(x, p, lam)[0].reshape(nq, nq).T
+            else:
+                Kkt[:nq, :nq] = st.hqq(x, p, lam)[0]
+            if st.hrest_dst is not None:
+                # the epigraph Hessian's nonzeros that fall in the free epigraph block (the
+                # others of that block are structural zeros: Kkt holds zeros there)
+                Kkt[st.hrest_dst] = self._hrest_b.raw(x, p, lam)[0][st.hrest_src]
             Kkt[:nf, nf:] = JA.T
             Kkt[nf:, :nf] = JA
             try:
@@ -341,14 +405,25 @@ class NLPRefiner:
                 return None
             x[fidx] += sol[:nf]
             lam[ia] = sol[nf:]
-            gf, g, J = self._kkt1_b(x, p)
-            gf, g = gf[:, 0], g[:, 0]
-        ok, lam_x = self._verified(st, x[None], lam[None], gf[None], g[None], J[None], lbx[None], ubx[None],
-                                   fixed[None], xb[None])
-        if not ok[0]:
+            gf, g, J = self._kkt1_eval(x, p)
+        lam_x = self._verified1(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
+        if lam_x is None:
             return None
-        lam_x = lam_x[0]
         return x, lam, lam_x, it, g
+
+    def _kkt1_eval(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(grad f (nx,), g (ng,), dg/dx (ng, nx)) at x: g is a new array, grad f and dg/dx may
+        be buffers that the next call overwrites."""
+        out = []
+        for i, (o, d, (r, c)) in enumerate(zip(self._kkt1_b.raw(x, p), self._kkt1_dense, self._kkt1_shapes)):
+            if d is None:
+                # a dense matrix: its column-major nonzeros, as BufferedFunction.__call__
+                v = o.reshape(c, r).T.copy() if c > 1 else o
+            else:
+                d[0][d[1]] = o
+                v = d[0] if c > 1 else d[0][:, 0]
+            out.append(v.copy() if i == 1 else v)
+        return out[0], out[1], out[2]
 
     def continuation_batch(self, x0: np.ndarray, lam0: np.ndarray, like: WarmStart, p_tool: np.ndarray,
                            R_tool: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_iter: int = 3,
@@ -378,15 +453,31 @@ class NLPRefiner:
         x[:, fixed_any] = xb[:, fixed_any]
         lam[:, st.inactive] = 0.0
         P = np.concatenate([p_tool, rot_cols(R_tool), np.full((m, 1), like.kref)], axis=1)
-        kkt1 = self._batched("kkt1", self._kkt1)
-        hqq = self._batched(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
-        hrest = None if st.hrest_rows is None else self._batched("hrest", self._hrest)
-        rest = fidx[nq:] - n
-        gf, g, J = kkt1(x, P)  # (m, nx), (m, ng), (m, ng, nx)
+        kkt1 = self._mapped("kkt1", self._kkt1)
+        hqq = self._mapped(("hqq",) + tuple(fidx[:nq]), st.hqq.function)
+        hq_r, hq_c = hqq.triplets[0]
+        hrest = None if st.hrest_dst is None else self._mapped("hrest", self._hrest)
+        nx, ng = self._nx, len(self._lbg)
+        (gf_r, _), (g_r, _), (j_r, j_c) = kkt1.triplets
+
+        def kkt1_dense(xs: np.ndarray, Ps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            # (grad f (k, nx), g (k, ng), dg/dx (k, ng, nx)) from the nonzeros
+            a, b, c = kkt1(xs, Ps)
+            if a.shape[1] != nx:  # a sparse gradient (not the IWR's)
+                a_nz, a = a, np.zeros((len(xs), nx))
+                a[:, gf_r] = a_nz
+            if b.shape[1] != ng:
+                b_nz, b = b, np.zeros((len(xs), ng))
+                b[:, g_r] = b_nz
+            Jd = np.zeros((len(xs), ng, nx))
+            Jd[:, j_r, j_c] = c
+            return a, b, Jd
+
+        gf, g, J = kkt1_dense(x, P)  # (m, nx), (m, ng), (m, ng, nx)
         done = np.zeros(m, bool)
         nit = np.zeros(m, int)
         for it in range(max_iter + 1):
-            JA = J[:, ia][:, :, fidx]  # (m, na, nf)
+            JA = J[:, st.rows, st.cols]  # (m, na, nf)
             c = g[:, ia] - st.target
             stat = gf[:, fidx] + np.einsum("kij,ki->kj", JA, lam[:, ia])
             conv = (np.abs(stat).max(axis=1, initial=0) < tol) & (np.abs(c).max(axis=1, initial=0) < tol_c)
@@ -394,36 +485,43 @@ class NLPRefiner:
             todo = np.flatnonzero(~done)
             if todo.size == 0 or it == max_iter:
                 break
-            nit[todo] += 1
-            xs, Ps, ls = x[todo], P[todo], lam[todo]
+            # every waypoint still to do (the usual first iteration): whole arrays, no row gathers
+            full = todo.size == m
+            sel = slice(None) if full else todo
+            nit[sel] += 1
+            xs, Ps, ls = x[sel], P[sel], lam[sel]
             K = np.zeros((todo.size, nf + na, nf + na))
-            K[:, :nq, :nq] = hqq(xs, Ps, ls)[0]
+            K[:, hq_r, hq_c] = hqq(xs, Ps, ls)[0]
             if hrest is not None:
-                K[:, nq:nf, nq:nf] = hrest(xs, Ps, ls)[0][:, rest][:, :, rest]
-            JAt = JA[todo]
+                # the nonzeros in the free epigraph block (the block's other entries are zero)
+                K[:, st.hrest_dst[0], st.hrest_dst[1]] = hrest(xs, Ps, ls)[0][:, st.hrest_src]
+            JAt = JA[sel]
             K[:, :nf, nf:] = JAt.transpose(0, 2, 1)
             K[:, nf:, :nf] = JAt
-            rhs = -np.concatenate([gf[todo][:, fidx], c[todo]], axis=1)
+            rhs = -np.concatenate([gf[sel][:, fidx], c[sel]], axis=1)
             try:
                 sol = np.linalg.solve(K, rhs[..., None])[..., 0]
             except np.linalg.LinAlgError:
                 sol = np.stack([_solve_or_nan(Kk, r) for Kk, r in zip(K, rhs)])
-            x[np.ix_(todo, fidx)] += sol[:, :nf]
-            lam[np.ix_(todo, ia)] = sol[:, nf:]
-            gf[todo], g[todo], J[todo] = kkt1(x[todo], P[todo])
+            if full:
+                x[:, fidx] += sol[:, :nf]
+                lam[:, ia] = sol[:, nf:]
+                gf, g, J = kkt1_dense(x, P)
+            else:
+                x[np.ix_(todo, fidx)] += sol[:, :nf]
+                lam[np.ix_(todo, ia)] = sol[:, nf:]
+                gf[todo], g[todo], J[todo] = kkt1_dense(x[todo], P[todo])
         ok, lam_x = self._verified(st, x, lam, gf, g, J, lbx, ubx, fixed, xb)
         ok &= done & np.all(np.isfinite(x), axis=1)
-        out: list[PoseResult | None] = []
-        for k in range(m):
-            if not ok[k]:
-                out.append(None)
-                continue
-            q = np.clip(x[k, :n], lower[k], upper[k])
-            idx = x[k, n] * like.kref if self.m else float("nan")
-            out.append(PoseResult(True, "newton", q, float(idx), g[k, self.nl:self.nl + 6].copy(), Method.NLP,
-                                  nit=int(nit[k]), status="Newton_Converged",
-                                  warm=WarmStart(x=x[k].copy(), lam_g=lam[k].copy(), lam_x=lam_x[k].copy(),
-                                                 kref=like.kref)))
+        # the rows of fresh arrays owned by the results (x, lam, lam_x are this call's own)
+        Q = np.clip(x[:, :n], lower, upper)
+        legs = g[:, self.nl:self.nl + 6].copy()
+        idx = (x[:, n] * like.kref).tolist() if self.m else [float("nan")] * m
+        kref, nits = like.kref, nit.tolist()
+        out: list[PoseResult | None] = [
+            PoseResult(True, "newton", Q[k], idx[k], legs[k], Method.NLP, nit=nits[k], status="Newton_Converged",
+                       warm=WarmStart(x=x[k], lam_g=lam[k], lam_x=lam_x[k], kref=kref)) if good else None
+            for k, good in enumerate(ok.tolist())]
         return ok, out
 
     def _verified(self, st: _StepStructure, x: np.ndarray, lam: np.ndarray, gf: np.ndarray, g: np.ndarray,
@@ -432,7 +530,7 @@ class NLPRefiner:
         """(ok (m,), lam_x (m, nx)) of m Newton points (rows): the inactive constraints and the
         bounds hold (to 1e-9), the active constraints' multipliers and the fixed variables' bound
         multipliers -(grad f + J^T lam) have the signs of their bounds."""
-        slack = 1e-9
+        slack = _SLACK
         lbg, ubg, inact = self._lbg_arr, self._ubg_arr, st.inactive
         ok = ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
         ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
@@ -444,16 +542,36 @@ class NLPRefiner:
         return ok, lam_x
 
     @staticmethod
+    def _verified1(st: _StepStructure, x: np.ndarray, lam: np.ndarray, gf: np.ndarray, g: np.ndarray,
+                   J: np.ndarray, lbx: np.ndarray, ubx: np.ndarray, fixed: np.ndarray,
+                   xb: np.ndarray) -> np.ndarray | None:
+        """:meth:`_verified` of one Newton point (1-D arrays), stopping at the first failed test:
+        its bound multipliers lam_x (nx,), or None when the point does not verify. The same tests
+        and the same arithmetic for lam_x (its einsum over a batch of one), in fewer numpy calls."""
+        gi = g[st.inactive]
+        if (gi < st.lbg_in).any() or (gi > st.ubg_in).any():
+            return None
+        if (x < lbx - _SLACK).any() or (x > ubx + _SLACK).any():
+            return None
+        if (lam[st.act_lo] > 0).any() or (lam[st.act_hi] < 0).any():
+            return None
+        lam_x = np.where(fixed, -(gf + np.einsum("kij,ki->kj", J[None], lam[None])[0]), 0.0)
+        bounded = fixed & (lbx != ubx)
+        if (lam_x[bounded & (xb == lbx)] > 0).any() or (lam_x[bounded & (xb == ubx)] < 0).any():
+            return None
+        return lam_x
+
+    @staticmethod
     def active_set(warm: WarmStart) -> tuple:
         """Hashable active set of a solution: the signs of its active multipliers and its k_ref
         (solutions with equal active sets share one :meth:`continuation_batch`)."""
         return ((warm.lam_g > ACTIVE).tobytes(), (warm.lam_g < -ACTIVE).tobytes(),
                 (warm.lam_x > ACTIVE).tobytes(), (warm.lam_x < -ACTIVE).tobytes(), warm.kref)
 
-    def _batched(self, key: object, f: ca.Function) -> Batched:
+    def _mapped(self, key: object, f: ca.Function) -> _MappedNonzeros:
         b = self._batches.get(key)
         if b is None:
-            b = self._batches[key] = Batched(f)
+            b = self._batches[key] = _MappedNonzeros(f)
         return b
 
     def _structure(self, up: np.ndarray, down: np.ndarray, fixed: np.ndarray) -> _StepStructure:
@@ -473,11 +591,22 @@ class NLPRefiner:
             if hqq is None:
                 hqq = self._hqq_b[tuple(fq)] = BufferedFunction(self.hessian_free(tuple(fq)))
             has_rest = self._hrest_b is not None and len(fr) > 0
+            src = dst = None
+            if has_rest:
+                # position in the free epigraph block of each epigraph variable (-1: fixed)
+                pos = np.full(self._nx - n, -1)
+                pos[fr - n] = np.arange(len(fr))
+                hr, hc = self._hrest_nz
+                src = np.flatnonzero((pos[hr] >= 0) & (pos[hc] >= 0))
+                dst = (nq + pos[hr[src]], nq + pos[hc[src]])
             st = _StepStructure(
                 act_lo=act_lo, act_hi=act_hi, inactive=~A, ia=ia, fidx=fidx, nq=nq, nf=nf,
-                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia], rows=ia[:, None], cols=fidx[None, :],
+                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia],
+                lbg_in=self._lbg_arr[~A] - _SLACK, ubg_in=self._ubg_arr[~A] + _SLACK,
+                rows=ia[:, None], cols=fidx[None, :],
                 kkt=np.zeros((nf + na, nf + na)), hqq=hqq,
-                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None)
+                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None,
+                hrest_src=src, hrest_dst=dst)
             if len(self._structures) > 64:
                 self._structures.clear()
             self._structures[key] = st

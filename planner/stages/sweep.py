@@ -291,10 +291,18 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
     by_k = {k: r for k, r, _ in out.entries}
     by_k[problem.anchor] = ctx.anchor
     groups: dict = {}
+    sets: dict = {}  # waypoint -> active set of its solution (each gap end is shared by two gaps)
+
+    def active(k: int) -> tuple:
+        a = sets.get(k)
+        if a is None:
+            a = sets[k] = nlp.active_set(by_k[k].warm)
+        return a
+
     for k0, k1 in out.gaps:
         w0, w1 = by_k[k0].warm, by_k[k1].warm
-        same = w0 is not None and w1 is not None and nlp.active_set(w0) == nlp.active_set(w1)
-        key = nlp.active_set(w0) if same else ("redo", k0)
+        same = w0 is not None and w1 is not None and active(k0) == active(k1)
+        key = active(k0) if same else ("redo", k0)
         groups.setdefault(key, []).append((k0, k1))
     entries, redo = list(out.entries), []
     nit, n_fb, jumps, unreachable = out.nit, out.n_fallback, list(out.jumps), list(out.unreachable)
@@ -302,21 +310,19 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
         if key[0] == "redo":
             redo += gaps
             continue
-        rows, x0, l0, lo, hi = [], [], [], [], []
+        rows, jl, x0, l0 = [], [], [], []
         for k0, k1 in gaps:
             w0, w1 = by_k[k0].warm, by_k[k1].warm
-            for j in range(k0 + direction, k1, direction):
-                f = (j - k0) / (k1 - k0)
-                x = (1.0 - f) * w0.x + f * w1.x
-                rows.append((j, k0, k1))
-                x0.append(x)
-                l0.append((1.0 - f) * w0.lam_g + f * w1.lam_g)
-                q = x[: problem.robot.n_serial]
-                lo.append(np.maximum(ctx.lower, q - step))
-                hi.append(np.minimum(ctx.upper, q + step))
-        js = np.array([r[0] for r in rows])
-        ok, res = nlp.continuation_batch(np.array(x0), np.array(l0), by_k[gaps[0][0]].warm, P[js], R[js],
-                                         np.array(lo), np.array(hi))
+            j = np.arange(k0 + direction, k1, direction)
+            f = ((j - k0) / (k1 - k0))[:, None]  # the same divisions and products as one waypoint at a time
+            x0.append((1.0 - f) * w0.x + f * w1.x)
+            l0.append((1.0 - f) * w0.lam_g + f * w1.lam_g)
+            jl.append(j)
+            rows += [(jj, k0, k1) for jj in j.tolist()]
+        js, x0 = np.concatenate(jl), np.concatenate(x0)
+        q = x0[:, : problem.robot.n_serial]
+        ok, res = nlp.continuation_batch(x0, np.concatenate(l0), by_k[gaps[0][0]].warm, P[js], R[js],
+                                         np.maximum(ctx.lower, q - step), np.minimum(ctx.upper, q + step))
         bad = set()
         for (_, k0, k1), r in zip(rows, res):
             if r is None or not r.index >= (1.0 - drop) * by_k[k0].index:

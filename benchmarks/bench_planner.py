@@ -118,7 +118,8 @@ def main() -> None:
         t0 = time.perf_counter()
         r = plan_path(wp, robot, settings, planner=planner, discretised=True)
         return time.perf_counter() - t0, r
-    (t_plan, res), plan_runs = best_of(max(args.repeat, 5), reused)
+    # 15+ runs: the median is judged, and this VM has bursts of ~30 % slowdown lasting seconds
+    (t_plan, res), plan_runs = best_of(max(3 * args.repeat, 15), reused)
     assert res.success, res.message
     st = res.stage_times
     t_resolve = st.anchor_s + st.sweep_s
@@ -164,7 +165,8 @@ def main() -> None:
     print(f"{'stiffplan full plan, reused Planner':44s}{t_plan:10.3f}{res.index_min:14.6g}{res.index_mean:14.6g}")
     print(f"{'stiffplan full plan, fresh Planner':44s}{t_fresh:10.3f}")
     print()
-    print(f"  reused Planner: best of {len(plan_runs)} ({', '.join(f'{t:.3f}' for t in plan_runs)} s); stage times "
+    print(f"  reused Planner: best of {len(plan_runs)}, median {np.median(plan_runs):.3f} s "
+          f"({', '.join(f'{t:.3f}' for t in plan_runs)} s); stage times "
           f"[s]: anchor {st.anchor_s:.3f}, sweep {st.sweep_s:.3f}, smoothing {st.smoothing_s:.3f}, "
           f"timing {st.timing_s:.3f}, verify {st.verify_s:.3f}")
     print(f"  fresh Planner (build + plan): best of {len(fresh_runs)} ({', '.join(f'{t:.3f}' for t in fresh_runs)} s)")

@@ -6,11 +6,35 @@ time through ``Function.map`` in fixed-size chunks (maps are cached per chunk si
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.fastcall import BufferedFunction
+
+
+def map_size(n: int, chunk: int) -> int:
+    """Size of the map that evaluates n points: small batches (DE populations, single points)
+    get a map of their exact size; larger ones run in chunks whose size is a power of two (few
+    cached maps, at most 2x padding), at most ``chunk``."""
+    return n if n <= 64 else min(chunk, 1 << max(n - 1, 0).bit_length())
+
+
+def padded_chunks(arrs: list[np.ndarray], n: int, size: int) -> Iterator[tuple[int, int, list[np.ndarray]]]:
+    """(start, m, blocks) for each chunk of ``size`` rows of the (n, n_i) inputs: rows start ..
+    start + m - 1, the last chunk padded with its last row to ``size`` rows. The C-order ravel of
+    a (size, n_i) block is the (n_i x size) input of a serial map."""
+    for start in range(0, n, size):
+        m = min(size, n - start)
+        blocks = []
+        for a in arrs:
+            blk = a[start:start + m]
+            if m < size:
+                blk = np.concatenate([blk, np.repeat(blk[-1:], size - m, axis=0)])
+            blocks.append(blk)
+        yield start, m, blocks
 
 
 class Batched:
@@ -41,19 +65,10 @@ class Batched:
             if a.shape[1] != m:
                 raise ValueError(f"input of width {a.shape[1]} where {m} expected")
         arrs = [np.broadcast_to(a, (n, a.shape[1])) for a in arrs]
-        # Small batches (DE populations, single points) get a map of their exact size; larger
-        # ones run in chunks whose size is a power of two (few cached maps, at most 2x padding).
-        size = n if n <= 64 else min(self.chunk, 1 << max(n - 1, 0).bit_length())
+        size = map_size(n, self.chunk)
         f = self._map(size)
         outs = [np.empty((n, r, c)) for r, c in self.out_shapes]
-        for start in range(0, n, size):
-            m = min(size, n - start)
-            cols = []
-            for a in arrs:
-                blk = a[start:start + m]
-                if m < size:
-                    blk = np.concatenate([blk, np.repeat(blk[-1:], size - m, axis=0)])
-                cols.append(blk)  # the C-order ravel of (size, n_i) is the mapped (n_i x size) input
+        for start, m, cols in padded_chunks(arrs, n, size):
             if f.dense_outputs:
                 res = f.raw(*cols)
                 for k, (r, c) in enumerate(self.out_shapes):
@@ -65,3 +80,41 @@ class Batched:
                 for k, (r, c) in enumerate(self.out_shapes):
                     outs[k][start:start + m] = res[k].reshape(r, size, c)[:, :m, :].transpose(1, 0, 2)
         return [o if c > 1 else o[..., 0] for o, (r, c) in zip(outs, self.out_shapes)]
+
+
+class MappedNonzeros:
+    """A Function evaluated at m points (rows of its column inputs) through serial maps on
+    numpy buffers, returning each output's nonzeros per point, (m, nnz) in the Function's own
+    column-major nonzero order (:attr:`triplets` gives their (row, column)). The callers scatter
+    them straight into their dense arrays, so no dense copy of a sparse mapped output is made.
+    The chunks are those of :class:`Batched` (each point is evaluated alone, so
+    the chunking does not change a value). Not thread-safe (its buffers): one per thread."""
+
+    def __init__(self, f: ca.Function, chunk: int = 256):
+        self.function, self.chunk = f, chunk
+        self.nnz = [f.nnz_out(i) for i in range(f.n_out())]
+        self.triplets = [tuple(np.asarray(t, np.intp) for t in f.sparsity_out(i).get_triplet())
+                         for i in range(f.n_out())]
+        self._maps: dict[int, BufferedFunction] = {}
+
+    def _map(self, size: int) -> BufferedFunction:
+        b = self._maps.get(size)
+        if b is None:
+            fm = self.function.map(size, "serial")
+            for i, nz in enumerate(self.nnz):
+                # a serial map's output i is the horizontal concatenation of the size outputs: the
+                # nonzeros of point e are the e-th block of nnz_i
+                if fm.nnz_out(i) != size * nz:
+                    raise AssertionError(f"{fm.name()}: output {i} is not {size} blocks of {nz} nonzeros")
+            b = self._maps[size] = BufferedFunction(fm)
+        return b
+
+    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
+        m = len(args[0])
+        size = map_size(m, self.chunk)
+        f = self._map(size)
+        outs = [np.empty((m, nz)) for nz in self.nnz]
+        for start, k, cols in padded_chunks(args, m, size):
+            for o, r, nz in zip(outs, f.raw(*cols), self.nnz):
+                o[start:start + k] = r.reshape(size, nz)[:k]
+        return outs

@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dynamics.batch import MappedNonzeros
 from dynamics.casadi_cache import model_key, shared_cache
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
@@ -50,51 +51,6 @@ def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
         return np.linalg.solve(K, r)
     except np.linalg.LinAlgError:
         return np.full(r.shape, np.nan)
-
-
-class _MappedNonzeros:
-    """A Function evaluated at m points (rows of its column inputs) through serial maps on
-    numpy buffers, returning each output's nonzeros per point, (m, nnz) in the Function's own
-    column-major nonzero order (:attr:`triplets` gives their (row, column)). The callers scatter
-    them straight into their dense arrays, so no dense copy of a sparse mapped output is made.
-    The chunks are those of :class:`dynamics.batch.Batched` (each point is evaluated alone, so
-    the chunking does not change a value). Not thread-safe (its buffers): one per thread."""
-
-    def __init__(self, f: ca.Function, chunk: int = 256):
-        self.function, self.chunk = f, chunk
-        self.nnz = [f.nnz_out(i) for i in range(f.n_out())]
-        self.triplets = [tuple(np.asarray(t, np.intp) for t in f.sparsity_out(i).get_triplet())
-                         for i in range(f.n_out())]
-        self._maps: dict[int, BufferedFunction] = {}
-
-    def _map(self, size: int) -> BufferedFunction:
-        b = self._maps.get(size)
-        if b is None:
-            fm = self.function.map(size, "serial")
-            for i, nz in enumerate(self.nnz):
-                # a serial map's output i is the horizontal concatenation of the size outputs: the
-                # nonzeros of point e are the e-th block of nnz_i
-                if fm.nnz_out(i) != size * nz:
-                    raise AssertionError(f"{fm.name()}: output {i} is not {size} blocks of {nz} nonzeros")
-            b = self._maps[size] = BufferedFunction(fm)
-        return b
-
-    def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
-        m = len(args[0])
-        size = m if m <= 64 else min(self.chunk, 1 << max(m - 1, 0).bit_length())
-        f = self._map(size)
-        outs = [np.empty((m, nz)) for nz in self.nnz]
-        for start in range(0, m, size):
-            k = min(size, m - start)
-            cols = []
-            for a in args:
-                blk = a[start:start + k]
-                if k < size:
-                    blk = np.concatenate([blk, np.repeat(blk[-1:], size - k, axis=0)])
-                cols.append(blk)  # the C-order ravel of (size, n_i) is the mapped (n_i x size) input
-            for o, r, nz in zip(outs, f.raw(*cols), self.nnz):
-                o[start:start + k] = r.reshape(size, nz)[:k]
-        return outs
 
 
 @dataclass(frozen=True, eq=False)
@@ -568,10 +524,10 @@ class NLPRefiner:
         return ((warm.lam_g > ACTIVE).tobytes(), (warm.lam_g < -ACTIVE).tobytes(),
                 (warm.lam_x > ACTIVE).tobytes(), (warm.lam_x < -ACTIVE).tobytes(), warm.kref)
 
-    def _mapped(self, key: object, f: ca.Function) -> _MappedNonzeros:
+    def _mapped(self, key: object, f: ca.Function) -> MappedNonzeros:
         b = self._batches.get(key)
         if b is None:
-            b = self._batches[key] = _MappedNonzeros(f)
+            b = self._batches[key] = MappedNonzeros(f)
         return b
 
     def _structure(self, up: np.ndarray, down: np.ndarray, fixed: np.ndarray) -> _StepStructure:

@@ -16,12 +16,17 @@ ROOT = Path(__file__).parents[1]
 HEAVY = ("sqlalchemy", "fastapi", "uvicorn", "starlette", "matplotlib", "polars", "toppra")
 
 
-def _loaded_after(code: str) -> set[str]:
-    probe = f"{code}\nimport json, sys\nprint(json.dumps(sorted(m for m in sys.modules if '.' not in m)))"
+def _probe(code: str):
+    """What ``code``, run in a fresh interpreter with this checkout first on the path, prints
+    (as JSON) on its last line."""
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT,
                          timeout=120, check=True)
-    return set(json.loads(out.stdout.strip().splitlines()[-1]))
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _loaded_after(code: str) -> set[str]:
+    return set(_probe(f"{code}\nimport json, sys\nprint(json.dumps(sorted(m for m in sys.modules if '.' not in m)))"))
 
 
 @pytest.mark.parametrize("code", [
@@ -51,10 +56,7 @@ def test_numpy_submodules_are_deferred_and_still_work():
         "                  'after': 'numpy.testing._private' in sys.modules and 'numpy.ma.core' in sys.modules,\n"
         "                  'f2py': callable(np.f2py.run_main)}))"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=120, check=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = _probe(probe)
     assert got["before"] == []
     assert got["poly"] == 1 + 2 * 2 + 3 * 4  # 1 + 2x + 3x^2 at x = 2
     assert got["after"] and got["f2py"]
@@ -75,10 +77,7 @@ def test_the_command_line_collects_garbage_less_often_but_still_collects():
         "r = cycle(); junk = [[] for _ in range(gc.get_threshold()[0] + 10)]; automatic = r() is None\n"
         "print(json.dumps({'thresholds': gc.get_threshold(), 'explicit': explicit, 'automatic': automatic}))"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=120, check=True)
-    got = json.loads(out.stdout.strip().splitlines()[-1])
+    got = _probe(probe)
     from service.startup import GC_THRESHOLDS
     assert tuple(got["thresholds"]) == GC_THRESHOLDS
     assert got["explicit"] and got["automatic"]

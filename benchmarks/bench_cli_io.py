@@ -20,7 +20,6 @@ import re
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).parents[1]
@@ -40,15 +39,6 @@ def import_profile(tmp: str) -> list[tuple[int, int, int, str]]:
         if m:
             rows.append((int(m.group(1)), int(m.group(2)), len(m.group(3)) // 2, m.group(4)))
     return rows
-
-
-def best_of(n: int, fn) -> float:
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:
@@ -73,6 +63,7 @@ def main() -> None:
     print(f"import polars in a new process: {float(r.stdout) * 1e3:.0f} ms")
 
     os.environ.setdefault("STIFFPLAN_CACHE_DIR", "off")
+    from common import best_of
     from dynamics.description import load_robot
     from planner import PlanSettings, plan_path
     from planner.output import metadata_json_text, trajectory_columns, trajectory_frame, write_trajectory_csv

@@ -17,10 +17,8 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
 import numpy as np  # noqa: E402
+from common import EXAMPLE, best_of  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
 from dynamics.stewart import forward_kinematics_batch, nominal_pose  # noqa: E402
@@ -30,18 +28,6 @@ from planner.plan import plan_path  # noqa: E402
 from planner.settings import PlanSettings  # noqa: E402
 from planner.stages import verify as stage  # noqa: E402
 from planner.warm import Planner  # noqa: E402
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
-
-
-def best_of(f, n: int = 5) -> float:
-    t = np.inf
-    for _ in range(n):
-        t0 = time.perf_counter()
-        f()
-        t = min(t, time.perf_counter() - t0)
-    return t
-
 
 def block_newton(a: np.ndarray, b: np.ndarray, legs: np.ndarray, block: int = 512):
     """The previous Stewart FK of a trajectory: Newton in blocks, warm-started block to block."""
@@ -77,13 +63,13 @@ def main() -> None:
     problem, timed = captured["args"]
     q = timed.trajectory.q
     tool = stage.tool_poses(planner, problem, timed)
-    t_tool = best_of(lambda: stage.tool_poses(planner, problem, timed))
-    t_verify = best_of(lambda: stage.verify(problem, timed, tool))
-    t_stage = best_of(lambda: stage.verify(problem, timed, stage.tool_poses(planner, problem, timed)))
+    t_tool = best_of(5, lambda: stage.tool_poses(planner, problem, timed))
+    t_verify = best_of(5, lambda: stage.verify(problem, timed, tool))
+    t_stage = best_of(5, lambda: stage.verify(problem, timed, stage.tool_poses(planner, problem, timed)))
     st = robot.stewart
     legs = q[:, robot.n_serial:]
-    t_new = best_of(lambda: forward_kinematics_path(st.a, st.b, legs))
-    t_old = best_of(lambda: block_newton(st.a, st.b, legs), 3)
+    t_new = best_of(5, lambda: forward_kinematics_path(st.a, st.b, legs))
+    t_old = best_of(3, lambda: block_newton(st.a, st.b, legs))
     fk = forward_kinematics_path(st.a, st.b, legs)
     R_old, p_old = block_newton(st.a, st.b, legs)
     print(f"{q.shape[0]} samples x {q.shape[1]} joints, best of 5 in a warm process")

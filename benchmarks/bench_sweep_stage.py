@@ -19,27 +19,17 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-from pathlib import Path  # noqa: E402
-
 import numpy as np  # noqa: E402
+from common import warm_example_plans  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
-from planner.paths import discretise, load_path  # noqa: E402
-from planner.plan import PlanSettings, plan_path  # noqa: E402
-from planner.warm import Planner  # noqa: E402
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
+from planner.plan import plan_path  # noqa: E402
 
 
 def main(repeats: int = 7) -> None:
     robot = load_robot("iwr")
     print(f"sweep stage of a warm plan, thesis line example; best of {repeats} (wall time)")
-    for label, settings in (("201 waypoints (1 mm)", PlanSettings(seed=0)),
-                            ("2001 waypoints (0.1 mm)", PlanSettings(seed=0, spacing=1e-4))):
-        wp = discretise(load_path(EXAMPLE), settings.spacing, settings.angle_spacing)
-        planner = Planner(robot, settings.resolution())
-        first = plan_path(wp, robot, settings, planner=planner, discretised=True)
-        assert first.success, first.message
+    for label, settings, wp, planner, first in warm_example_plans(robot):
         sweep_s, plan_s = [], []
         for _ in range(repeats):
             res = plan_path(wp, robot, settings, planner=planner, discretised=True)

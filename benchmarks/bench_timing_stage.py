@@ -20,42 +20,21 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
 import numpy as np  # noqa: E402
+from common import best_of, warm_example_plans  # noqa: E402
 from scipy.interpolate import CubicSpline  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
 from planner.cubic import cubic_path_kinematics, cubic_table  # noqa: E402
-from planner.paths import discretise, load_path  # noqa: E402
-from planner.plan import PlanSettings, path_parameter, plan_path  # noqa: E402
+from planner.plan import path_parameter, plan_path  # noqa: E402
 from planner.stages.problem import make_problem  # noqa: E402
 from planner.stages.timelaw import time_law  # noqa: E402
-from planner.warm import Planner  # noqa: E402
-
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
-
-
-def best_of(n: int, f) -> float:
-    """Smallest wall time [s] of n calls of f()."""
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:
     robot = load_robot("iwr")
     print("timing stage (time_law) of a warm plan, thesis line example; best-of wall times")
-    for label, settings in (("201 waypoints (1 mm)", PlanSettings(seed=0)),
-                            ("2001 waypoints (0.1 mm)", PlanSettings(seed=0, spacing=1e-4))):
-        wp = discretise(load_path(EXAMPLE), settings.spacing, settings.angle_spacing)
-        planner = Planner(robot, settings.resolution())
-        res = plan_path(wp, robot, settings, planner=planner, discretised=True)
-        assert res.success, res.message
+    for label, settings, wp, planner, res in warm_example_plans(robot):
         problem = make_problem(wp, robot, settings)
         feed = res.timing_stage.feed
         stage = best_of(7, lambda: time_law(problem, res.smooth, feed=feed))

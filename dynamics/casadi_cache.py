@@ -224,20 +224,23 @@ class FunctionCache:
         return tuple(self._pending)
 
     def function(self, f: ca.Function) -> ca.Function:
-        """The compiled version of ``f`` if cached, else ``f`` itself (and the miss is recorded)."""
-        if not self.enabled:
-            return f
-        so = self.directory / f"{f.name()}-{function_key(f)}.so"
-        if so.is_file():
-            try:
-                g = ca.external(f.name(), str(so))
-                self.hits += 1
-                log.info("compiled-function cache hit: %s", so.name)
-                return g
-            except RuntimeError as e:  # a damaged library: rebuild it
-                log.warning("compiled-function cache: cannot load %s (%s); using the SX function", so, e)
-        self._record("function", f, so)
-        return f
+        """The compiled version of a built ``f`` if cached (keyed by its serialisation,
+        :func:`function_key`), else ``f`` itself (and the miss is recorded)."""
+        return self.keyed(f.name(), function_key(f) if self.enabled else None, lambda: f)
+
+    def _load(self, so: Path, load: Callable[[str], ca.Function]) -> ca.Function | None:
+        """``load(path)`` of a cached library, or None when there is none or it cannot be loaded
+        (a damaged library: it is built again)."""
+        if not so.is_file():
+            return None
+        try:
+            g = load(str(so))
+        except RuntimeError as e:
+            log.warning("compiled-function cache: cannot load %s (%s); building it", so, e)
+            return None
+        self.hits += 1
+        log.info("compiled-function cache hit: %s", so.name)
+        return g
 
     def keyed(self, name: str, key: str | None, build: Callable[[], ca.Function]) -> ca.Function:
         """The Function ``name`` whose key (:func:`model_key`) is known without its graph: loaded
@@ -246,14 +249,9 @@ class FunctionCache:
         if not self.enabled or key is None:
             return build()
         so = self.directory / f"{name}-{key}.so"
-        if so.is_file():
-            try:
-                g = ca.external(name, str(so))
-                self.hits += 1
-                log.info("compiled-function cache hit: %s", so.name)
-                return g
-            except RuntimeError as e:  # a damaged library: rebuild it
-                log.warning("compiled-function cache: cannot load %s (%s); building it", so, e)
+        g = self._load(so, lambda path: ca.external(name, path))
+        if g is not None:
+            return g
         f = build()
         if f.name() != name:
             raise ValueError(f"function {f.name()!r} must be named {name!r}")
@@ -274,39 +272,22 @@ class FunctionCache:
         without its graph: from the compiled library if cached (~2 ms; nlpsol needs nothing but
         the library and the options then), else over ``build()`` (a Function (x, p) -> (f, g)),
         and the miss recorded. With ``key`` None nothing is looked up or recorded."""
-        if self.enabled and key is not None:
-            so = self.directory / f"nlp_{label}-{key}.so"
-            if so.is_file():
-                try:
-                    s = ca.nlpsol(name, "ipopt", str(so), options)
-                    self.hits += 1
-                    log.info("compiled-function cache hit: %s", so.name)
-                    return s
-                except RuntimeError as e:
-                    log.warning("compiled-function cache: cannot load %s (%s); building the solver", so, e)
-            problem = _named_nlp(build())
-            self._record("nlpsol", problem, so)
-        else:
-            problem = _named_nlp(build())
+        if not self.enabled or key is None:
+            return ca.nlpsol(name, "ipopt", _named_nlp(build()), options)
+        so = self.directory / f"nlp_{label}-{key}.so"
+        s = self._load(so, lambda path: ca.nlpsol(name, "ipopt", path, options))
+        if s is not None:
+            return s
+        problem = _named_nlp(build())
+        self._record("nlpsol", problem, so)
         return ca.nlpsol(name, "ipopt", problem, options)
 
     def nlpsol(self, name: str, problem: ca.Function, options: dict) -> ca.Function:
-        """An IPOPT solver over ``problem`` (a Function named "nlp": (x, p) -> (f, g)): from the compiled library if
-        cached (~2 ms), else built from the SX problem (~0.2 s) and the miss recorded."""
-        label = problem.name()
-        problem = _named_nlp(problem)
-        if self.enabled:
-            so = self.directory / f"nlp_{label}-{function_key(problem, 'nlpsol')}.so"
-            if so.is_file():
-                try:
-                    s = ca.nlpsol(name, "ipopt", str(so), options)
-                    self.hits += 1
-                    log.info("compiled-function cache hit: %s", so.name)
-                    return s
-                except RuntimeError as e:
-                    log.warning("compiled-function cache: cannot load %s (%s); building the solver", so, e)
-            self._record("nlpsol", problem, so)
-        return ca.nlpsol(name, "ipopt", problem, options)
+        """An IPOPT solver over a built ``problem`` (a Function named "nlp": (x, p) -> (f, g)),
+        keyed by its serialisation: from the compiled library if cached (~2 ms), else built from
+        the SX problem (~0.2 s) and the miss recorded."""
+        key = function_key(_named_nlp(problem), "nlpsol") if self.enabled else None
+        return self.nlpsol_keyed(name, problem.name(), key, lambda: problem, options)
 
     def _record(self, kind: str, f: ca.Function, target: Path) -> None:
         with self._lock:

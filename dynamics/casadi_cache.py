@@ -63,21 +63,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from dynamics.cache_dir import default_directory
+
 log = logging.getLogger(__name__)
 
-ENV = "STIFFPLAN_CACHE_DIR"
 COMPILE_ENV = "STIFFPLAN_CACHE_COMPILE"  # "off": look libraries up, never compile in the background
 CFLAGS = ("-O1", "-fPIC", "-shared")
 SOURCE_SUFFIXES = (".py", ".pyc", ".toml")  # the files of a package that source_fingerprint reads
 _IMPORTED_NS = time.time_ns()  # a source file modified after this: the code may differ from the running one
-
-
-def default_directory() -> Path | None:
-    """The cache directory, or None when disabled (STIFFPLAN_CACHE_DIR=off)."""
-    v = os.environ.get(ENV)
-    if v is not None and v.strip().lower() in ("off", "0", "none", ""):
-        return None
-    return Path(v) if v else Path.home() / ".cache" / "stiffplan" / "casadi"
 
 
 def function_key(f: ca.Function, kind: str = "function") -> str:

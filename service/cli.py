@@ -11,9 +11,10 @@ import os
 import sys
 from pathlib import Path
 
-from service.startup import defer_numpy_submodules, tune_gc
+from service.startup import cache_dataclass_code, defer_numpy_submodules, tune_gc
 
 tune_gc()  # before the imports (see service/startup.py)
+_DATACLASS_CODE = cache_dataclass_code()  # before the first dataclass is defined
 
 import numpy as np  # noqa: E402
 
@@ -371,11 +372,14 @@ def cache_info() -> None:
     out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
     for p in libs:
         out.print(Text(f"  {p.name}"))
+    for p in sorted(d.glob("dataclass-code-*.marshal")) if d.is_dir() else []:
+        out.print(Text(f"  {p.name}: the dataclasses' compiled methods ({p.stat().st_size / 1e6:.1f} MB, "
+                       "service/startup.py)"))
 
 
 @cache_app.command("clear")
 def cache_clear() -> None:
-    """Delete every compiled function of the cache."""
+    """Delete every compiled function of the cache (and the dataclasses' compiled methods)."""
     from dynamics.casadi_cache import default_directory
     d = default_directory()
     n = 0
@@ -383,6 +387,10 @@ def cache_clear() -> None:
         for p in d.glob("*.so"):
             p.unlink()
             n += 1
+        for p in d.glob("dataclass-code-*.marshal"):
+            p.unlink()
+        if _DATACLASS_CODE is not None:
+            _DATACLASS_CODE.discard()  # this process does not write it back at exit
     out.print(Text(f"removed {n} compiled function(s)"))
 
 

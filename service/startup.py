@@ -1,5 +1,5 @@
-"""Process start-up of the command line: fewer garbage collections, and numpy submodules that no
-command uses loaded lazily.
+"""Process start-up of the command line: fewer garbage collections, numpy submodules that no
+command uses loaded lazily, and the dataclasses' generated methods compiled once, not per command.
 
 :func:`tune_gc`: a cold ``stiffplan plan`` creates millions of objects while it imports ~1,100
 modules and builds its models, and with CPython's default thresholds (700, 10, 10) it ran 231
@@ -22,15 +22,38 @@ attribute access anywhere (``np.testing.assert_allclose``, ``np.ma.masked_array`
 module in place, so behaviour is unchanged and only the time of loading moves. Only the command
 line calls it: a library imported by somebody's program does not rearrange that program's modules.
 
+:func:`cache_dataclass_code`: Python 3.11's ``dataclasses`` writes each generated method
+(``__init__``, ``__repr__``, ``__eq__``, ``__hash__``, frozen ``__setattr__``/``__delattr__``) as source
+text and compiles it with ``exec`` when the class is defined. ``stiffplan plan`` defines 153
+dataclasses (its own and those of pydantic, polars, typer and rich) and spent 0.12-0.14 s in
+``dataclasses._process_class``, most of it compiling. :class:`DataclassCodeCache` keeps the compiled
+code objects in one marshal file of the cache directory (dynamics.cache_dir), keyed by the exact
+source text, as ``__pycache__`` keeps a module's bytecode; a later command executes the cached code
+object instead of compiling the same text again (same text, same code object, so the classes are the
+same). Measured here: 0.08-0.10 s less per cold ``stiffplan plan`` (six alternating runs each); the
+file (about 0.7 MB) loads in 4 ms.
+
 Python 3.11's LazyLoader is not safe when two threads touch a stand-in for the first time at once;
 the command line does that from one thread (3.12 added a lock).
 """
 from __future__ import annotations
 
+import atexit
+import dataclasses
 import gc
 import importlib.util
+import logging
+import marshal
+import os
 import platform
 import sys
+import types
+from collections.abc import Mapping
+from pathlib import Path
+
+from dynamics.cache_dir import default_directory
+
+log = logging.getLogger(__name__)
 
 GC_THRESHOLDS = (200_000, 30, 30)  # generation 0, 1, 2 (mypy's)
 
@@ -66,3 +89,86 @@ def defer_numpy_submodules(names: tuple[str, ...] = DEFERRED) -> list[str]:
         setattr(numpy, name.rpartition(".")[2], module)
         placed.append(name)
     return placed
+
+
+# the dataclasses implementation whose exec calls the cache intercepts (3.12 still compiles each
+# method with its own exec; 3.13 batches them, which would need its own check)
+DATACLASS_CODE_VERSIONS = ((3, 11),)
+DATACLASS_CODE_FILE = f"dataclass-code-{sys.implementation.cache_tag}-{importlib.util.MAGIC_NUMBER.hex()}.marshal"
+DATACLASS_CODE_MAX = 4096  # entries; above this the file keeps only what the last command used
+
+
+class DataclassCodeCache:
+    """Compiled code objects of dataclass methods keyed by their source text, loaded from and
+    saved to one marshal file (see the module docstring). Thread-safety: lookups and inserts are
+    single dict operations under the GIL; :meth:`save` runs once, at exit."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.codes: dict[str, types.CodeType] = {}
+        self.used: set[str] = set()
+        self.hits = 0
+        self.misses = 0
+        try:
+            loaded = marshal.loads(path.read_bytes())
+        except FileNotFoundError:
+            loaded = {}
+        except (OSError, EOFError, ValueError, TypeError) as e:  # unreadable or damaged: compile afresh
+            log.debug("dataclass code cache %s not used: %s", path, e)
+            loaded = {}
+        if isinstance(loaded, dict):
+            self.codes = {k: v for k, v in loaded.items() if type(k) is str and type(v) is types.CodeType}
+
+    def exec(self, source: str | types.CodeType, globals: dict | None = None,  # noqa: A002 - exec's signature
+             locals: Mapping | None = None, /) -> None:
+        """``exec`` for the dataclasses module: a source string runs as its cached code object
+        (compiled as ``exec`` compiles it there: no inherited ``__future__`` flags)."""
+        if type(source) is str:
+            code = self.codes.get(source)
+            if code is None:
+                code = self.codes[source] = compile(source, "<string>", "exec", dont_inherit=True)
+                self.misses += 1
+            else:
+                self.hits += 1
+            self.used.add(source)
+            source = code
+        exec(source, globals, locals)
+
+    def discard(self) -> None:
+        """Forget what this process compiled, so that :meth:`save` writes nothing (``stiffplan
+        cache clear`` has just deleted the file)."""
+        self.misses = 0
+
+    def save(self) -> bool:
+        """Write the file when this process compiled something new (to a temporary name, then
+        renamed: concurrent commands never read a partial file). False if nothing was written."""
+        if not self.misses:
+            return False
+        keep = self.codes if len(self.codes) <= DATACLASS_CODE_MAX else {k: self.codes[k] for k in self.used}
+        tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp.write_bytes(marshal.dumps(keep))
+            os.replace(tmp, self.path)
+        except OSError as e:  # an unwritable cache directory only costs speed
+            log.debug("dataclass code cache %s not written: %s", self.path, e)
+            tmp.unlink(missing_ok=True)
+            return False
+        return True
+
+
+def cache_dataclass_code(directory: Path | None = None) -> DataclassCodeCache | None:
+    """Route the dataclasses module's ``exec`` through a :class:`DataclassCodeCache` in
+    ``directory`` (default: the cache directory, dynamics.cache_dir) and save it at exit. None,
+    and nothing changed, when caching is off or this Python's dataclasses is not the one checked."""
+    directory = default_directory() if directory is None else directory
+    if directory is None or sys.version_info[:2] not in DATACLASS_CODE_VERSIONS \
+            or not callable(getattr(dataclasses, "_create_fn", None)):
+        return None
+    current = getattr(dataclasses, "exec", None)
+    if isinstance(getattr(current, "__self__", None), DataclassCodeCache):
+        return current.__self__  # installed already
+    cache = DataclassCodeCache(Path(directory) / DATACLASS_CODE_FILE)
+    dataclasses.exec = cache.exec  # a module global shadows the builtin in dataclasses._create_fn
+    atexit.register(cache.save)
+    return cache

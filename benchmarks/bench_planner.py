@@ -7,8 +7,11 @@ second variant locks l1 at the anchor (the middle waypoint), as stiffplan does.
 stiffplan: DE + NLP at the anchor, Newton/NLP continuation, smoothing QP, jerk-limited timing and
 the limit check of every sample (the thesis method has no timing and no check).
 
-Printed in one run (wall times; this VM varies by +-20 %, so best-of-N is reported):
-- the thesis method, both variants (one run each, ~15 s each);
+Printed in one run (wall times; this VM varies by +-20 % within minutes and by up to 1.8x between
+periods of a day, so best-of-N is reported, and benchmarks/bench_baseline.py compares with the
+issue's commit in the same minutes):
+- the thesis method, both variants (l1 at waypoint 0: the best of two runs, as the planner
+  benchmark of the issue's commit measured its "36x"; at the anchor: one run; ~10-18 s each);
 - stiffplan in this process: a fresh Planner (model build + plan) and a reused Planner;
 - the cold command line `stiffplan plan examples/paths/thesis_line.csv` in a new process, with the
   compiled-function cache warm (built first if needed) and cold (an empty cache directory), the
@@ -118,14 +121,16 @@ def main() -> None:
         t0 = time.perf_counter()
         r = plan_path(wp, robot, settings, planner=planner, discretised=True)
         return time.perf_counter() - t0, r
-    # 15+ runs: the median is judged, and this VM has bursts of ~30 % slowdown lasting seconds
+    # 15+ runs: the best and the median are judged (this VM has bursts of ~30 % slowdown lasting seconds)
     (t_plan, res), plan_runs = best_of(max(3 * args.repeat, 15), reused)
     assert res.success, res.message
     st = res.stage_times
     t_resolve = st.anchor_s + st.sweep_s
 
-    # the thesis method, both variants (one run each: ~15 s each)
-    q_first, idx_first, t_first = thesis_method(planner, wp, args.seed, lock_at=0)
+    # the thesis method: l1 at waypoint 0 the best of two runs (the commit took its 36x as
+    # the best of 5 plans against the best of 2 thesis runs), l1 at the anchor one run (~15 s each)
+    first_runs = [thesis_method(planner, wp, args.seed, lock_at=0) for _ in range(2)]
+    q_first, idx_first, t_first = min(first_runs, key=lambda r: r[2])
     q_mid, idx_mid, t_mid = thesis_method(planner, wp, args.seed, lock_at=wp.n // 2)
 
     # cold command lines
@@ -179,10 +184,12 @@ def main() -> None:
     r_mid = res.index / idx_mid
     speed = t_first / t_plan
     speed_med = t_first / float(np.median(plan_runs))
-    print(f"  target: >= 60x the thesis method (l1 at waypoint 0, one run) at a per-waypoint index ratio >= 0.998 "
-          f"(against l1 at the anchor): {speed:.1f}x with the best plan, {speed_med:.1f}x with the median plan, at "
-          f"{np.nanmin(r_mid):.5f} -> {'PASS' if speed_med >= 60 and np.nanmin(r_mid) >= 0.998 else 'MISS'} "
-          "(judged on the median)")
+    print(f"  thesis method, l1 at waypoint 0: best of 2 runs ({', '.join(f'{r[2]:.2f}' for r in first_runs)} s)")
+    ok_index = np.nanmin(r_mid) >= 0.998
+    print(f"  target: >= 60x the thesis method (l1 at waypoint 0) at a per-waypoint index ratio >= 0.998 "
+          f"(against l1 at the anchor): {speed:.1f}x with the best plan (the issue's convention: best plan against "
+          f"the best thesis run) -> {'PASS' if speed >= 60 and ok_index else 'MISS'}; {speed_med:.1f}x with the "
+          f"median plan -> {'PASS' if speed_med >= 60 and ok_index else 'MISS'}; index ratio {np.nanmin(r_mid):.5f}")
     print(f"  2001 waypoints (0.1 mm), reused Planner: {t_dense:.2f} s best of {len(dense_runs)} "
           f"({', '.join(f'{t:.2f}' for t in dense_runs)} s); success {res01.success}; "
           f"target < 1.5 s: {'PASS' if t_dense < 1.5 else 'MISS'}")

@@ -83,8 +83,11 @@ def extract(rev: str, into: Path) -> Path:
 
 
 def environment(tree: Path, cache: str | None) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}  # bytecode cached
-    env.update(PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", STIFFPLAN_CACHE_COMPILE="off")
+    """As a user runs a command: the bytecode cached, no BLAS thread variables (this code's command
+    line sets one thread itself; the in-process probe sets it for both trees)."""
+    drop = ("PYTHONDONTWRITEBYTECODE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    env.update(PYTHONPATH=str(tree), STIFFPLAN_CACHE_COMPILE="off")
     if cache is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache
     return env

@@ -26,8 +26,11 @@ from __future__ import annotations
 import argparse
 import os
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+# single-threaded BLAS in this process (the command line sets it for itself: service/startup.py;
+# the cold command lines below run without the variables set here, as a user runs them)
+_SET_HERE = [_v for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS") if _v not in os.environ]
+for _v in _SET_HERE:
+    os.environ[_v] = "1"
 
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -75,7 +78,7 @@ def best_of(n: int, fn):
 def cold_cli(cache_dir: str | None, repeat: int, compile_after: bool = True) -> list[float]:
     """Wall times of the whole command in new processes (``compile_after=False``: no background
     compilation afterwards, which would load the machine during the next measurements)."""
-    env = dict(os.environ)
+    env = {k: v for k, v in os.environ.items() if k not in _SET_HERE}
     # as Python runs by default: the modules' bytecode cached in __pycache__ (this sandbox sets
     # PYTHONDONTWRITEBYTECODE, which would recompile every project module in every process)
     env.pop("PYTHONDONTWRITEBYTECODE", None)

@@ -11,9 +11,10 @@ import os
 import sys
 from pathlib import Path
 
-from service.startup import cache_dataclass_code, defer_numpy_submodules, tune_gc
+from service.startup import cache_dataclass_code, defer_numpy_submodules, single_threaded_blas, tune_gc
 
-tune_gc()  # before the imports (see service/startup.py)
+single_threaded_blas()  # before numpy is imported (see service/startup.py)
+tune_gc()  # before the imports
 _DATACLASS_CODE = cache_dataclass_code()  # before the first dataclass is defined
 
 import numpy as np  # noqa: E402

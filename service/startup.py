@@ -1,5 +1,13 @@
-"""Process start-up of the command line: fewer garbage collections, numpy submodules that no
-command uses loaded lazily, and the dataclasses' generated methods compiled once, not per command.
+"""Process start-up of the command line: single-threaded BLAS, fewer garbage collections, numpy
+submodules that no command uses loaded lazily, and the dataclasses' generated methods compiled
+once, not per command.
+
+:func:`single_threaded_blas`: the planner's linear algebra is on 6x6 to ~30x30 matrices (stiffness
+matrices, KKT systems, batched small products), where OpenBLAS's worker threads only cost: they
+start when numpy is imported and spin between calls. A cold ``stiffplan plan`` used 1.42 s of CPU
+(user 1.17 + system 0.25) with them and 1.10 s (0.95 + 0.15) with one thread, at the same wall
+time on an idle 2-core machine (six alternating runs each); on a busy one the spinning threads take
+the other core. A variable the user has set is left as it is.
 
 :func:`tune_gc`: a cold ``stiffplan plan`` creates millions of objects while it imports ~1,100
 modules and builds its models, and with CPython's default thresholds (700, 10, 10) it ran 231
@@ -56,11 +64,21 @@ from dynamics.cache_dir import default_directory
 log = logging.getLogger(__name__)
 
 GC_THRESHOLDS = (200_000, 30, 30)  # generation 0, 1, 2 (mypy's)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 # numpy submodules reached only through ``from numpy import *`` in a stiffplan command (numpy.random,
 # numpy.linalg and numpy.fft are used and stay eager)
 DEFERRED = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial", "numpy.char", "numpy.rec",
             "numpy.ctypeslib")
+
+
+def single_threaded_blas(variables: tuple[str, ...] = BLAS_THREAD_VARIABLES) -> list[str]:
+    """Ask for one BLAS/OpenMP thread unless the user chose a number; call before numpy is
+    imported (the libraries read the variables when they load). Returns the variables set."""
+    placed = [v for v in variables if v not in os.environ]
+    for v in placed:
+        os.environ[v] = "1"
+    return placed
 
 
 def tune_gc(thresholds: tuple[int, int, int] = GC_THRESHOLDS) -> None:

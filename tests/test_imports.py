@@ -81,3 +81,27 @@ def test_the_command_line_collects_garbage_less_often_but_still_collects():
     from service.startup import GC_THRESHOLDS
     assert tuple(got["thresholds"]) == GC_THRESHOLDS
     assert got["explicit"] and got["automatic"]
+
+
+def _threads_after(code: str, env_set: dict[str, str]) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "MKL_NUM_THREADS")}
+    env.update(env_set, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    probe = (f"{code}\nimport json, os\nprint(json.dumps({{'threads': len(os.listdir('/proc/self/task')), "
+             "'openblas': os.environ.get('OPENBLAS_NUM_THREADS')}))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=120, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts threads in /proc")
+def test_the_command_line_runs_blas_single_threaded_unless_the_user_chose():
+    """With no thread variable set, a plain ``import numpy`` starts OpenBLAS's worker thread(s) on
+    this multi-core machine, and ``import service.cli`` (which sets one thread first) starts none;
+    a number the user set is kept."""
+    plain = _threads_after("import numpy", {})
+    if plain["threads"] == 1:
+        pytest.skip("this machine's BLAS starts no worker threads (one core, or not OpenBLAS)")
+    cli = _threads_after("import service.cli", {})
+    assert cli == {"threads": 1, "openblas": "1"}
+    assert _threads_after("import service.cli", {"OPENBLAS_NUM_THREADS": "2"})["openblas"] == "2"

@@ -32,14 +32,16 @@ line calls it: a library imported by somebody's program does not rearrange that 
 
 :func:`cache_dataclass_code`: Python 3.11's ``dataclasses`` writes each generated method
 (``__init__``, ``__repr__``, ``__eq__``, ``__hash__``, frozen ``__setattr__``/``__delattr__``) as source
-text and compiles it with ``exec`` when the class is defined. ``stiffplan plan`` defines 153
-dataclasses (its own and those of pydantic, polars, typer and rich) and spent 0.12-0.14 s in
-``dataclasses._process_class``, most of it compiling. :class:`DataclassCodeCache` keeps the compiled
-code objects in one marshal file of the cache directory (dynamics.cache_dir), keyed by the exact
-source text, as ``__pycache__`` keeps a module's bytecode; a later command executes the cached code
-object instead of compiling the same text again (same text, same code object, so the classes are the
-same). Measured here: 0.08-0.10 s less per cold ``stiffplan plan`` (six alternating runs each); the
-file (about 0.7 MB) loads in 4 ms.
+text and compiles it with ``exec`` when the class is defined. The modules ``stiffplan plan`` imports
+define about 150 dataclasses (its own and those of pydantic, polars, typer and rich), and
+``dataclasses._process_class`` took 90-105 ms of the imports, most of it compiling.
+:class:`DataclassCodeCache` keeps the compiled code objects in one marshal file of the cache
+directory (dynamics.cache_dir), keyed by the exact source text, as ``__pycache__`` keeps a module's
+bytecode; a later command executes the cached code object instead of compiling the same text again
+(same text, same code object, so the classes are the same). Measured here: 21-29 ms in
+``_process_class`` with the file, and the imports' median 0.1 s lower over 10 alternating runs; the
+file (about 0.7 MB) loads in 4 ms. It is trusted as ``__pycache__`` is, and as the compiled libraries
+beside it are: whoever can write the cache directory can run code in the next command.
 
 Python 3.11's LazyLoader is not safe when two threads touch a stand-in for the first time at once;
 the command line does that from one thread (3.12 added a lock).

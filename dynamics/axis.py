@@ -86,7 +86,6 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -104,6 +103,7 @@ from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
 from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
 from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
 from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_segments
+from dynamics.toml_file import read_toml_file
 
 Fraction = Annotated[float, Field(ge=0, lt=1)]
 
@@ -786,15 +786,6 @@ def parse_axis(data: dict, source: str = "<dict>") -> AxisSpec:
 
 
 def load_axis(path: str | Path) -> AxisSpec:
-    """Load an axis TOML file (errors name the file, field and value)."""
-    path = Path(path)
-    source = str(path)
-    if not path.is_file():
-        raise AxisSpecError(f"{source}: no such axis file", source=source)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise AxisSpecError(f"{source}: not valid TOML: {err}", source=source) from None
-    except UnicodeDecodeError as err:
-        raise AxisSpecError(f"{source}: not a text file: {err}", source=source) from None
-    return parse_axis(data, source)
+    """Load an axis TOML file (errors name the file, the line or field, and the value)."""
+    data, _ = read_toml_file(path, AxisSpecError, "axis file")
+    return parse_axis(data, str(path))

@@ -11,7 +11,6 @@ path, the offending value and what is allowed.
 from __future__ import annotations
 
 import math
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
@@ -24,6 +23,7 @@ from pydantic import Field, PrivateAttr, ValidationError, field_validator, model
 from dynamics.description_base import DescriptionModel, NonNeg, Positive
 from dynamics.errors import InputError
 from dynamics.structures import BeamFrameSpec
+from dynamics.toml_file import parse_toml, read_toml_file
 from dynamics.trajectory import MotionLimits
 
 Vec3 = tuple[float, float, float]
@@ -424,18 +424,9 @@ def read_description(robot: str | Path, builtins: dict[str, str], what: str = "r
         if not path.is_file():
             raise RobotDescriptionError(f"robot '{key}': no such file, and not a built-in {what} "
                                         f"(built-ins: {', '.join(builtins)})", source=key)
-        data = path.read_bytes()
-        try:
-            text = data.decode("utf-8-sig")
-        except UnicodeDecodeError as e:
-            line = data[:e.start].count(b"\n") + 1
-            raise RobotDescriptionError(f"{path} line {line}: not UTF-8 text (byte 0x{data[e.start]:02x}); save the "
-                                        "description as UTF-8", source=str(path), line=line) from None
-        source = str(path)
-    try:
-        return tomllib.loads(text), source, text
-    except tomllib.TOMLDecodeError as err:
-        raise RobotDescriptionError(f"{source}: not valid TOML: {err}", source=source) from None
+        data, text = read_toml_file(path, RobotDescriptionError, f"{what} description")
+        return data, str(path), text
+    return parse_toml(text, source, RobotDescriptionError), source, text
 
 
 def load_robot(robot: str | Path = "iwr") -> RobotDescription:

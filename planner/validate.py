@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from collections.abc import Callable
 
 import casadi as ca
@@ -339,15 +338,3 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     ax.legend(**outside)
     save(fig, "sim_valve_inputs")
     return out
-
-
-def write_validation_plots(rep: ValidationReport, directory: str | Path) -> list[Path]:
-    """The plots of :func:`render_validation_plots` as files ``<name>.png`` in ``directory`` (a
-    scratch directory: callers that write for a user go through service.writers)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, png in render_validation_plots(rep).items():
-        (d / f"{name}.png").write_bytes(png)
-        paths.append(d / f"{name}.png")
-    return paths

@@ -101,11 +101,11 @@ def test_caching_off_leaves_the_dataclasses_module_alone(monkeypatch):
     assert not hasattr(dataclasses, "exec")
 
 
+@pytest.mark.skipif(sys.version_info[:2] != (3, 11),
+                    reason="the cache is installed only on the dataclasses implementation it was checked on")
 def test_the_command_line_writes_the_cache_once_and_then_reads_it(tmp_path):
     """Two fresh interpreters import what ``stiffplan plan`` imports: the first compiles and writes
     the file into $STIFFPLAN_CACHE_DIR, the second finds every method compiled and leaves it alone."""
-    if sys.version_info[:2] != (3, 11):
-        pytest.skip("the cache is installed only on the dataclasses implementation it was checked on")
     env = {**os.environ, "STIFFPLAN_CACHE_DIR": str(tmp_path), "STIFFPLAN_CACHE_COMPILE": "off",
            "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     probe = ("import json, dataclasses\nimport service.cli, service.usecases, planner.plan, planner.output\n"

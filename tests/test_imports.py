@@ -94,14 +94,14 @@ def _threads_after(code: str, env_set: dict[str, str]) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts threads in /proc")
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task") or (os.cpu_count() or 1) < 2,
+                    reason="counts threads in /proc; OpenBLAS starts workers only on several cores")
 def test_the_command_line_runs_blas_single_threaded_unless_the_user_chose():
     """With no thread variable set, a plain ``import numpy`` starts OpenBLAS's worker thread(s) on
-    this multi-core machine, and ``import service.cli`` (which sets one thread first) starts none;
+    a multi-core machine, and ``import service.cli`` (which sets one thread first) starts none;
     a number the user set is kept."""
     plain = _threads_after("import numpy", {})
-    if plain["threads"] == 1:
-        pytest.skip("this machine's BLAS starts no worker threads (one core, or not OpenBLAS)")
+    assert plain["threads"] > 1 and plain["openblas"] is None  # numpy's bundled OpenBLAS starts its workers
     cli = _threads_after("import service.cli", {})
     assert cli == {"threads": 1, "openblas": "1"}
     assert _threads_after("import service.cli", {"OPENBLAS_NUM_THREADS": "2"})["openblas"] == "2"

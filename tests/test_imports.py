@@ -94,8 +94,8 @@ def _threads_after(code: str, env_set: dict[str, str]) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-@pytest.mark.skipif(not os.path.isdir("/proc/self/task") or (os.cpu_count() or 1) < 2,
-                    reason="counts threads in /proc; OpenBLAS starts workers only on several cores")
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task") or len(os.sched_getaffinity(0)) < 2,
+                    reason="counts threads in /proc; OpenBLAS starts workers only with several usable cores")
 def test_the_command_line_runs_blas_single_threaded_unless_the_user_chose():
     """With no thread variable set, a plain ``import numpy`` starts OpenBLAS's worker thread(s) on
     a multi-core machine, and ``import service.cli`` (which sets one thread first) starts none;

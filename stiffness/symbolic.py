@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import hashlib
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import casadi as ca
@@ -74,89 +75,81 @@ class _Graph:
     expr: StiffnessExpressions
 
 
+class _GraphPart:
+    """A read-only attribute of a SymbolicModel's graph (:class:`_Graph`), built on first access."""
+
+    def __init__(self, doc: str):
+        self.__doc__ = doc
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, model: SymbolicModel | None, owner: type | None = None) -> object:
+        return self if model is None else getattr(model._built(), self.name)
+
+
 class SymbolicModel:
     """CasADi symbols, expressions and named Functions of one robot description (built lazily)."""
 
+    q = _GraphPart("Serial joints (n x 1) [m, rad].")
+    p_tool = _GraphPart("Tool position (3 x 1) [m].")
+    R_tool = _GraphPart("Tool rotation, 9 column-major entries.")
+    R = _GraphPart("Tool rotation as a 3 x 3 expression of R_tool.")
+    expr = _GraphPart("The stiffness expressions over (q, p_tool, R) (stiffness.model, thesis Eq. 36-55).")
+
     def __init__(self, robot: RobotDescription):
         self.robot = robot
+        # built on first use, under the lock (_once): None until then
         self._graph: _Graph | None = None
-        self._det_ratio = None
+        self._det_ratio: ca.SX | None = None
         self._foot: FootConstants | None = None
-        self._key: str | None = None
-        self._keyed = False
+        self._key_box: tuple[str | None] | None = None  # (key,): the key itself may be None
         self._functions: dict[str, ca.Function] = {}
         self._lock = threading.RLock()
+
+    def _once(self, attr: str, build: Callable[[], object]) -> object:
+        """The attribute ``attr``, set to ``build()`` under the lock when it is still None."""
+        with self._lock:
+            if getattr(self, attr) is None:
+                setattr(self, attr, build())
+            return getattr(self, attr)
 
     @property
     def key(self) -> str | None:
         """Base key of this model's compiled Functions (dynamics.casadi_cache.model_key over
         the description's digest and the source of SOURCE_PACKAGES); None when the source cannot
         be fingerprinted (then nothing is cached)."""
-        with self._lock:
-            if not self._keyed:
-                from dynamics.casadi_cache import model_key
-                self._key = model_key("symbolic", "SymbolicModel", [description_digest(self.robot)],
-                                      SOURCE_PACKAGES)
-                self._keyed = True
-            return self._key
+        def build() -> tuple[str | None]:
+            from dynamics.casadi_cache import model_key
+            return (model_key("symbolic", "SymbolicModel", [description_digest(self.robot)], SOURCE_PACKAGES),)
+        return self._once("_key_box", build)[0]
 
     @property
     def foot(self) -> FootConstants:
         """The foot's constants (stiffness.foot, thesis Eq. 18-29), computed on first use."""
-        with self._lock:
-            if self._foot is None:
-                ft = self.robot.stewart.foot
-                self._foot = foot_constants(ft.bearing_house, ft.ujoint)
-            return self._foot
+        ft = self.robot.stewart.foot
+        return self._once("_foot", lambda: foot_constants(ft.bearing_house, ft.ujoint))
 
     def _built(self) -> _Graph:
-        with self._lock:
-            if self._graph is None:
-                n = self.robot.n_serial
-                q = ca.SX.sym("q", n)
-                p_tool = ca.SX.sym("p_tool", 3)
-                R_tool = ca.SX.sym("R_tool", 9)
-                R = ca.reshape(R_tool, 3, 3)
-                expr = stiffness_expressions(self.robot, self.foot, q, p_tool, R)
-                self._graph = _Graph(q=q, p_tool=p_tool, R_tool=R_tool, R=R, expr=expr)
-            return self._graph
-
-    @property
-    def q(self) -> ca.SX:
-        """Serial joints (n x 1) [m, rad]."""
-        return self._built().q
-
-    @property
-    def p_tool(self) -> ca.SX:
-        """Tool position (3 x 1) [m]."""
-        return self._built().p_tool
-
-    @property
-    def R_tool(self) -> ca.SX:
-        """Tool rotation, 9 column-major entries."""
-        return self._built().R_tool
-
-    @property
-    def R(self) -> ca.SX:
-        """Tool rotation as a 3 x 3 expression of R_tool."""
-        return self._built().R
-
-    @property
-    def expr(self) -> StiffnessExpressions:
-        """The stiffness expressions over (q, p_tool, R) (stiffness.model, thesis Eq. 36-55)."""
-        return self._built().expr
+        def build() -> _Graph:
+            q = ca.SX.sym("q", self.robot.n_serial)
+            p_tool = ca.SX.sym("p_tool", 3)
+            R_tool = ca.SX.sym("R_tool", 9)
+            R = ca.reshape(R_tool, 3, 3)
+            expr = stiffness_expressions(self.robot, self.foot, q, p_tool, R)
+            return _Graph(q=q, p_tool=p_tool, R_tool=R_tool, R=R, expr=expr)
+        return self._once("_graph", build)
 
     @property
     def det_ratio(self) -> ca.SX:
         """det J_x (rotation columns scaled by the platform radius) over its value at the nominal
         pose (dynamics.hybrid.stewart_singularity_measure_casadi); 0 at a singularity."""
-        with self._lock:
-            if self._det_ratio is None:
-                st = self.robot.stewart
-                nominal = float(singularity_measure(st.a, st.b, np.eye(3),
-                                                    nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2)))
-                self._det_ratio = stewart_singularity_measure_casadi(self.expr.ik, length_scale(st.b)) / nominal
-            return self._det_ratio
+        def build() -> ca.SX:
+            st = self.robot.stewart
+            nominal = float(singularity_measure(st.a, st.b, np.eye(3),
+                                                nominal_pose(st.a, st.b, st.leg.length_min + st.leg.stroke / 2)))
+            return stewart_singularity_measure_casadi(self.expr.ik, length_scale(st.b)) / nominal
+        return self._once("_det_ratio", build)
 
     @property
     def inputs(self) -> list:

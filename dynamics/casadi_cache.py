@@ -279,8 +279,9 @@ class FunctionCache:
         """An IPOPT solver over a built ``problem`` (a Function named "nlp": (x, p) -> (f, g)),
         keyed by its serialisation: from the compiled library if cached (~2 ms), else built from
         the SX problem (~0.2 s) and the miss recorded."""
-        key = function_key(_named_nlp(problem), "nlpsol") if self.enabled else None
-        return self.nlpsol_keyed(name, problem.name(), key, lambda: problem, options)
+        named = _named_nlp(problem)
+        key = function_key(named, "nlpsol") if self.enabled else None
+        return self.nlpsol_keyed(name, problem.name(), key, lambda: named, options)
 
     def _record(self, kind: str, f: ca.Function, target: Path) -> None:
         with self._lock:

@@ -20,6 +20,7 @@ metre wide); a piece whose waypoints then fail anyway is reported by the sweep a
 """
 from __future__ import annotations
 
+import functools
 import logging
 import time
 import weakref
@@ -111,14 +112,14 @@ class ReachSolver:
         # compiled C from the on-disk cache when there (dynamics.casadi_cache), else the SX problem
         cache = shared_cache()
         key = reach_key(sym, planner.res_settings, joint) if cache.enabled else None
-        self._solver = cache.nlpsol_keyed("carriage_reach", "nlp_reach", key, lambda: _reach_problem(sym, joint), opts)
+        problem = functools.cache(lambda: _reach_problem(sym, joint))  # on a miss: built once for both solvers
+        self._solver = cache.nlpsol_keyed("carriage_reach", "nlp_reach", key, problem, opts)
         # from a neighbour's primal-dual solution (as planner.nlp's warm solver): 2-4 iterations
         wopts = dict(opts)
         wopts.update({"ipopt.mu_init": 1e-7, "ipopt.warm_start_init_point": "yes",
                       "ipopt.warm_start_bound_push": 1e-9, "ipopt.warm_start_mult_bound_push": 1e-9,
                       "ipopt.warm_start_slack_bound_push": 1e-9})
-        self._warm = cache.nlpsol_keyed("carriage_reach_warm", "nlp_reach", key, lambda: _reach_problem(sym, joint),
-                                        wopts)
+        self._warm = cache.nlpsol_keyed("carriage_reach_warm", "nlp_reach", key, problem, wopts)
         self.nit = 0
         self._g = cache.derived("reach_g", key, lambda: ca.Function("reach_g", sym.inputs, [_reach_constraints(sym)]))
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -71,8 +72,6 @@ class _StepStructure:
     cols: np.ndarray
     kkt: np.ndarray  # zero KKT matrix of the right size (copied per step)
     hqq: BufferedFunction  # Lagrangian Hessian over the free joints
-    hrest_rows: np.ndarray | None  # rows/cols of the free epigraph variables in the epigraph Hessian
-    hrest_cols: np.ndarray | None
     hrest_src: np.ndarray | None  # the epigraph Hessian's nonzeros in the free epigraph block ...
     hrest_dst: tuple | None  # ... and their (row, column) in the KKT matrix
 
@@ -132,9 +131,10 @@ class _NLPGraph:
         lam = ca.SX.sym("lam", g.shape[0])
         return _NLPGraph(x=x, p=ca.vertcat(pt, Rv, kref), f=f, g=g, q=q, lam=lam, lag=f + ca.dot(lam, g))
 
-    @property
+    @cached_property
     def problem(self) -> ca.Function:
-        """The NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it."""
+        """The NLP as one Function (x, p) -> (f, g): the solvers and the compiled cache take it
+        (created once: the cold and the warm solver share it)."""
         return ca.Function("nlp", [self.x, self.p], [self.f, self.g], ["x", "p"], ["f", "g"])
 
     def kkt1(self) -> ca.Function:
@@ -177,9 +177,7 @@ class NLPRefiner:
         self._nx = n + (1 + nl if m else 0)  # x = (q, t, L) for an eigenvalue index, else q
         self._lbg = np.concatenate([np.zeros(nl), np.full(6, ev.leg_lo), [s.singularity_margin]])
         self._ubg = np.concatenate([np.zeros(nl), np.full(6, ev.leg_hi), [np.inf]])
-        self._lbg_arr = np.asarray(self._lbg, float)
-        self._ubg_arr = np.asarray(self._ubg, float)
-        self._eq = self._lbg_arr == self._ubg_arr
+        self._eq = self._lbg == self._ubg
         self.K_fun = sym.compiled("stiffness_K")
         self._opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                       "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
@@ -487,7 +485,7 @@ class NLPRefiner:
         bounds hold (to 1e-9), the active constraints' multipliers and the fixed variables' bound
         multipliers -(grad f + J^T lam) have the signs of their bounds."""
         slack = _SLACK
-        lbg, ubg, inact = self._lbg_arr, self._ubg_arr, st.inactive
+        lbg, ubg, inact = self._lbg, self._ubg, st.inactive
         ok = ~np.any((g[:, inact] < lbg[inact] - slack) | (g[:, inact] > ubg[inact] + slack), axis=1)
         ok &= ~np.any((x < lbx - slack) | (x > ubx + slack), axis=1)
         ok &= ~np.any(lam[:, st.act_lo] > 0, axis=1) & ~np.any(lam[:, st.act_hi] < 0, axis=1)
@@ -557,11 +555,10 @@ class NLPRefiner:
                 dst = (nq + pos[hr[src]], nq + pos[hc[src]])
             st = _StepStructure(
                 act_lo=act_lo, act_hi=act_hi, inactive=~A, ia=ia, fidx=fidx, nq=nq, nf=nf,
-                target=np.where(act_hi, self._ubg_arr, self._lbg_arr)[ia],
-                lbg_in=self._lbg_arr[~A] - _SLACK, ubg_in=self._ubg_arr[~A] + _SLACK,
+                target=np.where(act_hi, self._ubg, self._lbg)[ia],
+                lbg_in=self._lbg[~A] - _SLACK, ubg_in=self._ubg[~A] + _SLACK,
                 rows=ia[:, None], cols=fidx[None, :],
                 kkt=np.zeros((nf + na, nf + na)), hqq=hqq,
-                hrest_rows=(fr - n)[:, None] if has_rest else None, hrest_cols=(fr - n)[None, :] if has_rest else None,
                 hrest_src=src, hrest_dst=dst)
             if len(self._structures) > 64:
                 self._structures.clear()

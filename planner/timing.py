@@ -773,13 +773,12 @@ def sample_ruckig(traj: RuckigTrajectory, dt: float, n: int) -> tuple[np.ndarray
     K = int(round(T / dt))
     t = np.arange(K + 1) * dt
     t[-1] = T
+    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
     profiles = traj.profiles[0] if len(traj.profiles) == 1 else None
     if profiles is None or any(getattr(pr.brake, "duration", 0.0) > 0.0 for pr in profiles):
-        q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
         for k in range(K + 1):
             q[k], qd[k], qdd[k] = traj.at_time(float(t[k]))[:3]
         return t, q, qd, qdd
-    q, qd, qdd = np.empty((K + 1, n)), np.empty((K + 1, n)), np.empty((K + 1, n))
     tables = _profile_tables(profiles)
     for d in range(n):
         _profile_state(tables, d, t, 0.0, q[:, d], qd[:, d], qdd[:, d])

@@ -34,6 +34,8 @@ import time
 from io import BytesIO
 from pathlib import Path
 
+from common import command_env
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = "examples/paths/thesis_line.csv"
 ISSUE_BASELINE = "5965152"
@@ -83,11 +85,8 @@ def extract(rev: str, into: Path) -> Path:
 
 
 def environment(tree: Path, cache: str | None) -> dict[str, str]:
-    """As a user runs a command: the bytecode cached, no BLAS thread variables (this code's command
-    line sets one thread itself; the in-process probe sets it for both trees)."""
-    drop = ("PYTHONDONTWRITEBYTECODE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-    env = {k: v for k, v in os.environ.items() if k not in drop}
-    env.update(PYTHONPATH=str(tree), STIFFPLAN_CACHE_COMPILE="off")
+    """As a user runs a command (common.command_env), with ``tree`` first on the path."""
+    env = command_env(PYTHONPATH=str(tree), STIFFPLAN_CACHE_COMPILE="off")
     if cache is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache
     return env

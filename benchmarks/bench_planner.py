@@ -27,10 +27,9 @@ import argparse
 import os
 
 # single-threaded BLAS in this process (the command line sets it for itself: service/startup.py;
-# the cold command lines below run without the variables set here, as a user runs them)
-_SET_HERE = [_v for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS") if _v not in os.environ]
-for _v in _SET_HERE:
-    os.environ[_v] = "1"
+# the cold command lines below run without these variables, as a user runs them: common.command_env)
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
 
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -39,6 +38,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from common import command_env  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
 from dynamics.versions import package_versions  # noqa: E402
@@ -78,10 +78,7 @@ def best_of(n: int, fn):
 def cold_cli(cache_dir: str | None, repeat: int, compile_after: bool = True) -> list[float]:
     """Wall times of the whole command in new processes (``compile_after=False``: no background
     compilation afterwards, which would load the machine during the next measurements)."""
-    env = {k: v for k, v in os.environ.items() if k not in _SET_HERE}
-    # as Python runs by default: the modules' bytecode cached in __pycache__ (this sandbox sets
-    # PYTHONDONTWRITEBYTECODE, which would recompile every project module in every process)
-    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env = command_env()  # as a user runs it: the modules' bytecode cached, no BLAS thread variables
     if cache_dir is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache_dir
     if not compile_after:
@@ -140,9 +137,8 @@ def main() -> None:
     from dynamics.casadi_cache import default_directory
     warm_dir = os.environ.get("STIFFPLAN_CACHE_DIR") or str(default_directory())
     t0 = time.perf_counter()
-    build_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}  # also writes the bytecode
-    subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], check=True, cwd=ROOT,
-                   env=dict(build_env, STIFFPLAN_CACHE_DIR=warm_dir), stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], check=True, cwd=ROOT,  # also writes the bytecode
+                   env=command_env(STIFFPLAN_CACHE_DIR=warm_dir), stdout=subprocess.DEVNULL)
     t_cache = time.perf_counter() - t0
     cli_warm = cold_cli(warm_dir, args.repeat)
     with tempfile.TemporaryDirectory() as empty:

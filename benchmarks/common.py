@@ -2,6 +2,7 @@
 puts this folder first on ``sys.path``)."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -11,8 +12,20 @@ from planner.paths import ToolPath, discretise, load_path
 from planner.plan import PlanSettings, plan_path
 from planner.result import PlanResult
 from planner.warm import Planner
+from service.startup import BLAS_THREAD_VARIABLES
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
+
+
+def command_env(**set_vars: str) -> dict[str, str]:
+    """The environment of a command as a user starts it, plus ``set_vars``: this process's
+    without PYTHONDONTWRITEBYTECODE (this sandbox sets it; Python caches the modules' bytecode by
+    default) and without the BLAS thread variables (a benchmark sets them for its own process; the
+    command line sets one thread itself, service/startup.py)."""
+    drop = ("PYTHONDONTWRITEBYTECODE",) + BLAS_THREAD_VARIABLES
+    env = {k: v for k, v in os.environ.items() if k not in drop}
+    env.update(set_vars)
+    return env
 
 
 def best_of(n: int, f: Callable[[], object]) -> float:

@@ -11,7 +11,8 @@ import os
 import sys
 from pathlib import Path
 
-from service.startup import cache_dataclass_code, defer_numpy_submodules, single_threaded_blas, tune_gc
+from service.startup import (DATACLASS_CODE_FILES, cache_dataclass_code, defer_numpy_submodules, single_threaded_blas,
+                             tune_gc)
 
 single_threaded_blas()  # before numpy is imported (see service/startup.py)
 tune_gc()  # before the imports
@@ -373,7 +374,7 @@ def cache_info() -> None:
     out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
     for p in libs:
         out.print(Text(f"  {p.name}"))
-    for p in sorted(d.glob("dataclass-code-*.marshal")) if d.is_dir() else []:
+    for p in sorted(d.glob(DATACLASS_CODE_FILES)) if d.is_dir() else []:
         out.print(Text(f"  {p.name}: the dataclasses' compiled methods ({p.stat().st_size / 1e6:.1f} MB, "
                        "service/startup.py)"))
 
@@ -388,7 +389,7 @@ def cache_clear() -> None:
         for p in d.glob("*.so"):
             p.unlink()
             n += 1
-        for p in d.glob("dataclass-code-*.marshal"):
+        for p in d.glob(DATACLASS_CODE_FILES):
             p.unlink()
         if _DATACLASS_CODE is not None:
             _DATACLASS_CODE.discard()  # this process does not write it back at exit

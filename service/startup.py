@@ -115,6 +115,7 @@ def defer_numpy_submodules(names: tuple[str, ...] = DEFERRED) -> list[str]:
 # method with its own exec; 3.13 batches them, which would need its own check)
 DATACLASS_CODE_VERSIONS = ((3, 11),)
 DATACLASS_CODE_FILE = f"dataclass-code-{sys.implementation.cache_tag}-{importlib.util.MAGIC_NUMBER.hex()}.marshal"
+DATACLASS_CODE_FILES = "dataclass-code-*.marshal"  # the files of every Python version (cache info, clear)
 DATACLASS_CODE_MAX = 4096  # entries; above this the file keeps only what the last command used
 
 

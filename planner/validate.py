@@ -145,12 +145,12 @@ def structural_compliance_function(robot: RobotDescription) -> Batched:
     pt = ca.SX.sym("p", 3)
     Rv = ca.SX.sym("R", 9)
     ex = stiffness_expressions(robot, fc, q, pt, ca.reshape(Rv, 3, 3))
-    c_feet = ex["c_leg"] - 1.0 / ex["k_hy"]
-    K4 = ex["Jx"].T @ ca.diag(1.0 / c_feet) @ ex["Jx"]
-    Rb = ca.diagcat(ex["R4"], ex["R4"])
+    c_feet = ex.c_leg - 1.0 / ex.k_hy
+    K4 = ex.Jx.T @ ca.diag(1.0 / c_feet) @ ex.Jx
+    Rb = ca.diagcat(ex.ik.R4, ex.ik.R4)
     C_stw = Rb @ ca.solve(K4, ca.DM.eye(6)) @ Rb.T
-    Js = ex["J_joint"]
-    C = C_stw + Js @ ca.diag(1.0 / ex["k_joint"]) @ Js.T
+    Js = ex.J_joint
+    C = C_stw + Js @ ca.diag(1.0 / ex.k_joint) @ Js.T
     return Batched(ca.Function("structural_compliance", [q, pt, Rv], [0.5 * (C + C.T)]))
 
 

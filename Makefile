@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo test install clean test-deps
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,8 +18,12 @@ demo: $(STAMP)
 	$(BIN)/stiffplan plan examples/paths/thesis_line.csv --out out/thesis_line.csv --plots out/plots
 
 test: $(STAMP)
+	.ci/test-deps
 	$(BIN)/ruff check .
 	MPLBACKEND=Agg $(BIN)/python -m pytest
+
+test-deps:  # the Debian packages of the service tests (PostgreSQL, Chromium, chromedriver)
+	.ci/test-deps
 
 clean:
 	rm -rf $(VENV) out

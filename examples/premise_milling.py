@@ -7,9 +7,11 @@ Simulate both path segments under publication I's milling force (51 Hz) with the
 controller, and print the simulated tool deviation of each beside the static compliance of each
 configuration along the mean cutting force.
 
-Run:  PYTHONPATH=$PWD python examples/premise_milling.py
+Run:  PYTHONPATH=$PWD python examples/premise_milling.py [--path FILE]   (default: the thesis line)
 """
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 
@@ -41,11 +43,15 @@ def path_part(tr: Trajectory, q: np.ndarray | None = None) -> Trajectory:
                       joint_names=tr.joint_names)
 
 
-def main():
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--path", default="examples/paths/thesis_line.csv",
+                    help="tool path file (default: the thesis line)")
+    args = ap.parse_args(argv)
     robot = load_robot("iwr")
     n = robot.n_serial
     st = PlanSettings()
-    path = load_path("examples/paths/thesis_line.csv", spacing=st.spacing, angle_spacing=st.angle_spacing)
+    path = load_path(args.path, spacing=st.spacing, angle_spacing=st.angle_spacing)
     res = plan_path(discretise(path, st.spacing, st.angle_spacing), robot, st, discretised=True)
     best = path_part(res.trajectory)
     # planned tool poses along the path (forward kinematics of the plan)

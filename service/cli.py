@@ -275,10 +275,15 @@ def plan(
             summary = art.summary.model_dump()
             summary.update(trajectory_csv=str(csv_path), metadata_json=str(meta_path))
             print(json.dumps(summary))
-            return
+            return art
         _print_plan(art, rb, path_file, written, plots)
+        return art
 
-    _run(go, verbose)
+    art = _run(go, verbose)
+    rep = getattr(art, "validation", None)
+    if rep is not None and not rep.passed:  # a plan that fails its validation is not a success
+        from service.errors import EXIT_VALIDATION
+        raise typer.Exit(EXIT_VALIDATION)
 
 
 def _print_plan(art, rb, path_file, written, plots) -> None:
@@ -322,6 +327,9 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
             f"{rep.max_leg_error_m * 1e3:.4f} mm, max tool error {rep.max_tool_error_m * 1e3:.4f} mm (path tolerance "
             f"{rep.tolerance_path_m * 1e3:g} mm), valve saturation {rep.valve_saturation_fraction * 100:.2f} %, "
             f"pressures {rep.p_min_pa / 1e5:.1f}..{rep.p_max_pa / 1e5:.1f} bar, {rep.real_time_factor:.1f}x real time")
+        if not rep.passed:
+            say(("validation ", "bold red"), rep.message,
+                " (the files are written with the failed report for inspection; exit status 3)")
     n_png = sum(1 for p in written if p.suffix == ".png")
     say("wrote " + ", ".join(str(p) for p in written if p.suffix != ".png")
         + (f", {n_png} plots in {plots}" if n_png else ""))

@@ -40,13 +40,16 @@ def register(app: typer.Typer) -> None:
         """Simulate a planned trajectory in closed loop (six valve-controlled legs on the platform) and
         report tracking, tool error, valve saturation, pressures and flow, pass or fail."""
         try:
-            _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json)
+            passed = _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json)
         except _user_errors() as e:
             err.print(f"[bold red]error:[/] {e}", highlight=False)
             raise typer.Exit(2) from None
         except OSError as e:
             err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
             raise typer.Exit(2) from None
+        if not passed:  # the report (and files) are out; the status says the validation failed
+            from service.errors import EXIT_VALIDATION
+            raise typer.Exit(EXIT_VALIDATION)
 
 
 def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
@@ -92,7 +95,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
         obj.update({k: d[k] for k in d if k not in keys and k != "max_leg_error_per_leg_m"})
         obj["written"] = written
         print(json.dumps(obj, default=float))
-        return
+        return rep.passed
     out.print(f"[bold]{'[green]PASSED' if rep.passed else '[red]FAILED'}[/] {rep.message}")
     out.print(f"controller {rep.controller}, disturbance {rep.disturbance}; simulated "
               f"{rep.t[-1] - rep.t[0]:.2f} s in {rep.wall_time_s:.2f} s (real-time factor {rep.real_time_factor:.1f})")
@@ -108,3 +111,4 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
               f"l/min (over it {rep.flow_over_pump_fraction * 100:.2f} % of the time)")
     if written:
         out.print("wrote " + ", ".join(written))
+    return rep.passed

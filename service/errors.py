@@ -8,6 +8,7 @@ from dynamics.errors import (Cancelled, InputError, LimitViolation, SolverError,
 EXIT_OK = 0
 EXIT_FAILURE = 1  # the library failed (solver, internal)
 EXIT_USER = 2  # a user's mistake or a request the robot cannot do (input, unreachable, limits)
+EXIT_VALIDATION = 3  # the closed-loop validation failed (simulate, plan --validate); its report is written
 EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
 
 _EXIT = {InputError: EXIT_USER, UnreachableError: EXIT_USER, LimitViolation: EXIT_USER,

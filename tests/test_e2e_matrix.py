@@ -1,0 +1,304 @@
+"""End-to-end matrix: every command and documented flag of README.md "Command line" on a short
+path (issue 16 item 1), so that no refactor breaks a command unseen.
+
+The path is a 10 mm line through point A at the thesis orientation and 10 mm/s (2 waypoints at
+5 mm spacing); planned trajectories are shared between the cases by module-scoped fixtures.
+Commands run in this process through typer's CliRunner (as tests/test_cli_outputs.py does); a
+subprocess only where the process boundary is the point (examples/*.py, serve + submit,
+``--version`` through the console entry point).
+
+Each row checks what the flag promises by a route other than the command's own success line:
+files that exist and parse (CSV header and sample count against the JSON duration and period),
+the JSON's settings echo the flag, the exit status follows the validation's verdict (0 passed,
+3 failed with the report written, 2 a user's mistake).
+
+Helpers adding a flag: add a row to PLAN_ROWS (or a test beside the command's).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dynamics.control.registry import controller_names
+from service.cli import app
+
+ROOT = Path(__file__).resolve().parents[1]
+HEADER = "x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,feed_mm_s\n"
+LINE = HEADER + "1495,1000,0,150,0,-150,10\n1505,1000,0,150,0,-150,10\n"
+FAST = ["--spacing", "5"]
+HOME = "1.0,0.25,30,-65,0.705,0.705,0.705,0.705,0.705,0.705"  # iwr home (deg for a3, a4)
+START = "1.05,0.25,30,-65,0.705,0.705,0.705,0.705,0.705,0.705"
+
+
+def run(*args, env: dict | None = None):
+    return CliRunner().invoke(app, [str(a) for a in args], env=env)
+
+
+def _sub_env() -> dict:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "STIFFPLAN_CACHE_DIR": "off", "MPLBACKEND": "Agg"}
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("e2e")
+    (d / "line.csv").write_text(LINE)
+    return d
+
+
+@pytest.fixture(scope="module")
+def path_only(work) -> Path:
+    """The line planned without approach and retreat (about 1.1 s of trajectory)."""
+    out = work / "path_only.csv"
+    r = run("plan", work / "line.csv", "--out", out, "--no-approach", *FAST)
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def _csv_rows(p: Path) -> tuple[list[str], int]:
+    lines = [ln for ln in p.read_text().splitlines() if ln and not ln.startswith("#")]
+    return lines[0].split(","), len(lines) - 1
+
+
+def _meta(csv_path: Path) -> dict:
+    return json.loads(csv_path.with_suffix(".json").read_text())
+
+
+# --------------------------------------------------------------------------------------- plan
+# (id, extra args, check(meta, csv path, output)) - each plans the short line once.
+def _settings(meta: dict) -> dict:
+    return meta["settings"]
+
+
+PLAN_ROWS = [
+    ("default", [], lambda m, c, o: [k for k in m["segment_kinds"]] == ["approach", "path", "retreat"]),
+    ("no-approach", ["--no-approach"], lambda m, c, o: m["segment_kinds"] == ["path"]),
+    ("index-min-eig", ["--index", "min-eig"], lambda m, c, o: _settings(m)["index"] == "min-eig"),
+    ("spacing", ["--spacing", "2.5", "--angle-spacing", "1"], lambda m, c, o: len(m["waypoints"]) == 5 and _settings(m)["spacing"] == 0.0025),
+    ("seed-restarts", ["--seed", "5", "--anchor-restarts", "2"], lambda m, c, o: m["seed"] == 5),
+    ("feed", ["--feed", "5"], lambda m, c, o: abs(_settings(m)["feed"] - 0.005) < 1e-12),
+    ("no-smoothing", ["--no-smoothing"], lambda m, c, o: _settings(m)["smoothing"] is False),
+    ("max-loss", ["--max-loss", "0.5"], lambda m, c, o: abs(_settings(m)["smoothing_loss"] - 0.005) < 1e-12),
+    ("period", ["--period", "4"], lambda m, c, o: abs(_settings(m)["dt"] - 0.004) < 1e-12),
+    ("anchor", ["--anchor", "0"], lambda m, c, o: m["anchor_waypoint"] == 0),
+    ("start-end", ["--start", START, "--end", HOME],
+     lambda m, c, o: np.allclose(_settings(m)["start"][:2], [1.05, 0.25]) and _settings(m)["end"][0] == 1.0),
+    ("lock", ["--lock", "l2"], lambda m, c, o: "l2" in _settings(m)["locked"]),
+    ("unlock", ["--unlock", "l1"], lambda m, c, o: "l1" not in _settings(m)["locked"]),
+    ("load", ["--load", "3000"], lambda m, c, o: abs(_settings(m)["tool_load"] - 3000.0) < 1e-9),
+    ("force-verbose", ["--force", "--verbose"], lambda m, c, o: m["segment_kinds"][1] == "path"),
+]
+
+
+def _check_plan_files(csv_path: Path, meta: dict) -> None:
+    cols, n = _csv_rows(csv_path)
+    assert cols[:3] == ["t_s", "segment", "s_m"]
+    dt = meta["settings"]["dt"]
+    assert abs((n - 1) * dt - sum(meta["segment_durations_s"])) < 2.5 * dt * len(meta["segment_durations_s"])
+
+
+@pytest.mark.parametrize("name,args,check", PLAN_ROWS, ids=[r[0] for r in PLAN_ROWS])
+def test_plan_options(work, name, args, check):
+    out = work / f"plan_{name}.csv"
+    r = run("plan", work / "line.csv", "--out", out, *(FAST if "--spacing" not in args else []), *args)
+    assert r.exit_code == 0, r.output
+    meta = _meta(out)
+    _check_plan_files(out, meta)
+    assert check(meta, out, r.output), json.dumps(meta.get("settings"))
+
+
+@pytest.mark.parametrize("index", ["translational", "deflection"])
+def test_plan_other_indices(work, index):
+    out = work / f"plan_{index}.csv"
+    r = run("plan", work / "line.csv", "--out", out, "--index", index, "--no-approach", *FAST)
+    assert r.exit_code == 0, r.output
+    assert _meta(out)["settings"]["index"] == index
+
+
+def test_plan_json_plots_report(work):
+    out, plots, report = work / "pj.csv", work / "pj_plots", work / "pj.html"
+    r = run("plan", work / "line.csv", "--out", out, "--plots", plots, "--report", report, "--json",
+            "--no-approach", *FAST)
+    assert r.exit_code == 0, r.output
+    summary = json.loads(r.output.strip().splitlines()[-1])
+    assert summary["success"] and summary["trajectory_csv"] == str(out)
+    pngs = sorted(plots.glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+    assert report.read_text().lstrip().lower().startswith("<!doctype html")
+
+
+def test_plan_units_and_other_formats(work):
+    """--length-unit/--angle-unit on a header without units; JSON, segments and G-code examples
+    with --orientation (a G-code file without A B C words)."""
+    (work / "plain.csv").write_text("x,y,z,roll,pitch,yaw,feed\n1495,1000,0,150,0,-150,10\n1505,1000,0,150,0,-150,10\n")
+    r = run("plan", work / "plain.csv", "--out", work / "plain_out.csv", "--length-unit", "mm", "--angle-unit", "deg",
+            "--no-approach", *FAST)
+    assert r.exit_code == 0, r.output
+    ref, _ = _csv_rows(work / "plain_out.csv")
+    (work / "line.nc").write_text("G21 G90\nG0 X1495 Y1000 Z0\nG1 X1505 F600\n")  # F in mm/min: 10 mm/s
+    r = run("plan", work / "line.nc", "--out", work / "nc_out.csv", "--orientation", "150,0,-150", "--no-approach",
+            *FAST)
+    assert r.exit_code == 0, r.output
+    a = np.genfromtxt(work / "plain_out.csv", delimiter=",", names=True)
+    b = np.genfromtxt(work / "nc_out.csv", delimiter=",", names=True)
+    assert a.shape == b.shape and np.allclose(a["x_m"], b["x_m"], atol=1e-9)  # the same line, the same plan
+
+
+def test_plan_dry_run_writes_nothing(work):
+    out = work / "dry" / "t.csv"
+    r = run("plan", work / "line.csv", "--out", out, "--dry-run", *FAST)
+    assert r.exit_code == 0 and "waypoints" in r.output, r.output
+    r = run("plan", work / "line.csv", "--out", out, "--dry-run", "--json", *FAST)
+    assert r.exit_code == 0, r.output
+    json.loads(r.output)
+    assert not (work / "dry").exists()
+
+
+# ------------------------------------------------------------------- plan --validate, simulate
+VALIDATE_ROWS = [(c, d) for c in controller_names() for d in ("none", "milling")]
+
+
+def _expect_verdict(r, report: dict) -> None:
+    """Exit 0 iff the validation passed, 3 iff it failed (the reasons printed)."""
+    assert r.exit_code in (0, 3), r.output
+    assert (r.exit_code == 0) == bool(report["passed"]), (r.exit_code, report["message"])
+    if r.exit_code == 3:
+        assert report["message"].startswith("failed:")
+
+
+@pytest.mark.parametrize("controller,disturbance", VALIDATE_ROWS, ids=[f"{c}-{d}" for c, d in VALIDATE_ROWS])
+def test_plan_validate(work, controller, disturbance):
+    out = work / f"val_{controller}_{disturbance}.csv".replace("+", "_")
+    r = run("plan", work / "line.csv", "--out", out, "--no-approach", "--validate", "--controller", controller,
+            "--disturbance", disturbance, *FAST)
+    assert "Traceback" not in r.output
+    meta = _meta(out)  # written also when the validation fails (README)
+    rep = meta["validation"]
+    assert rep["controller"].startswith(controller.split("+")[0]) and rep["disturbance"] == disturbance
+    _expect_verdict(r, rep)
+    if r.exit_code == 3:
+        assert "validation" in r.output and "failed" in r.output
+
+
+@pytest.mark.parametrize("disturbance", ["none", "milling"])
+def test_simulate_disturbances(work, path_only, disturbance):
+    out, plots = work / f"sim_{disturbance}.csv", work / f"sim_{disturbance}_plots"
+    r = run("simulate", path_only, "--disturbance", disturbance, "--out", out, "--plots", plots, "--json")
+    assert "Traceback" not in r.output
+    obj = json.loads(r.output.strip().splitlines()[-1])
+    _expect_verdict(r, obj)
+    cols, n = _csv_rows(out)
+    _, n_traj = _csv_rows(path_only)
+    assert cols[0] == "t_s" and n == n_traj  # one row per sample of the trajectory
+    assert json.loads(out.with_suffix(".json").read_text())["passed"] == obj["passed"]
+    assert len(list(plots.glob("*.png"))) >= 4
+
+
+def test_simulate_text_robot_controller(path_only):
+    r = run("simulate", path_only, "--robot", "iwr", "--controller", "p")
+    assert r.exit_code in (0, 3) and ("PASSED" in r.output) == (r.exit_code == 0), r.output
+    assert "controller p" in r.output
+
+
+def test_simulate_user_mistake(work, path_only):
+    r = run("simulate", path_only, "--controller", "nope")
+    assert r.exit_code == 2 and "--controller" in r.output
+    r = run("simulate", work / "missing.csv")
+    assert r.exit_code == 2 and "missing.csv" in r.output
+
+
+# ------------------------------------------------------------------ stiffness, check-robot, axis
+def test_stiffness(work):
+    r = run("stiffness", "--joints", "1.749,0.356,28.8,-77.1", "--pose", "1.5,1.0,0,150,0,-150", "--json")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    K = np.asarray(d["K"])
+    assert K.shape == (6, 6) and np.allclose(K, K.T, rtol=1e-9, atol=1e-6 * np.abs(K).max())
+    r = run("stiffness", "--joints", "1.749,0.356,28.8,-77.1", "--pose", "1.5,1.0,0,150,0,-150", "--robot", "iwr",
+            "--load", "3000", "--verbose")
+    assert r.exit_code == 0 and "3000" in r.output, r.output
+
+
+def test_check_robot():
+    r = run("check-robot", "iwr")
+    assert r.exit_code == 0, r.output
+    r = run("check-robot", ROOT / "dynamics" / "robots" / "iwr.toml")
+    assert r.exit_code == 0, r.output
+
+
+def test_axis(work):
+    out, plots = work / "axis.csv", work / "axis_plots"
+    r = run("axis", ROOT / "examples" / "axis" / "moog_30_417.toml", "--duration", "0.5", "--out", out,
+            "--plots", plots, "--json")
+    assert r.exit_code in (0, 3), r.output
+    cols, n = _csv_rows(out)
+    assert cols[0].startswith("t") and n >= 0.5 / 0.002 - 1
+    assert list(plots.glob("*.png"))
+
+
+# -------------------------------------------------------------------------------- cache, version
+def test_cache_info_clear(tmp_path):
+    """``cache info`` and ``cache clear`` on a cache directory of this test (nothing compiles);
+    ``cache build`` compiles the NLP with gcc for minutes: here only its refusal when the cache
+    is off (the build itself is tests/test_casadi_cache.py's subject)."""
+    d = tmp_path / "cache"
+    d.mkdir()
+    (d / "fake_fn.so").write_bytes(b"\0" * 10)
+    env = {"STIFFPLAN_CACHE_DIR": str(d)}
+    r = run("cache", "info", env=env)
+    assert r.exit_code == 0 and "1 compiled function(s)" in r.output and "fake_fn.so" in r.output, r.output
+    r = run("cache", "clear", env=env)
+    assert r.exit_code == 0 and "removed 1" in r.output and not (d / "fake_fn.so").exists()
+    r = run("cache", "info", env={"STIFFPLAN_CACHE_DIR": "off"})
+    assert r.exit_code == 0 and "disabled" in r.output
+    r = run("cache", "build", env={"STIFFPLAN_CACHE_DIR": "off"})
+    assert r.exit_code == 2 and "STIFFPLAN_CACHE_DIR" in r.output
+
+
+def test_version_entry_point():
+    r = subprocess.run([sys.executable, "-m", "service.cli", "--version"], cwd=ROOT, env=_sub_env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "casadi" in r.stdout.lower(), r.stdout + r.stderr
+
+
+# -------------------------------------------------------------------------------- serve + submit
+def test_serve_submit_round_trip(work):
+    """``stiffplan serve`` (one worker, SQLite) and ``stiffplan submit --wait --out``: the job's
+    trajectory is the one ``plan`` writes for the same request in this process."""
+    from tests.service_support import Server
+    srv = Server(f"sqlite:///{work}/jobs.db", workers=1, env={"STIFFPLAN_CACHE_DIR": "off"},
+                 log=work / "server.log").start()
+    try:
+        out = work / "submitted"
+        r = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(work / "line.csv"), "--server", srv.url,
+                            "--options", '{"seed": 0, "spacing": 5, "approach": false}', "--wait", "--out", str(out)],
+                           cwd=ROOT, env=_sub_env(), capture_output=True, text=True, timeout=300)
+    finally:
+        srv.stop()
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert json.loads(r.stdout.splitlines()[-1])["state"] == "succeeded"
+    local = work / "local.csv"
+    assert run("plan", work / "line.csv", "--out", local, "--no-approach", *FAST).exit_code == 0
+    a = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
+    b = np.genfromtxt(local, delimiter=",", names=True)
+    assert a.shape == b.shape and np.allclose(a["l2_m"], b["l2_m"], atol=1e-9)
+
+
+# -------------------------------------------------------------------------------------- examples
+@pytest.mark.parametrize("script,args", [
+    ("premise_milling.py", ["--path", "LINE"]),
+    ("workspace_deformation.py", ["--samples", "5"]),
+], ids=["premise_milling", "workspace_deformation"])
+def test_examples_run(work, script, args):
+    extra = ["--out", str(work / "wd")] if script == "workspace_deformation.py" else []
+    (work / "line2.csv").write_text(HEADER + "1490,1000,0,150,0,-150,10\n1510,1000,0,150,0,-150,10\n")
+    args = [str(work / "line2.csv") if a == "LINE" else a for a in args]  # 20 mm: the example's 250-sample lead-in
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / script), *args, *extra], cwd=ROOT, env=_sub_env(),
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]

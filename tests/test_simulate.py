@@ -187,8 +187,9 @@ def test_cli_simulate_json_and_user_errors(tmp_path, iwr):
     env = dict(os.environ, PYTHONPATH=ROOT, MPLBACKEND="Agg")
     cmd = [sys.executable, "-m", "service.cli", "simulate", str(p), "--json"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in (0, 3), r.stderr
     d = json.loads(r.stdout)
+    assert r.returncode == (0 if d["passed"] else 3)  # 3: the validation failed (this step-like move does)
     for k in ("max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa", "passed",
               "real_time_factor"):
         assert k in d

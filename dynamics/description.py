@@ -378,7 +378,9 @@ class RobotDescription(_Model):
         return MotionLimits(names=tuple(self.full_joint_names),
                             lower=np.concatenate([self.lower, np.full(6, leg.length_min)]),
                             upper=np.concatenate([self.upper, np.full(6, leg.length_max)]),
-                            velocity=v, acceleration=a, jerk=j)
+                            velocity=v, acceleration=a, jerk=j,
+                            units=tuple("m" if jt.type == "prismatic" else "rad" for jt in self.serial.joints)
+                            + ("m",) * 6)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -26,6 +26,7 @@ class MotionLimits:
 
     ``names`` (n,), ``lower``/``upper`` (n,) position bounds [m | rad], ``velocity`` [/s],
     ``acceleration`` [/s^2], ``jerk`` [/s^3]: all positive; ``inf`` means unlimited.
+    ``units`` (n,) the position unit of each joint ('m' | 'rad', for messages) or () when unknown.
     """
 
     names: tuple[str, ...]
@@ -34,9 +35,12 @@ class MotionLimits:
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray
+    units: tuple[str, ...] = ()
 
     def __post_init__(self):
         n = len(self.names)
+        if self.units and len(self.units) != n:
+            raise ValueError(f"MotionLimits.units has {len(self.units)} entries, expected {n}")
         for k in ("lower", "upper", "velocity", "acceleration", "jerk"):
             a = np.asarray(getattr(self, k), float)
             if a.shape != (n,):

@@ -11,6 +11,7 @@ from planner.paths import ToolPath
 from planner.pose import Method, PoseResult
 from planner.settings import PlanSettings
 from planner.smoothing import SmoothingResult
+from planner.spline_bounds import BoundedJoints
 from planner.timing import PathTiming
 
 
@@ -81,6 +82,7 @@ class SmoothResult:
     legs: np.ndarray  # (N, 6)
     smoothing: SmoothingResult | None  # None when smoothing is off
     time_s: float
+    bounds: BoundedJoints | None = None  # the joints moved inward so that their spline keeps the bounds
 
 
 @dataclass(frozen=True, eq=False)

@@ -81,7 +81,9 @@ class Violation:
     period starts at, clipped to the trajectory); time [s] : where the difference is centred;
     value : the sampled value (position, velocity, ... in SI); limit : the bound it breaks
     (the signed bound for positions, the magnitude otherwise); ratio : as in the module docstring;
-    n_samples : length of the run.
+    n_samples : length of the run; tolerance : the allowed excess it was checked with (absolute
+    [value unit] for positions, relative otherwise; NaN when unknown); unit : of value and limit
+    ('rad', 'm/s', ...; '' when unknown).
     """
 
     kind: str
@@ -92,12 +94,26 @@ class Violation:
     limit: float
     ratio: float
     n_samples: int = 1
+    tolerance: float = float("nan")
+    unit: str = ""
 
     def describe(self) -> str:
-        rel = "<" if self.kind == "position" and self.value < self.limit else ">"
-        return (f"{self.kind} of {self.joint} at sample {self.index} (t = {self.time:.4f} s): "
-                f"{self.value:.6g} {rel} {self.limit:.6g} (ratio {self.ratio:.4f}"
-                f"{f', {self.n_samples} samples' if self.n_samples > 1 else ''})")
+        """One line naming the sample, the value, the limit, the excess and the tolerance it was
+        checked with. Positions print 8 significant digits and the excess, so that a value just
+        beyond its bound does not read as equal to it, e.g. "a4 = -1.5358902 rad is 4.9e-07 rad
+        beyond its lower bound -1.5358897 rad (tolerance 1e-09 rad)"."""
+        where = f"{self.kind} of {self.joint} at sample {self.index} (t = {self.time:.4f} s)"
+        runs = f", {self.n_samples} samples" if self.n_samples > 1 else ""
+        u = f" {self.unit}" if self.unit else ""
+        tolerance = None if np.isnan(self.tolerance) else self.tolerance
+        if self.kind == "position":
+            side = "lower" if self.value < self.limit else "upper"
+            tol = f" (tolerance {tolerance:.3g}{u})" if tolerance is not None else ""
+            return (f"{where}: {self.joint} = {self.value:.8g}{u} is {abs(self.value - self.limit):.3g}{u} beyond "
+                    f"its {side} bound {self.limit:.8g}{u}{tol}{runs}")
+        tol = f" (tolerance {tolerance:.3g} relative)" if tolerance is not None else ""
+        return (f"{where}: |{self.value:.8g}|{u} exceeds {self.limit:.8g}{u} by {abs(self.value) - self.limit:.3g}{u}, "
+                f"ratio {self.ratio:.6f}{tol}{runs}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,6 +263,14 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
     peaks = {k: np.full(n, np.nan) for k in KINDS[:4]}
     peak_feed = float("nan")
 
+    units = tuple(limits.units) if limits.units else ("",) * n
+
+    def unit_of(kind: str, j: int) -> str:
+        if kind == "feed":
+            return "m/s"
+        u = units[j]
+        return u + {"position": "", "velocity": "/s", "acceleration": "/s^2", "jerk": "/s^3"}[kind] if u else ""
+
     def collect(kind: str, mask: np.ndarray, ratio_of: _RatioOf,
                 value: np.ndarray, limit_of: Callable[[int, int], float], index: np.ndarray, time: np.ndarray,
                 joint_names: Sequence[str]) -> None:
@@ -256,7 +280,8 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
         n_bad += int(lengths.sum())
         for j, w, ln in zip(rows, worst, lengths):
             v = Violation(kind, joint_names[j], int(index[w]), float(time[w]), float(value[j, w]),
-                          float(limit_of(j, w)), float(ratio_of(np.array([j]), np.array([w]))[0]), int(ln))
+                          float(limit_of(j, w)), float(ratio_of(np.array([j]), np.array([w]))[0]), int(ln),
+                          tolerance=float(getattr(tolerances, kind)), unit=unit_of(kind, j))
             found.append((v.time, KINDS.index(kind), v))
 
     if "position" in kinds:

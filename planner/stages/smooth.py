@@ -8,6 +8,8 @@ import numpy as np
 from dynamics.spatial import rot_cols
 from planner.result import SmoothResult, SweepResult
 from planner.smoothing import smooth_path
+from planner.spline_bounds import keep_within_bounds
+from planner.stages.timelaw import path_parameter
 from planner.stages.problem import PlanProblem
 from planner.warm import Planner
 
@@ -17,6 +19,8 @@ def smooth(planner: Planner, problem: PlanProblem, sw: SweepResult) -> SmoothRes
 
     The smallest index allowed at a waypoint is (1 - smoothing_loss) of its resolved index, and
     never below the frozen-anchor index (the plan then stays at least as stiff as not moving).
+    Last, the joints are moved inward where the time law's spline through them would cross a
+    joint bound between waypoints (planner.spline_bounds.keep_within_bounds).
     """
     t0 = time.perf_counter()
     s = problem.settings
@@ -43,5 +47,10 @@ def smooth(planner: Planner, problem: PlanProblem, sw: SweepResult) -> SmoothRes
                          planner.legs_jac, ev.leg_lo, ev.leg_hi, P, rot_cols(R), evaluate,
                          max_loss=s.smoothing_loss, floor=floor, mu0=mu0)
         q_fin = sm.q
-    idx_fin, legs_fin = evaluate(q_fin)
-    return SmoothResult(q=q_fin, index=idx_fin, legs=legs_fin, smoothing=sm, time_s=time.perf_counter() - t0)
+    # the time law follows the cubic spline through these joints: moved inward where it would cross
+    # a joint bound between waypoints (planner.spline_bounds); the legs follow by inverse kinematics
+    bounded = keep_within_bounds(path_parameter(problem.path, s.angle_length), q_fin, problem.robot.lower,
+                                 problem.robot.upper)
+    idx_fin, legs_fin = evaluate(bounded.y)
+    return SmoothResult(q=bounded.y, index=idx_fin, legs=legs_fin, smoothing=sm, time_s=time.perf_counter() - t0,
+                        bounds=bounded)

@@ -43,6 +43,13 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
         return np.where((viol == 0) & np.isfinite(idx), -idx / scale[0], 1.0 + viol)
 
     nfev0 = ev.nfev
+    if not free:  # every joint locked: the one configuration there is (no search space)
+        q = full(np.zeros((0, 1)))[0]
+        idx, L, viol, _ = ev(q[None], p_tool, R_tool)
+        ok = bool(viol[0] == 0 and np.isfinite(idx[0]))
+        msg = ("every joint locked: the locked configuration" if ok else
+               f"every joint locked and the locked configuration is infeasible (leg stroke violation {viol[0]:.4g} m)")
+        return PoseResult(ok, msg, q, float(idx[0]), L[0], Method.DE, nit=0, nfev=ev.nfev - nfev0, status=msg)
     from scipy.optimize import differential_evolution  # lazy: scipy.optimize takes ~0.1 s to import
 
     res = differential_evolution(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 from dataclasses import asdict
+from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 from typing import IO, TYPE_CHECKING
@@ -164,6 +165,7 @@ def metadata(result: PlanResult, robot: RobotDescription) -> dict:
         "robot": result.robot,
         "robot_description": robot.provenance,
         "joint_names": robot.joint_names,
+        "locked_joints": list(result.settings.locked),  # held at their anchor value along the cut
         "settings": st,
         "seed": result.seed,
         "package_versions": result.versions,
@@ -202,9 +204,12 @@ def _nanmin(a):
     return float(np.nanmin(a))
 
 
-def metadata_json_text(result: PlanResult, robot: RobotDescription) -> str:
-    """The metadata JSON document (see :func:`metadata`)."""
-    return json.dumps(metadata(result, robot), indent=1, default=_json_default)
+def metadata_json_text(result: PlanResult, robot: RobotDescription, extra: Mapping | None = None) -> str:
+    """The metadata JSON document (see :func:`metadata`), with the keys of ``extra`` added (what
+    the caller knows beyond the plan, e.g. the robot's default locks)."""
+    doc = metadata(result, robot)
+    doc.update(extra or {})
+    return json.dumps(doc, indent=1, default=_json_default)
 
 
 def _json_default(o):

@@ -204,10 +204,12 @@ def plan(
                                         "joints (prismatic m, revolute deg) then the six leg lengths in m; "
                                         "default: the robot's home."),
     end: str | None = typer.Option(None, "--end", help="End joint state after the retreat move (as --start)."),
-    lock: list[str] | None = typer.Option(None, "--lock", help="Lock this joint along a cut (repeatable; "
-                                             "default: the carriage l1, as the thesis runs the machine)."),
+    lock: list[str] | None = typer.Option(None, "--lock", help="Also lock this joint along a cut (repeatable), "
+                                             "besides the robot's default: the carriage l1, as the thesis runs "
+                                             "the machine."),
     unlock: list[str] | None = typer.Option(None, "--unlock", help="Do not lock this joint (repeatable): "
-                                               "--unlock l1 moves the carriage continuously along the cut."),
+                                               "--unlock l1 moves the carriage continuously along the cut. A "
+                                               "joint given to both --lock and --unlock is refused."),
     approach: bool = typer.Option(True, "--approach/--no-approach", help="Add the jerk-limited moves from the "
                                   "start state (--start, default home) to the path and from the path to the end "
                                   "state (--end, default home)."),
@@ -297,6 +299,8 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
     say = lambda *parts: out.print(Text.assemble(*parts))  # noqa: E731 - plain text: brackets are kept
     say(("planned ", "bold green"), f"{res.path.n} waypoints of {path_file} in {res.plan_time_s:.2f} s")
     say(f"anchor (waypoint {res.anchor_index}): {jq}")
+    say(f"locked along the cut: {', '.join(art.summary.locked_joints) or 'none'} "
+        f"({rb.name} locks {', '.join(art.summary.default_locked_joints) or 'no joint'} by default)")
     say(f"index {idx.name}: min {res.index_min:.6g}, mean {res.index_mean:.6g} [{idx.unit}] ({idx.display_name})")
     if idx.name == "deflection":
         load = res.settings.tool_load

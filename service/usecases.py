@@ -57,8 +57,10 @@ class PlanOptions(BaseModel):
     end: list[float] | None = Field(None, description="end state (as start)")
     length_unit: Literal["m", "mm"] | None = Field(None, description="path file length unit")
     angle_unit: Literal["deg", "rad"] | None = Field(None, description="path file angle unit")
-    lock: list[str] | None = Field(None, description="joints locked along the cut (default: l1)")
-    unlock: list[str] | None = Field(None, description="joints not locked")
+    lock: list[str] | None = Field(None, description="joints locked along the cut besides the robot's default "
+                                   "locks (the IWR's carriage l1)")
+    unlock: list[str] | None = Field(None, description="joints not locked, e.g. the default lock l1 (a joint "
+                                     "may not be in both lock and unlock)")
     approach: bool = Field(True, description="add the moves from the start state and to the end state")
     orientation: list[float] | None = Field(None, min_length=3, max_length=3,
                                                description="fixed tool roll, pitch, yaw [deg] for G-code without A B C")
@@ -159,6 +161,8 @@ class PlanSummary(BaseModel):
     plan_time_s: float
     n_fallback: int
     seed: int
+    locked_joints: list[str]  # held at their anchor value along the cut (--lock, --unlock)
+    default_locked_joints: list[str]  # what the robot locks unless told otherwise (the IWR: l1)
     limit_check: str
     validation: dict | None = None  # the closed-loop validation's figures (``--validate``)
 
@@ -232,17 +236,38 @@ def joint_state(values: list[float] | None, label: str, robot: RobotDescription)
     return tuple(q)
 
 
-def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = "cli") -> PlanSettings:
-    """The planner's SI settings from the options, checked against the robot."""
-    get_index(options.index, option_label("index", style))
+def default_locked(robot: RobotDescription) -> tuple[str, ...]:
+    """The joints a plan locks along a cut unless told otherwise: the carriage l1, as the thesis
+    runs the machine (section 3.3.2; PlanSettings.locked), where the robot has it."""
+    return tuple(nm for nm in PlanSettings().locked if nm in robot.joint_names)
+
+
+def locked_joints(options: PlanOptions, robot: RobotDescription, style: Style = "cli") -> tuple[str, ...]:
+    """The joints locked along the cut, in the robot's joint order: the robot's default locks
+    (:func:`default_locked`) plus ``lock``, minus ``unlock``. A joint named by both, or a name that
+    is not a joint of the robot, is an InputError naming the joint, the option(s) and the allowed
+    names."""
     names = robot.joint_names
-    locked = list(options.lock) if options.lock is not None else ["l1"] if "l1" in names else []
-    for flag, given in (("lock", options.lock or []), ("unlock", options.unlock or [])):
+    lock, unlock = list(options.lock or []), list(options.unlock or [])
+    for flag, given in (("lock", lock), ("unlock", unlock)):
         for nm in given:
             if nm not in names:
                 raise InputError(f"{option_label(flag, style)}: {nm!r} is not a joint of {robot.name} "
                                  f"(joints: {', '.join(names)})", field=option_label(flag, style))
-    locked = tuple(nm for nm in locked if nm not in (options.unlock or []))
+    both = [nm for nm in names if nm in lock and nm in unlock]
+    if both:
+        j, la, ua = both[0], option_label("lock", style), option_label("unlock", style)
+        raise InputError(f"{la} {j} and {ua} {j}: {j} is given to both; a joint is either locked along the cut or "
+                         f"free ({robot.name} locks {', '.join(default_locked(robot)) or 'no joint'} by default; "
+                         f"{la} adds to that, {ua} frees a joint)", field=la)
+    default = default_locked(robot)
+    return tuple(nm for nm in names if (nm in default or nm in lock) and nm not in unlock)
+
+
+def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = "cli") -> PlanSettings:
+    """The planner's SI settings from the options, checked against the robot."""
+    get_index(options.index, option_label("index", style))
+    locked = locked_joints(options, robot, style)
     return PlanSettings(index=options.index, tool_load=options.load, spacing=options.spacing * 1e-3,
                         angle_spacing=math.radians(options.angle_spacing), seed=options.seed,
                         feed=None if options.feed is None else options.feed * 1e-3, smoothing=options.smoothing,
@@ -386,7 +411,7 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
     if progress is not None:
         progress("writing", 0.99)
     summary = summarise(res, robot, report)
-    meta = metadata_json_text(res, robot)
+    meta = metadata_json_text(res, robot, extra={"default_locked_joints": list(default_locked(robot))})
     if report is not None:
         import json
         doc = json.loads(meta)
@@ -421,6 +446,7 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                        duration_s=float(tr.duration), segment_durations_s=[float(d) for d in tr.segment_durations],
                        segment_kinds=[k.value for k in tr.segment_kinds], feed_m_s=res.feed,
                        plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed,
+                       locked_joints=list(res.settings.locked), default_locked_joints=list(default_locked(robot)),
                        limit_check=res.verification.message if res.verification is not None else "not checked",
                        validation=None if validation is None else {
                            k: v for k, v in validation.to_dict().items()

@@ -89,8 +89,10 @@ PLAN_ROWS = [
     ("anchor", ["--anchor", "0"], lambda m, c, o: m["anchor_waypoint"] == 0),
     ("start-end", ["--start", START, "--end", HOME],
      lambda m, c, o: np.allclose(_settings(m)["start"][:2], [1.05, 0.25]) and _settings(m)["end"][0] == 1.0),
-    ("lock", ["--lock", "l2"], lambda m, c, o: "l2" in _settings(m)["locked"]),
-    ("unlock", ["--unlock", "l1"], lambda m, c, o: "l1" not in _settings(m)["locked"]),
+    ("lock", ["--lock", "l2"], lambda m, c, o: m["locked_joints"] == _settings(m)["locked"] == ["l1", "l2"]
+     and m["default_locked_joints"] == ["l1"] and "locked along the cut: l1, l2" in o),
+    ("unlock", ["--unlock", "l1"], lambda m, c, o: m["locked_joints"] == _settings(m)["locked"] == []
+     and "locked along the cut: none" in o),
     ("load", ["--load", "3000"], lambda m, c, o: abs(_settings(m)["tool_load"] - 3000.0) < 1e-9),
     ("force-verbose", ["--force", "--verbose"], lambda m, c, o: m["segment_kinds"][1] == "path"),
 ]

@@ -8,7 +8,8 @@ File format (TOML, SI units; unknown keys are rejected)::
     [supply]                       # pressures absolute (the vapour pressure is)
     pressure_pa = 14.1e6           # supply pressure p_s (required)
     tank_pressure_pa = 1.0e5       # tank pressure p_t (default 0)
-    vapour_pressure_pa = 2.3e3     # cavitation flag threshold (default: water at 20 C)
+    vapour_pressure_pa = 2.3e3     # cavitation threshold (default: water at 20 C); a run with a
+                                   # chamber below it fails (``AxisResult.failures``)
 
     [supply_line]                  # optional lumped line pump -> valve P port (seed 001 Eq. 14)
     length_m = 2.0                 # (required in the section)
@@ -97,8 +98,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from dynamics.description_base import NonNeg, Positive
 from dynamics.errors import InputError, SolverError
 from dynamics.expr import Expr
-from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, effective_bulk_moduli, fluid_volumes,
-                                          piston_force, pressure_rates)
+from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, effective_bulk_moduli,
+                                          fluid_volumes, piston_force, pressure_rates)
 from dynamics.hydraulics.supply import CavitationReport, Supply, cavitation
 from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
 from dynamics.hydraulics.valve import ServoValve, edge_flows, spool_rhs, valve_flows
@@ -106,6 +107,10 @@ from dynamics.integrate import Cvodes, Trapezoid, closed_loop, period_step, run_
 from dynamics.toml_file import read_toml_file
 
 Fraction = Annotated[float, Field(ge=0, lt=1)]
+
+# Vapour pressure of water at 20 C, absolute [Pa] (2.34 kPa in steam tables): the default
+# cavitation threshold of an axis file, whose pressures are absolute.
+WATER_VAPOUR_PRESSURE_PA = 2.3e3
 
 
 class AxisSpecError(InputError):
@@ -123,7 +128,7 @@ class _MInf(BaseModel):
 class SupplySpec(_M):
     pressure_pa: Positive
     tank_pressure_pa: NonNeg = 0.0
-    vapour_pressure_pa: float = 2.3e3
+    vapour_pressure_pa: float = WATER_VAPOUR_PRESSURE_PA
 
     @model_validator(mode="after")
     def _order(self) -> SupplySpec:
@@ -390,28 +395,308 @@ def steady_velocity(supply: Supply, valve: ServoValve, cyl: HydraulicCylinder, f
 
 
 @dataclass(frozen=True)
-class AxisDesign:
-    """Textbook sizing figures of the axis at its initial position (closed forms, no simulation).
+class HoldLinearisation:
+    """Small-signal model of the axis holding its position (v = 0), for one sign of the spool
+    motion (``direction``: +1 opening towards extension, -1 towards retraction; a critically
+    centred valve at null has different gains on the two sides, so each side is linearised).
 
-    natural_frequency_hz: w_h / 2 pi, w_h^2 = k / m with k = A1^2 beta1 / V1 + A2^2 beta2 / V2
-        (effective bulk moduli and volumes with hoses: the thesis Eq. 36 stiffness);
+    Operating point: position ``position_m``, spool ``spool0``, chamber pressures ``p1_pa``,
+    ``p2_pa`` with A1 p1 - A2 p2 = F_load (``hold_operating_point``). Valve coefficients from the
+    orifice law of each metering edge (seed 001 Eq. 10, dynamics.hydraulics.valve), flows INTO
+    the ports A (piston side) and B (rod side):
+        kq1 = dQ_A/ds, kq2 = dQ_B/ds           flow gains [m^3/s per unit opening] (kq2 < 0)
+        kc1 = -dQ_A/dp1, kc2 = -dQ_B/dp2        flow-pressure coefficients [m^3/(s Pa)]
+    (kc = 0 for a critically centred, leak-free valve at null: every edge is closed; null
+    leakage or an underlap keep edges open and give kc > 0.) c1, c2: chamber compliances
+    (thesis Eq. 36), leakage G [m^3/(s Pa)], friction slope B = dF_fr/dv at v = 0 [N s/m].
+
+    Third-order reduction (Merritt, Hydraulic Control Systems, 1967, sec. 6.2, for a symmetric
+    actuator; here written for a single-rod cylinder). With F = A1 p1 - A2 p2 (deviations):
+        C1 p1' = kq1 s - kc1 p1 - A1 v - G (p1 - p2),   C2 p2' = kq2 s - kc2 p2 + A2 v + G (p1 - p2)
+        F'  = K_F s - k v - c_F F,     m v' = F - B v,     x' = v
+    with k = A1^2/C1 + A2^2/C2 (hydraulic stiffness), K_F = A1 kq1/C1 - A2 kq2/C2 and
+        c_F = [A1^2 kc1/C1^2 + A2^2 kc2/C2^2 + G (A1/C1 + A2/C2)^2] / k   [1/s],
+    exact when kc1 = kc2 = G = 0 (then A2 C1 p1 + A1 C2 p2 is a mode F does not see) and
+    otherwise the approximation that this common-mode pressure does not move (its p1, p2 ratio
+    fixed at -A2 C1 / (A1 C2)). Symmetric check: A1 = A2, C1 = C2 = V_t/(2 beta) gives
+    c_F = 4 beta (K_c + C_tp) / V_t with Merritt's K_c = kc1/2 and C_tp = G. Valve to velocity:
+        v/s = K_F / (m s^2 + (B + m c_F) s + k + B c_F) = K_qe w_h^2 / (s^2 + 2 delta_h w_h s + w_h^2),
+        w_h^2 = (k + B c_F)/m,  2 delta_h w_h = B/m + c_F,  K_qe = K_F / (k + B c_F).
+    A P position loop s = K_p (r - x) (ideal valve, continuous) has the characteristic polynomial
+        m s^3 + (B + m c_F) s^2 + (k + B c_F) s + K_p K_F = 0,
+    and Routh-Hurwitz gives stability iff K_p K_F m < (B + m c_F)(k + B c_F), i.e. with the loop
+    gain K_v = K_p K_qe [1/s]:  K_v < 2 delta_h w_h = B/m + c_F  (Merritt's K_v < 2 delta_h w_h,
+    here with the friction slope B kept exactly instead of Merritt's B K_ce / A^2 << 1).
+    """
+
+    direction: float
+    position_m: float
+    spool0: float
+    p1_pa: float
+    p2_pa: float
+    kq1: float
+    kq2: float
+    kc1: float
+    kc2: float
+    c1: float
+    c2: float
+    leakage: float
+    a1: float
+    a2: float
+    friction_slope_n_s_m: float
+    mass_kg: float
+
+    @property
+    def stiffness_n_m(self) -> float:
+        """k = A1^2/C1 + A2^2/C2 [N/m] (thesis Eq. 36)."""
+        return self.a1**2 / self.c1 + self.a2**2 / self.c2
+
+    @property
+    def force_gain_n_s(self) -> float:
+        """K_F = dF'/ds = A1 kq1/C1 - A2 kq2/C2 [N/s per unit opening]."""
+        return self.a1 * self.kq1 / self.c1 - self.a2 * self.kq2 / self.c2
+
+    @property
+    def force_decay_1_s(self) -> float:
+        """c_F [1/s]: the load-force decay through kc and the leakage (see the class doc)."""
+        a1, a2, c1, c2 = self.a1, self.a2, self.c1, self.c2
+        return (a1**2 * self.kc1 / c1**2 + a2**2 * self.kc2 / c2**2
+                + self.leakage * (a1 / c1 + a2 / c2) ** 2) / self.stiffness_n_m
+
+    @property
+    def natural_frequency_rad_s(self) -> float:
+        """w_h = sqrt((k + B c_F) / m) [rad/s]."""
+        return math.sqrt((self.stiffness_n_m + self.friction_slope_n_s_m * self.force_decay_1_s) / self.mass_kg)
+
+    @property
+    def damping_ratio(self) -> float:
+        """delta_h = (B/m + c_F) / (2 w_h)."""
+        return (self.friction_slope_n_s_m / self.mass_kg + self.force_decay_1_s) / (2 * self.natural_frequency_rad_s)
+
+    @property
+    def velocity_gain_m_s(self) -> float:
+        """K_qe = K_F / (k + B c_F) [m/s per unit opening], the steady velocity per opening."""
+        return self.force_gain_n_s / (self.stiffness_n_m + self.friction_slope_n_s_m * self.force_decay_1_s)
+
+    @property
+    def kp_limit_merritt_per_m(self) -> float | None:
+        """K_p at the Routh limit K_p K_qe = 2 delta_h w_h [1/m] (ideal valve, continuous P
+        control); None if the valve has no gain on this side."""
+        kq = self.velocity_gain_m_s
+        return 2 * self.damping_ratio * self.natural_frequency_rad_s / kq if kq > 0 else None
+
+    def state_space(self, spool_omega: float, spool_zeta: float) -> tuple[np.ndarray, np.ndarray]:
+        """(A, b) of the reduced plant with the second-order spool (valve.spool_rhs), states
+        (x, v, F, s, s') and input the valve command: x' = v, v' = (F - B v)/m,
+        F' = K_F s - k v - c_F F, s'' = w_v^2 (u - s) - 2 zeta_v w_v s'."""
+        m, B, k = self.mass_kg, self.friction_slope_n_s_m, self.stiffness_n_m
+        w = spool_omega
+        A = np.array([[0.0, 1.0, 0.0, 0.0, 0.0],
+                      [0.0, -B / m, 1.0 / m, 0.0, 0.0],
+                      [0.0, -k, -self.force_decay_1_s, self.force_gain_n_s, 0.0],
+                      [0.0, 0.0, 0.0, 0.0, 1.0],
+                      [0.0, 0.0, 0.0, -w * w, -2.0 * spool_zeta * w]])
+        b = np.array([0.0, 0.0, 0.0, 0.0, w * w])
+        return A, b
+
+def friction_slope_at_rest(fr: Friction) -> float:
+    """dF_fr/dv at v = 0 [N s/m] of the smooth law F_fr = b v + [F_c + (F_s - F_c)
+    exp(-(v/v_s)^2)] tanh(v/v_t) (dynamics.hydraulics.cylinder): b + F_s / v_t (the Stribeck
+    term's slope is 0 at v = 0). With seed 001 Table 3 and v_t = 1 mm/s: 760 + 245/1e-3 =
+    245760 N s/m, i.e. the tanh regularisation, not the viscous b, damps a small motion about a hold;
+    it holds while |v| << v_t."""
+    return fr.viscous_n_s_m + fr.static_n / fr.smoothing_velocity_m_s
+
+
+def _ssqrt(dp: float, r: float) -> float:
+    """The valve's regularised signed square root (dynamics.hydraulics.valve.signed_sqrt)."""
+    return dp / (dp * dp + r * r) ** 0.25
+
+
+def _ssqrt_slope(dp: float, r: float) -> float:
+    """d ssqrt / d dp = (dp^2/2 + r^2) / (dp^2 + r^2)^(5/4)."""
+    return (0.5 * dp * dp + r * r) / (dp * dp + r * r) ** 1.25
+
+
+def _openings(valve: ServoValve, s: float) -> tuple[float, float]:
+    """(a_pos, a_neg) of dynamics.hydraulics.valve.edge_openings for a float spool position
+    (a_PA = a_BT = a_pos, a_AT = a_PB = a_neg)."""
+    lap = valve.underlap - valve.overlap
+    leak = 0.5 * valve.leakage
+    s = min(max(s, -1.0), 1.0)
+    return max(s + lap, 0.0) + leak, max(-s + lap, 0.0) + leak
+
+
+def hold_operating_point(spec: AxisSpec) -> tuple[float, float, float, float]:
+    """(position [m], spool0, p1 [Pa], p2 [Pa]) of the axis at rest where the P loop holds it.
+
+    Position: step_to_m (position-p) or the initial position (open-loop). A valve with every
+    edge closed at null (critically centred or overlapped, no null leakage) does not fix the
+    pressures: spool0 = 0 and the run's initial pressures (``AxisSpec.initial_pressures``, by
+    default the force-balanced null pressures of the first motion). Otherwise (null leakage or
+    an underlap) the equilibrium Q_A = Q_B = 0, A1 p1 - A2 p2 = F: each port's pressure is the
+    orifice divider p1 = (a_pos^2 p_s + a_neg^2 p_t) / (a_pos^2 + a_neg^2), p2 likewise with
+    the openings swapped, and spool0 solves the force balance (bisection on [-1, 1])."""
+    valve, cyl = spec.valve_object(), spec.cylinder_object()
+    x = spec.control.step_to_m if spec.control.mode == "position-p" else spec.x0
+    closed = valve.leakage == 0 and valve.underlap == 0
+    if closed:
+        p1, p2 = spec.initial_pressures()
+        return x, 0.0, p1, p2
+    ps, pt, f = spec.supply.pressure_pa, spec.supply.tank_pressure_pa, spec.load.force_n
+    a1, a2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+
+    def pressures(s: float) -> tuple[float, float]:
+        ap, an = _openings(valve, s)
+        return ((ap * ap * ps + an * an * pt) / (ap * ap + an * an),
+                (an * an * ps + ap * ap * pt) / (an * an + ap * ap))
+
+    def imbalance(s: float) -> float:
+        p1, p2 = pressures(s)
+        return a1 * p1 - a2 * p2 - f
+
+    lo, hi = -1.0, 1.0
+    if imbalance(lo) > 0 or imbalance(hi) < 0:  # the valve cannot hold the load at rest
+        s0 = lo if imbalance(lo) > 0 else hi
+    else:
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if imbalance(mid) < 0 else (lo, mid)
+        s0 = 0.5 * (lo + hi)
+    p1, p2 = pressures(s0)
+    return x, s0, p1, p2
+
+
+def linearise_hold(spec: AxisSpec, direction: float, friction_slope_n_s_m: float | None = None) -> HoldLinearisation:
+    """The small-signal model at the hold (``hold_operating_point``) for spool motion in
+    ``direction`` (+1 / -1; only matters where an edge opens exactly at spool0), with the
+    friction slope at rest (``friction_slope_at_rest``) unless ``friction_slope_n_s_m`` is given.
+    Supply and return lines are left out (the ports see p_s and p_t)."""
+    valve, cyl = spec.valve_object(), spec.cylinder_object()
+    x, s0, p1, p2 = hold_operating_point(spec)
+    ps, pt = spec.supply.pressure_pa, spec.supply.tank_pressure_pa
+    lap = valve.underlap - valve.overlap
+    if valve.overlap > 0 and valve.leakage == 0:  # inside the overlap there is no gain: take it
+        s0 = direction * valve.overlap           # just beyond the lap, where the edges open
+    ap, an = _openings(valve, s0)
+
+    def opens(y: float, sign: float) -> float:  # one-sided derivative of max(y, 0)
+        return 1.0 if y > 0 or (y == 0 and sign > 0) else 0.0
+
+    dap = opens(s0 + lap, direction)
+    dan = -opens(-s0 + lap, -direction)
+    kv, r = valve.kv, valve.regularisation_pa
+    kq1 = kv * (dap * _ssqrt(ps - p1, r) - dan * _ssqrt(p1 - pt, r))
+    kq2 = kv * (dan * _ssqrt(ps - p2, r) - dap * _ssqrt(p2 - pt, r))
+    kc1 = kv * (ap * _ssqrt_slope(ps - p1, r) + an * _ssqrt_slope(p1 - pt, r))
+    kc2 = kv * (an * _ssqrt_slope(ps - p2, r) + ap * _ssqrt_slope(p2 - pt, r))
+    c1, c2 = chamber_compliances(cyl, x)
+    b = friction_slope_at_rest(cyl.friction) if friction_slope_n_s_m is None else friction_slope_n_s_m
+    return HoldLinearisation(direction=direction, position_m=x, spool0=s0, p1_pa=p1, p2_pa=p2, kq1=kq1, kq2=kq2,
+                             kc1=kc1, kc2=kc2, c1=float(c1), c2=float(c2), leakage=cyl.leakage_m3_s_pa,
+                             a1=cyl.piston_area_m2, a2=cyl.rod_side_area_m2, friction_slope_n_s_m=b,
+                             mass_kg=spec.load.mass_kg)
+
+
+def kp_stability_limit(lin: HoldLinearisation, spool_omega: float, spool_zeta: float,
+                       period_s: float = 0.0) -> float | None:
+    """K_p [1/m] at which the small-signal P loop s_cmd = K_p (r - x) loses stability: the
+    reduced plant with the second-order spool (``HoldLinearisation.state_space``), continuous
+    (period_s = 0: the largest real part of the eigenvalues of A - K_p b e_x^T crosses 0) or
+    sampled with a zero-order hold as ``simulate_axis`` runs it (the controller reads x(kT) and
+    holds its output over [kT, (k+1)T): A_d, b_d = exp([[A, b], [0, 0]] T), spectral radius of
+    A_d - K_p b_d e_x^T crosses 1). Geometric bisection to a relative 1e-9. 0 if no positive
+    gain is stable (no damping), None if the valve has no gain. Without the spool and the hold
+    (w_v -> inf, T -> 0) this is the Routh limit ``kp_limit_merritt_per_m``."""
+    from scipy.linalg import expm
+    kq = lin.velocity_gain_m_s
+    if not kq > 0:
+        return None
+    A, b = lin.state_space(spool_omega, spool_zeta)
+    n = len(b)
+    ex = np.zeros(n)
+    ex[0] = 1.0
+    if period_s > 0:
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n] = A, b
+        E = expm(M * period_s)
+        Ad, bd = E[:n, :n], E[:n, n]
+
+        def growth(kp: float) -> float:
+            return float(np.abs(np.linalg.eigvals(Ad - kp * np.outer(bd, ex))).max() - 1.0)
+    else:
+        def growth(kp: float) -> float:
+            return float(np.linalg.eigvals(A - kp * np.outer(b, ex)).real.max())
+    lo = 1e-6 * lin.natural_frequency_rad_s / kq
+    if growth(lo) >= 0:
+        return 0.0
+    hi = 2 * lo
+    while growth(hi) < 0:
+        lo, hi = hi, 2 * hi
+        if hi > 1e12 * lo:
+            return math.inf
+    while hi / lo > 1 + 1e-9:
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if growth(mid) < 0 else (lo, mid)
+    return math.sqrt(lo * hi)
+
+
+@dataclass(frozen=True)
+class AxisDesign:
+    """Sizing figures of the axis (closed forms and the linearised loop, no simulation).
+
+    natural_frequency_hz: w_h / 2 pi at the initial position, w_h^2 = k / m with k = A1^2 beta1
+        / V1 + A2^2 beta2 / V2 (effective bulk moduli and volumes with hoses: thesis Eq. 36);
     hydraulic_stiffness_n_m: that k;
     velocity_gain_m_s: K_q = dv/du at null in the direction of the first motion (critically
         centred valve, no friction; ``steady_velocity``);
     max_velocity_m_s: steady velocity at full opening in that direction with the load and the
         friction (Coulomb + viscous);
-    kp_stability_limit_per_m: K_p at which a P loop loses stability, B / (m K_q) (Routh on
-        m s^3 + B s^2 + k s + K_p K_q k; valve flow-pressure gain 0 at a critically centred null,
-        spool dynamics neglected); None without viscous friction;
     null_pressures_pa: (p1, p2), see ``null_pressures``.
+    Small-signal P loop about the hold (``linearise_hold``; the side of the spool motion,
+    extension or retraction, with the lower limit governs and is named in ``stability_side``):
+    friction_slope_n_s_m: B = dF_fr/dv at v = 0 (``friction_slope_at_rest``);
+    flow_pressure_coefficients_m3_s_pa: (kc1, kc2) = (-dQ_A/dp1, -dQ_B/dp2) at the hold (0 for a
+        critically centred leak-free valve at null; null leakage and underlap give kc > 0);
+    hold_natural_frequency_hz, hold_damping_ratio: w_h / 2 pi and delta_h of the third-order
+        reduction (``HoldLinearisation``), with B and kc;
+    kp_stability_limit_merritt_per_m: the Routh limit K_p K_qe = 2 delta_h w_h (Merritt 1967;
+        ideal valve, continuous control);
+    kp_stability_limit_per_m: the same loop with the spool dynamics and the control period's
+        zero-order hold (``kp_stability_limit``): the figure to design with. It is a small-signal
+        limit: it holds while the velocity stays well below the friction's tanh width v_t;
+    kp_stability_limit_sliding_per_m: the same with the friction slope of a fast motion, the
+        viscous b alone (|v| >> v_t, Coulomb part flat): above it a motion fast compared with v_t
+        may end in a sustained oscillation instead of settling (the Coulomb friction's describing
+        function b + 4 F_c / (pi V) damps an oscillation of velocity amplitude V less and less as
+        V grows); for a viscous-only friction both limits coincide;
+    kp_stability_limit_sides_per_m: (extension, retraction) limits. At a critically centred null
+        the valve's gain differs between the two sides (the null pressures leave p_s - p1 and
+        p2 - p_t for extension, p1 - p_t and p_s - p2 for retraction), and an oscillation about
+        the null sees both: the loop's true small-signal limit lies between them (near their
+        first-harmonic mean when the spool crosses the null every half cycle; measured for the
+        example, tests/test_axis.py). ``kp_stability_limit_per_m`` is the lower one (safe).
     """
 
     natural_frequency_hz: float
     hydraulic_stiffness_n_m: float
     velocity_gain_m_s: float
     max_velocity_m_s: float
-    kp_stability_limit_per_m: float | None
     null_pressures_pa: tuple[float, float]
+    friction_slope_n_s_m: float
+    flow_pressure_coefficients_m3_s_pa: tuple[float, float]
+    hold_natural_frequency_hz: float
+    hold_damping_ratio: float
+    kp_stability_limit_merritt_per_m: float | None
+    kp_stability_limit_per_m: float | None
+    kp_stability_limit_sliding_per_m: float | None
+    stability_side: str
+    kp_stability_limit_sides_per_m: tuple[float | None, float | None]
+
+
+def _min_limit(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return min(vals) if vals else None
 
 
 def axis_design(spec: AxisSpec) -> AxisDesign:
@@ -425,11 +710,22 @@ def axis_design(spec: AxisSpec) -> AxisDesign:
     kq = abs(steady_velocity(supply, valve, cyl, f, d * 1e-6)) / 1e-6
     fr = cyl.friction
     vmax = steady_velocity(supply, valve, cyl, f, d, fr.coulomb_n, fr.viscous_n_s_m)
-    b = fr.viscous_n_s_m
+    w, z, T = valve.omega, valve.spool_damping, spec.control.period_s
+    sides = [linearise_hold(spec, s) for s in (1.0, -1.0)]
+    limits = [kp_stability_limit(lin, w, z, T) for lin in sides]
+    sliding = [kp_stability_limit(linearise_hold(spec, s, fr.viscous_n_s_m), w, z, T) for s in (1.0, -1.0)]
+    i = min(range(2), key=lambda j: math.inf if limits[j] is None else limits[j])
+    lin = sides[i]
     return AxisDesign(natural_frequency_hz=math.sqrt(k / m) / (2 * math.pi), hydraulic_stiffness_n_m=k,
-                      velocity_gain_m_s=kq, max_velocity_m_s=vmax,
-                      kp_stability_limit_per_m=b / (m * kq) if b > 0 and kq > 0 else None,
-                      null_pressures_pa=null_pressures(supply, cyl, f, d))
+                      velocity_gain_m_s=kq, max_velocity_m_s=vmax, null_pressures_pa=null_pressures(supply, cyl, f, d),
+                      friction_slope_n_s_m=lin.friction_slope_n_s_m,
+                      flow_pressure_coefficients_m3_s_pa=(lin.kc1, lin.kc2),
+                      hold_natural_frequency_hz=lin.natural_frequency_rad_s / (2 * math.pi),
+                      hold_damping_ratio=lin.damping_ratio,
+                      kp_stability_limit_merritt_per_m=_min_limit([s.kp_limit_merritt_per_m for s in sides]),
+                      kp_stability_limit_per_m=limits[i], kp_stability_limit_sliding_per_m=_min_limit(sliding),
+                      stability_side="extension" if lin.direction > 0 else "retraction",
+                      kp_stability_limit_sides_per_m=(limits[0], limits[1]))
 
 
 # ---- model -------------------------------------------------------------------------------------
@@ -543,6 +839,16 @@ class AxisMetrics:
 
 
 @dataclass(frozen=True)
+class AxisFailure:
+    """Why a run failed: ``reason`` "cavitation", "unstable" or "non-finite", the time [s] it was
+    first seen and a message that names the figures."""
+
+    reason: str
+    time_s: float
+    message: str
+
+
+@dataclass(frozen=True)
 class AxisResult:
     """A simulated axis run (scipy-style: success, message, counts) with its sampled signals.
 
@@ -570,6 +876,7 @@ class AxisResult:
     build_time_s: float
     method: str
     lines: dict[str, np.ndarray] | None = None  # line states by name (state_names), if any
+    failures: tuple[AxisFailure, ...] = ()  # empty if the run passed (success)
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns in order (the first seven are the fixed interface)."""
@@ -660,18 +967,99 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
         ref = np.full(len(cmd), math.nan) if c.mode == "open-loop" else np.concatenate([r_int, r_int[-1:]])
     t = np.arange(X.shape[1]) * h
     flows = np.array(axis_flows(spec).map(X.shape[1])(X))
-    ok = bool(np.all(np.isfinite(X)))
+    failures = run_failures(t, X, spec)
+    ok = not failures
+    msg = "ok" if ok else "FAILED: " + "; ".join(f.message for f in failures)
     cav = cavitation(spec.supply_object(), t, X[2:4].T)
     metrics = response_metrics(t, X, ref, spec, wall, duration=t[-1])
-    msg = "ok" if ok else "non-finite state"
-    if cav.occurred:
-        msg += (f"; cavitation: a chamber pressure fell below {spec.supply.vapour_pressure_pa:g} Pa "
-                f"at t = {cav.first_time_s:.6g} s")
     return AxisResult(success=ok, message=msg, n_samples=len(t), t=t, position=X[0], velocity=X[1], p_piston=X[2],
                       p_rod=X[3], spool=X[4], command=cmd, reference=ref, q_piston=flows[0], q_rod=flows[1],
                       metrics=metrics, cavitation=cav, wall_time_s=wall, build_time_s=build,
                       method=spec.solver.method,
-                      lines={n: X[i] for i, n in enumerate(state_names(spec)) if i >= N_STATES} or None)
+                      lines={n: X[i] for i, n in enumerate(state_names(spec)) if i >= N_STATES} or None,
+                      failures=failures)
+
+
+# ---- failures ----------------------------------------------------------------------------------
+def run_failures(t: np.ndarray, X: np.ndarray, spec: AxisSpec) -> tuple[AxisFailure, ...]:
+    """Everything that fails a run (``AxisFailure``): a non-finite state, cavitation
+    (``cavitation_failure``) and, under position control, an unstable loop
+    (``instability_failure``)."""
+    bad = ~np.all(np.isfinite(X), axis=0)
+    if bad.any():
+        k = int(np.argmax(bad))
+        return (AxisFailure("non-finite", float(t[k]), f"non-finite state at t = {t[k]:.6g} s"),)
+    out = [f for f in (cavitation_failure(t, X, spec),
+                       instability_failure(t, X, spec) if spec.control.mode == "position-p" else None) if f]
+    return tuple(out)
+
+
+def cavitation_failure(t: np.ndarray, X: np.ndarray, spec: AxisSpec) -> AxisFailure | None:
+    """A chamber's absolute pressure below the fluid's vapour pressure (``[supply]
+    vapour_pressure_pa``; the axis file's pressures are absolute) at any output sample.
+
+    The check runs on the output samples (period t[1] - t[0], stated in the message): with the
+    trapezoid and a sample period <= solver.max_step_s these are its integration steps; CVODES
+    steps between them are not seen (a dip shorter than a sample may be missed)."""
+    pv = spec.supply.vapour_pressure_pa
+    p = X[2:4]
+    below = np.any(p < pv, axis=0)
+    if not below.any():
+        return None
+    k = int(np.argmax(below))
+    j = int(np.argmin(p[:, k]))
+    name = ("piston", "rod")[j]
+    h = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    return AxisFailure("cavitation", float(t[k]),
+                       f"cavitation: the {name}-side chamber at {p[j, k]:.6g} Pa absolute, below the vapour "
+                       f"pressure {pv:g} Pa, at t = {t[k]:.6g} s (lowest {p.min():.6g} Pa; checked at every "
+                       f"output sample, every {h:.3g} s)")
+
+
+def instability_failure(t: np.ndarray, X: np.ndarray, spec: AxisSpec) -> AxisFailure | None:
+    """A position loop that does not settle: after the step (and the spool's transient,
+    3 / (zeta_v w_v)) the acceleration's oscillation (``oscillation``) grows, i.e.
+    (a) its fitted damping ratio is negative, or (b) its amplitude (peak |a|) over the last
+    quarter of the window is at least that over the first quarter, and above 1e-3 of the largest
+    acceleration of the run (a sustained limit cycle; a stable loop decays, a settled one leaves
+    only numerical noise). The time reported: the first sample after the first quarter where
+    |a| exceeds the first quarter's amplitude, else the window's start."""
+    c = spec.control
+    wv = 2 * math.pi * spec.valve.spool_frequency_hz
+    t_skip = c.step_time_s + 3.0 / (spec.valve.spool_damping * wv)
+    acc = np.gradient(X[1], t) if len(t) > 2 else np.zeros_like(t)
+    win = t >= t_skip
+    if win.sum() < 16:
+        return None
+    tw, aw = t[win], acc[win]
+    f_osc, zeta = oscillation(tw, aw)
+    q = len(tw) // 4
+    early, late = np.abs(aw[:q]).max(), np.abs(aw[-q:]).max()
+    floor = 1e-3 * np.abs(acc).max()
+    sustained = late >= early and late > floor
+    growing = zeta is not None and zeta < 0
+    if not (sustained or growing):
+        return None
+    over = np.nonzero(np.abs(aw[q:]) > early)[0]
+    t_fail = float(tw[q + over[0]]) if len(over) else float(tw[0])
+    what = (f"oscillation at {f_osc:.4g} Hz" if f_osc is not None else "oscillation")
+    how = (f"growing (fitted damping ratio {zeta:.3g})" if growing else
+           f"not decaying (acceleration amplitude {late:.3g} m/s^2 in the last quarter of the run against "
+           f"{early:.3g} m/s^2 in the first)")
+    return AxisFailure("unstable", t_fail,
+                       f"unstable loop: {what} {how}, from t = {t_fail:.6g} s with kp_per_m = {c.kp_per_m:g}"
+                       + _limits_note(spec))
+
+
+def _limits_note(spec: AxisSpec) -> str:
+    dz = axis_design(spec)
+    lim, sl = dz.kp_stability_limit_per_m, dz.kp_stability_limit_sliding_per_m
+    if lim is None:
+        return ""
+    note = f" (small-signal limit {lim:.4g} /m"
+    if sl is not None and abs(sl - lim) > 1e-6 * lim:
+        note += f", {sl:.4g} /m for a motion fast compared with the friction's tanh width"
+    return note + ")"
 
 
 # ---- metrics -----------------------------------------------------------------------------------

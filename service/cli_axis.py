@@ -9,15 +9,18 @@ opening), then reference_m, flow_piston_m3_s, flow_rod_m3_s (and the line states
 return lines). ``--json`` prints one object with the response metrics (``dynamics.axis.AxisMetrics``)
 and the textbook sizing figures, keys ``design_*`` (``dynamics.axis.AxisDesign``).
 
-A user's mistake (bad file, field, flag) prints one message without a traceback and exits with
-status 2, writing nothing; outputs are written to temporary files and renamed when all are done.
+Exit status: 0 the run passed; 3 it failed (a chamber below the vapour pressure, an unstable
+position loop, a non-finite state: "FAILED: ..." with the reason and the time, and ``failures``
+in the JSON); the outputs asked for are written in both cases, so a failed response can be
+looked at. 2 a user's mistake (bad file, field, flag, an output that is the input, a FIFO, a
+device or a symbolic link): one message without a traceback, nothing written. 1 the integrator
+failed. Outputs are written all or nothing through ``service.writers`` (temporary directory
+beside each target, then renamed; a missing parent directory is created, as ``plan`` does).
 """
 from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import typer
@@ -25,19 +28,6 @@ from rich.console import Console
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(width=120)
-
-
-def _atomic(path: Path, write) -> Path:
-    """Write to a temporary file next to ``path`` (renamed later by the caller); returns its path."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.chmod(tmp, 0o644)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return Path(tmp)
 
 
 def _csv_bytes(res) -> bytes:
@@ -49,12 +39,14 @@ def _csv_bytes(res) -> bytes:
     return ("\n".join(lines) + "\n").encode()
 
 
-def _plots(res, tmpdir: Path) -> list[tuple[Path, str]]:
-    """Four PNGs (position, velocity, pressures, spool/command) in ``tmpdir``: (temp path, name)."""
+def _plots(res) -> dict[str, bytes]:
+    """Four PNGs (position, velocity, pressures, spool/command): file name -> PNG bytes."""
+    import io
+
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    out = []
+    out = {}
     specs = [("position.png", "position [mm]", [(res.position * 1e3, "position"), (res.reference * 1e3, "reference")]),
              ("velocity.png", "velocity [mm/s]", [(res.velocity * 1e3, "velocity")]),
              ("pressures.png", "pressure [bar]", [(res.p_piston / 1e5, "piston side"), (res.p_rod / 1e5, "rod side")]),
@@ -63,16 +55,21 @@ def _plots(res, tmpdir: Path) -> list[tuple[Path, str]]:
         fig, ax = plt.subplots(figsize=(8, 4))
         for y, label in series:
             ax.plot(res.t, y, label=label)
+        for f in res.failures:
+            ax.axvline(f.time_s, color="red", lw=0.8, ls="--")
         ax.set_xlabel("time [s]")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
         ax.legend()
         fig.tight_layout()
-        p = tmpdir / name
-        fig.savefig(p, dpi=100)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=100)
         plt.close(fig)
-        out.append((p, name))
+        out[name] = buf.getvalue()
     return out
+
+
+PLOT_NAMES = ("position.png", "velocity.png", "pressures.png", "spool.png")
 
 
 def _summary(res, spec, spec_path: str, duration: float) -> dict:
@@ -92,7 +89,16 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
         "design_natural_frequency_hz": dz.natural_frequency_hz,
         "design_hydraulic_stiffness_n_m": dz.hydraulic_stiffness_n_m,
         "design_velocity_gain_m_s": dz.velocity_gain_m_s, "design_max_velocity_m_s": dz.max_velocity_m_s,
+        "design_friction_slope_n_s_m": dz.friction_slope_n_s_m,
+        "design_flow_pressure_coefficients_m3_s_pa": list(dz.flow_pressure_coefficients_m3_s_pa),
+        "design_hold_natural_frequency_hz": dz.hold_natural_frequency_hz,
+        "design_hold_damping_ratio": dz.hold_damping_ratio,
         "design_kp_stability_limit_per_m": dz.kp_stability_limit_per_m,
+        "design_kp_stability_limit_merritt_per_m": dz.kp_stability_limit_merritt_per_m,
+        "design_kp_stability_limit_sliding_per_m": dz.kp_stability_limit_sliding_per_m,
+        "design_kp_stability_limit_sides_per_m": list(dz.kp_stability_limit_sides_per_m),
+        "design_stability_side": dz.stability_side,
+        "failures": [{"reason": f.reason, "time_s": f.time_s, "message": f.message} for f in res.failures],
     }
 
 
@@ -111,6 +117,7 @@ def register(app: typer.Typer) -> None:
         """Simulate one hydraulic servo axis (servovalve + cylinder + mass) and report its response."""
         from dynamics.axis import load_axis, simulate_axis
         from dynamics.errors import InputError, SolverError
+        from service.writers import check_directory_target, check_targets, write_all
 
         try:
             for flag, v in (("--duration", duration), ("--sample-period", sample_period)):
@@ -119,12 +126,16 @@ def register(app: typer.Typer) -> None:
             if duration / sample_period > 5e7:
                 raise InputError(f"--duration {duration:g} s / --sample-period {sample_period:g} s gives more "
                                  f"than 5e7 samples", source="--duration")
-            if out_csv is not None and not out_csv.parent.resolve().is_dir():
-                raise InputError(f"--out: directory {out_csv.parent} does not exist", source="--out")
-            if out_csv is not None and out_csv.is_dir():
-                raise InputError(f"--out: {out_csv} is a directory", source="--out")
-            if plots is not None and plots.exists() and not plots.is_dir():
-                raise InputError(f"--plots: {plots} exists and is not a directory", source="--plots")
+            targets = {}
+            if out_csv is not None:
+                if str(out_csv) in ("", "."):
+                    raise InputError("--out: an empty name or '.' is not a file name (give the CSV's path)",
+                                     source="--out")
+                targets["--out"] = out_csv
+            if plots is not None:
+                check_directory_target("--plots", plots)
+                targets.update({f"--plots ({n})": plots / n for n in PLOT_NAMES})
+            check_targets(targets, inputs=[axis_file])
             spec = load_axis(axis_file)
             res = simulate_axis(spec, duration, sample_period, source=str(axis_file))
         except InputError as e:
@@ -137,44 +148,44 @@ def register(app: typer.Typer) -> None:
             _err.print(f"[bold red]solver failure:[/] {e}", highlight=False)
             raise typer.Exit(1) from None
 
-        pending: list[tuple[Path, Path]] = []
-        tmpdir = None
+        files: dict[Path, bytes] = {}  # every output together or none (service.writers)
+        if out_csv is not None:
+            files[out_csv] = _csv_bytes(res)
+        if plots is not None:
+            files.update({plots / name: png for name, png in _plots(res).items()})
         try:
-            if out_csv is not None:
-                pending.append((_atomic(out_csv, lambda fh: fh.write(_csv_bytes(res))), out_csv))
-            if plots is not None:
-                plots.mkdir(parents=True, exist_ok=True)
-                tmpdir = Path(tempfile.mkdtemp(prefix=".axis-plots.", dir=plots))
-                pending += [(p, plots / name) for p, name in _plots(res, tmpdir)]
-            for tmp, final in pending:
-                os.replace(tmp, final)
-            pending = []
+            written = [str(p) for p in write_all(files)] if files else []
         except OSError as e:
-            _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
+            _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}; nothing written", highlight=False)
             raise typer.Exit(2) from None
-        finally:
-            for tmp, _ in pending:
-                if tmp.exists():
-                    tmp.unlink()
-            if tmpdir is not None and tmpdir.exists():
-                for f in tmpdir.iterdir():
-                    f.unlink()
-                tmpdir.rmdir()
 
         summ = _summary(res, spec, str(axis_file), duration)
+        summ["written"] = written
         if as_json:
-            print(json.dumps(summ, allow_nan=False, default=lambda o: None) if _all_finite(summ) else
-                  json.dumps(_nan_to_none(summ)))
+            print(json.dumps(_nan_to_none(summ), allow_nan=False))
         else:
             for k, v in summ.items():
-                _out.print(f"{k:26s} {v if not isinstance(v, float) else f'{v:.6g}'}", highlight=False)
+                if k in ("failures", "written", "message"):
+                    continue
+                _out.print(f"{k:42s} {v if not isinstance(v, float) else f'{v:.6g}'}", highlight=False)
+            if written:
+                _out.print("wrote " + ", ".join(written), highlight=False)
+            if res.success:
+                _out.print("[bold green]PASSED[/] " + res.message, highlight=False)
         if not res.success:
-            raise typer.Exit(1) from None
+            for f in res.failures:
+                _err.print(f"[bold red]FAILED:[/] {f.message}", highlight=False)
+            if written:
+                _err.print("(the outputs of the failed run are written: " + ", ".join(written) + ")", highlight=False)
+            raise typer.Exit(3) from None
 
 
-def _all_finite(d: dict) -> bool:
-    return all(not (isinstance(v, float) and not math.isfinite(v)) for v in d.values())
-
-
-def _nan_to_none(d: dict) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+def _nan_to_none(v):
+    """NaN and inf (e.g. an undefined figure) as JSON null, in nested lists and dicts too."""
+    if isinstance(v, dict):
+        return {k: _nan_to_none(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_nan_to_none(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

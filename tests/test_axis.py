@@ -5,6 +5,10 @@
 - the volume balance of each chamber closes over a run;
 - P control: mean step response first order with tau = 1 / (K_p K_q) (within 5 %);
 - the linear stability limit K_p K_q = B / m of a critically centred valve (within 10 %);
+- the hold linearisation (friction slope, K_c, leakage) against the model's own Jacobian, and the
+  printed small-signal limit against a Kp sweep of the nonlinear simulation (issue 16 item 5);
+- failed runs (cavitation, unstable loop) exit 3 and still write their outputs; the output
+  guards of plan/simulate (issue 15 item 5);
 - the CLI: exact CSV columns, JSON keys, errors without traceback, nothing written on a mistake.
 """
 import copy
@@ -163,11 +167,16 @@ def _linearised_limit(b, spool_hz=2000.0, u0=0.002, force=2000.0):
 def test_linear_stability_limit_is_b_over_m(b):
     """Routh on m s^3 + B s^2 + k s + K_p K_q k = 0 (valve flow-pressure coefficient ~ 0 at a
     critically centred null): stable iff K_p K_q < B / m. The eigenvalues of the model's own
-    Jacobian (spool at 2 kHz, i.e. nearly ideal) must give the same limit."""
+    Jacobian (spool at 2 kHz, i.e. nearly ideal) must give the same limit: Merritt's closed form
+    (BASE has no Coulomb friction, so the slope at rest is b), and the full small-signal limit
+    with a 2 kHz spool and continuous control."""
     kp_lim, kq = _linearised_limit(b)
     print(f"B = {b:g}: K_p K_q at the limit {kp_lim * kq:.3f} 1/s, B/m = {b / M:.3f} 1/s")
     assert kp_lim * kq == pytest.approx(b / M, rel=0.10)
     d = spec_with(cylinder={"viscous_friction_n_s_m": b})
+    assert axis_design(parse_axis(d)).kp_stability_limit_merritt_per_m == pytest.approx(kp_lim, rel=0.10)
+    # with the 2 kHz spool and continuous control the full small-signal limit tends to it too
+    d = spec_with(cylinder={"viscous_friction_n_s_m": b}, valve={"spool_frequency_hz": 2000.0})
     assert axis_design(parse_axis(d)).kp_stability_limit_per_m == pytest.approx(kp_lim, rel=0.10)
 
 
@@ -371,3 +380,207 @@ def test_trapezoid_keeps_its_step_when_the_output_is_sampled_coarsely():
     assert parse_axis(d).solver.method_object(5e-4).substeps == 5
     # 1e-4 s steps: 0.9e-3 of the peak velocity after 0.2 s; one 5e-4 s step per sample: 2.3e-2
     assert np.max(np.abs(a.velocity - b.velocity)) < 3e-3 * np.max(np.abs(a.velocity))
+
+
+# ---- issue 16 item 5: the stability limit with the friction slope and K_c ------------------------
+def _example(viscous_only=False, **valve):
+    d = load_axis(EXAMPLE).model_dump()
+    if viscous_only:  # friction reduced to the viscous coefficient (760 N s/m)
+        d["cylinder"].update(coulomb_friction_n=0.0, static_friction_n=0.0)
+    d["valve"].update(valve)
+    return d
+
+
+def _hold_jacobian(spec, direction):
+    """Jacobian (A, b) of the full nonlinear model (axis_rhs, by CasADi AD) at the hold, the
+    spool a hair beyond spool0 in ``direction`` (a zero-lap edge opens exactly there)."""
+    from dynamics.axis import hold_operating_point
+    x, s0, p1, p2 = hold_operating_point(spec)
+    if spec.valve.lap == "overlap":
+        s0 = direction * spec.valve.lap_fraction
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u")
+    fx = axis_rhs(spec)(xs, us, ca.SX(0, 1))
+    jac = ca.Function("j", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
+    A, b = (np.array(m) for m in jac([x, 0.0, p1, p2, s0 + direction * 1e-12, 0.0], s0))
+    return A, b.ravel()
+
+
+@pytest.mark.parametrize("variant", [
+    {}, {"viscous_only": True}, {"null_leakage": 0.04}, {"lap": "underlap", "lap_fraction": 0.01},
+    {"lap": "overlap", "lap_fraction": 0.01}])
+def test_hold_linearisation_is_the_models_jacobian(variant):
+    """The closed-form coefficients of ``linearise_hold`` (friction slope b + F_s/v_t, valve flow
+    gains and flow-pressure coefficients from the orifice law, compliances) are the derivatives of
+    the simulated model's own right-hand side; the reduced third-order loop's limit equals the
+    6-state Jacobian's limit (exact for K_c = 0, a common-mode approximation otherwise), and
+    with an ideal valve and continuous control it is Merritt's closed form."""
+    from scipy.linalg import expm
+
+    from dynamics.axis import kp_stability_limit, linearise_hold
+    spec = parse_axis(_example(**variant))
+    T = spec.control.period_s
+    for direction in (1.0, -1.0):
+        lin = linearise_hold(spec, direction)
+        A, b = _hold_jacobian(spec, direction)
+        m = spec.load.mass_kg
+        assert -A[1, 1] * m == pytest.approx(lin.friction_slope_n_s_m, rel=1e-9)
+        G = lin.leakage
+        assert A[2, 4] * lin.c1 == pytest.approx(lin.kq1, rel=1e-9, abs=1e-15)
+        assert A[3, 4] * lin.c2 == pytest.approx(lin.kq2, rel=1e-9, abs=1e-15)
+        assert -A[2, 2] * lin.c1 - G == pytest.approx(lin.kc1, rel=1e-6, abs=1e-18)
+        assert -A[3, 3] * lin.c2 - G == pytest.approx(lin.kc2, rel=1e-6, abs=1e-18)
+        assert -(lin.a1 * A[2, 1] - lin.a2 * A[3, 1]) == pytest.approx(lin.stiffness_n_m, rel=1e-9)
+        # the full 6-state linear loop with the zero-order hold, bisection on the spectral radius
+        # (the common-mode pressure of a closed valve, eigenvalue 1 for every K_p, left out)
+        E = expm(np.block([[A, b[:, None]], [np.zeros((1, 7))]]) * T)
+        Ad, bd = E[:6, :6], E[:6, 6]
+
+        def growth(kp):
+            ev = np.linalg.eigvals(Ad - kp * np.outer(bd, np.eye(6)[0]))
+            return np.abs(ev[np.abs(ev - 1) > 1e-7]).max() - 1
+
+        lim = kp_stability_limit(lin, spool_omega=2 * math.pi * spec.valve.spool_frequency_hz,
+                                 spool_zeta=spec.valve.spool_damping, period_s=T)
+        if lin.velocity_gain_m_s <= 0:
+            assert lim is None
+            continue
+        lo, hi = lim / 1.5, lim * 1.5
+        assert growth(lo) < 0 < growth(hi)
+        full = brentq(growth, lo, hi, xtol=1e-6 * lim)
+        print(f"{variant} side {direction:+.0f}: reduced {lim:.5g} /m, full Jacobian {full:.5g} /m, "
+              f"Merritt {lin.kp_limit_merritt_per_m:.5g} /m, kc {lin.kc1:.3g} {lin.kc2:.3g}")
+        tol = 1e-4 if lin.kc1 == lin.kc2 == G == 0 else 0.02
+        assert lim == pytest.approx(full, rel=tol)
+        ideal = kp_stability_limit(lin, spool_omega=1e6, spool_zeta=0.7, period_s=0.0)
+        assert ideal == pytest.approx(lin.kp_limit_merritt_per_m, rel=2e-3)
+
+
+def _simulated_limit(d, lo, hi, bisections=5, step=1e-6, duration=0.3, h=2e-4):
+    """The smallest K_p at which the simulated loop is unstable (``AxisResult.failures`` has
+    "unstable": a growing or sustained oscillation after the step), by geometric bisection in
+    [lo, hi]. A step of 1 um from rest keeps the velocity (about 1.4e-4 m/s at the limit) below
+    a fifth of the friction's tanh width (1e-3 m/s) in the stable runs: the small-signal regime
+    the limit is for (an unstable run grows out of it).
+    Coarse on purpose (0.3 s, 2e-4 s samples, 5 bisections: the bracket ends within 4 %)."""
+    def unstable(kp):
+        dd = copy.deepcopy(d)
+        dd["control"].update(kp_per_m=kp, step_to_m=dd["initial"]["position_m"] + step, step_time_s=0.0)
+        res = simulate_axis(parse_axis(dd), duration, h)
+        bad = any(f.reason == "unstable" for f in res.failures)
+        if not bad:  # a stable run stayed in the small-signal range of the friction
+            assert np.abs(res.velocity).max() < 0.2 * dd["cylinder"]["friction_smoothing_m_s"]
+        return bad
+
+    assert not unstable(lo) and unstable(hi)
+    for _ in range(bisections):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    return lo, hi
+
+
+@pytest.mark.parametrize("viscous_only", [False, True])
+def test_printed_stability_limit_matches_a_kp_sweep_of_the_simulation(viscous_only):
+    """issue 16 item 5: the printed limit (``axis --json`` design_kp_stability_limit_per_m) is
+    within 20 % of the simulated one for the example (friction slope b + F_s/v_t = 245760 N s/m
+    at rest) and for its viscous-only variant (b = 760 N s/m). The old formula B/(m K_q) with the
+    viscous b alone gave 22.8 /m for both; the simulated limits are about 2480 /m and 35 /m.
+    The simulated limit lies between the two one-sided (extension, retraction) limits."""
+    d = _example(viscous_only=viscous_only)
+    dz = axis_design(parse_axis(d))
+    lim = dz.kp_stability_limit_per_m
+    lo, hi = _simulated_limit(d, lim / 2, lim * 2)
+    sim = math.sqrt(lo * hi)
+    ext, ret = dz.kp_stability_limit_sides_per_m
+    print(f"viscous_only={viscous_only}: printed {lim:.4g} /m (Merritt {dz.kp_stability_limit_merritt_per_m:.4g}, "
+          f"sides {ext:.4g} / {ret:.4g}), simulated in [{lo:.4g}, {hi:.4g}] /m")
+    assert sim == pytest.approx(lim, rel=0.20)
+    assert min(ext, ret) / 1.05 < sim < max(ext, ret) * 1.05
+    assert lim <= hi  # the printed limit (the lower side) is not above the simulated one
+    if viscous_only:
+        assert dz.friction_slope_n_s_m == 760.0
+        assert dz.kp_stability_limit_sliding_per_m == pytest.approx(lim, rel=1e-9)
+    else:
+        assert dz.friction_slope_n_s_m == pytest.approx(760.0 + 245.0 / 1e-3)
+        assert lim > 50 * dz.kp_stability_limit_sliding_per_m
+
+
+def test_leakage_gives_a_flow_pressure_coefficient_and_raises_the_limit():
+    """Seed 000's null leakage (4 % of Q_N) keeps every edge open at null: K_c > 0, more damping
+    (c_F adds to B/m in 2 delta_h w_h), a higher viscous-only limit than the leak-free valve's."""
+    tight = axis_design(parse_axis(_example(viscous_only=True)))
+    leaky = axis_design(parse_axis(_example(viscous_only=True, null_leakage=0.04)))
+    assert tight.flow_pressure_coefficients_m3_s_pa == (0.0, 0.0)
+    assert min(leaky.flow_pressure_coefficients_m3_s_pa) > 0
+    assert leaky.hold_damping_ratio > 1.5 * tight.hold_damping_ratio
+    assert leaky.kp_stability_limit_merritt_per_m > 1.5 * tight.kp_stability_limit_merritt_per_m
+
+
+# ---- issue 15 item 5: failed runs and the output guards --------------------------------------
+def _kp_file(tmp_path, kp, name="k.toml"):
+    f = tmp_path / name
+    f.write_text(open(EXAMPLE).read().replace("kp_per_m = 10.0", f"kp_per_m = {kp}"))
+    return f
+
+
+def test_cavitation_and_an_unstable_loop_fail_with_exit_3_and_write_the_outputs(tmp_path):
+    """kp 400 /m on the example's 20 mm step: the start at full opening pulls the piston side
+    below the vapour pressure (absolute) and the motion, fast against the friction's tanh width,
+    ends in a growing 38 Hz oscillation (above the sliding limit 33.6 /m; the small-signal limit
+    at rest is 2100 /m). Exit 3, the reasons and times printed and in the JSON, outputs written."""
+    f = _kp_file(tmp_path, 400)
+    out = tmp_path / "o.csv"
+    r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.5", "--out", str(out), "--json"])
+    assert r.exit_code == 3, r.output
+    js = json.loads(r.stdout)
+    assert js["success"] is False and js["message"].startswith("FAILED:")
+    reasons = {x["reason"]: x for x in js["failures"]}
+    assert set(reasons) == {"cavitation", "unstable"}
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    p = data[:, 3:5]
+    k = int(np.argmax(np.any(p < 2.3e3, axis=1)))  # first sample below the vapour pressure
+    assert reasons["cavitation"]["time_s"] == pytest.approx(data[k, 0], abs=1e-12)
+    assert "absolute" in reasons["cavitation"]["message"] and "0.0001 s" in reasons["cavitation"]["message"]
+    assert 0.1 < reasons["unstable"]["time_s"] < 0.5
+    assert js["written"] == [str(out)]
+    assert "FAILED" in r.stderr and "written" in r.stderr
+
+
+def test_an_unstable_loop_without_cavitation_fails(tmp_path):
+    """The viscous-only example at 1.5 x its limit with a 0.1 mm step: no cavitation, the loop
+    alone fails; at 0.7 x it passes."""
+    for factor, code in ((1.5, 3), (0.7, 0)):
+        d = _example(viscous_only=True)
+        lim = axis_design(parse_axis(d)).kp_stability_limit_per_m
+        d["control"].update(kp_per_m=factor * lim, step_to_m=0.1501)
+        res = simulate_axis(parse_axis(d), 0.4, 2e-4)
+        assert not res.cavitation.occurred
+        assert [f.reason for f in res.failures] == (["unstable"] if code else []), res.message
+        assert res.success == (code == 0)
+
+
+def test_the_example_passes():
+    res = simulate_axis(load_axis(EXAMPLE), 1.0)
+    assert res.success and res.failures == () and res.message == "ok"
+
+
+def test_cli_output_guards(tmp_path):
+    """--out may not be the input, a FIFO or a symlink (exit 2, nothing changed); a missing
+    parent directory is created; --plots naming a file is refused."""
+    import os
+    f = _kp_file(tmp_path, 10.0, "a.toml")
+    before = f.read_bytes()
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    link = tmp_path / "link.csv"
+    link.symlink_to(tmp_path / "target.csv")
+    for out, needle in ((f, "input"), (fifo, "regular file"), (link, "symbolic link")):
+        r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.05", "--out", str(out)])
+        assert r.exit_code == 2 and needle in r.output and "Traceback" not in r.output, r.output
+    r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.05", "--plots", str(f)])
+    assert r.exit_code == 2 and "not a directory" in r.output
+    assert f.read_bytes() == before and not (tmp_path / "target.csv").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.toml", "fifo", "link.csv"]
+    out = tmp_path / "new" / "dir" / "x.csv"
+    r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.05", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert out.read_text().startswith("time_s,position_m") and list(out.parent.iterdir()) == [out]

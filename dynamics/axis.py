@@ -670,6 +670,12 @@ class AxisDesign:
         may end in a sustained oscillation instead of settling (the Coulomb friction's describing
         function b + 4 F_c / (pi V) damps an oscillation of velocity amplitude V less and less as
         V grows); for a viscous-only friction both limits coincide;
+    kp_rule_of_thumb_per_m: seed 000's rule of thumb for M_r <= 1 dB (Virvalo and Mattila 2007),
+        K_P = 2 delta_n w_n / (3 K_qa), with delta_h, w_h and K_qe of the governing side: a third
+        of the Merritt limit (it ignores the spool and the sampling, so check it against
+        ``kp_stability_limit_per_m``);
+    kp_phase_lag_eq14_per_m: seed 000 Eq. 14's gain of the phase-lag P controller,
+        K_P = 1 / (K_qa 5 tau) with tau = 2 / w_n, i.e. w_h / (10 K_qe);
     kp_stability_limit_sides_per_m: (extension, retraction) limits. At a critically centred null
         the valve's gain differs between the two sides (the null pressures leave p_s - p1 and
         p2 - p_t for extension, p1 - p_t and p_s - p2 for retraction), and an oscillation about
@@ -692,6 +698,8 @@ class AxisDesign:
     kp_stability_limit_sliding_per_m: float | None
     stability_side: str
     kp_stability_limit_sides_per_m: tuple[float | None, float | None]
+    kp_rule_of_thumb_per_m: float | None
+    kp_phase_lag_eq14_per_m: float | None
 
 
 def _min_limit(values: list[float | None]) -> float | None:
@@ -725,7 +733,11 @@ def axis_design(spec: AxisSpec) -> AxisDesign:
                       kp_stability_limit_merritt_per_m=_min_limit([s.kp_limit_merritt_per_m for s in sides]),
                       kp_stability_limit_per_m=limits[i], kp_stability_limit_sliding_per_m=_min_limit(sliding),
                       stability_side="extension" if lin.direction > 0 else "retraction",
-                      kp_stability_limit_sides_per_m=(limits[0], limits[1]))
+                      kp_stability_limit_sides_per_m=(limits[0], limits[1]),
+                      kp_rule_of_thumb_per_m=(2 * lin.damping_ratio * lin.natural_frequency_rad_s
+                                              / (3 * lin.velocity_gain_m_s) if lin.velocity_gain_m_s > 0 else None),
+                      kp_phase_lag_eq14_per_m=(lin.natural_frequency_rad_s / (10 * lin.velocity_gain_m_s)
+                                               if lin.velocity_gain_m_s > 0 else None))
 
 
 # ---- model -------------------------------------------------------------------------------------

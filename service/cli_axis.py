@@ -85,6 +85,7 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
         "tracking_error_rms_m": m.tracking_error_rms_m, "final_position_m": float(res.position[-1]),
         "initial_p_piston_pa": float(res.p_piston[0]), "initial_p_rod_pa": float(res.p_rod[0]),
         "cavitation": res.cavitation.occurred, "cavitation_first_time_s": res.cavitation.first_time_s,
+        "cavitation_check_period_s": float(res.t[1] - res.t[0]) if res.n_samples > 1 else None,
         "wall_time_s": res.wall_time_s, "build_time_s": res.build_time_s,
         "design_natural_frequency_hz": dz.natural_frequency_hz,
         "design_hydraulic_stiffness_n_m": dz.hydraulic_stiffness_n_m,
@@ -98,6 +99,8 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
         "design_kp_stability_limit_sliding_per_m": dz.kp_stability_limit_sliding_per_m,
         "design_kp_stability_limit_sides_per_m": list(dz.kp_stability_limit_sides_per_m),
         "design_stability_side": dz.stability_side,
+        "design_kp_rule_of_thumb_per_m": dz.kp_rule_of_thumb_per_m,
+        "design_kp_phase_lag_eq14_per_m": dz.kp_phase_lag_eq14_per_m,
         "failures": [{"reason": f.reason, "time_s": f.time_s, "message": f.message} for f in res.failures],
     }
 

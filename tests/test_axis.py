@@ -543,6 +543,9 @@ def test_cavitation_and_an_unstable_loop_fail_with_exit_3_and_write_the_outputs(
     assert 0.1 < reasons["unstable"]["time_s"] < 0.5
     assert js["written"] == [str(out)]
     assert "FAILED" in r.stderr and "written" in r.stderr
+    assert js["cavitation_check_period_s"] == pytest.approx(1e-4)
+    r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.1"])  # text: same verdict
+    assert r.exit_code == 3 and "FAILED: cavitation" in r.stderr and "PASSED" not in r.output
 
 
 def test_an_unstable_loop_without_cavitation_fails(tmp_path):

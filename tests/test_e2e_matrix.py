@@ -238,10 +238,24 @@ def test_axis(work):
     out, plots = work / "axis.csv", work / "axis_plots"
     r = run("axis", ROOT / "examples" / "axis" / "moog_30_417.toml", "--duration", "0.5", "--out", out,
             "--plots", plots, "--json")
-    assert r.exit_code in (0, 3), r.output
+    assert r.exit_code == 0, r.output  # the example passes (no cavitation, a stable loop)
     cols, n = _csv_rows(out)
     assert cols[0].startswith("t") and n >= 0.5 / 0.002 - 1
     assert list(plots.glob("*.png"))
+    assert json.loads(r.stdout)["written"] == [str(out)] + [str(plots / f"{k}.png") for k in
+                                                            ("position", "velocity", "pressures", "spool")]
+    r = run("axis", ROOT / "examples" / "axis" / "moog_30_417.toml", "--duration", "0.1", "--sample-period", "5e-4",
+            "--out", out)
+    assert r.exit_code == 0 and _csv_rows(out)[1] in (200, 201), r.output
+    # a failed run (kp 400 /m: cavitation at the start of the 20 mm step) exits 3 and still writes
+    bad = work / "axis_kp400.toml"
+    bad.write_text((ROOT / "examples" / "axis" / "moog_30_417.toml").read_text()
+                   .replace("kp_per_m = 10.0", "kp_per_m = 400.0"))
+    out.unlink()
+    r = run("axis", bad, "--duration", "0.1", "--out", out)
+    assert r.exit_code == 3 and "FAILED: cavitation" in r.output and out.exists(), r.output
+    r = run("axis", bad, "--duration", "0.1", "--out", bad)  # the input is never an output
+    assert r.exit_code == 2 and "input" in r.output and "kp_per_m = 400.0" in bad.read_text()
 
 
 # -------------------------------------------------------------------------------- cache, version

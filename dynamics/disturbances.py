@@ -128,6 +128,29 @@ def milling_force(m: MillingForce, t: ArrayOrExpr) -> Expr:
     return ca.vertcat(fx, 0.0, fz)
 
 
+def milling_force_mean(m: MillingForce) -> np.ndarray:
+    """Mean of the cutting force over a tooth period [N] (3,) in the cutter frame: the force's
+    slowly varying part (publication I Eq. 4 averaged; what a quasi-static deflection
+    compensation offsets, planner.compensation).
+
+    Every tooth sweeps its arc of contact 0..phi_e once per revolution and z teeth pass per
+    revolution, so the mean over a tooth period 2 pi / (z w) is
+        F_mean = z / (2 pi) * integral_0^phi_e k_c a_p h(phi) (-t(phi) - k_r r(phi)) dphi
+    (the terms of :func:`milling_force`, h from :func:`chip_thickness`), integrated by adaptive
+    quadrature (scipy.integrate.quad) over the smooth integrand of one tooth.
+    """
+    from scipy.integrate import quad
+
+    def h(phi: float) -> float:
+        return max(float(chip_thickness(m, phi)), 0.0)
+
+    kc = m.k_c_pa * m.depth_m
+    pe = m.engagement_angle_rad
+    ix = quad(lambda p: -kc * h(p) * (math.cos(p) + m.radial_ratio * math.sin(p)), 0.0, pe, epsabs=0, epsrel=1e-12)[0]
+    iz = quad(lambda p: -kc * h(p) * (math.sin(p) - m.radial_ratio * math.cos(p)), 0.0, pe, epsabs=0, epsrel=1e-12)[0]
+    return m.teeth / (2.0 * math.pi) * np.array([ix, 0.0, iz])
+
+
 @dataclass(frozen=True)
 class ToolLoad:
     """What acts on the tool: an optional milling force plus a constant force and moment, all in

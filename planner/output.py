@@ -192,6 +192,8 @@ def metadata(result: PlanResult, robot: RobotDescription) -> dict:
         "plan_time_s": result.plan_time_s, "stage_times_s": asdict(result.stage_times),
         "unreachable": [{"waypoint": u.waypoint, "reason": u.reason} for u in result.unreachable],
         "carriage": carriage_metadata(result),  # pieces and relocations (planner.carriage_output)
+        # deflection compensation (planner.compensation): the model and the offsets; None without it
+        "compensation": None if result.compensation is None else result.compensation.to_dict(),
         "global_search_waypoints": [] if result.sweep is None else list(result.sweep.jumps),
         "waypoints": [{"k": k, "method": w.method.value, "status": w.status, "nit": w.nit, "index": w.index}
                       for k, w in enumerate(result.waypoint_status)],

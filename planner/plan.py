@@ -22,6 +22,7 @@ from planner.settings import PlanSettings
 from planner.carriage import carriage_reach
 from planner.result import SweepResult
 from planner.stages.anchor import resolve_anchor
+from planner.stages.compensate import compensate
 from planner.stages.pieces import (carriage_joint, carriage_result, combine, index_cost, plan_pieces, time_pieces,
                                    unreachable_everywhere)
 from planner.stages.problem import make_problem
@@ -76,13 +77,20 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
 
 
 def _smooth_time_verify(planner: Planner, problem, anchor, resolved, progress, done) -> PlanResult:
-    """Stages 3-5 of a one-piece plan."""
+    """Stages 3-5 of a one-piece plan (with the deflection compensation after the smoothing when
+    the settings ask for it: the legs re-solved at the offset poses, the serial joints kept)."""
     _stage(progress, "smoothing", 0)
     smoothed = smooth(planner, problem, resolved)
+    comp = None
+    if problem.settings.compensate is not None:
+        comp, smoothed = compensate(planner, problem, smoothed, problem.settings.compensate)
+        if not comp.success:
+            return done(PlanStatus.UNREACHABLE, f"deflection compensation: {comp.message}", anchor=anchor,
+                        sweep=resolved, smooth=smoothed, compensation=comp)
     _stage(progress, "timing", 0)
     timed = time_law(problem, smoothed)
     return _time_checked(planner, problem, timed, lambda feed: time_law(problem, smoothed, feed=feed), progress,
-                         done, anchor=anchor, sweep=resolved, smooth=smoothed)
+                         done, anchor=anchor, sweep=resolved, smooth=smoothed, compensation=comp)
 
 
 def _plan_by_reach(planner: Planner, problem, anchor, joint: int, progress, cancel, done) -> PlanResult:
@@ -108,6 +116,10 @@ def _plan_by_reach(planner: Planner, problem, anchor, joint: int, progress, canc
 def _plan_relocated(planner: Planner, problem, reach, progress, cancel, done) -> PlanResult:
     """The cut in the fewest pieces with the carriage locked, relocated between them
     (planner.stages.pieces), then timed and verified like a one-piece plan."""
+    if problem.settings.compensate is not None:
+        return done(PlanStatus.UNREACHABLE, "deflection compensation is not available for a cut in carriage pieces "
+                    "(the relocation moves at the uncompensated pose); the path needs a carriage relocation: "
+                    "plan it without --compensate or in pieces that each fit one carriage position")
     t0 = time.perf_counter()
     pw = plan_pieces(planner, problem, reach, progress, cancel)
     if not pw.success:
@@ -159,14 +171,15 @@ def _stage(progress, name: str, done: int) -> None:
 
 def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanStatus, message: str | None,
             anchor=None, sweep=None, smooth=None, timing_stage=None, tool=None, verification=None,
-            verify_s=0.0, carriage=None) -> PlanResult:
+            verify_s=0.0, carriage=None, compensation=None) -> PlanResult:
     s = problem.settings
     times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
                        verify_s=verify_s)
     res = PlanResult(success=status is PlanStatus.SUCCESS, status=status, message=message or "",
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,
-                     tool=tool, verification=verification, carriage=carriage, nfev=planner.nfev - nfev0,
+                     tool=tool, verification=verification, carriage=carriage, compensation=compensation,
+                     nfev=planner.nfev - nfev0,
                      plan_time_s=time.perf_counter() - t_start, stage_times=times)
     if message is None:
         message = (f"planned {res.path.n} waypoints; index min {res.index_min:.6g}, mean {res.index_mean:.6g}; "

@@ -199,6 +199,7 @@ class PlanResult:
     tool: ToolPoseSamples | None = field(default=None, repr=False)  # tool pose of every sample (FK)
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
     carriage: CarriageResult | None = field(default=None, repr=False)  # pieces and relocations (None: one cut)
+    compensation: object = field(default=None, repr=False)  # planner.compensation.CompensationResult or None
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0
     stage_times: StageTimes = StageTimes()

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.compensation import CompensationSpec
 from planner.evaluator import ResolutionSettings
 from stiffness.indices import DEFAULT_TOOL_LOAD
 
@@ -58,6 +59,9 @@ class PlanSettings:
     verify: bool = True  # check every sample against every limit (planner.verify); False only for studies
     stroke_margin: float | None = None  # m; None: the description's value
     singularity_margin: float = 0.2
+    # deflection compensation (planner.compensation.CompensationSpec): None = the path's poses
+    # are commanded as they are
+    compensate: CompensationSpec | None = None
     threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
 
     def resolution(self) -> ResolutionSettings:

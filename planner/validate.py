@@ -118,6 +118,7 @@ class ValidationReport:
     on_path: np.ndarray  # (K,) bool
     supply_flow: np.ndarray  # (K,) [m^3/s]
     dynamics_source: str
+    compensation_offset_max_m: float = 0.0  # largest position offset of the command from the target (plan --compensate)
 
     def to_dict(self) -> dict:
         return {"passed": self.passed, "message": self.message, "controller": self.controller,
@@ -132,7 +133,8 @@ class ValidationReport:
                 "pump_flow_m3_s": self.pump_flow_m3_s, "flow_over_pump_fraction": self.flow_over_pump_fraction,
                 "real_time_factor": self.real_time_factor, "wall_time_s": self.wall_time_s,
                 "simulated_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0,
-                "dynamics_source": self.dynamics_source, "sim_success": self.sim.success,
+                "dynamics_source": self.dynamics_source,
+                "compensation_offset_max_m": self.compensation_offset_max_m, "sim_success": self.sim.success,
                 "sim_message": self.sim.message}
 
 
@@ -178,9 +180,14 @@ def _supply_flow(plant, res: SimResult) -> np.ndarray:
 
 def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
                         settings: ValidationSettings = ValidationSettings(),
-                        progress: Callable[[int, int], None] | None = None) -> ValidationReport:
+                        progress: Callable[[int, int], None] | None = None,
+                        target_offset: np.ndarray | None = None) -> ValidationReport:
     """Simulate ``trajectory`` (full joint vector: serial joints then six legs) on ``robot`` in
-    closed loop and report tracking, tool error, valve and pressure figures (module doc)."""
+    closed loop and report tracking, tool error, valve and pressure figures (module doc).
+
+    ``target_offset`` (K_traj, 6) [m, rad, global axes]: the intended tool pose of each trajectory
+    sample is its commanded pose (FK) plus this offset (a deflection-compensated plan commands the
+    path minus the predicted deflection, planner.compensation.sample_offsets); None: zero."""
     n = robot.n_serial
     if trajectory.q.shape[1] != n + 6:
         raise InputError(f"trajectory has {trajectory.q.shape[1]} joints, robot '{robot.name}' needs {n + 6}")
@@ -226,6 +233,12 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         d = np.einsum("kij,kj->ki", C, w)
         e = e + d[:, :3]
         e_rot = e_rot + d[:, 3:]
+    off_max = 0.0
+    if target_offset is not None and K:
+        off = np.asarray(target_offset, float)[idx]
+        e = e - off[:, :3]
+        e_rot = e_rot - off[:, 3:]
+        off_max = float(np.linalg.norm(off[:, :3], axis=1).max())
     on_path = trajectory.is_kind(SegmentKind.PATH)[idx] if K else np.zeros(0, bool)
     en = np.linalg.norm(e, axis=1)
     tol_p, tol_m = settings.path_tolerance, settings.tolerance_move_m
@@ -261,7 +274,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         flow_over_pump_fraction=float(np.mean(flow > pump)) if K else 0.0,
         real_time_factor=res.real_time_factor, wall_time_s=res.wall_time_s, sim=res, t=res.t, tool_error=e,
         tool_error_rigid=e_rigid, on_path=on_path, supply_flow=flow,
-        dynamics_source=dyn.source)
+        dynamics_source=dyn.source, compensation_offset_max_m=off_max)
 
 
 def sim_csv_text(rep: ValidationReport) -> str:

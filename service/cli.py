@@ -223,6 +223,11 @@ def plan(
                                    "(see stiffplan simulate --help)."),
     disturbance: str = typer.Option("none", "--disturbance", help="Tool load of the validation: none or milling "
                                     "(publication I's cutter)."),
+    compensate: str | None = typer.Option(None, "--compensate", help="Command each tool pose offset by the "
+                                          "predicted quasi-static deflection of the feet and serial joints: "
+                                          "'milling' (the mean cutting force of publication I's cutter) or "
+                                          "'wrench:FX,FY,FZ,MX,MY,MZ' (a constant tool load in N and N m, global "
+                                          "axes, force at the TCP)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -249,7 +254,7 @@ def plan(
             length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
-            controller=controller, disturbance=disturbance,
+            controller=controller, disturbance=disturbance, compensate=compensate,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3)))
         if dry_run:
@@ -322,13 +327,18 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
             say(("note: ", "bold yellow"), f"the tool reaches {reached * 1e3:.3g} mm/s, "
                 f"{reached / feed * 100:.0f} % of the feed {feed * 1e3:g} mm/s: the joint speed, acceleration "
                 "or jerk limits bind")
+    comp = res.compensation
+    if comp is not None:
+        say(f"deflection compensation ({comp.spec.label()}): offsets max {comp.offset_max_um:.2f} um, mean "
+            f"{comp.offset_mean_um:.2f} um, max {comp.offset_max_urad:.2f} urad; {comp.message}")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
     rep = art.validation
     if rep is not None:
         verdict = ("PASSED", "bold green") if rep.passed else ("FAILED", "bold red")
         say("closed-loop validation ", verdict, f" ({rep.controller}, disturbance {rep.disturbance}): max leg error "
-            f"{rep.max_leg_error_m * 1e3:.4f} mm, max tool error {rep.max_tool_error_m * 1e3:.4f} mm (path tolerance "
+            f"{rep.max_leg_error_m * 1e3:.4f} mm, max tool error {rep.max_tool_error_m * 1e3:.4f} mm (on the path "
+            f"{rep.max_tool_error_path_m * 1e3:.4f} mm, path tolerance "
             f"{rep.tolerance_path_m * 1e3:g} mm), valve saturation {rep.valve_saturation_fraction * 100:.2f} %, "
             f"pressures {rep.p_min_pa / 1e5:.1f}..{rep.p_max_pa / 1e5:.1f} bar, {rep.real_time_factor:.1f}x real time")
         if not rep.passed:

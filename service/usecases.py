@@ -22,6 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dynamics.description import RobotDescription, load_robot, parse_robot
 from dynamics.errors import Cancelled, InputError, UnreachableError
+from planner.compensation import CompensationSpec
 from planner.paths import ToolPath, decode_text, parse_path_document, parse_path_text, read_text_file
 from planner.result import PlanResult
 from planner.settings import PlanSettings
@@ -69,6 +70,9 @@ class PlanOptions(BaseModel):
                                 "loop (planner.validate) and add the report to the outputs")
     controller: str = Field("phase-lag", description="controller of the validation (dynamics.control names)")
     disturbance: Literal["none", "milling"] = Field("none", description="tool load of the validation")
+    compensate: str | None = Field(None, description="deflection compensation (planner.compensation): 'milling' "
+                                   "(the mean cutting force of publication I's cutter) or 'wrench:FX,FY,FZ,MX,MY,MZ' "
+                                   "(a constant tool load, N and N m, global axes, force at the TCP)")
 
 
 def option_label(name: str, style: Style) -> str:
@@ -275,7 +279,9 @@ def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = 
                         anchor_restarts=options.anchor_restarts,
                         start=joint_state(options.start, option_label("start", style), robot),
                         end=joint_state(options.end, option_label("end", style), robot),
-                        locked=locked, approach=options.approach)
+                        locked=locked, approach=options.approach,
+                        compensate=None if options.compensate is None else CompensationSpec.parse(
+                            options.compensate, option_label("compensate", style)))
 
 
 def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSettings]:
@@ -433,7 +439,13 @@ def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions
             progress("validation", 0.97 + 0.02 * done / max(total, 1))
 
     settings = ValidationSettings(controller=options.controller, disturbance=options.disturbance)
-    return validate_trajectory(robot, res.trajectory, settings, progress=prog)
+    offset = None
+    if res.compensation is not None:  # the target is the path: the command plus the compensation's offset
+        from planner.compensation import sample_offsets
+        from planner.stages.timelaw import path_parameter
+        offset = sample_offsets(res.compensation, path_parameter(res.path, res.settings.angle_length),
+                                res.trajectory.s)
+    return validate_trajectory(robot, res.trajectory, settings, progress=prog, target_offset=offset)
 
 
 def summarise(res: PlanResult, robot: RobotDescription, validation: object = None) -> PlanSummary:

@@ -187,3 +187,12 @@ def test_closed_loop_short_line_within_the_machining_tolerance(robot):
         structural[comp] = float(np.linalg.norm((rep.tool_error - rep.tool_error_rigid)[settled].mean(axis=0)))
     assert late[True] < 1e-5 and late[False] > 2e-5
     assert structural[True] < 0.5e-6 and structural[False] > 15e-6
+
+
+def test_http_options_carry_the_compensation(robot):
+    from dynamics.errors import InputError
+    from service.usecases import parse_plan_options, plan_settings
+    s = plan_settings(parse_plan_options({"compensate": "wrench:1,2,3,0,0,0"}, "api"), robot, "api")
+    assert s.compensate.kind == "wrench" and s.compensate.wrench == (1, 2, 3, 0, 0, 0)
+    with pytest.raises(InputError, match=r"options\.compensate.*'drill'"):
+        plan_settings(parse_plan_options({"compensate": "drill"}, "api"), robot, "api")

@@ -38,4 +38,4 @@ def compensate(planner: Planner, problem: PlanProblem, sm: SmoothResult,
         msg = (f"waypoint {k}: the compensated pose needs leg {i + 1} at {legs[k, i]:.6f} m, outside its stroke "
                f"{leg.length_min:.6f}..{leg.length_max:.6f} m")
     res = replace(res, success=ok, message=msg, legs=legs, time_s=time.perf_counter() - t0)
-    return res, SmoothResult(q=sm.q, index=idx, legs=legs, smoothing=sm.smoothing, time_s=sm.time_s)
+    return res, replace(sm, index=idx, legs=legs)

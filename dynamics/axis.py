@@ -7,7 +7,8 @@ File format (TOML, SI units; unknown keys are rejected)::
 
     [supply]                       # pressures absolute (the vapour pressure is)
     pressure_pa = 14.1e6           # supply pressure p_s (required)
-    tank_pressure_pa = 1.0e5       # tank pressure p_t (default 0)
+    tank_pressure_pa = 1.0e5       # tank pressure p_t (default 101325: ASSUMPTION, a tank open
+                                   # to the atmosphere; 0 would be a vacuum)
     vapour_pressure_pa = 2.3e3     # cavitation threshold (default: water at 20 C); a run with a
                                    # chamber below it fails (``AxisResult.failures``)
 
@@ -111,6 +112,8 @@ Fraction = Annotated[float, Field(ge=0, lt=1)]
 # Vapour pressure of water at 20 C, absolute [Pa] (2.34 kPa in steam tables): the default
 # cavitation threshold of an axis file, whose pressures are absolute.
 WATER_VAPOUR_PRESSURE_PA = 2.3e3
+# Default tank pressure, absolute [Pa]: ASSUMPTION, a tank open to the standard atmosphere.
+ATMOSPHERE_PA = 101325.0
 
 
 class AxisSpecError(InputError):
@@ -127,7 +130,7 @@ class _MInf(BaseModel):
 
 class SupplySpec(_M):
     pressure_pa: Positive
-    tank_pressure_pa: NonNeg = 0.0
+    tank_pressure_pa: NonNeg = ATMOSPHERE_PA
     vapour_pressure_pa: float = WATER_VAPOUR_PRESSURE_PA
 
     @model_validator(mode="after")

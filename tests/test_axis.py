@@ -29,7 +29,7 @@ KV = 1.15e-4 / math.sqrt(3.5e6)  # Moog 30-417, per edge
 PS = 14e6
 M = 300.0
 BASE = {
-    "supply": {"pressure_pa": PS},
+    "supply": {"pressure_pa": PS, "tank_pressure_pa": 0.0},  # p_t = 0: the closed forms below
     "valve": {"rated_flow_m3_s": 1.15e-4, "rated_pressure_drop_pa": 3.5e6},
     "cylinder": {"piston_area_m2": A1, "rod_side_area_m2": A2, "stroke_m": 0.3,
                  "dead_volume_piston_m3": 2e-5, "dead_volume_rod_m3": 2e-5, "bulk_modulus_pa": 2.2e9,
@@ -587,3 +587,18 @@ def test_cli_output_guards(tmp_path):
     r = CliRunner().invoke(_app(), ["axis", str(f), "--duration", "0.05", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert out.read_text().startswith("time_s,position_m") and list(out.parent.iterdir()) == [out]
+
+
+def test_default_tank_is_the_atmosphere():
+    """The file's pressures are absolute: a tank left out is at 101325 Pa, not a vacuum (which
+    would put a meter-out chamber near the 2.3 kPa vapour pressure). In a steady extension the
+    rod side drains through its edge to that tank: p2 = p_t + (A2 v / (K_v u))^2."""
+    d = spec_with(control={"opening": 0.3}, initial={"position_m": 0.05})
+    d["supply"].pop("tank_pressure_pa")
+    spec = parse_axis(d)
+    assert spec.supply.tank_pressure_pa == 101325.0
+    res = simulate_axis(spec, 0.6)
+    tail = res.t > 0.4
+    v, p2 = float(np.mean(res.velocity[tail])), float(np.mean(res.p_rod[tail]))
+    assert p2 == pytest.approx(101325.0 + (A2 * v / (KV * 0.3)) ** 2, rel=2e-3)
+    assert res.success

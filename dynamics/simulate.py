@@ -55,18 +55,13 @@ if TYPE_CHECKING:
 class Wall:
     """A stiff environment (seed 001 Fig. 10, Eq. 19): the plane n . c = offset, c the platform
     centre of mass in X4; beyond it (penetration d = n . c - offset > 0) it pushes back along -n
-    with max(0, K_env d + c_env d'), never pulling.
-
-    ``damping_n_s_m`` c_env: ASSUMPTION beyond Eq. 19 (a pure spring). With the pure spring and
-    seed 001's impedance (K_des = 1e3 N/m, B_des = 20 N s/m, M_des = 100 kg: damping ratio 0.03
-    free, about 0.008 in contact) the contact is nearly lossless and the simulated platform
-    bounces off the wall instead of settling as Fig. 10 shows; a real wall dissipates at impact.
-    0 = Eq. 19 as printed."""
+    with K_env d, never pulling. A pure spring, as Eq. 19 (F_env = K_env (l_env - l)): the seed's
+    environment model has no damping, and none is added here (tests/test_davliakos.py shows what
+    the seed's impedance does against it, Fig. 10)."""
 
     normal: tuple[float, float, float]
     offset_m: float
     stiffness_n_m: float
-    damping_n_s_m: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -221,8 +216,7 @@ def _wall_wrench(plant: StewartPlant, R, p, xd):
     c_body = ca.DM(plant.model.body.com)
     rc = R @ c_body
     d = ca.dot(n, p + rc) - w.offset_m
-    dd = ca.dot(n, xd[0:3] + ca.cross(xd[3:6], rc))
-    mag = ca.if_else(d > 0, ca.fmax(w.stiffness_n_m * d + w.damping_n_s_m * dd, 0.0), 0.0)
+    mag = ca.if_else(d > 0, w.stiffness_n_m * d, 0.0)
     f = -mag * n
     return ca.vertcat(f, ca.cross(rc, f))
 
@@ -603,9 +597,7 @@ def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0) -> SimResult:
         n = np.asarray(wl.normal, float) / np.linalg.norm(wl.normal)
         rc = np.einsum("kij,j->ki", R, m.body.com)
         d = (p + rc) @ n - wl.offset_m
-        xd = X[:, sp.xd]
-        dd = (xd[:, :3] + np.cross(xd[:, 3:], rc)) @ n
-        wf = np.where(d > 0, np.maximum(wl.stiffness_n_m * d + wl.damping_n_s_m * dd, 0.0), 0.0)
+        wf = np.where(d > 0, wl.stiffness_n_m * d, 0.0)
     t = ref.t[:k] + (ref.t[1] - ref.t[0] if ref.n > 1 else 0.0)
     return SimResult(success=ok, message=msg, t=t, x=X, u=U[:, :6], u_raw=U[:, 6:12], legs=L, leg_rates=ld,
                      p1=X[:, sp.p1], p2=X[:, sp.p2], R=R, p=p, wall_force=wf, ref=ref, wall_time_s=wall,

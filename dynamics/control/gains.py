@@ -80,3 +80,100 @@ def effective_leg_masses(M_star: np.ndarray) -> np.ndarray:
 def natural_frequency(k_h: float, mass: float) -> float:
     """omega_n = sqrt(k_h / m) [rad/s] of the oil column carrying the mass."""
     return math.sqrt(k_h / mass)
+
+
+def _chamber_pressure(supply_edge: ArrayOrExpr, tank_edge: ArrayOrExpr, q: ArrayOrExpr, ps: float,
+                      pt: float) -> ArrayOrExpr:
+    """Steady pressure p [Pa] of a chamber fed by a supply edge of opening alpha and drained by a
+    tank edge of opening beta (fractions of the full opening) with the net flow q [m^3/s per K_v,
+    i.e. sqrt(Pa)] into the chamber: alpha sqrt(ps - p) - beta sqrt(p - pt) = q (orifice law of
+    seed 001 Eq. 10 on the two edges of one port). With a = sqrt(ps - p), b = sqrt(p - pt),
+    a^2 + b^2 = ps - pt, the line alpha a - beta b = q meets the circle at
+        b = (-q beta + alpha sqrt((alpha^2 + beta^2)(ps - pt) - q^2)) / (alpha^2 + beta^2),
+    p = pt + b^2 (b floored at 0: a flow the edges cannot pass leaves the chamber at tank
+    pressure). DERIVED here (the seed's Eq. 22 is its beta = 0 case)."""
+    dsum = supply_edge * supply_edge + tank_edge * tank_edge
+    rad = ca.fmax(dsum * (ps - pt) - q * q, 0.0)
+    b = ca.fmax((-q * tank_edge + supply_edge * ca.sqrt(rad)) / dsum, 0.0)
+    return pt + b * b
+
+
+def steady_command(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply, velocity: ArrayOrExpr,
+                   load_force: ArrayOrExpr, iterations: int = 8) -> ArrayOrExpr:
+    """Valve command s (fraction of the full opening, = the held command at steady state) that
+    moves the piston at ``velocity`` [m/s] against ``load_force`` [N] with the chamber pressures
+    at rest (p1' = p2' = 0), through the valve's real edges: null leakage and lap included
+    (dynamics.hydraulics.edge_openings). Seed 001 Eq. 20-25 solved without their neglect of the
+    valve leakage (Eq. 21): Q_A = A1 v, Q_B = -A2 v, A1 p1 - A2 p2 = F, each chamber pressure
+    by ``_chamber_pressure`` for a given s, and s by Newton's method on
+        g(s) = A1 p1(s) - A2 p2(s) - F = 0
+    (g increases with s), ``iterations`` steps from the leakage-free solution of Eq. 25
+    (``velocity_gain``) plus the null-leakage holding command, s kept in [-1, 1]. The cylinder's
+    internal leakage G_in is left out (ASSUMPTION: zero in the built-in robots).
+
+    Why: a leaking critically centred valve at null holds p1 = p2 = (ps + pt)/2, i.e. a force
+    (A1 - A2)(ps + pt)/2 that is not the leg's load; holding the real load takes a steady spool
+    offset that Eq. 25 (no leakage) does not give. Without it a low-gain loop drifts until
+    K_p e supplies the offset (e = s_hold / K_p: the IWR's 0.5 mm with the model-based gains).
+
+    Works on floats, numpy vectors (elementwise, returns a numpy array) and CasADi expressions."""
+    numeric = not isinstance(velocity, (ca.SX, ca.MX)) and not isinstance(load_force, (ca.SX, ca.MX))
+    if numeric:
+        vv, ff = np.broadcast_arrays(np.asarray(velocity, float), np.asarray(load_force, float))
+        out = _steady_function(cyl, valve, supply, iterations)(vv.ravel(), ff.ravel())
+        return np.asarray(out).reshape(vv.shape)
+    v = velocity
+    F = load_force
+    s = _steady_start(cyl, valve, supply, v, F)
+    g_fun = _steady_residual(cyl, valve, supply)
+    for _ in range(iterations):
+        g, dg = g_fun(s, v, F)
+        s = ca.fmin(ca.fmax(s - g / ca.fmax(dg, 1e-9), -1.0), 1.0)
+    return s
+
+
+def _steady_start(cyl, valve, supply, v, F):
+    """Leakage-free command (Eq. 25, ``velocity_gain``) plus the blocked-port holding offset of
+    the leaking bridge: with leak opening l on every edge and no port flow, the force F' = F -
+    (A1 - A2) pt is held at rho^2 = (dp A2 + F') / (dp A1 - F') (rho = (s + l) / l for s >= 0,
+    l / (l - s) for s < 0, dp = ps - pt)."""
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    ps, pt = supply.pressure_pa, supply.tank_pressure_pa
+    dp = ps - pt
+    s_v = ca.if_else(v >= 0, v / velocity_gain(cyl, valve, supply, F, True),
+                     v / velocity_gain(cyl, valve, supply, F, False))
+    leak = 0.5 * valve.leakage
+    if leak <= 0:
+        return s_v
+    Fp = F - (A1 - A2) * pt
+    rho = ca.sqrt(ca.fmax(dp * A2 + Fp, 1.0) / ca.fmax(dp * A1 - Fp, 1.0))
+    s_h = ca.if_else(rho >= 1, leak * (rho - 1), leak * (1 - 1 / rho))
+    return s_v + s_h
+
+
+def _steady_residual(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply) -> ca.Function:
+    """g(s, v, F) and dg/ds (elementwise on column vectors) of ``steady_command``."""
+    from dynamics.hydraulics.valve import edge_openings
+    key = (cyl, valve, supply)
+    hit = _RESIDUALS.get(key)
+    if hit is not None:
+        return hit
+    A1, A2 = cyl.piston_area_m2, cyl.rod_side_area_m2
+    ps, pt = supply.pressure_pa, supply.tank_pressure_pa
+    s, v, F = ca.SX.sym("s"), ca.SX.sym("v"), ca.SX.sym("F")
+    a_pa, a_at, a_pb, a_bt = edge_openings(valve, s)
+    p1 = _chamber_pressure(a_pa, a_at, A1 * v / valve.kv, ps, pt)
+    p2 = _chamber_pressure(a_pb, a_bt, -A2 * v / valve.kv, ps, pt)
+    g = A1 * p1 - A2 * p2 - F
+    fun = ca.Function("steady_residual", [s, v, F], [g, ca.jacobian(g, s)])
+    _RESIDUALS[key] = fun
+    return fun
+
+
+_RESIDUALS: dict = {}
+
+
+def _steady_function(cyl, valve, supply, iterations):
+    s, v = ca.SX.sym("v", 1), ca.SX.sym("F", 1)
+    f = ca.Function("steady_command", [s, v], [steady_command(cyl, valve, supply, s, v, iterations)])
+    return lambda vv, ff: np.array([float(f(a, b)) for a, b in zip(vv, ff)])

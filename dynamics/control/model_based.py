@@ -33,13 +33,30 @@ import casadi as ca
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import velocity_gain
+from dynamics.control.gains import kp_rule_of_thumb, steady_command, velocity_gain
+from dynamics.control.linear import estimate_leg_plant
 from dynamics.hydraulics import friction_force
 from dynamics.mechanics.stewart_dynamics import inverse_dynamics_legs, leg_acceleration_bias, leg_kinematics
 
 if TYPE_CHECKING:
     from dynamics.control.base import _View
     from dynamics.expr import Expr
+    from dynamics.mechanics.stewart_dynamics import StewartModel
+
+
+def commanded_legs(model: StewartModel, r: _View) -> tuple[Expr, Expr, Expr, Expr]:
+    """The leg commands of the desired platform motion by the controller's own inverse kinematics
+    (seed 001 section 3.1: "to compute desired actuator length trajectories from desired
+    Cartesian trajectories of the moving platform, the feedforward controller uses the mechanism
+    inverse kinematics", Appendix C Eq. C1, and Eq. A1): l_d = |p + R b - a|, l'_d = J x'_d,
+    l''_d = J x''_d + J' x'_d, all on the controller's model (joint locations a, b). With the
+    plant's own model these are the reference's legs (to the forward-kinematics tolerance); with
+    wrong joint locations (Fig. 12) the legs are computed from the wrong locations. Returns
+    (l_d, l'_d, l''_d, J) (6,), (6,), (6,), (6, 6)."""
+    L, _, _, J = leg_kinematics(model, r.R, r.p)
+    ld = J @ r.xd
+    ldd = J @ r.xdd + leg_acceleration_bias(model, r.R, r.p, r.xd)
+    return L, ld, ldd, J
 
 
 class ModelBasedController(Controller):
@@ -63,9 +80,12 @@ class ModelBasedController(Controller):
         return (12 if self.impedance is not None else 0) + (6 if self.load_force == "measured" else 0)
 
     def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
-        r = reference_view(np.asarray(ref0, float))
         m = measurement_view(np.asarray(meas0, float))
-        z = [np.concatenate([r.l, r.ld])] if self.impedance is not None else []
+        if self.impedance is not None:
+            l0, ld0, _, _ = commanded_legs(ctx.model, reference_view(ca.DM(np.asarray(ref0, float))))
+            z = [np.concatenate([np.asarray(l0).ravel(), np.asarray(ld0).ravel()])]
+        else:
+            z = []
         if self.load_force == "measured":
             z.append(ctx.cylinder.piston_area_m2 * m.p1 - ctx.cylinder.rod_side_area_m2 * m.p2)
         return np.concatenate(z) if z else np.zeros(0)
@@ -83,19 +103,19 @@ class ModelBasedController(Controller):
         m, r = measurement_view(meas), reference_view(ref)
         T = ctx.period
         ni = 12 if self.impedance is not None else 0
+        l_d, ld_d, ldd_d, J = commanded_legs(ctx.model, r)
         if self.impedance is not None:
             Md, Bd, Kd = self.impedance
-            _, _, _, J = leg_kinematics(ctx.model, r.R, r.p)
             F_env = ca.solve(J.T, m.w_env)
             le, led = z[0:6], z[6:12]
-            ledd = r.ldd + (Bd * (r.ld - led) + Kd * (r.l - le) + F_env) / Md
+            ledd = ldd_d + (Bd * (ld_d - led) + Kd * (l_d - le) + F_env) / Md
             led_n = led + T * ledd
             le_n = le + T * led_n
             z_next = ca.vertcat(le_n, led_n)
             # the filter's value at this sample drives the loop (no extra delay)
             le, led = le_n, led_n
         else:
-            le, led, ledd = r.l, r.ld, r.ldd
+            le, led, ledd = l_d, ld_d, ldd_d
             z_next = ca.DM.zeros(0)
         u = (self.kv * (led - m.ld) + self.kp * (le - m.l)) * (self.current_unit / ctx.valve.rated_current_a)
         if self.load_force == "measured":
@@ -106,12 +126,49 @@ class ModelBasedController(Controller):
         if self.feedforward:
             F = Fm if self.load_force == "measured" else self.feedforward_force(ctx, r, led, ledd, m)
             cyl, valve, supply = ctx.cylinder, ctx.valve, ctx.supply
-            k_out = velocity_gain(cyl, valve, supply, F, True)
-            k_in = velocity_gain(cyl, valve, supply, F, False)
-            u = u + ca.if_else(led >= 0, led / k_out, led / k_in)
+            if self.load_force == "model" and (valve.leakage > 0 or valve.underlap > 0):
+                # the valve's leakage (or underlap) edges kept: Eq. 20-25 solved by Newton
+                u = u + steady_command(cyl, valve, supply, led, F)
+            else:
+                k_out = velocity_gain(cyl, valve, supply, F, True)
+                k_in = velocity_gain(cyl, valve, supply, F, False)
+                u = u + ca.if_else(led >= 0, led / k_out, led / k_in)
         return u, z_next
 
 
 def pd_controller(kp: float = 100 * math.pi ** 2, kv: float = 20 * math.pi) -> ModelBasedController:
     """The PD of seed 001 Fig. 11-12 (K_p = 100 pi^2, K_v = 20 pi, Eq. 28 alone, no feedforward)."""
     return ModelBasedController(kp=kp, kv=kv, impedance=None, feedforward=False, name="pd")
+
+
+def settling_gain(k_qa: float, kv_unit: float, settling_time_s: float = 1.0) -> float:
+    """Position gain K_p [1/m of unit command] of Eq. 28 for seed 001 section 4's design target, a
+    settling time t_s (2 %) of ``settling_time_s``, on a valve-controlled leg (a velocity source,
+    l' = K_qa u) with the velocity gain K_v (``kv_unit`` [s/m of unit command]) and an exact
+    feedforward: the error obeys e' = -K_qa (K_v e' + K_p e), a first-order lag of time constant
+    tau = (1 + K_qa K_v) / (K_qa K_p), and t_s = 4 tau gives
+        K_p = 4 (1 + K_qa K_v) / (K_qa t_s).
+    DERIVED here: the seed's own numbers (K_p = 4 pi^2, K_v = 4 pi) are omega^2 and 2 zeta omega of
+    a double integrator (an actuator that sets acceleration, which a valve does not)."""
+    return 4.0 * (1.0 + k_qa * kv_unit) / (k_qa * settling_time_s)
+
+
+def model_based_controller(ctx: ControlContext, ref0: np.ndarray, settling_time_s: float = 1.0,
+                           damping: float = 0.05) -> ModelBasedController:
+    """The ``model-based`` controller of ``stiffplan simulate``: Eq. 18-29 with the seed's K_v
+    (4 pi mA s/m) and K_p designed for the plant at hand by ``settling_gain`` (t_s = 1 s, the
+    seed's target) from the mean leg velocity gain K_qa at the start pose, capped at seed 000's
+    rule of thumb 2 delta_n omega_n / (3 K_qa) (``p_controller``'s gain, a resonance margin).
+
+    Why not the seed's K_p = 4 pi^2 mA/m: on the IWR (10 mA valve, K_qa about 0.09 m/s) it gives a
+    loop time constant of about 3 s, so any feedforward error of 1e-4 of the rated current leaves
+    25 um of leg error for seconds (issue 15: the legs drifted 0.5 mm on the example's slow line).
+    The seed's literal gains stay the default of ``ModelBasedController`` (its Fig. 10-13 cases)."""
+    est = estimate_leg_plant(ctx, ref0, damping)
+    k_qa = float(np.mean(np.concatenate([est.k_qa_out, est.k_qa_in])))
+    base = ModelBasedController()
+    to_unit = base.current_unit / ctx.valve.rated_current_a
+    kp_unit = settling_gain(k_qa, base.kv * to_unit, settling_time_s)
+    cap = float(np.min(kp_rule_of_thumb(est.damping, est.omega_n[0], np.maximum(est.k_qa_out, est.k_qa_in))))
+    kp_unit = min(kp_unit, cap)
+    return ModelBasedController(kp=kp_unit / to_unit, kv=base.kv)

@@ -11,7 +11,7 @@ from dynamics.control.base import ControlContext, Controller
 from dynamics.control.decoupled import decoupled_controller
 from dynamics.control.force_rejection import ForceRejection
 from dynamics.control.linear import p_controller, phase_lag_controller
-from dynamics.control.model_based import ModelBasedController, pd_controller
+from dynamics.control.model_based import model_based_controller, pd_controller
 from dynamics.disturbances import ToolLoad
 from dynamics.errors import InputError
 
@@ -20,8 +20,8 @@ CONTROLLERS = {
     "phase-lag": "phase-lag P + velocity feedforward, seed 000 Eq. 14",
     "acc-fb": "phase-lag P + velocity feedforward + acceleration feedback, seed 000 Eq. 19",
     "decoupled": "modal decoupling: phase-lag P per oil-column mode, seed 000 Eq. 10-18 generalised",
-    "model-based": "model-based feedforward + PD, seed 001 Eq. 20-29",
-    "pd": "PD of seed 001 Fig. 11 (K_p = 100 pi^2, K_v = 20 pi mA/m)",
+    "model-based": "model-based feedforward + PD, seed 001 Eq. 20-29 (K_p for a 1 s settling time on the plant)",
+    "pd": "PD of seed 001 Fig. 11 (K_p = 100 pi^2, K_v = 20 pi mA/m), no feedforward: a comparison, it lags on a path",
 }
 
 
@@ -51,7 +51,7 @@ def make_controller(name: str, ctx: ControlContext, ref0: np.ndarray, load_model
     elif base == "decoupled":
         c = decoupled_controller(ctx, ref0)
     elif base == "model-based":
-        c = ModelBasedController()
+        c = model_based_controller(ctx, ref0)
     else:
         c = pd_controller()
     if suffix == "ff":

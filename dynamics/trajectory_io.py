@@ -23,6 +23,13 @@ from dynamics.errors import InputError
 from dynamics.trajectory import SegmentKind, Trajectory
 
 
+# The deflection compensation's offset of each sample (planner.compensation: the path pose minus the
+# commanded pose; position [m], rotation vector [rad], global axes), written by ``plan --compensate``:
+# the intended tool pose of a sample is its commanded pose (FK) plus this offset.
+COMPENSATION_COLUMNS = ("comp_offset_x_m", "comp_offset_y_m", "comp_offset_z_m", "comp_offset_rx_rad",
+                        "comp_offset_ry_rad", "comp_offset_rz_rad")
+
+
 class TrajectoryFileError(InputError):
     """A trajectory file that cannot be read; the message names the file, line and column."""
 
@@ -131,6 +138,28 @@ def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: l
     return Trajectory(dt=dt, duration=float(t[-1] - t[0]), t=t - t[0], q=q, qd=qd, qdd=qdd, segment=seg, s=s, sd=sd,
                       sdd=sdd, segment_durations=durations, segment_kinds=tuple(seg_kinds),
                       joint_names=tuple(joint_names))
+
+
+def read_compensation_offsets(path: str | Path) -> np.ndarray | None:
+    """(K, 6) the :data:`COMPENSATION_COLUMNS` of a trajectory CSV (one row per sample, as
+    :func:`read_trajectory_csv` reads it, which must have accepted the file), or None when the file
+    has none of them; a file with only some of them is refused (TrajectoryFileError)."""
+    src = str(path)
+    lines = [ln for ln in Path(path).read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    header = [h.strip() for h in next(csv.reader([lines[0]]))]
+    have = [c for c in COMPENSATION_COLUMNS if c in header]
+    if not have:
+        return None
+    if len(have) != len(COMPENSATION_COLUMNS):
+        missing = [c for c in COMPENSATION_COLUMNS if c not in header]
+        raise TrajectoryFileError(f"{src}: compensation columns incomplete, missing {', '.join(missing)}",
+                                  source=src, field=missing[0])
+    idx = [header.index(c) for c in COMPENSATION_COLUMNS]
+    rows = [next(csv.reader([ln])) for ln in lines[1:]]
+    out = np.array([[float(r[i]) if r[i].strip() not in ("", "nan", "NaN") else 0.0 for i in idx] for r in rows])
+    if not np.all(np.isfinite(out)):
+        raise TrajectoryFileError(f"{src}: a compensation offset is not finite", source=src)
+    return out
 
 
 def _is_float(c: str) -> bool:

@@ -61,6 +61,11 @@ def trajectory_column_list(result: PlanResult, robot: RobotDescription) -> tuple
                "feed_m_s"] + names + rates + accels + ["index"] + [f"leg{i + 1}_margin_m" for i in range(6)])
     blocks = [tr.t, tr.segment, tr.s, tool.positions, matrix_to_rpy(tool.rotations), speed, feed,
               tr.q, tr.qd, tr.qdd, idx, margin]
+    if result.compensation is not None:  # plan --compensate: the offset of each sample (path minus command)
+        from dynamics.trajectory_io import COMPENSATION_COLUMNS
+        from planner.compensation import sample_offsets
+        header += list(COMPENSATION_COLUMNS)
+        blocks.append(sample_offsets(result.compensation, sigma_wp, tr.s))
     columns = [c for b in blocks for c in (np.asarray(b, dtype=float).T if np.ndim(b) == 2 else [b])]
     return header, columns
 

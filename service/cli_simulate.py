@@ -56,7 +56,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dynamics.description import load_robot
-    from dynamics.trajectory_io import read_trajectory_csv
+    from dynamics.trajectory_io import read_compensation_offsets, read_trajectory_csv
     from planner.validate import (ValidationSettings, render_validation_plots, sim_csv_text,
                                   validate_trajectory, validation_json_text)
     from service.usecases import output_paths
@@ -71,6 +71,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     rb = load_robot(robot)
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
     traj = read_trajectory_csv(trajectory, rb.full_joint_names, types)
+    offset = read_compensation_offsets(trajectory)  # a compensated plan: judged against its path
     settings = ValidationSettings(controller=controller, disturbance=disturbance)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
                   TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
@@ -79,7 +80,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
         def progress(done, total):
             bar.update(task, completed=done, total=total)
 
-        rep = validate_trajectory(rb, traj, settings, progress=progress)
+        rep = validate_trajectory(rb, traj, settings, progress=progress, target_offset=offset)
     files: dict[Path, bytes] = {}  # every output together or none (service.writers)
     if out_csv is not None:
         files[csv_path] = sim_csv_text(rep).encode()

@@ -196,3 +196,24 @@ def test_http_options_carry_the_compensation(robot):
     assert s.compensate.kind == "wrench" and s.compensate.wrench == (1, 2, 3, 0, 0, 0)
     with pytest.raises(InputError, match=r"options\.compensate.*'drill'"):
         plan_settings(parse_plan_options({"compensate": "drill"}, "api"), robot, "api")
+
+
+def test_csv_carries_the_offsets_and_simulate_judges_against_the_path(tmp_path):
+    """The CSV of a compensated plan has its offsets per sample; ``simulate`` reads them and takes
+    the tool error against the path (the command plus the offset), as ``plan --validate`` does."""
+    from dynamics.trajectory_io import COMPENSATION_COLUMNS, read_compensation_offsets
+    path = tmp_path / "short.csv"
+    path.write_bytes(SHORT)
+    out = tmp_path / "t.csv"
+    r = CliRunner().invoke(app, ["plan", str(path), "--spacing", "3", "--no-approach", "--compensate", "milling",
+                                 "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(out.with_suffix(".json").read_text())
+    assert out.read_text().splitlines()[0].split(",")[-6:] == list(COMPENSATION_COLUMNS)
+    off = read_compensation_offsets(out)
+    norm = np.linalg.norm(off[:, :3], axis=1)
+    assert abs(norm.max() * 1e6 - doc["compensation"]["offset_max_um"]) < 1e-3
+    r = CliRunner().invoke(app, ["simulate", str(out), "--disturbance", "milling", "--json"])
+    assert r.exit_code in (0, 3), r.output
+    rep = json.loads(r.output.strip().splitlines()[-1])
+    assert abs(rep["compensation_offset_max_m"] - norm.max()) < 1e-9

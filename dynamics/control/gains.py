@@ -174,6 +174,10 @@ _RESIDUALS: dict = {}
 
 
 def _steady_function(cyl, valve, supply, iterations):
-    s, v = ca.SX.sym("v", 1), ca.SX.sym("F", 1)
-    f = ca.Function("steady_command", [s, v], [steady_command(cyl, valve, supply, s, v, iterations)])
-    return lambda vv, ff: np.array([float(f(a, b)) for a, b in zip(vv, ff)])
+    """``steady_command`` on numpy vectors (v, F) -> s: one SX Function mapped over them."""
+    v, F = ca.SX.sym("v"), ca.SX.sym("F")
+    f = ca.Function("steady_command", [v, F], [steady_command(cyl, valve, supply, v, F, iterations)])
+
+    def run(vv: np.ndarray, ff: np.ndarray) -> np.ndarray:
+        return np.asarray(f.map(len(vv))(vv[None, :], ff[None, :])).ravel() if len(vv) else np.zeros(0)
+    return run

@@ -1,5 +1,9 @@
 """Model-based feedforward + PD control with an impedance filter (seed 001 section 3).
 
+Leg commands (``commanded_legs``): from the desired platform pose and twist of the reference by
+the controller's own inverse kinematics (Eq. C1, A1), so that an error in the joint locations of
+its model (Fig. 12) gives wrong leg commands, as on a real machine.
+
 Impedance filter (Eq. 18-19), per leg, discretised with semi-implicit Euler at the period T:
     M_des (l''_e - l''_d) + B_des (l'_e - l'_d) + K_des (l_e - l_d) = F_env,
 F_env the measured environment wrench mapped to the legs, J^-T w_env (Eq. 19's K_env (l_env -
@@ -12,6 +16,13 @@ simplification M(Theta_d) ~ M(Theta): no forward kinematics in the loop), and th
 that delivers l'_e against F_p through a critically centred valve without leakage:
     u_ff = l'_e / K_qa(F_p)   (Eq. 25-26 with the linear valve opening C_G = K_v u, i.e. the
     K_1,main branch with K_0,main = 0; retraction derived again, see control.gains).
+A valve with null leakage (or underlap) gets the steady command of its real edges instead,
+control.gains.steady_command (Eq. 20-25 without the neglect of the leakage, Eq. 21): the
+leakage-free u_ff has no term that holds a load at rest, and a leaking bridge at null holds
+(A1 - A2)(ps + pt)/2, not the load (on the IWR the legs drifted 0.5 mm by it). With
+``load_force="measured"`` the leakage-free form is kept (ASSUMPTION: a holding term computed from
+the measured force would feed the pressures back on themselves; the seed-001 robot's valve has no
+leakage).
 ``load_force="measured"`` takes F_p from the measured chamber pressures, A1 p1 - A2 p2
 (Eq. 9c), low-pass filtered (first order, ``load_filter_hz``, default 5 Hz; ASSUMPTION: the seed
 names the pressure sensors but not their filtering), instead: the controller then needs the
@@ -22,7 +33,9 @@ Gains: seed 001 section 4, K_p = 4 pi^2, K_v = 4 pi (printed in A/m and A s/m) a
 K_p = 100 pi^2, K_v = 20 pi. ASSUMPTION: read as mA/m and mA s/m (``current_unit`` = 1e-3 A):
 taken literally in A/m a 1 mm error would ask for 40 mA, beyond any servovalve coil rating
 (the seed's Table 1 valve data are unreadable); the current is divided by the valve's rated
-current to give the command.
+current to give the command. These literal gains are ``ModelBasedController``'s defaults (the
+seed-001 cases); ``model_based_controller`` (the ``model-based`` of the CLI) designs K_p for the
+seed's 1 s settling time on the plant at hand (``settling_gain``).
 """
 from __future__ import annotations
 

@@ -20,6 +20,7 @@ from pydantic import Field, PrivateAttr, ValidationError
 
 from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
+from dynamics.hydraulics.supply import ATMOSPHERE_PA
 from dynamics.kinematics import build_model, serial_fk
 from dynamics.mechanics.rigid_body import RigidBody, combine
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
@@ -52,6 +53,8 @@ class FrictionSpec(_M):
     viscous_n_s_m: NonNeg
     coulomb_n: NonNeg
     static_n: NonNeg
+    stribeck_velocity_m_s: Positive = 0.01  # v_s, dynamics.hydraulics.Friction
+    smoothing_velocity_m_s: Positive = 1.0e-3  # v_t, the tanh width of the regularised sign
 
 
 class PumpSpec(_M):
@@ -109,13 +112,16 @@ def iwr_plant(robot: RobotDescription, dyn: PlatformDynamics, payload: RigidBody
     tool = robot.tool
     model = StewartModel(a=st.a, b=st.b, body=body, tool=np.asarray(tool.origin, float))
     fr = dyn.friction
-    cyl = HydraulicCylinder.from_description(st.leg, friction=Friction(viscous_n_s_m=fr.viscous_n_s_m,
-                                                                        coulomb_n=fr.coulomb_n, static_n=fr.static_n))
+    cyl = HydraulicCylinder.from_description(st.leg, friction=Friction(
+        viscous_n_s_m=fr.viscous_n_s_m, coulomb_n=fr.coulomb_n, static_n=fr.static_n,
+        stribeck_velocity_m_s=fr.stribeck_velocity_m_s, smoothing_velocity_m_s=fr.smoothing_velocity_m_s))
     hv, vd = robot.hydraulics.valve, dyn.valve
     valve = ServoValve(rated_flow_m3_s=hv.rated_flow, rated_pressure_drop_pa=hv.rated_drop_per_notch,
                        spool_frequency_hz=vd.spool_frequency_hz, spool_damping=vd.spool_damping,
                        leakage=vd.null_leakage, rated_current_a=vd.rated_current_a)
-    supply = Supply(robot.hydraulics.supply_pressure, robot.hydraulics.tank_pressure)
+    # ASSUMPTION: the description's pressures are gauge (tank 0 = an open tank at the standard
+    # atmosphere), so cavitation is judged at p + 101.325 kPa against water's vapour pressure
+    supply = Supply(robot.hydraulics.supply_pressure, robot.hydraulics.tank_pressure, datum_pa=ATMOSPHERE_PA)
     return StewartPlant(model=model, cylinder=cyl, valve=valve, supply=supply, length_min=st.leg.length_min,
                         tool_rotation=rpy_to_matrix(tool.rpy), spool_dynamics=spool_dynamics)
 

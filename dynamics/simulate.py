@@ -39,7 +39,8 @@ import numpy as np
 from dynamics.control.base import (REF_N, REF_INDEX, ControlContext, Controller)
 from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench_x4
 from dynamics.errors import SolverError
-from dynamics.hydraulics import HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, valve_flows
+from dynamics.hydraulics import (HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, spool_rhs,
+                                 valve_flows)
 from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
                                                  quat_rate, quat_to_matrix, inverse_dynamics_legs)
 from dynamics.stewart import forward_kinematics, inverse_kinematics, kinematic_jacobian
@@ -86,25 +87,75 @@ class StewartPlant:
                               tool_rotation=self.tool_rotation)
 
 
+INTEGRATORS = ("trapezoid", "cvodes")
+
+
 @dataclass(frozen=True)
 class SimSettings:
-    """period [s] control period; substeps per period of the implicit trapezoid; Newton
-    iterations; jit (compile with gcc); chunk [periods per compiled call]; jacobian: where the
-    simplified Newton matrix is refreshed ("period": every period inside the graph; "chunk":
-    once per chunk, computed numerically and held, the whole period then one SX function)."""
+    """How the closed loop is integrated.
+
+    period [s] control period; integrator: "trapezoid" (the fixed-step implicit trapezoid of
+    ``trapezoid_period``, the default) or "cvodes" (SUNDIALS CVODES, variable-order BDF with
+    error control, restarted every period: the reference); substeps per period (trapezoid: its
+    steps; cvodes: the output points per period at which the chamber pressures are sampled for
+    the cavitation check, the state itself is error-controlled); Newton iterations (trapezoid);
+    reltol, abstol: CVODES tolerances (abstol acts on every state in SI units: m, m/s, Pa);
+    jit (compile the trapezoid with gcc); chunk [periods per compiled call]; jacobian: where the
+    trapezoid's simplified Newton matrix is refreshed ("period": every period inside the graph;
+    "chunk": once per chunk, computed numerically and held, the whole period then one SX
+    function)."""
 
     period: float = 0.002
-    substeps: int = 4
+    substeps: int = 8
     newton_iterations: int = 2
     jit: bool = False
     chunk: int = 250
-    jacobian: str = "chunk"  # "chunk": Newton matrix per chunk (held); "period": per period (in the graph)
+    jacobian: str = "period"  # "period": Newton matrix per period (in the graph); "chunk": per chunk (held)
+    integrator: str = "trapezoid"
+    reltol: float = 1e-8
+    abstol: float = 1e-10
 
     def __post_init__(self):
         if self.jacobian not in ("chunk", "period"):
             raise ValueError(f"SimSettings.jacobian must be 'chunk' or 'period', got {self.jacobian!r}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"SimSettings.integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
         if self.substeps < 1 or self.newton_iterations < 1 or self.chunk < 1 or not self.period > 0:
             raise ValueError("SimSettings needs period > 0 and substeps, newton_iterations, chunk >= 1")
+        if not (0 < self.reltol < 1 and 0 < self.abstol < 1):
+            raise ValueError(f"SimSettings needs 0 < reltol, abstol < 1, got {self.reltol!r}, {self.abstol!r}")
+
+    @property
+    def step_s(self) -> float:
+        """The trapezoid's fixed step h = period / substeps [s]."""
+        return self.period / self.substeps
+
+    def to_dict(self) -> dict:
+        """The settings that determine the result (for the report / JSON)."""
+        d = {"integrator": self.integrator, "period_s": self.period, "substeps": self.substeps}
+        if self.integrator == "cvodes":
+            d.update(reltol=self.reltol, abstol=self.abstol)
+        else:
+            d.update(step_s=self.step_s, newton_iterations=self.newton_iterations, newton_matrix=self.jacobian,
+                     jit=self.jit)
+        return d
+
+
+MAX_SUBSTEPS = 1024
+
+
+def sim_settings(integrator: str = "trapezoid", substeps: int | None = None, prefix: str = "--") -> SimSettings:
+    """The settings of a named integrator as the front ends offer it (``--integrator``,
+    ``--substeps``: None = the default, 8 for both). InputError naming the option (``prefix`` +
+    name) and the allowed values for a bad one."""
+    from dynamics.errors import InputError
+    if integrator not in INTEGRATORS:
+        raise InputError(f"{prefix}integrator: {integrator!r} is not an integrator; allowed: {', '.join(INTEGRATORS)}",
+                         field=f"{prefix}integrator")
+    if substeps is not None and not (isinstance(substeps, int) and 1 <= substeps <= MAX_SUBSTEPS):
+        raise InputError(f"{prefix}substeps: {substeps!r} must be an integer in 1..{MAX_SUBSTEPS}",
+                         field=f"{prefix}substeps")
+    return SimSettings(integrator=integrator, **({} if substeps is None else {"substeps": substeps}))
 
 
 @dataclass(frozen=True, eq=False)
@@ -297,7 +348,9 @@ class SimResult:
     u_raw (K, 6) before saturation; legs (K, 6) [m], leg_rates (K, 6); p1, p2 (K, 6) [Pa];
     R (K, 3, 3), p (K, 3) platform poses; ref the reference; wall_force (K,) [N] magnitude of
     the wall force; success/message; wall_time_s [s] of the run; real_time_factor = simulated /
-    wall time.
+    wall time; p_step_min (K, 12) [Pa] the lowest p1 (6), p2 (6) over every integration step of
+    each period (trapezoid: its substeps; cvodes: ``substeps`` output points), for the
+    cavitation check between the samples; settings: how it was integrated.
     """
 
     success: bool
@@ -317,6 +370,8 @@ class SimResult:
     wall_time_s: float
     controller: str
     build_time_s: float = 0.0  # of wall_time_s: building (and jit-compiling) the loop
+    p_step_min: np.ndarray | None = None  # (K, 12) [Pa] min of p1 (6), p2 (6) over each period's steps
+    settings: SimSettings | None = None
 
     @property
     def real_time_factor(self) -> float:
@@ -351,13 +406,15 @@ def _rhs_and_jacobian(rhs: ca.Function, opts: dict | None = None) -> tuple[ca.Fu
 
 
 def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations: int, jit: bool = False,
-                     spool: tuple[np.ndarray, np.ndarray] | None = None) -> ca.Function:
+                     spool: tuple[np.ndarray, np.ndarray] | None = None, track: slice | None = None) -> ca.Function:
     """One period of the implicit trapezoid x_{k+1} = x_k + h/2 (f(x_k, u_k) + f(x_{k+1}, u_{k+1})),
     h = period / substeps: ``step(x, y, c, g) -> (x_next, y_next)`` with x the core state, y the
     six spools' [s (6); s' (6)] (empty without spool dynamics), c the held valve command (6) and
-    g the held gravity (3). The spools follow the exact discretisation ``spool`` = (Phi, Gam) of
-    their linear dynamics (without: the opening equals c), so u_k = [s(t_k); g] is known at every
-    substep and the implicit part keeps only the 26 core states.
+    g the held gravity (3); a third output, the minimum of x[track] over the substeps (see
+    ``_trapezoid_substeps``; empty without ``track``). The spools follow the exact discretisation
+    ``spool`` = (Phi, Gam) of their linear dynamics (without: the opening equals c), so
+    u_k = [s(t_k); g] is known at every substep and the implicit part keeps only the 26 core
+    states.
 
     Newton is simplified: its matrix W = I - h/2 df/dx(x_0, u_0) is taken at the period's start
     and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
@@ -374,9 +431,9 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     ys, openings = _spool_openings(spool, y0, c, substeps)
     W = ca.MX.eye(nx) - 0.5 * h * jac(x0, ca.vertcat(openings[0], g))
     Winv = ca.solve(W, ca.MX.eye(nx), "lapacklu")
-    xk = _trapezoid_substeps(f, x0, openings, g, Winv, h, iterations)
+    xk, low = _trapezoid_substeps(f, x0, openings, g, Winv, h, iterations, track)
     yf = ys[-1] if spool is not None else ca.MX.zeros(0)
-    return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf])
+    return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf, low])
 
 
 def _spool_openings(spool: tuple[np.ndarray, np.ndarray] | None, y0: Expr, c: Expr,
@@ -396,11 +453,14 @@ def _spool_openings(spool: tuple[np.ndarray, np.ndarray] | None, y0: Expr, c: Ex
 
 
 def _trapezoid_substeps(f: ca.Function, x0: Expr, openings: list, g: Expr, Winv: Expr, h: float,
-                        iterations: int) -> Expr:
+                        iterations: int, track: slice | None = None) -> tuple[Expr, Expr]:
     """The implicit trapezoid over the substeps with the simplified Newton matrix inverse Winv:
-    first iterate x_k + Winv h f(x_k, u_k), then x <- x - Winv (x - x_k - h/2 (f_k + f(x)))."""
+    first iterate x_k + Winv h f(x_k, u_k), then x <- x - Winv (x - x_k - h/2 (f_k + f(x))).
+    Returns (x at the period's end, the elementwise minimum of x[track] over the substeps' end
+    points: the chamber pressures for the cavitation check on every step; empty without track)."""
     xk = x0
     fk = f(xk, ca.vertcat(openings[0], g))
+    low = None
     for k in range(len(openings) - 1):
         un = ca.vertcat(openings[k + 1], g)
         xn = xk + Winv @ (h * fk)
@@ -409,15 +469,18 @@ def _trapezoid_substeps(f: ca.Function, x0: Expr, openings: list, g: Expr, Winv:
             xn = xn - Winv @ (xn - xk - 0.5 * h * (fk + fn))
             fn = f(xn, un)
         xk, fk = xn, fn
-    return xk
+        if track is not None:
+            low = xk[track] if low is None else ca.fmin(low, xk[track])
+    return xk, (low if low is not None else ca.DM.zeros(0))
 
 
 def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iterations: int,
-                            spool: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[ca.Function, ca.Function]:
+                            spool: tuple[np.ndarray, np.ndarray] | None = None,
+                            track: slice | None = None) -> tuple[ca.Function, ca.Function]:
     """As ``trapezoid_period`` but with the Newton matrix's inverse given from outside, Winv
     (nx x nx) = (I - h/2 df/dx)^-1 evaluated at the start of a chunk of periods and held over it;
-    all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y),
-    SX function dfdx(x, u))."""
+    all in SX (one compilable function). Returns (SX function step(x, y, c, g, Winv) -> (x, y,
+    min of x[track] over the substeps), SX function dfdx(x, u))."""
     f, jac = _rhs_and_jacobian(rhs)
     nx = rhs.size1_in(0)
     h = period / substeps
@@ -428,9 +491,9 @@ def trapezoid_period_frozen(rhs: ca.Function, period: float, substeps: int, iter
     g = ca.SX.sym("g", 3)
     Wi = ca.SX.sym("Winv", nx, nx)
     ys, openings = _spool_openings(spool, y0, c, substeps)
-    xk = _trapezoid_substeps(f, x0, openings, g, Wi, h, iterations)
+    xk, low = _trapezoid_substeps(f, x0, openings, g, Wi, h, iterations, track)
     yf = ys[-1] if spool is not None else ca.SX.zeros(0)
-    return ca.Function("trapezoid_period_frozen", [x0, y0, c, g, Wi], [xk, yf]), jac
+    return ca.Function("trapezoid_period_frozen", [x0, y0, c, g, Wi], [xk, yf, low]), jac
 
 
 def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
@@ -441,7 +504,8 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     nz = controller.n_state()
     rhs = plant_rhs(plant, load)
     spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
-    step, jac = trapezoid_period_frozen(rhs, settings.period, settings.substeps, settings.newton_iterations, spool)
+    step, jac = trapezoid_period_frozen(rhs, settings.period, settings.substeps, settings.newton_iterations, spool,
+                                        slice(sp.p1.start, sp.p2.stop))
     x = ca.SX.sym("x", sp.n)
     z = ca.SX.sym("z", nz)
     r = ca.SX.sym("r", REF_N)
@@ -452,11 +516,11 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     u_raw, z_next = controller.law(ctx, z, meas, r)
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
     g = r[REF_INDEX["g"][0]:REF_INDEX["g"][1]]
-    xc, yn = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
+    xc, yn, low = step(x[0:sp.n_core], x[sp.n_core:sp.n], u, g, Wi)
     opts = _JIT_OPTS if settings.jit else {}
     zn = z_next if nz else ca.SX.zeros(0)
-    one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi], [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw)],
-                      opts)
+    one = ca.Function("period", [ca.vertcat(x, z), r, nl, npr, Wi],
+                      [ca.vertcat(xc, yn, zn), ca.vertcat(u, u_raw, low)], opts)
     return one, jac
 
 
@@ -466,7 +530,8 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     nz = controller.n_state()
     rhs = plant_rhs(plant, load)
     spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
-    step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit, spool)
+    step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit, spool,
+                            slice(sp.p1.start, sp.p2.stop))
     x = ca.SX.sym("x", sp.n)
     z = ca.SX.sym("z", nz)
     r = ca.SX.sym("r", REF_N)
@@ -482,10 +547,72 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     NL = ca.MX.sym("nl", 6)
     NP = ca.MX.sym("np", 12)
     U, Uraw, Zn, _ = ctrl(X, Z, Rr, NL, NP)
-    Xc, Yn = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
+    Xc, Yn, low = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
     Xn = ca.vertcat(Xc, Yn)
-    one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw)])
+    one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw, low)])
     return one
+
+
+def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller,
+                         load: ToolLoad) -> ca.Function:
+    """The sampled controller ctrl(x, z, r, nl, np) -> (u saturated, u_raw, z_next) (SX)."""
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    x = ca.SX.sym("x", sp.n)
+    z = ca.SX.sym("z", nz)
+    r = ca.SX.sym("r", REF_N)
+    nl = ca.SX.sym("nl", 6)
+    npr = ca.SX.sym("np", 12)
+    meas = measurement_expr(plant, load, x, nl, npr)
+    u_raw, z_next = controller.law(ctx, z, meas, r)
+    u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
+    return ca.Function("ctrl", [x, z, r, nl, npr], [u, u_raw, ca.vertcat(z_next) if nz else ca.DM.zeros(0)])
+
+
+def full_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
+    """The whole plant as one ODE for CVODES: rhs(x, [c (6); g (3)], []) -> xdot with x the full
+    state (core, then the spools' s, s' with their dynamics dynamics.hydraulics.spool_rhs under
+    the held command c; without spool dynamics the opening is c)."""
+    sp = StatePacking(plant)
+    core = plant_rhs(plant, load)
+    x = ca.SX.sym("x", sp.n)
+    u = ca.SX.sym("u", 9)
+    c, g = u[0:6], u[6:9]
+    if sp.spool:
+        ds, dsd = spool_rhs(plant.valve, x[sp.s], x[sp.sd], c)
+        xdot = ca.vertcat(core(x[0:sp.n_core], ca.vertcat(x[sp.s], g), ca.DM.zeros(0)), ds, dsd)
+    else:
+        xdot = core(x, u, ca.DM.zeros(0))
+    return ca.Function("stewart_full_rhs", [x, u, ca.SX.sym("p", 0)], [xdot])
+
+
+def _period_function_cvodes(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                            settings: SimSettings) -> ca.Function:
+    """One control period with CVODES (tolerances ``settings.reltol``/``abstol``, the exact
+    Jacobian CasADi derives): period(xz, r, nl, np) -> (xz_next, [u; u_raw; min chamber pressures
+    over the ``settings.substeps`` output points of the period])."""
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    rhs = full_rhs(plant, load)
+    xs = ca.SX.sym("x", sp.n)
+    us = ca.SX.sym("u", 9)
+    grid = [settings.period * (k + 1) / settings.substeps for k in range(settings.substeps)]
+    integ = ca.integrator("cvodes_period", "cvodes", {"x": xs, "p": us, "ode": rhs(xs, us, ca.DM.zeros(0))}, 0.0,
+                          grid, {"abstol": settings.abstol, "reltol": settings.reltol, "max_num_steps": 200000,
+                                 "show_eval_warnings": False})
+    ctrl = _controller_function(plant, ctx, controller, load)
+    X = ca.MX.sym("x", sp.n)
+    Z = ca.MX.sym("z", nz)
+    Rr = ca.MX.sym("r", REF_N)
+    NL = ca.MX.sym("nl", 6)
+    NP = ca.MX.sym("np", 12)
+    U, Uraw, Zn = ctrl(X, Z, Rr, NL, NP)
+    XG = integ(x0=X, p=ca.vertcat(U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]]))["xf"]
+    pr = slice(sp.p1.start, sp.p2.stop)
+    low = XG[pr, 0]
+    for k in range(1, settings.substeps):
+        low = ca.fmin(low, XG[pr, k])
+    return ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(XG[:, -1], Zn), ca.vertcat(U, Uraw, low)])
 
 
 def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: ToolLoad = ToolLoad(),
@@ -502,7 +629,7 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     ctx = plant.context(settings.period, controller_model)
     sp = StatePacking(plant)
     t_start = time.perf_counter()
-    frozen = settings.jacobian == "chunk"
+    frozen = settings.jacobian == "chunk" and settings.integrator == "trapezoid"
     K = ref.n
     chunk = max(1, min(settings.chunk, K))
     key = (id(plant), id(controller), id(controller_model), load, settings, chunk)
@@ -510,7 +637,9 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     if hit is not None and hit[0] is plant and hit[1] is controller and hit[2] is controller_model:
         acc, jac = hit[3], hit[4]
     else:
-        if frozen:
+        if settings.integrator == "cvodes":
+            one, jac = _period_function_cvodes(plant, ctx, controller, load, settings), None
+        elif frozen:
             one, jac = _period_function_frozen(plant, ctx, controller, load, settings)
         else:
             one, jac = _period_function(plant, ctx, controller, load, settings), None
@@ -547,7 +676,11 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
             A = np.asarray(jac(y[:sp.n_core], np.concatenate([opening, Rp[REF_INDEX["g"][0]:REF_INDEX["g"][1], done]])))
             Winv = np.linalg.inv(np.eye(sp.n_core) - 0.5 * h * A)
             args.append(np.tile(Winv, (1, chunk)))
-        Ys, Us = acc(*args)
+        try:
+            Ys, Us = acc(*args)
+        except RuntimeError as e:  # CVODES gave up (step budget, convergence)
+            ok, msg = False, f"the integration failed in the periods from t = {ref.t[done]:.4f} s: {e}"
+            break
         Ys = np.asarray(Ys)[:, :n]
         Us = np.asarray(Us)[:, :n]
         if not np.all(np.isfinite(Ys)):
@@ -565,15 +698,15 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
             progress(done, K)
     wall = time.perf_counter() - t_start
     Y = np.hstack(XS).T if XS else np.zeros((0, sp.n + len(z0)))
-    Uall = np.hstack(US).T if US else np.zeros((0, 12))
+    Uall = np.hstack(US).T if US else np.zeros((0, 24))
     X = Y[:, :sp.n]
-    return _result(plant, X, Uall, ref, wall, ok, msg, controller.name, build_time)
+    return _result(plant, X, Uall, ref, wall, ok, msg, controller.name, build_time, settings)
 
 
 _BUILT: dict = {}  # compiled closed loops, reused when the same plant/controller/settings run again
 
 
-def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0) -> SimResult:
+def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0, settings=None) -> SimResult:
     sp = StatePacking(plant)
     k = len(X)
     q = X[:, sp.q]
@@ -601,4 +734,4 @@ def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0) -> SimResult:
     t = ref.t[:k] + (ref.t[1] - ref.t[0] if ref.n > 1 else 0.0)
     return SimResult(success=ok, message=msg, t=t, x=X, u=U[:, :6], u_raw=U[:, 6:12], legs=L, leg_rates=ld,
                      p1=X[:, sp.p1], p2=X[:, sp.p2], R=R, p=p, wall_force=wf, ref=ref, wall_time_s=wall,
-                     controller=name, build_time_s=build_time)
+                     controller=name, build_time_s=build_time, p_step_min=U[:, 12:24], settings=settings)

@@ -34,6 +34,8 @@ from dynamics.control.registry import make_controller
 from dynamics.description import RobotDescription
 from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, tool_force_numeric
 from dynamics.errors import InputError
+from dynamics.hydraulics.supply import CavitationReport, cavitation
+from dynamics.oscillation import STICK_SLIP_MIN_AMPLITUDE_M, Oscillation, sustained_oscillation
 from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.simulate import SimResult, SimSettings, StatePacking, simulate
@@ -62,7 +64,7 @@ class ValidationSettings:
     tolerance_path_m: float | None = None
     tolerance_move_m: float = 1.0e-4
     compliance: bool = True
-    sim: SimSettings = field(default_factory=lambda: SimSettings(substeps=4, chunk=250, jacobian="chunk"))
+    sim: SimSettings = field(default_factory=SimSettings)
     ff_source: str = "model"
     ff_gain: float = 1.0
     payload: RigidBody | None = None
@@ -119,6 +121,9 @@ class ValidationReport:
     supply_flow: np.ndarray  # (K,) [m^3/s]
     dynamics_source: str
     compensation_offset_max_m: float = 0.0  # largest position offset of the command from the target (plan --compensate)
+    cavitation_report: CavitationReport | None = None  # on every integration step, absolute pressure
+    stick_slip: Oscillation = Oscillation(False)  # a sustained ripple of the leg errors
+    warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         return {"passed": self.passed, "message": self.message, "controller": self.controller,
@@ -135,7 +140,22 @@ class ValidationReport:
                 "simulated_s": float(self.t[-1] - self.t[0]) if len(self.t) else 0.0,
                 "dynamics_source": self.dynamics_source,
                 "compensation_offset_max_m": self.compensation_offset_max_m, "sim_success": self.sim.success,
-                "sim_message": self.sim.message}
+                "sim_message": self.sim.message,
+                "integration": self.sim.settings.to_dict() if self.sim.settings is not None else None,
+                "cavitation_time_s": self.cavitation_report.first_time_s if self.cavitation_report else None,
+                "p_min_step_abs_pa": self.cavitation_report.p_min_abs_pa if self.cavitation_report else None,
+                "vapour_pressure_pa": self.cavitation_report.threshold_abs_pa if self.cavitation_report else None,
+                "stick_slip": _stick_slip_dict(self.stick_slip), "warnings": list(self.warnings)}
+
+
+def _stick_slip_dict(osc: Oscillation) -> dict:
+    """The leg-error oscillation for the JSON: leg 1..6 (None without one), frequency [Hz],
+    amplitude [m], start and end [s]."""
+    d = osc.to_dict()
+    ch = d.pop("channel")
+    d["leg"] = None if ch is None else ch + 1
+    d["amplitude_m"] = d.pop("amplitude")
+    return d
 
 
 def structural_compliance_function(robot: RobotDescription) -> Batched:
@@ -248,7 +268,14 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     p_all = np.concatenate([res.p1, res.p2], axis=1)
     flow = _supply_flow(plant, res) if K else np.zeros(0)
     pump = dyn.supply.pump_flow_m3_s
-    cav = bool(np.any(p_all < 2.3e3)) if K else False
+    # cavitation on the lowest pressure of every integration step, absolute (dynamics.hydraulics.supply)
+    cav_rep = cavitation(plant.supply, res.t, res.p_step_min if res.p_step_min is not None else p_all)
+    cav = cav_rep.occurred
+    osc = sustained_oscillation(res.t, leg_err, STICK_SLIP_MIN_AMPLITUDE_M) if K else Oscillation(False)
+    warnings = ()
+    if osc.occurred:
+        warnings = (f"sustained stick-slip oscillation of leg {osc.channel + 1}: {osc.frequency_hz:.0f} Hz, amplitude "
+                    f"{osc.amplitude * 1e6:.1f} um, t = {osc.start_s:.2f} .. {osc.end_s:.2f} s",)
     reasons = []
     if not res.success:
         reasons.append(res.message)
@@ -257,7 +284,10 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     if max_move > tol_m:
         reasons.append(f"tool error off the path {max_move * 1e3:.4f} mm > {tol_m * 1e3:g} mm")
     if cav:
-        reasons.append("a chamber pressure fell below the vapour pressure (cavitation)")
+        c = cav_rep.chamber
+        reasons.append(f"cavitation at t = {cav_rep.first_time_s:.4f} s: the {('piston', 'rod')[c // 6]}-side chamber "
+                       f"of leg {c % 6 + 1} fell below the vapour pressure {cav_rep.threshold_abs_pa / 1e3:.3f} kPa "
+                       f"absolute (lowest of the run {cav_rep.p_min_abs_pa / 1e3:.2f} kPa absolute)")
     passed = not reasons
     msg = "passed" if passed else "failed: " + "; ".join(reasons)
     return ValidationReport(
@@ -274,7 +304,8 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         flow_over_pump_fraction=float(np.mean(flow > pump)) if K else 0.0,
         real_time_factor=res.real_time_factor, wall_time_s=res.wall_time_s, sim=res, t=res.t, tool_error=e,
         tool_error_rigid=e_rigid, on_path=on_path, supply_flow=flow,
-        dynamics_source=dyn.source, compensation_offset_max_m=off_max)
+        dynamics_source=dyn.source, compensation_offset_max_m=off_max, cavitation_report=cav_rep, stick_slip=osc,
+        warnings=warnings)
 
 
 def sim_csv_text(rep: ValidationReport) -> str:

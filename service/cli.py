@@ -228,6 +228,10 @@ def plan(
                                           "'milling' (the mean cutting force of publication I's cutter) or "
                                           "'wrench:FX,FY,FZ,MX,MY,MZ' (a constant tool load in N and N m, global "
                                           "axes, force at the TCP)."),
+    integrator: str = typer.Option("trapezoid", "--integrator", help="Integrator of the validation: trapezoid "
+                                   "(default) or cvodes (the reference; see stiffplan simulate --help)."),
+    substeps: int | None = typer.Option(None, "--substeps", help="Integration steps (trapezoid) or pressure "
+                                        "samples (cvodes) per control period of the validation (default 8)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
@@ -254,7 +258,8 @@ def plan(
             length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
-            controller=controller, disturbance=disturbance, compensate=compensate,
+            controller=controller, disturbance=disturbance, compensate=compensate, integrator=integrator,
+            substeps=substeps,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3)))
         if dry_run:
@@ -341,6 +346,10 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
             f"{rep.max_tool_error_path_m * 1e3:.4f} mm, path tolerance "
             f"{rep.tolerance_path_m * 1e3:g} mm), valve saturation {rep.valve_saturation_fraction * 100:.2f} %, "
             f"pressures {rep.p_min_pa / 1e5:.1f}..{rep.p_max_pa / 1e5:.1f} bar, {rep.real_time_factor:.1f}x real time")
+        ig = rep.sim.settings.to_dict() if rep.sim.settings is not None else {}
+        say("  integration: " + ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ig.items()))
+        for w in rep.warnings:
+            say(("  warning: ", "yellow"), w)
         if not rep.passed:
             say(("validation ", "bold red"), rep.message,
                 " (the files are written with the failed report for inspection; exit status 3)")

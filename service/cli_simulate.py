@@ -33,6 +33,13 @@ def register(app: typer.Typer) -> None:
                                             "append '+ff' for the tool-force feedforward (e.g. phase-lag+ff)."),
         disturbance: str = typer.Option("none", "--disturbance",
                                         help="Tool load: milling (publication I's cutter, 51 Hz) or none."),
+        integrator: str = typer.Option("trapezoid", "--integrator",
+                                       help="trapezoid: the fixed-step implicit trapezoid (default, within 5 % of "
+                                            "cvodes); cvodes: SUNDIALS CVODES at reltol 1e-8, abstol 1e-10, the "
+                                            "reference (about 10x slower)."),
+        substeps: int | None = typer.Option(None, "--substeps", help="trapezoid: steps per 2 ms control period "
+                                            "(default 8); cvodes: pressure samples per period for the cavitation "
+                                            "check (default 8)."),
         out_csv: Path | None = typer.Option(None, "--out", help="Write the simulated samples to this CSV."),
         plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of text."),
@@ -40,7 +47,7 @@ def register(app: typer.Typer) -> None:
         """Simulate a planned trajectory in closed loop (six valve-controlled legs on the platform) and
         report tracking, tool error, valve saturation, pressures and flow, pass or fail."""
         try:
-            passed = _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json)
+            passed = _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator, substeps)
         except _user_errors() as e:
             err.print(f"[bold red]error:[/] {e}", highlight=False)
             raise typer.Exit(2) from None
@@ -52,7 +59,7 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(EXIT_VALIDATION)
 
 
-def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
+def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator="trapezoid", substeps=None):
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dynamics.description import load_robot
@@ -62,7 +69,9 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     from service.usecases import output_paths
     from service.writers import check_directory_target, check_targets, write_all
     from service.tasks import check_simulation_options
+    from dynamics.simulate import sim_settings
     check_simulation_options(controller, disturbance, prefix="--")
+    sim = sim_settings(integrator, substeps)
     if out_csv is not None:
         csv_path, json_path = output_paths(out_csv)
         check_targets({"--out": csv_path, "--out (report)": json_path}, inputs=[trajectory])
@@ -72,7 +81,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
     types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
     traj = read_trajectory_csv(trajectory, rb.full_joint_names, types)
     offset = read_compensation_offsets(trajectory)  # a compensated plan: judged against its path
-    settings = ValidationSettings(controller=controller, disturbance=disturbance)
+    settings = ValidationSettings(controller=controller, disturbance=disturbance, sim=sim)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
                   TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
         task = bar.add_task("sim", total=traj.n_samples)
@@ -108,6 +117,10 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json):
               f"orientation {rep.max_tool_orientation_error_rad * 1e3:.4f} mrad")
     out.print(f"valve saturation {rep.valve_saturation_fraction * 100:.2f} % of the time; chamber pressures "
               f"{rep.p_min_pa / 1e5:.1f} .. {rep.p_max_pa / 1e5:.1f} bar" + (" (CAVITATION)" if rep.cavitation else ""))
+    ig = rep.sim.settings.to_dict() if rep.sim.settings is not None else {}
+    out.print("integration: " + ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ig.items()))
+    for w in rep.warnings:
+        out.print(f"[yellow]warning:[/] {w}", highlight=False)
     out.print(f"supply flow peak {rep.peak_flow_m3_s * 6e4:.2f} l/min against a pump of {rep.pump_flow_m3_s * 6e4:.1f} "
               f"l/min (over it {rep.flow_over_pump_fraction * 100:.2f} % of the time)")
     if written:

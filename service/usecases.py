@@ -73,6 +73,10 @@ class PlanOptions(BaseModel):
     compensate: str | None = Field(None, description="deflection compensation (planner.compensation): 'milling' "
                                    "(the mean cutting force of publication I's cutter) or 'wrench:FX,FY,FZ,MX,MY,MZ' "
                                    "(a constant tool load, N and N m, global axes, force at the TCP)")
+    integrator: Literal["trapezoid", "cvodes"] = Field("trapezoid", description="integrator of the validation "
+                                                       "(dynamics.simulate.SimSettings)")
+    substeps: int | None = Field(None, ge=1, le=1024, description="integration steps (trapezoid) or pressure "
+                                 "samples (cvodes) per control period of the validation; default 8")
 
 
 def option_label(name: str, style: Style) -> str:
@@ -438,7 +442,9 @@ def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions
         if progress is not None:
             progress("validation", 0.97 + 0.02 * done / max(total, 1))
 
-    settings = ValidationSettings(controller=options.controller, disturbance=options.disturbance)
+    from dynamics.simulate import sim_settings
+    settings = ValidationSettings(controller=options.controller, disturbance=options.disturbance,
+                                  sim=sim_settings(options.integrator, options.substeps))
     offset = None
     if res.compensation is not None:  # the target is the path: the command plus the compensation's offset
         from planner.compensation import sample_offsets
@@ -464,7 +470,7 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                            k: v for k, v in validation.to_dict().items()
                            if k in ("passed", "max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction",
                                     "p_min_pa", "p_max_pa", "real_time_factor", "controller", "disturbance",
-                                    "message")})
+                                    "message", "integration", "cavitation_time_s", "warnings")})
 
 
 def output_paths(out_csv: Path) -> tuple[Path, Path]:

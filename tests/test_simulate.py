@@ -66,7 +66,7 @@ def test_trapezoid_matches_tight_cvodes_open_loop(iwr):
         xa = x0.copy()
         e_pos = e_p = 0.0
         for k in range(n):
-            a, b = step(xa[:sp.n_core], xa[sp.n_core:], cmd, g)
+            a, b, _ = step(xa[:sp.n_core], xa[sp.n_core:], cmd, g)
             xa = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
             xc = traj_c[k]
             e_pos = max(e_pos, np.max(np.abs(xa[sp.p] - xc[sp.p])))
@@ -118,7 +118,7 @@ def test_initial_state_is_at_rest(iwr):
     step = trapezoid_period(core, 0.002, 4, 2, False, spool_transition(plant.valve, 0.0005))
     x = x0.copy()
     for _ in range(10):
-        a, b = step(x[:sp.n_core], x[sp.n_core:], np.zeros(6), ref.g[0])
+        a, b, _ = step(x[:sp.n_core], x[sp.n_core:], np.zeros(6), ref.g[0])
         x = np.concatenate([np.asarray(a).ravel(), np.asarray(b).ravel()])
     assert np.linalg.norm(x[sp.p] - x0[sp.p]) < 1e-7
     f = np.asarray(core(x0[:sp.n_core], np.concatenate([np.zeros(6), ref.g[0]]), np.zeros(0))).ravel()

@@ -16,10 +16,11 @@ from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_c
                                           effective_bulk_moduli, fluid_volumes, friction_force, piston_force,
                                           pressure_rates)
 from dynamics.hydraulics.hose import Hose, return_line_rhs, supply_line_rhs
-from dynamics.hydraulics.supply import Supply, cavitation
+from dynamics.hydraulics.supply import ATMOSPHERE_PA, CavitationReport, Supply, cavitation
 from dynamics.hydraulics.valve import ServoValve, edge_flows, edge_openings, signed_sqrt, spool_rhs, valve_flows
 
 __all__ = ["Friction", "HydraulicCylinder", "chamber_compliances", "chamber_volumes", "effective_bulk_moduli",
-           "fluid_volumes", "friction_force", "piston_force", "pressure_rates", "Supply", "cavitation",
+           "fluid_volumes", "friction_force", "piston_force", "pressure_rates",
+           "ATMOSPHERE_PA", "CavitationReport", "Supply", "cavitation",
            "Hose", "return_line_rhs", "supply_line_rhs", "ServoValve", "edge_flows", "edge_openings", "signed_sqrt",
            "spool_rhs", "valve_flows"]

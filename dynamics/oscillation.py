@@ -13,9 +13,10 @@ itself (its amplitude is judged by the tolerances) but a machine engineer wants 
 2. the ripple is cut into windows of ``window_s`` (half overlapping); a window oscillates when
    its amplitude sqrt(2) rms reaches ``min_amplitude`` and one tone holds at least
    ``tonality`` of its power (the power within +-15 % of the spectral peak's frequency);
-3. oscillating windows of one signal in a row spanning at least ``min_duration_s`` are a
-   sustained oscillation; the longest one is reported with its frequency (the spectral peak of
-   the whole stretch, zero-padded, parabolic interpolation) and amplitude.
+3. oscillating windows of one signal in a row whose centres span at least ``min_duration_s``
+   (less half a window hop at each end) are a sustained oscillation; the longest one is
+   reported with its frequency (the spectral peak of the whole stretch, zero-padded,
+   parabolic interpolation) and amplitude.
 
 Frequencies are resolved up to the Nyquist frequency 1 / (2 dt) (250 Hz at the 2 ms control
 period); a faster oscillation would appear aliased.
@@ -109,7 +110,9 @@ def sustained_oscillation(t: np.ndarray, signals: np.ndarray, min_amplitude: flo
             k1 = k
             while k1 + 1 < len(on) and on[k1 + 1]:
                 k1 += 1
-            a, b = int(starts[k]), int(starts[k1]) + w
+            # the stretch: from the first oscillating window's centre to the last one's, +- hop / 2
+            a = int(starts[k]) + w // 2 - hop // 2
+            b = min(len(t), int(starts[k1]) + w // 2 + hop - hop // 2)
             if (b - a) * dt >= min_duration_s and (best is None or b - a > best[2] - best[1]):
                 best = (j, a, b)
             k = k1 + 1

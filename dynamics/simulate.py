@@ -17,14 +17,30 @@ sample (the carriage follows its commanded trajectory; ASSUMPTION: the inertial 
 carriage's slow motion on the platform are neglected, they are below 1 % of gravity for the
 IWR's joint limits).
 
-Integration (``trapezoid_period``): the implicit trapezoid with a fixed number of substeps per
-control period, each solved by simplified Newton iterations whose matrix W = I - h/2 df/dx is
-evaluated and factorised ONCE per period (at the period's start, numerically by LAPACK inside the
-graph) instead of symbolically at every iteration as dynamics.integrate.trapezoid_sample does
-(whose symbolic 26..38-state solves made a jit build take minutes). The controller and the
-measurement run in the same CasADi graph; periods run with ``Function.mapaccum`` in chunks (one
-Python call per chunk: the progress callback). Accuracy against a tight CVODES run
-(dynamics.integrate.Cvodes) is tested in tests/test_simulate.py.
+Integration (``SimSettings.integrator``):
+- "trapezoid" (default): the implicit trapezoid (A-stable, 2nd order) with a fixed number of
+  substeps per control period, each solved by simplified Newton iterations whose matrix
+  W = I - h/2 df/dx is evaluated and factorised once per period (``jacobian="period"``, at the
+  period's start, by LAPACK inside the graph; ``trapezoid_period``) or once per chunk of periods
+  and held (``jacobian="chunk"``, ``trapezoid_period_frozen``: the whole period one SX function).
+  The controller and the measurement run in the same CasADi graph; periods run with
+  ``Function.mapaccum`` in chunks (one Python call per chunk: the progress callback).
+- "cvodes": SUNDIALS CVODES (BDF, error-controlled, reltol 1e-8, abstol 1e-10 in SI units)
+  over each period inside the same mapaccum graph (``_period_function_cvodes``): the reference.
+
+Why the default is 16 substeps (h = 0.125 ms), 2 iterations, the matrix per period: the smooth
+friction (dynamics.hydraulics.cylinder: tanh width v_t = 1 mm/s, Stribeck velocity 10 mm/s)
+has a slope b + F_s/v_t of about 3e5 N s/m near zero leg speed, and its falling branch drives a
+stick-slip ripple; a Newton matrix held over a chunk (the former default, 4 substeps, 0.5 ms)
+does not follow the slope as a leg crosses zero speed, and the unconverged iterations shifted
+the ripple from 128 to 96 Hz and the example's maximum leg error from 21.1 to 26.3 um. Against
+CVODES on the approach of examples/paths/thesis_line.csv (first 4 s): max leg and tool error
+and the pressure extremes within 0.5 %, the ripple at 127 Hz (CVODES 128 Hz); 8 substeps with
+2 iterations give the same maxima but miss a single leg's energy balance by 1.3 % on a slow
+10 mm move (16: 0.04 %; tests/test_convergence.py). The convergence table (8/16/32/64
+substeps, CVODES, wall time and real-time factor): benchmarks/bench_simulation.py --case
+iwr-convergence. The chamber pressures' minimum over every step of each period is returned for
+the cavitation check (``SimResult.p_step_min``).
 """
 from __future__ import annotations
 
@@ -106,7 +122,7 @@ class SimSettings:
     function)."""
 
     period: float = 0.002
-    substeps: int = 8
+    substeps: int = 16
     newton_iterations: int = 2
     jit: bool = False
     chunk: int = 250
@@ -146,7 +162,7 @@ MAX_SUBSTEPS = 1024
 
 def sim_settings(integrator: str = "trapezoid", substeps: int | None = None, prefix: str = "--") -> SimSettings:
     """The settings of a named integrator as the front ends offer it (``--integrator``,
-    ``--substeps``: None = the default, 8 for both). InputError naming the option (``prefix`` +
+    ``--substeps``: None = the default, 16 for both). InputError naming the option (``prefix`` +
     name) and the allowed values for a bad one."""
     from dynamics.errors import InputError
     if integrator not in INTEGRATORS:

@@ -231,7 +231,7 @@ def plan(
     integrator: str = typer.Option("trapezoid", "--integrator", help="Integrator of the validation: trapezoid "
                                    "(default) or cvodes (the reference; see stiffplan simulate --help)."),
     substeps: int | None = typer.Option(None, "--substeps", help="Integration steps (trapezoid) or pressure "
-                                        "samples (cvodes) per control period of the validation (default 8)."),
+                                        "samples (cvodes) per control period of the validation (default 16)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),

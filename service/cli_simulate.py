@@ -38,8 +38,8 @@ def register(app: typer.Typer) -> None:
                                             "cvodes); cvodes: SUNDIALS CVODES at reltol 1e-8, abstol 1e-10, the "
                                             "reference (about 10x slower)."),
         substeps: int | None = typer.Option(None, "--substeps", help="trapezoid: steps per 2 ms control period "
-                                            "(default 8); cvodes: pressure samples per period for the cavitation "
-                                            "check (default 8)."),
+                                            "(default 16); cvodes: pressure samples per period for the cavitation "
+                                            "check (default 16)."),
         out_csv: Path | None = typer.Option(None, "--out", help="Write the simulated samples to this CSV."),
         plots: Path | None = typer.Option(None, "--plots", help="Directory for the PNG plots."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of text."),

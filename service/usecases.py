@@ -76,7 +76,7 @@ class PlanOptions(BaseModel):
     integrator: Literal["trapezoid", "cvodes"] = Field("trapezoid", description="integrator of the validation "
                                                        "(dynamics.simulate.SimSettings)")
     substeps: int | None = Field(None, ge=1, le=1024, description="integration steps (trapezoid) or pressure "
-                                 "samples (cvodes) per control period of the validation; default 8")
+                                 "samples (cvodes) per control period of the validation; default 16")
 
 
 def option_label(name: str, style: Style) -> str:

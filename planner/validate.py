@@ -155,7 +155,7 @@ def _stick_slip_dict(osc: Oscillation) -> dict:
     ch = d.pop("channel")
     d["leg"] = None if ch is None else ch + 1
     d["amplitude_m"] = d.pop("amplitude")
-    return d
+    return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in d.items()}
 
 
 def structural_compliance_function(robot: RobotDescription) -> Batched:

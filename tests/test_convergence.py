@@ -4,10 +4,6 @@ method, error-controlled), step halving, volume and energy balances of a leg mov
 functions against the integrated flows and powers), the stick-slip detector on a known signal,
 and cavitation between the 2 ms samples."""
 import dataclasses
-import json
-import os
-import subprocess
-import sys
 
 import casadi as ca
 import numpy as np
@@ -24,7 +20,6 @@ from dynamics.simulate import SimSettings, spool_transition, trapezoid_period, t
 from dynamics.trajectory import SegmentKind, Trajectory
 from planner.validate import ValidationSettings, validate_trajectory
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 T = 0.002
 FORMER_DEFAULT = SimSettings(substeps=4, newton_iterations=2, jacobian="chunk")  # before issue 16
 
@@ -248,28 +243,3 @@ def test_cavitating_validation_fails_with_the_time(robot):
     assert p_abs[k].min() < 2339.0 and np.all(p_abs[:k] >= 2339.0)
     d = rep.to_dict()
     assert d["cavitation_time_s"] == t_cav and d["vapour_pressure_pa"] == 2339.0
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line
-# ---------------------------------------------------------------------------------------------
-def test_cli_simulate_integrator_options(tmp_path, robot):
-    from tests.test_simulate import _write_csv
-    p = tmp_path / "t.csv"
-    _write_csv(p, robot, K=60)
-    env = dict(os.environ, PYTHONPATH=ROOT, MPLBACKEND="Agg", STIFFPLAN_CACHE_DIR="off")
-    base = [sys.executable, "-m", "service.cli", "simulate", str(p)]
-    r = subprocess.run(base + ["--integrator", "cvodes", "--substeps", "4", "--json"], capture_output=True,
-                       text=True, env=env, cwd=ROOT, timeout=300)
-    assert r.returncode == 0, r.stderr
-    d = json.loads(r.stdout)
-    assert d["integration"] == {"integrator": "cvodes", "period_s": 0.002, "substeps": 4, "reltol": 1e-8,
-                                "abstol": 1e-10}
-    assert d["vapour_pressure_pa"] == 2339.0 and d["p_min_step_abs_pa"] > 2339.0
-    r = subprocess.run(base + ["--substeps", "8"], capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "integration: integrator trapezoid" in r.stdout and "substeps 8" in r.stdout
-    for bad, msg in ((["--integrator", "euler"], "--integrator: 'euler' is not an integrator"),
-                     (["--substeps", "0"], "--substeps: 0 must be")):
-        r = subprocess.run(base + bad, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
-        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr

@@ -193,6 +193,35 @@ def test_plan_validate(work, controller, disturbance):
         assert "validation" in r.output and "failed" in r.output
 
 
+def test_plan_validate_integrator(work):
+    """plan --validate --integrator cvodes --substeps N: the report names the integrator and its
+    settings; a bad integrator is a user's mistake (exit 2)."""
+    out = work / "val_cvodes.csv"
+    r = run("plan", work / "line.csv", "--out", out, "--no-approach", "--validate", "--integrator", "cvodes",
+            "--substeps", "4", *FAST)
+    rep = _meta(out)["validation"]
+    _expect_verdict(r, rep)
+    assert rep["integration"] == {"integrator": "cvodes", "period_s": 0.002, "substeps": 4, "reltol": 1e-8,
+                                  "abstol": 1e-10}
+    assert "integration: integrator cvodes" in r.output
+    r = run("plan", work / "line.csv", "--out", work / "bad.csv", "--validate", "--integrator", "rk4", *FAST)
+    assert r.exit_code == 2 and "--integrator" in r.output and not (work / "bad.csv").exists()
+
+
+def test_simulate_integrator_substeps(path_only):
+    r = run("simulate", path_only, "--integrator", "trapezoid", "--substeps", "32", "--json")
+    obj = json.loads(r.output.strip().splitlines()[-1])
+    _expect_verdict(r, obj)
+    assert obj["integration"]["integrator"] == "trapezoid" and obj["integration"]["substeps"] == 32
+    assert obj["integration"]["step_s"] == pytest.approx(0.002 / 32)
+    assert obj["vapour_pressure_pa"] == 2339.0 and obj["p_min_step_abs_pa"] > obj["vapour_pressure_pa"]
+    assert set(obj["stick_slip"]) == {"occurred", "leg", "frequency_hz", "amplitude_m", "start_s", "end_s"}
+    r = run("simulate", path_only, "--substeps", "-1")
+    assert r.exit_code == 2 and "--substeps" in r.output
+    r = run("simulate", path_only, "--integrator", "euler")
+    assert r.exit_code == 2 and "--integrator: 'euler' is not an integrator; allowed: trapezoid, cvodes" in r.output
+
+
 @pytest.mark.parametrize("disturbance", ["none", "milling"])
 def test_simulate_disturbances(work, path_only, disturbance):
     out, plots = work / f"sim_{disturbance}.csv", work / f"sim_{disturbance}_plots"

@@ -62,18 +62,23 @@ def _bounces(force, t):
 
 def test_fig10_wall_contact_pure_spring(rob):
     """Seed 001 Fig. 10: raised along z towards z_d = 0.30 m against a wall at z_env = 0.27 m,
-    Eq. 19 as printed (a pure spring, K_env = 5e4 N/m: no damper added), the impedance filter of
-    Eq. 18 (M_des = 100 kg, B_des = 20 N s/m, K_des = 1e3 N/m). The seed's claims that hold:
-    the platform is stopped short of z_d ("an expected steady-state error due to the wall") and the
-    contact force stays low (far below K_env (z_d - z_env), what the wall would push against a
-    position controller holding z_d). The claim that does NOT: "the force, after a short transient,
-    settles". With the printed parameters Eq. 18 is a mass-spring-damper of damping ratio
-    B_des / (2 sqrt(M_des (K_des + K_env))) = 0.004 in contact, and in and out of contact its
-    oscillation decays as exp(-B_des t / (2 M_des)) = exp(-0.1 t / s): the platform bounces off
-    the wall for tens of seconds; the simulated decay rate of the bounces is that closed form."""
+    Eq. 19 as printed (a pure spring, K_env,j = 5e4 N/m on each leg: no damper added), seen by the
+    platform along z as K_z = sum_j K_env,j s_z,j^2 (s_z,j the z component of leg j's unit
+    vector at the wall), and the impedance filter of Eq. 18 (M_des = 100 kg, B_des = 20 N s/m,
+    K_des = 1e3 N/m). The seed's claims that hold: the platform is stopped short of z_d ("an
+    expected steady-state error due to the wall") and the contact force stays low (below K_z
+    (z_d - z_env), what the wall would push against a position controller holding z_d). The claim
+    that does NOT: "the force, after a short transient, settles". With the printed parameters
+    Eq. 18 is a mass-spring-damper of damping ratio B_des / (2 sqrt(M_des (K_des + K_env))) =
+    0.004 in contact, and in and out of contact its oscillation decays as exp(-B_des t / (2 M_des))
+    = exp(-0.1 t / s): the platform bounces off the wall for tens of seconds; the simulated decay
+    rate of the bounces is that closed form."""
     z_env, z_d, k_env = 0.27, 0.30, 5.0e4
     Md, Bd, Kd = 100.0, 20.0, 1.0e3
-    plant = rob.plant(wall=Wall((0.0, 0.0, 1.0), z_env, k_env))
+    a, b = rob.joints()
+    r = np.array([0.0, 0.0, z_env]) + b - a
+    k_z = k_env * float(np.sum((r[:, 2] / np.linalg.norm(r, axis=1)) ** 2))
+    plant = rob.plant(wall=Wall((0.0, 0.0, 1.0), z_env, k_z))
 
     def z_of_t(t):
         s = np.clip(t / 1.0, 0, 1)
@@ -87,10 +92,10 @@ def test_fig10_wall_contact_pure_spring(rob):
     assert np.max(res.p[:, 2]) < z_d - 0.01
     assert np.mean(res.leg_error[-1000:, 0]) > 0.01
     # a low contact force
-    assert np.max(res.wall_force) < 0.7 * k_env * (z_d - z_env)
+    assert np.max(res.wall_force) < 0.7 * k_z * (z_d - z_env)
     # it bounces (leaves the wall again and again) and the bounces decay at B_des / (2 M_des)
-    b = _bounces(res.wall_force, res.t)
-    late = b[b[:, 0] > 1.5]
+    hits = _bounces(res.wall_force, res.t)
+    late = hits[hits[:, 0] > 1.5]
     assert len(late) >= 4 and late[-1, 0] > 5.0  # still leaving the wall after 5 s: not settled
     rate = -np.polyfit(late[:, 0], np.log(late[:, 1]), 1)[0]
     assert rate == pytest.approx(Bd / (2 * Md), rel=0.5)

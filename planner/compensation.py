@@ -22,7 +22,9 @@ J_s D^-1 J_s^T (planner.validate.structural_compliance_function). The legs' hydr
 compliance 1/k_hy is left out: the legs are position-controlled, their length is measured and
 the hydraulic loop (with the tool-force feedforward, thesis ch. 4 Eq. 74-80) holds it against the
 load, so offsetting it in the command as well would compensate it twice. The feet and the
-serial joints deflect beyond every measurement and no loop sees them.
+serial joints deflect beyond every measurement and no loop sees them. Measured on the thesis line
+under the mean milling force: structural deflection 19.5 um, the legs' hydraulic part 39 um more
+(full model K^-1 w), of which the closed loop (phase-lag+ff) leaves about 3 um.
 
 Which load: ``milling``, the mean over a tooth period of publication I's cutting force (Eq. 4,
 dynamics.disturbances.milling_force_mean; the tooth-frequency ripple around it is not

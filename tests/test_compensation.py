@@ -206,7 +206,7 @@ def test_csv_carries_the_offsets_and_simulate_judges_against_the_path(tmp_path):
     path.write_bytes(SHORT)
     out = tmp_path / "t.csv"
     r = CliRunner().invoke(app, ["plan", str(path), "--spacing", "3", "--no-approach", "--compensate", "milling",
-                                 "--out", str(out)])
+                                 "--feed", "10", "--out", str(out)])
     assert r.exit_code == 0, r.output
     doc = json.loads(out.with_suffix(".json").read_text())
     assert out.read_text().splitlines()[0].split(",")[-6:] == list(COMPENSATION_COLUMNS)

@@ -11,6 +11,7 @@ path, the offending value and what is allowed.
 from __future__ import annotations
 
 import math
+import os
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Literal
@@ -420,10 +421,13 @@ def read_description(robot: str | Path, builtins: dict[str, str], what: str = "r
         source = f"built-in {what} '{key}'"
     else:
         path = Path(key)
+        if not key.strip():
+            raise RobotDescriptionError(f"robot {key!r}: the {what} name or file is empty; give a built-in {what} "
+                                        f"(built-ins: {', '.join(builtins)}) or a TOML file", source=key)
         if path.is_dir():
             raise RobotDescriptionError(f"robot '{key}': is a directory; give a TOML file or a built-in {what} "
                                         f"({', '.join(builtins)})", source=key)
-        if not path.is_file():
+        if not os.path.lexists(path):
             raise RobotDescriptionError(f"robot '{key}': no such file, and not a built-in {what} "
                                         f"(built-ins: {', '.join(builtins)})", source=key)
         data, text = read_toml_file(path, RobotDescriptionError, f"{what} description")

@@ -69,3 +69,9 @@ class Cancelled(StiffplanError):
     """The work was cancelled by its caller (Ctrl-C, an HTTP DELETE)."""
 
     code = "cancelled"
+
+
+def num(x: object) -> str:
+    """A number as the messages print it: the shortest text that reads back as the same float
+    ("1.0", "0.1", "nan"), never numpy's repr of a scalar ("np.float64(1.0)")."""
+    return repr(float(x))

@@ -8,6 +8,7 @@ import tomllib
 from pathlib import Path
 
 from dynamics.errors import InputError
+from dynamics.user_files import file_problem
 
 _TOML_LINE = re.compile(r"\(at line (\d+), column \d+\)")
 
@@ -22,10 +23,9 @@ def read_toml_file(path: str | Path, error: type[InputError] = InputError,
     """
     path = Path(path)
     source = str(path)
-    if path.is_dir():
-        raise error(f"{source}: is a directory; give a TOML {what}", source=source)
-    if not path.is_file():
-        raise error(f"{source}: no such {what}", source=source)
+    problem = file_problem(path, f"TOML {what}")
+    if problem is not None:
+        raise error(problem, source=source)
     data = path.read_bytes()
     try:
         text = data.decode("utf-8-sig")

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamics.errors import InputError
+from dynamics.errors import InputError, num
 from dynamics.trajectory import SegmentKind, Trajectory
 
 
@@ -37,8 +37,8 @@ class TrajectoryFileError(InputError):
 def _kinds_from_comment(comments: list[str]) -> dict[int, SegmentKind]:
     out = {}
     for c in comments:
-        for num, kind in re.findall(r"(\d+)\s+(approach|path|relocation|retreat)", c):
-            out[int(num)] = SegmentKind(kind)
+        for number, kind in re.findall(r"(\d+)\s+(approach|path|relocation|retreat)", c):
+            out[int(number)] = SegmentKind(kind)
     return out
 
 
@@ -96,8 +96,9 @@ def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: l
     dts = np.diff(t)
     if not np.all(np.isfinite(t)) or np.any(dts <= 0):
         j = int(np.argmax(~(dts > 0))) if np.any(~(dts > 0)) else 0
-        raise TrajectoryFileError(f"{src}, line {header_line + 2 + j}: times must increase (t = {t[j + 1]!r} after "
-                                  f"{t[j]!r})", source=src, line=header_line + 2 + j, field="t_s")
+        raise TrajectoryFileError(f"{src}, line {header_line + 2 + j}: times must increase "
+                                  f"(t = {num(t[j + 1])} s after {num(t[j])} s)",
+                                  source=src, line=header_line + 2 + j, field="t_s")
     dt = float(np.median(dts))
     if np.max(np.abs(dts - dt)) > 1e-6 * max(dt, 1e-9) + 1e-9:
         j = int(np.argmax(np.abs(dts - dt)))

@@ -487,11 +487,11 @@ GCODE_EXTENSIONS = (".nc", ".gcode", ".ngc", ".tap")  # read by planner.gcode
 def read_text_file(file: str | Path, what: str = "path file") -> str:
     """The UTF-8 text of a file (a BOM is dropped); InputError for a missing, non-regular or
     non-UTF-8 file, naming the file and the byte offset."""
+    from dynamics.user_files import file_problem
     path = Path(file)
-    if path.is_dir():
-        raise PathError(f"{path}: is a directory, not a {what}", source=str(path))
-    if not path.is_file():
-        raise PathError(f"{path}: no such {what}", source=str(path))
+    problem = file_problem(path, what)
+    if problem is not None:
+        raise PathError(problem, source=str(path))
     return decode_text(path.read_bytes(), str(path))
 
 

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dynamics.errors import num
 from dynamics.trajectory import SegmentKind, Trajectory
 from planner.cubic import CubicTable, cubic_derivatives, cubic_path_kinematics, cubic_table
 
@@ -912,14 +913,14 @@ def _check_seam(i: int, prev: Segment, nxt: Segment) -> None:
         j = int(np.argmax(dq))
         raise ValueError(
             f"position discontinuity between segments {i - 1} and {i}: joint {j} ends at "
-            f"{prev.q[-1][j]!r} and starts at {nxt.q[0][j]!r} (|diff| {dq[j]:.3e} > {SEAM_POS_TOL})"
+            f"{num(prev.q[-1][j])} and starts at {num(nxt.q[0][j])} (|diff| {dq[j]:.3e} > {SEAM_POS_TOL})"
         )
     dv = np.abs(prev.qd[-1] - nxt.qd[0])
     if np.any(dv > SEAM_VEL_TOL):
         j = int(np.argmax(dv))
         raise ValueError(
             f"velocity discontinuity between segments {i - 1} and {i}: joint {j} "
-            f"{prev.qd[-1][j]!r} -> {nxt.qd[0][j]!r}"
+            f"{num(prev.qd[-1][j])} -> {num(nxt.qd[0][j])}"
         )
 
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dynamics.errors import LimitViolation
+from dynamics.errors import LimitViolation, num
 from dynamics.trajectory import MotionLimits, SegmentKind, Trajectory
 
 KINDS = ("position", "velocity", "acceleration", "jerk", "feed")
@@ -255,7 +255,7 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
     qmin, qmax = emin[0], emax[0]
     if not (np.all(np.isfinite(qmin)) and np.all(np.isfinite(qmax))):
         k, j = np.argwhere(~np.isfinite(q))[0]
-        raise ValueError(f"trajectory.q[{k}, {j}] ({limits.names[j]}) = {q[k, j]!r} is not finite")
+        raise ValueError(f"trajectory.q[{k}, {j}] ({limits.names[j]}) = {num(q[k, j])} is not finite")
     t0 = float(trajectory.t[0]) if len(trajectory.t) else 0.0
     names = tuple(limits.names)
     found = []  # (time, kind order, Violation)

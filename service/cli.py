@@ -49,6 +49,16 @@ def _version(value: bool) -> None:
 def _group(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
                                         help="Print the version and those of the core packages, then exit.")) -> None:
     """stiffplan: plan joint trajectories that keep a redundant hybrid robot as stiff as it can be."""
+    from dynamics.cache_dir import unusable_reason
+    reason = unusable_reason()
+    if reason is not None:
+        err.print(Text("warning: ", style="bold yellow") + Text(reason))
+
+
+def _cache_disabled() -> str:
+    """Why the compiled-function cache is off (cache build / info)."""
+    from dynamics.cache_dir import unusable_reason
+    return unusable_reason() or "the cache is disabled (STIFFPLAN_CACHE_DIR=off)"
 
 
 def _floats(text: str, flag: str, n: int | None, names: list[str], units: list[str]) -> list[float]:
@@ -377,7 +387,7 @@ def cache_build(
         from service.usecases import parse_plan_options, plan_settings, resolve_robot
         cache = shared_cache()
         if not cache.enabled:
-            raise InputError("the cache is disabled (STIFFPLAN_CACHE_DIR=off)", field="STIFFPLAN_CACHE_DIR")
+            raise InputError(_cache_disabled(), field="STIFFPLAN_CACHE_DIR")
         rb = resolve_robot(robot)
         settings = plan_settings(parse_plan_options({"index": index}), rb)
         planner = Planner(rb, settings.resolution())
@@ -398,7 +408,7 @@ def cache_info() -> None:
     from dynamics.casadi_cache import default_directory
     d = default_directory()
     if d is None:
-        out.print(Text("the cache is disabled (STIFFPLAN_CACHE_DIR=off)"))
+        out.print(Text(_cache_disabled()))
         return
     libs = sorted(d.glob("*.so")) if d.is_dir() else []
     size = sum(p.stat().st_size for p in libs)

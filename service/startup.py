@@ -173,7 +173,10 @@ class DataclassCodeCache:
             os.replace(tmp, self.path)
         except OSError as e:  # an unwritable cache directory only costs speed
             log.debug("dataclass code cache %s not written: %s", self.path, e)
-            tmp.unlink(missing_ok=True)
+            try:
+                tmp.unlink(missing_ok=True)
+            except OSError:  # e.g. the "directory" is a file: there is no temporary file to remove
+                pass
             return False
         return True
 

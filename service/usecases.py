@@ -84,8 +84,25 @@ def option_label(name: str, style: Style) -> str:
     return f"--{name.replace('_', '-')}" if style == "cli" else f"options.{name}"
 
 
+def allowed_range(name: str) -> str:
+    """What an option allows, from its PlanOptions field: "a finite number with 0 < value <= 10000
+    (tool feed [mm/s])"."""
+    info = PlanOptions.model_fields[name]
+    ops = {"gt": "<", "ge": "<=", "lt": "<", "le": "<="}
+    lower = [f"{getattr(m, k):g} {ops[k]} " for m in info.metadata for k in ("gt", "ge") if hasattr(m, k)]
+    upper = [f" {ops[k]} {getattr(m, k):g}" for m in info.metadata for k in ("lt", "le") if hasattr(m, k)]
+    rng = f" with {''.join(lower)}value{''.join(upper)}" if lower or upper else ""
+    return f"a finite number{rng} ({info.description})"
+
+
 def parse_plan_options(data: Mapping, style: Style = "cli") -> PlanOptions:
-    """Validate options; InputError names the option (as the front end calls it) and the value."""
+    """Validate options; InputError names the option (as the front end calls it), the value and
+    what is allowed (a non-finite number is named as such, not as out of range)."""
+    for name, value in dict(data).items():
+        if isinstance(value, float) and not math.isfinite(value) and name in PlanOptions.model_fields:
+            label = option_label(name, style)
+            raise InputError(f"{label}: {value} is not a finite number; allowed: {allowed_range(name)}",
+                             field=label)
     try:
         return PlanOptions.model_validate(dict(data))
     except ValidationError as err:
@@ -298,9 +315,7 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
     check_path(path, robot, settings, request.style)
     n_est = estimated_waypoints(path, settings)
     if n_est > MAX_WAYPOINTS and not opts.force:
-        raise InputError(f"{option_label('spacing', request.style)}: {opts.spacing:g} mm gives about {n_est:,} "
-                         f"waypoints (limit {MAX_WAYPOINTS:,}; planning would take about {n_est * 2.5e-3:.0f} s); "
-                         f"use a larger spacing or {option_label('force', request.style)}", field="spacing")
+        raise size_guard_error(path, settings, opts, n_est, request.style)
     wp = discretise(path, settings.spacing, settings.angle_spacing)
     feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
     samples = float(wp.s[-1]) / feed / settings.dt
@@ -313,6 +328,25 @@ def prepare(request: PlanRequest) -> tuple[RobotDescription, ToolPath, PlanSetti
         raise InputError(f"{option_label('anchor', request.style)}: {settings.anchor} is not a waypoint index; "
                          f"the path has waypoints 0..{wp.n - 1} at {opts.spacing:g} mm spacing", field="anchor")
     return robot, wp, settings
+
+
+def size_guard_error(path: ToolPath, settings: PlanSettings, opts: PlanOptions, n_est: int,
+                     style: Style) -> InputError:
+    """The size guard's message, naming what makes the waypoints many and what can reduce them:
+    the spacing, the angle spacing, or (every input point is kept as a waypoint) the path file."""
+    force = option_label("force", style)
+    counts = waypoint_counts(path, settings)
+    head = f"about {n_est:,} waypoints (limit {MAX_WAYPOINTS:,}; planning would take about {n_est * 2.5e-3:.0f} s)"
+    if counts["points"] >= max(counts["length"], counts["turn"]):
+        return InputError(f"{path.source}: the path file has {path.n:,} points, and every input point is kept as a "
+                          f"waypoint: {head}; a larger spacing cannot reduce them: give a coarser path file (fewer "
+                          f"points) or use {force}", source=path.source, field="waypoints")
+    if counts["turn"] > counts["length"]:
+        label = option_label("angle_spacing", style)
+        return InputError(f"{label}: {opts.angle_spacing:g} deg over the path's orientation change gives {head}; use "
+                          f"a larger angle spacing or {force}", field=label)
+    label = option_label("spacing", style)
+    return InputError(f"{label}: {opts.spacing:g} mm gives {head}; use a larger spacing or {force}", field=label)
 
 
 def check_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings, style: Style = "cli") -> None:
@@ -336,10 +370,16 @@ def check_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings, 
 
 def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:
     """Waypoints the discretisation will make (the larger of length / spacing and turn / angle spacing)."""
+    return int(max(waypoint_counts(path, settings).values())) + 1
+
+
+def waypoint_counts(path: ToolPath, settings: PlanSettings) -> dict[str, float]:
+    """The three lower bounds of the discretisation's waypoint count: length / spacing, turn /
+    angle spacing and the input points (kept as waypoints)."""
     from planner.paths import relative_angles
     length = float(np.sum(np.linalg.norm(np.diff(path.positions, axis=0), axis=1)))
     turn = float(np.sum(relative_angles(path.rotations[:-1], path.rotations[1:]))) if path.n > 1 else 0.0
-    return int(max(length / settings.spacing, turn / settings.angle_spacing, path.n)) + 1
+    return {"length": length / settings.spacing, "turn": turn / settings.angle_spacing, "points": float(path.n)}
 
 
 PLAN_S_PER_WAYPOINT = 2.5e-3  # measured: ~0.5 s for the 201 waypoints of the example, warm
@@ -473,10 +513,14 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                                     "message", "integration", "cavitation_time_s", "warnings")})
 
 
-def output_paths(out_csv: Path) -> tuple[Path, Path]:
+def output_paths(out_csv: Path, label: str = "--out") -> tuple[Path, Path]:
     """(trajectory CSV, metadata JSON beside it): ``t.csv`` -> ``t.json``; the JSON never equals
-    the CSV (``--out t.json`` gives ``t.json.meta.json``)."""
+    the CSV (``--out t.json`` gives ``t.json.meta.json``). InputError (naming ``label``) for a path
+    without a file name (``--out ""``, ``--out .``, ``--out dir/``)."""
     out_csv = Path(out_csv)
+    if not out_csv.name or out_csv.name == "..":
+        raise InputError(f"{label}: {str(out_csv)!r} has no file name (empty, '.' or a directory); give the "
+                         "trajectory CSV's file name, e.g. out/trajectory.csv", field=label)
     meta = out_csv.with_suffix(".json")
     if meta == out_csv:
         meta = out_csv.with_name(out_csv.name + ".meta.json")

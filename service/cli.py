@@ -89,9 +89,11 @@ def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     return _floats(text, flag, len(names), names, units)
 
 
-def _run(fn, verbose: bool = False):
+def _run(fn, verbose: bool = False, as_json: bool = False):
     """Run a command body; the library's errors become one message and an exit status
-    (service.errors decides both); a traceback only for a bug."""
+    (service.errors decides both); a traceback only for a bug. With ``as_json`` (the command's
+    --json) a failure also prints one JSON object on stdout, ``{"success": false, "error": {"kind",
+    "message", "field", "line", "exit_code"}}`` (service.errors.error_json), before the same exit."""
     from service import errors
     _logging(verbose)
     try:
@@ -101,6 +103,8 @@ def _run(fn, verbose: bool = False):
     except typer.Exit:
         raise
     except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
+        if as_json:
+            print(json.dumps(errors.error_json(e)), flush=True)
         if not errors.is_user_error(e):
             raise
         err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
@@ -157,7 +161,7 @@ def stiffness(
             return
         _print_report(rep, rb)
 
-    _run(go, verbose)
+    _run(go, verbose, as_json)
 
 
 def _print_report(rep, rb):
@@ -301,7 +305,7 @@ def plan(
         _print_plan(art, rb, path_file, written, plots)
         return art
 
-    art = _run(go, verbose)
+    art = _run(go, verbose, as_json)
     rep = getattr(art, "validation", None)
     if rep is not None and not rep.passed:  # a plan that fails its validation is not a success
         from service.errors import EXIT_VALIDATION

@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
                 return
             _print(rb, report)
 
-        _run(go)
+        _run(go, as_json=as_json)
 
 
 def home_workspace(rb: RobotDescription) -> dict:

@@ -15,11 +15,6 @@ err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
-def _user_errors():
-    from dynamics.errors import InputError
-    return (InputError,)
-
-
 def register(app: typer.Typer) -> None:
     """Add the ``simulate`` command to ``app``."""
 
@@ -46,14 +41,9 @@ def register(app: typer.Typer) -> None:
     ):
         """Simulate a planned trajectory in closed loop (six valve-controlled legs on the platform) and
         report tracking, tool error, valve saturation, pressures and flow, pass or fail."""
-        try:
-            passed = _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator, substeps)
-        except _user_errors() as e:
-            err.print(f"[bold red]error:[/] {e}", highlight=False)
-            raise typer.Exit(2) from None
-        except OSError as e:
-            err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
-            raise typer.Exit(2) from None
+        from service.cli import _run  # the one error -> message, exit status (and --json object) map
+        passed = _run(lambda: _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator,
+                                  substeps), as_json=as_json)
         if not passed:  # the report (and files) are out; the status says the validation failed
             from service.errors import EXIT_VALIDATION
             raise typer.Exit(EXIT_VALIDATION)

@@ -52,6 +52,29 @@ def message(err: BaseException) -> str:
     return str(err)
 
 
+def error_kind(err: BaseException) -> str:
+    """The kind of an error as the JSON outputs name it: the StiffplanError code (invalid_input,
+    unreachable, limit_violation, solver_failure, cancelled), file_error, interrupted or internal_error."""
+    if isinstance(err, StiffplanError):
+        return err.code
+    if isinstance(err, KeyboardInterrupt):
+        return "interrupted"
+    if isinstance(err, OSError):
+        return "file_error"
+    return "internal_error"
+
+
+def error_json(err: BaseException) -> dict:
+    """The object a command's --json prints when it fails: ``{"success": false, "error": {"kind",
+    "message", "field", "line", "exit_code"}}``; a bug's message names its type (its traceback
+    follows on stderr)."""
+    user = is_user_error(err)
+    text = message(err) if user else f"internal error: {type(err).__name__}: {err}"
+    return {"success": False, "error": {"kind": error_kind(err), "message": text,
+                                        "field": getattr(err, "field", None), "line": getattr(err, "line", None),
+                                        "exit_code": exit_code(err) if user else EXIT_FAILURE}}
+
+
 def error_dict(code: str, message: str, field: str | None = None, line: int | None = None) -> dict:
     """The JSON error body {"code", "message", "field", "line"} (HTTP answers, stored job errors)."""
     return {"code": code, "message": message, "field": field, "line": line}

@@ -186,8 +186,21 @@ def _print_report(rep, rb):
     out.print(lt)
 
 
+def _is_given(ctx: typer.Context, name: str) -> bool:
+    """Whether the user gave the parameter ``name`` (on the command line or by its variable)."""
+    source = ctx.get_parameter_source(name)  # typer's own click: compare the enum by name
+    return source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP")
+
+
+def _given(ctx: typer.Context, options: dict) -> dict:
+    """The plan options the user gave (the rest take PlanOptions' defaults, the same as the
+    flags'), so that service.usecases.check_combination sees what was asked for."""
+    return {k: v for k, v in options.items() if _is_given(ctx, k)}
+
+
 @app.command()
 def plan(
+    ctx: typer.Context,
     path_file: Path = typer.Argument(..., help="Tool path: CSV or JSON waypoints, or JSON line/arc segments "
                                      "(units in the header/file, or by --length-unit/--angle-unit)."),
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
@@ -266,7 +279,7 @@ def plan(
                                       resolve_robot, write_plan_outputs)
         from service.writers import check_directory_target, check_targets
         rb = resolve_robot(robot)
-        options = parse_plan_options(dict(
+        options = parse_plan_options(_given(ctx, dict(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
             smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, anchor_restarts=anchor_restarts,
             length_unit=length_unit,
@@ -275,8 +288,13 @@ def plan(
             controller=controller, disturbance=disturbance, compensate=compensate, integrator=integrator,
             substeps=substeps,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
-                                                                 ["roll", "pitch", "yaw"], ["deg"] * 3)))
+                                                                 ["roll", "pitch", "yaw"], ["deg"] * 3))))
         if dry_run:
+            inert = [flag for flag, name in (("--out", "out_csv"), ("--plots", "plots"), ("--report", "report"),
+                                             ("--validate", "validate")) if _is_given(ctx, name)]
+            if inert:
+                err.print(Text("warning: ", style="bold yellow") + Text(
+                    f"{', '.join(inert)}: no effect with --dry-run (it plans, simulates and writes nothing)"))
             from service.usecases import dry_run as estimate
             est = estimate(PlanRequest(robot=rb, path=PathInput.from_file(path_file), options=options))
             if as_json:

@@ -261,6 +261,38 @@ def joint_state(values: list[float] | None, label: str, robot: RobotDescription)
     return tuple(q)
 
 
+# options that do something only together with another: (option, needs, the other's value, why)
+_NEEDS = (("controller", "validate_plan", True, "it chooses the controller of the closed-loop validation"),
+          ("disturbance", "validate_plan", True, "it chooses the tool load of the closed-loop validation"),
+          ("start", "approach", True, "it is where the approach move starts"),
+          ("end", "approach", True, "it is where the retreat move ends"),
+          ("max_loss", "smoothing", True, "it bounds the smoothing's index loss"))
+
+
+def check_combination(options: PlanOptions, style: Style = "cli") -> None:
+    """Refuse an option the user gave (``options.model_fields_set``) that does nothing in the
+    given combination (``--controller`` without ``--validate``, ``--start`` with ``--no-approach``,
+    ``--max-loss`` with ``--no-smoothing``), and an unknown controller or disturbance even then;
+    InputError names both options."""
+    given = options.model_fields_set
+    for name, needs, value, why in _NEEDS:
+        if name in given and getattr(options, needs) != value:
+            other = "validate" if needs == "validate_plan" else needs
+            label, other_label = option_label(name, style), option_label(other, style)
+            if style == "cli" and PlanOptions.model_fields[needs].default == value:  # the user switched it off
+                state, hint = f"with --no-{other}", f"drop --no-{other}"
+            elif style == "cli":
+                state, hint = f"without {other_label}", f"add {other_label}"
+            else:
+                hint = f"set {other_label} to {str(value).lower()}"
+                state = f"with {other_label} {str(getattr(options, needs)).lower()}"
+            raise InputError(f"{label}: does nothing {state} ({why}); {hint} or leave {label} out", field=label)
+    if {"controller", "disturbance"} & given:
+        from service.tasks import check_simulation_options
+        check_simulation_options(options.controller, options.disturbance,
+                                 prefix="--" if style == "cli" else "options.")
+
+
 def default_locked(robot: RobotDescription) -> tuple[str, ...]:
     """The joints a plan locks along a cut unless told otherwise: the carriage l1, as the thesis
     runs the machine (section 3.3.2; PlanSettings.locked), where the robot has it."""
@@ -290,7 +322,9 @@ def locked_joints(options: PlanOptions, robot: RobotDescription, style: Style = 
 
 
 def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = "cli") -> PlanSettings:
-    """The planner's SI settings from the options, checked against the robot."""
+    """The planner's SI settings from the options, checked against the robot (and against each
+    other: :func:`check_combination`)."""
+    check_combination(options, style)
     get_index(options.index, option_label("index", style))
     locked = locked_joints(options, robot, style)
     return PlanSettings(index=options.index, tool_load=options.load, spacing=options.spacing * 1e-3,

@@ -258,7 +258,35 @@ def joint_state(values: list[float] | None, label: str, robot: RobotDescription)
                 lo, hi = math.degrees(lo), math.degrees(hi)
             raise InputError(f"{label}: {nm} = {values[k]:g} {units[k]} outside [{lo:g}, {hi:g}] {units[k]}",
                              field=label)
+    check_assembly(np.asarray(q), label, robot)
     return tuple(q)
+
+
+STATE_FK_TOL = 1e-9  # m: the Stewart FK's leg residual below which a state's legs assemble the platform
+
+
+def check_assembly(q: np.ndarray, label: str, robot: RobotDescription) -> None:
+    """A full joint state (SI) is one the robot can take: the forward kinematics of its serial
+    joints and legs (dynamics.hybrid.HybridKinematics.tool_poses, thesis Eq. 37, 40) gives a tool
+    pose whose inverse kinematics returns the given legs (within STATE_FK_TOL). InputError naming
+    the flag and the legs that do not assemble the platform, otherwise."""
+    from dynamics.hybrid import HybridKinematics
+    kin = HybridKinematics(robot)
+    n = robot.n_serial
+    P, R, residual = kin.tool_poses(q[None])
+    ok = bool(np.isfinite(residual[0]) and residual[0] <= STATE_FK_TOL and np.all(np.isfinite(P)))
+    mismatch = np.full(6, np.inf)
+    if ok:
+        mismatch = np.abs(kin.legs(q[None, :n], P, R)[0] - q[n:])
+        ok = bool(np.all(mismatch <= STATE_FK_TOL))
+    if not ok:
+        legs = ", ".join(f"{v:.6g}" for v in q[n:])
+        why = (f"the forward kinematics finds no platform pose for them (leg residual {float(residual[0]):.3g} m)"
+               if not np.isfinite(mismatch).all() else
+               f"the pose they give returns legs differing by up to {float(np.max(mismatch)):.3g} m")
+        raise InputError(f"{label}: the legs ({legs}) m do not fit together on the Stewart platform with these serial "
+                         f"joints: {why}; give the six leg lengths of a pose the platform can take (within "
+                         f"{STATE_FK_TOL:g} m; e.g. the home state's, stiffplan check-robot prints them)", field=label)
 
 
 # options that do something only together with another: (option, needs, the other's value, why)

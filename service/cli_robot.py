@@ -16,6 +16,11 @@ out = Console(width=150)
 
 MAP_HALF_WIDTH = 0.3  # m: the map spans the home tool position +- this in global x and y
 MAP_CELLS = 31
+# ASSUMPTION (a stated threshold, not from a seed): a description is usable for planning when its
+# home state keeps every leg within the stroke and its planning margin (the home cell of the map)
+# and at least this fraction of the home map is reachable (49 of 961 cells, about a +-65 mm square
+# around home); the IWR reaches 505 of 961.
+MIN_REACHABLE_FRACTION = 0.05
 
 
 def register(app: typer.Typer) -> None:
@@ -34,12 +39,18 @@ def register(app: typer.Typer) -> None:
             import json
 
             from service.usecases import resolve_robot
+            from dynamics.errors import InputError
             rb = resolve_robot(robot)
             report = robot_summary(rb)
+            problem = workspace_problem(report["home_workspace"])
             if as_json:
-                print(json.dumps(report))
-                return
-            _print(rb, report)
+                if problem is None:
+                    print(json.dumps(report))
+            else:
+                _print(rb, report, problem)
+            if problem is not None:
+                raise InputError(f"{rb.provenance['source']}: not a usable robot description: {problem}",
+                                 source=rb.provenance["source"], field="stewart.stroke_margin")
 
         _run(go, as_json=as_json)
 
@@ -61,6 +72,25 @@ def home_workspace(rb: RobotDescription) -> dict:
             "reachable": res.reachable.reshape(X.shape).tolist()}
 
 
+def workspace_problem(ws: dict | None) -> str | None:
+    """Why the home map makes the description unusable for planning (the home cell unreachable, or
+    fewer than MIN_REACHABLE_FRACTION of the cells reachable), or None."""
+    if ws is None:
+        return None
+    cells = np.asarray(ws["reachable"], bool)
+    n, total, c = int(cells.sum()), cells.size, MAP_CELLS // 2
+    need = math.ceil(MIN_REACHABLE_FRACTION * total)
+    limits = ("the joint ranges, the leg strokes and the planning margin (stewart.stroke_margin) leave "
+              "the platform too little room around home")
+    if not cells[c, c]:
+        return (f"the home state itself is not reachable with the legs' planning margin ({n} of {total} home-map "
+                f"points reachable); {limits}")
+    if n < need:
+        return (f"only {n} of {total} home-map points are reachable (at least {need}, "
+                f"{MIN_REACHABLE_FRACTION * 100:g} %, are required); {limits}")
+    return None
+
+
 def robot_summary(rb: RobotDescription) -> dict:
     """Joints, legs, limits and derived speeds (SI) and the home workspace map."""
     lim = rb.limits()
@@ -80,10 +110,10 @@ def robot_summary(rb: RobotDescription) -> dict:
             "home_workspace": None if rb.home is None else home_workspace(rb)}
 
 
-def _print(rb: RobotDescription, rep: dict) -> None:
+def _print(rb: RobotDescription, rep: dict, problem: str | None = None) -> None:
     from rich.table import Table  # here: other commands never draw a table
-    out.print(Text(f"{rb.name}: a valid robot description ({rb.provenance['source']}, "
-                   f"sha256 {rb.provenance['sha256'][:12]})"))
+    verdict = "a valid robot description" if problem is None else "read, but NOT a usable robot description (below)"
+    out.print(Text(f"{rb.name}: {verdict} ({rb.provenance['source']}, sha256 {rb.provenance['sha256'][:12]})"))
     t = Table(title="joints (serial, then legs): ranges and limits")
     for c in ("joint", "type", "range", "v max", "a max", "j max", "home"):
         t.add_column(c, justify="right")

@@ -435,10 +435,37 @@ def read_description(robot: str | Path, builtins: dict[str, str], what: str = "r
     return parse_toml(text, source, RobotDescriptionError), source, text
 
 
+# the pure Stewart-platform descriptions (dynamics.stewart_robot's own format and built-ins)
+STEWART_BUILTIN = {"davliakos": "davliakos_stewart.toml", "davliakos_stewart": "davliakos_stewart.toml"}
+STEWART_ONLY_SECTIONS = frozenset({"geometry", "platform", "leg"})
+
+
+def _not_a_planning_robot(key: str, data: dict | None, source: str) -> RobotDescriptionError | None:
+    """The error for a pure Stewart-platform description (dynamics.stewart_robot's format, e.g. the
+    seed 001 platform ``davliakos_stewart``), which the commands cannot plan with: no serial
+    joints, no stiffness model. None for anything else."""
+    if key in STEWART_BUILTIN or (data is not None and "serial" not in data
+                                  and STEWART_ONLY_SECTIONS <= set(data)):
+        name = key if key in STEWART_BUILTIN else source
+        return RobotDescriptionError(
+            f"robot '{name}': a pure Stewart-platform description (dynamics/stewart_robot.py: the electrohydraulic "
+            f"platform of seed 001, Tables 2-3, used by the closed-loop simulation's tests), not a planning robot: "
+            f"plan, stiffness, simulate and check-robot need a hybrid robot description (serial joints, a Stewart "
+            f"platform and its stiffness model; built-ins: {', '.join(BUILTIN)})", source=source)
+    return None
+
+
 def load_robot(robot: str | Path = "iwr") -> RobotDescription:
-    """Load a robot description: a built-in name (``iwr``) or a path to a TOML file."""
+    """Load a robot description: a built-in name (``iwr``) or a path to a TOML file. A pure
+    Stewart-platform description (``davliakos_stewart``) is refused with what it is."""
     robot_arg = robot
+    problem = _not_a_planning_robot(str(robot), None, str(robot))
+    if problem is not None:
+        raise problem
     data, source, text = read_description(robot, BUILTIN)
+    problem = _not_a_planning_robot(str(robot), data, source)
+    if problem is not None:
+        raise problem
     robot = parse_robot(data, source)
     robot._source = source
     robot._origin = str(robot_arg)

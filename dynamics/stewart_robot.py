@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pydantic import ValidationError
 
-from dynamics.description import RobotDescriptionError, _format_errors, read_description
+from dynamics.description import STEWART_BUILTIN, RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
@@ -144,7 +144,7 @@ class StewartRobot(_M):
         return np.array([0.0, 0.0, -GRAVITY])
 
 
-BUILTIN = {"davliakos": "davliakos_stewart.toml", "davliakos_stewart": "davliakos_stewart.toml"}
+BUILTIN = STEWART_BUILTIN
 
 
 def load_stewart_robot(robot: str | Path = "davliakos") -> StewartRobot:

@@ -163,7 +163,8 @@ def test_plan_dry_run_writes_nothing(work):
     assert r.exit_code == 0 and "waypoints" in r.output, r.output
     r = run("plan", work / "line.csv", "--out", out, "--dry-run", "--json", *FAST)
     assert r.exit_code == 0, r.output
-    json.loads(r.output)
+    json.loads(r.stdout)
+    assert "--out: no effect with --dry-run" in r.stderr  # a warning, on stderr
     assert not (work / "dry").exists()
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from dataclasses import asdict
 from collections.abc import Mapping
 from enum import Enum
@@ -86,9 +87,30 @@ CSV_DECIMALS = {
     "m_s2": 12, "rad_s2": 12,  # accelerations: 1e-12; 10 significant digits at 0.01 m/s2 (limits 0.1-0.17)
 }
 INDEX_DIGITS = 10  # significant digits of the index column's largest value (its unit depends on the index)
+# The joint position columns are written finely enough that a controller which differentiates the
+# positions three times at the sample period sees the rounding as at most this fraction of the
+# joint's jerk limit (joint_position_decimals).
+JERK_ROUNDING_FRACTION = 1e-3
+EXACT_LIMIT = 2.0**52  # |x| 10**d at or above this: x round(x, d) cannot be formed exactly; x is written unrounded
 
 
-def csv_decimals(header: list[str], data: np.ndarray | list[np.ndarray]) -> list[int | None]:
+def joint_position_decimals(names: list[str], jerk_max: np.ndarray, dt: float,
+                            fraction: float = JERK_ROUNDING_FRACTION) -> dict[str, int]:
+    """Decimals of each joint position column (``names``: l1_m .. leg6_m) so that rounding adds at
+    most ``fraction`` of the joint's jerk limit ``jerk_max`` [m/s^3 or rad/s^3] to the third
+    differences at the sample period ``dt`` [s].
+
+    Rounding to a step q = 10**-d errs by at most q/2 per sample; a third difference
+    e[k+3] - 3 e[k+2] + 3 e[k+1] - e[k] of such errors is at most (1 + 3 + 3 + 1) q/2 = 4 q, a jerk
+    error of 4 q / dt^3. So d = ceil(log10(4 / (fraction * j_max * dt^3))): 12 decimals for the IWR's
+    legs (1 m/s^3) and a4 (30 deg/s^3) at 2 ms, where 10 decimals gave up to 50 m/s^3 (5000 %).
+    """
+    jerk = np.asarray(jerk_max, float)
+    return {n: int(math.ceil(math.log10(4.0 / (fraction * j * dt**3)))) for n, j in zip(names, jerk)}
+
+
+def csv_decimals(header: list[str], data: np.ndarray | list[np.ndarray],
+                 overrides: Mapping[str, int] | None = None) -> list[int | None]:
     """Decimals each trajectory-CSV column is written with (None: the integer ``segment`` column);
     ``data`` is the (K, C) array or the list of C columns.
 
@@ -99,10 +121,14 @@ def csv_decimals(header: list[str], data: np.ndarray | list[np.ndarray]) -> list
     written as round(x, d) in the shortest decimal that reads back as that double, so the file
     holds at most d decimals and |read - x| <= 0.5 * 10**-d plus one unit in the last place of x
     (tests/test_trajectory_csv.py). The 17-digit noise of the arithmetic is not written.
+    ``overrides`` (column name -> decimals) replaces the unit's rule: the joint positions take
+    :func:`joint_position_decimals` (12 at 2 ms for the IWR).
     """
     out: list[int | None] = []
     for name, col in zip(header, data.T if isinstance(data, np.ndarray) else data):
-        if name == "segment":
+        if overrides is not None and name in overrides:
+            out.append(int(overrides[name]))
+        elif name == "segment":
             out.append(None)
         elif name == "index":
             finite = np.abs(col[np.isfinite(col)])
@@ -122,11 +148,14 @@ def trajectory_frame(result: PlanResult, robot: RobotDescription) -> pl.DataFram
     import polars as pl  # imported only where a CSV is written (~0.15 s)
 
     header, columns = trajectory_column_list(result, robot)
-    decimals = csv_decimals(header, columns)
+    decimals = csv_decimals(header, columns, position_decimals(result, robot))
     frame = {}
     for name, col, d in zip(header, columns, decimals):
+        finite = np.abs(col[np.isfinite(col)]) if d is not None else None
         if d is None:
             frame[name] = np.asarray(col).astype(np.int64)
+        elif finite.size and float(finite.max()) * 10.0**d >= EXACT_LIMIT:  # finer than a double: as it is
+            frame[name] = np.asarray(col, dtype=float) + 0.0
         else:  # np.round(x, d), one contiguous column at a time; + 0.0 turns -0.0 into 0.0
             scale = 10.0 ** d
             r = np.multiply(col, scale)
@@ -135,6 +164,12 @@ def trajectory_frame(result: PlanResult, robot: RobotDescription) -> pl.DataFram
             r += 0.0
             frame[name] = r
     return pl.DataFrame(frame)
+
+
+def position_decimals(result: PlanResult, robot: RobotDescription) -> dict[str, int]:
+    """The joint position columns' decimals for this plan's period and the robot's jerk limits
+    (:func:`joint_position_decimals`)."""
+    return joint_position_decimals(joint_labels(result, robot), robot.motion_limits()[2], result.settings.dt)
 
 
 def write_trajectory_csv(result: PlanResult, robot: RobotDescription, target: str | Path | IO[bytes]) -> None:

@@ -445,11 +445,14 @@ def waypoint_counts(path: ToolPath, settings: PlanSettings) -> dict[str, float]:
 
 
 PLAN_S_PER_WAYPOINT = 2.5e-3  # measured: ~0.5 s for the 201 waypoints of the example, warm
-CSV_BYTES_PER_VALUE = 12.0  # a rounded value (planner.output.csv_decimals) and a comma: 11.5 on the thesis line
+CSV_BYTES_PER_VALUE = 12.0  # a rounded value (planner.output.csv_decimals) and a comma: 11.97 on the thesis line
 
 
 class DryRun(BaseModel):
-    """What a plan would be: ``stiffplan plan --dry-run`` (nothing planned, nothing written)."""
+    """What a plan would be: ``stiffplan plan --dry-run`` (nothing planned, nothing written). Every
+    ``estimated_*`` figure is an estimate: the moves' durations from configurations estimated by
+    kinematics (planner.estimate), the path's from its length at the feed (the joint limits can
+    only slow it), the CSV's size from the samples at CSV_BYTES_PER_VALUE."""
 
     model_config = ConfigDict(frozen=True)
 
@@ -458,26 +461,43 @@ class DryRun(BaseModel):
     feed_m_s: float
     estimated_plan_time_s: float
     estimated_path_duration_s: float
+    estimated_approach_s: float
+    estimated_retreat_s: float
+    estimated_duration_s: float
     estimated_samples: int
     estimated_csv_bytes: int
 
     def text(self) -> str:
+        moves = (f" + approach {self.estimated_approach_s:.1f} s + retreat {self.estimated_retreat_s:.1f} s"
+                 if self.estimated_approach_s or self.estimated_retreat_s else "; no approach or retreat")
         return (f"{self.waypoints} waypoints over {self.path_length_m * 1e3:.1f} mm at {self.feed_m_s * 1e3:g} mm/s; "
-                f"planning takes about {self.estimated_plan_time_s:.1f} s (warm process); the path lasts at least "
-                f"{self.estimated_path_duration_s:.1f} s (plus the approach and retreat moves), about "
+                f"estimates: planning about {self.estimated_plan_time_s:.1f} s (warm process); trajectory about "
+                f"{self.estimated_duration_s:.1f} s (path at least {self.estimated_path_duration_s:.1f} s{moves}), "
                 f"{self.estimated_samples:,} samples, a CSV of about {self.estimated_csv_bytes / 1e6:.1f} MB")
 
 
 def dry_run(request: PlanRequest) -> DryRun:
-    """Check everything a plan checks before planning, and estimate its size."""
+    """Check everything a plan checks before planning, and estimate its size: the path at its
+    feed, the approach and retreat by :func:`planner.estimate.move_estimates` (the time-optimal
+    jerk-limited move to a configuration estimated by kinematics)."""
+    from planner.estimate import move_estimates
     robot, wp, settings = prepare(request)
     length = float(wp.s[-1])
     feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
     duration = length / feed
-    samples = int(duration / settings.dt) + 1
+    t_in = t_out = 0.0
+    if settings.approach:
+        start = settings.start if settings.start is not None else robot.home
+        end = settings.end if settings.end is not None else robot.home
+        locked = tuple(robot.joint_names.index(n) for n in settings.locked)
+        t_in, t_out = move_estimates(robot, wp.positions, wp.rotations, None if start is None else np.asarray(start),
+                                     None if end is None else np.asarray(end), locked, settings.anchor)
+    total = duration + t_in + t_out
+    samples = int(round(total / settings.dt)) + 1
     columns = 11 + 3 * len(robot.full_joint_names) + 7
     return DryRun(waypoints=wp.n, path_length_m=length, feed_m_s=feed,
                   estimated_plan_time_s=0.5 + wp.n * PLAN_S_PER_WAYPOINT, estimated_path_duration_s=duration,
+                  estimated_approach_s=t_in, estimated_retreat_s=t_out, estimated_duration_s=total,
                   estimated_samples=samples, estimated_csv_bytes=int(samples * columns * CSV_BYTES_PER_VALUE))
 
 

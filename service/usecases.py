@@ -292,6 +292,8 @@ def check_assembly(q: np.ndarray, label: str, robot: RobotDescription) -> None:
 # options that do something only together with another: (option, needs, the other's value, why)
 _NEEDS = (("controller", "validate_plan", True, "it chooses the controller of the closed-loop validation"),
           ("disturbance", "validate_plan", True, "it chooses the tool load of the closed-loop validation"),
+          ("integrator", "validate_plan", True, "it chooses the integrator of the closed-loop validation"),
+          ("substeps", "validate_plan", True, "it sets the closed-loop validation's integration steps"),
           ("start", "approach", True, "it is where the approach move starts"),
           ("end", "approach", True, "it is where the retreat move ends"),
           ("max_loss", "smoothing", True, "it bounds the smoothing's index loss"))

@@ -48,6 +48,8 @@ def out(tmp_path):
 INERT = [
     (["--controller", "pd"], ["--controller", "without --validate", "add --validate"]),
     (["--disturbance", "milling"], ["--disturbance", "without --validate"]),
+    (["--integrator", "cvodes"], ["--integrator", "without --validate"]),
+    (["--substeps", "8"], ["--substeps", "without --validate"]),
     (["--start", HOME, "--no-approach"], ["--start", "with --no-approach"]),
     (["--end", HOME, "--no-approach"], ["--end", "with --no-approach"]),
     (["--max-loss", "2", "--no-smoothing"], ["--max-loss", "with --no-smoothing"]),

@@ -12,12 +12,13 @@ import pytest
 from scipy.optimize import brentq
 
 from dynamics.control.gains import steady_command, velocity_gain
+from dynamics.control.linear import estimate_leg_plant
 from dynamics.control.model_based import model_based_controller, pd_controller
 from dynamics.description import load_robot
 from dynamics.hydraulics import ServoValve, friction_force, valve_flows
 from dynamics.hybrid_plant import base_poses, iwr_plant, load_platform_dynamics
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
-from dynamics.simulate import SimSettings, reference_from_legs, simulate
+from dynamics.simulate import SimSettings, initial_state, reference_from_legs, simulate
 from dynamics.stewart import forward_kinematics, inverse_kinematics
 
 import casadi as ca
@@ -120,3 +121,37 @@ def test_model_based_and_pd_hold_a_slow_path(iwr):
     # the model-based loop's gain is designed, not the seed's literal 4 pi^2 mA/m
     c = model_based_controller(ctx, ref.packed()[:, 0])
     assert c.kp > 5 * 4 * math.pi ** 2
+
+
+def test_model_based_gain_gives_the_designed_settling(iwr):
+    """``settling_gain``: with an exact feedforward the leg error of Eq. 28 decays as a first-order
+    lag of time constant tau = (1 + K_qa K_v) / (K_qa K_p) = t_s / 4 (t_s = 1 s, the seed's target).
+    A 0.2 mm step of the commanded platform height at rest: each leg's simulated error falls to
+    1/e of its start within 25 % of tau."""
+    robot, plant = iwr
+    q = np.array(robot.home, float)
+    R4, _ = base_poses(robot, q[None, :4])
+    g4 = R4[0].T @ np.array([0.0, 0.0, -9.80665])
+    m = plant.model
+    fk = forward_kinematics(m.a, m.b, q[4:])
+    t = np.arange(0.0, 1.2, T)
+    p = np.repeat((fk.p + 2e-4 * fk.R[:, 2])[None], len(t), 0)
+    L, _ = inverse_kinematics(m.a, m.b, np.repeat(fk.R[None], len(t), 0), p)
+    ref = reference_from_legs(m, t, L, 0 * L, 0 * L, g4)
+    start = reference_from_legs(m, t[:1], q[None, 4:], np.zeros((1, 6)), np.zeros((1, 6)), g4)
+    ctx = plant.context(T)
+    c = model_based_controller(ctx, ref.packed()[:, 0])
+    res = simulate(plant, c, ref, settings=S, x0=initial_state(plant, start))
+    assert res.success, res.message
+    e = res.leg_error
+    e0 = L[0] - q[4:]
+    assert np.all(np.abs(e0) > 5e-5)
+    to_unit = c.current_unit / plant.valve.rated_current_a
+    est = estimate_leg_plant(ctx, ref.packed()[:, 0])
+    for i in range(6):
+        k_qa = est.k_qa_out[i] if e0[i] > 0 else est.k_qa_in[i]
+        tau = (1 + k_qa * c.kv * to_unit) / (k_qa * c.kp * to_unit)
+        k = int(np.argmax(e[:, i] / e0[i] < math.exp(-1.0)))
+        assert k > 0
+        assert res.t[k] - t[0] == pytest.approx(tau, rel=0.25), (i, res.t[k], tau)
+    assert abs(tau - 0.25) < 0.1  # t_s / 4 for the mean K_qa

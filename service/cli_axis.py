@@ -125,7 +125,7 @@ def register(app: typer.Typer) -> None:
         try:
             for flag, v in (("--duration", duration), ("--sample-period", sample_period)):
                 if not (math.isfinite(v) and v > 0):
-                    raise InputError(f"{flag}: {v!r} must be a positive time in s", source=flag)
+                    raise InputError(f"{flag}: {v!r} must be a finite positive time in s", source=flag)
             if duration / sample_period > 5e7:
                 raise InputError(f"--duration {duration:g} s / --sample-period {sample_period:g} s gives more "
                                  f"than 5e7 samples", source="--duration")
@@ -142,12 +142,15 @@ def register(app: typer.Typer) -> None:
             spec = load_axis(axis_file)
             res = simulate_axis(spec, duration, sample_period, source=str(axis_file))
         except InputError as e:
+            _json_error(e, as_json)
             _err.print(f"[bold red]error:[/] {e}", highlight=False)
             raise typer.Exit(2) from None
         except OSError as e:
+            _json_error(e, as_json)
             _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}", highlight=False)
             raise typer.Exit(2) from None
         except SolverError as e:
+            _json_error(e, as_json)
             _err.print(f"[bold red]solver failure:[/] {e}", highlight=False)
             raise typer.Exit(1) from None
 
@@ -159,6 +162,7 @@ def register(app: typer.Typer) -> None:
         try:
             written = [str(p) for p in write_all(files)] if files else []
         except OSError as e:
+            _json_error(e, as_json)
             _err.print(f"[bold red]error:[/] {e.filename or ''}: {e.strerror or e}; nothing written", highlight=False)
             raise typer.Exit(2) from None
 
@@ -181,6 +185,13 @@ def register(app: typer.Typer) -> None:
             if written:
                 _err.print("(the outputs of the failed run are written: " + ", ".join(written) + ")", highlight=False)
             raise typer.Exit(3) from None
+
+
+def _json_error(e: BaseException, as_json: bool) -> None:
+    """With --json, the failure as the one JSON object every command prints (service.errors.error_json)."""
+    if as_json:
+        from service.errors import error_json
+        print(json.dumps(error_json(e)), flush=True)
 
 
 def _nan_to_none(v):

@@ -179,6 +179,7 @@ JSON_FAILURES = [
     (["stiffness", "--joints", "1,2", "--pose", "1,1,0,0,0,0"], "--joints"),
     (["check-robot", ""], None),
     (["simulate", ROOT / "examples" / "paths" / "thesis_line.csv"], "t_s"),
+    (["axis", ROOT / "examples" / "axis" / "moog_30_417.toml", "--duration", "nan"], None),
 ]
 
 
@@ -241,3 +242,17 @@ def test_cache_dir_under_a_file(tmp_path, monkeypatch):
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(f / "sub"))
     r = run("cache", "build")
     assert_refused(r, f"STIFFPLAN_CACHE_DIR={f / 'sub'} lies under {f}, which is a file, not a directory")
+
+
+def test_the_http_options_are_checked_the_same_way():
+    """The service's options (service.usecases, style "api") refuse the same combinations, named as
+    the API names them; what was not sent is not checked (pydantic's fields_set)."""
+    from dynamics.errors import InputError
+    from service.usecases import check_combination, parse_plan_options
+    with pytest.raises(InputError, match=r"options\.controller: does nothing with options\.validate false .*"
+                                         r"set options\.validate to true"):
+        check_combination(parse_plan_options({"controller": "pd"}, style="api"), style="api")
+    with pytest.raises(InputError, match=r"options\.start: does nothing with options\.approach false"):
+        check_combination(parse_plan_options({"start": [1, 0.25, 30, -65] + [0.705] * 6, "approach": False},
+                                             style="api"), style="api")
+    check_combination(parse_plan_options({"approach": False, "smoothing": False}, style="api"), style="api")

@@ -289,6 +289,10 @@ def plan(
             substeps=substeps,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3))))
+        from stiffness.indices import get_index
+        if _is_given(ctx, "load") and not get_index(options.index, "--index").uses_load:
+            err.print(Text("warning: ", style="bold yellow") + Text(
+                f"--load {options.load:g} N does not change the {options.index} index (only deflection uses it)"))
         if dry_run:
             inert = [flag for flag, name in (("--out", "out_csv"), ("--plots", "plots"), ("--report", "report"),
                                              ("--validate", "validate")) if _is_given(ctx, name)]
@@ -348,8 +352,6 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
         load = res.settings.tool_load
         say(f"  = deflection under {load:g} N along the tool axis: max {load / res.index_min * 1e6:.2f} um, "
             f"mean {float(np.mean(load / res.index)) * 1e6:.2f} um")
-    if not idx.uses_load and res.settings.tool_load != 5000.0:
-        say(f"note: --load {res.settings.tool_load:g} N does not change the {idx.name} index (only deflection uses it)")
     if res.smoothing is not None:
         say(f"smoothing: {res.smoothing.message}; largest index loss {res.smoothing.max_loss * 100:.3f} %, "
             f"roughness {res.smoothing.roughness_before:.3g} -> {res.smoothing.roughness_after:.3g}")

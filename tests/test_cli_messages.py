@@ -87,6 +87,14 @@ def test_dry_run_warns_about_outputs_it_does_not_write(out):
     assert not any(out.iterdir())
 
 
+def test_load_without_the_deflection_index_warns_before_planning():
+    r = run("plan", LINE, "--dry-run", "--json", "--load", "3000")
+    assert r.exit_code == 0 and json.loads(r.stdout)["waypoints"] == 201
+    assert "warning: --load 3000 N does not change the min-eig index (only deflection uses it)" in r.stderr
+    r = run("plan", LINE, "--dry-run", "--load", "3000", "--index", "deflection")
+    assert r.exit_code == 0 and "--load" not in r.stderr
+
+
 def test_out_without_a_file_name(out):
     r = run("plan", LINE, "--out", "")
     assert_refused(r, "--out", "has no file name", "e.g. out/trajectory.csv")

@@ -264,3 +264,30 @@ def test_the_http_options_are_checked_the_same_way():
         check_combination(parse_plan_options({"start": [1, 0.25, 30, -65] + [0.705] * 6, "approach": False},
                                              style="api"), style="api")
     check_combination(parse_plan_options({"approach": False, "smoothing": False}, style="api"), style="api")
+
+
+def test_an_unassembled_sample_is_named_with_its_time_and_segment(robot):
+    """A trajectory whose legs stop assembling the platform (here an approach to legs alternating
+    between the stroke ends, which no pose has) fails the plan's check with where and why, not
+    with "all samples within limits" alone."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from dynamics.hybrid import HybridKinematics
+    from dynamics.trajectory import SegmentKind, ToolPoseSamples
+    from planner.stages.verify import verify
+    from planner.timing import concatenate, point_to_point
+    home = np.asarray(robot.home, float)
+    target = home.copy()
+    target[4:] = [0.56, 0.85, 0.56, 0.85, 0.56, 0.85]
+    v, a, j = robot.motion_limits()
+    tr = concatenate([point_to_point(home, target, v, a, j, dt=0.002)], [SegmentKind.APPROACH],
+                     joint_names=robot.full_joint_names)
+    P, R, res = HybridKinematics(robot).tool_poses(tr.q)
+    assert res[0] < 1e-12 and not res[-1] < 1e-9  # home assembles, the target does not (FK by its own route)
+    problem = SimpleNamespace(robot=robot, settings=SimpleNamespace(feed=0.002), path=SimpleNamespace(feed=None))
+    out = verify(problem, SimpleNamespace(trajectory=tr), ToolPoseSamples(P, R, res))
+    assert not out.success
+    assert "the legs do not assemble the platform at sample" in out.message and "in the approach segment" in \
+        out.message and "the joint limit check alone:" in out.message, out.message

@@ -41,8 +41,13 @@ def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) ->
                             tool_speed=tool_speed(tool, timing.trajectory))
     worst = float(np.max(tool.residual)) if tool.n else 0.0
     if not worst <= FK_TOLERANCE:  # NaN fails too
-        k = int(np.argmax(tool.residual))
+        k = int(np.nanargmax(np.where(np.isnan(tool.residual), np.inf, tool.residual)))
+        tr = timing.trajectory
+        seg = int(tr.segment[k])
+        kind = tr.segment_kinds[seg].value if seg < len(tr.segment_kinds) else "?"
         object.__setattr__(res, "success", False)
-        object.__setattr__(res, "message", f"forward kinematics did not converge at sample {k} (leg residual "
-                                           f"{worst:.3g} m); the tool speed cannot be checked; {res.message}")
+        object.__setattr__(res, "message", f"the legs do not assemble the platform at sample {k} (t = {tr.t[k]:.3f} s, "
+                                           f"in the {kind} segment): forward kinematics did not converge (leg "
+                                           f"residual {worst:.3g} m), so the tool pose and speed cannot be checked; "
+                                           f"the joint limit check alone: {res.message}")
     return res

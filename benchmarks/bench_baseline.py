@@ -85,7 +85,8 @@ def extract(rev: str, into: Path) -> Path:
 
 
 def environment(tree: Path, cache: str | None) -> dict[str, str]:
-    """As a user runs a command (common.command_env), with ``tree`` first on the path."""
+    """As a user runs a command (common.command_env), with ``tree`` first on the path
+    (STIFFPLAN_CACHE_COMPILE=off: an earlier commit would otherwise fork gcc after its command)."""
     env = command_env(PYTHONPATH=str(tree), STIFFPLAN_CACHE_COMPILE="off")
     if cache is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache
@@ -134,7 +135,7 @@ def main() -> None:
                              text=True).stdout.strip()
         warm = args.cache or str(tmp / "cache")
         subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], cwd=ROOT, check=True,
-                       env={**environment(ROOT, warm), "STIFFPLAN_CACHE_COMPILE": "on"}, stdout=subprocess.DEVNULL)
+                       env=environment(ROOT, warm), stdout=subprocess.DEVNULL)
         print(f"this code ({rev}) against {args.baseline}, alternating, {args.repeat} pairs each; wall times")
         cold(base, tmp / "b.csv", None)  # first runs write the bytecode of both trees
         cold(ROOT, tmp / "t.csv", warm)

@@ -26,8 +26,9 @@ from __future__ import annotations
 import argparse
 import os
 
-# single-threaded BLAS in this process (the command line sets it for itself: service/startup.py;
-# the cold command lines below run without these variables, as a user runs them: common.command_env)
+# single-threaded BLAS in this benchmark's own process (an explicit choice of this script, for steady
+# in-process figures; the cold command lines below run without these variables, as a user runs them:
+# common.command_env)
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
@@ -75,14 +76,12 @@ def best_of(n: int, fn):
     return min(runs, key=lambda r: r[0]), [r[0] for r in runs]
 
 
-def cold_cli(cache_dir: str | None, repeat: int, compile_after: bool = True) -> list[float]:
-    """Wall times of the whole command in new processes (``compile_after=False``: no background
-    compilation afterwards, which would load the machine during the next measurements)."""
+def cold_cli(cache_dir: str | None, repeat: int) -> list[float]:
+    """Wall times of the whole command in new processes (a command never compiles: only
+    ``stiffplan cache build`` does)."""
     env = command_env()  # as a user runs it: the modules' bytecode cached, no BLAS thread variables
     if cache_dir is not None:
         env["STIFFPLAN_CACHE_DIR"] = cache_dir
-    if not compile_after:
-        env["STIFFPLAN_CACHE_COMPILE"] = "off"
     times = []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeat):
@@ -143,9 +142,9 @@ def main() -> None:
     cli_warm = cold_cli(warm_dir, args.repeat)
     with tempfile.TemporaryDirectory() as empty:
         cli_cold = []
-        for _ in range(args.repeat):  # an empty cache every time (the background compile is not waited for)
+        for _ in range(args.repeat):  # an empty cache every time
             d = tempfile.mkdtemp(dir=empty)
-            cli_cold += cold_cli(d, 1, compile_after=False)
+            cli_cold += cold_cli(d, 1)
     cli_off = cold_cli("off", args.repeat)
 
     # 2001 waypoints (0.1 mm) on the reused planner

@@ -51,7 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    env = dict(os.environ, PYTHONPATH=str(ROOT), STIFFPLAN_CACHE_COMPILE="off")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop("PYTHONDONTWRITEBYTECODE", None)
     runs = []
     for _ in range(args.repeat):

@@ -12,16 +12,16 @@ from planner.paths import ToolPath, discretise, load_path
 from planner.plan import PlanSettings, plan_path
 from planner.result import PlanResult
 from planner.warm import Planner
-from service.startup import BLAS_THREAD_VARIABLES
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
 
 
 def command_env(**set_vars: str) -> dict[str, str]:
     """The environment of a command as a user starts it, plus ``set_vars``: this process's
     without PYTHONDONTWRITEBYTECODE (this sandbox sets it; Python caches the modules' bytecode by
-    default) and without the BLAS thread variables (a benchmark sets them for its own process; the
-    command line sets one thread itself, service/startup.py)."""
+    default) and without the BLAS thread variables (a benchmark may set them for its own process; a
+    command runs with the BLAS threads its user's environment asks for)."""
     drop = ("PYTHONDONTWRITEBYTECODE",) + BLAS_THREAD_VARIABLES
     env = {k: v for k, v in os.environ.items() if k not in drop}
     env.update(set_vars)

@@ -1,6 +1,5 @@
 """Where stiffplan keeps what it compiles: one directory, ``$STIFFPLAN_CACHE_DIR`` (default
-``~/.cache/stiffplan/casadi``; ``off`` disables caching). Standard library only, so the command
-line's start-up (service.startup) can find it before it imports anything heavy.
+``~/.cache/stiffplan/casadi``; ``off`` disables caching). Standard library only.
 
 A setting that cannot be a directory (it names an existing file, or a path under a file) also
 disables the cache: :func:`default_directory` returns None and :func:`unusable_reason` says why

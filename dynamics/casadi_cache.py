@@ -5,10 +5,9 @@ KKT functions) are built from SX graphs; evaluated through CasADi's virtual mach
 slower than compiled C, and building an IPOPT solver costs ~0.2 s. This cache keeps, per
 Function, a shared library in a directory on disk. A hit loads the library with
 ``casadi.external`` (or ``nlpsol`` from the library for an NLP) in milliseconds; a miss gives back
-the SX Function (the virtual machine) and is recorded; :meth:`FunctionCache.build_in_background`
-compiles the missing libraries in a forked, detached child process so that the next process finds
-them. Compiling the IWR's NLP takes ~1-2 minutes of gcc time once; it never delays a command.
-``stiffplan cache build`` compiles and waits.
+the SX Function (the virtual machine) and is recorded. Nothing compiles unless asked:
+``stiffplan cache build`` compiles the missing libraries (:meth:`FunctionCache.build_now`) and
+waits; the IWR's NLP takes ~1-2 minutes of gcc time once.
 
 Keys. A model Function is looked up by a key computed WITHOUT building its graph
 (:func:`model_key`, used through :meth:`FunctionCache.keyed`, :meth:`FunctionCache.derived` and
@@ -39,8 +38,7 @@ is compiled.
 :meth:`FunctionCache.function` and :meth:`FunctionCache.nlpsol`, which take a built Function.
 
 Location: ``$STIFFPLAN_CACHE_DIR`` or ``~/.cache/stiffplan/casadi``; ``STIFFPLAN_CACHE_DIR=off``
-disables the cache (the test suite does, except the cache's own test);
-``STIFFPLAN_CACHE_COMPILE=off`` keeps the lookups but never starts a background compilation.
+disables the cache (the test suite does, except the cache's own test).
 Libraries are written to a temporary name and renamed, so concurrent builders and readers never
 see a partial file. Thread-safety: lookups only read files; recording a miss is guarded by a lock.
 """
@@ -67,7 +65,6 @@ from dynamics.cache_dir import default_directory
 
 log = logging.getLogger(__name__)
 
-COMPILE_ENV = "STIFFPLAN_CACHE_COMPILE"  # "off": look libraries up, never compile in the background
 CFLAGS = ("-O1", "-fPIC", "-shared")
 SOURCE_SUFFIXES = (".py", ".pyc", ".toml")  # the files of a package that source_fingerprint reads
 _IMPORTED_NS = time.time_ns()  # a source file modified after this: the code may differ from the running one
@@ -300,31 +297,6 @@ class FunctionCache:
             return {}
         self.directory.mkdir(parents=True, exist_ok=True)
         return pending
-
-    def build_in_background(self) -> int:
-        """Compile the missing libraries in a forked, detached child; returns how many.
-
-        The child holds the Functions already (no saving or rebuilding); the caller goes on at
-        once. Where fork is unavailable, nothing is built (``stiffplan cache build`` still is).
-        """
-        if os.environ.get(COMPILE_ENV, "").strip().lower() in ("off", "0", "no"):
-            return 0
-        pending = self._take()
-        if not pending or not hasattr(os, "fork"):
-            return 0
-        pid = os.fork()
-        if pid == 0:  # the child: detach, compile, leave without running the parent's exit code
-            try:
-                os.setsid()
-                devnull = os.open(os.devnull, os.O_RDWR)
-                for fd in (0, 1, 2):
-                    os.dup2(devnull, fd)
-                _compile_all(pending)
-            finally:
-                os._exit(0)
-        log.info("compiling %d CasADi function(s) into %s in the background (pid %d)", len(pending),
-                 self.directory, pid)
-        return len(pending)
 
     def build_now(self) -> int:
         """Compile the missing libraries and wait (``stiffplan cache build``); returns how many."""

@@ -251,9 +251,7 @@ def _solve_toppra(path: AbstractGeometricPath, grid: np.ndarray, v_lim: np.ndarr
     Uses the seidel solver wrapper (the only working backend here) and the
     Interpolation discretisation for the (linear) acceleration constraint.
     """
-    from planner.toppra_import import import_toppra
-    import_toppra()
-    import toppra.algorithm as algo
+    import toppra.algorithm as algo  # here, not at the top: toppra imports matplotlib.pyplot (~0.6 s)
     import toppra.constraint as constr
 
     pc = constr.JointVelocityConstraint(v_lim)
@@ -450,8 +448,7 @@ def time_parameterise_path(
         grid = _initial_grid(s, grid_points, min_grid_points)
         return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink, pad)
 
-    from planner.toppra_import import import_toppra
-    toppra = import_toppra()
+    import toppra  # here, not at the top: it imports matplotlib.pyplot (~0.6 s), which the S-curve timing never needs
 
     path = toppra.SplineInterpolator(s, np.column_stack([q, s]), bc_type=bc_type)
     grid = _initial_grid(s, grid_points, min_grid_points)

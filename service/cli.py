@@ -7,26 +7,14 @@ message and exits with status 2; no traceback.
 from __future__ import annotations
 
 import json
-import os
-import sys
 from pathlib import Path
 
-from service.startup import (DATACLASS_CODE_FILES, cache_dataclass_code, defer_numpy_submodules, single_threaded_blas,
-                             tune_gc)
+import numpy as np
+import typer
+from rich.console import Console
+from rich.text import Text
 
-single_threaded_blas()  # before numpy is imported (see service/startup.py)
-tune_gc()  # before the imports
-_DATACLASS_CODE = cache_dataclass_code()  # before the first dataclass is defined
-
-import numpy as np  # noqa: E402
-
-defer_numpy_submodules()  # before anything imports scipy (see service/startup.py)
-
-import typer  # noqa: E402
-from rich.console import Console  # noqa: E402
-from rich.text import Text  # noqa: E402
-
-from dynamics.errors import InputError  # noqa: E402
+from dynamics.errors import InputError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
@@ -89,17 +77,15 @@ def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     return _floats(text, flag, len(names), names, units)
 
 
-def _run(fn, verbose: bool = False, as_json: bool = False):
+def _run(fn, verbose: bool = False, as_json: bool = False, quiet: bool = False):
     """Run a command body; the library's errors become one message and an exit status
     (service.errors decides both); a traceback only for a bug. With ``as_json`` (the command's
     --json) a failure also prints one JSON object on stdout, ``{"success": false, "error": {"kind",
     "message", "field", "line", "exit_code"}}`` (service.errors.error_json), before the same exit."""
     from service import errors
-    _logging(verbose)
     try:
-        out_value = fn()
-        _compile_missing()
-        return out_value
+        _logging(verbose, quiet)
+        return fn()
     except typer.Exit:
         raise
     except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
@@ -111,23 +97,23 @@ def _run(fn, verbose: bool = False, as_json: bool = False):
         raise typer.Exit(errors.exit_code(e)) from None
 
 
-def _compile_missing() -> None:
-    """Start the background compilation of the model functions this process had to build (the
-    next command then loads them compiled: dynamics.casadi_cache)."""
-    from dynamics.casadi_cache import shared_cache
-    try:
-        shared_cache().build_in_background()
-    except OSError as e:  # an unwritable cache directory only costs speed
-        import logging
-        logging.getLogger(__name__).warning("compiled-function cache not written: %s", e)
+QUIET_HELP = "Do not print the library's warnings (logged WARNING records and Python warnings); errors still show."
+VERBOSE_HELP = "Log what the library does (cache hits, fallbacks)."
 
 
-def _logging(verbose: bool) -> None:
+def _logging(verbose: bool, quiet: bool) -> None:
+    """The command's logging, as its flags ask: by default nothing is configured, so the library's
+    WARNING records reach stderr through Python's last-resort handler; --verbose shows INFO records
+    too; --quiet shows only errors and ignores Python warnings (both: a user's mistake)."""
     import logging
+    if verbose and quiet:
+        raise InputError("--verbose and --quiet exclude each other: give one of them", field="--quiet")
     if verbose:
         logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    else:
-        logging.getLogger().addHandler(logging.NullHandler())
+    elif quiet:
+        import warnings
+        logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
+        warnings.simplefilter("ignore")
 
 
 @app.command()
@@ -139,7 +125,8 @@ def stiffness(
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
     load: float = typer.Option(5000.0, "--load", help="Tool load along the tool axis for the deflection, in N."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object (SI units) instead of tables."),
-    verbose: bool = typer.Option(False, "--verbose", help="Log what the library does (cache hits, fallbacks)."),
+    verbose: bool = typer.Option(False, "--verbose", help=VERBOSE_HELP),
+    quiet: bool = typer.Option(False, "--quiet", help=QUIET_HELP),
 ) -> None:
     """Print the 6x6 system-wide stiffness at the TCP, its eigenvalues, the indices and the legs."""
 
@@ -161,7 +148,7 @@ def stiffness(
             return
         _print_report(rep, rb)
 
-    _run(go, verbose, as_json)
+    _run(go, verbose, as_json, quiet)
 
 
 def _print_report(rep, rb):
@@ -262,7 +249,8 @@ def plan(
     dry_run: bool = typer.Option(False, "--dry-run", help="Check the inputs and print the waypoints, the estimated "
                                  "planning time and the output size; plan nothing, write nothing."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON summary instead of text."),
-    verbose: bool = typer.Option(False, "--verbose", help="Log what the library does (cache hits, fallbacks)."),
+    verbose: bool = typer.Option(False, "--verbose", help=VERBOSE_HELP),
+    quiet: bool = typer.Option(False, "--quiet", help=QUIET_HELP),
 ) -> None:
     """Plan the stiffest joint trajectory for a tool path and time it within the actuators' limits.
 
@@ -327,7 +315,7 @@ def plan(
         _print_plan(art, rb, path_file, written, plots)
         return art
 
-    art = _run(go, verbose, as_json)
+    art = _run(go, verbose, as_json, quiet)
     rep = getattr(art, "validation", None)
     if rep is not None and not rep.passed:  # a plan that fails its validation is not a success
         from service.errors import EXIT_VALIDATION
@@ -402,6 +390,7 @@ def cache_build(
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
     index: str = typer.Option("min-eig", "--index", help="Stiffness index whose NLP to compile."),
     verbose: bool = typer.Option(False, "--verbose", help="Log cache hits and misses."),
+    quiet: bool = typer.Option(False, "--quiet", help=QUIET_HELP),
 ) -> None:
     """Compile the robot's model functions now and wait (a minute or two for the IWR's NLP)."""
 
@@ -423,7 +412,7 @@ def cache_build(
         out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
                        f"every function already compiled in {cache.directory}"))
 
-    _run(go, verbose)
+    _run(go, verbose, quiet=quiet)
 
 
 @cache_app.command("info")
@@ -439,14 +428,11 @@ def cache_info() -> None:
     out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
     for p in libs:
         out.print(Text(f"  {p.name}"))
-    for p in sorted(d.glob(DATACLASS_CODE_FILES)) if d.is_dir() else []:
-        out.print(Text(f"  {p.name}: the dataclasses' compiled methods ({p.stat().st_size / 1e6:.1f} MB, "
-                       "service/startup.py)"))
 
 
 @cache_app.command("clear")
 def cache_clear() -> None:
-    """Delete every compiled function of the cache (and the dataclasses' compiled methods)."""
+    """Delete every compiled function of the cache."""
     from dynamics.casadi_cache import default_directory
     d = default_directory()
     n = 0
@@ -454,10 +440,6 @@ def cache_clear() -> None:
         for p in d.glob("*.so"):
             p.unlink()
             n += 1
-        for p in d.glob(DATACLASS_CODE_FILES):
-            p.unlink()
-        if _DATACLASS_CODE is not None:
-            _DATACLASS_CODE.discard()  # this process does not write it back at exit
     out.print(Text(f"removed {n} compiled function(s)"))
 
 
@@ -474,31 +456,8 @@ _register_commands()
 
 
 def main() -> None:  # console-script entry point
-    """Run the command line, then end the process without the interpreter's teardown.
-
-    Tearing down the loaded modules (scipy, osqp, polars, casadi) costs 0.1-0.2 s after every
-    command. The command's files are closed by then, so once its output is flushed and the exit
-    handlers have run, the process ends with the command's status (as ``sys.exit`` reports it).
-    A bug's exception still propagates with its traceback.
-    """
-    try:
-        app()
-        code = 0
-    except SystemExit as e:
-        code = e.code
-    if code is None:
-        code = 0
-    elif not isinstance(code, int):
-        print(code, file=sys.stderr)
-        code = 1
-    import atexit
-    atexit._run_exitfuncs()  # logging.shutdown and the libraries' handlers (what sys.exit would run)
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe: nothing more can be written anyway
-            pass
-    os._exit(code)
+    """Run the command line (its exit status is the command's)."""
+    app()
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -95,6 +95,7 @@ PLAN_ROWS = [
      and "locked along the cut: none" in o),
     ("load", ["--load", "3000"], lambda m, c, o: abs(_settings(m)["tool_load"] - 3000.0) < 1e-9),
     ("force-verbose", ["--force", "--verbose"], lambda m, c, o: m["segment_kinds"][1] == "path"),
+    ("quiet", ["--quiet"], lambda m, c, o: m["segment_kinds"][1] == "path"),
     ("compensate-milling", ["--compensate", "milling"], lambda m, c, o: m["compensation"]["model"]["kind"] == "milling"
      and 10 < m["compensation"]["offset_mean_um"] < 40 and "deflection compensation (milling)" in o),
     ("compensate-wrench", ["--compensate", "wrench:0,0,-500,0,0,0"],

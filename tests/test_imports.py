@@ -41,67 +41,50 @@ def test_heavy_packages_are_not_imported(code):
 
 
 
-def test_numpy_submodules_are_deferred_and_still_work():
-    """After the command line's start-up, scipy's ``from numpy import *`` has not executed
-    numpy.f2py or numpy.testing (their own submodules are not loaded), and the first use of each
-    deferred module runs the real one: the same functions, the same results as an eager import."""
+def test_the_command_line_leaves_the_interpreter_as_python_made_it():
+    """``import service.cli`` and running a command change nothing process-wide: the collector's
+    thresholds, the BLAS thread variables, the dataclasses module, the numpy submodules (real
+    modules, not lazily loaded stand-ins) and the root logger's handlers are those of a plain
+    interpreter that imported numpy and scipy (the second route: the same probe without stiffplan)."""
+    state = (
+        "import dataclasses, gc, json, logging, os, sys, types\n"
+        "import numpy, scipy.optimize, scipy.interpolate\n"
+        "mods = ('numpy.ma', 'numpy.testing', 'numpy.polynomial')\n"
+        "print(json.dumps({'gc': gc.get_threshold(), 'blas': [os.environ.get(v) for v in "
+        "('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')],\n"
+        "  'exec': 'exec' in vars(dataclasses), 'handlers': [type(h).__name__ for h in logging.getLogger().handlers],\n"
+        "  'lazy': [m for m in mods if m in sys.modules and type(sys.modules[m]) is not types.ModuleType]}))"
+    )
+    plain = _probe(state)
+    run = ("import sys\nsys.argv = ['stiffplan', 'stiffness', '--joints', '1.749,0.356,28.8,-77.1', '--pose', "
+           "'1.5,1.0,0,150,0,-150', '--json']\nimport service.cli\ntry:\n    service.cli.main()\n"
+           "except SystemExit:\n    pass\n")
+    assert _probe(run + state) == plain
+    assert plain["exec"] is False and plain["lazy"] == [] and plain["handlers"] == []
+
+
+def test_numpy_submodules_work_from_many_threads_at_once():
+    """The first use of numpy.ma and numpy.testing from 16 threads released together, after the
+    command line's imports (as a freshly started server handles concurrent requests): every
+    thread gets the real functions and the right values. Lazily loaded stand-ins (Python 3.11's
+    LazyLoader) failed this with "module 'numpy.ma' has no attribute 'isMaskedArray'"."""
     probe = (
-        "import sys, json\n"
+        "import json, threading\n"
         "import service.cli, scipy.optimize, scipy.interpolate\n"
-        "before = sorted(m for m in ('numpy.f2py.f2py2e', 'numpy.testing._private', 'numpy.ma.core') "
-        "if m in sys.modules)\n"
         "import numpy as np\n"
-        "np.testing.assert_allclose(np.ma.masked_array([1.0, 2.0, 4.0], [0, 1, 0]).sum(), 5.0)\n"
-        "print(json.dumps({'before': before, 'poly': float(np.polynomial.Polynomial([1, 2, 3])(2.0)),\n"
-        "                  'after': 'numpy.testing._private' in sys.modules and 'numpy.ma.core' in sys.modules,\n"
-        "                  'f2py': callable(np.f2py.run_main)}))"
+        "gate = threading.Barrier(16); errors = []; sums = []\n"
+        "def use():\n"
+        "    gate.wait()\n"
+        "    try:\n"
+        "        a = np.ma.masked_array([1.0, 2.0, 4.0], [0, 1, 0])\n"
+        "        sums.append(float(a.sum()) if np.ma.isMaskedArray(a) else None)\n"
+        "        np.testing.assert_allclose(np.polynomial.Polynomial([1, 2, 3])(2.0), 17.0)\n"
+        "    except Exception as e:\n"
+        "        errors.append(repr(e))\n"
+        "threads = [threading.Thread(target=use) for _ in range(16)]\n"
+        "[t.start() for t in threads]; [t.join() for t in threads]\n"
+        "print(json.dumps({'errors': errors, 'sums': sums}))"
     )
     got = _probe(probe)
-    assert got["before"] == []
-    assert got["poly"] == 1 + 2 * 2 + 3 * 4  # 1 + 2x + 3x^2 at x = 2
-    assert got["after"] and got["f2py"]
-
-
-def test_the_command_line_collects_garbage_less_often_but_still_collects():
-    """After ``import service.cli`` the collector runs at mypy's thresholds (service.startup), and
-    a reference cycle is still freed: by an explicit collection and by the automatic one once
-    generation 0 passes its threshold."""
-    probe = (
-        "import gc, json, weakref\n"
-        "import service.cli\n"
-        "class Node: pass\n"
-        "def cycle():\n"
-        "    a, b = Node(), Node(); a.b, b.a = b, a\n"
-        "    return weakref.ref(a)\n"
-        "r = cycle(); gc.collect(); explicit = r() is None\n"
-        "r = cycle(); junk = [[] for _ in range(gc.get_threshold()[0] + 10)]; automatic = r() is None\n"
-        "print(json.dumps({'thresholds': gc.get_threshold(), 'explicit': explicit, 'automatic': automatic}))"
-    )
-    got = _probe(probe)
-    from service.startup import GC_THRESHOLDS
-    assert tuple(got["thresholds"]) == GC_THRESHOLDS
-    assert got["explicit"] and got["automatic"]
-
-
-def _threads_after(code: str, env_set: dict[str, str]) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                                            "MKL_NUM_THREADS")}
-    env.update(env_set, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    probe = (f"{code}\nimport json, os\nprint(json.dumps({{'threads': len(os.listdir('/proc/self/task')), "
-             "'openblas': os.environ.get('OPENBLAS_NUM_THREADS')}))")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=120, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-@pytest.mark.skipif(not os.path.isdir("/proc/self/task") or len(os.sched_getaffinity(0)) < 2,
-                    reason="counts threads in /proc; OpenBLAS starts workers only with several usable cores")
-def test_the_command_line_runs_blas_single_threaded_unless_the_user_chose():
-    """With no thread variable set, a plain ``import numpy`` starts OpenBLAS's worker thread(s) on
-    a multi-core machine, and ``import service.cli`` (which sets one thread first) starts none;
-    a number the user set is kept."""
-    plain = _threads_after("import numpy", {})
-    assert plain["threads"] > 1 and plain["openblas"] is None  # numpy's bundled OpenBLAS starts its workers
-    cli = _threads_after("import service.cli", {})
-    assert cli == {"threads": 1, "openblas": "1"}
-    assert _threads_after("import service.cli", {"OPENBLAS_NUM_THREADS": "2"})["openblas"] == "2"
+    assert got["errors"] == []
+    assert got["sums"] == [5.0] * 16  # 1 + 4, the masked 2 left out

@@ -69,4 +69,4 @@ def test_warnings_show_by_default_and_quiet_silences_them(damaged, plain):
 def test_verbose_and_quiet_exclude_each_other(damaged):
     r = _stiffness(str(damaged), "--verbose", "--quiet")
     assert r.returncode == 2 and "--verbose and --quiet" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert r.stdout == ""
+    assert json.loads(r.stdout)["error"]["field"] == "--quiet"  # --json: the failure as one JSON object

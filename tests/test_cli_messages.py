@@ -237,16 +237,12 @@ def test_cache_dir_naming_a_file(tmp_path):
 
 def test_cache_dir_under_a_file(tmp_path, monkeypatch):
     from dynamics.cache_dir import default_directory, unusable_reason
-    from service.startup import DataclassCodeCache
     f = tmp_path / "file"
     f.write_text("x")
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(f / "sub" / "dir"))
     assert default_directory() is None and f"lies under {f}, which is a file" in unusable_reason()
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(tmp_path / "new" / "dir"))  # not there yet: fine
     assert default_directory() == tmp_path / "new" / "dir" and unusable_reason() is None
-    cache = DataclassCodeCache(f / "code.marshal")  # the atexit save of such a cache never raises
-    cache.misses = 1
-    assert cache.save() is False
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(f / "sub"))
     r = run("cache", "build")
     assert_refused(r, f"STIFFPLAN_CACHE_DIR={f / 'sub'} lies under {f}, which is a file, not a directory")

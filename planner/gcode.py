@@ -153,7 +153,8 @@ def _pick_length_unit(program_unit: str | None, argument: str | None, where: str
 
 def _arc_points(where: str, state: _State, words: dict[str, float], p0: np.ndarray, p1: np.ndarray, ccw: bool,
                 spacing: float, angle_spacing: float, ang: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (k, 3) [m] of an arc p0 -> p1 (last row == p1) and its parameter t (k,)."""
+    """Positions (k, 3) [m] of an arc p0 -> p1 (last row == p1), its parameter t (k,), its centre
+    [m] and unit normal (3,)."""
     (ia, ib), inorm, offset_letters = _PLANES[state.plane]
     nrm = np.zeros(3)
     nrm[inorm] = 1.0
@@ -209,7 +210,7 @@ def _arc_points(where: str, state: _State, words: dict[str, float], p0: np.ndarr
     t = np.arange(1, k + 1) / k
     pos = c + _rotate(u0, nrm, sweep * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
     pos[-1] = p1
-    return pos, t
+    return pos, t, c, nrm
 
 
 def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy: ArrayLike | None = None,
@@ -361,15 +362,17 @@ def _block(where: str, line: str, st: _State, fixed: np.ndarray | None, length_u
     if not st.cutting:
         pieces.append((p0[None], a0[None], R0[None], np.array([st.feed])))
         st.cutting = True
+    arc = None
     if st.motion == 1:
         k = _n_steps(dist, ang, spacing, angle_spacing)
         t = np.arange(1, k + 1) / k
         pos = p0 + (p1 - p0) * t[:, None]
         pos[-1] = p1
     else:
-        pos, t = _arc_points(where, st, words, p0, p1, st.motion == 3, spacing, angle_spacing, ang)
+        pos, t, c, nrm = _arc_points(where, st, words, p0, p1, st.motion == 3, spacing, angle_spacing, ang)
+        arc = (c, nrm)
     rpy, rot = _orient(a0, a1, R0, R1, t)
-    pieces.append((pos, rpy, rot, np.full(len(t), st.feed)))
+    pieces.append((pos, rpy, rot, np.full(len(t), st.feed), arc))
     st.pos, st.rpy = p1, rpy[-1]
     return None
 

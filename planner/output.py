@@ -223,7 +223,9 @@ def metadata(result: PlanResult, robot: RobotDescription) -> dict:
             "roughness_after": result.smoothing.roughness_after, "n_qp": result.smoothing.n_qp},
         "timing": None if result.timing is None else {
             "success": result.timing.success, "message": result.timing.message,
-            "path_duration_s": result.timing.duration, "n_tries": result.timing.n_tries},
+            "path_duration_s": _path_duration(tr) if tr is not None else result.timing.duration,
+            "n_tries": result.timing.n_tries},
+        "path_fidelity": fidelity_metadata(result.fidelity),
         "duration_s": None if tr is None else float(tr.duration),
         "segment_durations_s": None if tr is None else [float(d) for d in tr.segment_durations],
         "segment_kinds": None if tr is None else [k.value for k in tr.segment_kinds],
@@ -238,6 +240,24 @@ def metadata(result: PlanResult, robot: RobotDescription) -> dict:
         "waypoints": [{"k": k, "method": w.method.value, "status": w.status, "nit": w.nit, "index": w.index}
                       for k, w in enumerate(result.waypoint_status)],
     }
+
+
+def _path_duration(tr) -> float:
+    """[s] the path segments' total duration (the cut, without approach, relocations, retreat)."""
+    from dynamics.trajectory import SegmentKind
+    return float(sum(d for d, k in zip(tr.segment_durations, tr.segment_kinds) if k is SegmentKind.PATH))
+
+
+def fidelity_metadata(fid) -> dict | None:
+    """The JSON of a planner.fidelity.PathDeviation: the largest distance of a sampled tool position
+    from the path [m] and where, the largest orientation deviation [rad], the tolerance, the corner
+    stops and the refinements."""
+    if fid is None:
+        return None
+    return {"success": fid.success, "message": fid.message, "tolerance_m": fid.tolerance,
+            "max_deviation_m": fid.max_position, "max_orientation_deviation_rad": fid.max_orientation,
+            "worst_sample": fid.worst_sample, "worst_interval": [fid.worst_interval, fid.worst_interval + 1],
+            "corner_stops": list(fid.corners), "n_refinements": fid.n_refinements, "n_samples": fid.n_samples}
 
 
 def _nanmin(a):

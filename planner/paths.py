@@ -70,12 +70,20 @@ class ToolPath:
     s: np.ndarray
     source: str = ""
     labels: tuple = ()  # where each sample came from ("line 7", "waypoint 3"), when read from a file
+    # (N-1, 3) each interval's arc centre [m] and unit normal, NaN rows for a straight interval;
+    # None: every interval straight (the polyline). Read from arc segments and G2/G3 moves.
+    arc_centres: np.ndarray | None = None
+    arc_normals: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.positions)
         shapes = {"positions": (n, 3), "rpy": (n, 3), "rotations": (n, 3, 3), "s": (n,)}
         if self.feed is not None:
             shapes["feed"] = (n,)
+        if (self.arc_centres is None) != (self.arc_normals is None):
+            raise ValueError("ToolPath.arc_centres and arc_normals are given together")
+        if self.arc_centres is not None:
+            shapes["arc_centres"] = shapes["arc_normals"] = (max(n - 1, 0), 3)
         for name, shape in shapes.items():
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != shape:
@@ -349,17 +357,28 @@ def _check_spacing(spacing: float, angle_spacing: float) -> None:
             raise PathError(f"argument {name}={v!r} must be a finite number > 0 (m / rad)")
 
 
-def _assemble(pieces: Sequence[_Piece], source: str) -> ToolPath:
-    """Concatenate [(pos, rpy, R, feed|None)] pieces into a ToolPath."""
-    pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*pieces))
-    return ToolPath(pos, rpy, R, feed, arc_length(pos), source)
+def _assemble(pieces: Sequence[tuple], source: str) -> ToolPath:
+    """Concatenate [(pos, rpy, R, feed|None[, arc])] pieces into a ToolPath; ``arc`` = (centre (3,),
+    unit normal (3,)) of a piece on an arc (its points and the interval into its first point), or
+    None (a line). Without any arc the path has no arc data."""
+    pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*[p[:4] for p in pieces]))
+    arcs = [p[4] if len(p) > 4 else None for p in pieces]
+    centres = normals = None
+    if any(a is not None for a in arcs):
+        rows = [np.full((len(p[0]), 3), np.nan) if a is None else np.tile(a[0], (len(p[0]), 1))
+                for p, a in zip(pieces, arcs)]
+        nrows = [np.full((len(p[0]), 3), np.nan) if a is None else np.tile(a[1], (len(p[0]), 1))
+                 for p, a in zip(pieces, arcs)]
+        centres, normals = np.concatenate(rows)[1:], np.concatenate(nrows)[1:]  # per interval: of its end point
+    return ToolPath(pos, rpy, R, feed, arc_length(pos), source, arc_centres=centres, arc_normals=normals)
 
 
 def discretise(path: ToolPath, spacing: float = 1e-3,
                angle_spacing: float = np.radians(0.5)) -> ToolPath:
-    """Resample in SE(3): positions piecewise linear, orientation slerp between waypoints, feed
-    linear. Each interval gets max(ceil(dist/spacing), ceil(angle/angle_spacing), 1) equal
-    sub-steps, so every step is <= spacing [m] and <= angle_spacing [rad]; waypoints kept exactly."""
+    """Resample in SE(3): positions piecewise linear (on its arc, for an interval of an arc),
+    orientation slerp between waypoints, feed linear. Each interval gets max(ceil(dist/spacing),
+    ceil(angle/angle_spacing), 1) equal sub-steps, so every step is <= spacing [m] and <=
+    angle_spacing [rad]; waypoints kept exactly."""
     _check_spacing(spacing, angle_spacing)
     P, A, R, F = path.positions, path.rpy, path.rotations, path.feed
     d = np.linalg.norm(np.diff(P, axis=0), axis=1)
@@ -367,14 +386,15 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
     pieces = [(P[:1], A[:1], R[:1], None if F is None else F[:1])]
     src = path.labels
     labels = [src[0]] if src else []
+    counts = []
     for i in range(path.n - 1):
         k = _n_steps(d[i], ang[i], spacing, angle_spacing)
+        counts.append(k)
         if src:  # where each new sample lies in the file: "line 7", or "between line 7 and line 8"
             inner = src[i + 1] if src[i] == src[i + 1] else f"between {src[i]} and {src[i + 1]}"
             labels += [inner] * (k - 1) + [src[i + 1]]
         t = np.arange(1, k + 1) / k
-        pos = P[i] + (P[i + 1] - P[i]) * t[:, None]
-        pos[-1] = P[i + 1]
+        pos = _interval_points(path, i, t)
         rpy, rot = _orient(A[i], A[i + 1], R[i], R[i + 1], t)
         feed = None
         if F is not None:
@@ -382,7 +402,77 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
             feed[-1] = F[i + 1]
         pieces.append((pos, rpy, rot, feed))
     out = _assemble(pieces, path.source)
+    _set_arcs(out, path, counts)
     object.__setattr__(out, "labels", tuple(labels))
+    return out
+
+
+def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
+    """Positions (k, 3) [m] at the fractions t (k,) in (0, 1] of interval i (t = 1 gives waypoint
+    i + 1 exactly): on the straight segment, or on the interval's arc (its centre and normal; the
+    radius blended from start to end as planner.gcode's arcs)."""
+    P = path.positions
+    a, b = P[i], P[i + 1]
+    c = None if path.arc_centres is None else path.arc_centres[i]
+    if c is None or not np.all(np.isfinite(c)):
+        pos = a + (b - a) * t[:, None]
+    else:
+        nrm = path.arc_normals[i]
+        u0, u1 = a - c, b - c
+        phi = math.atan2(float(nrm @ np.cross(u0, u1)), float(u0 @ u1))
+        r0, r1 = float(np.linalg.norm(u0)), float(np.linalg.norm(u1))
+        pos = c + _rotate(u0, nrm, phi * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
+    pos[-1] = b
+    return pos
+
+
+def _set_arcs(out: ToolPath, path: ToolPath, counts: Sequence[int]) -> None:
+    """Give ``out`` the arcs of ``path`` whose interval i became counts[i] intervals of ``out``."""
+    if path.arc_centres is not None:
+        object.__setattr__(out, "arc_centres", np.repeat(path.arc_centres, counts, axis=0))
+        object.__setattr__(out, "arc_normals", np.repeat(path.arc_normals, counts, axis=0))
+
+
+def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
+    """The path with a waypoint inserted in the middle of each given interval k (between waypoints
+    k and k + 1): position halfway along its segment or arc, feed halfway, rotation the slerp
+    midpoint, as :func:`discretise` places its sub-steps (so the path is unchanged); labels say
+    "between ..." like there."""
+    ks = sorted({int(k) for k in intervals if 0 <= int(k) < path.n - 1})
+    if not ks:
+        return path
+    P, A, R, F = path.positions, path.rpy, path.rotations, path.feed
+    src = path.labels
+    pos, rpy, rot, feed, labels = [P[:1]], [A[:1]], [R[:1]], None if F is None else [F[:1]], list(src[:1])
+    prev = 0
+    for k in ks + [path.n - 1]:
+        if prev < k:  # the waypoints prev+1 .. k unchanged
+            pos.append(P[prev + 1:k + 1])
+            rpy.append(A[prev + 1:k + 1])
+            rot.append(R[prev + 1:k + 1])
+            if F is not None:
+                feed.append(F[prev + 1:k + 1])
+            labels += list(src[prev + 1:k + 1])
+        if k == path.n - 1:
+            break
+        half = np.array([0.5, 1.0])
+        a, r = _orient(A[k], A[k + 1], R[k], R[k + 1], half)
+        pos.append(_interval_points(path, k, half))
+        rpy.append(a)
+        rot.append(r)
+        if F is not None:
+            feed.append(np.array([0.5 * (F[k] + F[k + 1]), F[k + 1]]))
+        if src:
+            a, b = src[k], src[k + 1]
+            inner = b if a == b or b.startswith("between") else a if a.startswith("between") else f"between {a} and {b}"
+            labels += [inner, b]
+        prev = k + 1
+    out = _assemble(list(zip(pos, rpy, rot, feed if F is not None else [None] * len(pos))), path.source)
+    counts = np.ones(path.n - 1, int)
+    counts[ks] = 2
+    _set_arcs(out, path, counts)
+    if src:
+        object.__setattr__(out, "labels", tuple(labels))
     return out
 
 
@@ -468,12 +558,13 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
             pos = c + _rotate(u0, nrm, sweep * t)
         pos[-1] = p1
         rpy, rot = _orient(a0, a1, R0, R1, t)
-        pieces.append((pos, rpy, rot, None))
+        pieces.append((pos, rpy, rot, None, (c, nrm) if kind == "arc" else None))
         labels += [f"segments[{i}]"] * len(pos)
         p0, a0, R0 = p1, a1, R1
     path = _assemble(pieces, name)
     if feed is not None:
-        path = ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name)
+        path = ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name,
+                        arc_centres=path.arc_centres, arc_normals=path.arc_normals)
     object.__setattr__(path, "labels", tuple(labels))
     return path
 

@@ -11,12 +11,14 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
 from dynamics.description import RobotDescription
 from dynamics.versions import package_versions
-from planner.paths import ToolPath, discretise
+from planner.fidelity import path_deviation
+from planner.paths import ToolPath, discretise, refine
 from planner.result import PlanResult, PlanStatus, StageTimes
 from planner.settings import PlanSettings
 from planner.carriage import carriage_reach
@@ -28,7 +30,7 @@ from planner.stages.pieces import (carriage_joint, carriage_result, combine, ind
 from planner.stages.problem import make_problem
 from planner.stages.smooth import smooth
 from planner.stages.sweep import SweepContext, sweep
-from planner.stages.timelaw import path_parameter, time_law
+from planner.stages.timelaw import corners, path_parameter, time_law
 from planner.stages.verify import tool_poses, verify
 from planner.warm import Planner
 
@@ -36,6 +38,7 @@ __all__ = ["plan_path", "PlanSettings", "PlanResult", "Planner", "path_parameter
 
 log = logging.getLogger(__name__)
 FEED_RETRIES = 2
+MAX_REFINEMENTS = 3  # halvings of the waypoint intervals where the tool leaves the path (planner.fidelity)
 
 
 def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = PlanSettings(),
@@ -48,13 +51,41 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
     (dynamics.errors.Cancelled). ``planner`` is a warm :class:`Planner` (rebuilt if it does not
     match). Returns a frozen PlanResult; success is False with the reason in ``status`` and
     ``message`` when a waypoint cannot be reached or the time law fails.
+
+    Path fidelity (planner.fidelity): the timed tool's distance from the path is measured; where it
+    exceeds ``settings.path_tolerance`` the waypoint intervals beyond it are halved
+    (planner.paths.refine) and the path is planned again, up to MAX_REFINEMENTS times; still beyond
+    it, the status is PATH_DEVIATION (the message names the waypoints).
     """
     t_start = time.perf_counter()
     s = settings
     if planner is None or not planner.matches(robot, s.resolution()):
         planner = Planner(robot, s.resolution())
     nfev0 = planner.nfev
-    problem = make_problem(path if discretised else discretise(path, s.spacing, s.angle_spacing), robot, s)
+    wp = path if discretised else discretise(path, s.spacing, s.angle_spacing)
+    res = _plan_once(wp, robot, s, progress, planner, cancel)
+    # path fidelity: halve the waypoint intervals where the tool left the path by more than the
+    # tolerance and plan again (planner.fidelity)
+    for rounds in range(1, MAX_REFINEMENTS + 1):
+        if res.status is not PlanStatus.PATH_DEVIATION:
+            break
+        bad = res.fidelity.bad_intervals()
+        log.info("the tool leaves the path by %.3g um in %d waypoint interval(s); halving them (round %d)",
+                 res.fidelity.max_position * 1e6, bad.size, rounds)
+        res = _plan_once(refine(res.path, bad), robot, s, progress, planner, cancel)
+        if res.fidelity is not None:
+            object.__setattr__(res, "fidelity", replace(res.fidelity, n_refinements=rounds))
+    object.__setattr__(res, "plan_time_s", time.perf_counter() - t_start)
+    object.__setattr__(res, "nfev", planner.nfev - nfev0)
+    return res
+
+
+def _plan_once(wp: ToolPath, robot: RobotDescription, s: PlanSettings, progress, planner: Planner,
+               cancel) -> PlanResult:
+    """One plan of the discretised waypoints ``wp`` (stages 1-5 and the path fidelity check)."""
+    t_start = time.perf_counter()
+    nfev0 = planner.nfev
+    problem = make_problem(wp, robot, s)
     done = lambda status, message, **stages: _result(problem, planner, nfev0, t_start, status, message,  # noqa: E731
                                                      **stages)
     _stage(progress, "anchor", 0)
@@ -157,11 +188,29 @@ def _time_checked(planner: Planner, problem, timed, retime, progress, done, **st
             break
         timed, tool = again, tool_poses(planner, problem, again)
         checked = verify(problem, timed, tool)
-    stages.update(timing_stage=timed, tool=tool, verification=checked, verify_s=time.perf_counter() - t0)
+    fid = path_deviation(_commanded_path(problem, stages.get("compensation")),
+                         path_parameter(problem.path, problem.settings.angle_length), timed.trajectory, tool,
+                         problem.settings.path_tolerance, corners(problem))
+    stages.update(timing_stage=timed, tool=tool, verification=checked, verify_s=time.perf_counter() - t0,
+                  fidelity=fid)
     if not checked.success:
         return done(PlanStatus.LIMIT_VIOLATION, f"the timed trajectory fails the limit check: {checked.message}",
                     **stages)
+    if not fid.success:
+        return done(PlanStatus.PATH_DEVIATION, f"{fid.message} after {MAX_REFINEMENTS} halving(s) of the waypoint "
+                    "intervals beyond it; a smaller --spacing or a larger --path-tolerance may plan", **stages)
     return done(PlanStatus.SUCCESS, None, **stages)
+
+
+def _commanded_path(problem, comp) -> ToolPath:
+    """The path the tool is commanded along: the waypoints, or with a deflection compensation its
+    commanded poses at the waypoints (as a polyline; the path's arcs are offset by the compensation)."""
+    wp = problem.path
+    if comp is None or not comp.success:
+        return wp
+    out = ToolPath(comp.positions, wp.rpy, comp.rotations, wp.feed, wp.s, wp.source)
+    object.__setattr__(out, "labels", wp.labels)
+    return out
 
 
 def _stage(progress, name: str, done: int) -> None:
@@ -171,7 +220,7 @@ def _stage(progress, name: str, done: int) -> None:
 
 def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanStatus, message: str | None,
             anchor=None, sweep=None, smooth=None, timing_stage=None, tool=None, verification=None,
-            verify_s=0.0, carriage=None, compensation=None) -> PlanResult:
+            verify_s=0.0, carriage=None, compensation=None, fidelity=None) -> PlanResult:
     s = problem.settings
     times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
                        verify_s=verify_s)
@@ -179,6 +228,7 @@ def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanS
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,
                      tool=tool, verification=verification, carriage=carriage, compensation=compensation,
+                     fidelity=fidelity,
                      nfev=planner.nfev - nfev0,
                      plan_time_s=time.perf_counter() - t_start, stage_times=times)
     if message is None:

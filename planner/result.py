@@ -7,6 +7,7 @@ from enum import Enum
 import numpy as np
 
 from dynamics.trajectory import ToolPoseSamples, Trajectory
+from planner.fidelity import PathDeviation
 from planner.paths import ToolPath
 from planner.pose import Method, PoseResult
 from planner.settings import PlanSettings
@@ -22,6 +23,7 @@ class PlanStatus(str, Enum):
     UNREACHABLE = "unreachable"  # a waypoint has no feasible configuration
     TIMING_FAILED = "timing_failed"  # the time law could not meet the limits
     LIMIT_VIOLATION = "limit_violation"  # the sampled trajectory failed the library's own check
+    PATH_DEVIATION = "path_deviation"  # the timed tool leaves the path by more than the path tolerance
 
 
 @dataclass(frozen=True)
@@ -200,6 +202,7 @@ class PlanResult:
     verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
     carriage: CarriageResult | None = field(default=None, repr=False)  # pieces and relocations (None: one cut)
     compensation: object = field(default=None, repr=False)  # planner.compensation.CompensationResult or None
+    fidelity: PathDeviation | None = field(default=None, repr=False)  # the tool's deviation from the path
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0
     stage_times: StageTimes = StageTimes()

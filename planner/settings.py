@@ -51,6 +51,9 @@ class PlanSettings:
     smoothing_length: float = 0.3  # m: cutoff wavelength of the smoothing (the QP's low-pass)
     feed: float | None = None  # m/s; None: the path file's feed (its smallest value)
     angle_length: float = 0.1  # m: length that converts rotation to path parameter (pure rotations)
+    # m: largest distance of the timed tool from the path (planner.fidelity): the tool stops at the
+    # corners whose blend would leave it, and the intervals beyond it are halved and planned again
+    path_tolerance: float = 1e-5
     dt: float = 0.002  # s control period (seed 000: 2 ms)
     start: tuple[float, ...] | None = None  # full joint state (serial + legs), SI
     end: tuple[float, ...] | None = None

@@ -126,3 +126,34 @@ def keep_within_bounds(x: ArrayLike, y: ArrayLike, lower: ArrayLike, upper: Arra
            f"in {rounds} round(s)" if ok else
            f"the spline still crosses a bound by {max(below.max(), above.max()):.3g} after {rounds} rounds")
     return BoundedJoints(ok, msg, y, shift.max(axis=0), moved, rounds, before)
+
+
+def bounded_stretches(x: ArrayLike, y: ArrayLike, ranges: tuple[tuple[int, int], ...], lower: ArrayLike,
+                      upper: ArrayLike, max_passes: int = 5) -> BoundedJoints:
+    """:func:`keep_within_bounds` on each [first, stop) range of waypoints, each its own spline
+    (the time law's stretches between corners, which share their corner waypoint): repeated over
+    all ranges until a pass moves nothing (a corner moved for one stretch changes its neighbour's)."""
+    x = np.asarray(x, float)
+    y0 = np.asarray(y, float).reshape(len(x), -1)
+    y = y0.copy()
+    before = None
+    rounds, ok = 0, True
+    for _ in range(max_passes):
+        moved_any, ok = False, True
+        for a, b in ranges:
+            r = keep_within_bounds(x[a:b], y[a:b], lower, upper)
+            before = r.excess_before if before is None else np.maximum(before, r.excess_before)
+            rounds += r.n_rounds
+            ok = ok and r.success
+            if r.moved:
+                y[a:b] = r.y
+                moved_any = True
+        if not moved_any:
+            break
+    success = ok and not moved_any
+    shift = np.abs(y - y0)
+    moved = tuple(int(k) for k in np.flatnonzero(shift.max(axis=1) > 0))
+    msg = (f"spline within the bounds; {len(moved)} waypoint(s) moved inward by up to {shift.max():.3g} "
+           f"in {rounds} round(s)" if success else "the spline still crosses a joint bound after moving the waypoints")
+    return BoundedJoints(success, msg, y, shift.max(axis=0), moved, rounds,
+                         before if before is not None else np.zeros(y.shape[1]))

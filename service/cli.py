@@ -209,6 +209,10 @@ def plan(
     smoothing: bool = typer.Option(True, "--smoothing/--no-smoothing", help="Smooth the redundant joints (QP)."),
     max_loss: float = typer.Option(1.0, "--max-loss", help="Largest index loss the smoothing may trade, in %."),
     period: float = typer.Option(2.0, "--period", help="Control period of the sampled trajectory, in ms."),
+    path_tolerance: float = typer.Option(0.01, "--path-tolerance", help="Largest distance in mm of the timed tool "
+                                         "(forward kinematics of every sample) from the path: the tool stops at "
+                                         "sharp corners, waypoints are added where the joint interpolation would "
+                                         "leave it, and a plan still beyond it fails (exit 2)."),
     anchor: int | None = typer.Option(None, "--anchor", help="Waypoint index of the global search "
                                          "(default: the middle one)."),
     anchor_restarts: int = typer.Option(1, "--anchor-restarts", help="Independent global searches at the anchor "
@@ -269,7 +273,8 @@ def plan(
         rb = resolve_robot(robot)
         options = parse_plan_options(_given(ctx, dict(
             index=index, spacing=spacing, angle_spacing=angle_spacing, seed=seed, feed=feed, load=load,
-            smoothing=smoothing, max_loss=max_loss, period=period, anchor=anchor, anchor_restarts=anchor_restarts,
+            smoothing=smoothing, max_loss=max_loss, period=period, path_tolerance=path_tolerance, anchor=anchor,
+            anchor_restarts=anchor_restarts,
             length_unit=length_unit,
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
@@ -360,6 +365,10 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
             f"{comp.offset_mean_um:.2f} um, max {comp.offset_max_urad:.2f} urad; {comp.message}")
     if res.verification is not None:
         say(f"limit check: {res.verification.message}")
+    if res.fidelity is not None:
+        fid = res.fidelity
+        refined = f", {fid.n_refinements} refinement(s) of the waypoints" if fid.n_refinements else ""
+        say(f"path: {fid.message}{refined}")
     rep = art.validation
     if rep is not None:
         verdict = ("PASSED", "bold green") if rep.passed else ("FAILED", "bold red")

@@ -51,6 +51,9 @@ class PlanOptions(BaseModel):
     smoothing: bool = Field(True, description="smooth the redundant joints (QP)")
     max_loss: float = Field(1.0, ge=0, lt=100, description="largest index loss the smoothing may trade [%]")
     period: float = Field(2.0, ge=0.1, le=100, description="control period of the sampled trajectory [ms]")
+    path_tolerance: float = Field(0.01, ge=1e-4, le=10, description="largest distance of the timed tool from the "
+                                  "path [mm]: the tool stops at sharp corners and waypoints are added where the "
+                                  "joint interpolation would leave it; a plan beyond it fails")
     anchor: int | None = Field(None, ge=0, description="waypoint index of the global search")
     anchor_restarts: int = Field(1, ge=1, le=20, description="independent global searches at the anchor "
                                  "(seeds seed, seed+1, ...); the stiffest wins")
@@ -189,6 +192,9 @@ class PlanSummary(BaseModel):
     locked_joints: list[str]  # held at their anchor value along the cut (--lock, --unlock)
     default_locked_joints: list[str]  # what the robot locks unless told otherwise (the IWR: l1)
     limit_check: str
+    # the largest distance [m] of a sampled tool position from the path and its tolerance (planner.fidelity)
+    path_deviation_m: float | None = None
+    path_tolerance_m: float | None = None
     validation: dict | None = None  # the closed-loop validation's figures (``--validate``)
 
 
@@ -361,6 +367,7 @@ def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = 
                         angle_spacing=math.radians(options.angle_spacing), seed=options.seed,
                         feed=None if options.feed is None else options.feed * 1e-3, smoothing=options.smoothing,
                         smoothing_loss=options.max_loss / 100.0, dt=options.period * 1e-3, anchor=options.anchor,
+                        path_tolerance=options.path_tolerance * 1e-3,
                         anchor_restarts=options.anchor_restarts,
                         start=joint_state(options.start, option_label("start", style), robot),
                         end=joint_state(options.end, option_label("end", style), robot),
@@ -590,6 +597,8 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                        plan_time_s=res.plan_time_s, n_fallback=res.n_fallback, seed=res.seed,
                        locked_joints=list(res.settings.locked), default_locked_joints=list(default_locked(robot)),
                        limit_check=res.verification.message if res.verification is not None else "not checked",
+                       path_deviation_m=None if res.fidelity is None else res.fidelity.max_position,
+                       path_tolerance_m=res.settings.path_tolerance,
                        validation=None if validation is None else {
                            k: v for k, v in validation.to_dict().items()
                            if k in ("passed", "max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction",

@@ -96,6 +96,10 @@ PLAN_ROWS = [
     ("load", ["--load", "3000"], lambda m, c, o: abs(_settings(m)["tool_load"] - 3000.0) < 1e-9),
     ("force-verbose", ["--force", "--verbose"], lambda m, c, o: m["segment_kinds"][1] == "path"),
     ("quiet", ["--quiet"], lambda m, c, o: m["segment_kinds"][1] == "path"),
+    ("path-tolerance", ["--path-tolerance", "0.005"],
+     lambda m, c, o: abs(_settings(m)["path_tolerance"] - 5e-6) < 1e-15 and m["path_fidelity"]["success"]
+     and m["path_fidelity"]["tolerance_m"] == _settings(m)["path_tolerance"]
+     and 0 <= m["path_fidelity"]["max_deviation_m"] <= 5e-6 and "path: the tool keeps within" in o),
     ("compensate-milling", ["--compensate", "milling"], lambda m, c, o: m["compensation"]["model"]["kind"] == "milling"
      and 10 < m["compensation"]["offset_mean_um"] < 40 and "deflection compensation (milling)" in o),
     ("compensate-wrench", ["--compensate", "wrench:0,0,-500,0,0,0"],

@@ -192,7 +192,10 @@ def test_global_search_before_unreachable(robot):
     before). A dense random search with the same carriage position confirms the first waypoint's
     index."""
     path = along_track(0.44, x0=1.06)
-    s = PlanSettings(spacing=SPACING, seed=0, anchor=path.n - 1, relocate=False)
+    # a path tolerance of 1 m keeps these waypoints: at the default 10 um the plan halves the
+    # intervals where the joints jump (the tool passed 38 um off the line there) and, with the
+    # added waypoints, the sweep no longer needs the global search (tests/test_fidelity.py)
+    s = PlanSettings(spacing=SPACING, seed=0, anchor=path.n - 1, relocate=False, path_tolerance=1.0)
     res = plan_path(path, robot, s, discretised=True)
     assert res.success, res.message
     assert res.sweep.jumps, "expected waypoints resolved only by the global search"

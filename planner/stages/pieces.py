@@ -169,6 +169,7 @@ def time_pieces(problem: PlanProblem, pw: PiecewisePlan, feed: float | None = No
     returns the TimingResult and the relocations' durations [s]. ``feed`` [m/s] overrides the
     path's feed (see planner.stages.timelaw.time_law)."""
     from planner.timing import concatenate, point_to_point, time_parameterise_path
+    from planner.stages.timelaw import stretches, time_stretches
     t0 = time.perf_counter()
     robot, s = problem.robot, problem.settings
     sigma = path_parameter(problem.path, s.angle_length)
@@ -192,13 +193,13 @@ def time_pieces(problem: PlanProblem, pw: PiecewisePlan, feed: float | None = No
             kinds.append(SegmentKind.RELOCATION)
             durations.append(rt.duration)
         a, b = ps.piece.first, ps.piece.last + 1
-        pt = time_parameterise_path(sigma[a:b], Q, vmax, amax, feed, dt=s.dt, j_max=jm)
-        if not pt.success:
-            return TimingResult(False, f"piece {a}-{b - 1}: time parameterisation failed: {pt.message}", feed,
-                                first_path, None, time.perf_counter() - t0), ()
-        first_path = first_path or pt
-        segs.append(pt)
-        kinds.append(SegmentKind.PATH)
+        parts = time_stretches(sigma[a:b], Q, stretches(ps.problem), vmax, amax, jm, feed, s.dt)
+        if not parts[-1].success:
+            return TimingResult(False, f"piece {a}-{b - 1}: time parameterisation failed: {parts[-1].message}",
+                                feed, first_path, None, time.perf_counter() - t0), ()
+        first_path = first_path or parts[0]
+        segs += parts
+        kinds += [SegmentKind.PATH] * len(parts)
         prev_end = Q[-1]
     start = s.start if s.start is not None else robot.home
     end = s.end if s.end is not None else robot.home

@@ -8,8 +8,8 @@ import numpy as np
 from dynamics.spatial import rot_cols
 from planner.result import SmoothResult, SweepResult
 from planner.smoothing import smooth_path
-from planner.spline_bounds import keep_within_bounds
-from planner.stages.timelaw import path_parameter
+from planner.spline_bounds import bounded_stretches
+from planner.stages.timelaw import path_parameter, stretches
 from planner.stages.problem import PlanProblem
 from planner.warm import Planner
 
@@ -49,8 +49,8 @@ def smooth(planner: Planner, problem: PlanProblem, sw: SweepResult) -> SmoothRes
         q_fin = sm.q
     # the time law follows the cubic spline through these joints: moved inward where it would cross
     # a joint bound between waypoints (planner.spline_bounds); the legs follow by inverse kinematics
-    bounded = keep_within_bounds(path_parameter(problem.path, s.angle_length), q_fin, problem.robot.lower,
-                                 problem.robot.upper)
+    bounded = bounded_stretches(path_parameter(problem.path, s.angle_length), q_fin, stretches(problem),
+                                problem.robot.lower, problem.robot.upper)
     idx_fin, legs_fin = evaluate(bounded.y)
     return SmoothResult(q=bounded.y, index=idx_fin, legs=legs_fin, smoothing=sm, time_s=time.perf_counter() - t0,
                         bounds=bounded)

@@ -10,6 +10,7 @@ import numpy as np
 
 from dynamics.errors import InputError
 from dynamics.trajectory import SegmentKind
+from planner.fidelity import corner_waypoints, spline_pieces
 from planner.paths import ToolPath, relative_angles
 from planner.result import SmoothResult, TimingResult
 from planner.stages.problem import PlanProblem
@@ -32,12 +33,42 @@ def path_feed(problem: PlanProblem) -> float:
     raise InputError("the path has no feed and no feed was given (--feed)", field="feed")
 
 
+def corners(problem: PlanProblem) -> tuple[int, ...]:
+    """The waypoints where the tool stops (planner.fidelity.corner_waypoints at the path tolerance)."""
+    s = problem.settings
+    return corner_waypoints(problem.path, s.angle_length, s.path_tolerance)
+
+
+def stretches(problem: PlanProblem) -> tuple[tuple[int, int], ...]:
+    """[first, stop) waypoint ranges between the corners: each is one cubic spline of the joints,
+    timed rest to rest (planner.fidelity.spline_pieces)."""
+    return spline_pieces(problem.n_waypoints, corners(problem))
+
+
+def time_stretches(sigma: np.ndarray, Q: np.ndarray, ranges: tuple[tuple[int, int], ...], vmax: np.ndarray,
+                   amax: np.ndarray, jmax: np.ndarray | None, feed: float, dt: float,
+                   pad: tuple[int, int] = (0, 0)) -> list:
+    """planner.timing.PathTiming of each stretch of the joint path Q (N, m) over sigma (N,), in order;
+    the list stops at the first that fails. ``pad`` as time_parameterise_path's pad_rows (one stretch)."""
+    from planner.timing import time_parameterise_path
+    out = []
+    for a, b in ranges:
+        pt = time_parameterise_path(sigma[a:b], Q[a:b], vmax, amax, feed, dt=dt, j_max=jmax,
+                                    pad_rows=pad if len(ranges) == 1 else (0, 0))
+        out.append(pt)
+        if not pt.success:
+            break
+    return out
+
+
 def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) -> TimingResult:
     """Time the full joint path (serial joints + legs) and join the approach and retreat moves.
 
-    ``feed`` [m/s] overrides the path's feed (the plan lowers it when the tool speed from forward
-    kinematics, which follows the joint spline between waypoints, exceeds the path speed)."""
-    from planner.timing import concatenate, point_to_point, time_parameterise_path
+    The path is timed stretch by stretch between the corners (:func:`stretches`), the tool at rest
+    at each corner. ``feed`` [m/s] overrides the path's feed (the plan lowers it when the tool
+    speed from forward kinematics, which follows the joint spline between waypoints, exceeds the
+    path speed)."""
+    from planner.timing import concatenate, point_to_point
     t0 = time.perf_counter()
     robot, s, wp = problem.robot, problem.settings, problem.path
     Q = np.hstack([sm.q, sm.legs])  # (N, n + 6)
@@ -54,17 +85,20 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     if s.approach and end is not None:
         retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
     pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))
-    pt = time_parameterise_path(sigma, Q, vmax, amax, feed, dt=s.dt, j_max=jmax if s.jerk_limit else None,
-                                pad_rows=pad)
-    if not pt.success:
-        return TimingResult(False, f"time parameterisation failed: {pt.message}", feed, pt, None,
+    ranges = stretches(problem)
+    parts = time_stretches(sigma, Q, ranges, vmax, amax, jmax if s.jerk_limit else None, feed, s.dt, pad)
+    pt = parts[0]
+    if not parts[-1].success:
+        a, b = ranges[len(parts) - 1]
+        where = f" (waypoints {a}-{b - 1} between corners)" if len(ranges) > 1 else ""
+        return TimingResult(False, f"time parameterisation failed{where}: {parts[-1].message}", feed, pt, None,
                             time.perf_counter() - t0)
     segs, kinds = [], []
     if approach is not None:
         segs.append(approach)
         kinds.append(SegmentKind.APPROACH)
-    segs.append(pt)
-    kinds.append(SegmentKind.PATH)
+    segs += parts
+    kinds += [SegmentKind.PATH] * len(parts)
     if retreat is not None:
         segs.append(retreat)
         kinds.append(SegmentKind.RETREAT)
@@ -72,5 +106,5 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
         if not g.success:
             return TimingResult(False, f"joint-space move failed: {g.message}", feed, pt, None,
                                 time.perf_counter() - t0)
-    traj = concatenate(segs, kinds, joint_names=robot.full_joint_names, into_padding=True)
+    traj = concatenate(segs, kinds, joint_names=robot.full_joint_names, into_padding=len(parts) == 1)
     return TimingResult(True, pt.message, feed, pt, traj, time.perf_counter() - t0)

@@ -6,9 +6,10 @@ the supply and the valve rating; a second small file, ``<robot>_dynamics.toml`` 
 dynamics/robots/iwr_dynamics.toml), gives the platform's mass and inertia, the valve dynamics,
 the seal friction and the pump flow, which only the simulation needs.
 
-The serial carriage follows its commanded trajectory (rigid here; its joint compliance is added
-to the tool error by the validation, planner.validate): its joints place the Stewart base frame
-X4, and gravity is expressed in X4 for every sample (the IWR's base is tipped by a4).
+The serial carriage's joints are servo axes (``[servo]``, dynamics.servo_axis; the validation,
+planner.validate, simulates them and adds their joint compliance to the tool error); the
+platform's reference places the Stewart base frame X4 by the commanded joints, and gravity is
+expressed in X4 for every sample (the IWR's base is tipped by a4).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from dynamics.hydraulics.supply import ATMOSPHERE_PA
 from dynamics.kinematics import build_model, serial_fk
 from dynamics.mechanics.rigid_body import RigidBody, combine
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
+from dynamics.servo_axis import ServoAxis
 from dynamics.description_base import DescriptionModel, NonNeg, Positive
 from dynamics.simulate import Reference, StewartPlant, reference_from_legs
 from dynamics.spatial import rpy_to_matrix
@@ -59,6 +61,34 @@ class FrictionSpec(_M):
 
 class PumpSpec(_M):
     pump_flow_m3_s: Positive
+    # the lowest supply pressure [Pa] at which the valves still meet their rating (a validation
+    # failure below it); 0 = not checked
+    min_supply_pressure_pa: NonNeg = 0.0
+
+
+class ServoAxisSpec(_M):
+    """A serial joint's drive (dynamics.servo_axis, Eq. 1): closed-loop bandwidth [Hz], damping,
+    velocity / acceleration feedforward fractions, following-error window [m | rad]."""
+
+    bandwidth_hz: Positive
+    damping: Positive = 0.9
+    velocity_feedforward: Annotated[float, Field(ge=0, le=2)] = 1.0
+    acceleration_feedforward: Annotated[float, Field(ge=0, le=2)] = 0.0
+    following_error_limit: Positive = 1.0e-3
+
+    def axis(self) -> ServoAxis:
+        return ServoAxis(bandwidth_hz=self.bandwidth_hz, damping=self.damping,
+                         velocity_feedforward=self.velocity_feedforward,
+                         acceleration_feedforward=self.acceleration_feedforward,
+                         following_error_limit=self.following_error_limit)
+
+
+class ValidationLimitsSpec(_M):
+    """What fails a validation beyond the tool tolerances: valve saturation (|u| >= saturation_level
+    for more than saturation_fraction of the samples)."""
+
+    saturation_level: Annotated[float, Field(gt=0, le=1)] = 0.99
+    saturation_fraction: Annotated[float, Field(ge=0, le=1)] = 0.01
 
 
 class PlatformDynamics(_M):
@@ -66,7 +96,14 @@ class PlatformDynamics(_M):
     valve: ValveDynamicsSpec = ValveDynamicsSpec()
     friction: FrictionSpec
     supply: PumpSpec
+    servo: dict[str, ServoAxisSpec] = {}  # by serial joint name; a joint without one follows exactly
+    validation: ValidationLimitsSpec = ValidationLimitsSpec()
     _source: str = PrivateAttr(default="<dict>")  # the file or built-in name the data came from
+
+    def servo_axes(self, joint_names: list[str] | tuple[str, ...]) -> tuple[ServoAxis | None, ...]:
+        """The servo axis of each serial joint (None: no drive data, the joint follows exactly;
+        entries for other names are not used, e.g. the IWR's data as another robot's fallback)."""
+        return tuple(self.servo[n].axis() if n in self.servo else None for n in joint_names)
 
     @property
     def source(self) -> str:

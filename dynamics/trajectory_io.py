@@ -5,7 +5,9 @@ Format: optional comment lines starting with '#', then a header, then one row pe
 Required columns: ``t_s`` and the position of every joint of the robot's full joint vector,
 named ``<joint>_m`` (prismatic, legs) or ``<joint>_rad`` (revolute). Optional: ``segment``
 (int), ``s_m`` (path parameter, NaN off the path), velocities ``<joint>_m_s`` / ``<joint>_rad_s``
-(else finite differences of the positions). Extra columns are ignored. Accelerations are the
+(else finite differences of the positions), the planned tool pose ``x_m, y_m, z_m, roll_rad,
+pitch_rad, yaw_rad`` (read by :func:`read_trajectory_file`: what the validation measures the tool
+error against). Extra columns are ignored. Accelerations are the
 finite differences of the velocities. Segment kinds are read from the planner's comment
 ("segment 0 approach, 1 path, 2 retreat"); without it a segment whose s is NaN throughout is an
 approach (before the first path segment) or a retreat (after), the others are path segments.
@@ -15,12 +17,15 @@ from __future__ import annotations
 import csv
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dynamics.errors import InputError, num
-from dynamics.trajectory import SegmentKind, Trajectory
+from dynamics.trajectory import SegmentKind, ToolPoseSamples, Trajectory
+
+TOOL_COLUMNS = ("x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad")
 
 
 # The deflection compensation's offset of each sample (planner.compensation: the path pose minus the
@@ -42,9 +47,30 @@ def _kinds_from_comment(comments: list[str]) -> dict[int, SegmentKind]:
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class TrajectoryFile:
+    """A trajectory file as read: the trajectory; the planned tool poses of its x..yaw columns
+    (None without them, or where a value is missing); whether velocity columns were given (then
+    ``trajectory.qd`` is theirs); ``lines``: the file line of each sample; the file name."""
+
+    trajectory: Trajectory
+    tool: ToolPoseSamples | None
+    velocity_columns: bool
+    lines: tuple[int, ...]
+    source: str
+
+    def line_of(self, sample: int) -> int:
+        return self.lines[min(max(int(sample), 0), len(self.lines) - 1)]
+
+
 def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: list[str]) -> Trajectory:
     """Read ``path``; ``joint_names``/``joint_types`` ("prismatic"/"revolute") of the full joint
     vector (serial joints then leg1..leg6, whose type is prismatic). Raises TrajectoryFileError."""
+    return read_trajectory_file(path, joint_names, joint_types).trajectory
+
+
+def read_trajectory_file(path: str | Path, joint_names: list[str], joint_types: list[str]) -> TrajectoryFile:
+    """As :func:`read_trajectory_csv`, with the file's planned tool poses and what it held."""
     path = Path(path)
     src = str(path)
     try:
@@ -76,10 +102,11 @@ def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: l
                                       source=src, line=header_line, field=c)
         pos_cols.append(col[c])
         vel_cols.append(col.get(f"{name}_{unit}_s"))
-    rows = []
+    rows, row_lines = [], []
     for j, line in enumerate(lines[k + 1:], start=header_line + 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
+        row_lines.append(j)
         cells = next(csv.reader([line]))
         if len(cells) < len(header):
             raise TrajectoryFileError(f"{src}, line {j}: {len(cells)} values, the header has {len(header)}",
@@ -111,11 +138,18 @@ def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: l
         j = int(np.argmax(bad))
         raise TrajectoryFileError(f"{src}, line {header_line + 1 + j}: a joint position is not finite",
                                   source=src, line=header_line + 1 + j)
-    if all(v is not None for v in vel_cols):
+    has_vel = all(v is not None for v in vel_cols)
+    if has_vel:
         qd = A[:, vel_cols]
         qd = np.where(np.isfinite(qd), qd, np.gradient(q, dt, axis=0))
     else:
         qd = np.gradient(q, dt, axis=0)
+    tool = None
+    if all(c in col for c in TOOL_COLUMNS):
+        X = A[:, [col[c] for c in TOOL_COLUMNS]]
+        if np.all(np.isfinite(X)):
+            from dynamics.spatial import rpy_to_matrix
+            tool = ToolPoseSamples(positions=X[:, :3].copy(), rotations=rpy_to_matrix(X[:, 3:]))
     qdd = np.gradient(qd, dt, axis=0)
     seg = A[:, col["segment"]].astype(int) if "segment" in col else np.zeros(len(t), int)
     s = A[:, col["s_m"]] if "s_m" in col else np.full(len(t), np.nan)
@@ -136,9 +170,11 @@ def read_trajectory_csv(path: str | Path, joint_names: list[str], joint_types: l
     sd = np.where(np.isfinite(s), np.gradient(np.nan_to_num(s), dt), np.nan)
     sdd = np.where(np.isfinite(s), np.gradient(np.nan_to_num(sd), dt), np.nan)
     durations = np.array([np.sum(seg == i) * dt for i in range(n_seg)])
-    return Trajectory(dt=dt, duration=float(t[-1] - t[0]), t=t - t[0], q=q, qd=qd, qdd=qdd, segment=seg, s=s, sd=sd,
-                      sdd=sdd, segment_durations=durations, segment_kinds=tuple(seg_kinds),
+    traj = Trajectory(dt=dt, duration=float(t[-1] - t[0]), t=t - t[0], q=q, qd=qd, qdd=qdd, segment=seg, s=s,
+                      sd=sd, sdd=sdd, segment_durations=durations, segment_kinds=tuple(seg_kinds),
                       joint_names=tuple(joint_names))
+    return TrajectoryFile(trajectory=traj, tool=tool, velocity_columns=has_vel, lines=tuple(row_lines),
+                          source=src)
 
 
 def read_compensation_offsets(path: str | Path) -> np.ndarray | None:

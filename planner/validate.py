@@ -9,18 +9,34 @@ Stewart platform under the chosen controller (dynamics.control) and disturbance
   tool pose, PLUS the quasi-static deflection C w of the structure that the simulation keeps
   rigid: the Stewart feet and the serial joints of the stiffness model (stiffness.model, thesis
   Eq. 30-35 and 51-55, the hydraulic part of each leg's compliance removed since the simulation
-  has it). The carriage follows its commanded trajectory exactly;
+  has it). The serial joints are servo axes (dynamics.servo_axis, their drive data from the
+  ``[servo]`` section of ``<robot>_dynamics.toml``): the actual tool pose is the FK of the
+  simulated serial joints and the simulated platform, plus the deflection; the planned tool pose
+  is the trajectory file's x..yaw columns (``planned_tool``) or the FK of the commanded joints;
 - the time fraction the valve commands are saturated, min / max chamber pressure, cavitation
-  (a pressure below the vapour pressure), the supply flow demand against the pump flow;
-- pass / fail against tolerances: by default (thesis section 1) 0.01 mm path tracking when
-  machining (``disturbance="milling"``), 0.1 mm for handling (no cutting force) on the path,
-  and 0.1 mm on the approach and retreat moves.
+  (a pressure below the vapour pressure), the supply flow demand against the pump flow, and the
+  supply pressure the pump can hold (``supply_pressure_held``);
+- pass / fail, each failure with the time it first occurs (:class:`Failure`): the tool error
+  against the tolerances, by default (thesis section 1) 0.01 mm path tracking when machining
+  (``disturbance="milling"``), 0.1 mm for handling (no cutting force) on the path, and 0.1 mm on
+  the approach and retreat moves; a serial joint's following error beyond its drive's window;
+  a leg on its end stop (outside [length_min, length_max]); valve commands at |u| >= 0.99 for
+  more than 1 % of the samples (``[validation]`` of the dynamics file); the supply flow over the
+  pump's (no accumulator is modelled: any sample); the supply pressure below
+  ``min_supply_pressure_pa``; cavitation; a simulation that did not complete.
+
+Before anything is simulated the input trajectory is checked as the planner's verify stage
+checks its own (planner.verify: monotonic time, joint ranges and leg strokes, velocity,
+acceleration and jerk by finite differences, at rest before and after) and its velocities
+against the central differences of its positions (:func:`check_input_trajectory`); a trajectory
+that fails is refused (``LimitViolation``, exit status 2), naming the sample, time and joint.
 With ``disturbance="milling"`` the cutter is in the work from the first to the last path sample
 (none on the approach and retreat moves); it enters at full engagement (a step).
 This lives in planner/ because the compliance needs stiffness/ (dynamics/ must not import it).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -33,18 +49,53 @@ from dynamics.batch import Batched
 from dynamics.control.registry import make_controller
 from dynamics.description import RobotDescription
 from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, tool_force_numeric
-from dynamics.errors import InputError
+from dynamics.errors import InputError, LimitViolation
 from dynamics.hydraulics.supply import CavitationReport, cavitation
 from dynamics.oscillation import STICK_SLIP_MIN_AMPLITUDE_M, Oscillation, sustained_oscillation
-from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
+from dynamics.hybrid_plant import base_poses, hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.simulate import SimResult, SimSettings, StatePacking, simulate
+from dynamics.servo_axis import simulate_servo_axes
 from dynamics.spatial import rot_cols
-from dynamics.trajectory import SegmentKind, Trajectory
+from dynamics.trajectory import SegmentKind, ToolPoseSamples, Trajectory
+from planner.verify import VerificationResult, verify_trajectory
 from stiffness.foot import foot_constants
 from stiffness.model import stiffness_expressions
 
 DISTURBANCES = ("none", "milling")
+
+
+@dataclass(frozen=True)
+class Failure:
+    """One reason a validation failed: kind ('tool-path', 'tool-move', 'following-error',
+    'end-stop', 'valve-saturation', 'pump-flow', 'supply-pressure', 'cavitation', 'simulation'),
+    time_s [s] of its first occurrence, the text, and the worst value against its limit (SI)."""
+
+    kind: str
+    time_s: float
+    message: str
+    value: float = math.nan
+    limit: float = math.nan
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "time_s": self.time_s, "message": self.message, "value": self.value,
+                "limit": self.limit}
+
+
+@dataclass(frozen=True)
+class CompensationSummary:
+    """The deflection compensation a plan was made with (filled by the planner's compensation):
+    the load model, the largest and mean tool offset [m], the largest rotation offset [rad] and
+    the iterations it took."""
+
+    model: str
+    max_offset_m: float
+    mean_offset_m: float
+    max_rotation_offset_rad: float = 0.0
+    iterations: int = 0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
@@ -68,6 +119,9 @@ class ValidationSettings:
     ff_source: str = "model"
     ff_gain: float = 1.0
     payload: RigidBody | None = None
+    check_input: bool = True  # refuse a trajectory that breaks a limit (check_input_trajectory)
+    servo: bool = True  # simulate the serial joints as servo axes (else they follow exactly)
+    compensation: CompensationSummary | None = None  # recorded in the report
 
     @property
     def machining(self) -> bool:
@@ -124,9 +178,21 @@ class ValidationReport:
     cavitation_report: CavitationReport | None = None  # on every integration step, absolute pressure
     stick_slip: Oscillation = Oscillation(False)  # a sustained ripple of the leg errors
     warnings: tuple[str, ...] = ()
+    failures: tuple[Failure, ...] = ()
+    input_check: str = "not checked"
+    tool_reference: str = "FK of the commanded joints"
+    serial_names: tuple[str, ...] = ()
+    servo_error: np.ndarray | None = None  # (K, n) following error of the serial joints [m | rad]
+    max_servo_error: np.ndarray | None = None  # (n,)
+    servo_axes: tuple = ()  # dynamics.servo_axis.ServoAxis or None per serial joint
+    supply_pressure_held: np.ndarray | None = None  # (K,) [Pa] what the pump holds
+    min_supply_pressure_pa: float = math.nan
+    end_stop_contact: bool = False
+    compensation: CompensationSummary | None = None
 
     def to_dict(self) -> dict:
-        return {"passed": self.passed, "message": self.message, "controller": self.controller,
+        return {"passed": self.passed, "message": self.message,
+                "failures": [f.to_dict() for f in self.failures], "controller": self.controller,
                 "disturbance": self.disturbance, "max_leg_error_m": self.max_leg_error_m,
                 "max_leg_error_per_leg_m": self.max_leg_error_per_leg_m.tolist(),
                 "max_tool_error_m": self.max_tool_error_m, "max_tool_error_path_m": self.max_tool_error_path_m,
@@ -145,7 +211,17 @@ class ValidationReport:
                 "cavitation_time_s": self.cavitation_report.first_time_s if self.cavitation_report else None,
                 "p_min_step_abs_pa": self.cavitation_report.p_min_abs_pa if self.cavitation_report else None,
                 "vapour_pressure_pa": self.cavitation_report.threshold_abs_pa if self.cavitation_report else None,
-                "stick_slip": _stick_slip_dict(self.stick_slip), "warnings": list(self.warnings)}
+                "stick_slip": _stick_slip_dict(self.stick_slip), "warnings": list(self.warnings),
+                "input_check": self.input_check, "tool_reference": self.tool_reference,
+                "max_servo_error": {nm: float(v) for nm, v in zip(self.serial_names, self.max_servo_error)}
+                if self.max_servo_error is not None else {},
+                "servo_axes": {nm: (dataclasses.asdict(a) if a is not None else None)
+                               for nm, a in zip(self.serial_names, self.servo_axes)},
+                "min_supply_pressure_held_pa": float(self.supply_pressure_held.min())
+                if self.supply_pressure_held is not None and len(self.supply_pressure_held) else math.nan,
+                "min_supply_pressure_pa": self.min_supply_pressure_pa,
+                "end_stop_contact": self.end_stop_contact,
+                "compensation": self.compensation.to_dict() if self.compensation is not None else None}
 
 
 def _stick_slip_dict(osc: Oscillation) -> dict:
@@ -181,7 +257,10 @@ def _rotvec(Rm: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(Rm).as_rotvec()
 
 
-def _supply_flow(plant, res: SimResult) -> np.ndarray:
+def _supply_flow(plant, res: SimResult, supply_pa: float | np.ndarray | None = None) -> np.ndarray:
+    """(K,) [m^3/s] the flow the valves draw from the supply (orifice law of each supply edge,
+    regularised as in dynamics.hydraulics.valve) at the supply pressure ``supply_pa`` (default
+    the plant's; an array: per sample)."""
     sp = StatePacking(plant)
     v = plant.valve
     s = res.x[:, sp.s] if sp.spool else res.u
@@ -193,30 +272,133 @@ def _supply_flow(plant, res: SimResult) -> np.ndarray:
     def ss(dp):
         return dp / (dp * dp + r * r) ** 0.25
 
-    ps = plant.supply.pressure_pa
+    ps = plant.supply.pressure_pa if supply_pa is None else np.asarray(supply_pa, float).reshape(-1, 1)
     q = v.kv * (pos * ss(ps - res.p1) + neg * ss(ps - res.p2))
     return np.sum(q, axis=1)
+
+
+VELOCITY_REL_TOL = 1e-3  # ASSUMPTION: of each joint's velocity limit, for another differentiation scheme
+POSITION_ROUNDING = 1e-10  # [m | rad] the CSV's position rounding (planner.output.csv_decimals)
+
+
+def velocity_consistency(trajectory: Trajectory, limits) -> tuple[int, int, float, float, float]:
+    """Largest disagreement of the velocities with the central differences of the positions,
+    (q_{k+1} - q_{k-1}) / (2 dt) at the interior samples, against its tolerance per joint:
+    dt^2 / 6 j_max (the central difference's truncation error for a jerk within its limit)
+    + rounding / dt (the positions' rounding) + 1e-3 v_max (VELOCITY_REL_TOL).
+    Returns (sample, joint, velocity column, finite difference, tolerance) of the worst ratio
+    (sample -1 when there are fewer than 3 samples)."""
+    q, qd, dt = trajectory.q, trajectory.qd, trajectory.dt
+    if len(q) < 3:
+        return -1, 0, 0.0, 0.0, math.inf
+    fd = (q[2:] - q[:-2]) / (2.0 * dt)
+    jerk = np.where(np.isfinite(limits.jerk), limits.jerk, 0.0)
+    vel = np.where(np.isfinite(limits.velocity), limits.velocity, 0.0)
+    tol = dt * dt / 6.0 * jerk + POSITION_ROUNDING / dt + VELOCITY_REL_TOL * vel
+    ratio = np.abs(qd[1:-1] - fd) / tol
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    return int(k) + 1, int(j), float(qd[k + 1, j]), float(fd[k, j]), float(tol[j])
+
+
+def check_input_trajectory(robot: RobotDescription, trajectory: Trajectory, velocity_columns: bool = True,
+                           line_of: Callable[[int], int] | None = None, quantum: float = 0.0) -> VerificationResult:
+    """Check a trajectory before it is simulated, as the planner's verify stage checks its own
+    (planner.verify.verify_trajectory: joint ranges and leg strokes, velocity, acceleration and
+    jerk by finite differences, at rest before the first and after the last sample; the times
+    are uniform and increasing by construction of the Trajectory), and, with
+    ``velocity_columns``, the velocities against the positions (:func:`velocity_consistency`).
+    ``quantum``: the positions' rounding step in a file (planner.verify). Raises LimitViolation
+    naming the sample, time, joint (and file line, with ``line_of``)."""
+    limits = robot.limits()
+    if not np.all(np.diff(trajectory.t) > 0):
+        k = int(np.argmax(~(np.diff(trajectory.t) > 0)))
+        raise LimitViolation(f"input trajectory refused: time does not increase at sample {k + 1} "
+                             f"(t = {float(trajectory.t[k + 1]):.6g} s after {float(trajectory.t[k]):.6g} s)")
+    res = verify_trajectory(trajectory, limits, kinds=("position", "velocity", "acceleration", "jerk"),
+                            quantum=quantum)
+    where = ""
+    if not res.success:
+        if line_of is not None and res.violations:
+            where = f" (first at file line {line_of(res.violations[0].index)})"
+        raise LimitViolation(f"input trajectory refused{where}: {res.message}")
+    if velocity_columns:
+        k, j, v, fd, tol = velocity_consistency(trajectory, limits)
+        if k >= 0 and abs(v - fd) > tol:
+            where = f", file line {line_of(k)}" if line_of is not None else ""
+            raise LimitViolation(
+                f"input trajectory refused: the velocity of {limits.names[j]} at sample {k}{where} "
+                f"(t = {float(trajectory.t[k]):.4f} s) is {v:.6g}, the central difference of the positions "
+                f"{fd:.6g} (differ by {abs(v - fd):.3g} > {tol:.3g}): the velocity columns do not belong "
+                "to the positions")
+    return res
+
+
+def supply_pressure_held(plant, res: SimResult, pump_flow: float, iterations: int = 40) -> np.ndarray:
+    """(K,) [Pa] the supply pressure a pump of ``pump_flow`` [m^3/s] holds: the constant supply
+    pressure p_s while the valves' demand at p_s stays within the pump's flow, else the pressure
+    p < p_s at which the demand (the orifice law of every supply edge at the simulated spool
+    openings and chamber pressures, as :func:`_supply_flow`) equals the pump flow (bisection).
+    A post-hoc estimate: the simulation itself keeps p_s (seed 001: a constant-pressure source)."""
+    ps = plant.supply.pressure_pa
+    held = np.full(len(res.t), ps)
+    demand = _supply_flow(plant, res)
+    over = demand > pump_flow
+    if not over.any():
+        return held
+    lo = np.full(int(over.sum()), plant.supply.tank_pressure_pa)
+    hi = np.full(lo.shape, ps)
+    sub = _SubResult(res, over)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        q = _supply_flow(plant, sub, mid)
+        hi = np.where(q > pump_flow, mid, hi)
+        lo = np.where(q > pump_flow, lo, mid)
+    held[over] = 0.5 * (lo + hi)
+    return held
+
+
+@dataclass(frozen=True, eq=False)
+class _SubResult:
+    """The samples ``mask`` of a SimResult, with the fields _supply_flow reads."""
+
+    full: SimResult
+    mask: np.ndarray
+
+    def __getattr__(self, name):
+        return getattr(self.full, name)[self.mask]
+
+
+def _first_time(t: np.ndarray, mask: np.ndarray) -> float:
+    return float(t[int(np.argmax(mask))]) if mask.any() else math.nan
 
 
 def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
                         settings: ValidationSettings = ValidationSettings(),
                         progress: Callable[[int, int], None] | None = None,
+                        planned_tool: ToolPoseSamples | None = None, velocity_columns: bool = True,
+                        line_of: Callable[[int], int] | None = None, quantum: float = 0.0,
                         target_offset: np.ndarray | None = None) -> ValidationReport:
     """Simulate ``trajectory`` (full joint vector: serial joints then six legs) on ``robot`` in
     closed loop and report tracking, tool error, valve and pressure figures (module doc).
+    ``planned_tool``: the planned tool poses per sample (a trajectory file's x..yaw columns or
+    the plan's FK; default: the FK of the commanded joints). ``velocity_columns``, ``line_of``
+    and ``quantum`` as in :func:`check_input_trajectory`.
 
     ``target_offset`` (K_traj, 6) [m, rad, global axes]: the intended tool pose of each trajectory
-    sample is its commanded pose (FK) plus this offset (a deflection-compensated plan commands the
+    sample is its planned (commanded) pose plus this offset (a deflection-compensated plan commands the
     path minus the predicted deflection, planner.compensation.sample_offsets); None: zero."""
     n = robot.n_serial
     if trajectory.q.shape[1] != n + 6:
         raise InputError(f"trajectory has {trajectory.q.shape[1]} joints, robot '{robot.name}' needs {n + 6}")
     if abs(trajectory.dt - settings.sim.period) > 1e-9:
-        from dataclasses import replace
-        settings = replace(settings, sim=replace(settings.sim, period=trajectory.dt))
+        settings = dataclasses.replace(settings, sim=dataclasses.replace(settings.sim, period=trajectory.dt))
     if not 1e-4 <= settings.sim.period <= 0.1:
         raise InputError(f"trajectory sampled at {trajectory.dt * 1e3:g} ms: the control period must be "
                          "0.1..100 ms")
+    if planned_tool is not None and planned_tool.n != trajectory.n_samples:
+        raise InputError(f"planned tool poses: {planned_tool.n} samples, the trajectory has {trajectory.n_samples}")
+    checked = (check_input_trajectory(robot, trajectory, velocity_columns, line_of, quantum).message
+               if settings.check_input else "not checked")
     dyn = load_platform_dynamics(robot.origin)
     plant = iwr_plant(robot, dyn, payload=settings.payload)
     on_all = trajectory.is_kind(SegmentKind.PATH)
@@ -230,8 +412,24 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     res = simulate(plant, ctrl, ref, load=load, noise=settings.noise, settings=settings.sim, progress=progress)
     K = len(res.t)
     idx = np.minimum(np.arange(1, K + 1), ref.n - 1)  # reference sample at the end of each period
-    pos_s, rot_s = tool_poses(plant.model, plant.tool_rotation, R4[idx], p4[idx], res.R, res.p)
-    pos_r, rot_r = tool_poses(plant.model, plant.tool_rotation, R4[idx], p4[idx], ref.R[idx], ref.p[idx])
+    # the serial joints as servo axes (dynamics.servo_axis Eq. 1); the base frame X4 they place
+    names = tuple(robot.joint_names)
+    axes = dyn.servo_axes(names) if settings.servo else (None,) * n
+    q_serial = trajectory.q[:, :n].copy()
+    if any(a is not None for a in axes):
+        js = [j for j, a in enumerate(axes) if a is not None]
+        sv = simulate_servo_axes(tuple(axes[j] for j in js), trajectory.dt, trajectory.q[:, js],
+                                 trajectory.qd[:, js], trajectory.qdd[:, js])
+        q_serial[:, js] = sv.q
+    servo_err = trajectory.q[idx, :n] - q_serial[idx]
+    R4a, p4a = base_poses(robot, q_serial[idx]) if K else (R4[idx], p4[idx])
+    pos_s, rot_s = tool_poses(plant.model, plant.tool_rotation, R4a, p4a, res.R, res.p)
+    if planned_tool is not None:
+        pos_r, rot_r = planned_tool.positions[idx], planned_tool.rotations[idx]
+        tool_ref = "the trajectory's planned tool poses (x..yaw columns)"
+    else:
+        pos_r, rot_r = tool_poses(plant.model, plant.tool_rotation, R4[idx], p4[idx], ref.R[idx], ref.p[idx])
+        tool_ref = "FK of the commanded joints"
     e_rigid = pos_s - pos_r
     e_rot = _rotvec(np.swapaxes(rot_r, 1, 2) @ rot_s) if K else np.zeros((0, 3))
     e_rot = np.einsum("kij,kj->ki", rot_r, e_rot) if K else e_rot  # in global axes
@@ -245,7 +443,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         step = max(1, int(round(0.05 / settings.sim.period)))
         ks = np.unique(np.concatenate([np.arange(0, K, step), [K - 1]]))
         Cf = structural_compliance_function(robot)
-        Cs = Cf(trajectory.q[idx[ks], :n], pos_r[ks], rot_cols(rot_r[ks]))[0]
+        Cs = Cf(q_serial[idx[ks]], pos_r[ks], rot_cols(rot_r[ks]))[0]
         C = np.empty((K, 6, 6))
         for a in range(6):
             for b in range(6):
@@ -276,20 +474,66 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     if osc.occurred:
         warnings = (f"sustained stick-slip oscillation of leg {osc.channel + 1}: {osc.frequency_hz:.0f} Hz, amplitude "
                     f"{osc.amplitude * 1e6:.1f} um, t = {osc.start_s:.2f} .. {osc.end_s:.2f} s",)
-    reasons = []
+    held = supply_pressure_held(plant, res, pump) if K else np.zeros(0)
+    p_min_supply = dyn.supply.min_supply_pressure_pa
+    sat_level, sat_frac = dyn.validation.saturation_level, dyn.validation.saturation_fraction
+    saturated = np.any(np.abs(res.u) >= sat_level, axis=1) if K else np.zeros(0, bool)
+    leg = robot.stewart.leg
+    stop = (res.legs < leg.length_min) | (res.legs > leg.length_max) if K else np.zeros((0, 6), bool)
+    t = res.t
+    fails: list[Failure] = []
     if not res.success:
-        reasons.append(res.message)
-    if max_path > tol_p:
-        reasons.append(f"tool error on the path {max_path * 1e3:.4f} mm > {tol_p * 1e3:g} mm")
-    if max_move > tol_m:
-        reasons.append(f"tool error off the path {max_move * 1e3:.4f} mm > {tol_m * 1e3:g} mm")
+        fails.append(Failure("simulation", float(t[-1]) if K else 0.0, res.message))
+    for mask_on, tol, kind, where in ((on_path, tol_p, "tool-path", "on the path"),
+                                      (~on_path, tol_m, "tool-move", "off the path")):
+        bad = mask_on & (en > tol)
+        if bad.any():
+            worst = float(en[mask_on].max())
+            kw = int(np.flatnonzero(mask_on)[np.argmax(en[mask_on])])
+            fails.append(Failure(kind, _first_time(t, bad), f"tool error {where} {worst * 1e3:.4f} mm > "
+                                 f"{tol * 1e3:g} mm (first beyond at t = {_first_time(t, bad):.3f} s, worst at "
+                                 f"t = {float(t[kw]):.3f} s)", worst, tol))
+    for j, a in enumerate(axes):
+        if a is None or not K:
+            continue
+        bad = np.abs(servo_err[:, j]) > a.following_error_limit
+        if bad.any():
+            unit = "mm" if robot.serial.joints[j].type == "prismatic" else "mrad"
+            worst = float(np.abs(servo_err[:, j]).max())
+            fails.append(Failure("following-error", _first_time(t, bad),
+                                 f"following error of {names[j]} {worst * 1e3:.4f} {unit} > its drive's window "
+                                 f"{a.following_error_limit * 1e3:g} {unit} (from t = {_first_time(t, bad):.3f} s)",
+                                 worst, a.following_error_limit))
+    if stop.any():
+        k0 = int(np.argmax(stop.any(axis=1)))
+        legs_hit = [f"leg{i + 1}" for i in np.flatnonzero(stop.any(axis=0))]
+        fails.append(Failure("end-stop", float(t[k0]), f"{', '.join(legs_hit)} on an end stop (outside "
+                             f"{leg.length_min:.4f}..{leg.length_max:.4f} m) from t = {float(t[k0]):.3f} s"))
+    frac = float(np.mean(saturated)) if K else 0.0
+    if frac > sat_frac:
+        fails.append(Failure("valve-saturation", _first_time(t, saturated),
+                             f"valve commands at |u| >= {sat_level:g} for {frac * 100:.2f} % of the time > "
+                             f"{sat_frac * 100:g} % (first at t = {_first_time(t, saturated):.3f} s)", frac, sat_frac))
+    if K and np.any(flow > pump):
+        fails.append(Failure("pump-flow", _first_time(t, flow > pump),
+                             f"supply flow {float(flow.max()) * 6e4:.2f} l/min > the pump's {pump * 6e4:.2f} l/min "
+                             f"(first at t = {_first_time(t, flow > pump):.3f} s)", float(flow.max()), pump))
+    if K and p_min_supply > 0 and np.any(held < p_min_supply):
+        low = held < p_min_supply
+        fails.append(Failure("supply-pressure", _first_time(t, low),
+                             f"supply pressure {float(held.min()) / 1e5:.1f} bar < {p_min_supply / 1e5:g} bar "
+                             f"(first at t = {_first_time(t, low):.3f} s)", float(held.min()), p_min_supply))
     if cav:
         c = cav_rep.chamber
-        reasons.append(f"cavitation at t = {cav_rep.first_time_s:.4f} s: the {('piston', 'rod')[c // 6]}-side chamber "
-                       f"of leg {c % 6 + 1} fell below the vapour pressure {cav_rep.threshold_abs_pa / 1e3:.3f} kPa "
-                       f"absolute (lowest of the run {cav_rep.p_min_abs_pa / 1e3:.2f} kPa absolute)")
-    passed = not reasons
-    msg = "passed" if passed else "failed: " + "; ".join(reasons)
+        fails.append(Failure("cavitation", float(cav_rep.first_time_s),
+                             f"cavitation at t = {cav_rep.first_time_s:.4f} s: the {('piston', 'rod')[c // 6]}-side "
+                             f"chamber of leg {c % 6 + 1} fell below the vapour pressure "
+                             f"{cav_rep.threshold_abs_pa / 1e3:.3f} kPa absolute (lowest of the run "
+                             f"{cav_rep.p_min_abs_pa / 1e3:.2f} kPa absolute)", float(cav_rep.p_min_abs_pa),
+                             float(cav_rep.threshold_abs_pa)))
+    fails.sort(key=lambda f: (math.isnan(f.time_s), f.time_s))
+    passed = not fails
+    msg = "passed" if passed else "failed: " + "; ".join(f.message for f in fails)
     return ValidationReport(
         passed=passed, message=msg, controller=ctrl.name, disturbance=settings.disturbance,
         max_leg_error_m=float(np.abs(leg_err).max()) if K else math.nan,
@@ -298,14 +542,33 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         max_tool_error_move_m=max_move,
         max_tool_orientation_error_rad=float(np.linalg.norm(e_rot, axis=1).max()) if K else math.nan,
         tolerance_path_m=tol_p, tolerance_move_m=tol_m,
-        valve_saturation_fraction=float(np.mean(np.any(np.abs(res.u_raw) > 1.0, axis=1))) if K else 0.0,
+        valve_saturation_fraction=frac,
         p_min_pa=float(p_all.min()) if K else math.nan, p_max_pa=float(p_all.max()) if K else math.nan,
         cavitation=cav, peak_flow_m3_s=float(flow.max()) if K else 0.0, pump_flow_m3_s=pump,
         flow_over_pump_fraction=float(np.mean(flow > pump)) if K else 0.0,
         real_time_factor=res.real_time_factor, wall_time_s=res.wall_time_s, sim=res, t=res.t, tool_error=e,
         tool_error_rigid=e_rigid, on_path=on_path, supply_flow=flow,
-        dynamics_source=dyn.source, compensation_offset_max_m=off_max, cavitation_report=cav_rep, stick_slip=osc,
-        warnings=warnings)
+        dynamics_source=dyn.source, failures=tuple(fails), input_check=checked, tool_reference=tool_ref,
+        serial_names=names, servo_error=servo_err,
+        max_servo_error=np.abs(servo_err).max(axis=0) if K else np.zeros(n), servo_axes=tuple(axes),
+        supply_pressure_held=held, min_supply_pressure_pa=p_min_supply, end_stop_contact=bool(stop.any()),
+        compensation=settings.compensation, compensation_offset_max_m=off_max, cavitation_report=cav_rep,
+        stick_slip=osc, warnings=warnings)
+
+
+def validate_trajectory_file(robot: RobotDescription, path, settings: ValidationSettings = ValidationSettings(),
+                             progress: Callable[[int, int], None] | None = None) -> ValidationReport:
+    """Read a trajectory CSV (dynamics.trajectory_io.read_trajectory_file) and validate it: the tool
+    error against the file's planned tool poses (x..yaw columns, else the FK of its joints), its
+    velocity columns checked against its positions, a refusal naming the file line; a compensated
+    plan's offset columns (comp_offset_*) make the target the path (``target_offset``)."""
+    from dynamics.trajectory_io import read_compensation_offsets, read_trajectory_file
+    types = [j.type for j in robot.serial.joints] + ["prismatic"] * 6
+    tf = read_trajectory_file(path, robot.full_joint_names, types)
+    offset = read_compensation_offsets(path)  # a compensated plan: judged against its path
+    return validate_trajectory(robot, tf.trajectory, settings, progress=progress, planned_tool=tf.tool,
+                               velocity_columns=tf.velocity_columns, line_of=tf.line_of, quantum=POSITION_ROUNDING,
+                               target_offset=offset)
 
 
 def sim_csv_text(rep: ValidationReport) -> str:
@@ -363,11 +626,25 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     save(fig, "sim_leg_errors")
     fig, ax = plt.subplots(figsize=(10, 4))
     ax.plot(t, np.linalg.norm(rep.tool_error[::k], axis=1) * 1e3, lw=0.8, label="with feet + joint deflection")
-    ax.plot(t, np.linalg.norm(rep.tool_error_rigid[::k], axis=1) * 1e3, lw=0.8, label="legs only")
+    ax.plot(t, np.linalg.norm(rep.tool_error_rigid[::k], axis=1) * 1e3, lw=0.8, label="no deflection")
     ax.axhline(rep.tolerance_path_m * 1e3, color="0.25", ls="--", lw=0.8, label="path tolerance")
-    ax.set(xlabel="t [s]", ylabel="|tool position error| [mm]", title=f"Tool error ({rep.disturbance})")
+    for f in rep.failures:  # each failure at the time it first occurs
+        if math.isfinite(f.time_s):
+            ax.axvline(f.time_s, color="C3", lw=0.8, ls=":", label=f"{f.kind} (t = {f.time_s:.3f} s)")
+            ax.annotate(f.kind, (f.time_s, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top",
+                        ha="right", fontsize=7, color="C3")
+    verdict = "passed" if rep.passed else f"FAILED ({len(rep.failures)} reason(s))"
+    ax.set(xlabel="t [s]", ylabel="|tool position error| [mm]", title=f"Tool error ({rep.disturbance}): {verdict}")
     ax.legend(**outside)
     save(fig, "sim_tool_error")
+    if rep.servo_error is not None and rep.servo_error.size:
+        fig, ax = plt.subplots(figsize=(10, 4))
+        for j, nm in enumerate(rep.serial_names):
+            ax.plot(t, rep.servo_error[::k, j] * 1e3, lw=0.8, label=nm)
+        ax.set(xlabel="t [s]", ylabel="following error [mm | mrad]",
+               title="Serial joints as servo axes: command minus simulated position")
+        ax.legend(**outside)
+        save(fig, "sim_servo_error")
     fig, ax = plt.subplots(figsize=(10, 4))
     for i in range(6):
         ax.plot(t, r.p1[::k, i] / 1e5, lw=0.7, color=f"C{i}", label=f"leg {i + 1}")

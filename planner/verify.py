@@ -30,7 +30,8 @@ inside the data.
 
 Tolerances: a violation is a value beyond limit * (1 + relative tolerance) + rounding allowance,
 where the allowance is the float rounding of the difference stencil, 4 eps max|q_j| (sum of the
-stencil's absolute coefficients) / dt^m (m = 1, 2, 3), so it cannot be caused by rounding alone.
+stencil's absolute coefficients) / dt^m (m = 1, 2, 3), so it cannot be caused by rounding alone
+(plus the rounding of positions read from a file, ``quantum``).
 
 The tool speed comes from forward kinematics, which the caller computes: ``tool_speed`` is
 either (K,) per sample or (K-1,) per period (e.g. |p_{k+1} - p_k| / dt of the FK tool positions);
@@ -217,7 +218,7 @@ def _runs(mask: np.ndarray, ratio_of: _RatioOf) -> tuple[np.ndarray, np.ndarray,
 def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: ArrayLike | None = None,
                       tool_speed: ArrayLike | None = None,
                       tolerances: Tolerances = Tolerances(), kinds: Iterable[str] | None = None, at_rest: bool = True,
-                      max_violations: int = 100) -> VerificationResult:
+                      max_violations: int = 100, quantum: float = 0.0) -> VerificationResult:
     """Check every sample of ``trajectory`` against ``limits`` (and the feed); see the module doc.
 
     Parameters
@@ -231,6 +232,9 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
         tool_speed is given).
     at_rest : the machine rests before the first and after the last sample (pad with rest).
     max_violations : cap on the violations listed (all are counted).
+    quantum : [m | rad] the positions' rounding step when they were read from a file (each within
+        quantum/2 of its value, an m-th difference within 2^m quantum/2 / dt^m: added to the
+        allowance); 0 for a trajectory in memory.
     """
     q = np.asarray(trajectory.q, dtype=float)
     if q.ndim != 2 or q.shape[0] < 1:
@@ -290,7 +294,7 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
         half = np.where(finite, 0.5 * (hi - lo), 1.0)
         mid = np.where(finite, 0.5 * (hi + lo), 0.0)
         peaks["position"] = np.where(finite, np.maximum(qmax - mid, mid - qmin) / half, 0.0)
-        tol = tolerances.position
+        tol = tolerances.position + 0.5 * quantum
         if np.any(qmin < lo - tol) or np.any(qmax > hi + tol):  # rare: build the mask only now
             qt = q.T
             mask = (qt < (lo - tol)[:, None]) | (qt > (hi + tol)[:, None])
@@ -314,7 +318,7 @@ def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: Arr
                     raw = np.maximum(raw, np.abs(part).max(axis=1))
         peak_abs = raw / dt**m
         peaks[kind] = np.where(finite, peak_abs / np.where(finite, lim, 1.0), 0.0)
-        allowance = 4.0 * np.finfo(float).eps * (2 ** m) * scale / dt**m
+        allowance = (4.0 * np.finfo(float).eps * scale + 0.5 * quantum) * (2 ** m) / dt**m
         thr = lim * (1.0 + getattr(tolerances, kind)) + allowance
         if np.any(peak_abs > thr):  # rare: build the full arrays only now
             d, first = _full_differences(q, m, at_rest)

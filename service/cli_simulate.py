@@ -53,9 +53,8 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, int
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from dynamics.description import load_robot
-    from dynamics.trajectory_io import read_compensation_offsets, read_trajectory_csv
     from planner.validate import (ValidationSettings, render_validation_plots, sim_csv_text,
-                                  validate_trajectory, validation_json_text)
+                                  validate_trajectory_file, validation_json_text)
     from service.usecases import output_paths
     from service.writers import check_directory_target, check_targets, write_all
     from service.tasks import check_simulation_options
@@ -68,18 +67,15 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, int
     if plots is not None:
         check_directory_target("--plots", plots)
     rb = load_robot(robot)
-    types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
-    traj = read_trajectory_csv(trajectory, rb.full_joint_names, types)
-    offset = read_compensation_offsets(trajectory)  # a compensated plan: judged against its path
     settings = ValidationSettings(controller=controller, disturbance=disturbance, sim=sim)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
                   TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
-        task = bar.add_task("sim", total=traj.n_samples)
+        task = bar.add_task("sim", total=None)  # the simulation reports its total
 
         def progress(done, total):
             bar.update(task, completed=done, total=total)
 
-        rep = validate_trajectory(rb, traj, settings, progress=progress, target_offset=offset)
+        rep = validate_trajectory_file(rb, trajectory, settings, progress=progress)
     files: dict[Path, bytes] = {}  # every output together or none (service.writers)
     if out_csv is not None:
         files[csv_path] = sim_csv_text(rep).encode()
@@ -96,7 +92,19 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, int
         obj["written"] = written
         print(json.dumps(obj, default=float))
         return rep.passed
-    out.print(f"[bold]{'[green]PASSED' if rep.passed else '[red]FAILED'}[/] {rep.message}")
+    out.print(f"[bold]{'[green]PASSED' if rep.passed else '[red]FAILED'}[/]", highlight=False)
+    for f in rep.failures:
+        out.print(f"  at t = {f.time_s:.3f} s: {f.kind}: {f.message}", highlight=False, markup=False)
+    out.print(f"input check: {rep.input_check}", highlight=False, markup=False)
+    out.print(f"tool error against {rep.tool_reference}", highlight=False, markup=False)
+    if rep.max_servo_error is not None and len(rep.max_servo_error):
+        out.print("serial servo axes, max following error: " + ", ".join(
+            f"{nm} {v * 1e3:.4f} {'mm' if j.type == 'prismatic' else 'mrad'}"
+            for nm, v, j in zip(rep.serial_names, rep.max_servo_error, rb.serial.joints)), highlight=False)
+    if rep.compensation is not None:
+        c = rep.compensation
+        out.print(f"compensation: {c.model}, tool offsets max {c.max_offset_m * 1e3:.4f} mm, mean "
+                  f"{c.mean_offset_m * 1e3:.4f} mm", highlight=False, markup=False)
     out.print(f"controller {rep.controller}, disturbance {rep.disturbance}; simulated "
               f"{rep.t[-1] - rep.t[0]:.2f} s in {rep.wall_time_s:.2f} s (real-time factor {rep.real_time_factor:.1f})")
     out.print("max leg error per leg \\[mm]: " + ", ".join(f"{v * 1e3:.4f}" for v in rep.max_leg_error_per_leg_m))

@@ -196,17 +196,10 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
     import tempfile
     from pathlib import Path
 
-    from dynamics.trajectory_io import read_compensation_offsets, read_trajectory_csv
-    from planner.validate import (ValidationSettings, render_validation_plots, validate_trajectory,
+    from planner.validate import (ValidationSettings, render_validation_plots, validate_trajectory_file,
                                   validation_json_text)
     check_simulation_options(payload["controller"], payload["disturbance"])
     rb = resolve_robot(payload["robot"])
-    types = [j.type for j in rb.serial.joints] + ["prismatic"] * 6
-    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:  # the reader takes a file
-        f = Path(d) / "trajectory.csv"
-        f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
-        traj = read_trajectory_csv(f, rb.full_joint_names, types)
-        offset = read_compensation_offsets(f)  # a compensated plan: judged against its path
     settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])
 
     def prog(done: int, total: int) -> None:
@@ -216,7 +209,10 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
         if progress is not None:
             progress("simulating", done / max(total, 1))
 
-    rep = validate_trajectory(rb, traj, settings, progress=prog, target_offset=offset)
+    with tempfile.TemporaryDirectory(prefix="stiffplan-sim-") as d:  # the reader takes a file
+        f = Path(d) / "trajectory.csv"
+        f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
+        rep = validate_trajectory_file(rb, f, settings, progress=prog)
     # the validation JSON and plots as `stiffplan simulate --out/--plots` writes them
     arts = [("validation.json", "application/json", validation_json_text(rep).encode())]
     arts += [(f"plots/{name}.png", "image/png", png) for name, png in render_validation_plots(rep).items()]

@@ -582,7 +582,8 @@ def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions
         from planner.stages.timelaw import path_parameter
         offset = sample_offsets(res.compensation, path_parameter(res.path, res.settings.angle_length),
                                 res.trajectory.s)
-    return validate_trajectory(robot, res.trajectory, settings, progress=prog, target_offset=offset)
+    return validate_trajectory(robot, res.trajectory, settings, progress=prog, planned_tool=res.tool,
+                               target_offset=offset)
 
 
 def summarise(res: PlanResult, robot: RobotDescription, validation: object = None) -> PlanSummary:

@@ -57,7 +57,8 @@ def runs(robot):
     out = {}
     for name, sim in (("cvodes", SimSettings(integrator="cvodes")), ("default", SimSettings()),
                       ("half", SimSettings(substeps=2 * SimSettings().substeps)), ("former", FORMER_DEFAULT)):
-        out[name] = validate_trajectory(robot, tr, ValidationSettings(sim=sim))
+        # the quintic's jerk (2.8 m/s^3) is beyond the legs' limit: the integration is the subject here
+        out[name] = validate_trajectory(robot, tr, ValidationSettings(sim=sim, check_input=False))
     return out
 
 
@@ -233,7 +234,7 @@ def test_cavitating_validation_fails_with_the_time(robot):
     validation fails, naming the time, the chamber and the vapour pressure."""
     tr = leg_move(robot, K=120, dl=0.02, dur=0.1)
     pl = RigidBody(2000.0, np.array([0.0, 0.0, 0.1]), np.eye(3) * 100.0)
-    rep = validate_trajectory(robot, tr, ValidationSettings(payload=pl))
+    rep = validate_trajectory(robot, tr, ValidationSettings(payload=pl, check_input=False))  # beyond the limits
     assert rep.cavitation and not rep.passed
     t_cav = rep.cavitation_report.first_time_s
     assert 0.0 < t_cav < 0.1

@@ -140,7 +140,7 @@ def test_reference_from_legs_inverts_kinematics(iwr):
     np.testing.assert_allclose(v_fd[5:-5], ref.xd[5:-5, :3], atol=2e-5)
 
 
-def _write_csv(path, robot, K=50, extra=True, bad_line=None):
+def _write_csv(path, robot, K=50, extra=True, bad_line=None, step=1e-4):
     names = robot.full_joint_names
     units = ["m" if j.type == "prismatic" else "rad" for j in robot.serial.joints] + ["m"] * 6
     pos = [f"{n}_{u}" for n, u in zip(names, units)]
@@ -149,9 +149,9 @@ def _write_csv(path, robot, K=50, extra=True, bad_line=None):
     rows = []
     for k in range(K):
         q = q0.copy()
-        q[-6:] += 1e-4 * k
+        q[-6:] += step * k
         rows.append([k * 0.002, 1 if 10 <= k < 40 else (0 if k < 10 else 2), 0.001 * k if 10 <= k < 40 else np.nan]
-                    + q.tolist() + [0.0] * (len(q) - 6) + [0.05] * 6 + ([7.0] if extra else []))
+                    + q.tolist() + [0.0] * (len(q) - 6) + [step / 0.002] * 6 + ([7.0] if extra else []))
     with open(path, "w") as fh:
         fh.write("# stiffplan trajectory: robot iwr; segment 0 approach, 1 path, 2 retreat; SI units\n")
         fh.write(",".join(["t_s", "segment", "s_m"] + pos + vel + (["index"] if extra else [])) + "\n")
@@ -183,13 +183,16 @@ def test_trajectory_csv_reader(tmp_path, iwr):
 def test_cli_simulate_json_and_user_errors(tmp_path, iwr):
     robot, _ = iwr
     p = tmp_path / "t.csv"
-    _write_csv(p, robot, K=60)
+    _write_csv(p, robot, K=60)  # the legs start at 50 mm/s from rest: refused by the input check
     env = dict(os.environ, PYTHONPATH=ROOT, MPLBACKEND="Agg")
     cmd = [sys.executable, "-m", "service.cli", "simulate", str(p), "--json"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 2 and "jerk of leg1 at sample 0" in " ".join(r.stderr.split()), r.stderr
+    _write_csv(p, robot, K=60, step=0.0)  # at rest at home
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
     assert r.returncode in (0, 3), r.stderr
     d = json.loads(r.stdout)
-    assert r.returncode == (0 if d["passed"] else 3)  # 3: the validation failed (this step-like move does)
+    assert r.returncode == (0 if d["passed"] else 3)  # 3: the validation failed
     for k in ("max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction", "p_min_pa", "p_max_pa", "passed",
               "real_time_factor"):
         assert k in d

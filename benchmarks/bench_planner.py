@@ -133,7 +133,7 @@ def main() -> None:
     q_mid, idx_mid, t_mid = thesis_method(planner, wp, args.seed, lock_at=wp.n // 2)
 
     # cold command lines
-    from dynamics.casadi_cache import default_directory
+    from dynamics.cache_dir import default_directory
     warm_dir = os.environ.get("STIFFPLAN_CACHE_DIR") or str(default_directory())
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "service.cli", "cache", "build"], check=True, cwd=ROOT,  # also writes the bytecode

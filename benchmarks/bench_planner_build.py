@@ -3,7 +3,7 @@
 Each repeat is a new Python process (modules' bytecode cached as Python does by default) that
 builds `Planner(load_robot("iwr"), PlanSettings().resolution())` and plans
 examples/paths/thesis_line.csv once. With every compiled library in the cache
-(dynamics.casadi_cache; `stiffplan cache build` first) the planner loads them by keys that need no
+(dynamics.function_source; `stiffplan cache build` first) the planner loads them by keys that need no
 SX graph; the child reports the cache hits and misses and whether the symbolic model's graph was
 built at all. Best of N is reported (this VM varies by +-20 %).
 
@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = r"""
 import json, time
 from pathlib import Path
-from dynamics.casadi_cache import shared_cache
+from dynamics.function_source import function_source
 from dynamics.description import load_robot
 from planner.paths import discretise, load_path
 from planner.plan import plan_path
@@ -34,8 +34,8 @@ s = PlanSettings()
 t0 = time.perf_counter()
 p = Planner(robot, s.resolution())
 t1 = time.perf_counter()
-c = shared_cache()
-hits, missing = c.hits, len(c.missing)
+c = function_source()
+hits, missing = c.hits, len(c.wanted)
 wp = discretise(load_path(Path("examples/paths/thesis_line.csv")), s.spacing, s.angle_spacing)
 t2 = time.perf_counter()
 r = plan_path(wp, robot, s, planner=p, discretised=True)

@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from dynamics.casadi_cache import model_key, shared_cache
+from dynamics.function_keys import model_key
+from dynamics.function_source import function_source
 from dynamics.spatial import rot_cols
 from planner.nlp import SOURCE_PACKAGES
 
@@ -75,7 +76,7 @@ class ReachResult:
 
 def reach_key(sym: SymbolicModel, settings: ResolutionSettings, joint: int) -> str | None:
     """Key of the reach NLP's compiled library for ``joint``, computed without its graph
-    (dynamics.casadi_cache.model_key): the symbolic model's key, the resolution settings, the
+    (dynamics.function_keys.model_key): the symbolic model's key, the resolution settings, the
     joint and the planner's source. None: nothing is cached."""
     if sym.key is None:
         return None
@@ -109,8 +110,8 @@ class ReachSolver:
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
                 "ipopt.max_iter": 200, "ipopt.constr_viol_tol": 1e-9,
                 "ipopt.hessian_approximation": "limited-memory"}
-        # compiled C from the on-disk cache when there (dynamics.casadi_cache), else the SX problem
-        cache = shared_cache()
+        # compiled C from the on-disk cache when there (dynamics.function_source), else the SX problem
+        cache = function_source()
         key = reach_key(sym, planner.res_settings, joint) if cache.enabled else None
         problem = functools.cache(lambda: _reach_problem(sym, joint))  # on a miss: built once for both solvers
         self._solver = cache.nlpsol_keyed("carriage_reach", "nlp_reach", key, problem, opts)

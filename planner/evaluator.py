@@ -32,7 +32,7 @@ class ResolutionSettings:
 
     def cache_token(self) -> str:
         """Every field as text, the index by its class's full name and its attributes: the
-        settings' part of the compiled-function cache keys (dynamics.casadi_cache.model_key)."""
+        settings' part of the compiled-function cache keys (dynamics.function_keys.model_key)."""
         parts = []
         for f in fields(self):
             v = getattr(self, f.name)

@@ -30,7 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.batch import MappedNonzeros
-from dynamics.casadi_cache import model_key, shared_cache
+from dynamics.function_keys import model_key
+from dynamics.function_source import function_source
 from dynamics.fastcall import BufferedFunction
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator, ResolutionSettings
@@ -78,7 +79,7 @@ class _StepStructure:
 
 def nlp_key(sym: SymbolicModel, settings: ResolutionSettings) -> str | None:
     """Key of the refinement NLP's compiled library, computed without its graph
-    (dynamics.casadi_cache.model_key): the symbolic model's key (the description's digest, the
+    (dynamics.function_keys.model_key): the symbolic model's key (the description's digest, the
     dynamics and stiffness source), every resolution setting and the planner's source. The
     Newton step's derived Functions are keyed by it. None: nothing is cached."""
     if sym.key is None:
@@ -182,7 +183,7 @@ class NLPRefiner:
         self._opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                       "ipopt.tol": s.nlp_tol, "ipopt.max_iter": s.nlp_max_iter,
                       "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4}
-        self._cache = shared_cache()
+        self._cache = function_source()
         self._key = nlp_key(sym, s) if self._cache.enabled else None
         self._graph_built: _NLPGraph | None = None
         self._kkt1 = self._cache.derived("kkt1", self._key, lambda: self._graph.kkt1())

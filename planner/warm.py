@@ -2,7 +2,7 @@
 
 Building a planner costs a few tenths of a second when its Functions must be built from SX
 graphs (the symbolic model, the NLP and its derivative Functions); when every compiled library is
-in the on-disk cache (dynamics.casadi_cache) it loads them by keys that need no graph, and builds
+in the on-disk cache (dynamics.function_source) it loads them by keys that need no graph, and builds
 no graph at all (~0.01 s). A plan on a warm planner does not pay either again. :class:`PlannerCache` keeps built
 planners keyed by the robot description's SHA-256 and the settings that change the model
 (:meth:`planner.settings.PlanSettings.resolution`).

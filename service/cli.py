@@ -390,7 +390,8 @@ def _print_plan(art, rb, path_file, written, plots) -> None:
 
 
 cache_app = typer.Typer(no_args_is_help=True, help="The on-disk cache of compiled model functions "
-                        "($STIFFPLAN_CACHE_DIR, default ~/.cache/stiffplan/casadi; 'off' disables it).")
+                        "($STIFFPLAN_CACHE_DIR, default ~/.cache/stiffplan/casadi; 'off' disables it). Commands "
+                        "use the libraries found there and never compile; 'cache build' compiles.")
 app.add_typer(cache_app, name="cache")
 
 
@@ -398,43 +399,49 @@ app.add_typer(cache_app, name="cache")
 def cache_build(
     robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
     index: str = typer.Option("min-eig", "--index", help="Stiffness index whose NLP to compile."),
+    jobs: int = typer.Option(1, "--jobs", help="gcc processes at once (each takes 1.3-1.5 GB on the IWR's NLP)."),
+    only_model: bool = typer.Option(False, "--only-model", help="Compile only the symbolic model's evaluators "
+                                    "(stiffness, legs, leg Jacobian, singularity: seconds), not the planner's "
+                                    "NLPs (minutes for the IWR)."),
     verbose: bool = typer.Option(False, "--verbose", help="Log cache hits and misses."),
     quiet: bool = typer.Option(False, "--quiet", help=QUIET_HELP),
 ) -> None:
-    """Compile the robot's model functions now and wait (a minute or two for the IWR's NLP)."""
+    """Compile the robot's model functions that the cache lacks and wait (1-3 minutes of gcc for
+    the IWR's NLP), with a progress bar; then prune the cache to its size cap (2 GiB, least
+    recently used first)."""
 
     def go():
-        from dynamics.casadi_cache import shared_cache
-        from planner.warm import Planner
-        from service.usecases import parse_plan_options, plan_settings, resolve_robot
-        cache = shared_cache()
-        if not cache.enabled:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+        from dynamics.cache_dir import default_directory
+        from service.cache_build import build_functions
+        from service.usecases import resolve_robot
+        if default_directory() is None:
             raise InputError(_cache_disabled(), field="STIFFPLAN_CACHE_DIR")
         rb = resolve_robot(robot)
-        settings = plan_settings(parse_plan_options({"index": index}), rb)
-        planner = Planner(rb, settings.resolution())
-        _ = planner.nlp.solver, planner.nlp.warm_solver
-        locked = [rb.joint_names.index(n) for n in settings.locked]
-        free = tuple(k for k in range(rb.n_serial) if k not in locked)
-        planner.nlp.hessian_free(free)  # the Newton step's Hessian with the default locked joints
-        n = cache.build_now()
-        out.print(Text(f"{n} function(s) compiled into {cache.directory}" if n else
-                       f"every function already compiled in {cache.directory}"))
+        with Progress(TextColumn("compiling {task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), console=err, transient=True) as bar:
+            task = bar.add_task("model functions", total=None)
+            result = build_functions(rb, index=index, only_model=only_model, jobs=jobs,
+                                     progress=lambda done, total, name: bar.update(task, total=total, completed=done,
+                                                                                   description=name))
+        out.print(Text(result.message))
 
     _run(go, verbose, quiet=quiet)
 
 
 @cache_app.command("info")
 def cache_info() -> None:
-    """Show the cache directory and what it holds."""
-    from dynamics.casadi_cache import default_directory
+    """Show the cache directory, what it holds and its size cap."""
+    from dynamics.cache_dir import default_directory
+    from dynamics.function_source import CACHE_CAP_BYTES, libraries
     d = default_directory()
     if d is None:
         out.print(Text(_cache_disabled()))
         return
-    libs = sorted(d.glob("*.so")) if d.is_dir() else []
+    libs = libraries(d)
     size = sum(p.stat().st_size for p in libs)
-    out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB"))
+    out.print(Text(f"{d}: {len(libs)} compiled function(s), {size / 1e6:.1f} MB "
+                   f"(cap {CACHE_CAP_BYTES / 1024 ** 3:g} GiB, least recently used removed first)"))
     for p in libs:
         out.print(Text(f"  {p.name}"))
 
@@ -442,13 +449,13 @@ def cache_info() -> None:
 @cache_app.command("clear")
 def cache_clear() -> None:
     """Delete every compiled function of the cache."""
-    from dynamics.casadi_cache import default_directory
+    from dynamics.cache_dir import default_directory
+    from dynamics.function_source import libraries
     d = default_directory()
     n = 0
-    if d is not None and d.is_dir():
-        for p in d.glob("*.so"):
-            p.unlink()
-            n += 1
+    for p in libraries(d) if d is not None else []:
+        p.unlink(missing_ok=True)
+        n += 1
     out.print(Text(f"removed {n} compiled function(s)"))
 
 

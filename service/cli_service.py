@@ -33,11 +33,41 @@ def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: s
     if workers < 1:
         err.print(f"[bold red]error:[/] --workers: {workers} must be >= 1")
         raise typer.Exit(2)
+    _build_before_serving(err)
     url = db or sqlite_url(default_db_path())
     cfg = ServiceConfig(db_url=url, workers=workers, dask_scheduler=dask_scheduler, api_key_hashes=hashes,
                         cors_origins=tuple(cors), limits=Limits(max_body_bytes=max_body))
     app = create_app(cfg)
     uvicorn.run(app, host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5)
+
+
+def _build_before_serving(err) -> None:
+    """Compile the built-in IWR's model functions the cache lacks (service.cache_build, as ``stiffplan
+    cache build``) before the server listens, so that /readyz reports ready only once its workers
+    load compiled libraries; nothing when the cache is off. The first start takes 1-3 minutes of gcc
+    for the IWR's NLP. A cache directory that is not safe stops the server (exit 2); a failed
+    compilation is printed and the server runs on the virtual machine."""
+    from dynamics.cache_dir import default_directory
+    from dynamics.errors import InputError
+    from dynamics.function_source import BuildError
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.text import Text
+    from service.cache_build import build_functions
+    from service.usecases import resolve_robot
+    if default_directory() is None:
+        return
+    try:
+        with Progress(TextColumn("compiling {task.description} before serving"), BarColumn(), MofNCompleteColumn(),
+                      TimeElapsedColumn(), console=err, transient=True) as bar:
+            task = bar.add_task("model functions", total=None)
+            result = build_functions(resolve_robot("iwr"), progress=lambda done, total, name: bar.update(
+                task, total=total, completed=done, description=name))
+        err.print(result.message, markup=False, highlight=False)
+    except InputError as e:
+        err.print("[bold red]error:[/]", Text(str(e)))
+        raise typer.Exit(2) from None
+    except BuildError as e:
+        err.print("[bold yellow]warning:[/] not compiled, serving on CasADi's virtual machine:", Text(str(e)))
 
 
 def register(app: typer.Typer) -> None:

@@ -21,7 +21,7 @@ from the same instance, so no consumer rebuilds the graph.
 
 Lazy graph: constructing a ``SymbolicModel`` builds nothing. The symbols and expressions (~50 ms
 for the IWR, the singularity determinant alone ~16 ms) are created on first access to any of
-them, and :meth:`SymbolicModel.compiled` asks the on-disk cache (dynamics.casadi_cache) by
+them, and :meth:`SymbolicModel.compiled` asks the on-disk cache (dynamics.function_source) by
 :attr:`SymbolicModel.key` -- the SHA-256 of the description's content (:func:`description_digest`),
 the fingerprint of the source of :data:`SOURCE_PACKAGES` and the versions -- so a process that
 finds every library compiled never builds a graph. A ``SymbolicModel`` is immutable once built;
@@ -116,11 +116,11 @@ class SymbolicModel:
 
     @property
     def key(self) -> str | None:
-        """Base key of this model's compiled Functions (dynamics.casadi_cache.model_key over
+        """Base key of this model's compiled Functions (dynamics.function_keys.model_key over
         the description's digest and the source of SOURCE_PACKAGES); None when the source cannot
         be fingerprinted (then nothing is cached)."""
         def build() -> tuple[str | None]:
-            from dynamics.casadi_cache import model_key
+            from dynamics.function_keys import model_key
             return (model_key("symbolic", "SymbolicModel", [description_digest(self.robot)], SOURCE_PACKAGES),)
         return self._once("_key_box", build)[0]
 
@@ -169,12 +169,12 @@ class SymbolicModel:
         return table[name]()
 
     def compiled(self, name: str) -> ca.Function:
-        """The named Function as compiled C from the on-disk cache when there (dynamics.casadi_cache;
+        """The named Function as compiled C from the on-disk cache when there (dynamics.function_source;
         the graph is not built then), else the SX Function (same inputs, outputs and values)."""
         if name not in FUNCTION_OUTPUTS:
             raise KeyError(f"no function {name!r}; available: {', '.join(FUNCTION_OUTPUTS)}")
-        from dynamics.casadi_cache import shared_cache
-        cache = shared_cache()
+        from dynamics.function_source import function_source
+        cache = function_source()
         return cache.derived(name, self.key if cache.enabled else None, lambda: self.function(name))
 
     def function(self, name: str) -> ca.Function:

@@ -5,7 +5,7 @@ import pytest
 from dynamics.description import load_robot
 
 # The compiled-function cache is off in the suite (results then never depend on what an earlier
-# run compiled); tests/test_casadi_cache.py turns it on in a temporary directory.
+# run compiled); tests/test_function_source.py turns it on in a temporary directory.
 os.environ.setdefault("STIFFPLAN_CACHE_DIR", "off")
 
 

@@ -27,17 +27,17 @@ def _stiffness(cache: str, *flags: str) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def damaged(tmp_path_factory) -> Path:
     """A cache directory whose libraries for the IWR's model Functions are not libraries."""
-    from dynamics.casadi_cache import FunctionCache
+    from dynamics.function_source import FunctionSource
     from service.usecases import resolve_robot
     from stiffness.symbolic import FUNCTION_OUTPUTS, SymbolicModel
     d = tmp_path_factory.mktemp("cache")
     d.chmod(0o700)
     sym = SymbolicModel(resolve_robot("iwr"))
-    cache = FunctionCache(d)
+    cache = FunctionSource(d)
     for name in FUNCTION_OUTPUTS:
         cache.derived(name, sym.key, lambda n=name: sym.function(n))
-    assert len(cache.missing) == len(FUNCTION_OUTPUTS)
-    for p in cache.missing:
+    assert len(cache.wanted) == len(FUNCTION_OUTPUTS)
+    for p in cache.wanted:
         p.write_bytes(b"not a shared library")
     return d
 

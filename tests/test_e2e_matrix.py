@@ -301,8 +301,9 @@ def test_axis(work):
 # -------------------------------------------------------------------------------- cache, version
 def test_cache_info_clear(tmp_path):
     """``cache info`` and ``cache clear`` on a cache directory of this test (nothing compiles);
-    ``cache build`` compiles the NLP with gcc for minutes: here only its refusal when the cache
-    is off (the build itself is tests/test_casadi_cache.py's subject)."""
+    ``cache build`` compiles the NLP with gcc for minutes: here only its refusals (the cache off,
+    --jobs 0, a directory others may write); ``cache build --only-model --jobs 2`` compiles in
+    tests/test_function_source.py::test_the_same_plan_from_compiled_and_plain_model_functions."""
     d = tmp_path / "cache"
     d.mkdir()
     (d / "fake_fn.so").write_bytes(b"\0" * 10)
@@ -315,6 +316,11 @@ def test_cache_info_clear(tmp_path):
     assert r.exit_code == 0 and "disabled" in r.output
     r = run("cache", "build", env={"STIFFPLAN_CACHE_DIR": "off"})
     assert r.exit_code == 2 and "STIFFPLAN_CACHE_DIR" in r.output
+    r = run("cache", "build", "--only-model", "--jobs", "0", env=env)
+    assert r.exit_code == 2 and "--jobs" in r.output and not list(d.glob("*.so")), r.output
+    d.chmod(0o777)
+    r = run("cache", "build", "--only-model", env=env)
+    assert r.exit_code == 2 and "written by others" in r.output and not list(d.glob("*.so")), r.output
 
 
 def test_version_entry_point():
@@ -324,6 +330,18 @@ def test_version_entry_point():
 
 
 # -------------------------------------------------------------------------------- serve + submit
+def test_serve_builds_the_compiled_functions_before_it_listens(tmp_path):
+    """``stiffplan serve`` with the cache on compiles first (service.cli_service._build_before_serving):
+    a cache directory others may write stops it with exit 2 and the reason before any socket is
+    opened (with the cache on and the directory safe it would compile the IWR's NLP for minutes)."""
+    d = tmp_path / "cache"
+    d.mkdir()
+    d.chmod(0o777)
+    r = run("serve", "--port", "1", "--db", f"sqlite:///{tmp_path}/jobs.db", env={"STIFFPLAN_CACHE_DIR": str(d)})
+    assert r.exit_code == 2 and "written by others" in r.output and "0777" in r.output, r.output
+    assert not (tmp_path / "jobs.db").exists()
+
+
 def test_serve_submit_round_trip(work):
     """``stiffplan serve`` (one worker, SQLite) and ``stiffplan submit --wait --out``: the job's
     trajectory is the one ``plan`` writes for the same request in this process."""

@@ -1,4 +1,4 @@
-"""Keys of the compiled-function cache that need no graph (dynamics.casadi_cache.model_key).
+"""Keys of the compiled-function cache that need no graph (dynamics.function_keys.model_key).
 
 The key of a model Function must change with everything that shapes it -- the CasADi and numpy
 versions, the kind and the gcc flags, the Function's name, the robot description, the resolution
@@ -18,8 +18,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import dynamics.casadi_cache as cc
-from dynamics.casadi_cache import FunctionCache, model_key, shared_cache, source_fingerprint, sources_unchanged
+import dynamics.function_keys as cc
+from dynamics.function_keys import model_key, source_fingerprint, sources_unchanged
+from dynamics.function_source import FunctionSource, function_source
 from dynamics.description import load_robot
 from planner.carriage import reach_key
 from planner.evaluator import ResolutionSettings
@@ -86,7 +87,7 @@ def test_reach_key_follows_the_joint_and_differs_from_the_refinement_nlp(robot):
 
 def _package(root, name: str, files: dict[str, str], age_s: float = 60.0) -> None:
     """A package ``name`` under ``root`` whose files were last modified ``age_s`` seconds before
-    dynamics.casadi_cache was imported (as source checked out before the process started)."""
+    dynamics.function_keys was imported (as source checked out before the process started)."""
     for rel, text in files.items():
         path = root / name / rel
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -150,10 +151,10 @@ def test_source_changed_under_the_running_process_disables_the_keys(tmp_path, mo
     os.utime(tmp_path / "fp_pkg_new" / "model.py", ns=(time.time_ns(), time.time_ns()))  # edited just now
     assert source_fingerprint(["fp_pkg_new"]) is None
     assert model_key("function", "f", [], ["fp_pkg_new"]) is None
-    cache = FunctionCache(tmp_path / "cache")
+    cache = FunctionSource(tmp_path / "cache")
     x = ca.SX.sym("x")
     f = cache.keyed("f", None, lambda: ca.Function("f", [x], [2 * x]))
-    assert f.class_name() == "SXFunction" and cache.missing == ()  # nothing looked up, nothing recorded
+    assert f.class_name() == "SXFunction" and cache.wanted == ()  # nothing looked up, nothing recorded
     with pytest.raises(ModuleNotFoundError):
         cc._package_dirs("fp_pkg_absent")
 
@@ -161,11 +162,11 @@ def test_source_changed_under_the_running_process_disables_the_keys(tmp_path, mo
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is needed to compile")
 def test_a_hit_builds_no_graph_and_equals_the_sx_function(robot, tmp_path, monkeypatch):
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(tmp_path))
-    cache = shared_cache()
+    cache = function_source()
     assert cache.directory == tmp_path
     miss = SymbolicModel(robot).compiled("legs")
-    assert miss.class_name() == "SXFunction" and len(cache.missing) == 1
-    assert cache.build_now() == 1
+    assert miss.class_name() == "SXFunction" and len(cache.wanted) == 1
+    assert len(cache.build().compiled) == 1
     fresh = SymbolicModel(load_robot("iwr"))
     hit = fresh.compiled("legs")
     assert hit.class_name() == "External" and fresh._graph is None  # loaded without building the graph

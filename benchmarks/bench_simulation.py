@@ -13,15 +13,23 @@ Cases (one function each; add new ones to CASES):
                       iterations), interpreted by CasADi's virtual machine;
 - axis-trapezoid-jit: the same compiled with gcc.
 - iwr-line / iwr-line-milling: the IWR closed loop (six legs with spool dynamics on the rigid
-                      platform, phase-lag controller at 2 ms, implicit trapezoid 4 x 0.5 ms with
-                      the Newton matrix held over chunks of 250 periods, CasADi VM, no jit) on the
-                      path segment (101 s) of examples/paths/thesis_line.csv as planned by
-                      ``stiffplan plan`` (planned here once, or --traj CSV), without and with the
-                      51 Hz milling force. cold = reading the CSV, building the reference and the
-                      loop, and the run; warm = the run alone (built loop reused), best of n.
+                      platform, phase-lag controller at 2 ms, the default integration: implicit
+                      trapezoid 16 x 0.125 ms, Newton matrix per period, CasADi VM, no jit; --former:
+                      the one before issue 16, 4 x 0.5 ms with the matrix held over chunks of 250
+                      periods) on the path segment (101 s) of examples/paths/thesis_line.csv as
+                      planned by ``stiffplan plan`` (planned here once, or --traj CSV), without and
+                      with the 51 Hz milling force. cold = reading the CSV, building the reference
+                      and the loop, and the run; warm = the run alone (built loop reused), best of n.
                       --duration does not apply (the whole path segment is simulated).
+- --convergence: the convergence table instead (``convergence_table``): the example validated
+                      with the former default, the trapezoid at 8/16/32/64 substeps and CVODES
+                      (reltol 1e-8, abstol 1e-10) over --window START,END of the trajectory
+                      (default 0,4: the approach's first 4 s, where the legs stick-slip; 'all';
+                      --no-approach: the path planned from rest): max leg / tool error, pressure
+                      extremes, the stick-slip ripple, wall time and real-time factor (one run each).
 
-Run:  python benchmarks/bench_simulation.py [--duration 3] [--repeat 5] [--case axis-cvodes ...]
+Run:  python benchmarks/bench_simulation.py [--duration 3] [--repeat 5] [--case axis-cvodes ...] [--former]
+      python benchmarks/bench_simulation.py --convergence [--window 0,4 | --window all] [--no-approach]
 """
 from __future__ import annotations
 
@@ -132,7 +140,7 @@ def _iwr(case: str, milling: bool, repeat: int, traj_csv: str | None) -> BenchRe
     ref = Reference(*(getattr(ref, f)[sl] for f in ("t", "l", "ld", "ldd", "R", "p", "xd", "xdd", "g")))
     load = ToolLoad(milling=MillingForce() if milling else None)
     ctrl = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0], load_model=load)
-    settings = SimSettings(substeps=4, chunk=250, jacobian="chunk")
+    settings = SimSettings(**_IWR_SETTINGS)
     first = simulate(plant, ctrl, ref, load=load, settings=settings)
     cold = time.perf_counter() - t0
     warm, cpu = float("inf"), float("inf")
@@ -147,12 +155,86 @@ def _iwr(case: str, milling: bool, repeat: int, traj_csv: str | None) -> BenchRe
     return BenchResult(case, dur, cold, warm, repeat, note)
 
 
+_IWR_SETTINGS: dict = {}  # the default integration (--former: the one before issue 16)
+
+
 def bench_iwr_line(duration: float, repeat: int, traj_csv: str | None = None) -> BenchResult:
     return _iwr("iwr-line", False, repeat, traj_csv)
 
 
 def bench_iwr_line_milling(duration: float, repeat: int, traj_csv: str | None = None) -> BenchResult:
     return _iwr("iwr-line-milling", True, repeat, traj_csv)
+
+
+CONVERGENCE = (  # (label, settings): the former default, the trapezoid at 8..64 substeps, CVODES
+    ("former: 4, matrix/chunk", dict(substeps=4, jacobian="chunk")),
+    ("trapezoid 8", dict(substeps=8)),
+    ("trapezoid 16 (default)", dict()),
+    ("trapezoid 32", dict(substeps=32)),
+    ("trapezoid 64", dict(substeps=64)),
+    ("cvodes 1e-8", dict(integrator="cvodes")),
+)
+
+
+def convergence_table(traj_csv: str | None, window: tuple[float, float] | None, no_approach: bool = False) -> None:
+    """The convergence table: the example line (planned as ``stiffplan plan`` does, or --traj)
+    validated (phase-lag, no disturbance) with each integration of CONVERGENCE over ``window``
+    [s] of the trajectory (None = all of it; the plant starts at rest at the window's first
+    reference sample). Columns: max leg error, max tool error, chamber pressure extremes (the
+    sampled ones and the minimum over every step), the stick-slip ripple of the leg errors
+    (frequency, amplitude), wall time of the run (build excluded) and of the whole call (cold:
+    the loop is built, as a user's first run), real-time factors. One run per row."""
+    import dataclasses
+    from dynamics.simulate import SimSettings
+    from dynamics.trajectory_io import read_trajectory_csv
+    from planner.validate import ValidationSettings, validate_trajectory
+    if no_approach and traj_csv is None:
+        robot, traj_csv = _iwr_setup_no_approach()
+    robot, csv = _iwr_setup(traj_csv)
+    types = [j.type for j in robot.serial.joints] + ["prismatic"] * 6
+    tr = read_trajectory_csv(csv, robot.full_joint_names, types)
+    if window is not None:
+        k0, k1 = int(round(window[0] / tr.dt)), min(tr.n_samples, int(round(window[1] / tr.dt)) + 1)
+        sl = slice(k0, k1)
+        tr = dataclasses.replace(tr, t=tr.t[sl] - tr.t[k0], q=tr.q[sl], qd=tr.qd[sl], qdd=tr.qdd[sl],
+                                 segment=tr.segment[sl], s=tr.s[sl], sd=tr.sd[sl], sdd=tr.sdd[sl],
+                                 duration=float(tr.t[k1 - 1] - tr.t[k0]))
+    where = "all" if window is None else f"{window[0]:g}..{window[1]:g} s"
+    print(f"convergence: {csv} ({where}, {tr.duration:.2f} s simulated), phase-lag, no disturbance; one run per row, "
+          f"cold = the whole call incl. building the loop, run = the integration alone; load average "
+          f"{os.getloadavg()[0]:.1f} at the start")
+    print(f"{'integration':24s} {'leg err um':>10s} {'tool err um':>11s} {'p min bar':>9s} {'p max bar':>9s} "
+          f"{'p step min':>10s} {'ripple Hz':>9s} {'rip. um':>7s} {'run [s]':>8s} {'RTF run':>8s} {'cold [s]':>8s} "
+          f"{'RTF cold':>8s}")
+    for label, kw in CONVERGENCE:
+        t0 = time.perf_counter()
+        rep = validate_trajectory(robot, tr, ValidationSettings(sim=SimSettings(**kw)))
+        cold = time.perf_counter() - t0
+        r = rep.sim
+        run = r.wall_time_s - r.build_time_s
+        osc = rep.stick_slip
+        print(f"{label:24s} {rep.max_leg_error_m * 1e6:10.3f} {rep.max_tool_error_m * 1e6:11.3f} "
+              f"{rep.p_min_pa / 1e5:9.3f} {rep.p_max_pa / 1e5:9.3f} {r.p_step_min.min() / 1e5:10.3f} "
+              f"{osc.frequency_hz if osc.occurred else float('nan'):9.1f} "
+              f"{osc.amplitude * 1e6 if osc.occurred else float('nan'):7.2f} {run:8.2f} {tr.duration / run:8.2f} "
+              f"{cold:8.2f} {tr.duration / cold:8.2f}" + ("" if r.success else f"  {r.message}"), flush=True)
+
+
+def _iwr_setup_no_approach():
+    """The example line planned with --no-approach (the path segment from rest)."""
+    import tempfile
+    from dynamics.description import load_robot
+    from planner.output import trajectory_csv_text
+    from planner.paths import discretise, load_path
+    from planner.plan import PlanSettings, plan_path
+    robot = load_robot("iwr")
+    ex = Path(__file__).resolve().parents[1] / "examples" / "paths" / "thesis_line.csv"
+    st = PlanSettings(approach=False)
+    res = plan_path(discretise(load_path(ex, spacing=st.spacing, angle_spacing=st.angle_spacing), st.spacing,
+                               st.angle_spacing), robot, st, discretised=True)
+    csv = str(Path(tempfile.mkdtemp()) / "thesis_line_no_approach.csv")
+    Path(csv).write_text(trajectory_csv_text(res, robot))
+    return robot, csv
 
 
 CASES = {
@@ -170,8 +252,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="runs per case (warm = best of them)")
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="cases to run (default: all)")
     ap.add_argument("--traj", default=None, help="IWR cases: trajectory CSV (default: plan the example line)")
+    ap.add_argument("--former", action="store_true", help="iwr cases: the integration before issue 16 (4 substeps, "
+                    "Newton matrix held per chunk) instead of the default")
+    ap.add_argument("--convergence", action="store_true", help="print the convergence table (CONVERGENCE) instead")
+    ap.add_argument("--window", default="0,4", help="convergence: START,END [s] of the trajectory, or 'all'")
+    ap.add_argument("--no-approach", action="store_true", help="convergence: the line planned with --no-approach")
     a = ap.parse_args()
     print(f"python {platform.python_version()}, casadi {casadi.__version__}, {platform.processor() or platform.machine()}")
+    if a.former:
+        _IWR_SETTINGS.update(substeps=4, jacobian="chunk")
+    if a.convergence:
+        win = None if a.window == "all" else tuple(float(v) for v in a.window.split(","))
+        convergence_table(a.traj, win, a.no_approach)
+        return
     print(f"{'case':22s} {'sim [s]':>8s} {'cold [s]':>9s} {'RTF cold':>9s} {'warm [s]':>9s} {'RTF warm':>9s}")
     for name in a.case or list(CASES):
         r = (CASES[name](a.duration, max(1, a.repeat), a.traj) if name.startswith("iwr")

@@ -1,6 +1,7 @@
 """Hydraulic components of the closed-loop simulation (issue 8, item 1).
 
-- :mod:`dynamics.hydraulics.supply`: constant supply and tank pressure, the cavitation flag.
+- :mod:`dynamics.hydraulics.supply`: constant supply and tank pressure, the cavitation check
+  (absolute pressure against the vapour pressure).
 - :mod:`dynamics.hydraulics.valve`: 4-way servovalve (orifice law per metering edge, laps,
   null leakage, second-order spool dynamics).
 - :mod:`dynamics.hydraulics.hose`: optional lumped supply and return lines (seed 001 Eq. 14).

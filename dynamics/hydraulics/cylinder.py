@@ -20,7 +20,15 @@ Friction (seed 001 Eq. 6-8: viscous, Coulomb and static parts) made smooth for t
     F_fr = b v + [F_c + (F_s - F_c) exp(-(v / v_s)^2)] tanh(v / v_t)
 (Stribeck form: the static part appears as a break-away peak F_s near v = 0, the sign function
 of Eq. 7-8 as tanh with width v_t). ASSUMPTION: Eq. 8's stick phase (F_fr = F_ext at v = 0) is
-replaced by this smooth law, whose steep slope F_c / v_t near v = 0 acts as a strong damper.
+replaced by this smooth law, whose steep slope b + F_s / v_t near v = 0 acts as a strong damper.
+The seed gives neither velocity; chosen (and set per robot in its dynamics TOML):
+v_t = 1 mm/s, so that the sliding friction is within 0.5 % of Eq. 7b's F_c sgn(v) above 3 v_t
+(tanh 3 = 0.995), below the legs' speeds on a move; not narrower, because the slope b + F_s/v_t
+(301 kN s/m for the IWR's seals) is the stiffest part of the plant and sets the integration step
+(dynamics.simulate: 0.125 ms substeps with the Newton matrix per period keep the simulation
+within 0.5 % of CVODES). v_s = 10 mm/s, typical for hydraulic seals: between v_t and v_s the
+friction falls from F_s to F_c, a negative damper on which slowly moving legs stick-slip
+(reported by dynamics.oscillation).
 End stops: penalty springs with depth-ramped damping (no force jump at contact):
     F_stop = k_e d_0 - c_e v d_0/(d_0 + d_r) - k_e d_s - c_e v d_s/(d_s + d_r),
 d_0 = max(-x, 0), d_s = max(x - s, 0), d_r = 1e-5 m.
@@ -48,7 +56,7 @@ class Friction:
     Defaults: seed 001 Table 3, piston expansion column (b = 760 N s/m, |F_c0| = 71 N,
     |F_s0| = 245 N). ASSUMPTION: one symmetric set (the table's compression column, 945.6 N s/m,
     16.5 N, 210 N, is close); the seed gives no Stribeck velocity or smoothing width, so
-    v_s = 0.01 m/s and v_t = 1e-3 m/s are chosen (typical for hydraulic seals).
+    v_s = 0.01 m/s and v_t = 1e-3 m/s are chosen (module doc: why).
     """
 
     viscous_n_s_m: float = 760.0

@@ -290,9 +290,6 @@ PLOT_POINTS = 4000  # samples drawn per curve at most
 def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes]:
     """PNG plots (name -> bytes): index along the path (Fig. 23), joint trajectories (Fig. 24),
     leg lengths against their strokes, joint speeds against their limits."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from stiffness.indices import get_index
     index = get_index(result.settings.index)
@@ -302,7 +299,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     limit_style = dict(color="0.25", lw=1.0)  # limits in grey/black, never a joint's colour
     outside = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 
-    fig, ax = plt.subplots(figsize=(9.5, 4.5))
+    fig, ax = _subplots(figsize=(9.5, 4.5))
     ax.plot(s_mm, result.index_resolved, "-", lw=1, label="stiffest per waypoint (NLP)")
     ax.plot(s_mm, result.index, "-", lw=2, label="planned (after smoothing QP)")
     ax.plot(s_mm, result.index_fixed, "--", lw=1, label="redundant joints frozen\nat the anchor (baseline)")
@@ -317,7 +314,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     tr = result.trajectory
     k = max(1, len(tr.t) // PLOT_POINTS)  # every k-th sample: legible, and fast to draw
     t, q, qd = tr.t[::k], tr.q[::k], tr.qd[::k]
-    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig, axs = _subplots(3, 1, figsize=(10, 8), sharex=True)
     for i, j in enumerate(robot.serial.joints):
         if j.type == "prismatic":
             axs[0].plot(t, q[:, i] * 1e3, label=f"{j.name} [mm]")
@@ -337,7 +334,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     axs[0].set_title("Joint trajectories (cf. thesis Fig. 24)")
     files["joint_trajectories"] = _png(fig)
 
-    fig, ax = plt.subplots(figsize=(9.5, 4.5))
+    fig, ax = _subplots(figsize=(9.5, 4.5))
     leg = robot.stewart.leg
     for i in range(6):
         ax.plot(s_mm, result.legs[:, i] * 1e3, label=f"leg {i + 1}")
@@ -354,7 +351,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     ax.grid(alpha=0.3)
     files["leg_lengths"] = _png(fig)
 
-    fig, ax = plt.subplots(figsize=(10, 4.5))
+    fig, ax = _subplots(figsize=(10, 4.5))
     vmax = robot.motion_limits()[0]
     labels = robot.joint_names + [f"leg {i + 1}" for i in range(6)]
     for i in range(len(vmax)):
@@ -379,9 +376,15 @@ def _shade_path(ax: object, tr: object) -> None:
 
 
 def _png(fig) -> bytes:
-    import matplotlib.pyplot as plt
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     return buf.getvalue()
+
+
+def _subplots(*args, figsize: tuple[float, float], **kw):
+    """A figure and its axes made without pyplot: no backend is chosen and no figure registered
+    process-wide (savefig renders PNG with matplotlib's Agg canvas)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kw)

@@ -602,9 +602,6 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     """PNG plots (name -> bytes): leg errors, tool error, chamber pressures, valve commands."""
     import io
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     r = rep.sim
     k = max(1, len(rep.t) // PLOT_POINTS)
     t = rep.t[::k]
@@ -615,16 +612,15 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
         out[name] = buf.getvalue()
 
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, ax = _subplots(figsize=(10, 4))
     for i in range(6):
         ax.plot(t, r.leg_error[::k, i] * 1e3, lw=0.8, label=f"leg {i + 1}")
     ax.set(xlabel="t [s]", ylabel="leg tracking error [mm]", title=f"Leg errors ({rep.controller})")
     ax.legend(**outside)
     save(fig, "sim_leg_errors")
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, ax = _subplots(figsize=(10, 4))
     ax.plot(t, np.linalg.norm(rep.tool_error[::k], axis=1) * 1e3, lw=0.8, label="with feet + joint deflection")
     ax.plot(t, np.linalg.norm(rep.tool_error_rigid[::k], axis=1) * 1e3, lw=0.8, label="no deflection")
     ax.axhline(rep.tolerance_path_m * 1e3, color="0.25", ls="--", lw=0.8, label="path tolerance")
@@ -638,24 +634,32 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     ax.legend(**outside)
     save(fig, "sim_tool_error")
     if rep.servo_error is not None and rep.servo_error.size:
-        fig, ax = plt.subplots(figsize=(10, 4))
+        fig, ax = _subplots(figsize=(10, 4))
         for j, nm in enumerate(rep.serial_names):
             ax.plot(t, rep.servo_error[::k, j] * 1e3, lw=0.8, label=nm)
         ax.set(xlabel="t [s]", ylabel="following error [mm | mrad]",
                title="Serial joints as servo axes: command minus simulated position")
         ax.legend(**outside)
         save(fig, "sim_servo_error")
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, ax = _subplots(figsize=(10, 4))
     for i in range(6):
         ax.plot(t, r.p1[::k, i] / 1e5, lw=0.7, color=f"C{i}", label=f"leg {i + 1}")
         ax.plot(t, r.p2[::k, i] / 1e5, lw=0.7, ls="--", color=f"C{i}")
     ax.set(xlabel="t [s]", ylabel="chamber pressure [bar]", title="Pressures (solid piston side, dashed rod side)")
     ax.legend(**outside)
     save(fig, "sim_pressures")
-    fig, ax = plt.subplots(figsize=(10, 4))
+    fig, ax = _subplots(figsize=(10, 4))
     for i in range(6):
         ax.plot(t, r.u[::k, i], lw=0.7, label=f"leg {i + 1}")
     ax.set(xlabel="t [s]", ylabel="valve command [-]", title="Valve inputs (fraction of rated current)")
     ax.legend(**outside)
     save(fig, "sim_valve_inputs")
     return out
+
+
+def _subplots(*args, figsize: tuple[float, float], **kw):
+    """A figure and its axes made without pyplot: no backend is chosen and no figure registered
+    process-wide (savefig renders PNG with matplotlib's Agg canvas)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kw)

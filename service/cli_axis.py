@@ -43,16 +43,13 @@ def _plots(res) -> dict[str, bytes]:
     """Four PNGs (position, velocity, pressures, spool/command): file name -> PNG bytes."""
     import io
 
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     out = {}
     specs = [("position.png", "position [mm]", [(res.position * 1e3, "position"), (res.reference * 1e3, "reference")]),
              ("velocity.png", "velocity [mm/s]", [(res.velocity * 1e3, "velocity")]),
              ("pressures.png", "pressure [bar]", [(res.p_piston / 1e5, "piston side"), (res.p_rod / 1e5, "rod side")]),
              ("spool.png", "fraction of full opening", [(res.spool, "spool"), (res.command, "command")])]
     for name, ylabel, series in specs:
-        fig, ax = plt.subplots(figsize=(8, 4))
+        fig, ax = _subplots(figsize=(8, 4))
         for y, label in series:
             ax.plot(res.t, y, label=label)
         for f in res.failures:
@@ -64,7 +61,6 @@ def _plots(res) -> dict[str, bytes]:
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=100)
-        plt.close(fig)
         out[name] = buf.getvalue()
     return out
 
@@ -203,3 +199,11 @@ def _nan_to_none(v):
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
+
+
+def _subplots(*args, figsize: tuple[float, float], **kw):
+    """A figure and its axes made without pyplot: no backend is chosen and no figure registered
+    process-wide (savefig renders PNG with matplotlib's Agg canvas)."""
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(*args, **kw)

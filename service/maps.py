@@ -51,8 +51,6 @@ def assemble_map(payload: dict, anchor: dict, chunks: list[dict]) -> tuple[dict,
 
 
 def _plot(x, y, V, name) -> bytes:
-    import matplotlib
-    matplotlib.use("Agg")
     from matplotlib.figure import Figure
     fig = Figure(figsize=(6, 5), dpi=100)
     ax = fig.add_subplot(111)

@@ -88,3 +88,25 @@ def test_numpy_submodules_work_from_many_threads_at_once():
     got = _probe(probe)
     assert got["errors"] == []
     assert got["sums"] == [5.0] * 16  # 1 + 4, the masked 2 left out
+
+
+def test_plots_keep_the_users_matplotlib_backend_and_do_not_load_pyplot(tmp_path):
+    """Writing a command's plots (here ``stiffplan axis --plots``) chooses no matplotlib backend
+    and registers no pyplot figure: a backend the user chose (MPLBACKEND=svg) is still the one in
+    use afterwards, and matplotlib.pyplot was never imported (matplotlib.use("Agg") switched it)."""
+    probe = (
+        "import json, sys\n"
+        f"sys.argv = ['stiffplan', 'axis', 'examples/axis/moog_30_417.toml', '--duration', '0.05', '--out', "
+        f"{str(tmp_path / 'a.csv')!r}, '--plots', {str(tmp_path / 'plots')!r}]\n"
+        "import service.cli\n"
+        "try:\n    service.cli.main()\nexcept SystemExit as e:\n    code = e.code\n"
+        "import matplotlib\n"
+        "print(json.dumps({'code': code, 'backend': matplotlib.get_backend(), 'pyplot': 'matplotlib.pyplot' in sys.modules}))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "svg"}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=300, check=True)
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got == {"code": 0, "backend": "svg", "pyplot": False}, out.stderr
+    pngs = sorted((tmp_path / "plots").glob("*.png"))
+    assert len(pngs) == 4 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)

@@ -316,6 +316,7 @@ def test_web_page_in_chromium(server, tmp_path):
     import shutil
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service as ChromeService
+    from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as EC
     from selenium.webdriver.support.ui import WebDriverWait
@@ -336,14 +337,21 @@ def test_web_page_in_chromium(server, tmp_path):
         drv.find_element(By.ID, "apikey").send_keys(KEY)
         drv.find_element(By.ID, "file").send_keys(str(pf))
         drv.find_element(By.ID, "submit").click()
-        wait = WebDriverWait(drv, 120, poll_frequency=0.2)
+        # the page re-renders its job list while it polls: an element found in one rendering may be
+        # gone (stale) by the next call, so every wait finds its elements again
+        wait = WebDriverWait(drv, 120, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,))
         wait.until(lambda d: (d.find_element(By.ID, "msg").get_attribute("data-id") or "") != "")
         jid = drv.find_element(By.ID, "msg").get_attribute("data-id")
         # the list updates without a reload until the job has succeeded and offers its report
-        link = wait.until(EC.element_to_be_clickable((By.CSS_SELECTOR, f"#job-{jid} a.report")))
-        assert drv.find_element(By.CSS_SELECTOR, f"#job-{jid}").get_attribute("data-state") == "succeeded"
+        wait.until(EC.element_to_be_clickable((By.CSS_SELECTOR, f"#job-{jid} a.report")))
+        wait.until(lambda d: d.find_element(By.CSS_SELECTOR, f"#job-{jid}").get_attribute("data-state") == "succeeded")
         drv.save_screenshot(str(tmp_path / "jobs.png"))
-        link.click()
+
+        def click_report(d) -> bool:
+            d.find_element(By.CSS_SELECTOR, f"#job-{jid} a.report").click()
+            return True
+
+        wait.until(click_report)
         wait.until(EC.presence_of_element_located((By.ID, "summary")))
         imgs = drv.find_elements(By.CSS_SELECTOR, "figure.plot img")
         assert len(imgs) >= 3

@@ -163,6 +163,26 @@ def interval_distances(path: ToolPath, points: np.ndarray, k: np.ndarray) -> np.
     return out
 
 
+def _orientation_deviation(R: np.ndarray, k: np.ndarray, f: np.ndarray, Rs: np.ndarray) -> np.ndarray:
+    """(K,) [rad] the angle between each sampled rotation Rs (K, 3, 3) and the path's rotation at
+    fraction f of interval k, R_k E(f w_k) (slerp: E the rotation by f |w_k| about w_k, w_k the
+    rotation vector of R_k^T R_k+1), from the trace: with M = R_k^T Rs, u = w_k / |w_k|, theta =
+    f |w_k|, tr(E^T M) = cos(theta) tr M + sin(theta) u.(M32 - M23, M13 - M31, M21 - M12) +
+    (1 - cos(theta)) u^T M u, and the angle is arccos((tr(E^T M) - 1) / 2) (about 1e-8 rad of
+    rounding noise near zero)."""
+    w = Rotation.from_matrix(np.swapaxes(R[:-1], 1, 2) @ R[1:]).as_rotvec()  # per interval
+    nw = np.linalg.norm(w, axis=1)
+    u = (w / np.where(nw > 0, nw, 1.0)[:, None])[k]
+    th = f * nw[k]
+    M = np.swapaxes(R, 1, 2)[k] @ Rs
+    tr = M[:, 0, 0] + M[:, 1, 1] + M[:, 2, 2]
+    skew = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1)
+    uMu = np.einsum("ki,kij,kj->k", u, M, u)
+    c, sn = np.cos(th), np.sin(th)
+    t = c * tr + sn * np.sum(u * skew, axis=1) + (1.0 - c) * uMu
+    return np.arccos(np.clip((t - 1.0) / 2.0, -1.0, 1.0))
+
+
 def path_deviation(path: ToolPath, sigma: np.ndarray, trajectory: Trajectory, tool: ToolPoseSamples,
                    tolerance: float, corners: tuple[int, ...] = ()) -> PathDeviation:
     """Deviation of the PATH samples' tool poses from ``path`` (the discretised waypoints, whose
@@ -181,13 +201,9 @@ def path_deviation(path: ToolPath, sigma: np.ndarray, trajectory: Trajectory, to
         j = np.clip(k + off, 0, N - 2)
         dist = np.minimum(dist, interval_distances(path, P, j))
     f = np.clip((s - sigma[k]) / (sigma[k + 1] - sigma[k]), 0.0, 1.0)
-    R = path.rotations
-    rel = Rotation.from_matrix(np.swapaxes(R[k], 1, 2) @ R[k + 1]).as_rotvec()
-    ref = R[k] @ Rotation.from_rotvec(rel * f[:, None]).as_matrix()
-    Rs = tool.rotations[on]
-    dR = np.swapaxes(ref, 1, 2) @ Rs
-    ang = np.linalg.norm(Rotation.from_matrix(dR).as_rotvec(), axis=1)
-    np.maximum.at(per, k, dist)
+    ang = _orientation_deviation(path.rotations, k, f, tool.rotations[on])
+    first = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])  # k is sorted: the samples run along the path
+    per[k[first]] = np.maximum.reduceat(dist, first)
     w = int(np.argmax(dist))
     mx = float(dist[w])
     ok = bool(mx <= tolerance)

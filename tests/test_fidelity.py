@@ -160,6 +160,14 @@ def test_path_deviation_of_known_samples_names_the_interval():
     assert not fid.success and fid.max_position == pytest.approx(2e-5) and fid.worst_interval == 1
     assert list(fid.bad_intervals()) == [1]
     assert "20 um from the path between waypoints 1 and 2 (line 3 .. line 4)" in fid.message, fid.message
+    # orientation: a path turning 10 deg about z per interval, one sample turned 0.2 deg more about x
+    from scipy.spatial.transform import Rotation
+    rpy = np.column_stack([np.zeros(3), np.zeros(3), np.radians([0.0, 10.0, 20.0])])
+    turning = ToolPath.from_poses(W, rpy, 0.002)
+    Rs = Rotation.from_euler("z", np.radians(np.linspace(0.0, 20.0, K))).as_matrix()
+    Rs[7] = Rs[7] @ Rotation.from_euler("x", 0.2, degrees=True).as_matrix()
+    fid = path_deviation(turning, s[[0, 10, 20]], tr, ToolPoseSamples(P, Rs), 1e-5)
+    assert fid.max_orientation == pytest.approx(math.radians(0.2), rel=1e-6)
 
 
 def test_a_plan_beyond_the_path_tolerance_fails_naming_where(tmp_path):

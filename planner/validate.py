@@ -97,6 +97,16 @@ class CompensationSummary:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @classmethod
+    def from_offsets(cls, model: str, offsets: np.ndarray, iterations: int = 0) -> CompensationSummary:
+        """From per-sample (or per-waypoint) offsets (N, 6): position [m] and rotation vector [rad]."""
+        off = np.asarray(offsets, float).reshape(-1, 6)
+        off = off[np.all(np.isfinite(off), axis=1)]
+        if not len(off):
+            return cls(model, 0.0, 0.0, 0.0, iterations)
+        dp, dr = np.linalg.norm(off[:, :3], axis=1), np.linalg.norm(off[:, 3:], axis=1)
+        return cls(model, float(dp.max()), float(dp.mean()), float(dr.max()), int(iterations))
+
 
 @dataclass(frozen=True)
 class ValidationSettings:
@@ -566,6 +576,9 @@ def validate_trajectory_file(robot: RobotDescription, path, settings: Validation
     types = [j.type for j in robot.serial.joints] + ["prismatic"] * 6
     tf = read_trajectory_file(path, robot.full_joint_names, types)
     offset = read_compensation_offsets(path)  # a compensated plan: judged against its path
+    if offset is not None and settings.compensation is None:
+        settings = dataclasses.replace(settings, compensation=CompensationSummary.from_offsets(
+            "the trajectory file's comp_offset columns", offset))
     return validate_trajectory(robot, tf.trajectory, settings, progress=progress, planned_tool=tf.tool,
                                velocity_columns=tf.velocity_columns, line_of=tf.line_of, quantum=POSITION_ROUNDING,
                                target_offset=offset)
@@ -630,6 +643,12 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
             ax.annotate(f.kind, (f.time_s, 1.0), xycoords=("data", "axes fraction"), rotation=90, va="top",
                         ha="right", fontsize=7, color="C3")
     verdict = "passed" if rep.passed else f"FAILED ({len(rep.failures)} reason(s))"
+    ig = rep.sim.settings.to_dict() if getattr(rep.sim, "settings", None) is not None else {}
+    note = "integration: " + ", ".join(f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in ig.items())
+    if rep.compensation is not None:
+        note += (f"\ncompensation: {rep.compensation.model}, offsets max {rep.compensation.max_offset_m * 1e3:.4f} mm, "
+                 f"mean {rep.compensation.mean_offset_m * 1e3:.4f} mm")
+    ax.text(0.01, 0.99, note, transform=ax.transAxes, va="top", ha="left", fontsize=7, color="0.3")
     ax.set(xlabel="t [s]", ylabel="|tool position error| [mm]", title=f"Tool error ({rep.disturbance}): {verdict}")
     ax.legend(**outside)
     save(fig, "sim_tool_error")

@@ -582,6 +582,12 @@ def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions
         from planner.stages.timelaw import path_parameter
         offset = sample_offsets(res.compensation, path_parameter(res.path, res.settings.angle_length),
                                 res.trajectory.s)
+        from dataclasses import replace
+        from planner.validate import CompensationSummary
+        sp = res.compensation.spec
+        model = (f"{sp.kind} (force x{sp.force_scale:g}, compliance x{sp.compliance_scale:g})")
+        settings = replace(settings, compensation=CompensationSummary.from_offsets(
+            model, res.compensation.offsets, getattr(res.compensation, "nit", 0)))
     return validate_trajectory(robot, res.trajectory, settings, progress=prog, planned_tool=res.tool,
                                target_offset=offset)
 

@@ -245,3 +245,27 @@ def test_servo_axis_closed_forms():
     tau = tt + 0.5 * dt  # the ramp from t = 0.1 - dt to 0.1: centred half a period before the step
     e_ref = h * np.exp(-z * w * tau) * (np.cos(wd * tau) + z * w / wd * np.sin(wd * tau))
     np.testing.assert_allclose(r.error[t >= 0.1 + dt, 0], e_ref, atol=2e-2 * h)
+
+
+def test_noise_on_l2_is_refused(planned, tmp_path):
+    """1 mm of measurement-like noise on the l2 command (seeded): its sample-to-sample jumps are
+    far beyond l2's 20 mm/s, so the file is refused before any simulation, naming l2."""
+    comments, header, A = _read(planned)
+    A[:, header.index("l2_m")] += 1e-3 * np.random.default_rng(0).standard_normal(len(A))
+    r = run("simulate", _write(tmp_path / "noise.csv", comments, header, A))
+    text = " ".join(r.output.split())
+    assert r.exit_code == 2 and "of l2 at sample" in text and "input trajectory refused" in text, text
+
+
+def test_report_carries_the_plans_compensation(tmp_path):
+    """plan --compensate ... --validate: the report's compensation summary (max offset over the
+    samples) equals the compensation's own figure in the metadata (max over the waypoints)."""
+    (tmp_path / "line.csv").write_text(LINE.replace(",2\n", ",10\n"))
+    out = tmp_path / "c.csv"
+    r = run("plan", tmp_path / "line.csv", "--out", out, "--no-approach", "--spacing", "5", "--compensate",
+            "wrench:0,0,-500,0,0,0", "--validate")
+    assert r.exit_code in (0, 3), r.output
+    meta = json.loads(out.with_suffix(".json").read_text())
+    comp = meta["validation"]["compensation"]
+    assert comp["model"].startswith("wrench") and comp["iterations"] >= 1
+    assert comp["max_offset_m"] == pytest.approx(meta["compensation"]["offset_max_um"] * 1e-6, rel=1e-6)

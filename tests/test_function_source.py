@@ -136,7 +136,7 @@ def test_prune_removes_the_least_recently_used_down_to_the_cap(tmp_path):
 
 
 def test_the_same_plan_from_compiled_and_plain_model_functions(robot, tmp_path, monkeypatch):
-    """``stiffplan cache build --only-model --jobs 2`` compiles the IWR's evaluators; a fresh
+    """``stiffplan cache build --only-model --jobs 2 --quiet`` compiles the IWR's evaluators; a fresh
     planner then takes them from the library (the source counts the hits), and its plan of a
     short line equals the plan of a planner on the plain Functions to 1e-9."""
     from planner.paths import load_path
@@ -145,7 +145,7 @@ def test_the_same_plan_from_compiled_and_plain_model_functions(robot, tmp_path, 
     from planner.warm import Planner
     from service.cli import app
     d = tmp_path / "cache"
-    r = CliRunner().invoke(app, ["cache", "build", "--only-model", "--jobs", "2"], env={"STIFFPLAN_CACHE_DIR": str(d)})
+    r = CliRunner().invoke(app, ["cache", "build", "--only-model", "--jobs", "2", "--quiet"], env={"STIFFPLAN_CACHE_DIR": str(d)})
     assert r.exit_code == 0 and "5 function(s) compiled" in r.output, r.output
     assert stat.S_IMODE(d.stat().st_mode) == 0o700
     line = tmp_path / "line.csv"

@@ -181,3 +181,72 @@ def _steady_function(cyl, valve, supply, iterations):
     def run(vv: np.ndarray, ff: np.ndarray) -> np.ndarray:
         return np.asarray(f.map(len(vv))(vv[None, :], ff[None, :])).ravel() if len(vv) else np.zeros(0)
     return run
+
+
+def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, tau: float, ka: float,
+                       period: float, spool_hz: float, spool_damping: float) -> np.ndarray:
+    """Closed-loop poles [1/s] (continuous equivalents s = ln(lambda) / T) of one oil-column mode
+    under the sampled leg controller of dynamics.control.linear, from the linear model:
+    the third-order valve-cylinder model of seed 000 section 5.1 (velocity per command
+    K_qa / (s^2 / omega_n^2 + 2 delta_n s / omega_n + 1), Fig. 21), the valve spool as a
+    second-order lag (omega_s, zeta_s), the command held over the period T (exact ZOH
+    discretisation by the matrix exponential); the discrete controller: phase-lag P of Eq. 14
+    (y+ = a y + (1 - a) KP e, a = exp(-T / tau)) and the acceleration feedback of Eq. 19 with the
+    acceleration a backward difference of the sampled velocity, u = y - K_a (v_k - v_{k-1}) / T.
+
+    Returns the eigenvalues of the 7-state closed-loop map (plant 5, lag filter, v_{k-1}), poles
+    at the origin of the map (the delay state when K_a = 0) dropped."""
+    from scipy.linalg import expm
+    w, ws = float(omega_n), 2.0 * math.pi * float(spool_hz)
+    A = np.zeros((5, 5))
+    B = np.zeros(5)
+    A[0, 1] = A[1, 2] = A[3, 4] = 1.0            # x = [position, velocity, acceleration, spool, spool rate]
+    A[2, 1], A[2, 2], A[2, 3] = -w * w, -2.0 * damping * w, w * w * k_qa
+    A[4, 3], A[4, 4], B[4] = -ws * ws, -2.0 * spool_damping * ws, ws * ws
+    E = np.zeros((6, 6))
+    E[:5, :5], E[:5, 5] = A * period, B * period
+    E = expm(E)
+    Ad, Bd = E[:5, :5], E[:5, 5]
+    a = math.exp(-period / tau) if tau > 0 else 0.0
+    K = np.zeros(7)  # u = a y - (1 - a) KP x0 - K_a (v - v_prev) / T   (regulation: e = -x0)
+    K[5], K[0], K[1], K[6] = a, -(1.0 - a) * kp, -ka / period, ka / period
+    F = np.zeros((7, 7))
+    F[:5, :5] = Ad
+    F[:5, :] += np.outer(Bd, K)
+    F[5, 5], F[5, 0] = a, -(1.0 - a) * kp
+    F[6, 1] = 1.0
+    lam = np.linalg.eigvals(F)
+    lam = lam[np.abs(lam) > 1e-12]
+    return np.log(lam.astype(complex)) / period
+
+
+def pole_damping(poles: np.ndarray) -> np.ndarray:
+    """Damping ratios -Re(s) / |s| of poles s [1/s]."""
+    s = np.asarray(poles, complex)
+    return -s.real / np.abs(s)
+
+
+def acceleration_gain_sampled(damping_target: float, damping: float, k_qa: float, omega_n: float, kp: float,
+                              tau: float, period: float, spool_hz: float, spool_damping: float,
+                              n_grid: int = 91) -> tuple[float, float]:
+    """K_a [s^2/m] of seed 000 Eq. 19, K_a = 2 (delta - delta_n) / (K_qa omega_n), for the highest
+    effective damping delta <= ``damping_target`` that the SAMPLED loop reaches, and that
+    damping (the least damping ratio of the closed-loop poles, ``sampled_mode_poles``).
+
+    Why not Eq. 19 with delta = 0.5 as seed 000 does: Eq. 19 is the continuous loop of Fig. 21;
+    seed 000's CRO joint (1 Hz) is sampled a thousand times per period of its mode, the IWR's
+    oil-column modes (40-180 Hz) only 3 to 12 times at 2 ms. The held command, the backward
+    difference and the spool (120 Hz) lag the fed-back acceleration by 55 deg at 40 Hz and by
+    more than 90 deg above about 70 Hz, where acceleration feedback removes damping instead
+    (Eq. 19's gain for 0.5 drives the IWR's 150 Hz modes unstable). So delta is lowered along
+    Eq. 19 until the sampled loop's least damping is largest; 0 (no acceleration feedback)
+    where none helps."""
+    best = (0.0, float(np.min(pole_damping(sampled_mode_poles(omega_n, damping, k_qa, kp, tau, 0.0, period,
+                                                                   spool_hz, spool_damping)))))
+    for delta in np.linspace(damping, damping_target, n_grid)[1:]:
+        ka = acceleration_gain(delta, damping, k_qa, omega_n)
+        z = float(np.min(pole_damping(sampled_mode_poles(omega_n, damping, k_qa, kp, tau, ka, period, spool_hz,
+                                                         spool_damping))))
+        if z > best[1] + 1e-9:
+            best = (ka, z)
+    return best

@@ -4,8 +4,14 @@
 - ``phase-lag``: phase-lag P-controller C(s) = KP / (tau s + 1) on the error (Eq. 14) with
   velocity feedforward, discretised exactly for a sampled error held over the period:
   y_{k+1} = a y_k + (1 - a) KP e_k, a = exp(-T / tau).
-- ``acc-fb``: the phase-lag controller plus acceleration feedback -K_a l''(Eq. 19, Fig. 21), the
-  acceleration estimated as the backward difference of the sampled leg velocity.
+- ``acc-fb``: the phase-lag controller plus acceleration feedback (Eq. 19, Fig. 21) on the
+  oil-column modes: u_a = -Phi diag(K_a,i) Phi^-1 (l''_est - l''_d,est), the accelerations backward
+  differences of the sampled measured and reference leg velocities (the reference term keeps the
+  feedback from braking a planned acceleration), K_a,i per mode from Eq. 19 for the damping the
+  2 ms sampled loop can reach (gains.acceleration_gain_sampled): seed 000 feeds back one joint's
+  acceleration because its CRO mode (1 Hz) is the only slow one; fed back per leg, Eq. 19's
+  gain acts on every platform mode in proportion to its frequency and the IWR's 150 Hz modes,
+  sampled at 2 ms, go unstable (a saturated 149 Hz oscillation on the approach).
 Gains follow the direction of motion as seed 000's Table 2 (KP_p extending, KP_n retracting):
 extending and retracting velocity gains differ for a differential cylinder.
 """
@@ -16,10 +22,11 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+from scipy.linalg import eigh
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
-from dynamics.control.gains import (acceleration_gain, hydraulic_stiffness, kp_rule_of_thumb, phase_lag_design,
-                                    velocity_gain)
+from dynamics.control.gains import (acceleration_gain_sampled, hydraulic_stiffness, kp_rule_of_thumb,
+                                    phase_lag_design, pole_damping, sampled_mode_poles, velocity_gain)
 from dynamics.mechanics.stewart_dynamics import leg_space_terms
 
 if TYPE_CHECKING:
@@ -73,7 +80,8 @@ class LinearLegController(Controller):
     """P, phase-lag P and acceleration-feedback leg controllers with velocity feedforward.
 
     kp_out/kp_in (6,) [1/m]; tau [s] (0 = plain P); kff_out/kff_in (6,) [s/m] velocity
-    feedforward gains (1 / K_qa); ka (6,) [s^2/m] acceleration feedback gain.
+    feedforward gains (1 / K_qa); ka [s^2/m] acceleration feedback gain: (6,) per leg or (6, 6)
+    a leg-space matrix (the modal feedback Phi diag(K_a,i) Phi^-1 of ``phase_lag_controller``).
     """
 
     def __init__(self, name: str, kp_out: ArrayLike, kp_in: ArrayLike, tau: float, kff_out: ArrayLike,
@@ -84,14 +92,16 @@ class LinearLegController(Controller):
         self.tau = float(tau)
         self.kff_out = np.broadcast_to(np.asarray(kff_out, float), (6,)).copy()
         self.kff_in = np.broadcast_to(np.asarray(kff_in, float), (6,)).copy()
-        self.ka = np.zeros(6) if ka is None else np.broadcast_to(np.asarray(ka, float), (6,)).copy()
+        ka = np.zeros(6) if ka is None else np.asarray(ka, float)
+        self.ka = np.diag(np.broadcast_to(ka, (6,))) if ka.ndim < 2 else ka.reshape(6, 6).copy()
 
     def n_state(self) -> int:
-        return 12  # phase-lag filter output (6), previous sampled leg velocity (6)
+        return 18  # phase-lag filter output (6), previous sampled leg velocity (6), previous reference velocity (6)
 
     def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         m = measurement_view(np.asarray(meas0, float))
-        return np.concatenate([np.zeros(6), np.asarray(m.ld, float)])
+        r = reference_view(np.asarray(ref0, float))
+        return np.concatenate([np.zeros(6), np.asarray(m.ld, float), np.asarray(r.ld, float)])
 
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
@@ -103,9 +113,11 @@ class LinearLegController(Controller):
         else:
             y = kp * e
         ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))
-        acc = (m.ld - z[6:12]) / ctx.period
-        u = y + ff - ca.DM(self.ka) * acc
-        return u, ca.vertcat(y, m.ld)
+        u = y + ff
+        if np.any(self.ka):
+            acc_err = ((m.ld - z[6:12]) - (r.ld - z[12:18])) / ctx.period
+            u = u - ca.DM(self.ka) @ acc_err
+        return u, ca.vertcat(y, m.ld, r.ld)
 
 
 def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = None,
@@ -123,20 +135,59 @@ def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = N
 def phase_lag_controller(ctx: ControlContext, ref0: np.ndarray, omega_min: float | None = None, damping: float = 0.05,
                          acc_feedback: bool = False, damping_target: float = 0.5) -> LinearLegController:
     """Phase-lag P (seed 000 Eq. 14: tau = 2 / omega_n,min, KP = 1 / (5 K_qa tau)) + velocity
-    feedforward; with ``acc_feedback`` also K_a from Eq. 19 for the target damping (0.5 as in
-    seed 000) and the loop gain raised by delta / delta_n, as seed 000's "position loop gain is
-    increased" (ASSUMPTION: in proportion to the damping gained, capped at 2 as the seed's
-    "increased twice")."""
+    feedforward; with ``acc_feedback`` also the modal acceleration feedback (module doc,
+    ``acc_fb_design``) and the loop gain raised by delta / delta_n of the lowest mode, as seed
+    000's "position loop gain is increased" (ASSUMPTION: in proportion to the damping gained,
+    capped at 2 as the seed's "increased twice")."""
     est = estimate_leg_plant(ctx, ref0, damping)
     wmin = float(np.min(est.omega_n)) if omega_min is None else float(omega_min)
     kp_out, tau = phase_lag_design(wmin, est.k_qa_out)
     kp_in, _ = phase_lag_design(wmin, est.k_qa_in)
-    ka = None
-    name = "phase-lag"
-    if acc_feedback:
-        name = "acc-fb"
-        ka = np.array([acceleration_gain(damping_target, est.damping[i], 0.5 * (est.k_qa_out[i] + est.k_qa_in[i]),
-                                         est.omega_n[0]) for i in range(6)])
-        gain = min(2.0, damping_target / max(float(np.min(est.damping)), 1e-6))
-        kp_out, kp_in = kp_out * gain, kp_in * gain
-    return LinearLegController(name, kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in, ka)
+    if not acc_feedback:
+        return LinearLegController("phase-lag", kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
+    d = acc_fb_design(ctx, est, tau, damping_target)
+    return LinearLegController("acc-fb", kp_out * d.kp_factor, kp_in * d.kp_factor, tau, 1.0 / est.k_qa_out,
+                               1.0 / est.k_qa_in, d.ka_matrix)
+
+
+@dataclass(frozen=True)
+class AccFbDesign:
+    """Modal acceleration feedback: mode frequencies omega (6,) [rad/s] and shapes Phi (6, 6)
+    (columns, leg space, Phi^T M* Phi = I); per-mode K_a,i (6,) [s^2/m]; the least closed-loop
+    damping ratio of each mode's sampled loop without (zeta_pl) and with (zeta_af) the feedback
+    at the raised loop gain; kp_factor (the loop gain's raise); ka_matrix = Phi diag(K_a) Phi^-1."""
+
+    omega: np.ndarray
+    Phi: np.ndarray
+    ka: np.ndarray
+    zeta_pl: np.ndarray
+    zeta_af: np.ndarray
+    kp_factor: float
+    ka_matrix: np.ndarray
+
+
+def acc_fb_design(ctx: ControlContext, est: LegPlantEstimate, tau: float, damping_target: float = 0.5) -> AccFbDesign:
+    """Seed 000 Eq. 19 per oil-column mode (M* phi'' + K_h phi = 0 at the start pose): K_a,i =
+    2 (delta_i - delta_n) / (K_qa omega_i) with delta_i the highest damping <= ``damping_target``
+    the sampled loop reaches for that mode (gains.acceleration_gain_sampled: the phase-lag P of
+    Eq. 14, the spool, the 2 ms hold and backward difference); K_qa the mean of the extending
+    and retracting gains. The loop gain is then raised by min(2, zeta_af / zeta_pl) of the
+    lowest mode (the seed's KP rule 2 delta omega / (3 K_qa) grows with delta)."""
+    w2, Phi = eigh(np.diag(est.stiffness), est.mass_matrix)
+    omega = np.sqrt(w2)
+    kqa = float(np.mean(0.5 * (est.k_qa_out + est.k_qa_in)))
+    kp = 1.0 / (kqa * 5.0 * tau)  # Eq. 14 on the mean K_qa
+    args = (ctx.period, ctx.valve.spool_frequency_hz, ctx.valve.spool_damping)
+    dn = float(est.damping[0])
+    ka = np.zeros(6)
+    zeta_pl = np.zeros(6)
+    for i, w in enumerate(omega):
+        zeta_pl[i] = np.min(pole_damping(sampled_mode_poles(w, dn, kqa, kp, tau, 0.0, *args)))
+        ka[i], _ = acceleration_gain_sampled(damping_target, dn, kqa, w, kp, tau, *args)
+    factor = 1.0
+    z0 = np.min(pole_damping(sampled_mode_poles(omega[0], dn, kqa, kp, tau, ka[0], *args)))
+    if ka[0] > 0:
+        factor = float(min(2.0, z0 / zeta_pl[0]))
+    zeta_af = np.array([np.min(pole_damping(sampled_mode_poles(w, dn, kqa, factor * kp, tau, ka[i], *args)))
+                        for i, w in enumerate(omega)])
+    return AccFbDesign(omega, Phi, ka, zeta_pl, zeta_af, factor, Phi @ np.diag(ka) @ np.linalg.inv(Phi))

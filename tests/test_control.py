@@ -183,3 +183,104 @@ def test_modal_decoupling_settles_faster_than_per_leg_phase_lag():
         err[name] = (np.sum(np.abs(e)) * 0.002, np.abs(e[-1]).max())
     assert err["decoupled"][0] < 0.5 * err["phase-lag"][0]
     assert err["decoupled"][1] < err["phase-lag"][1] < 2e-5
+
+
+def _home_hold_case(n_periods, friction=True):
+    """The IWR at its home pose (the approach's start: legs at mid stroke 0.705 m), held."""
+    from dataclasses import replace
+    robot = load_robot("iwr")
+    plant = iwr_plant(robot, load_platform_dynamics("iwr"))
+    if not friction:  # viscous seal friction only: the linear model's plant
+        f = plant.cylinder.friction
+        plant = replace(plant, cylinder=replace(plant.cylinder, friction=replace(f, coulomb_n=0.0, static_n=0.0)))
+    q = np.array(robot.home, float)
+    R4, _ = base_poses(robot, q[None, :4])
+    g4 = R4[0].T @ np.array([0, 0, -9.80665])
+    L = np.repeat(q[4:10][None], n_periods, 0)
+    t = np.arange(n_periods) * 0.002
+    return plant, g4, t, L
+
+
+def _matrix_pencil_poles(y, dt, order):
+    """Poles s [1/s] of a sum of damped exponentials fitted to the samples y (matrix pencil)."""
+    n = len(y)
+    m = n // 2
+    Y = np.array([y[i:i + m + 1] for i in range(n - m)])
+    V = np.linalg.svd(Y, full_matrices=False)[2][:order].T
+    z = np.linalg.eigvals(np.linalg.pinv(V[:-1]) @ V[1:])
+    return np.log(z.astype(complex)) / dt
+
+
+def test_acc_fb_damps_the_lowest_oil_column_mode_as_the_sampled_loop_model_predicts():
+    """Seed 000 Eq. 19 (acceleration feedback raises the damping, the loop gain then raised):
+    a 0.1 mm step along the lowest oil-column mode (40 Hz) at the IWR's home pose, simulated on
+    the nonlinear plant (viscous seal friction only, as the linear model). The ringing's
+    pole, fitted to the simulated modal velocity (matrix pencil), has 3x the phase-lag loop's
+    damping ratio, and matches the linearised sampled closed loop's eigenvalue
+    (gains.sampled_mode_poles, its delta_n taken from the phase-lag simulation): frequency
+    within 5 %, damping within 25 %. The step's integrated and final errors are not worse."""
+    from dynamics.control.gains import pole_damping, sampled_mode_poles
+    from dynamics.control.linear import acc_fb_design, estimate_leg_plant, phase_lag_controller
+    plant, g4, t, L0 = _home_hold_case(100, friction=False)
+    ctx = plant.context(0.002)
+    r0 = reference_from_legs(plant.model, t[:1], L0[:1], 0 * L0[:1], 0 * L0[:1], g4).packed()[:, 0]
+    est = estimate_leg_plant(ctx, r0)
+    pl = phase_lag_controller(ctx, r0)
+    d = acc_fb_design(ctx, est, pl.tau)
+    assert d.ka[0] > 0 and np.all(d.ka[2:] == 0)  # only the 40 Hz pair is fed back; above 70 Hz it would undamp
+    phi = d.Phi[:, 0] / np.abs(d.Phi[:, 0]).max()
+    L = L0 + np.outer((t >= 0.01) * 1e-4, phi)
+    ref = reference_from_legs(plant.model, t, L, 0 * L, 0 * L, g4)
+    Pinv = np.linalg.inv(d.Phi)
+    fit, err = {}, {}
+    for name in ("phase-lag", "acc-fb"):
+        res = simulate(plant, make_controller(name, ctx, ref.packed()[:, 0]), ref, settings=S)
+        assert res.success
+        v0 = (Pinv @ res.leg_rates.T)[0, 6:]  # modal velocity after the step
+        s = _matrix_pencil_poles(v0, 0.002, 8)
+        s = s[(np.abs(s.imag) > 2 * np.pi * 30) & (np.abs(s.imag) < 2 * np.pi * 60)]
+        k = int(np.argmin(pole_damping(s)))  # the least damped pole near the mode
+        fit[name] = (abs(s[k].imag) / (2 * np.pi), float(pole_damping(s[k:k + 1])[0]))
+        err[name] = (np.sum(np.abs(res.leg_error)) * 0.002, np.abs(res.leg_error[-1]).max())
+    assert fit["acc-fb"][1] > 3 * fit["phase-lag"][1], fit
+    assert err["acc-fb"][0] <= err["phase-lag"][0] and err["acc-fb"][1] <= err["phase-lag"][1], err
+    kqa = float(np.mean(0.5 * (est.k_qa_out + est.k_qa_in)))
+    kp = 1.0 / (kqa * 5.0 * pl.tau)
+    dn = fit["phase-lag"][1]
+    for name, ka, g in (("phase-lag", 0.0, 1.0), ("acc-fb", d.ka[0], d.kp_factor)):
+        s = sampled_mode_poles(d.omega[0], dn, kqa, g * kp, pl.tau, ka, 0.002, plant.valve.spool_frequency_hz,
+                               plant.valve.spool_damping)
+        s = s[np.abs(s.imag) > 2 * np.pi * 20]
+        k = int(np.argmin(pole_damping(s)))
+        f_model, z_model = abs(s[k].imag) / (2 * np.pi), float(pole_damping(s[k:k + 1])[0])
+        assert abs(fit[name][0] - f_model) < 0.05 * f_model, (name, fit[name], f_model)
+        if name == "acc-fb":
+            assert abs(fit[name][1] - z_model) < 0.25 * z_model, (name, fit[name], z_model)
+
+
+def test_per_leg_eq19_gain_is_unstable_on_the_iwr_and_the_modal_design_holds():
+    """The defect: K_a of Eq. 19 for delta = 0.5 at the lowest mode, fed back on every leg, acts
+    on the 150 Hz platform modes too; sampled at 2 ms it drives them unstable (the approach of
+    examples/paths/thesis_line.csv failed with 10 mm and the valves saturated). The linear
+    sampled loop predicts it (an unstable pole at 150 Hz), the simulation shows it (saturated
+    oscillation after a 0.1 mm step at the home pose), and ``acc-fb`` as built settles."""
+    from dynamics.control.gains import acceleration_gain, pole_damping, sampled_mode_poles
+    from dynamics.control.linear import estimate_leg_plant, phase_lag_controller
+    plant, g4, t, L = _home_hold_case(150)
+    L = L + (t[:, None] >= 0.01) * 1e-4
+    ctx = plant.context(0.002)
+    ref = reference_from_legs(plant.model, t, L, 0 * L, 0 * L, g4)
+    r0 = ref.packed()[:, 0]
+    est = estimate_leg_plant(ctx, r0)
+    pl = phase_lag_controller(ctx, r0)
+    kqa = 0.5 * (est.k_qa_out + est.k_qa_in)
+    ka_leg = np.array([acceleration_gain(0.5, 0.05, kqa[i], est.omega_n[0]) for i in range(6)])
+    s = sampled_mode_poles(est.omega_n[-1], 0.05, float(kqa.mean()), 2 / (float(kqa.mean()) * 5 * pl.tau), pl.tau,
+                           float(ka_leg.mean()), 0.002, plant.valve.spool_frequency_hz, plant.valve.spool_damping)
+    assert np.min(pole_damping(s)) < 0
+    old = LinearLegController("acc-fb-per-leg", 2 * pl.kp_out, 2 * pl.kp_in, pl.tau, pl.kff_out, pl.kff_in, ka_leg)
+    res_old = simulate(plant, old, ref, settings=S)
+    assert np.mean(np.abs(res_old.u_raw[-50:]) >= 1.0) > 0.3  # saturated oscillation
+    res = simulate(plant, make_controller("acc-fb", ctx, r0), ref, settings=S)
+    assert res.success and np.abs(res.u_raw).max() < 1.0
+    assert np.abs(res.leg_error[-1]).max() < 1e-5

@@ -284,3 +284,32 @@ def test_per_leg_eq19_gain_is_unstable_on_the_iwr_and_the_modal_design_holds():
     res = simulate(plant, make_controller("acc-fb", ctx, r0), ref, settings=S)
     assert res.success and np.abs(res.u_raw).max() < 1.0
     assert np.abs(res.leg_error[-1]).max() < 1e-5
+
+
+def test_pd_velocity_gain_drives_a_saturated_oscillation_on_a_10_mm_s_move():
+    """README: seed 001's comparison PD (K_p = 100 pi^2 mA/m, K_v = 20 pi mA s/m) oscillates on
+    the IWR. Why, in one line: its velocity term has a loop gain K_qa K_v / (2 delta_n) of about 6
+    at each oil-column resonance, and the hold, the spool and the resonance together lag it past
+    180 deg, so the linearised sampled loop (gains.sampled_mode_poles) has negative damping at
+    the 40 Hz mode with K_v and positive without. Simulated: the legs moving at 10 mm/s from the
+    home pose saturate the valves most of the time with K_v, never without (|u| < 0.2)."""
+    from dynamics.control.gains import pole_damping, sampled_mode_poles
+    from dynamics.control.linear import estimate_leg_plant
+    from dynamics.control.model_based import pd_controller
+    plant, g4, t, L = _home_hold_case(250)
+    L = L + np.clip(t - 0.05, 0.0, None)[:, None] * 0.01
+    ld = np.gradient(L, 0.002, axis=0)
+    ref = reference_from_legs(plant.model, t, L, ld, np.gradient(ld, 0.002, axis=0), g4)
+    est = estimate_leg_plant(plant.context(0.002), ref.packed()[:, 0])
+    pd = pd_controller()
+    to_unit = pd.current_unit / plant.valve.rated_current_a
+    kqa = float(np.mean(0.5 * (est.k_qa_out + est.k_qa_in)))
+    v = plant.valve
+    for kv, unstable in ((pd.kv * to_unit, True), (0.0, False)):
+        s = sampled_mode_poles(est.omega_n[0], 0.05, kqa, pd.kp * to_unit, 0.0, 0.0, 0.002, v.spool_frequency_hz,
+                               v.spool_damping, kv=kv)
+        assert (np.min(pole_damping(s)) < 0) == unstable
+    res = simulate(plant, pd, ref, settings=S)
+    assert np.mean(np.abs(res.u_raw[125:]) >= 1.0) > 0.5
+    res0 = simulate(plant, pd_controller(kv=0.0), ref, settings=S)
+    assert np.abs(res0.u_raw).max() < 0.2

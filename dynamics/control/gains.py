@@ -184,7 +184,7 @@ def _steady_function(cyl, valve, supply, iterations):
 
 
 def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, tau: float, ka: float,
-                       period: float, spool_hz: float, spool_damping: float) -> np.ndarray:
+                       period: float, spool_hz: float, spool_damping: float, kv: float = 0.0) -> np.ndarray:
     """Closed-loop poles [1/s] (continuous equivalents s = ln(lambda) / T) of one oil-column mode
     under the sampled leg controller of dynamics.control.linear, from the linear model:
     the third-order valve-cylinder model of seed 000 section 5.1 (velocity per command
@@ -192,7 +192,8 @@ def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, t
     second-order lag (omega_s, zeta_s), the command held over the period T (exact ZOH
     discretisation by the matrix exponential); the discrete controller: phase-lag P of Eq. 14
     (y+ = a y + (1 - a) KP e, a = exp(-T / tau)) and the acceleration feedback of Eq. 19 with the
-    acceleration a backward difference of the sampled velocity, u = y - K_a (v_k - v_{k-1}) / T.
+    acceleration a backward difference of the sampled velocity, u = y - K_a (v_k - v_{k-1}) / T
+    - K_v v_k (``kv`` [s/m]: a velocity feedback, the D term of seed 001's PD, Eq. 28).
 
     Returns the eigenvalues of the 7-state closed-loop map (plant 5, lag filter, v_{k-1}), poles
     at the origin of the map (the delay state when K_a = 0) dropped."""
@@ -209,7 +210,7 @@ def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, t
     Ad, Bd = E[:5, :5], E[:5, 5]
     a = math.exp(-period / tau) if tau > 0 else 0.0
     K = np.zeros(7)  # u = a y - (1 - a) KP x0 - K_a (v - v_prev) / T   (regulation: e = -x0)
-    K[5], K[0], K[1], K[6] = a, -(1.0 - a) * kp, -ka / period, ka / period
+    K[5], K[0], K[1], K[6] = a, -(1.0 - a) * kp, -ka / period - kv, ka / period
     F = np.zeros((7, 7))
     F[:5, :5] = Ad
     F[:5, :] += np.outer(Bd, K)

@@ -326,20 +326,28 @@ def check_input_trajectory(robot: RobotDescription, trajectory: Trajectory, velo
                              f"(t = {float(trajectory.t[k + 1]):.6g} s after {float(trajectory.t[k]):.6g} s)")
     res = verify_trajectory(trajectory, limits, kinds=("position", "velocity", "acceleration", "jerk"),
                             quantum=quantum)
+
+    def refuse(message: str, sample: int, joint: str) -> LimitViolation:
+        err = LimitViolation(message)
+        err.field, err.line = joint, (line_of(sample) if line_of is not None else None)  # for the JSON error body
+        return err
+
     where = ""
     if not res.success:
-        if line_of is not None and res.violations:
-            where = f" (first at file line {line_of(res.violations[0].index)})"
-        raise LimitViolation(f"input trajectory refused{where}: {res.message}")
+        first = res.violations[0] if res.violations else None
+        if line_of is not None and first is not None:
+            where = f" (first at file line {line_of(first.index)})"
+        raise refuse(f"input trajectory refused{where}: {res.message}", first.index if first else 0,
+                     first.joint if first else None)
     if velocity_columns:
         k, j, v, fd, tol = velocity_consistency(trajectory, limits)
         if k >= 0 and abs(v - fd) > tol:
             where = f", file line {line_of(k)}" if line_of is not None else ""
-            raise LimitViolation(
+            raise refuse(
                 f"input trajectory refused: the velocity of {limits.names[j]} at sample {k}{where} "
                 f"(t = {float(trajectory.t[k]):.4f} s) is {v:.6g}, the central difference of the positions "
                 f"{fd:.6g} (differ by {abs(v - fd):.3g} > {tol:.3g}): the velocity columns do not belong "
-                "to the positions")
+                "to the positions", k, limits.names[j])
     return res
 
 

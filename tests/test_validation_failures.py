@@ -123,6 +123,9 @@ def test_leg_past_its_stroke_is_refused(planned, tmp_path):
     r = run("simulate", _write(tmp_path / "leg5.csv", comments, header, A))
     text = " ".join(r.output.split())
     assert r.exit_code == 2 and "position of leg5 at sample 0 (t = 0.0000 s)" in text, text
+    r = run("simulate", tmp_path / "leg5.csv", "--json")  # the JSON error names the joint and the file line
+    err = json.loads(r.stdout.strip().splitlines()[0])["error"]
+    assert r.exit_code == 2 and err["field"] == "leg5" and err["line"] == 2 + len(comments)
     # legs in mm (a file written in the wrong unit): refused, no traceback
     A[:, header.index("leg5_m")] = 545.0
     r = run("simulate", _write(tmp_path / "legmm.csv", comments, header, A))

@@ -97,7 +97,8 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from dynamics.description_base import NonNeg, Positive
-from dynamics.errors import InputError, SolverError
+from dynamics.errors import InputError
+from dynamics.solver_status import integrator_failed
 from dynamics.expr import Expr
 from dynamics.hydraulics.cylinder import (Friction, HydraulicCylinder, chamber_compliances, effective_bulk_moduli,
                                           fluid_volumes, piston_force, pressure_rates)
@@ -972,8 +973,8 @@ def simulate_axis(spec: AxisSpec, duration_s: float, sample_period_s: float = 1e
         t1 = time.perf_counter()
         try:
             Xo, Uo = sim(x0, Rk[None, :], np.zeros(0))
-        except RuntimeError as e:
-            raise SolverError(f"integration failed: {e}") from None
+        except RuntimeError as e:  # an interrupt inside CVODES arrives as one (dynamics.solver_status)
+            raise integrator_failed(e, "integration failed") from None
         wall = time.perf_counter() - t1
         X = np.hstack([x0[:, None], np.array(Xo)[:, :n_total]])
         u_int = np.repeat(np.array(Uo).ravel(), ns)[:n_total]

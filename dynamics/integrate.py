@@ -52,7 +52,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from dynamics.errors import SolverError
+from dynamics.solver_status import integrator_failed
 
 
 @dataclass(frozen=True)
@@ -222,8 +222,8 @@ def run_segments(rhs: ca.Function, x0: ArrayLike, segments: Sequence[tuple[int, 
                                   0.0, grid, method.options())
             try:
                 X = np.array(integ(x0=x, p=np.concatenate([u, p]))["xf"])
-            except RuntimeError as e:
-                raise SolverError(f"CVODES failed in a segment of {n} samples: {e}") from None
+            except RuntimeError as e:  # an interrupt inside CVODES arrives as one (dynamics.solver_status)
+                raise integrator_failed(e, f"CVODES failed in a segment of {n} samples") from None
         else:
             if npar == 0:  # see closed_loop: no empty input in a mapaccum
                 xs_, us_ = ca.MX.sym("x", nx), ca.MX.sym("u", nu)

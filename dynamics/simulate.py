@@ -54,6 +54,7 @@ import numpy as np
 
 from dynamics.control.base import (REF_N, REF_INDEX, ControlContext, Controller)
 from dynamics.disturbances import MeasurementNoise, ToolLoad, tool_wrench_x4
+from dynamics import interrupt
 from dynamics.errors import SolverError
 from dynamics.hydraulics import (HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, spool_rhs,
                                  valve_flows)
@@ -694,7 +695,8 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
             args.append(np.tile(Winv, (1, chunk)))
         try:
             Ys, Us = acc(*args)
-        except RuntimeError as e:  # CVODES gave up (step budget, convergence)
+        except RuntimeError as e:  # CVODES gave up (step budget, convergence), or a signal came in it
+            interrupt.check()  # an interrupt is not a failed integration (dynamics.interrupt)
             ok, msg = False, f"the integration failed in the periods from t = {ref.t[done]:.4f} s: {e}"
             break
         Ys = np.asarray(Ys)[:, :n]

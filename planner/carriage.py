@@ -32,6 +32,7 @@ import numpy as np
 
 from dynamics.function_keys import model_key
 from dynamics.function_source import function_source
+from dynamics.solver_status import ipopt_outcome
 from dynamics.spatial import rot_cols
 from planner.nlp import SOURCE_PACKAGES
 
@@ -142,9 +143,11 @@ class ReachSolver:
             solver = self._warm
             args.update(lam_g0=warm[0], lam_x0=warm[1])
         res = solver(**args)
+        stats = solver.stats()
+        converged, _ = ipopt_outcome(stats, "the carriage reach NLP")  # raises on an interrupt or an abort
         q = np.asarray(res["x"]).ravel()
-        self.nit += int(solver.stats().get("iter_count", 0))
-        ok = self.violation(q, p, R) <= FEAS_TOL and solver.stats().get("success", False)
+        self.nit += int(stats.get("iter_count", 0))
+        ok = converged and self.violation(q, p, R) <= FEAS_TOL
         return ok, q, (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dynamics import interrupt
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult
 
@@ -57,10 +58,17 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
         popsize=s.de_popsize if popsize is None else popsize, mutation=s.de_mutation,
         recombination=s.de_recombination, tol=s.de_tol if tol is None else tol, maxiter=s.de_maxiter,
         seed=seed % 2**32,  # derived seeds (seed + waypoint) may pass numpy's legacy range
-        polish=False, init="latinhypercube", vectorized=True, updating="deferred")
+        polish=False, init="latinhypercube", vectorized=True, updating="deferred", callback=_stop_on_interrupt)
+    interrupt.check()  # the callback stopped the search on a signal: no result is taken from it
     q = full(res.x[:, None])[0]
     idx, L, viol, _ = ev(q[None], p_tool, R_tool)
     ok = bool(viol[0] == 0 and np.isfinite(idx[0]))
     msg = res.message if ok else f"no feasible configuration found (leg stroke violation {viol[0]:.4g} m)"
     return PoseResult(ok, msg, q, float(idx[0]), L[0], Method.DE, nit=int(res.nit), nfev=ev.nfev - nfev0,
                       status=str(res.message))
+
+
+def _stop_on_interrupt(intermediate_result) -> None:
+    """scipy's per-generation callback: stop the search once a signal arrived (dynamics.interrupt)."""
+    if interrupt.requested():
+        raise StopIteration

@@ -33,6 +33,7 @@ from dynamics.batch import MappedNonzeros
 from dynamics.function_keys import model_key
 from dynamics.function_source import function_source
 from dynamics.fastcall import BufferedFunction
+from dynamics.solver_status import ipopt_outcome
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator, ResolutionSettings
 from planner.pose import Method, PoseResult, WarmStart
@@ -594,6 +595,8 @@ class NLPRefiner:
              p_tool: ArrayLike, R_tool: ArrayLike, exact: bool = True, **duals: np.ndarray) -> PoseResult:
         sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=self._lbg, ubg=self._ubg, **duals)
         st = solver.stats()
+        # raises on an interrupt IPOPT swallowed and on an aborted solve (dynamics.solver_status)
+        converged, status = ipopt_outcome(st, "the refinement NLP")
         x = np.asarray(sol["x"]).ravel()
         q = np.clip(x[: self.n], lbx[: self.n], ubx[: self.n])
         if exact:
@@ -609,8 +612,8 @@ class NLPRefiner:
             else:
                 f = float(sol["f"])
                 idx = np.array([self.ev.index.index_from_objective(f * kref, self.ev.settings.tool_load)])
-        ok = bool(st["success"]) and viol[0] <= 1e-6 and np.isfinite(idx[0])
+        ok = converged and viol[0] <= 1e-6 and np.isfinite(idx[0])
         warm = WarmStart(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
                          kref=kref)
-        return PoseResult(ok, st["return_status"], q, float(idx[0]), L[0], Method.NLP,
-                          nit=int(st.get("iter_count", 0)), status=st["return_status"], warm=warm)
+        return PoseResult(ok, status, q, float(idx[0]), L[0], Method.NLP,
+                          nit=int(st.get("iter_count", 0)), status=status, warm=warm)

@@ -240,6 +240,8 @@ def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanS
             message += (f"; {carriage.n_pieces} piece(s) with {carriage.joint} locked, relocation(s): {moves}; "
                         f"index / carriage-free index {carriage.index_cost.ratio_min:.3f} (worst), "
                         f"{carriage.index_cost.ratio_mean:.3f} (mean)")
+        if anchor is not None and anchor.success and not anchor.refined:
+            message += f"; {anchor.message}"
         object.__setattr__(res, "message", message)
     log.info("plan %s: %s", status.value, res.message)
     return res

@@ -57,6 +57,12 @@ class AnchorResult:
     best: PoseResult  # the better of the two
     time_s: float
 
+    @property
+    def refined(self) -> bool:
+        """Whether the NLP's refinement is the anchor (False: the global search's point, when
+        IPOPT failed or ended lower; the message says which)."""
+        return self.nlp is not None and self.best is self.nlp
+
 
 @dataclass(frozen=True, eq=False)
 class SweepResult:

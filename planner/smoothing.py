@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
+from dynamics.solver_status import osqp_outcome
 
 if TYPE_CHECKING:
     from stiffness.symbolic import SymbolicModel
@@ -80,6 +81,7 @@ def solve_qp(P: sp.spmatrix, qv: np.ndarray, A: sp.spmatrix, lo: np.ndarray, hi:
                eps_rel=eps, max_iter=4000, polishing=False)
     prob.warm_start(x=z)
     res = prob.solve(raise_error=False)
+    osqp_outcome(res.info.status, "the smoothing QP")  # raises on an interrupt (OSQP catches SIGINT itself)
     if res.x is None or not np.all(np.isfinite(res.x)) or "infeasible" in res.info.status:
         return None, 1, res.info.status
     return res.x, 1, res.info.status

@@ -89,11 +89,16 @@ def _run(fn, verbose: bool = False, as_json: bool = False, quiet: bool = False):
     except typer.Exit:
         raise
     except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
+        from dynamics.interrupt import as_interrupt
+        e = as_interrupt(e)  # a signal came: whatever it turned into on its way is the interrupt
         if as_json:
             print(json.dumps(errors.error_json(e)), flush=True)
         if not errors.is_user_error(e):
             raise
-        err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
+        if errors.is_interrupt(e):  # one line, no "error:" (service.errors.message)
+            err.print(Text(errors.message(e)))
+        else:
+            err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
         raise typer.Exit(errors.exit_code(e)) from None
 
 
@@ -307,8 +312,10 @@ def plan(
         if plots is not None:
             check_directory_target("--plots", plots)
         request = PlanRequest(robot=rb, path=PathInput.from_file(path_file), options=options)
+        # no bar off a terminal: rich then prints only a blank line when it stops
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
-                      TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
+                      TimeElapsedColumn(), console=err, transient=True,
+                      disable=as_json or not err.is_terminal) as bar:
             task = bar.add_task("planning", total=1.0)
             art = plan_job(request, progress=lambda stage, f: bar.update(task, description=stage, completed=f))
             written = write_plan_outputs(art, csv_path, plots, report=report)
@@ -472,8 +479,25 @@ _register_commands()
 
 
 def main() -> None:  # console-script entry point
-    """Run the command line (its exit status is the command's)."""
-    app()
+    """Run the command line (its exit status is the command's).
+
+    Ctrl-C and SIGTERM raise dynamics.interrupt.Interrupted while a command runs (the handlers
+    are installed here and restored after; the native solvers cannot swallow it: see that
+    module); a command ends with one line and 128 + the signal's number (130, 143).
+    """
+    from dynamics import interrupt
+    with interrupt.handlers():
+        try:
+            app()
+        except SystemExit:
+            raise
+        except BaseException as e:  # noqa: BLE001 - a command that does not map its errors by _run (axis)
+            stop = interrupt.as_interrupt(e)
+            if not isinstance(stop, interrupt.Interrupted):
+                raise
+            from service.errors import message
+            err.print(Text(message(stop)))
+            raise SystemExit(stop.exit_status) from None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -38,7 +38,9 @@ def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: s
     cfg = ServiceConfig(db_url=url, workers=workers, dask_scheduler=dask_scheduler, api_key_hashes=hashes,
                         cors_origins=tuple(cors), limits=Limits(max_body_bytes=max_body))
     app = create_app(cfg)
-    uvicorn.run(app, host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5)
+    from dynamics import interrupt
+    with interrupt.suspended():  # uvicorn handles SIGINT/SIGTERM itself (graceful shutdown)
+        uvicorn.run(app, host=host, port=port, log_level=log_level, timeout_graceful_shutdown=5)
 
 
 def _build_before_serving(err) -> None:

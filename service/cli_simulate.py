@@ -69,7 +69,8 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, int
     rb = load_robot(robot)
     settings = ValidationSettings(controller=controller, disturbance=disturbance, sim=sim)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f} %"),
-                  TimeElapsedColumn(), console=err, transient=True, disable=as_json) as bar:
+                  TimeElapsedColumn(), console=err, transient=True,
+                  disable=as_json or not err.is_terminal) as bar:  # off a terminal rich prints only a blank line
         task = bar.add_task("sim", total=None)  # the simulation reports its total
 
         def progress(done, total):

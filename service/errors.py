@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from dynamics.errors import (Cancelled, InputError, LimitViolation, SolverError, StiffplanError,
                              UnreachableError)
+from dynamics.interrupt import Interrupted
 
 EXIT_OK = 0
 EXIT_FAILURE = 1  # the library failed (solver, internal)
 EXIT_USER = 2  # a user's mistake or a request the robot cannot do (input, unreachable, limits)
 EXIT_VALIDATION = 3  # the closed-loop validation failed (simulate, plan --validate); its report is written
-EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT)
+EXIT_INTERRUPTED = 130  # Ctrl-C (128 + SIGINT); SIGTERM gives 143 (128 + 15: Interrupted.exit_status)
 
 _EXIT = {InputError: EXIT_USER, UnreachableError: EXIT_USER, LimitViolation: EXIT_USER,
          Cancelled: EXIT_INTERRUPTED, SolverError: EXIT_FAILURE}
@@ -24,7 +25,9 @@ def _lookup(table: dict, err: BaseException, default: int) -> int:
 
 
 def exit_code(err: BaseException) -> int:
-    """CLI exit status of an error: 2 for a user's mistake, 130 for an interrupt, 1 otherwise."""
+    """CLI exit status of an error: 2 for a user's mistake, 130 for Ctrl-C (143 for SIGTERM), 1 otherwise."""
+    if isinstance(err, Interrupted):
+        return err.exit_status
     if isinstance(err, KeyboardInterrupt):
         return EXIT_INTERRUPTED
     if isinstance(err, OSError):  # the user's file system (unreadable input, unwritable output)
@@ -39,12 +42,19 @@ def http_status(err: BaseException) -> int:
 
 def is_user_error(err: BaseException) -> bool:
     """Whether the error is reported as a message without a traceback."""
-    return isinstance(err, (StiffplanError, OSError, KeyboardInterrupt))
+    return isinstance(err, (StiffplanError, OSError, KeyboardInterrupt, Interrupted))
+
+
+def is_interrupt(err: BaseException) -> bool:
+    """Ctrl-C (KeyboardInterrupt) or a signal under the command line's handlers (Interrupted)."""
+    return isinstance(err, (KeyboardInterrupt, Interrupted))
 
 
 def message(err: BaseException) -> str:
     """The one-line (or few-line) text shown to a user."""
-    if isinstance(err, KeyboardInterrupt):
+    if isinstance(err, Interrupted) and err.written:  # a signal after the outputs were renamed into place
+        return f"interrupted after writing {', '.join(err.written)} (complete)"
+    if isinstance(err, (KeyboardInterrupt, Interrupted)):
         return "interrupted; nothing written"
     if isinstance(err, OSError) and not isinstance(err, StiffplanError):
         where = f"{err.filename}: " if err.filename else ""
@@ -57,7 +67,7 @@ def error_kind(err: BaseException) -> str:
     unreachable, limit_violation, solver_failure, cancelled), file_error, interrupted or internal_error."""
     if isinstance(err, StiffplanError):
         return err.code
-    if isinstance(err, KeyboardInterrupt):
+    if is_interrupt(err):
         return "interrupted"
     if isinstance(err, OSError):
         return "file_error"

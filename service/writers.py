@@ -1,8 +1,9 @@
 """All-or-nothing output: every file of a result appears together, or none does.
 
 :func:`write_all` writes each file (its bytes, or by a function given the path) into a temporary
-directory beside its target, then renames them into place with Ctrl-C deferred; any failure
-before that removes the temporary files and leaves the targets untouched. :func:`check_targets`
+directory beside its target, then renames them into place with Ctrl-C and SIGTERM held; any
+failure or signal before that removes the temporary files and leaves the targets untouched, one
+during the renames puts the previous files back. :func:`check_targets`
 refuses, before any work is done, targets that are the input, that collide, or that are not
 regular files (a FIFO, a device, a symlink).
 """
@@ -10,14 +11,12 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import stat
 import tempfile
-import threading
-from contextlib import contextmanager
 from pathlib import Path
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Mapping
 
+from dynamics import interrupt
 from dynamics.errors import InputError
 
 
@@ -76,56 +75,103 @@ def write_all(files: Mapping[Path, bytes | Callable[[Path], None]]) -> list[Path
 
     A content is the file's bytes or a function that writes the file at the (temporary) path it
     is given, for outputs too large to hold in memory twice (the trajectory CSV).
+
+    Ctrl-C or SIGTERM at any moment leaves every target as it was and no temporary directory
+    behind (dynamics.interrupt): the signals are held over this function except while a file's
+    bytes are written; a signal before the renames removes the temporary files; one during the
+    renames puts the previous files back (kept as hard links beside the new ones) and removes the
+    new ones, and is delivered after that.
     """
-    staged: list[tuple[Path, Path]] = []
-    temps: dict[Path, Path] = {}
-    created: list[Path] = []
-    try:
-        for path, data in files.items():
-            path = Path(path)
-            parent = path.parent
-            if not parent.exists():
-                missing = [p for p in [parent, *parent.parents] if not p.exists()]
-                parent.mkdir(parents=True, exist_ok=True)
-                created.extend(reversed(missing))
-            if parent not in temps:
-                temps[parent] = Path(tempfile.mkdtemp(prefix=".stiffplan-", dir=parent))
-            tmp = temps[parent] / path.name
-            if callable(data):
-                data(tmp)
+    interrupt.check()  # a signal a solver swallowed: nothing is written
+    with interrupt.deferred() as hold:
+        stage = _Staging()
+        try:
+            for path, data in files.items():
+                tmp = stage.temporary(Path(path))
+                with hold.released():  # the slow part: a signal raises here, handled below
+                    if callable(data):
+                        data(tmp)
+                    else:
+                        with open(tmp, "wb") as fh:
+                            fh.write(data)
+                os.chmod(tmp, 0o644)
+                if hold.pending() is not None:
+                    break
+            if hold.pending() is None:
+                stage.keep_previous()
+                stage.commit()
+                if hold.pending() is not None:
+                    stage.undo()
+        except BaseException:
+            stage.undo()
+            stage.discard()
+            raise
+        written = stage.committed
+        stage.discard()
+        if written:
+            interrupt.note_written([str(p) for p in written])
+        signum = hold.pending()
+    if signum is not None:  # the held signal was delivered but its handler did not raise (or the flag)
+        raise interrupt.interrupted(signum)
+    return written
+
+
+class _Staging:
+    """The temporary files of :func:`write_all` beside their targets, renamed into place by
+    :meth:`commit` and put back by :meth:`undo` (called with the signals held)."""
+
+    def __init__(self) -> None:
+        self.staged: list[tuple[Path, Path]] = []  # (temporary file, target)
+        self.temps: dict[Path, Path] = {}  # target directory -> its temporary directory
+        self.created: list[Path] = []  # directories made for the targets, outermost first
+        self.previous: dict[Path, Path] = {}  # target -> a hard link (or copy) of its previous file
+        self.committed: list[Path] = []
+
+    def temporary(self, path: Path) -> Path:
+        parent = path.parent
+        if not parent.exists():
+            missing = [p for p in [parent, *parent.parents] if not p.exists()]
+            parent.mkdir(parents=True, exist_ok=True)
+            self.created.extend(reversed(missing))
+        if parent not in self.temps:
+            self.temps[parent] = Path(tempfile.mkdtemp(prefix=".stiffplan-", dir=parent))
+        tmp = self.temps[parent] / path.name
+        self.staged.append((tmp, path))
+        return tmp
+
+    def keep_previous(self) -> None:
+        """Keep each existing target's file in the temporary directory (to put back by undo)."""
+        for k, (_, path) in enumerate(self.staged):
+            if path.exists():
+                keep = self.temps[path.parent] / f".previous-{k}"
+                try:
+                    os.link(path, keep)
+                except OSError:  # a file system without hard links
+                    shutil.copy2(path, keep)
+                self.previous[path] = keep
+
+    def commit(self) -> None:
+        for tmp, path in self.staged:
+            os.replace(tmp, path)
+            self.committed.append(path)
+
+    def undo(self) -> None:
+        """Put the previous files back and remove the new ones."""
+        for path in reversed(self.committed):
+            keep = self.previous.get(path)
+            if keep is not None:
+                os.replace(keep, path)
             else:
-                with open(tmp, "wb") as fh:
-                    fh.write(data)
-            os.chmod(tmp, 0o644)
-            staged.append((tmp, path))
-        with _deferred_interrupt():
-            for tmp, path in staged:
-                os.replace(tmp, path)
-    except BaseException:
-        for d in temps.values():
+                path.unlink(missing_ok=True)
+        self.committed = []
+
+    def discard(self) -> None:
+        """Remove the temporary directories and, when nothing was committed, the directories made."""
+        for d in self.temps.values():
             shutil.rmtree(d, ignore_errors=True)
-        for d in reversed(created):
-            try:
-                d.rmdir()
-            except OSError:
-                pass
-        raise
-    for d in temps.values():
-        shutil.rmtree(d, ignore_errors=True)
-    return [p for _, p in staged]
-
-
-@contextmanager
-def _deferred_interrupt() -> Iterator[None]:
-    """Hold a SIGINT until the block is done (main thread only; elsewhere a no-op)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    got: list = []
-    old = signal.signal(signal.SIGINT, lambda *a: got.append(a))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-        if got:
-            raise KeyboardInterrupt
+        if not self.committed:
+            for d in reversed(self.created):
+                try:
+                    d.rmdir()
+                except OSError:
+                    pass

@@ -31,4 +31,12 @@ def resolve_anchor(planner: Planner, problem: PlanProblem) -> AnchorResult:
         return AnchorResult(False, f"anchor waypoint {ka} unreachable: {de.message}", ka, de, None, de,
                             time.perf_counter() - t0)
     de, an, best = best_pair
-    return AnchorResult(True, "anchor resolved", ka, de, an, best, time.perf_counter() - t0)
+    if best is an:
+        message = "anchor resolved (the global search refined by IPOPT)"
+    elif not an.success:
+        # said in the plan's message: the index at the anchor is the unpolished DE point's
+        message = f"anchor not refined: IPOPT ended with {an.status}; the global search's point is used"
+    else:
+        message = (f"anchor not refined: IPOPT ended at a lower index ({an.index:.6g} < {de.index:.6g}); the global "
+                   "search's point is used")
+    return AnchorResult(True, message, ka, de, an, best, time.perf_counter() - t0)

@@ -263,7 +263,8 @@ def test_per_leg_eq19_gain_is_unstable_on_the_iwr_and_the_modal_design_holds():
     on the 150 Hz platform modes too; sampled at 2 ms it drives them unstable (the approach of
     examples/paths/thesis_line.csv failed with 10 mm and the valves saturated). The linear
     sampled loop predicts it (an unstable pole at 150 Hz), the simulation shows it (saturated
-    oscillation after a 0.1 mm step at the home pose), and ``acc-fb`` as built settles."""
+    oscillation after a 0.1 mm step at the home pose), and ``acc-fb`` as built settles, its
+    integrated and final errors not worse than phase-lag's."""
     from dynamics.control.gains import acceleration_gain, pole_damping, sampled_mode_poles
     from dynamics.control.linear import estimate_leg_plant, phase_lag_controller
     plant, g4, t, L = _home_hold_case(150)
@@ -284,6 +285,10 @@ def test_per_leg_eq19_gain_is_unstable_on_the_iwr_and_the_modal_design_holds():
     res = simulate(plant, make_controller("acc-fb", ctx, r0), ref, settings=S)
     assert res.success and np.abs(res.u_raw).max() < 1.0
     assert np.abs(res.leg_error[-1]).max() < 1e-5
+    # with the seal friction, against phase-lag: integrated and final step error not worse
+    res_pl = simulate(plant, make_controller("phase-lag", ctx, r0), ref, settings=S)
+    assert np.sum(np.abs(res.leg_error)) <= np.sum(np.abs(res_pl.leg_error))
+    assert np.abs(res.leg_error[-1]).max() <= np.abs(res_pl.leg_error[-1]).max()
 
 
 def test_pd_velocity_gain_drives_a_saturated_oscillation_on_a_10_mm_s_move():

@@ -197,6 +197,13 @@ def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, t
 
     Returns the eigenvalues of the 7-state closed-loop map (plant 5, lag filter, v_{k-1}), poles
     at the origin of the map (the delay state when K_a = 0) dropped."""
+    Ad, Bd = _mode_zoh(omega_n, damping, k_qa, period, spool_hz, spool_damping)
+    return _closed_loop_poles(Ad, Bd, kp, tau, ka, kv, period)
+
+
+def _mode_zoh(omega_n: float, damping: float, k_qa: float, period: float, spool_hz: float,
+              spool_damping: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH discretisation (Ad (5, 5), Bd (5,)) of ``sampled_mode_poles``' plant."""
     from scipy.linalg import expm
     w, ws = float(omega_n), 2.0 * math.pi * float(spool_hz)
     A = np.zeros((5, 5))
@@ -207,9 +214,14 @@ def sampled_mode_poles(omega_n: float, damping: float, k_qa: float, kp: float, t
     E = np.zeros((6, 6))
     E[:5, :5], E[:5, 5] = A * period, B * period
     E = expm(E)
-    Ad, Bd = E[:5, :5], E[:5, 5]
+    return E[:5, :5], E[:5, 5]
+
+
+def _closed_loop_poles(Ad: np.ndarray, Bd: np.ndarray, kp: float, tau: float, ka: float, kv: float,
+                       period: float) -> np.ndarray:
+    """Poles [1/s] of the plant (Ad, Bd) under the sampled controller of ``sampled_mode_poles``."""
     a = math.exp(-period / tau) if tau > 0 else 0.0
-    K = np.zeros(7)  # u = a y - (1 - a) KP x0 - K_a (v - v_prev) / T   (regulation: e = -x0)
+    K = np.zeros(7)  # u = a y - (1 - a) KP x0 - K_a (v - v_prev) / T - K_v v   (regulation: e = -x0)
     K[5], K[0], K[1], K[6] = a, -(1.0 - a) * kp, -ka / period - kv, ka / period
     F = np.zeros((7, 7))
     F[:5, :5] = Ad
@@ -242,12 +254,11 @@ def acceleration_gain_sampled(damping_target: float, damping: float, k_qa: float
     (Eq. 19's gain for 0.5 drives the IWR's 150 Hz modes unstable). So delta is lowered along
     Eq. 19 until the sampled loop's least damping is largest; 0 (no acceleration feedback)
     where none helps."""
-    best = (0.0, float(np.min(pole_damping(sampled_mode_poles(omega_n, damping, k_qa, kp, tau, 0.0, period,
-                                                                   spool_hz, spool_damping)))))
+    Ad, Bd = _mode_zoh(omega_n, damping, k_qa, period, spool_hz, spool_damping)
+    best = (0.0, float(np.min(pole_damping(_closed_loop_poles(Ad, Bd, kp, tau, 0.0, 0.0, period)))))
     for delta in np.linspace(damping, damping_target, n_grid)[1:]:
         ka = acceleration_gain(delta, damping, k_qa, omega_n)
-        z = float(np.min(pole_damping(sampled_mode_poles(omega_n, damping, k_qa, kp, tau, ka, period, spool_hz,
-                                                         spool_damping))))
+        z = float(np.min(pole_damping(_closed_loop_poles(Ad, Bd, kp, tau, ka, 0.0, period))))
         if z > best[1] + 1e-9:
             best = (ka, z)
     return best

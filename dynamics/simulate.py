@@ -434,8 +434,10 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     states.
 
     Newton is simplified: its matrix W = I - h/2 df/dx(x_0, u_0) is taken at the period's start
-    and inverted once (LAPACK LU inside the graph); the first iterate is x_k + W^-1 h f(x_k, u_k)
-    (a linearly implicit step), further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
+    and inverted once inside the graph by CasADi's own sparse QR ("qr": no BLAS, so the result does not
+    depend on OpenBLAS's thread count, as LAPACK's LU did by a few ulp that a stick-slip phase amplifies
+    at a 10 ms period); the first iterate is x_k + W^-1 h f(x_k, u_k) (a linearly implicit step),
+    further iterations x <- x - W^-1 (x - x_k - h/2 (f_k + f(x))).
     ``jit`` compiles f and df/dx with gcc."""
     f, jac = _rhs_and_jacobian(rhs, _JIT_OPTS if jit else {})
     nx = rhs.size1_in(0)
@@ -447,7 +449,7 @@ def trapezoid_period(rhs: ca.Function, period: float, substeps: int, iterations:
     g = ca.MX.sym("g", 3)
     ys, openings = _spool_openings(spool, y0, c, substeps)
     W = ca.MX.eye(nx) - 0.5 * h * jac(x0, ca.vertcat(openings[0], g))
-    Winv = ca.solve(W, ca.MX.eye(nx), "lapacklu")
+    Winv = ca.solve(W, ca.MX.eye(nx), "qr")
     xk, low = _trapezoid_substeps(f, x0, openings, g, Winv, h, iterations, track)
     yf = ys[-1] if spool is not None else ca.MX.zeros(0)
     return ca.Function("trapezoid_period", [x0, y0, c, g], [xk, yf, low])

@@ -6,6 +6,10 @@ message and exits with status 2; no traceback.
 """
 from __future__ import annotations
 
+if __name__ == "__main__":  # ``python -m service.cli``: start at the entry point, which imports this
+    from service.entry import main as _entry  # module under its signal handlers (before numpy, typer, rich)
+    _entry()
+
 import json
 from pathlib import Path
 
@@ -478,27 +482,8 @@ def _register_commands() -> None:
 _register_commands()
 
 
-def main() -> None:  # console-script entry point
-    """Run the command line (its exit status is the command's).
-
-    Ctrl-C and SIGTERM raise dynamics.interrupt.Interrupted while a command runs (the handlers
-    are installed here and restored after; the native solvers cannot swallow it: see that
-    module); a command ends with one line and 128 + the signal's number (130, 143).
-    """
-    from dynamics import interrupt
-    with interrupt.handlers():
-        try:
-            app()
-        except SystemExit:
-            raise
-        except BaseException as e:  # noqa: BLE001 - a command that does not map its errors by _run (axis)
-            stop = interrupt.as_interrupt(e)
-            if not isinstance(stop, interrupt.Interrupted):
-                raise
-            from service.errors import message
-            err.print(Text(message(stop)))
-            raise SystemExit(stop.exit_status) from None
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()
+def main() -> None:
+    """Run the command line (service.entry.main: the signal handlers of dynamics.interrupt are
+    installed while it runs)."""
+    from service.entry import main as entry
+    entry()

@@ -610,7 +610,8 @@ def summarise(res: PlanResult, robot: RobotDescription, validation: object = Non
                            k: v for k, v in validation.to_dict().items()
                            if k in ("passed", "max_leg_error_m", "max_tool_error_m", "valve_saturation_fraction",
                                     "p_min_pa", "p_max_pa", "real_time_factor", "controller", "disturbance",
-                                    "message", "integration", "cavitation_time_s", "warnings")})
+                                    "message", "failures", "integration", "cavitation_time_s", "warnings",
+                                    "compensation")})
 
 
 def output_paths(out_csv: Path, label: str = "--out") -> tuple[Path, Path]:

@@ -197,6 +197,7 @@ def test_plan_validate(work, controller, disturbance):
     _expect_verdict(r, rep)
     if r.exit_code == 3:
         assert "validation" in r.output and "failed" in r.output
+        assert rep["failures"] and all(f["time_s"] >= 0 and f["message"] in rep["message"] for f in rep["failures"])
 
 
 def test_plan_validate_integrator(work):
@@ -226,6 +227,18 @@ def test_simulate_integrator_substeps(path_only):
     assert r.exit_code == 2 and "--substeps" in r.output
     r = run("simulate", path_only, "--integrator", "euler")
     assert r.exit_code == 2 and "--integrator: 'euler' is not an integrator; allowed: trapezoid, cvodes" in r.output
+
+
+def test_plan_validate_json_summary(work):
+    """--json with --validate: the printed summary carries the verdict and its failures, as the
+    metadata JSON does; the exit status follows the verdict."""
+    out = work / "val_json.csv"
+    r = run("plan", work / "line.csv", "--out", out, "--no-approach", "--validate", "--disturbance", "milling",
+            "--json", *FAST)
+    summary = json.loads(r.stdout.strip().splitlines()[-1])["validation"]
+    rep = _meta(out)["validation"]
+    _expect_verdict(r, rep)
+    assert summary["passed"] == rep["passed"] and summary["failures"] == rep["failures"]
 
 
 @pytest.mark.parametrize("disturbance", ["none", "milling"])

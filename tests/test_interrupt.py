@@ -14,6 +14,8 @@ import os
 import signal
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import casadi as ca
@@ -27,10 +29,17 @@ from dynamics.solver_status import ipopt_outcome
 from service.writers import write_all
 
 
-def send_soon(sig: int, delay: float = 0.15) -> threading.Timer:
+@contextmanager
+def signal_soon(sig: int, delay: float = 0.15) -> Iterator[None]:
+    """Send ``sig`` to this process ``delay`` s into the block (from a timer thread); a timer that
+    has not fired when the block ends is cancelled, so no signal outlives the block."""
     t = threading.Timer(delay, os.kill, (os.getpid(), sig))
     t.start()
-    return t
+    try:
+        yield
+    finally:
+        t.cancel()
+        t.join()
 
 
 def swallowed(sig: int) -> None:
@@ -41,9 +50,9 @@ def swallowed(sig: int) -> None:
 
 
 def slow_ipopt() -> ca.Function:
-    """An NLP that IPOPT takes about 2 s for (858 iterations to Search_Direction_Becomes_Too_Small)."""
-    x = ca.SX.sym("x", 200)
-    g = ca.vertcat(*[ca.sin(x[i]) * ca.cos(x[i + 1]) for i in range(199)])
+    """An NLP that IPOPT takes about 7 s for (1797 iterations to Search_Direction_Becomes_Too_Small)."""
+    x = ca.SX.sym("x", 400)
+    g = ca.vertcat(*[ca.sin(x[i]) * ca.cos(x[i + 1]) for i in range(399)])
     return ca.nlpsol("slow", "ipopt", {"x": x, "f": ca.sumsqr(ca.sin(x) - 0.3) + ca.sum1(x ** 4), "g": g},
                      {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-30,
                       "ipopt.max_iter": 3000})
@@ -54,15 +63,15 @@ def test_ipopt_swallows_a_signal_and_the_status_check_raises_it(sig, status):
     solver = slow_ipopt()
     with interrupt.handlers():
         t0 = time.perf_counter()
-        send_soon(sig).join(0)
-        solver(x0=1, lbg=-0.1, ubg=0.1)  # returns: CasADi caught the handler's exception
+        with signal_soon(sig):
+            solver(x0=1, lbg=-0.1, ubg=0.1)  # returns: CasADi caught the handler's exception
         took = time.perf_counter() - t0
         stats = solver.stats()
         assert stats["return_status"] == "NonIpopt_Exception_Thrown" and not stats["success"]
         with pytest.raises(Interrupted) as e:
             ipopt_outcome(stats, "the test NLP")
     assert e.value.signum == sig and e.value.exit_status == status
-    assert took < 1.0  # stopped at the signal, not after the solve's ~2 s
+    assert took < 2.0  # stopped at the signal, not after the solve's ~7 s
     assert signal.getsignal(sig) is not interrupt._handler  # restored
 
 
@@ -72,8 +81,11 @@ def test_an_aborted_ipopt_is_a_solver_error_without_the_handlers():
     if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
         pytest.skip("SIGINT does not have Python's default handler here")
     solver = slow_ipopt()
-    send_soon(signal.SIGINT).join(0)
-    solver(x0=1, lbg=-0.1, ubg=0.1)
+    try:
+        with signal_soon(signal.SIGINT):
+            solver(x0=1, lbg=-0.1, ubg=0.1)
+    except KeyboardInterrupt:  # the signal came outside IPOPT (a very busy machine): not the case tested
+        pytest.fail("SIGINT arrived outside the solve")
     with pytest.raises(SolverError, match="NonIpopt_Exception_Thrown"):
         ipopt_outcome(solver.stats(), "the test NLP")
 
@@ -140,20 +152,19 @@ def test_a_swallowed_interrupt_stops_every_solver_call_after_it(planners, proble
 
 def test_osqp_reports_the_sigint_it_caught(monkeypatch):
     """OSQP installs its own SIGINT handler during a solve (our flag is not set): its status
-    "interrupted" is raised (a QP that runs about 1.5 s to its iteration limit otherwise)."""
+    "interrupted" is raised (a QP that runs about 3 s to its iteration limit otherwise)."""
     import scipy.sparse as sp
     from planner.smoothing import solve_qp
-    n = 800
+    n = 1000
     B = sp.random(n, n, density=1e-3, random_state=1)
     P = (B @ B.T + 1e-3 * sp.eye(n)).tocsc()
     A = sp.random(2 * n, n, density=2e-3, random_state=2).tocsc()
     q = np.random.default_rng(0).normal(size=n)
-    with interrupt.handlers():
-        send_soon(signal.SIGINT).join(0)
-        t0 = time.perf_counter()
+    t0 = time.perf_counter()
+    with interrupt.handlers(), signal_soon(signal.SIGINT):
         with pytest.raises(Interrupted) as e:
             solve_qp(P, q, A, np.full(2 * n, -0.01), np.full(2 * n, 0.01), eps=1e-12)
-    assert e.value.exit_status == 130 and time.perf_counter() - t0 < 1.0
+    assert e.value.exit_status == 130 and time.perf_counter() - t0 < 1.5
 
 
 def test_cvodes_interrupt_is_an_interrupt_not_a_solver_error():
@@ -162,12 +173,11 @@ def test_cvodes_interrupt_is_an_interrupt_not_a_solver_error():
     from dynamics.integrate import Cvodes, run_segments
     x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 1), ca.SX.sym("p", 0)
     rhs = ca.Function("rhs", [x, u, p], [ca.vertcat(x[1], -1e6 * x[0] - 1e-3 * x[1] + u)])
-    with interrupt.handlers():
-        send_soon(signal.SIGTERM).join(0)
-        t0 = time.perf_counter()
-        with pytest.raises(Interrupted) as e:  # ~2.4 s to CV_TOO_MUCH_WORK otherwise
-            run_segments(rhs, [1.0, 0.0], [(1, [0.0])], 1e4, Cvodes(abstol=1e-12, reltol=1e-12, max_num_steps=200_000))
-    assert e.value.exit_status == 143 and time.perf_counter() - t0 < 1.0
+    t0 = time.perf_counter()
+    with interrupt.handlers(), signal_soon(signal.SIGTERM):
+        with pytest.raises(Interrupted) as e:  # ~6 s to CV_TOO_MUCH_WORK otherwise
+            run_segments(rhs, [1.0, 0.0], [(1, [0.0])], 1e4, Cvodes(abstol=1e-12, reltol=1e-12, max_num_steps=500_000))
+    assert e.value.exit_status == 143 and time.perf_counter() - t0 < 1.5
 
 
 # --- the all-or-nothing writer -------------------------------------------------------------------

@@ -18,7 +18,7 @@ from dynamics.errors import InputError
 CONTROLLERS = {
     "p": "P + velocity feedforward, KP by the rule of thumb 2 delta omega / (3 K_qa) (seed 000)",
     "phase-lag": "phase-lag P + velocity feedforward, seed 000 Eq. 14",
-    "acc-fb": "phase-lag P + velocity feedforward + acceleration feedback, seed 000 Eq. 19",
+    "acc-fb": "phase-lag P + velocity feedforward + modal acceleration feedback, seed 000 Eq. 19 per oil-column mode",
     "decoupled": "modal decoupling: phase-lag P per oil-column mode, seed 000 Eq. 10-18 generalised",
     "model-based": "model-based feedforward + PD, seed 001 Eq. 20-29 (K_p for a 1 s settling time on the plant)",
     "pd": "PD of seed 001 Fig. 11 (K_p = 100 pi^2, K_v = 20 pi mA/m), no feedforward: a comparison, it lags on a path",

@@ -20,6 +20,28 @@ from rich.text import Text
 
 from dynamics.errors import InputError
 
+from typer.core import TyperCommand  # noqa: E402
+
+
+class JsonCommand(TyperCommand):
+    """A command with ``--json``: the command line's own usage errors (a flag's value of the wrong
+    type, an unknown flag, a missing argument: exit 2 from the parser, before the command runs)
+    print the one JSON error object too (service.errors.error_json's form, kind "usage_error")."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        wants_json = "--json" in args
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except Exception as e:  # noqa: BLE001 - the parser's UsageError (typer's own click); re-raised
+            if wants_json and getattr(e, "exit_code", None) == 2 and callable(getattr(e, "format_message", None)):
+                param = getattr(e, "param", None)
+                field = None if param is None else (param.opts[0] if getattr(param, "opts", None) else param.name)
+                print(json.dumps({"success": False, "error": {"kind": "usage_error", "message": e.format_message(),
+                                                              "field": field, "line": None, "exit_code": 2}}),
+                      flush=True)
+            raise
+
+
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
 err = Console(stderr=True, soft_wrap=True)
@@ -125,7 +147,7 @@ def _logging(verbose: bool, quiet: bool) -> None:
         warnings.simplefilter("ignore")
 
 
-@app.command()
+@app.command(cls=JsonCommand)
 def stiffness(
     joints: str = typer.Option(..., "--joints", help="Serial joints l1,l2,a3,a4: prismatic in m, revolute in deg "
                                "(e.g. 1.749,0.356,28.8,-77.1)."),
@@ -194,7 +216,7 @@ def _given(ctx: typer.Context, options: dict) -> dict:
     return {k: v for k, v in options.items() if _is_given(ctx, k)}
 
 
-@app.command()
+@app.command(cls=JsonCommand)
 def plan(
     ctx: typer.Context,
     path_file: Path = typer.Argument(..., help="Tool path: CSV or JSON waypoints, or JSON line/arc segments "

@@ -104,7 +104,9 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
 def register(app: typer.Typer) -> None:
     """Add the ``axis`` command to ``app``."""
 
-    @app.command("axis")
+    from service.cli import JsonCommand
+
+    @app.command("axis", cls=JsonCommand)
     def axis(
         axis_file: Path = typer.Argument(..., help="Axis description (TOML, SI units; keys: see dynamics/axis.py)."),
         duration: float = typer.Option(1.0, "--duration", help="Simulated time in s."),

@@ -26,7 +26,9 @@ MIN_REACHABLE_FRACTION = 0.05
 def register(app: typer.Typer) -> None:
     """Add the check-robot command to the CLI."""
 
-    @app.command("check-robot")
+    from service.cli import JsonCommand
+
+    @app.command("check-robot", cls=JsonCommand)
     def check_robot(
         robot: str = typer.Argument(..., help="Robot description: a TOML file or a built-in name (iwr)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),

@@ -18,7 +18,9 @@ out = Console(width=150)
 def register(app: typer.Typer) -> None:
     """Add the ``simulate`` command to ``app``."""
 
-    @app.command()
+    from service.cli import JsonCommand
+
+    @app.command(cls=JsonCommand)
     def simulate(
         trajectory: Path = typer.Argument(..., metavar="TRAJ.csv",
                                           help="Trajectory CSV as written by 'stiffplan plan' (SI units)."),

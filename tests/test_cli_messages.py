@@ -201,6 +201,27 @@ def test_json_failure_is_one_json_object(args, field):
     assert doc["error"]["field"] == field and doc["error"]["message"]
 
 
+USAGE = [(["plan", LINE, "--seed", "abc"], "--seed", "Invalid value for '--seed'"),
+         (["plan"], "path_file", "Missing argument"),
+         (["simulate", "t.csv", "--bogus"], None, "No such option: --bogus"),
+         (["stiffness", "--joints", "1,2,3,4"], "--pose", "Missing option '--pose'"),
+         (["check-robot", "iwr", "--nope"], None, "No such option: --nope"),
+         (["axis", "a.toml", "--duration", "x"], "--duration", "Invalid value for '--duration'")]
+
+
+@pytest.mark.parametrize("args,field,text", USAGE, ids=[" ".join(map(str, a[:1] + a[2:])) for a, _, _ in USAGE])
+def test_json_usage_errors_are_one_json_object(args, field, text):
+    """The parser's own errors (before the command runs) also print the JSON object with --json."""
+    r = CliRunner().invoke(app, [str(a) for a in args] + ["--json"])
+    assert r.exit_code == 2
+    doc = json.loads(r.stdout)
+    assert doc["success"] is False and doc["error"]["kind"] == "usage_error" and doc["error"]["exit_code"] == 2
+    assert doc["error"]["field"] == field and text in doc["error"]["message"], doc
+    assert text in r.stderr  # and the usual message for a person
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    assert r.exit_code == 2 and r.stdout == ""  # without --json nothing on stdout
+
+
 def test_json_failure_of_the_planning_itself(monkeypatch, out):
     """A plan that fails while planning (not in its inputs) prints the JSON error too."""
     from dynamics.errors import UnreachableError

@@ -4,7 +4,7 @@ without planning.
 The first and last path configurations are known only after the anchor's global search; here they
 are estimated by kinematics alone (:func:`configuration_estimate`): the serial joints that carry the
 platform, legs at the start state's lengths, to the path's end point with the least joint motion in
-time units (damped least squares on the tool position), then the legs by the hybrid IK at the path
+time units (least-norm Gauss-Newton steps on the tool position), then the legs by the hybrid IK at the path
 pose. Each move's duration is the time-optimal rest-to-rest jerk-limited time of the slowest joint
 (:func:`rest_to_rest_time`), which is what a time-synchronised Ruckig move between the two
 configurations lasts (checked against planner.timing.point_to_point in tests/test_cli_estimate.py).
@@ -18,6 +18,9 @@ import numpy as np
 from dynamics.description import RobotDescription
 
 
+REACHED_TOL = 1e-3  # m: an estimated configuration's tool within this of the path end counts as reached
+
+
 def rest_to_rest_time(distance: float, v_max: float, a_max: float, j_max: float) -> float:
     """Least time [s] of a rest-to-rest move over ``distance`` [m or rad] under velocity, acceleration
     and jerk limits (the 7-phase jerk-limited profile, e.g. Biagiotti and Melchiorri 2008, sec. 3.4).
@@ -28,8 +31,8 @@ def rest_to_rest_time(distance: float, v_max: float, a_max: float, j_max: float)
     (T = 2 t1 + (D - D_v)/v_max); a shorter one peaks below v_max at the v solving D = v t1(v).
     """
     d = abs(float(distance))
-    if d == 0.0:
-        return 0.0
+    if d == 0.0 or not math.isfinite(d):
+        return 0.0 if d == 0.0 else math.nan
     v, a, j = float(v_max), float(a_max), float(j_max)
 
     def t1(vp: float) -> float:
@@ -54,7 +57,7 @@ def move_time(q0: np.ndarray, q1: np.ndarray, robot: RobotDescription) -> float:
 def configuration_estimate(robot: RobotDescription, start: np.ndarray, p_tool: np.ndarray,
                            R_tool: np.ndarray, iterations: int = 30, locked: tuple[int, ...] = ()) -> np.ndarray:
     """A full joint state (serial joints, then legs; SI) that puts the tool at (p_tool, R_tool),
-    reached from ``start`` with little joint motion: the serial joints by damped least squares on
+    reached from ``start`` with little joint motion: the serial joints by least-norm Gauss-Newton steps on
     the tool position with the legs held at the start's lengths, each joint's step weighted by its
     speed limit (so the motion is least in time) and kept within its range; then the legs by the
     hybrid IK (thesis Eq. 37) at the pose, clipped to the strokes; ``locked`` serial joints keep
@@ -68,19 +71,30 @@ def configuration_estimate(robot: RobotDescription, start: np.ndarray, p_tool: n
     w = robot.motion_limits()[0][:n].copy()  # m/s or rad/s: a step of w * tau moves every joint for the same time
     w[list(locked)] = 0.0
     q = np.array(start, float)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # an FK that fails gives NaN: handled
+        return _gauss_newton(kin, robot, q, np.asarray(p_tool, float), np.asarray(R_tool, float), w, lo, hi, n,
+                             iterations)
+
+
+def _gauss_newton(kin, robot, q, p_tool, R_tool, w, lo, hi, n, iterations) -> np.ndarray:
+    """configuration_estimate's iteration: forward-difference Jacobian of the tool position in the
+    serial joints (scaled by ``w``), least-norm steps clipped to [lo, hi], then the legs by IK."""
+    lim = robot.limits()
     eps = 1e-6
     for _ in range(iterations):
         P0 = kin.tool_poses(q[None])[0][0]
         err = np.asarray(p_tool, float) - P0
-        if np.linalg.norm(err) < 1e-6:
-            break
+        if not np.all(np.isfinite(err)) or np.linalg.norm(err) < 1e-6:
+            break  # converged, or the start's legs assemble no platform: keep what there is
         Jac = np.empty((3, n))
         for k in range(n):
             dq = q.copy()
             dq[k] += eps
             Jac[:, k] = (kin.tool_poses(dq[None])[0][0] - P0) / eps
         Js = Jac * w  # in time units: q = q + w tau
-        tau = Js.T @ np.linalg.solve(Js @ Js.T + 1e-9 * np.eye(3), err)
+        if not np.all(np.isfinite(Js)):
+            break
+        tau = np.linalg.lstsq(Js, err, rcond=1e-9)[0]  # the least-norm step (a singular Js included)
         q[:n] = np.clip(q[:n] + w * tau, lo, hi)
     legs = kin.legs(q[None, :n], np.asarray(p_tool, float)[None], np.asarray(R_tool, float)[None])[0]
     if np.all(np.isfinite(legs)):
@@ -92,21 +106,28 @@ def move_estimates(robot: RobotDescription, path_positions: np.ndarray, path_rot
                    start: np.ndarray | None, end: np.ndarray | None, locked: tuple[int, ...] = (),
                    anchor: int | None = None) -> tuple[float, float]:
     """Estimated durations [s] of the approach (``start`` -> the first path configuration) and the
-    retreat (the last -> ``end``); 0 for a move without its state (None). Locked joints (indices
+    retreat (the last -> ``end``), 0 for a move without its state (None), and whether both
+    estimated configurations put the tool within REACHED_TOL of the path's ends (if not, the
+    durations are rough: the moves to the configurations the estimate reached). Locked joints (indices
     into the serial joints) hold one value along the cut, as the plan holds them at the anchor's:
     the anchor waypoint's estimate (default the middle one) gives it to both ends."""
     if start is None and end is None:
-        return 0.0, 0.0
+        return 0.0, 0.0, True
     ref = np.asarray(start if start is not None else end, float)
     k = len(path_positions) // 2 if anchor is None else anchor
     if locked:
         mid = configuration_estimate(robot, ref, path_positions[k], path_rotations[k])
         ref = ref.copy()
         ref[list(locked)] = mid[list(locked)]
-    ends = []
+    from dynamics.hybrid import HybridKinematics
+    kin = HybridKinematics(robot)
+    ends, reached = [], True
     for i in (0, -1):
         q = configuration_estimate(robot, ref, path_positions[i], path_rotations[i], locked=locked)
         ends.append(q)
+        with np.errstate(invalid="ignore"):
+            P = kin.tool_poses(q[None])[0][0]
+        reached = reached and bool(np.linalg.norm(P - path_positions[i]) <= REACHED_TOL)
     t_in = 0.0 if start is None else move_time(np.asarray(start, float), ends[0], robot)
     t_out = 0.0 if end is None else move_time(ends[1], np.asarray(end, float), robot)
-    return t_in, t_out
+    return t_in, t_out, reached

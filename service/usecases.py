@@ -473,6 +473,7 @@ class DryRun(BaseModel):
     estimated_approach_s: float
     estimated_retreat_s: float
     estimated_duration_s: float
+    moves_estimate_reached_path: bool  # False: the kinematic estimate did not reach the path's ends (rough moves)
     estimated_samples: int
     estimated_csv_bytes: int
 
@@ -482,7 +483,9 @@ class DryRun(BaseModel):
         return (f"{self.waypoints} waypoints over {self.path_length_m * 1e3:.1f} mm at {self.feed_m_s * 1e3:g} mm/s; "
                 f"estimates: planning about {self.estimated_plan_time_s:.1f} s (warm process); trajectory about "
                 f"{self.estimated_duration_s:.1f} s (path at least {self.estimated_path_duration_s:.1f} s{moves}), "
-                f"{self.estimated_samples:,} samples, a CSV of about {self.estimated_csv_bytes / 1e6:.1f} MB")
+                f"{self.estimated_samples:,} samples, a CSV of about {self.estimated_csv_bytes / 1e6:.1f} MB"
+                + ("" if self.moves_estimate_reached_path else "; the moves' estimate is rough: the kinematic "
+                   "estimate did not reach the path's end poses from the start state"))
 
 
 def dry_run(request: PlanRequest) -> DryRun:
@@ -495,18 +498,23 @@ def dry_run(request: PlanRequest) -> DryRun:
     feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
     duration = length / feed
     t_in = t_out = 0.0
+    reached = True
     if settings.approach:
         start = settings.start if settings.start is not None else robot.home
         end = settings.end if settings.end is not None else robot.home
         locked = tuple(robot.joint_names.index(n) for n in settings.locked)
-        t_in, t_out = move_estimates(robot, wp.positions, wp.rotations, None if start is None else np.asarray(start),
-                                     None if end is None else np.asarray(end), locked, settings.anchor)
+        t_in, t_out, reached = move_estimates(robot, wp.positions, wp.rotations,
+                                              None if start is None else np.asarray(start),
+                                              None if end is None else np.asarray(end), locked, settings.anchor)
+    reached = reached and math.isfinite(t_in) and math.isfinite(t_out)
+    t_in, t_out = (t if math.isfinite(t) else 0.0 for t in (t_in, t_out))  # no estimate: the path alone
     total = duration + t_in + t_out
     samples = int(round(total / settings.dt)) + 1
     columns = 11 + 3 * len(robot.full_joint_names) + 7
     return DryRun(waypoints=wp.n, path_length_m=length, feed_m_s=feed,
                   estimated_plan_time_s=0.5 + wp.n * PLAN_S_PER_WAYPOINT, estimated_path_duration_s=duration,
                   estimated_approach_s=t_in, estimated_retreat_s=t_out, estimated_duration_s=total,
+                  moves_estimate_reached_path=reached,
                   estimated_samples=samples, estimated_csv_bytes=int(samples * columns * CSV_BYTES_PER_VALUE))
 
 

@@ -51,6 +51,7 @@ def test_dry_run_estimates_a_real_plan_within_15_percent(tmp_path):
     assert r.exit_code == 0, r.output
     est = json.loads(r.stdout)
     assert est["estimated_approach_s"] > 5 and est["estimated_retreat_s"] > 5  # the carriage travels ~0.75 m
+    assert est["moves_estimate_reached_path"] is True
     assert est["estimated_duration_s"] == pytest.approx(est["estimated_path_duration_s"] + est["estimated_approach_s"]
                                                         + est["estimated_retreat_s"])
     r = CliRunner().invoke(app, ["plan", str(line), "--spacing", "5", "--out", str(out), "--json"])
@@ -67,3 +68,18 @@ def test_dry_run_estimates_a_real_plan_within_15_percent(tmp_path):
     bare = json.loads(r.stdout)
     assert bare["estimated_approach_s"] == bare["estimated_retreat_s"] == 0.0
     assert bare["estimated_samples"] == round(bare["estimated_path_duration_s"] / 0.002) + 1
+
+
+def test_a_description_whose_kinematics_fail_gets_a_rough_estimate_not_a_crash(tmp_path):
+    """A description that parses but whose platform assembles nowhere near (a base anchor 1 m
+    below the others, found by tests/test_cli_fuzz.py) still dry-runs, and says the moves'
+    estimate is rough."""
+    from tests.test_cli_fuzz import _iwr_toml, _toml
+    doc = _iwr_toml()
+    doc["stewart"]["base_anchors"][3][2] = -1.0
+    f = tmp_path / "r.toml"
+    f.write_text(_toml(doc))
+    r = CliRunner().invoke(app, ["plan", str(EXAMPLES / "thesis_line.csv"), "--robot", str(f), "--dry-run", "--json"])
+    assert r.exit_code == 0, (r.output, r.exception)
+    est = json.loads(r.stdout)
+    assert est["moves_estimate_reached_path"] is False and np.isfinite(est["estimated_duration_s"])

@@ -10,6 +10,12 @@ from planner.evaluator import ResolutionSettings
 from stiffness.indices import DEFAULT_TOOL_LOAD
 
 
+# ASSUMPTION: 1 s of dwell before a cut. The legs' phase-lag loops end a jerk-limited approach
+# with a tracking lag of 20-35 um on the IWR, which decays with the closed loop's time constant
+# (about 0.1 s) plus a slower friction tail (3 um left after 0.8 s on the example line); a
+# machine lets the axes settle at the start of a cut before the cutter engages.
+DEFAULT_DWELL_S = 1.0
+
 @dataclass(frozen=True)
 class PlanSettings:
     """Planner settings (SI). ``None`` start/end use the description's home state."""
@@ -65,7 +71,18 @@ class PlanSettings:
     # deflection compensation (planner.compensation.CompensationSpec): None = the path's poses
     # are commanded as they are
     compensate: CompensationSpec | None = None
+    # s the tool stands still at the first path pose at the end of the approach move, the legs
+    # settling before the cut (the cutter engages at the first path sample); None = DEFAULT_DWELL
+    # with compensate (a machining plan), 0 without
+    dwell: float | None = None
     threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
+
+    @property
+    def dwell_s(self) -> float:
+        """The dwell before the cut [s] (``dwell``; None: DEFAULT_DWELL_S for a compensated plan)."""
+        if self.dwell is not None:
+            return float(self.dwell)
+        return DEFAULT_DWELL_S if self.compensate is not None else 0.0
 
     def resolution(self) -> ResolutionSettings:
         """The settings that change the model and the NLP (the warm planner's cache key)."""

@@ -890,6 +890,21 @@ def point_to_point(
     )
 
 
+def with_dwell(move: P2PTiming, seconds: float) -> P2PTiming:
+    """The move followed by ``seconds`` (rounded up to whole periods) at rest at its last
+    position (velocity and acceleration zero): a dwell, e.g. the axes settling before a cut.
+    A failed move or a zero dwell is returned as it is."""
+    n = int(math.ceil(float(seconds) / move.dt - 1e-9)) if seconds > 0 else 0
+    if not move.success or n == 0:
+        return move
+    K = len(move.t)
+    t = np.concatenate([move.t, move.t[-1] + move.dt * np.arange(1, n + 1)])
+    still = np.zeros((n, move.q.shape[1]))
+    return replace(move, t=t, q=np.vstack([move.q, np.repeat(move.q[-1:], n, axis=0)]),
+                   qd=np.vstack([move.qd, still]), qdd=np.vstack([move.qdd, still]), duration=float(t[-1]),
+                   message=f"{move.message}; dwell {n * move.dt:.3f} s at the end ({K} + {n} samples)")
+
+
 def _p2p_failure(message: str, dt: float, n: int, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray) -> P2PTiming:
     e, e2 = np.zeros(0), np.zeros((0, n))
     return P2PTiming(success=False, message=message, duration=float("nan"), dt=dt, t=e, q=e2,

@@ -421,7 +421,11 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     plant = iwr_plant(robot, dyn, payload=settings.payload)
     on_all = trajectory.is_kind(SegmentKind.PATH)
     # the cutter is in the work on the path segments only (from the first to the last path sample)
-    window = (float(trajectory.t[on_all][0]), float(trajectory.t[on_all][-1])) if on_all.any() else None
+    # (widened by 1e-6 of a period: the samples at the window's ends are taken as res.t = ref.t + T,
+    # which rounding may put a hair outside, leaving the first path sample without its force)
+    eps = 1e-6 * trajectory.dt
+    window = ((float(trajectory.t[on_all][0]) - eps, float(trajectory.t[on_all][-1]) + eps) if on_all.any()
+              else None)
     load = settings.load(window)
     ref, R4, p4 = hybrid_reference(robot, plant.model, trajectory)
     ctx = plant.context(settings.sim.period)

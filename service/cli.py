@@ -277,6 +277,9 @@ def plan(
                                           "'milling' (the mean cutting force of publication I's cutter) or "
                                           "'wrench:FX,FY,FZ,MX,MY,MZ' (a constant tool load in N and N m, global "
                                           "axes, force at the TCP)."),
+    dwell: float | None = typer.Option(None, "--dwell", help="Seconds the tool stands still at the first path "
+                                       "pose at the end of the approach move, the legs settling before the cut "
+                                       "(default 1 with --compensate, else 0)."),
     integrator: str = typer.Option("trapezoid", "--integrator", help="Integrator of the validation: trapezoid "
                                    "(default) or cvodes (the reference; see stiffplan simulate --help)."),
     substeps: int | None = typer.Option(None, "--substeps", help="Integration steps (trapezoid) or pressure "
@@ -310,7 +313,7 @@ def plan(
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
             controller=controller, disturbance=disturbance, compensate=compensate, integrator=integrator,
-            substeps=substeps,
+            substeps=substeps, dwell=dwell,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3))))
         from stiffness.indices import get_index

@@ -76,6 +76,8 @@ class PlanOptions(BaseModel):
     compensate: str | None = Field(None, description="deflection compensation (planner.compensation): 'milling' "
                                    "(the mean cutting force of publication I's cutter) or 'wrench:FX,FY,FZ,MX,MY,MZ' "
                                    "(a constant tool load, N and N m, global axes, force at the TCP)")
+    dwell: float | None = Field(None, ge=0, le=60, description="s the tool stands still at the first path pose "
+                                "before the cut (end of the approach move); default 1 s with compensate, else 0")
     integrator: Literal["trapezoid", "cvodes"] = Field("trapezoid", description="integrator of the validation "
                                                        "(dynamics.simulate.SimSettings)")
     substeps: int | None = Field(None, ge=1, le=1024, description="integration steps (trapezoid) or pressure "
@@ -302,6 +304,7 @@ _NEEDS = (("controller", "validate_plan", True, "it chooses the controller of th
           ("substeps", "validate_plan", True, "it sets the closed-loop validation's integration steps"),
           ("start", "approach", True, "it is where the approach move starts"),
           ("end", "approach", True, "it is where the retreat move ends"),
+          ("dwell", "approach", True, "it ends the approach move"),
           ("max_loss", "smoothing", True, "it bounds the smoothing's index loss"))
 
 
@@ -371,7 +374,7 @@ def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = 
                         anchor_restarts=options.anchor_restarts,
                         start=joint_state(options.start, option_label("start", style), robot),
                         end=joint_state(options.end, option_label("end", style), robot),
-                        locked=locked, approach=options.approach,
+                        locked=locked, approach=options.approach, dwell=options.dwell,
                         compensate=None if options.compensate is None else CompensationSpec.parse(
                             options.compensate, option_label("compensate", style)))
 

@@ -9,7 +9,8 @@ import pytest
 
 from dynamics.control.base import MEAS_N, REF_N
 from dynamics.control.gains import kp_desired, velocity_gain
-from dynamics.control.linear import LinearLegController
+from dynamics.control.gains import steady_command
+from dynamics.control.linear import LinearLegController, phase_lag_controller
 from dynamics.control.model_based import ModelBasedController
 from dynamics.control.registry import make_controller
 from dynamics.description import load_robot
@@ -164,7 +165,7 @@ def test_feedforward_rejection_of_milling_vibration():
 
 def test_modal_decoupling_settles_faster_than_per_leg_phase_lag():
     """Seed 000 Eq. 10-18 generalised: tuning each oil-column mode to its own frequency lets the
-    stiff modes run faster than the per-leg design, which must respect the lowest mode (Eq. 14);
+    stiff modes run faster than the per-leg design (both with seed 000's velocity feedforward), which must respect the lowest mode (Eq. 14);
     on a 0.1 mm ramp of one leg the decoupled loop has less than half the integrated absolute
     error and a smaller residual error (the seal friction leaves a few micrometres in both)."""
     robot, plant, ref0, R4, p4 = _held_pose_case(200)
@@ -177,7 +178,10 @@ def test_modal_decoupling_settles_faster_than_per_leg_phase_lag():
     ctx = plant.context(0.002)
     err = {}
     for name in ("phase-lag", "decoupled"):
-        res = simulate(plant, make_controller(name, ctx, ref.packed()[:, 0]), ref, settings=S)
+        # the per-leg design of seed 000 with its own velocity feedforward (as the decoupled loop's)
+        c = (phase_lag_controller(ctx, ref.packed()[:, 0], load_ff=False) if name == "phase-lag"
+             else make_controller(name, ctx, ref.packed()[:, 0]))
+        res = simulate(plant, c, ref, settings=S)
         assert res.success
         e = res.leg_error
         err[name] = (np.sum(np.abs(e)) * 0.002, np.abs(e[-1]).max())
@@ -318,3 +322,29 @@ def test_pd_velocity_gain_drives_a_saturated_oscillation_on_a_10_mm_s_move():
     assert np.mean(np.abs(res.u_raw[125:]) >= 1.0) > 0.5
     res0 = simulate(plant, pd_controller(kv=0.0), ref, settings=S)
     assert np.abs(res0.u_raw).max() < 0.2
+
+
+def test_load_feedforward_removes_the_steady_error_of_the_leaking_valve():
+    """A phase-lag P loop holding the platform at rest with seed 000's velocity feedforward settles
+    where KP e supplies the holding command of the leaking valve: e = s_hold(F) / KP, s_hold from
+    control.gains.steady_command at the leg's static load F = G* (seed 001 Eq. 5c); the load
+    feedforward (control.linear ``load_ff``) supplies s_hold itself and leaves a small fraction."""
+    from dynamics.mechanics.stewart_dynamics import leg_space_terms
+    from dynamics.control.base import reference_view
+    robot, plant, ref, R4, p4 = _held_pose_case(1000)
+    ctx = plant.context(0.002)
+    r0 = ref.packed()[:, 0]
+    rv = reference_view(ca.DM(r0))
+    G = np.asarray(leg_space_terms(plant.model, rv.R, rv.p, ca.DM.zeros(6), rv.g)[2]).ravel()
+    s_hold = steady_command(plant.cylinder, plant.valve, plant.supply, np.zeros(6), G)
+    err = {}
+    for ff in (False, True):
+        c = phase_lag_controller(ctx, r0, load_ff=ff)
+        res = simulate(plant, c, ref, settings=S)
+        assert res.success
+        err[ff] = res.leg_error[-50:].mean(axis=0)
+    kp = np.where(s_hold >= 0, c.kp_out, c.kp_in)
+    predicted = s_hold / kp
+    assert np.abs(predicted).max() > 2e-6  # a steady error worth removing
+    np.testing.assert_allclose(err[False], predicted, rtol=0.3, atol=0.3e-6)
+    assert np.abs(err[True]).max() < 0.2 * np.abs(predicted).max()

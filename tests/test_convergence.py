@@ -204,13 +204,15 @@ def test_cavitation_below_vapour_pressure_between_samples_is_caught(robot):
     that the vapour pressure lies between the lowest sampled chamber pressure and the lowest
     step's, it is caught, although no 2 ms sample is below; the step minimum agrees with a CVODES
     run's pressures at 16 points per period."""
-    from dynamics.control.registry import make_controller
+    from dynamics.control.linear import phase_lag_controller
     from dynamics.hybrid_plant import hybrid_reference
     from dynamics.simulate import simulate
     plant = iwr_plant(robot, load_platform_dynamics("iwr"))
     tr = leg_move(robot, K=150, dl=0.02, dur=0.15)
     ref, _, _ = hybrid_reference(robot, plant.model, tr)
-    ctrl = make_controller("phase-lag", plant.context(T), ref.packed()[:, 0])
+    # seed 000's phase-lag with its velocity feedforward: its pressures dip between the samples
+    # (the load feedforward's force-rate term leaves a dip of only tens of Pa)
+    ctrl = phase_lag_controller(plant.context(T), ref.packed()[:, 0], load_ff=False)
     res = simulate(plant, ctrl, ref, settings=SimSettings())
     sampled = np.hstack([res.p1, res.p2])
     step_min = res.p_step_min

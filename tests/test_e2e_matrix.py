@@ -76,6 +76,21 @@ def _settings(meta: dict) -> dict:
     return meta["settings"]
 
 
+def _dwell_samples(csv_path: Path) -> int:
+    """Samples at the end of the approach move whose joint positions equal the first path
+    sample's (the dwell before the cut)."""
+    import csv
+    with open(csv_path) as fh:
+        rows = list(csv.reader(fh))
+    head, body = rows[0], rows[1:]
+    seg, cols = head.index("segment"), [i for i, h in enumerate(head) if h in ("l2_m", "a3_rad", "leg1_m")]
+    first = next(k for k, r in enumerate(body) if float(r[seg]) == 1)
+    n = 0
+    while n < first and all(body[first - 1 - n][i] == body[first][i] for i in cols):
+        n += 1
+    return n
+
+
 PLAN_ROWS = [
     ("default", [], lambda m, c, o: [k for k in m["segment_kinds"]] == ["approach", "path", "retreat"]),
     ("no-approach", ["--no-approach"], lambda m, c, o: m["segment_kinds"] == ["path"]),
@@ -102,6 +117,7 @@ PLAN_ROWS = [
      and 0 <= m["path_fidelity"]["max_deviation_m"] <= 5e-6 and "path: the tool keeps within" in o),
     ("compensate-milling", ["--compensate", "milling"], lambda m, c, o: m["compensation"]["model"]["kind"] == "milling"
      and 10 < m["compensation"]["offset_mean_um"] < 40 and "deflection compensation (milling)" in o),
+    ("dwell", ["--dwell", "0.5"], lambda m, c, o: _settings(m)["dwell"] == 0.5 and _dwell_samples(c) >= 250),
     ("compensate-wrench", ["--compensate", "wrench:0,0,-500,0,0,0"],
      lambda m, c, o: m["compensation"]["model"]["wrench"] == [0, 0, -500, 0, 0, 0]
      and m["compensation"]["success"] and m["compensation"]["offset_max_um"] > 0),

@@ -30,6 +30,14 @@ Sources of the force:
 - ``source="measured"``: the sampled force sensor signal, its rate from the last two samples
   (no prediction: a delay of about one period plus the valve lag).
 ``gain`` scales the whole compensation (1.1 = a 10 % model error).
+Holding term (a base controller with a load feedforward, control.linear ``load_ff``): the rate
+command above only moves the pressures; at steady state a leaking critically centred valve
+needs a spool offset that depends on the load it holds (control.gains.steady_command), so a
+steady tool load left to the loop costs a steady error s_hold / KP (4 um of the legs' mean
+error under the example's milling). The controller adds the change of that holding command,
+    s(l'_d, F_d + dF) - s(l'_d, F_d),
+F_d the base's load force of the reference motion, dF = -J^-T w the legs' share of the tool
+wrench (its period average over the next period, or the sampled force sensor signal).
 """
 from __future__ import annotations
 
@@ -110,8 +118,16 @@ class ForceRejection(Controller):
             w1 = self._averaged(ctx, r.R, t0 + d)
             w2 = self._averaged(ctx, r.R, t0 + T + d)
             w_rate = (w2 - w1) / T
+            w_hold = 0.5 * (w1 + w2)
         else:
             w_rate = (m.w_tool - z[nb:nb + 6]) / T
+            w_hold = m.w_tool
         dF_rate = -ca.solve(J.T, w_rate) * self.gain
         u = u + _leg_force_rate_command(ctx, m, dF_rate, m.l)
+        if getattr(self.base, "load_ff", False):
+            from dynamics.control.gains import steady_command
+            F_d = self.base.load_force(ctx, r)
+            dF = -ca.solve(J.T, w_hold) * self.gain
+            u = u + (steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld, F_d + dF)
+                     - steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld, F_d))
         return u, ca.vertcat(zb, m.w_tool)

@@ -14,6 +14,28 @@
   sampled at 2 ms, go unstable (a saturated 149 Hz oscillation on the approach).
 Gains follow the direction of motion as seed 000's Table 2 (KP_p extending, KP_n retracting):
 extending and retracting velocity gains differ for a differential cylinder.
+
+Load feedforward (``load_ff``, on in ``p_controller`` and ``phase_lag_controller``): seed 000's
+velocity feedforward l'_d / K_qa has no term that holds a load at rest. A critically centred
+valve with null leakage (the IWR's) holds p1 = p2 ~ (ps + pt) / 2 at null, i.e. the force
+(A1 - A2)(ps + pt) / 2, not the leg's load; the load then takes a steady spool offset s_hold,
+which a P or phase-lag loop (no integrator) supplies only from a steady error e = s_hold / KP
+(7.4 um mean tool error in z on the example line without any tool load). With ``load_ff`` the
+feedforward is instead
+    u_ff = s(l'_d + d l''_d, F_d) + u_rate(F_d'),
+    F_d = M* l''_d + V* + G*   (seed 001 Eq. 4, 24, on the controller's model at the
+                                reference pose and twist, no tool load),
+s = control.gains.steady_command (seed 001 Eq. 20-25 with the valve's real edges: it carries
+the leakage-holding offset and equals l'_d / K_qa(F_d) without leakage), and u_rate the command
+that changes the leg forces at the rate F_d' through the oil columns at rest (thesis Eq. 78-80's
+hydraulic part, control.force_rejection), F_d' the backward difference of F_d over one period.
+d the lead of the hold and the spool lag (``ff_lead``). The second term supplies the
+compressibility flow the inertial and gravity load changes need
+(the pressures lag the acceleration of a stop without it). The seal friction F_fr(l'_d) of the
+model-based controller's Eq. 24 is left to the loop: the smoothed law is steep at the slow,
+reversing leg speeds of a cut (tanh width, Stribeck branch), and fed forward it excited the
+legs' stick-slip (a 10 mm leg move: the tool error then moved 4 % with the integration step
+instead of < 0.1 %, tests/test_convergence.py).
 """
 from __future__ import annotations
 
@@ -25,9 +47,11 @@ import numpy as np
 from scipy.linalg import eigh
 
 from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
+from dynamics.control.force_rejection import _leg_force_rate_command
 from dynamics.control.gains import (acceleration_gain_sampled, hydraulic_stiffness, kp_rule_of_thumb,
-                                    phase_lag_design, pole_damping, sampled_mode_poles, velocity_gain)
-from dynamics.mechanics.stewart_dynamics import leg_space_terms
+                                    phase_lag_design, pole_damping, sampled_mode_poles, steady_command,
+                                    velocity_gain)
+from dynamics.mechanics.stewart_dynamics import inverse_dynamics_legs, leg_space_terms
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -85,8 +109,9 @@ class LinearLegController(Controller):
     """
 
     def __init__(self, name: str, kp_out: ArrayLike, kp_in: ArrayLike, tau: float, kff_out: ArrayLike,
-                 kff_in: ArrayLike, ka: ArrayLike | None = None):
+                 kff_in: ArrayLike, ka: ArrayLike | None = None, load_ff: bool = False):
         self.name = name
+        self.load_ff = bool(load_ff)
         self.kp_out = np.broadcast_to(np.asarray(kp_out, float), (6,)).copy()
         self.kp_in = np.broadcast_to(np.asarray(kp_in, float), (6,)).copy()
         self.tau = float(tau)
@@ -96,12 +121,32 @@ class LinearLegController(Controller):
         self.ka = np.diag(np.broadcast_to(ka, (6,))) if ka.ndim < 2 else ka.reshape(6, 6).copy()
 
     def n_state(self) -> int:
-        return 18  # phase-lag filter output (6), previous sampled leg velocity (6), previous reference velocity (6)
+        # phase-lag filter output (6), previous sampled leg velocity (6), previous reference velocity (6),
+        # previous F_d (6, load_ff)
+        return 24 if self.load_ff else 18
 
     def initial_state(self, ctx: ControlContext, ref0: np.ndarray, meas0: np.ndarray) -> np.ndarray:
         m = measurement_view(np.asarray(meas0, float))
         r = reference_view(np.asarray(ref0, float))
-        return np.concatenate([np.zeros(6), np.asarray(m.ld, float), np.asarray(r.ld, float)])
+        z = [np.zeros(6), np.asarray(m.ld, float), np.asarray(r.ld, float)]
+        if self.load_ff:
+            z.append(np.asarray(ca.evalf(self.load_force(ctx, reference_view(ca.DM(np.asarray(ref0, float)))))).ravel())
+        return np.concatenate(z)
+
+    @staticmethod
+    def ff_lead(ctx: ControlContext) -> float:
+        """Lead d [s] of the load feedforward's velocity, l'_d(t + d) ~ l'_d + d l''_d: the half
+        period of the zero-order hold (the command held over [t_k, t_k + T] must move the leg at
+        the period's mean reference velocity) plus the spool's low-frequency group delay
+        2 zeta_v / omega_v (control.force_rejection uses the same). 3.2 ms on the IWR."""
+        v = ctx.valve
+        return 0.5 * ctx.period + 2.0 * v.spool_damping / v.omega
+
+    @staticmethod
+    def load_force(ctx: ControlContext, r) -> Expr:
+        """F_d (6,) [N]: the leg forces of the reference motion without tool load and without the
+        seal friction (module doc)."""
+        return inverse_dynamics_legs(ctx.model, r.R, r.p, r.xd, r.xdd, r.g, ca.DM.zeros(6))
 
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
@@ -112,42 +157,52 @@ class LinearLegController(Controller):
             y = a * z[0:6] + (1.0 - a) * kp * e
         else:
             y = kp * e
-        ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))
+        if self.load_ff:
+            F = self.load_force(ctx, r)
+            ff = steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld + self.ff_lead(ctx) * r.ldd, F)
+            ff = ff + _leg_force_rate_command(ctx, m, (F - z[18:24]) / ctx.period, m.l)
+        else:
+            ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))
         u = y + ff
         if np.any(self.ka):
             acc_err = ((m.ld - z[6:12]) - (r.ld - z[12:18])) / ctx.period
             u = u - ca.DM(self.ka) @ acc_err
-        return u, ca.vertcat(y, m.ld, r.ld)
+        z_next = ca.vertcat(y, m.ld, r.ld, F) if self.load_ff else ca.vertcat(y, m.ld, r.ld)
+        return u, z_next
 
 
 def p_controller(ctx: ControlContext, ref0: np.ndarray, kp: ArrayLike | None = None,
-                 damping: float = 0.05) -> LinearLegController:
-    """P + velocity feedforward; default KP by seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
+                 damping: float = 0.05, load_ff: bool = True) -> LinearLegController:
+    """P + velocity feedforward (the load feedforward with ``load_ff``, module doc); default KP by
+    seed 000's rule of thumb 2 delta_n omega_n / (3 K_qa)."""
     est = estimate_leg_plant(ctx, ref0, damping)
     if kp is None:
         kp_out = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_out)
         kp_in = kp_rule_of_thumb(est.damping, est.omega_n[0], est.k_qa_in)
     else:
         kp_out = kp_in = kp
-    return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
+    return LinearLegController("p", kp_out, kp_in, 0.0, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in, load_ff=load_ff)
 
 
 def phase_lag_controller(ctx: ControlContext, ref0: np.ndarray, omega_min: float | None = None, damping: float = 0.05,
-                         acc_feedback: bool = False, damping_target: float = 0.5) -> LinearLegController:
+                         acc_feedback: bool = False, damping_target: float = 0.5,
+                         load_ff: bool = True) -> LinearLegController:
     """Phase-lag P (seed 000 Eq. 14: tau = 2 / omega_n,min, KP = 1 / (5 K_qa tau)) + velocity
-    feedforward; with ``acc_feedback`` also the modal acceleration feedback (module doc,
-    ``acc_fb_design``) and the loop gain raised by delta / delta_n of the lowest mode, as seed
-    000's "position loop gain is increased" (ASSUMPTION: in proportion to the damping gained,
-    capped at 2 as the seed's "increased twice")."""
+    feedforward (the load feedforward with ``load_ff``, module doc); with ``acc_feedback`` also the
+    modal acceleration feedback (module doc, ``acc_fb_design``) and the loop gain raised by
+    delta / delta_n of the lowest mode, as seed 000's "position loop gain is increased"
+    (ASSUMPTION: in proportion to the damping gained, capped at 2 as the seed's "increased
+    twice")."""
     est = estimate_leg_plant(ctx, ref0, damping)
     wmin = float(np.min(est.omega_n)) if omega_min is None else float(omega_min)
     kp_out, tau = phase_lag_design(wmin, est.k_qa_out)
     kp_in, _ = phase_lag_design(wmin, est.k_qa_in)
     if not acc_feedback:
-        return LinearLegController("phase-lag", kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in)
+        return LinearLegController("phase-lag", kp_out, kp_in, tau, 1.0 / est.k_qa_out, 1.0 / est.k_qa_in,
+                                   load_ff=load_ff)
     d = acc_fb_design(ctx, est, tau, damping_target)
     return LinearLegController("acc-fb", kp_out * d.kp_factor, kp_in * d.kp_factor, tau, 1.0 / est.k_qa_out,
-                               1.0 / est.k_qa_in, d.ka_matrix)
+                               1.0 / est.k_qa_in, d.ka_matrix, load_ff=load_ff)
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,7 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     at each corner. ``feed`` [m/s] overrides the path's feed (the plan lowers it when the tool
     speed from forward kinematics, which follows the joint spline between waypoints, exceeds the
     path speed)."""
-    from planner.timing import concatenate, point_to_point
+    from planner.timing import concatenate, point_to_point, with_dwell
     t0 = time.perf_counter()
     robot, s, wp = problem.robot, problem.settings, problem.path
     Q = np.hstack([sm.q, sm.legs])  # (N, n + 6)
@@ -81,7 +81,7 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     # (pad_rows, concatenate into_padding) instead of being copied there
     approach = retreat = None
     if s.approach and start is not None:
-        approach = point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt)
+        approach = with_dwell(point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt), s.dwell_s)
     if s.approach and end is not None:
         retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
     pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))

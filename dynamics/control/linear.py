@@ -22,20 +22,23 @@ valve with null leakage (the IWR's) holds p1 = p2 ~ (ps + pt) / 2 at null, i.e. 
 which a P or phase-lag loop (no integrator) supplies only from a steady error e = s_hold / KP
 (7.4 um mean tool error in z on the example line without any tool load). With ``load_ff`` the
 feedforward is instead
-    u_ff = s(l'_d + d l''_d, F_d) + u_rate(F_d'),
+    u_ff = s(l'_d, F_d) + u_rate(F_d'),
     F_d = M* l''_d + V* + G*   (seed 001 Eq. 4, 24, on the controller's model at the
                                 reference pose and twist, no tool load),
 s = control.gains.steady_command (seed 001 Eq. 20-25 with the valve's real edges: it carries
 the leakage-holding offset and equals l'_d / K_qa(F_d) without leakage), and u_rate the command
 that changes the leg forces at the rate F_d' through the oil columns at rest (thesis Eq. 78-80's
 hydraulic part, control.force_rejection), F_d' the backward difference of F_d over one period.
-d the lead of the hold and the spool lag (``ff_lead``). The second term supplies the
-compressibility flow the inertial and gravity load changes need
+The second term supplies the compressibility flow the inertial and gravity load changes need
 (the pressures lag the acceleration of a stop without it). The seal friction F_fr(l'_d) of the
 model-based controller's Eq. 24 is left to the loop: the smoothed law is steep at the slow,
 reversing leg speeds of a cut (tanh width, Stribeck branch), and fed forward it excited the
 legs' stick-slip (a 10 mm leg move: the tool error then moved 4 % with the integration step
 instead of < 0.1 %, tests/test_convergence.py).
+No lead of the velocity term for the spool lag and the hold (l'_d + d l''_d, d = T/2 +
+2 zeta_v / omega_v = 3.2 ms): it cut the lag of the example's path end by 3 um, but the leg
+move of tests/test_convergence.py then had its largest tool error in the stick-slip ripple,
+which moved 5 % with the integration step.
 """
 from __future__ import annotations
 
@@ -134,15 +137,6 @@ class LinearLegController(Controller):
         return np.concatenate(z)
 
     @staticmethod
-    def ff_lead(ctx: ControlContext) -> float:
-        """Lead d [s] of the load feedforward's velocity, l'_d(t + d) ~ l'_d + d l''_d: the half
-        period of the zero-order hold (the command held over [t_k, t_k + T] must move the leg at
-        the period's mean reference velocity) plus the spool's low-frequency group delay
-        2 zeta_v / omega_v (control.force_rejection uses the same). 3.2 ms on the IWR."""
-        v = ctx.valve
-        return 0.5 * ctx.period + 2.0 * v.spool_damping / v.omega
-
-    @staticmethod
     def load_force(ctx: ControlContext, r) -> Expr:
         """F_d (6,) [N]: the leg forces of the reference motion without tool load and without the
         seal friction (module doc)."""
@@ -159,7 +153,7 @@ class LinearLegController(Controller):
             y = kp * e
         if self.load_ff:
             F = self.load_force(ctx, r)
-            ff = steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld + self.ff_lead(ctx) * r.ldd, F)
+            ff = steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld, F)
             ff = ff + _leg_force_rate_command(ctx, m, (F - z[18:24]) / ctx.period, m.l)
         else:
             ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))

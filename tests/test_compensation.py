@@ -232,3 +232,26 @@ def test_pieces_refuse_the_compensation(robot):
     done = lambda status, message, **st: plan_mod._result(problem, planner, 0, 0.0, status, message, **st)  # noqa: E731
     res = plan_mod._plan_relocated(planner, problem, None, None, None, done)
     assert res.status is PlanStatus.UNREACHABLE and not res.success and "carriage pieces" in res.message
+
+
+def test_dwell_holds_the_first_path_pose_before_the_cut():
+    """planner.timing.with_dwell: the move, then ceil(D / dt) samples at rest at its last position;
+    a compensated plan gets the default dwell (PlanSettings.dwell_s), a plain one none."""
+    from planner.settings import DEFAULT_DWELL_S
+    from planner.timing import point_to_point, with_dwell
+    mv = point_to_point([0.0, 0.0], [0.01, -0.02], [0.1, 0.1], [1.0, 1.0], [10.0, 10.0], dt=0.002)
+    dw = with_dwell(mv, 0.101)
+    n = len(dw.t) - len(mv.t)
+    assert n == 51 and dw.duration == pytest.approx(mv.duration + 0.102)
+    np.testing.assert_array_equal(dw.q[len(mv.t):], np.repeat(mv.q[-1:], n, axis=0))
+    assert not dw.qd[len(mv.t):].any() and not dw.qdd[len(mv.t):].any()
+    np.testing.assert_allclose(np.diff(dw.t), 0.002, atol=1e-12)
+    assert with_dwell(mv, 0.0) is mv
+    assert PlanSettings(compensate=CompensationSpec()).dwell_s == DEFAULT_DWELL_S > 0
+    assert PlanSettings().dwell_s == 0.0 and PlanSettings(dwell=0.3).dwell_s == 0.3
+
+
+def test_dwell_without_approach_is_refused():
+    r = CliRunner().invoke(app, ["plan", "examples/paths/thesis_line.csv", "--no-approach", "--dwell", "1",
+                                 "--out", "/nonexistent/x.csv"])
+    assert r.exit_code == 2 and "--dwell" in r.output and "Traceback" not in r.output

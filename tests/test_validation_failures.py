@@ -224,7 +224,9 @@ def test_leg_end_stop_contact_fails(planned):
     k = int(np.argmax(rep.sim.legs[:, 4] < robot.stewart.leg.length_min))
     assert stop[0].time_s == pytest.approx(float(rep.t[k]))
     t_cmd = float(tr.t[np.argmax(q[:, 8] < robot.stewart.leg.length_min)])  # the command passes the stop
-    assert t_cmd <= stop[0].time_s < t_cmd + 0.5, (t_cmd, stop[0].time_s)
+    # within one control period of the command or after it (the load feedforward tracks the
+    # command to within a sample: the leg may pass the stop in the period before the command's sample)
+    assert t_cmd - tr.dt - 1e-9 <= stop[0].time_s < t_cmd + 0.5, (t_cmd, stop[0].time_s)
 
 
 def test_servo_axis_closed_forms():

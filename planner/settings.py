@@ -15,6 +15,13 @@ from stiffness.indices import DEFAULT_TOOL_LOAD
 # (about 0.1 s) plus a slower friction tail (3 um left after 0.8 s on the example line); a
 # machine lets the axes settle at the start of a cut before the cutter engages.
 DEFAULT_DWELL_S = 1.0
+# ASSUMPTION: a cut reaches and leaves its feed in 1.5 s (the tool's jerk along the path limited to
+# 4 feed / 1.5^2, 3.6 mm/s^3 at the example's 2 mm/s). The joints' own limits stop the example line
+# within 80 ms; such a stop rings the lightly damped 40 Hz oil-column mode of the platform and the
+# legs overshoot their stop by 5-8 um (a velocity step of 1 mm/s over omega_n), which with the
+# tooth-frequency ripple took the tool 20 um off the path. Over 1.5 s: 9.2 um at the end, of which
+# 5.5 um the ripple (on the full line; 0.4 s: 11.6 um, 0.9 s: 9.7 um).
+DEFAULT_CUT_RAMP_S = 1.5
 
 @dataclass(frozen=True)
 class PlanSettings:
@@ -75,6 +82,10 @@ class PlanSettings:
     # settling before the cut (the cutter engages at the first path sample); None = DEFAULT_DWELL
     # with compensate (a machining plan), 0 without
     dwell: float | None = None
+    # s the tool takes at least to reach its feed at the path's start and to stop from it at the
+    # end (the path's jerk limited to 4 feed / ramp^2); None = DEFAULT_CUT_RAMP_S with compensate
+    # (a machining plan), 0 without (the joints' limits alone)
+    cut_ramp: float | None = None
     threads: int = 1  # 2: sweep the two directions from the anchor in parallel threads
 
     @property
@@ -83,6 +94,21 @@ class PlanSettings:
         if self.dwell is not None:
             return float(self.dwell)
         return DEFAULT_DWELL_S if self.compensate is not None else 0.0
+
+    @property
+    def cut_ramp_s(self) -> float:
+        """The cut's start and stop ramp [s] (``cut_ramp``; None: DEFAULT_CUT_RAMP_S for a
+        compensated plan, else 0)."""
+        if self.cut_ramp is not None:
+            return float(self.cut_ramp)
+        return DEFAULT_CUT_RAMP_S if self.compensate is not None else 0.0
+
+    def path_jerk_max(self, feed: float) -> float:
+        """The tool's jerk limit along the path [m/s^3]: an S-curve from rest to ``feed`` [m/s] at
+        that jerk without an acceleration plateau takes 2 sqrt(feed / J), so J = 4 feed / ramp^2
+        gives the ramp (``cut_ramp_s``); inf without a ramp."""
+        r = self.cut_ramp_s
+        return 4.0 * float(feed) / (r * r) if r > 0 else float("inf")
 
     def resolution(self) -> ResolutionSettings:
         """The settings that change the model and the NLP (the warm planner's cache key)."""

@@ -369,6 +369,7 @@ def time_parameterise_path(
     min_grid_points: int = 200,
     j_max: ArrayLike | None = None,
     pad_rows: tuple[int, int] = (0, 0),
+    path_jerk_max: float = math.inf,
 ) -> PathTiming:
     """Time-optimal rest-to-rest timing of the joint path q(s) with toppra, sampled at dt;
     with ``j_max`` a jerk-limited timing instead (see Notes).
@@ -401,6 +402,8 @@ def time_parameterise_path(
         zero at both ends, so that the seams with Ruckig moves are jerk-bounded too. Checked on
         the sampled output with planner.verify (third differences padded with rest,
         |jerk| <= j_max (1+1e-3)), retried with shrunk limits like the toppra path.
+    path_jerk_max : [m/s^3] a limit on the jerk of the path coordinate s (jerk-limited method
+        only; default inf): the tool's own jerk limit along the path.
     pad_rows : (before, after) >= 0, jerk-limited method only: the sampled q, qd, qdd are then views
         into (before + K + after, n) arrays, whose free rows :func:`concatenate` (into_padding) fills
         with the moves to and from the path instead of copying the path into new arrays.
@@ -446,7 +449,8 @@ def time_parameterise_path(
     if j_max is not None:
         j_max = _limits(j_max, "j_max", n, allow_inf=True)
         grid = _initial_grid(s, grid_points, min_grid_points)
-        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink, pad)
+        return _jerk_limited_path(s, q, v_max, a_max, j_max, feed, dt, grid, bc_type, max_tries, shrink, pad,
+                                  path_jerk_max)
 
     import toppra  # here, not at the top: it imports matplotlib.pyplot (~0.6 s), which the S-curve timing never needs
 
@@ -678,9 +682,11 @@ def _sample_scurves(profiles: Sequence[Profile], durations: np.ndarray,
 
 def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, j_max: np.ndarray,
                        feed: float, dt: float, grid: np.ndarray, bc_type: str, max_tries: int,
-                       shrink: float, pad: tuple[int, int] = (0, 0)) -> PathTiming:
+                       shrink: float, pad: tuple[int, int] = (0, 0), path_jerk_max: float = math.inf) -> PathTiming:
     """Jerk-limited timing of q(s) (time_parameterise_path Notes), checked by planner.verify;
-    the sampled q, qd, qdd are rows pad[0]: pad[0] + K of (pad[0] + K + pad[1], n) arrays."""
+    the sampled q, qd, qdd are rows pad[0]: pad[0] + K of (pad[0] + K + pad[1], n) arrays.
+    ``path_jerk_max`` [m/s^3] caps the path coordinate's jerk J of every piece as well (the tool's
+    jerk along the path: gentler starts and stops of a cut)."""
     import ruckig
     from scipy.interpolate import CubicSpline
 
@@ -699,6 +705,7 @@ def _jerk_limited_path(s: np.ndarray, q: np.ndarray, v_max: np.ndarray, a_max: n
                                                                 (j_max, "jerk")))
         f_used = feed * scale_f
         ranges, V, A, J = _pieces(bounds, v_used, a_used, j_used, f_used)
+        J = np.minimum(J, path_jerk_max)
         knots = np.array([grid[a] for a, _ in ranges] + [grid[-1]])
         u = _junction_speeds(np.diff(knots), V, A, J)
         try:

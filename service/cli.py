@@ -280,6 +280,10 @@ def plan(
     dwell: float | None = typer.Option(None, "--dwell", help="Seconds the tool stands still at the first path "
                                        "pose at the end of the approach move, the legs settling before the cut "
                                        "(default 1 with --compensate, else 0)."),
+    cut_ramp: float | None = typer.Option(None, "--cut-ramp", help="Seconds the tool takes at least to reach "
+                                          "its feed at the path's start and to stop at its end (the path's jerk "
+                                          "limited to 4 feed / S^2; default 1.5 with --compensate, else 0: the "
+                                          "joints' limits alone)."),
     integrator: str = typer.Option("trapezoid", "--integrator", help="Integrator of the validation: trapezoid "
                                    "(default) or cvodes (the reference; see stiffplan simulate --help)."),
     substeps: int | None = typer.Option(None, "--substeps", help="Integration steps (trapezoid) or pressure "
@@ -313,7 +317,7 @@ def plan(
             angle_unit=angle_unit, start=_state_values(start, "--start", rb), end=_state_values(end, "--end", rb),
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
             controller=controller, disturbance=disturbance, compensate=compensate, integrator=integrator,
-            substeps=substeps, dwell=dwell,
+            substeps=substeps, dwell=dwell, cut_ramp=cut_ramp,
             orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3))))
         from stiffness.indices import get_index

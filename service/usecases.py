@@ -78,6 +78,9 @@ class PlanOptions(BaseModel):
                                    "(a constant tool load, N and N m, global axes, force at the TCP)")
     dwell: float | None = Field(None, ge=0, le=60, description="s the tool stands still at the first path pose "
                                 "before the cut (end of the approach move); default 1 s with compensate, else 0")
+    cut_ramp: float | None = Field(None, ge=0, le=60, description="s the tool takes at least to reach its feed at "
+                                   "the path's start and to stop at its end; default 1.5 s with compensate, else 0 "
+                                   "(the joints' limits alone)")
     integrator: Literal["trapezoid", "cvodes"] = Field("trapezoid", description="integrator of the validation "
                                                        "(dynamics.simulate.SimSettings)")
     substeps: int | None = Field(None, ge=1, le=1024, description="integration steps (trapezoid) or pressure "
@@ -374,7 +377,7 @@ def plan_settings(options: PlanOptions, robot: RobotDescription, style: Style = 
                         anchor_restarts=options.anchor_restarts,
                         start=joint_state(options.start, option_label("start", style), robot),
                         end=joint_state(options.end, option_label("end", style), robot),
-                        locked=locked, approach=options.approach, dwell=options.dwell,
+                        locked=locked, approach=options.approach, dwell=options.dwell, cut_ramp=options.cut_ramp,
                         compensate=None if options.compensate is None else CompensationSpec.parse(
                             options.compensate, option_label("compensate", style)))
 

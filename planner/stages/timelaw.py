@@ -47,14 +47,14 @@ def stretches(problem: PlanProblem) -> tuple[tuple[int, int], ...]:
 
 def time_stretches(sigma: np.ndarray, Q: np.ndarray, ranges: tuple[tuple[int, int], ...], vmax: np.ndarray,
                    amax: np.ndarray, jmax: np.ndarray | None, feed: float, dt: float,
-                   pad: tuple[int, int] = (0, 0)) -> list:
+                   pad: tuple[int, int] = (0, 0), path_jerk_max: float = float("inf")) -> list:
     """planner.timing.PathTiming of each stretch of the joint path Q (N, m) over sigma (N,), in order;
     the list stops at the first that fails. ``pad`` as time_parameterise_path's pad_rows (one stretch)."""
     from planner.timing import time_parameterise_path
     out = []
     for a, b in ranges:
         pt = time_parameterise_path(sigma[a:b], Q[a:b], vmax, amax, feed, dt=dt, j_max=jmax,
-                                    pad_rows=pad if len(ranges) == 1 else (0, 0))
+                                    pad_rows=pad if len(ranges) == 1 else (0, 0), path_jerk_max=path_jerk_max)
         out.append(pt)
         if not pt.success:
             break
@@ -86,7 +86,8 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
         retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
     pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))
     ranges = stretches(problem)
-    parts = time_stretches(sigma, Q, ranges, vmax, amax, jmax if s.jerk_limit else None, feed, s.dt, pad)
+    parts = time_stretches(sigma, Q, ranges, vmax, amax, jmax if s.jerk_limit else None, feed, s.dt, pad,
+                           s.path_jerk_max(feed))
     pt = parts[0]
     if not parts[-1].success:
         a, b = ranges[len(parts) - 1]

@@ -91,6 +91,14 @@ def _dwell_samples(csv_path: Path) -> int:
     return n
 
 
+def _ramp_s(csv_path: Path) -> float:
+    """Time [s] from the path's start until the tool first reaches 99 % of its top path speed."""
+    r = np.genfromtxt(csv_path, delimiter=",", names=True)
+    on = r["segment"] == 1
+    t, v = r["t_s"][on], r["tool_speed_m_s"][on]
+    return float(t[np.argmax(v >= 0.99 * v.max())] - t[0])
+
+
 PLAN_ROWS = [
     ("default", [], lambda m, c, o: [k for k in m["segment_kinds"]] == ["approach", "path", "retreat"]),
     ("no-approach", ["--no-approach"], lambda m, c, o: m["segment_kinds"] == ["path"]),
@@ -118,6 +126,7 @@ PLAN_ROWS = [
     ("compensate-milling", ["--compensate", "milling"], lambda m, c, o: m["compensation"]["model"]["kind"] == "milling"
      and 10 < m["compensation"]["offset_mean_um"] < 40 and "deflection compensation (milling)" in o),
     ("dwell", ["--dwell", "0.5"], lambda m, c, o: _settings(m)["dwell"] == 0.5 and _dwell_samples(c) >= 250),
+    ("cut-ramp", ["--cut-ramp", "1"], lambda m, c, o: _settings(m)["cut_ramp"] == 1.0 and _ramp_s(c) >= 0.5),
     ("compensate-wrench", ["--compensate", "wrench:0,0,-500,0,0,0"],
      lambda m, c, o: m["compensation"]["model"]["wrench"] == [0, 0, -500, 0, 0, 0]
      and m["compensation"]["success"] and m["compensation"]["offset_max_um"] > 0),

@@ -277,3 +277,31 @@ def test_cut_ramp_limits_the_path_jerk():
     jerk = np.diff(ramp.sd, 2) / 0.002 ** 2
     assert np.abs(jerk).max() <= 1.01 * J
     assert PlanSettings(compensate=CompensationSpec()).cut_ramp_s == 1.5 and PlanSettings().path_jerk_max(v) == np.inf
+
+
+def test_goal_short_line_under_milling_within_the_machining_tolerance(robot):
+    """Issue 16 item 4's goal on 10 mm of the thesis line (approach from a nearby state, the whole
+    path judged, nothing excluded): compensated plan, phase-lag+ff, milling: the tool stays within
+    0.01 mm of the path with the machining plan's dwell and cut ramp (PlanSettings defaults with
+    compensate); the same plan with neither (the cut starting at once, started and stopped by the
+    joints' limits) leaves it (the approach's lag, the 40 Hz oil-column ringing of the stops)."""
+    from planner.validate import ValidationSettings, validate_trajectory
+    wp = PathInput.from_bytes(SHORT.replace(b"1497", b"1495").replace(b"1503", b"1505"), "short.csv").load(
+        PlanOptions(spacing=5))
+    first = plan_path(wp, robot, PlanSettings(approach=False, spacing=5e-3))
+    q0 = first.trajectory.q[0].copy()
+    q0[1] -= 0.005  # l2 5 mm away, the legs 3 mm longer: a short approach
+    q0[4:] += 0.003
+    vs = ValidationSettings(controller="phase-lag+ff", disturbance="milling")
+    worst = {}
+    for machining in (True, False):
+        extra = {} if machining else dict(dwell=0.0, cut_ramp=0.0)
+        res = plan_path(wp, robot, PlanSettings(compensate=CompensationSpec(), spacing=5e-3, start=tuple(q0),
+                                                end=tuple(q0), **extra))
+        assert res.success, res.message
+        off = sample_offsets(res.compensation, path_parameter(res.path, res.settings.angle_length), res.trajectory.s)
+        rep = validate_trajectory(robot, res.trajectory, vs, target_offset=off)
+        worst[machining] = rep.max_tool_error_path_m
+        if machining:
+            assert rep.passed, rep.message
+    assert worst[True] < 1e-5 < worst[False], worst

@@ -28,6 +28,8 @@ from planner.stages.timelaw import path_parameter
 if TYPE_CHECKING:
     import polars as pl
 
+    from planner.fidelity import PathDeviation
+
 
 def joint_labels(result: PlanResult, robot: RobotDescription) -> list[str]:
     return [f"{j.name}_{'m' if j.type == 'prismatic' else 'rad'}" for j in robot.serial.joints] + \
@@ -248,7 +250,7 @@ def _path_duration(tr) -> float:
     return float(sum(d for d, k in zip(tr.segment_durations, tr.segment_kinds) if k is SegmentKind.PATH))
 
 
-def fidelity_metadata(fid) -> dict | None:
+def fidelity_metadata(fid: PathDeviation | None) -> dict | None:
     """The JSON of a planner.fidelity.PathDeviation: the largest distance of a sampled tool position
     from the path [m] and where, the largest orientation deviation [rad], the tolerance, the corner
     stops and the refinements."""

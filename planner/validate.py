@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 from dataclasses import dataclass, field
 from collections.abc import Callable
 
@@ -54,10 +55,10 @@ from dynamics.hydraulics.supply import CavitationReport, cavitation
 from dynamics.oscillation import STICK_SLIP_MIN_AMPLITUDE_M, Oscillation, sustained_oscillation
 from dynamics.hybrid_plant import base_poses, hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
-from dynamics.simulate import SimResult, SimSettings, StatePacking, simulate
+from dynamics.simulate import SimResult, SimSettings, StatePacking, StewartPlant, simulate
 from dynamics.servo_axis import simulate_servo_axes
 from dynamics.spatial import rot_cols
-from dynamics.trajectory import SegmentKind, ToolPoseSamples, Trajectory
+from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Trajectory
 from planner.verify import VerificationResult, verify_trajectory
 from stiffness.foot import foot_constants
 from stiffness.model import stiffness_expressions
@@ -267,7 +268,7 @@ def _rotvec(Rm: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(Rm).as_rotvec()
 
 
-def _supply_flow(plant, res: SimResult, supply_pa: float | np.ndarray | None = None) -> np.ndarray:
+def supply_flow(plant: StewartPlant, res: SimResult, supply_pa: float | np.ndarray | None = None) -> np.ndarray:
     """(K,) [m^3/s] the flow the valves draw from the supply (orifice law of each supply edge,
     regularised as in dynamics.hydraulics.valve) at the supply pressure ``supply_pa`` (default
     the plant's; an array: per sample)."""
@@ -291,7 +292,7 @@ VELOCITY_REL_TOL = 1e-3  # ASSUMPTION: of each joint's velocity limit, for anoth
 POSITION_ROUNDING = 1e-10  # [m | rad] the CSV's position rounding (planner.output.csv_decimals)
 
 
-def velocity_consistency(trajectory: Trajectory, limits) -> tuple[int, int, float, float, float]:
+def velocity_consistency(trajectory: Trajectory, limits: MotionLimits) -> tuple[int, int, float, float, float]:
     """Largest disagreement of the velocities with the central differences of the positions,
     (q_{k+1} - q_{k-1}) / (2 dt) at the interior samples, against its tolerance per joint:
     dt^2 / 6 j_max (the central difference's truncation error for a jerk within its limit)
@@ -351,15 +352,15 @@ def check_input_trajectory(robot: RobotDescription, trajectory: Trajectory, velo
     return res
 
 
-def supply_pressure_held(plant, res: SimResult, pump_flow: float, iterations: int = 40) -> np.ndarray:
+def supply_pressure_held(plant: StewartPlant, res: SimResult, pump_flow: float, iterations: int = 40) -> np.ndarray:
     """(K,) [Pa] the supply pressure a pump of ``pump_flow`` [m^3/s] holds: the constant supply
     pressure p_s while the valves' demand at p_s stays within the pump's flow, else the pressure
     p < p_s at which the demand (the orifice law of every supply edge at the simulated spool
-    openings and chamber pressures, as :func:`_supply_flow`) equals the pump flow (bisection).
+    openings and chamber pressures, as :func:`supply_flow`) equals the pump flow (bisection).
     A post-hoc estimate: the simulation itself keeps p_s (seed 001: a constant-pressure source)."""
     ps = plant.supply.pressure_pa
     held = np.full(len(res.t), ps)
-    demand = _supply_flow(plant, res)
+    demand = supply_flow(plant, res)
     over = demand > pump_flow
     if not over.any():
         return held
@@ -368,7 +369,7 @@ def supply_pressure_held(plant, res: SimResult, pump_flow: float, iterations: in
     sub = _SubResult(res, over)
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        q = _supply_flow(plant, sub, mid)
+        q = supply_flow(plant, sub, mid)
         hi = np.where(q > pump_flow, mid, hi)
         lo = np.where(q > pump_flow, lo, mid)
     held[over] = 0.5 * (lo + hi)
@@ -377,7 +378,7 @@ def supply_pressure_held(plant, res: SimResult, pump_flow: float, iterations: in
 
 @dataclass(frozen=True, eq=False)
 class _SubResult:
-    """The samples ``mask`` of a SimResult, with the fields _supply_flow reads."""
+    """The samples ``mask`` of a SimResult, with the fields supply_flow reads."""
 
     full: SimResult
     mask: np.ndarray
@@ -486,7 +487,7 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     max_move = float(en[~on_path].max()) if (~on_path).any() else 0.0
     leg_err = res.leg_error
     p_all = np.concatenate([res.p1, res.p2], axis=1)
-    flow = _supply_flow(plant, res) if K else np.zeros(0)
+    flow = supply_flow(plant, res) if K else np.zeros(0)
     pump = dyn.supply.pump_flow_m3_s
     # cavitation on the lowest pressure of every integration step, absolute (dynamics.hydraulics.supply)
     cav_rep = cavitation(plant.supply, res.t, res.p_step_min if res.p_step_min is not None else p_all)
@@ -578,7 +579,8 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
         stick_slip=osc, warnings=warnings)
 
 
-def validate_trajectory_file(robot: RobotDescription, path, settings: ValidationSettings = ValidationSettings(),
+def validate_trajectory_file(robot: RobotDescription, path: str | Path,
+                             settings: ValidationSettings = ValidationSettings(),
                              progress: Callable[[int, int], None] | None = None) -> ValidationReport:
     """Read a trajectory CSV (dynamics.trajectory_io.read_trajectory_file) and validate it: the tool
     error against the file's planned tool poses (x..yaw columns, else the FK of its joints), its

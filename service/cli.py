@@ -28,7 +28,8 @@ class JsonCommand(TyperCommand):
     type, an unknown flag, a missing argument: exit 2 from the parser, before the command runs)
     print the one JSON error object too (service.errors.error_json's form, kind "usage_error")."""
 
-    def make_context(self, info_name, args, parent=None, **extra):
+    def make_context(self, info_name: str | None, args: list[str], parent: typer.Context | None = None,
+                     **extra: object) -> typer.Context:
         wants_json = "--json" in args
         try:
             return super().make_context(info_name, args, parent=parent, **extra)

@@ -74,11 +74,11 @@ def test_a_description_whose_kinematics_fail_gets_a_rough_estimate_not_a_crash(t
     """A description that parses but whose platform assembles nowhere near (a base anchor 1 m
     below the others, found by tests/test_cli_fuzz.py) still dry-runs, and says the moves'
     estimate is rough."""
-    from tests.test_cli_fuzz import _iwr_toml, _toml
-    doc = _iwr_toml()
+    from tests.test_cli_fuzz import iwr_toml_document, toml_text
+    doc = iwr_toml_document()
     doc["stewart"]["base_anchors"][3][2] = -1.0
     f = tmp_path / "r.toml"
-    f.write_text(_toml(doc))
+    f.write_text(toml_text(doc))
     r = CliRunner().invoke(app, ["plan", str(EXAMPLES / "thesis_line.csv"), "--robot", str(f), "--dry-run", "--json"])
     assert r.exit_code == 0, (r.output, r.exception)
     est = json.loads(r.stdout)

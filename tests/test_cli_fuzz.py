@@ -123,7 +123,7 @@ def test_bad_flags_are_rejected(tmp_path_factory, flag, data):
     _assert_rejected(res, out)
 
 
-def _iwr_toml() -> dict:
+def iwr_toml_document() -> dict:
     return tomllib.loads(resources.files("dynamics.robots").joinpath("iwr.toml").read_text())
 
 
@@ -139,12 +139,12 @@ def _paths(doc, prefix=()):
         yield prefix, doc
 
 
-NUMERIC_FIELDS = [p for p, _ in _paths(_iwr_toml()) if p[0] not in ("name", "summary")]
+NUMERIC_FIELDS = [p for p, _ in _paths(iwr_toml_document()) if p[0] not in ("name", "summary")]
 # values no positive physical quantity, range or count of the description accepts
 BAD_VALUES = st.sampled_from([float("nan"), float("inf"), -1.0, -1e9, "text", [1, 2], {"a": 1}, True])
 
 
-def _toml(doc) -> str:
+def toml_text(doc) -> str:
     """A minimal TOML writer for the description's structure (tables, arrays of tables, values)."""
     lines: list[str] = []
 
@@ -189,8 +189,8 @@ def _toml(doc) -> str:
 
 
 def test_toml_writer_round_trips():
-    doc = _iwr_toml()
-    assert tomllib.loads(_toml(doc)) == doc
+    doc = iwr_toml_document()
+    assert tomllib.loads(toml_text(doc)) == doc
 
 
 @pytest.mark.parametrize("mutation", ["unknown-key", "non-utf8"])
@@ -199,11 +199,11 @@ def test_robot_file_mutations_rejected(tmp_path, mutation):
     out.mkdir()
     f = tmp_path / "r.toml"
     if mutation == "unknown-key":
-        doc = _iwr_toml()
+        doc = iwr_toml_document()
         doc["stewart"]["leg"]["bore_typo"] = 0.05
-        f.write_text(_toml(doc))
+        f.write_text(toml_text(doc))
     else:
-        f.write_bytes(_toml(_iwr_toml()).encode() + b"\n# \xff\n")
+        f.write_bytes(toml_text(iwr_toml_document()).encode() + b"\n# \xff\n")
     res = _run(["plan", str(EXAMPLE), "--robot", str(f), "--out", str(out / "t.csv")])
     _assert_rejected(res, out)
 
@@ -212,7 +212,7 @@ def test_robot_file_mutations_rejected(tmp_path, mutation):
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(field=st.sampled_from(NUMERIC_FIELDS), value=BAD_VALUES)
 def test_robot_description_mutations_rejected(tmp_path_factory, field, value):
-    doc = _iwr_toml()
+    doc = iwr_toml_document()
     node = doc
     for k in field[:-1]:
         node = node[k]
@@ -221,7 +221,7 @@ def test_robot_description_mutations_rejected(tmp_path_factory, field, value):
     out = d / "out"
     out.mkdir()
     f = d / "r.toml"
-    f.write_text(_toml(doc))
+    f.write_text(toml_text(doc))
     res = _run(["plan", str(EXAMPLE), "--robot", str(f), "--out", str(out / "t.csv"), "--dry-run"])
     if res.exit_code == 0:
         # coordinates and offsets may be negative: a plain negative number can be a valid

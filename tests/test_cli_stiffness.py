@@ -84,7 +84,10 @@ def test_non_number_names_field_and_value():
     assert "Traceback" not in res.output
     msg = squash(res.stderr)
     assert "error:" in msg and "l2" in msg and "abc" in msg
-    assert res.stdout == ""
+    # --json: stdout carries one JSON object with the error (issue 15 item 6), nothing else
+    out = json.loads(res.stdout)
+    assert out["success"] is False and out["error"]["field"] == "--joints" and out["error"]["exit_code"] == 2
+    assert "abc" in out["error"]["message"]
 
 
 def test_unreachable_pose_names_a_leg():

@@ -175,14 +175,14 @@ def test_tiny_pump_fails_on_flow_and_supply_pressure(planned, tmp_path):
 def test_held_supply_pressure_meets_the_pump_flow(planned):
     """At the held pressure the valves draw exactly the pump's flow (orifice law recomputed)."""
     from dynamics.hybrid_plant import iwr_plant, load_platform_dynamics
-    from planner.validate import _supply_flow, supply_pressure_held, validate_trajectory_file
+    from planner.validate import supply_flow, supply_pressure_held, validate_trajectory_file
     robot = load_robot("iwr")
     rep = validate_trajectory_file(robot, planned)
     plant = iwr_plant(robot, load_platform_dynamics("iwr"))
     pump = 0.5 * float(rep.supply_flow.min())  # below the demand everywhere
     held = supply_pressure_held(plant, rep.sim, pump)
     assert np.all(held < plant.supply.pressure_pa)
-    np.testing.assert_allclose(_supply_flow(plant, rep.sim, held), pump, rtol=1e-6)
+    np.testing.assert_allclose(supply_flow(plant, rep.sim, held), pump, rtol=1e-6)
 
 
 def test_supply_pressure_below_its_threshold_fails(planned, tmp_path):

@@ -49,7 +49,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import eigh
 
-from dynamics.control.base import ControlContext, Controller, measurement_view, reference_view
+from dynamics.control.base import ControlContext, Controller, _View, measurement_view, reference_view
 from dynamics.control.force_rejection import _leg_force_rate_command
 from dynamics.control.gains import (acceleration_gain_sampled, hydraulic_stiffness, kp_rule_of_thumb,
                                     phase_lag_design, pole_damping, sampled_mode_poles, steady_command,
@@ -137,7 +137,7 @@ class LinearLegController(Controller):
         return np.concatenate(z)
 
     @staticmethod
-    def load_force(ctx: ControlContext, r) -> Expr:
+    def load_force(ctx: ControlContext, r: _View) -> Expr:
         """F_d (6,) [N]: the leg forces of the reference motion without tool load and without the
         seal friction (module doc)."""
         return inverse_dynamics_legs(ctx.model, r.R, r.p, r.xd, r.xdd, r.g, ca.DM.zeros(6))

@@ -496,13 +496,16 @@ class DryRun(BaseModel):
 
 def dry_run(request: PlanRequest) -> DryRun:
     """Check everything a plan checks before planning, and estimate its size: the path at its
-    feed, the approach and retreat by :func:`planner.estimate.move_estimates` (the time-optimal
-    jerk-limited move to a configuration estimated by kinematics)."""
+    feed (plus the cut ramp), the approach (plus the dwell that ends it) and retreat by
+    :func:`planner.estimate.move_estimates` (the time-optimal jerk-limited move to a configuration
+    estimated by kinematics)."""
     from planner.estimate import move_estimates
     robot, wp, settings = prepare(request)
     length = float(wp.s[-1])
     feed = settings.feed if settings.feed is not None else float(np.min(wp.feed))
-    duration = length / feed
+    # the cut ramp's S-curves (planner.settings.path_jerk_max) reach the feed in cut_ramp_s at half
+    # the feed on average, so each end costs cut_ramp_s / 2 over the constant-feed time
+    duration = length / feed + settings.cut_ramp_s
     t_in = t_out = 0.0
     reached = True
     if settings.approach:
@@ -514,6 +517,8 @@ def dry_run(request: PlanRequest) -> DryRun:
                                               None if end is None else np.asarray(end), locked, settings.anchor)
     reached = reached and math.isfinite(t_in) and math.isfinite(t_out)
     t_in, t_out = (t if math.isfinite(t) else 0.0 for t in (t_in, t_out))  # no estimate: the path alone
+    if settings.approach:
+        t_in += settings.dwell_s  # the dwell ends the approach segment (planner.stages.timelaw)
     total = duration + t_in + t_out
     samples = int(round(total / settings.dt)) + 1
     columns = 11 + 3 * len(robot.full_joint_names) + 7

@@ -63,6 +63,13 @@ def test_dry_run_estimates_a_real_plan_within_15_percent(tmp_path):
     approach, _, retreat = plan["segment_durations_s"]
     assert abs(est["estimated_approach_s"] - approach) < 0.15 * approach
     assert abs(est["estimated_retreat_s"] - retreat) < 0.15 * retreat
+    # a dwell ends the approach segment and a cut ramp lengthens the path: both in the estimate
+    r = CliRunner().invoke(app, ["plan", str(line), "--spacing", "5", "--dry-run", "--json", "--dwell", "4",
+                                 "--cut-ramp", "6"])
+    assert r.exit_code == 0, r.output
+    slow = json.loads(r.stdout)
+    assert slow["estimated_approach_s"] == pytest.approx(est["estimated_approach_s"] + 4.0)
+    assert slow["estimated_path_duration_s"] == pytest.approx(est["estimated_path_duration_s"] + 6.0)
     # without the moves the estimate is the path alone
     r = CliRunner().invoke(app, ["plan", str(line), "--spacing", "5", "--dry-run", "--json", "--no-approach"])
     bare = json.loads(r.stdout)

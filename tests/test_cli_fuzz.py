@@ -109,6 +109,9 @@ BAD_FLAGS = {
     "--unlock": ["carriage"],
     "--robot": ["no-such-robot", "/"],
     "--orientation": ["1,2", "a,b,c"],
+    "--dwell": ["-1", "nan", "61", "x"],
+    "--cut-ramp": ["-0.5", "inf", "61"],
+    "--path-tolerance": ["0", "-0.01", "nan"],
 }
 
 

@@ -9,6 +9,7 @@ temporary directory appearing beside the output (the trajectory CSV being writte
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -80,11 +81,34 @@ def out_dir(tmp_path) -> Path:
     return tmp_path
 
 
+# What CasADi's native code prints itself when the signal lands inside it (C++ std::cerr, not
+# stiffplan's): IPOPT's warning, and CVODES's right-hand side "failed" with SUNDIALS' report and the
+# integrator's inputs. Whether the signal lands there depends on timing, so these lines may or may
+# not precede the command's own line (README: Ctrl-C).
+CASADI_LINES = ('WARNING("KeyboardInterruptException")', "At t = ", "Function ", "Input ", "CasADi - ")
+CASADI_FAILED = re.compile(r"^[a-zA-Z_]+ failed: KeyboardInterrupt$")  # CVODES' rhs, psetup, jtimes ...
+
+
+def _own_lines(err: str) -> list[str]:
+    """stderr without CasADi's own lines (and the indented continuations of its reports)."""
+    lines, in_casadi = [], False
+    for ln in err.splitlines():
+        if ln.startswith(CASADI_LINES) or CASADI_FAILED.match(ln):
+            in_casadi = True
+            continue
+        if in_casadi and ln[:1] in (" ", "\t", "["):  # the report's arrays run over several lines
+            continue
+        in_casadi = False
+        lines.append(ln)
+    return lines
+
+
 def _check(out_dir: Path, before: dict, sent: bool, rc: int, out: str, err: str, sig: int) -> None:
     assert sent, f"the command ended before the signal (rc {rc}): {err[-2000:]}"
     assert rc == 128 + sig, err[-3000:]
     assert err.splitlines()[-1] == "interrupted; nothing written", err[-3000:]
-    assert "Traceback" not in err and "KeyboardInterrupt" not in err and out == ""
+    own = "\n".join(_own_lines(err))
+    assert "Traceback" not in err and "KeyboardInterrupt" not in own and out == "", err[-3000:]
     assert _tree(out_dir) == before  # nothing created or changed, no .stiffplan-* directory
 
 
@@ -143,7 +167,7 @@ def test_simulate_interrupted(out_dir, trajectory):
                                        str(out_dir / "t.csv")], signal.SIGTERM,
                                       lambda lines: time.monotonic() - start > 4.5)
     _check(out_dir, before, sent, rc, out, err, signal.SIGTERM)
-    assert err == "interrupted; nothing written\n"
+    assert _own_lines(err) == ["interrupted; nothing written"]  # no blank line
 
 
 def test_axis_interrupted(out_dir):

@@ -551,17 +551,24 @@ def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Contr
     spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
     step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit, spool,
                             slice(sp.p1.start, sp.p2.stop))
-    ctrl = _controller_function(plant, ctx, controller, load)
-    X = ca.MX.sym("x", sp.n)
-    Z = ca.MX.sym("z", nz)
-    Rr = ca.MX.sym("r", REF_N)
-    NL = ca.MX.sym("nl", 6)
-    NP = ca.MX.sym("np", 12)
-    U, Uraw, Zn = ctrl(X, Z, Rr, NL, NP)
+    X, Z, Rr, NL, NP, U, Uraw, Zn = _controlled_period(plant, ctx, controller, load, sp.n, nz)
     Xc, Yn, low = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
     Xn = ca.vertcat(Xc, Yn)
     one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP], [ca.vertcat(Xn, Zn), ca.vertcat(U, Uraw, low)])
     return one
+
+
+def _controlled_period(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                       nx: int, nz: int) -> tuple:
+    """The MX inputs of one control period (state x, controller state z, reference r, leg and
+    pressure noise) and the controller's outputs on them (u saturated, u_raw, z_next)."""
+    X = ca.MX.sym("x", nx)
+    Z = ca.MX.sym("z", nz)
+    Rr = ca.MX.sym("r", REF_N)
+    NL = ca.MX.sym("nl", 6)
+    NP = ca.MX.sym("np", 12)
+    U, Uraw, Zn = _controller_function(plant, ctx, controller, load)(X, Z, Rr, NL, NP)
+    return X, Z, Rr, NL, NP, U, Uraw, Zn
 
 
 def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller,
@@ -611,13 +618,7 @@ def _period_function_cvodes(plant: StewartPlant, ctx: ControlContext, controller
     integ = ca.integrator("cvodes_period", "cvodes", {"x": xs, "p": us, "ode": rhs(xs, us, ca.DM.zeros(0))}, 0.0,
                           grid, {"abstol": settings.abstol, "reltol": settings.reltol, "max_num_steps": 200000,
                                  "show_eval_warnings": False})
-    ctrl = _controller_function(plant, ctx, controller, load)
-    X = ca.MX.sym("x", sp.n)
-    Z = ca.MX.sym("z", nz)
-    Rr = ca.MX.sym("r", REF_N)
-    NL = ca.MX.sym("nl", 6)
-    NP = ca.MX.sym("np", 12)
-    U, Uraw, Zn = ctrl(X, Z, Rr, NL, NP)
+    X, Z, Rr, NL, NP, U, Uraw, Zn = _controlled_period(plant, ctx, controller, load, sp.n, nz)
     XG = integ(x0=X, p=ca.vertcat(U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]]))["xf"]
     pr = slice(sp.p1.start, sp.p2.stop)
     low = XG[pr, 0]

@@ -74,10 +74,8 @@ def plan_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings = 
                  res.fidelity.max_position * 1e6, bad.size, rounds)
         res = _plan_once(refine(res.path, bad), robot, s, progress, planner, cancel)
         if res.fidelity is not None:
-            object.__setattr__(res, "fidelity", replace(res.fidelity, n_refinements=rounds))
-    object.__setattr__(res, "plan_time_s", time.perf_counter() - t_start)
-    object.__setattr__(res, "nfev", planner.nfev - nfev0)
-    return res
+            res = replace(res, fidelity=replace(res.fidelity, n_refinements=rounds))
+    return replace(res, plan_time_s=time.perf_counter() - t_start, nfev=planner.nfev - nfev0)
 
 
 def _plan_once(wp: ToolPath, robot: RobotDescription, s: PlanSettings, progress, planner: Planner,

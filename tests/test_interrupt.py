@@ -78,8 +78,7 @@ def test_ipopt_swallows_a_signal_and_the_status_check_raises_it(sig, status):
 def test_an_aborted_ipopt_is_a_solver_error_without_the_handlers():
     """A library user's Ctrl-C (Python's own handler) inside IPOPT: the solve aborts, and its
     point is not taken as an ordinary failure to fall back from."""
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT does not have Python's default handler here")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # tests/conftest.py sees to it
     solver = slow_ipopt()
     try:
         with signal_soon(signal.SIGINT):
@@ -241,8 +240,7 @@ def test_a_signal_after_the_outputs_are_in_place_says_so(tmp_path):
 
 
 def test_without_the_handlers_ctrl_c_in_a_write_is_a_keyboard_interrupt(tmp_path):
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT does not have Python's default handler here")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # tests/conftest.py sees to it
 
     def interrupted(path: Path) -> None:
         path.write_bytes(b"x")

@@ -181,10 +181,13 @@ def test_axis_interrupted(out_dir):
 
 
 def test_interrupted_while_the_command_line_starts(out_dir):
-    """0.8 s after the start the command line is still importing its modules (numpy, typer, rich,
-    the robot model): before, a KeyboardInterrupt traceback (the handlers came after the imports)."""
+    """0.3 s after the start the command line is still importing its modules (numpy, typer, rich,
+    the robot model): before, a KeyboardInterrupt traceback (the handlers came after the imports).
+    A plan, not a quick command: on an idle machine check-robot had ended by 0.8 s and the signal hit
+    the exiting interpreter instead."""
     before = _tree(out_dir)
     start = time.monotonic()
-    sent, rc, out, err = interrupt_at(["check-robot", "iwr"], signal.SIGINT, lambda lines: time.monotonic() - start > 0.8)
+    sent, rc, out, err = interrupt_at(["plan", str(LINE), "--out", str(out_dir / "t.csv")], signal.SIGINT,
+                                      lambda lines: time.monotonic() - start > 0.3)
     _check(out_dir, before, sent, rc, out, err, signal.SIGINT)
     assert err == "interrupted; nothing written\n"

@@ -24,7 +24,7 @@ import json
 import math
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -310,8 +310,8 @@ def _build_waypoints(name: str, labels: Sequence[str], poses: Sequence[_Pose], u
     pos = np.array([p for p, _, _ in poses])
     rpy = np.array([a for _, a, _ in poses])
     feeds = [f for _, _, f in poses]
-    path = ToolPath.from_poses(pos, rpy, None if feeds[0] is None else feeds, source=name)
-    object.__setattr__(path, "labels", tuple(labels))
+    path = replace(ToolPath.from_poses(pos, rpy, None if feeds[0] is None else feeds, source=name),
+                   labels=tuple(labels))
     _check_repeats(name, labels, path.positions, path.rotations)
     d = np.diff(path.s)
     default = max_jump is None
@@ -401,10 +401,7 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
             feed = F[i] + (F[i + 1] - F[i]) * t
             feed[-1] = F[i + 1]
         pieces.append((pos, rpy, rot, feed))
-    out = _assemble(pieces, path.source)
-    _set_arcs(out, path, counts)
-    object.__setattr__(out, "labels", tuple(labels))
-    return out
+    return replace(_with_arcs(_assemble(pieces, path.source), path, counts), labels=tuple(labels))
 
 
 def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
@@ -426,11 +423,12 @@ def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
     return pos
 
 
-def _set_arcs(out: ToolPath, path: ToolPath, counts: Sequence[int]) -> None:
-    """Give ``out`` the arcs of ``path`` whose interval i became counts[i] intervals of ``out``."""
-    if path.arc_centres is not None:
-        object.__setattr__(out, "arc_centres", np.repeat(path.arc_centres, counts, axis=0))
-        object.__setattr__(out, "arc_normals", np.repeat(path.arc_normals, counts, axis=0))
+def _with_arcs(out: ToolPath, path: ToolPath, counts: Sequence[int]) -> ToolPath:
+    """``out`` with the arcs of ``path`` whose interval i became counts[i] intervals of ``out``."""
+    if path.arc_centres is None:
+        return out
+    return replace(out, arc_centres=np.repeat(path.arc_centres, counts, axis=0),
+                   arc_normals=np.repeat(path.arc_normals, counts, axis=0))
 
 
 def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
@@ -470,10 +468,8 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
     out = _assemble(list(zip(pos, rpy, rot, feed if F is not None else [None] * len(pos))), path.source)
     counts = np.ones(path.n - 1, int)
     counts[ks] = 2
-    _set_arcs(out, path, counts)
-    if src:
-        object.__setattr__(out, "labels", tuple(labels))
-    return out
+    out = _with_arcs(out, path, counts)
+    return replace(out, labels=tuple(labels)) if src else out
 
 
 # ----------------------------------------------------------------------------- segment files
@@ -565,8 +561,7 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
     if feed is not None:
         path = ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name,
                         arc_centres=path.arc_centres, arc_normals=path.arc_normals)
-    object.__setattr__(path, "labels", tuple(labels))
-    return path
+    return replace(path, labels=tuple(labels))
 
 
 # ----------------------------------------------------------------------------- entry points

@@ -206,9 +206,7 @@ def _commanded_path(problem, comp) -> ToolPath:
     wp = problem.path
     if comp is None or not comp.success:
         return wp
-    out = ToolPath(comp.positions, wp.rpy, comp.rotations, wp.feed, wp.s, wp.source)
-    object.__setattr__(out, "labels", wp.labels)
-    return out
+    return ToolPath(comp.positions, wp.rpy, comp.rotations, wp.feed, wp.s, wp.source, labels=wp.labels)
 
 
 def _stage(progress, name: str, done: int) -> None:
@@ -240,6 +238,6 @@ def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanS
                         f"{carriage.index_cost.ratio_mean:.3f} (mean)")
         if anchor is not None and anchor.success and not anchor.refined:
             message += f"; {anchor.message}"
-        object.__setattr__(res, "message", message)
+        res = replace(res, message=message)
     log.info("plan %s: %s", status.value, res.message)
     return res

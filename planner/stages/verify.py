@@ -7,6 +7,8 @@ against the feed. A plan that fails is not written by the use-case layer.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from dynamics.trajectory import ToolPoseSamples, Trajectory
@@ -45,9 +47,9 @@ def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) ->
         tr = timing.trajectory
         seg = int(tr.segment[k])
         kind = tr.segment_kinds[seg].value if seg < len(tr.segment_kinds) else "?"
-        object.__setattr__(res, "success", False)
-        object.__setattr__(res, "message", f"the legs do not assemble the platform at sample {k} (t = {tr.t[k]:.3f} s, "
-                                           f"in the {kind} segment): forward kinematics did not converge (leg "
-                                           f"residual {worst:.3g} m), so the tool pose and speed cannot be checked; "
-                                           f"the joint limit check alone: {res.message}")
+        res = replace(res, success=False,
+                      message=f"the legs do not assemble the platform at sample {k} (t = {tr.t[k]:.3f} s, in the "
+                              f"{kind} segment): forward kinematics did not converge (leg residual {worst:.3g} m), "
+                              f"so the tool pose and speed cannot be checked; the joint limit check alone: "
+                              f"{res.message}")
     return res

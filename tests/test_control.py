@@ -299,7 +299,7 @@ def test_per_leg_eq19_gain_is_unstable_on_the_iwr_and_the_modal_design_holds():
 
 
 def test_pd_velocity_gain_drives_a_saturated_oscillation_on_a_10_mm_s_move():
-    """README: seed 001's comparison PD (K_p = 100 pi^2 mA/m, K_v = 20 pi mA s/m) oscillates on
+    """docs/validation.md: seed 001's comparison PD (K_p = 100 pi^2 mA/m, K_v = 20 pi mA s/m) oscillates on
     the IWR. Why, in one line: its velocity term has a loop gain K_qa K_v / (2 delta_n) of about 6
     at each oil-column resonance, and the hold, the spool and the resonance together lag it past
     180 deg, so the linearised sampled loop (gains.sampled_mode_poles) has negative damping at

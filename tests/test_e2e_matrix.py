@@ -1,4 +1,4 @@
-"""End-to-end matrix: every command and documented flag of README.md "Command line" on a short
+"""End-to-end matrix: every command and documented flag of docs/cli.md on a short
 path (issue 16 item 1), so that no refactor breaks a command unseen.
 
 The path is a 10 mm line through point A at the thesis orientation and 10 mm/s (2 waypoints at
@@ -216,7 +216,7 @@ def test_plan_validate(work, controller, disturbance):
     r = run("plan", work / "line.csv", "--out", out, "--no-approach", "--validate", "--controller", controller,
             "--disturbance", disturbance, *FAST)
     assert "Traceback" not in r.output
-    meta = _meta(out)  # written also when the validation fails (README)
+    meta = _meta(out)  # written also when the validation fails (docs/validation.md)
     rep = meta["validation"]
     assert rep["controller"].startswith(controller.split("+")[0]) and rep["disturbance"] == disturbance
     _expect_verdict(r, rep)

@@ -84,7 +84,7 @@ def out_dir(tmp_path) -> Path:
 # What CasADi's native code prints itself when the signal lands inside it (C++ std::cerr, not
 # stiffplan's): IPOPT's warning, and CVODES's right-hand side "failed" with SUNDIALS' report and the
 # integrator's inputs. Whether the signal lands there depends on timing, so these lines may or may
-# not precede the command's own line (README: Ctrl-C).
+# not precede the command's own line (docs/cli.md: Ctrl-C).
 CASADI_LINES = ('WARNING("KeyboardInterruptException")', "At t = ", "Function ", "Input ", "CasADi - ")
 CASADI_FAILED = re.compile(r"^[a-zA-Z_]+ failed: KeyboardInterrupt$")  # CVODES' rhs, psetup, jtimes ...
 

@@ -15,9 +15,11 @@ import base64
 import threading
 from collections.abc import Callable
 from contextlib import AbstractContextManager
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from service.executors.messages import Artefact, JobOutput, MapAnchorOutput, MapChunkOutput
 
 if TYPE_CHECKING:
     from dynamics.description import RobotDescription
@@ -121,25 +123,24 @@ def map_planner(robot: str | dict, index: str, load: float) -> AbstractContextMa
     return plan_cache().checkout(resolve_robot(robot), ResolutionSettings(index=index, tool_load=load))
 
 
-def plan_artefacts(art: PlanArtefacts) -> list[tuple[str, str, bytes]]:
-    """PlanArtefacts -> [(name, media type, bytes)] as the store keeps them."""
+def plan_artefacts(art: PlanArtefacts) -> tuple[Artefact, ...]:
+    """PlanArtefacts -> the artefacts the store keeps (CSV, metadata, plots, report)."""
     from service.report import render_report
     plots = art.render_plots()
-    out = [("trajectory.csv", "text/csv", art.trajectory_csv),
-           ("metadata.json", "application/json", art.metadata_json)]
-    out += [(f"plots/{name}.png", "image/png", data) for name, data in plots.items()]
-    out.append(("report.html", "text/html", render_report(art, plots=plots).encode("utf-8")))
-    return out
+    out = [Artefact("trajectory.csv", "text/csv", art.trajectory_csv),
+           Artefact("metadata.json", "application/json", art.metadata_json)]
+    out += [Artefact(f"plots/{name}.png", "image/png", data) for name, data in plots.items()]
+    out.append(Artefact("report.html", "text/html", render_report(art, plots=plots).encode("utf-8")))
+    return tuple(out)
 
 
-def run_plan(payload: dict, progress: ProgressFn | None = None,
-             cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
-    """Plan job: (summary dict, artefacts)."""
+def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> JobOutput:
+    """Plan job: the summary (the keys of ``plan --json``) and the artefacts."""
     from service.usecases import plan_job
     art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
     if progress is not None:
         progress("rendering", 0.98)
-    return art.summary.model_dump(mode="json"), plan_artefacts(art)
+    return JobOutput(art.summary.model_dump(mode="json"), plan_artefacts(art))
 
 
 def _map_pose(payload: dict):
@@ -149,16 +150,18 @@ def _map_pose(payload: dict):
     return c, R
 
 
-def run_map_anchor(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
+def run_map_anchor(payload: dict, progress: ProgressFn | None = None,
+                   cancel: CancelFn | None = None) -> MapAnchorOutput:
     from planner.stiffness_map import map_anchor
     c, R = _map_pose(payload)
     with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
         a = map_anchor(pl, c, R, seed=payload["seed"], locked=tuple(payload["lock"]))
-    return {"success": a.success, "message": str(a.message), "q": a.q.tolist(), "index": a.index,
-            "locked": list(a.locked)}
+    return MapAnchorOutput(bool(a.success), str(a.message), tuple(a.q.tolist()), float(a.index),
+                           tuple(a.locked))
 
 
-def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> dict:
+def run_map_chunk(payload: dict, progress: ProgressFn | None = None,
+                  cancel: CancelFn | None = None) -> MapChunkOutput:
     """payload: the map request plus "anchor" (from run_map_anchor) and "first", "count"."""
     from planner.stiffness_map import MapAnchor, grid_points, stiffness_map
     c, R = _map_pose(payload)
@@ -168,9 +171,9 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
     anchor = MapAnchor(True, a["message"], np.asarray(a["q"]), a["index"], tuple(a["locked"]))
     with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
         r = stiffness_map(pl, pts[first:first + count], R, anchor, seed=payload["seed"], first=first, cancel=cancel)
-    return {"first": first, "index": [None if not np.isfinite(v) else float(v) for v in r.index],
-            "q": [[None if not np.isfinite(v) else float(v) for v in row] for row in r.q],
-            "method": list(r.method), "nfev": r.nfev}
+    return MapChunkOutput(first, tuple(None if not np.isfinite(v) else float(v) for v in r.index),
+                          tuple(tuple(None if not np.isfinite(v) else float(v) for v in row) for row in r.q),
+                          tuple(str(m) for m in r.method), int(r.nfev))
 
 
 def check_simulation_options(controller: str, disturbance: str, prefix: str = "") -> None:
@@ -188,8 +191,7 @@ def check_simulation_options(controller: str, disturbance: str, prefix: str = ""
                          f"{', '.join(DISTURBANCES)}", field=f"{prefix}disturbance")
 
 
-def run_simulation(payload: dict, progress: ProgressFn | None = None,
-                   cancel: CancelFn | None = None) -> tuple[dict, list[tuple[str, str, bytes]]]:
+def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> JobOutput:
     """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
     ``simulate --json``, [validation.json, plots])."""
     import json
@@ -214,16 +216,18 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None,
         f.write_bytes(base64.b64decode(payload["trajectory_b64"]))
         rep = validate_trajectory_file(rb, f, settings, progress=prog)
     # the validation JSON and plots as `stiffplan simulate --out/--plots` writes them
-    arts = [("validation.json", "application/json", validation_json_text(rep).encode())]
-    arts += [(f"plots/{name}.png", "image/png", png) for name, png in render_validation_plots(rep).items()]
+    arts = [Artefact("validation.json", "application/json", validation_json_text(rep).encode())]
+    arts += [Artefact(f"plots/{name}.png", "image/png", png) for name, png in render_validation_plots(rep).items()]
     summary = json.loads(json.dumps({k: v for k, v in rep.to_dict().items()
                                      if not isinstance(v, (list, dict)) or k == "max_leg_error_per_leg_m"},
                                     default=float))
-    return summary, arts
+    return JobOutput(summary, tuple(arts))
 
 
 TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk, "simulation": run_simulation}
 
 
-def run_task(kind: str, payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> Any:
+def run_task(kind: str, payload: dict, progress: ProgressFn | None = None,
+             cancel: CancelFn | None = None) -> JobOutput | MapAnchorOutput | MapChunkOutput:
+    """Run the task ``kind`` (a key of :data:`TASKS`) on its stored payload."""
     return TASKS[kind](payload, progress=progress, cancel=cancel)

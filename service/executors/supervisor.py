@@ -1,0 +1,272 @@
+"""The supervisor: a thread in the server process that owns all job-store writes of running jobs.
+
+It claims queued jobs, splits them into :class:`~service.executors.messages.Task` s (a plan or a
+simulation is one task; a stiffness map is one anchor task, then chunks of grid points), hands them
+to a :class:`Backend` (the worker pool or Dask) and records the backend's events (progress, outputs,
+errors, cancellations) in the store.
+
+ASSUMPTION: one server process per database (start-up recovery requeues every ``running`` job).
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from service.errors import error_dict
+from service.executors.messages import (Done, Event, Failed, JobOutput, Lost, MapAnchorOutput, MapChunkOutput,
+                                        Progress, Stopped, Task)
+from service.store import JobStore
+
+log = logging.getLogger("stiffplan.service")
+
+
+class Backend(Protocol):
+    """Where tasks run (service.executors.pool.ProcessBackend, dask_backend.DaskBackend)."""
+
+    def start(self) -> None: ...
+    def capacity(self) -> int: ...
+    def ready(self) -> bool: ...
+    def describe(self) -> dict[str, Any]: ...
+    def submit(self, task: Task) -> None: ...
+    def cancel(self, task_id: str) -> None: ...
+    def poll(self, timeout: float) -> list[Event]: ...
+    def close(self) -> None: ...
+
+
+@dataclass
+class _Active:
+    """A claimed job in this supervisor: its pending and running tasks (mutable bookkeeping)."""
+
+    job_id: str
+    kind: str
+    payload: dict[str, Any]
+    pending: collections.deque[Task] = field(default_factory=collections.deque)
+    running: set[str] = field(default_factory=set)
+    cancelling: bool = False
+    n_tasks: int = 0
+    anchor: MapAnchorOutput | None = None
+    chunks: dict[int, MapChunkOutput] = field(default_factory=dict)  # first -> chunk result
+    t_cancel: float = 0.0
+
+
+class Supervisor:
+    """Runs the jobs of a JobStore on a backend; all writes of running jobs happen here."""
+
+    def __init__(self, store: JobStore, backend: Backend, poll_interval: float = 0.1):
+        self.store = store
+        self.backend = backend
+        self.poll_interval = poll_interval
+        self.active: dict[str, _Active] = {}
+        self.task_job: dict[str, str] = {}
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._started = threading.Event()
+        self.start_error: BaseException | None = None
+        self._last_scan = 0.0
+
+    # -- control (any thread)
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="stiffplan-supervisor", daemon=True)
+        self._thread.start()
+        self._started.wait(60)
+        if self.start_error is not None:
+            raise self.start_error
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(10)
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def ready(self) -> bool:
+        return self._thread is not None and self._thread.is_alive() and self.backend.ready()
+
+    # -- the loop (supervisor thread)
+    def _run(self) -> None:
+        try:
+            requeued, failed = self.store.recover()
+            if requeued or failed:
+                log.warning("recovered after a restart: %d job(s) queued again, %d failed", len(requeued),
+                            len(failed))
+            self.backend.start()
+        except BaseException as e:  # noqa: BLE001 - reported to start()
+            self.start_error = e
+            self._started.set()
+            return
+        self._started.set()
+        try:
+            while not self._stop.is_set():
+                try:
+                    self._dispatch()
+                    for msg in self.backend.poll(self.poll_interval):
+                        self._handle(msg)
+                    self._cancellations()
+                except Exception:  # noqa: BLE001 - e.g. the database is briefly unreachable: retry, never die
+                    log.exception("supervisor round failed; retrying in 1 s")
+                    self._stop.wait(1.0)
+        finally:
+            self.backend.close()
+
+    def _scan_due(self) -> bool:
+        t = time.monotonic()
+        if self._wake.is_set() or t - self._last_scan >= 0.5:
+            self._wake.clear()
+            self._last_scan = t
+            return True
+        return False
+
+    def _fill(self) -> None:
+        while self.backend.capacity() > 0:
+            task = self._next_pending()
+            if task is None:
+                break
+            self._submit(task)
+
+    def _dispatch(self) -> None:
+        self._fill()
+        if self.backend.capacity() <= 0 or not self._scan_due():
+            return
+        for job in self.store.queued(limit=max(self.backend.capacity(), 1) * 2):
+            if self.backend.capacity() <= 0:
+                break
+            if job.id in self.active:
+                continue
+            claimed = self.store.claim(job.id)
+            if claimed is None:
+                continue
+            a = _Active(claimed.id, claimed.kind, claimed.input)
+            self.active[a.job_id] = a
+            self._plan_tasks(a)
+            self._fill()
+
+    def _plan_tasks(self, a: _Active) -> None:
+        if a.kind in ("plan", "simulation"):
+            a.pending.append(Task(f"{a.job_id}.0", a.job_id, a.kind, a.payload))
+        elif a.kind == "stiffness_map":
+            a.pending.append(Task(f"{a.job_id}.anchor", a.job_id, "map_anchor", a.payload))
+        else:
+            self._finish_error(a, error_dict("internal_error", f"unknown job kind {a.kind!r}"))
+        a.n_tasks = len(a.pending)
+
+    def _next_pending(self) -> Task | None:
+        for a in self.active.values():
+            if a.pending and not a.cancelling:
+                return a.pending.popleft()
+        return None
+
+    def _submit(self, task: Task) -> None:
+        a = self.active[task.job_id]
+        a.running.add(task.id)
+        self.task_job[task.id] = task.job_id
+        self.backend.submit(task)
+
+    def _handle(self, msg: Event) -> None:
+        job_id = self.task_job.get(msg.task_id)
+        a = self.active.get(job_id) if job_id else None
+        if isinstance(msg, Progress):
+            if a is not None and not a.cancelling and a.kind in ("plan", "simulation"):
+                self.store.set_progress(a.job_id, msg.stage, msg.fraction)
+            return
+        self.task_job.pop(msg.task_id, None)
+        if a is None:
+            return
+        a.running.discard(msg.task_id)
+        if isinstance(msg, Stopped) or a.cancelling:
+            if a.cancelling and not a.running:
+                self._finish_cancelled(a)
+            elif isinstance(msg, Stopped):  # a task stopped on its own cancel check
+                self._cancel_job(a)
+            return
+        if isinstance(msg, Failed):
+            self._finish_error(a, msg.error)
+            return
+        if isinstance(msg, Lost):
+            self._finish_error(a, error_dict("worker_died", msg.reason))
+            return
+        try:
+            self._output(a, msg)
+        except Exception as e:  # noqa: BLE001 - a result that cannot be stored fails its job
+            log.exception("storing the result of %s failed", msg.task_id)
+            self._finish_error(a, error_dict("internal_error", f"storing the result failed: {e}"))
+
+    def _output(self, a: _Active, msg: Done) -> None:
+        out = msg.output
+        if isinstance(out, JobOutput):
+            self.store.succeed(a.job_id, out.summary, [(x.name, x.media_type, x.data) for x in out.artefacts])
+            self._drop(a)
+        elif isinstance(out, MapAnchorOutput):
+            self._map_anchor(a, out)
+        else:
+            self._map_chunk(a, out)
+
+    def _map_anchor(self, a: _Active, anchor: MapAnchorOutput) -> None:
+        p = a.payload
+        if not anchor.success:
+            self._finish_error(a, error_dict("unreachable", f"stiffness map: {anchor.message}", "center_mm"))
+            return
+        a.anchor = anchor
+        total = p["points_per_side"] ** 2
+        size = max(1, int(p.get("chunk_size", 8)))
+        for first in range(0, total, size):
+            a.pending.append(Task(f"{a.job_id}.{first}", a.job_id, "map_chunk",
+                                  {**p, "anchor": anchor.to_payload(), "first": first,
+                                   "count": min(size, total - first)}))
+        a.n_tasks = 1 + len(a.pending)
+        self.store.set_progress(a.job_id, "grid", 1.0 / a.n_tasks)
+
+    def _map_chunk(self, a: _Active, chunk: MapChunkOutput) -> None:
+        a.chunks[chunk.first] = chunk
+        done = 1 + len(a.chunks)
+        if a.pending or a.running:
+            self.store.set_progress(a.job_id, "grid", done / a.n_tasks)
+            return
+        from service.maps import assemble_map
+        assert a.anchor is not None
+        summary, artefacts = assemble_map(a.payload, a.anchor.to_payload(),
+                                          [a.chunks[k].to_payload() for k in sorted(a.chunks)])
+        self.store.succeed(a.job_id, summary, artefacts)
+        self._drop(a)
+
+    def _cancellations(self) -> None:
+        try:
+            ids = self.store.cancel_requested()
+        except Exception:  # noqa: BLE001 - the store is momentarily busy; next round
+            return
+        for job_id in ids:
+            a = self.active.get(job_id)
+            if a is None:  # running in the store but not here (should not happen): stop it there
+                self.store.fail(job_id, error_dict("cancelled", "cancelled"), state="cancelled")
+            elif not a.cancelling:
+                self._cancel_job(a)
+
+    def _cancel_job(self, a: _Active) -> None:
+        a.cancelling = True
+        a.pending.clear()
+        a.t_cancel = time.monotonic()
+        if not a.running:
+            self._finish_cancelled(a)
+            return
+        for tid in list(a.running):
+            self.backend.cancel(tid)
+
+    def _finish_cancelled(self, a: _Active) -> None:
+        self.store.fail(a.job_id, error_dict("cancelled", "cancelled by the client"), state="cancelled")
+        self._drop(a)
+
+    def _finish_error(self, a: _Active, body: dict[str, Any]) -> None:
+        self.store.fail(a.job_id, body)
+        for tid in list(a.running):
+            self.backend.cancel(tid)
+        self._drop(a)
+
+    def _drop(self, a: _Active) -> None:
+        self.active.pop(a.job_id, None)
+        self._wake.set()

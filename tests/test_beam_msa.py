@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dynamics.spatial import block_rotation, rot_y, skew
+from dynamics.spatial import block_rotation, skew
 from stiffness.beam import (
     SectionProps,
     beam_frame,
@@ -209,67 +209,6 @@ def test_transport_is_rigid_body_motion():
     tw = np.concatenate([np.zeros(3), th])
     assert np.allclose((transport(a) @ tw)[:3], np.cross(th, a))
     assert np.allclose(transport(a)[:3, 3:], -skew(a))
-
-
-# --- thesis Table 2 / Table 3 ----------------------------------------------------------------
-
-TABLE2 = {  # thesis Table 2 (upper triangle as printed), N/m, N, N m/rad
-    (0, 0): 9.751958551684694e8, (1, 1): 4.788952285024700e8, (2, 2): 1.951195464684377e8,
-    (3, 3): 4.610798663224975e5, (4, 4): 2.949294709930832e5, (5, 5): 6.659904969667222e5,
-    (0, 2): -3.087681914430521e8, (0, 4): 1.080121556617323e7, (1, 3): -1.349618697221210e7,
-    (1, 5): -1.528232314069286e7, (2, 4): 5.833636585134454e4, (3, 5): 4.715075609541766e5,
-}
-TABLE3 = {  # thesis Table 3 (variant of the VJM), upper triangle
-    (0, 0): 9.751958551684697e8, (1, 1): 4.788952285024690e8, (2, 2): 1.951195464684374e8,
-    (3, 3): 4.610798663224979e5, (4, 4): 2.949294709930830e5, (5, 5): 6.659904969667220e5,
-    (0, 2): -3.087681914430522e8, (0, 4): 1.080121556617323e7, (1, 3): -1.349618697221207e7,
-    (1, 5): -1.528232314069283e7, (2, 4): 5.833636585133802e4, (3, 5): 4.715075609541766e5,
-}
-
-
-def _full(table):
-    K = np.zeros((6, 6))
-    for (i, j), v in table.items():
-        K[i, j] = K[j, i] = v
-    return K
-
-
-def thesis_fig4():
-    """The Fig. 4 structure as reconstructed from Table 2 (the figure is missing in the seed):
-    beam 1 (49 mm) clamped at the origin along +x, beam 2 (41 mm) from its end turned 45 deg
-    towards -z (135 deg between the beams), the 45 mm side normal to the structure plane (y),
-    torsion constant J = 0.249 a b^3 (the tabulated Saint-Venant coefficient for a/b = 2.5;
-    the series gives 0.2494), stiffness at the free end in the frame of beam 1."""
-    sec = rect_section(0.045, 0.018, J=0.249 * 0.045 * 0.018**3)
-    p1 = np.array([L1, 0.0, 0.0])
-    p2 = p1 + L2 * np.array([np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4)])
-    els = [Element("g0", 0, E, G, sec, (0.0, 1.0, 0.0)), Element(0, 1, E, G, sec, (0.0, 1.0, 0.0))]
-    return [p1, p2], els, [[0.0, 0.0, 0.0]], sec
-
-
-def test_reproduces_thesis_table2_msa():
-    nodes, els, ground, _ = thesis_fig4()
-    K = tip_stiffness(nodes, els, ground, 1)
-    T2 = _full(TABLE2)
-    for (i, j), v in TABLE2.items():
-        assert K[i, j] == pytest.approx(v, rel=1e-11), (i, j)
-    zero = T2 == 0.0
-    assert np.all(np.abs(K[zero]) <= 1e-14 * np.abs(T2).max())
-
-
-def test_reproduces_thesis_table3_vjm():
-    nodes, _, _, sec = thesis_fig4()
-    p1, p2 = nodes
-    K_j = []
-    for a, b in ((np.zeros(3), p1), (p1, p2)):
-        Ke = beam_stiffness_local(E, G, sec.A, sec.Iy, sec.Iz, sec.J, float(np.linalg.norm(b - a)))
-        K_j.append(to_global(Ke[6:, 6:], beam_frame(a, b, (0, 1, 0))))
-    K = vjm_stiffness([transport(p2 - p1), np.eye(6)], K_j)
-    for (i, j), v in TABLE3.items():
-        assert K[i, j] == pytest.approx(v, rel=1e-11), (i, j)
-    # the rotation of the frame would change every entry: the reconstruction is not a fluke
-    T = block_rotation(rot_y(np.radians(1.0)), 2)
-    assert abs((T @ K @ T.T)[0, 0] / TABLE2[(0, 0)] - 1.0) > 1e-4
 
 
 # --- section properties ----------------------------------------------------------------------

@@ -336,6 +336,35 @@ def test_axis(work):
     assert r.exit_code == 2 and "input" in r.output and "kp_per_m = 400.0" in bad.read_text()
 
 
+# ----------------------------------------------------------------------------------- validate
+VALIDATE_SUITE_ROWS = [  # (id, flags): the fast cases (tables, closed forms), each flag of `stiffplan validate`
+    ("only-out-json", ["--only", "thesis-table*", "--out", "rep", "--json"]),
+    ("only-substring-text", ["--only", "hydraulic-", "--out", "rep"]),
+    ("only-json-no-files", ["--only", "seed000*", "--json"]),
+]
+
+
+@pytest.mark.parametrize("name,args", VALIDATE_SUITE_ROWS, ids=[r[0] for r in VALIDATE_SUITE_ROWS])
+def test_validate_suite(tmp_path, name, args):
+    from service.reproductions import select
+    from service.reproductions.report import ValidationReport
+    r = run("validate", *[str(tmp_path / a) if a == "rep" else a for a in args])
+    assert r.exit_code == 0, r.output
+    names = [c.name for c in select(args[1])]
+    if "--json" in args:
+        printed = ValidationReport.model_validate(json.loads(r.stdout))
+        assert [c.name for c in printed.cases] == names and printed.success
+    else:
+        assert f"{len(names)} of {len(names)} cases passed" in r.output
+    if "--out" in args:
+        rep = ValidationReport.model_validate_json((tmp_path / "rep" / "report.json").read_text())
+        assert [c.name for c in rep.cases] == names
+        page = (tmp_path / "rep" / "report.html").read_text()
+        assert all(f'id="{n}"' in page for n in names)
+    else:
+        assert not list(tmp_path.iterdir())
+
+
 # -------------------------------------------------------------------------------- cache, version
 def test_cache_info_clear(tmp_path):
     """``cache info`` and ``cache clear`` on a cache directory of this test (nothing compiles);

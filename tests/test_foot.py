@@ -44,21 +44,6 @@ def test_foot_constants_shapes_symmetric_spd(fc):
         fc.h_u = 1.0  # frozen
 
 
-def test_default_design_is_of_the_order_of_tables_5_and_6(fc):
-    km, ku = fc.k_m, fc.k_u
-    table5 = 1e5 * np.array([3718.85, 2914.30, 8.37, 3.28])  # diag [dy, dz, thx, thz]
-    assert np.all(np.abs(np.log(np.diag(km) / table5)) < np.log(1.5))
-    assert km[0, 3] < 0.0  # Table 5: dy-thz coupling -66.96e5, negative
-    # Table 5's sparsity: only dy-thz coupled (symmetric arch about x_b, r_m along x_b)
-    s = np.sqrt(np.outer(np.diag(km), np.diag(km)))
-    zero = np.ones((4, 4), bool)
-    zero[np.diag_indices(4)] = zero[0, 3] = zero[3, 0] = False
-    assert np.all(np.abs(km[zero]) <= 1e-12 * s[zero])
-    table6 = 1e8 * np.array([2.50, 1.39])
-    assert np.all(np.abs(np.log(np.diag(ku) / table6)) < np.log(1.5))
-    assert abs(ku[0, 1]) <= 1e-12 * np.sqrt(ku[0, 0] * ku[1, 1])
-
-
 def test_k_m_by_compliance_route(specs):
     """Independent route: the full compliance of the arch, its node-3 block (zero load elsewhere),
     moved to m as a compliance J C J^T, then the kept 4x4 block of that compliance inverted."""

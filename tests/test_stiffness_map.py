@@ -73,11 +73,3 @@ def test_not_worse_than_frozen_joints(planner, anchor, cross):
     assert np.all(r.index[ok] >= idx[ok] * (1 - 1e-6))
 
 
-def test_thesis_fig22_shape(cross):
-    """Thesis sec. 3.3.2: 'the stiffness decreases along both the positive and negative directions
-    of the x-axis ... also decreases along both directions of the y-axis, but the change is much
-    smaller'."""
-    _, r = cross
-    c, xm, xp, ym, yp = r.index
-    assert xm < c and xp < c
-    assert max(abs(c - ym), abs(c - yp)) < 0.5 * min(c - xm, c - xp)

@@ -13,13 +13,22 @@ holds the two signals over a short critical section (renaming outputs into place
 held one to the previous handler when the section ends. Without :func:`handlers` (a library user,
 the HTTP service) the flag is never set and :func:`check` does nothing; Python's own SIGINT
 handler raises KeyboardInterrupt as usual.
+
+Cancellation (an HTTP DELETE of a running job) uses the same checks: :func:`cancellable` gives the
+calling thread a cancel test for a block; :func:`requested` is then also true, and :func:`check`
+raises :class:`~dynamics.errors.Cancelled`, once the test says so. So a job stops at the next
+solver call (IPOPT, OSQP, a DE generation, an integrator call) or at the explicit checks between
+the steps of the long stages (anchor search, reach, relocation pieces, smoothing, timing,
+rendering), without a second mechanism.
 """
 from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+
+from dynamics.errors import Cancelled
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -27,6 +36,7 @@ _received: int | None = None  # the first signal the handlers got since they wer
 _installed = False
 _written: list[str] = []  # outputs renamed into place while the handlers were installed (writers)
 _previous: list[dict] = []  # the handlers that handlers() replaced (for suspended())
+_local = threading.local()  # .cancel: this thread's cancel test (cancellable()), or absent
 
 
 class Interrupted(BaseException):
@@ -106,16 +116,48 @@ def received() -> int | None:
     return _received
 
 
+@contextmanager
+def cancellable(is_cancelled: Callable[[], bool] | None) -> Iterator[None]:
+    """For the block, in the calling thread: :func:`requested` is also true and :func:`check`
+    raises :class:`~dynamics.errors.Cancelled` once ``is_cancelled()`` returns True (a worker's
+    per-job cancel event). ``None``: nothing changes. Nested blocks: the innermost test counts."""
+    if is_cancelled is None:
+        yield
+        return
+    outer = getattr(_local, "cancel", None)
+    _local.cancel = is_cancelled
+    try:
+        yield
+    finally:
+        _local.cancel = outer
+
+
+def cancel_test() -> Callable[[], bool] | None:
+    """This thread's cancel test (for a worker thread the block starts: pass it to
+    :func:`cancellable` there), None outside :func:`cancellable`."""
+    return getattr(_local, "cancel", None)
+
+
+def cancel_requested() -> bool:
+    """Whether this thread's cancel test (:func:`cancellable`) says stop."""
+    test = getattr(_local, "cancel", None)
+    return test is not None and bool(test())
+
+
 def requested() -> bool:
-    """Whether the handlers got a signal (for a solver's stop callback)."""
-    return _received is not None
+    """Whether the handlers got a signal or this thread's job was cancelled (for a solver's stop
+    callback)."""
+    return _received is not None or cancel_requested()
 
 
 def check() -> None:
     """Raise :class:`Interrupted` if the handlers got a signal (call after every solver call: the
-    solver may have swallowed the exception the handler raised inside it)."""
+    solver may have swallowed the exception the handler raised inside it), or
+    :class:`~dynamics.errors.Cancelled` if this thread's job was cancelled (:func:`cancellable`)."""
     if _received is not None:
         raise Interrupted(_received, tuple(_written))
+    if cancel_requested():
+        raise Cancelled("cancelled by the client")
 
 
 def as_interrupt(exc: BaseException) -> BaseException:

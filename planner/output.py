@@ -18,6 +18,7 @@ from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
+from dynamics import interrupt
 from dynamics.description import RobotDescription
 from dynamics.spatial import matrix_to_rpy
 from dynamics.trajectory import SegmentKind
@@ -311,7 +312,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     ax.set_title(f"Stiffness index along the path (cf. thesis Fig. 23): {index.display_name}", fontsize=10)
     ax.legend(**outside)
     ax.grid(alpha=0.3)
-    files["index_along_path"] = _png(fig)
+    files["index_along_path"] = figure_png(fig)
 
     tr = result.trajectory
     k = max(1, len(tr.t) // PLOT_POINTS)  # every k-th sample: legible, and fast to draw
@@ -334,7 +335,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
         a.legend(**outside)
         a.grid(alpha=0.3)
     axs[0].set_title("Joint trajectories (cf. thesis Fig. 24)")
-    files["joint_trajectories"] = _png(fig)
+    files["joint_trajectories"] = figure_png(fig)
 
     fig, ax = _subplots(figsize=(9.5, 4.5))
     leg = robot.stewart.leg
@@ -351,7 +352,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     ax.set_title("Leg lengths along the path against their strokes")
     ax.legend(**outside)
     ax.grid(alpha=0.3)
-    files["leg_lengths"] = _png(fig)
+    files["leg_lengths"] = figure_png(fig)
 
     fig, ax = _subplots(figsize=(10, 4.5))
     vmax = robot.motion_limits()[0]
@@ -365,7 +366,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     _shade_path(ax, tr)
     ax.legend(**outside)
     ax.grid(alpha=0.3)
-    files["joint_speeds"] = _png(fig)
+    files["joint_speeds"] = figure_png(fig)
     return files
 
 
@@ -377,10 +378,14 @@ def _shade_path(ax: object, tr: object) -> None:
         ax.axvspan(tr.t[a], tr.t[b - 1], color="0.85", alpha=0.5, lw=0, label="path" if n == 0 else None)
 
 
-def _png(fig) -> bytes:
+def figure_png(fig) -> bytes:
+    """The figure as PNG bytes; a cancelled job (dynamics.interrupt.cancellable) stops before and
+    after the slow part (layout and rasterising, 0.2-1 s a figure)."""
+    interrupt.check()
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
+    interrupt.check()
     return buf.getvalue()
 
 

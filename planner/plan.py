@@ -126,6 +126,7 @@ def _plan_by_reach(planner: Planner, problem, anchor, joint: int, progress, canc
     """The carriage's reach at every waypoint (planner.carriage) decides: one position (the sweep
     again, with the global search over the free joints' full ranges) or pieces."""
     s = problem.settings
+    _stage(progress, "reach", 0)
     reach = carriage_reach(planner, problem.positions, problem.rotations, joint, problem.lower, problem.upper,
                            problem.anchor, anchor.best.q, sigma=path_parameter(problem.path, s.angle_length),
                            stride=s.carriage_stride)

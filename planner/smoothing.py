@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from dynamics.batch import Batched
+from dynamics import interrupt
 from dynamics.solver_status import osqp_outcome
 
 if TYPE_CHECKING:
@@ -138,6 +139,7 @@ def smooth_path(q_star: ArrayLike, index_star: ArrayLike, free: Iterable[int], l
     q = q_star.copy()
     idx = np.asarray(index_star, float)
     for rnd in range(1, max_rounds + 1):
+        interrupt.check()  # a cancelled job stops between rounds (the unconstrained solve calls no solver)
         Wm = sp.diags(np.repeat(mu, m))
         P = (P_s + Wm).tocsc() * 2.0
         qv = -2.0 * (Wm @ z_star)

@@ -627,7 +627,7 @@ PLOT_POINTS = 4000  # samples drawn per curve at most (every k-th sample; the fi
 
 def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     """PNG plots (name -> bytes): leg errors, tool error, chamber pressures, valve commands."""
-    import io
+    from planner.output import figure_png
 
     r = rep.sim
     k = max(1, len(rep.t) // PLOT_POINTS)
@@ -636,10 +636,7 @@ def render_validation_plots(rep: ValidationReport) -> dict[str, bytes]:
     outside = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
 
     def save(fig: object, name: str) -> None:
-        fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        out[name] = buf.getvalue()
+        out[name] = figure_png(fig)
 
     fig, ax = _subplots(figsize=(10, 4))
     for i in range(6):

@@ -355,6 +355,31 @@ class JobStore:
             return list(s.scalars(select(JobRow.id).where(JobRow.state == "running",
                                                           JobRow.cancel_requested.is_(True))))
 
+    def retry(self, job_id: str, reason: str) -> str | None:
+        """running -> queued again after the process running it died (its worker, or a replica's
+        server), as :meth:`recover` does after a server death: failed with ``reason`` once it
+        has had :data:`MAX_ATTEMPTS`, cancelled if its cancellation was asked for. Returns the new
+        state (None: the job was no longer running)."""
+        t = now()
+        with self._session() as s:
+            r = s.get(JobRow, job_id, with_for_update=True)
+            if r is None or r.state != "running":
+                return None
+            if r.cancel_requested:
+                r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
+                r.error_json = json.dumps(error_dict("cancelled", "cancelled by the client"))
+            elif r.attempts >= MAX_ATTEMPTS:
+                r.state, r.stage, r.finished_at = "failed", "failed", t
+                r.error_json = json.dumps(error_dict(
+                    "worker_died", f"{reason}; it stopped {r.attempts} times while running this job and "
+                                   "is not retried again"))
+            else:
+                r.state, r.stage, r.progress, r.started_at = "queued", "queued (worker restarted)", 0.0, None
+            r.updated_at = t
+            state = r.state
+            s.commit()
+            return state
+
     def recover(self) -> tuple[list[str], list[str]]:
         """At start-up: jobs left ``running`` by a dead server are queued again (first death) or
         failed (second death). Returns (requeued ids, failed ids)."""

@@ -71,11 +71,12 @@ WARM_UP_PATH = {"units": {"length": "mm", "angle": "deg", "feed": "mm/s"}, "wayp
 
 
 def warm_up() -> None:
-    """A worker's first act: plan a 2 mm line at point A with the default options, so that the
-    built-in robot's planner (model, solvers) is compiled and cached before the first job."""
+    """A worker's first act: plan a 2 mm line at point A with the default options and render its
+    artefacts, so that the built-in robot's planner (model, solvers) is built and cached and the
+    plotting library loaded before the first job."""
     from service.usecases import PathInput, PlanRequest, plan_job
-    plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
-                         allow_robot_files=False), cache=plan_cache())
+    plan_artefacts(plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
+                                        allow_robot_files=False), cache=plan_cache()))
 
 
 def path_input(path_payload: dict) -> PathInput:
@@ -229,5 +230,9 @@ TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_ch
 
 def run_task(kind: str, payload: dict, progress: ProgressFn | None = None,
              cancel: CancelFn | None = None) -> JobOutput | MapAnchorOutput | MapChunkOutput:
-    """Run the task ``kind`` (a key of :data:`TASKS`) on its stored payload."""
-    return TASKS[kind](payload, progress=progress, cancel=cancel)
+    """Run the task ``kind`` (a key of :data:`TASKS`) on its stored payload. ``cancel()`` returning
+    True stops it with Cancelled at the next check: between waypoints, after every solver call and
+    between the steps of the other long stages (dynamics.interrupt.cancellable)."""
+    from dynamics import interrupt
+    with interrupt.cancellable(cancel):
+        return TASKS[kind](payload, progress=progress, cancel=cancel)

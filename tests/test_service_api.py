@@ -151,10 +151,10 @@ def test_cancel_running_between_waypoints(client):
 
 
 def test_cancel_running_while_rendering(client):
-    loc = _submit_long(client, 0.5)  # rendering the plots (no cancel checks) takes about a second
+    loc = _submit_long(client, 0.5)  # rendering the plots takes about a second (a check per plot)
     r, st, dt = _cancel_when(client, loc, "rendering")
     assert r.status_code == 200 and st["state"] == "cancelled" and dt < 1.0, (st, dt)
-    # the pool replaced the worker and keeps working
+    # the pool keeps working (the worker stopped at its next check: dynamics.interrupt.cancellable)
     r = client.post("/v1/plans", json={"path": line(3.0, 1502.0), "options": {"period": 20.0}}, headers=H)
     assert wait_final(client, r.headers["location"])["state"] == "succeeded"
 

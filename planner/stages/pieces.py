@@ -21,6 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from dynamics import interrupt
 from dynamics.trajectory import SegmentKind
 from planner.carriage import Piece, ReachResult, balanced_cover
 from planner.paths import ToolPath
@@ -106,6 +107,7 @@ def plan_pieces(planner: Planner, problem: PlanProblem, reach: ReachResult, prog
 
     out = []
     for c in cover:
+        interrupt.check()  # a cancelled job stops between pieces (dynamics.interrupt.cancellable)
         sp = sub_problem(problem, c, joint)
         an = resolve_anchor(planner, sp)
         if not an.success:
@@ -121,6 +123,7 @@ def plan_pieces(planner: Planner, problem: PlanProblem, reach: ReachResult, prog
         done[0] += c.last - c.first
     relocs = []
     for a, b in zip(out[:-1], out[1:]):
+        interrupt.check()
         k = a.piece.last
         r = relocation_path(planner, problem.positions[k], problem.rotations[k], a.smooth.q[-1], b.smooth.q[0],
                             joint, problem.step, k, problem.lower, problem.upper)

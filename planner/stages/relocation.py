@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
+from dynamics import interrupt
+
 from planner.carriage import reach_solver
 
 if TYPE_CHECKING:
@@ -106,6 +108,7 @@ def relocation_path(planner: Planner, p: np.ndarray, R: np.ndarray, qa: np.ndarr
     fine = np.asarray(step, float) / 4.0
     n_via = 0
     while True:
+        interrupt.check()  # a cancelled job stops between via configurations (dynamics.interrupt.cancellable)
         lam_k = np.array([k[0] for k in keys])
         q_k = np.array([k[1] for k in keys])
         lam = [np.zeros(1)]

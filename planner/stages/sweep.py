@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
+from dynamics import interrupt
 from dynamics.errors import Cancelled
 from planner.evaluator import IndexEvaluator
 from planner.global_search import global_search
@@ -89,10 +90,12 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
     sw = planner.sweepers(s.threads)
     jobs = [(1, sw[0]), (-1, sw[1])]
     stride = sweep_stride(problem)
+    cancel_test = interrupt.cancel_test()  # the job's cancel test, also in the second direction's thread
 
     def run(job: tuple) -> _DirectionResult:
         d, (ev, nlp) = job
-        return _fill_gaps(ctx, _sweep_direction(ctx, d, ev, nlp, tick, stride=stride), d, ev, nlp)
+        with interrupt.cancellable(cancel_test):
+            return _fill_gaps(ctx, _sweep_direction(ctx, d, ev, nlp, tick, stride=stride), d, ev, nlp)
 
     if s.threads > 1:
         with ThreadPoolExecutor(max_workers=2) as pool:
@@ -307,6 +310,7 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
     entries, redo = list(out.entries), []
     nit, n_fb, jumps, unreachable = out.nit, out.n_fallback, list(out.jumps), list(out.unreachable)
     for key, gaps in groups.items():
+        interrupt.check()  # a batched Newton step per active set: cancellation between them
         if key[0] == "redo":
             redo += gaps
             continue
@@ -333,6 +337,7 @@ def _fill_gaps(ctx: SweepContext, out: _DirectionResult, direction: int, ev: Ind
                 nit += r.nit
         redo += sorted(bad)
     for k0, k1 in redo:
+        interrupt.check()
         log.debug("waypoints %d..%d: the batched Newton step did not verify; one by one", k0 + direction,
                   k1 - direction)
         o = _sweep_direction(ctx, direction, ev, nlp, lambda: None, start=(k0 + direction, by_k[k0]), stop=k1)

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from dynamics import interrupt
 from dynamics.errors import InputError
 from dynamics.trajectory import SegmentKind
 from planner.fidelity import corner_waypoints, spline_pieces
@@ -53,6 +54,7 @@ def time_stretches(sigma: np.ndarray, Q: np.ndarray, ranges: tuple[tuple[int, in
     from planner.timing import time_parameterise_path
     out = []
     for a, b in ranges:
+        interrupt.check()  # a cancelled job stops between stretches (dynamics.interrupt.cancellable)
         pt = time_parameterise_path(sigma[a:b], Q[a:b], vmax, amax, feed, dt=dt, j_max=jmax,
                                     pad_rows=pad if len(ranges) == 1 else (0, 0), path_jerk_max=path_jerk_max)
         out.append(pt)
@@ -84,6 +86,7 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
         approach = with_dwell(point_to_point(np.asarray(start, float), Q[0], vmax, amax, jmax, dt=s.dt), s.dwell_s)
     if s.approach and end is not None:
         retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
+    interrupt.check()
     pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))
     ranges = stretches(problem)
     parts = time_stretches(sigma, Q, ranges, vmax, amax, jmax if s.jerk_limit else None, feed, s.dt, pad,

@@ -3,9 +3,13 @@
 Each worker process runs :func:`worker_main`: it warms up (a 2 mm plan: service.tasks.warm_up),
 says :class:`~service.executors.messages.Ready`, then runs one :class:`Task` at a time and sends
 :class:`Progress`, then :class:`Done` / :class:`Failed` / :class:`Stopped`, over its pipe.
-Cancellation sets the worker's event (checked by the planner between waypoints); a worker that has
-not stopped :data:`CANCEL_GRACE_S` later is terminated and replaced. Workers die with the server
-(PR_SET_PDEATHSIG and a parent check). Processes, not threads: planning is CPU-bound Python.
+Cancellation sets the worker's event, which the task checks cooperatively (between waypoints,
+after every solver call and between the steps of the other stages: dynamics.interrupt.cancellable),
+so the worker stays alive and warm; only a worker that has not stopped :data:`CANCEL_GRACE_S` later
+is terminated and replaced. A worker that dies on its own reports its task :class:`Lost` (the job is
+retried like one whose server died). A replacement takes no task before it is warm (Ready).
+Workers die with the server (PR_SET_PDEATHSIG and a parent check). Processes, not threads:
+planning is CPU-bound Python.
 """
 from __future__ import annotations
 
@@ -22,12 +26,11 @@ from multiprocessing.context import SpawnContext
 from multiprocessing.synchronize import Event as EventType
 from typing import Any
 
-from service.errors import error_dict
-from service.executors.messages import Done, Event, Failed, Progress, Ready, Stop, Stopped, Task, error_of
+from service.executors.messages import Done, Event, Failed, Lost, Progress, Ready, Stop, Stopped, Task, error_of
 
 log = logging.getLogger("stiffplan.service")
 
-CANCEL_GRACE_S = 0.5  # cooperative cancellation window before a worker process is terminated
+CANCEL_GRACE_S = 2.0  # cooperative cancellation window before a worker process is terminated
 PROGRESS_INTERVAL_S = 0.2
 
 
@@ -139,8 +142,12 @@ class ProcessBackend:
     def start(self) -> None:  # called from the supervisor thread (PDEATHSIG follows the creating thread)
         self.workers = [_Worker(self.ctx, self.warm) for _ in range(self.n)]
 
+    def _idle(self) -> list[_Worker]:
+        """Workers that are warm and free (a starting or replacement worker takes no task yet)."""
+        return [w for w in self.workers if w.ready and w.task is None]
+
     def capacity(self) -> int:
-        return sum(1 for w in self.workers if w.task is None)
+        return len(self._idle())
 
     def ready(self) -> bool:
         return any(w.ready for w in self.workers)
@@ -150,7 +157,7 @@ class ProcessBackend:
                 "busy": sum(w.task is not None for w in self.workers)}
 
     def submit(self, task: Task) -> None:
-        w = next(w for w in self.workers if w.task is None)
+        w = self._idle()[0]
         w.cancel_event.clear()
         w.task, w.deadline = task, None
         w.conn.send(task)
@@ -189,9 +196,8 @@ class ProcessBackend:
                     if w.deadline is not None:
                         out.append(Stopped(tid))
                     else:
-                        out.append(Failed(tid, error_dict(
-                            "worker_died", f"the worker process stopped (exit code {w.proc.exitcode}) "
-                                           "while running this task")))
+                        out.append(Lost(tid, f"the worker process stopped (exit code {w.proc.exitcode}) "
+                                             "while running this job"))
                 w.stop(hard=True)
                 self.workers[i] = _Worker(self.ctx, self.warm)
             elif w.task is not None and w.deadline is not None and now >= w.deadline:

@@ -44,6 +44,7 @@ class _Active:
     job_id: str
     kind: str
     payload: dict[str, Any]
+    attempt: int  # task ids carry it: a late event of an earlier attempt never matches this one's
     pending: collections.deque[Task] = field(default_factory=collections.deque)
     running: set[str] = field(default_factory=set)
     cancelling: bool = False
@@ -142,16 +143,16 @@ class Supervisor:
             claimed = self.store.claim(job.id)
             if claimed is None:
                 continue
-            a = _Active(claimed.id, claimed.kind, claimed.input)
+            a = _Active(claimed.id, claimed.kind, claimed.input, claimed.attempts)
             self.active[a.job_id] = a
             self._plan_tasks(a)
             self._fill()
 
     def _plan_tasks(self, a: _Active) -> None:
         if a.kind in ("plan", "simulation"):
-            a.pending.append(Task(f"{a.job_id}.0", a.job_id, a.kind, a.payload))
+            a.pending.append(Task(f"{a.job_id}.{a.attempt}.0", a.job_id, a.kind, a.payload))
         elif a.kind == "stiffness_map":
-            a.pending.append(Task(f"{a.job_id}.anchor", a.job_id, "map_anchor", a.payload))
+            a.pending.append(Task(f"{a.job_id}.{a.attempt}.anchor", a.job_id, "map_anchor", a.payload))
         else:
             self._finish_error(a, error_dict("internal_error", f"unknown job kind {a.kind!r}"))
         a.n_tasks = len(a.pending)
@@ -188,8 +189,12 @@ class Supervisor:
         if isinstance(msg, Failed):
             self._finish_error(a, msg.error)
             return
-        if isinstance(msg, Lost):
-            self._finish_error(a, error_dict("worker_died", msg.reason))
+        if isinstance(msg, Lost):  # retried like a server death (the job's other tasks are stopped)
+            for tid in list(a.running):
+                self.backend.cancel(tid)
+            self._drop(a)
+            state = self.store.retry(a.job_id, msg.reason)
+            log.warning("job %s: %s; now %s", a.job_id, msg.reason, state)
             return
         try:
             self._output(a, msg)
@@ -216,7 +221,7 @@ class Supervisor:
         total = p["points_per_side"] ** 2
         size = max(1, int(p.get("chunk_size", 8)))
         for first in range(0, total, size):
-            a.pending.append(Task(f"{a.job_id}.{first}", a.job_id, "map_chunk",
+            a.pending.append(Task(f"{a.job_id}.{a.attempt}.{first}", a.job_id, "map_chunk",
                                   {**p, "anchor": anchor.to_payload(), "first": first,
                                    "count": min(size, total - first)}))
         a.n_tasks = 1 + len(a.pending)

@@ -522,11 +522,18 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         return Response(data, media_type=media)
 
     @app.get("/v1/plans/{job_id}/trajectory", tags=["plans"],
-             responses={200: {"content": {"text/csv": {}, "application/json": {}}}, 404: {"model": ErrorBody},
-                        409: {"model": ErrorBody}})
+             responses={200: {"content": {"text/csv": {}, "application/json": {}, "application/yaml": {}}},
+                        404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def trajectory(job_id: str, accept: str | None = Header(None)):
-        """The trajectory CSV (SI; byte for byte the library's), or as JSON with Accept: application/json."""
+        """The trajectory CSV (SI; byte for byte the library's), or as JSON with Accept: application/json,
+        or as a ROS 2 trajectory_msgs/msg/JointTrajectory YAML document with Accept: application/yaml
+        (the document of stiffplan plan --ros2)."""
         media, data = artefact(job_id, "plan", "trajectory.csv")
+        if accept and "application/yaml" in accept and "text/csv" not in accept:
+            from service.tasks import resolve_robot
+            from service.usecases import ros2_yaml_from_csv
+            robot = resolve_robot(get_job(job_id, "plan").input["robot"])
+            return Response(ros2_yaml_from_csv(data, robot), media_type="application/yaml")
         if accept and "application/json" in accept and "text/csv" not in accept:
             return JSONResponse(_csv_to_json(data))
         return Response(data, media_type="text/csv")

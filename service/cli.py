@@ -233,6 +233,10 @@ def plan(
     report: Path | None = typer.Option(None, "--report", help="Write the plan's HTML report (the summary, the "
                                        "index along the path, joint and leg plots, the limit check, the "
                                        "validation) to this file, as the service's /report page."),
+    ros2: Path | None = typer.Option(None, "--ros2", help="Also write the trajectory as a ROS 2 "
+                                     "trajectory_msgs/msg/JointTrajectory YAML document (every sample; the "
+                                     "machine's joints as the CSV's columns, the URDF's platform joints for "
+                                     "visualisation)."),
     seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution), 0..2^32-1."),
     feed: float | None = typer.Option(None, "--feed", help="Tool feed in mm/s (default: the path file's)."),
     load: float = typer.Option(5000.0, "--load", help="Tool load in N along the tool axis (deflection index)."),
@@ -327,7 +331,7 @@ def plan(
                 f"--load {options.load:g} N does not change the {options.index} index (only deflection uses it)"))
         if dry_run:
             inert = [flag for flag, name in (("--out", "out_csv"), ("--plots", "plots"), ("--report", "report"),
-                                             ("--validate", "validate")) if _is_given(ctx, name)]
+                                             ("--ros2", "ros2"), ("--validate", "validate")) if _is_given(ctx, name)]
             if inert:
                 err.print(Text("warning: ", style="bold yellow") + Text(
                     f"{', '.join(inert)}: no effect with --dry-run (it plans, simulates and writes nothing)"))
@@ -342,6 +346,8 @@ def plan(
         targets = {"--out": csv_path, "--out (metadata)": meta_path}
         if report is not None:
             targets["--report"] = report
+        if ros2 is not None:
+            targets["--ros2"] = ros2
         check_targets(targets, inputs=[path_file])
         if plots is not None:
             check_directory_target("--plots", plots)
@@ -352,7 +358,7 @@ def plan(
                       disable=as_json or not err.is_terminal) as bar:
             task = bar.add_task("planning", total=1.0)
             art = plan_job(request, progress=lambda stage, f: bar.update(task, description=stage, completed=f))
-            written = write_plan_outputs(art, csv_path, plots, report=report)
+            written = write_plan_outputs(art, csv_path, plots, report=report, ros2=ros2)
         if as_json:
             summary = art.summary.model_dump()
             summary.update(trajectory_csv=str(csv_path), metadata_json=str(meta_path))
@@ -502,8 +508,9 @@ def cache_clear() -> None:
 
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
-    from service import cli_axis, cli_robot, cli_service, cli_simulate, cli_validate
+    from service import cli_axis, cli_export, cli_robot, cli_service, cli_simulate, cli_validate
     cli_axis.register(app)
+    cli_export.register(app)
     cli_robot.register(app)
     cli_simulate.register(app)
     cli_service.register(app)

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -28,6 +28,9 @@ from planner.result import PlanResult
 from planner.settings import PlanSettings
 from planner.warm import PlannerCache
 from stiffness.indices import INDEX_NAMES, get_index
+
+if TYPE_CHECKING:
+    import polars as pl
 
 log = logging.getLogger(__name__)
 
@@ -225,6 +228,12 @@ class PlanArtefacts:
         bytes as :attr:`trajectory_csv` without holding them in memory."""
         from planner.output import write_trajectory_csv
         write_trajectory_csv(self.result, self.robot, path)
+
+    def ros2_yaml(self) -> bytes:
+        """The trajectory as a ROS 2 JointTrajectory YAML document (planner.ros2), from the same
+        rounded table as the CSV."""
+        from planner.output import trajectory_frame
+        return _ros2_yaml(trajectory_frame(self.result, self.robot), self.robot)
 
     def render_plots(self) -> dict[str, bytes]:
         """PNG plots, name -> bytes (rendered on demand: ~1 s); with a validation, its plots too."""
@@ -647,9 +656,25 @@ def output_paths(out_csv: Path, label: str = "--out") -> tuple[Path, Path]:
     return out_csv, meta
 
 
+def _ros2_yaml(table: pl.DataFrame, robot: RobotDescription) -> bytes:
+    """The JointTrajectory YAML (planner.ros2) of a trajectory CSV's table."""
+    from planner.ros2 import joint_trajectory, joint_trajectory_yaml
+    return joint_trajectory_yaml(joint_trajectory(table, robot)).encode()
+
+
+def ros2_yaml_from_csv(csv_bytes: bytes, robot: RobotDescription) -> bytes:
+    """The ROS 2 JointTrajectory YAML of a trajectory CSV this library wrote (the service's stored
+    CSV), for ``robot``: the same document as ``stiffplan plan --ros2``."""
+    import io
+
+    import polars as pl
+    return _ros2_yaml(pl.read_csv(io.BytesIO(csv_bytes), comment_prefix="#"), robot)
+
+
 def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None = None,
-                       report: Path | None = None) -> list[Path]:
-    """Write the CSV, the metadata JSON beside it, the plots and the HTML report, all or nothing."""
+                       report: Path | None = None, ros2: Path | None = None) -> list[Path]:
+    """Write the CSV, the metadata JSON beside it, the plots, the HTML report and the ROS 2
+    JointTrajectory YAML, all or nothing."""
     from service.writers import write_all
     csv_path, meta_path = output_paths(out_csv)
     files: dict[Path, bytes | Callable[[Path], None]] = {csv_path: art.write_trajectory_csv,
@@ -660,4 +685,6 @@ def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None
     if report is not None:
         from service.report import render_report
         files[Path(report)] = render_report(art).encode()
+    if ros2 is not None:
+        files[Path(ros2)] = art.ros2_yaml()
     return write_all(files)

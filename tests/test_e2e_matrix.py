@@ -396,6 +396,46 @@ def test_version_entry_point():
     assert r.returncode == 0 and "casadi" in r.stdout.lower(), r.stdout + r.stderr
 
 
+# ------------------------------------------------------------------------ ROS 2 and URDF export
+def _ros2_points(yaml_text: str) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """joint_names, time_from_start [s] and positions of a JointTrajectory YAML (PyYAML)."""
+    import yaml
+    doc = yaml.safe_load(yaml_text)
+    t = np.array([p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"] for p in doc["points"]])
+    return doc["joint_names"], t, np.array([p["positions"] for p in doc["points"]])
+
+
+ROS2_MACHINE = ["l1_m", "l2_m", "a3_rad", "a4_rad"] + [f"leg{i}_m" for i in range(1, 7)]
+
+
+def _assert_ros2_is_csv(yaml_text: str, csv_path: Path) -> None:
+    names, t, q = _ros2_points(yaml_text)
+    assert names[:10] == [c.rsplit("_", 1)[0] for c in ROS2_MACHINE] and len(names) == 16
+    a = np.genfromtxt(csv_path, delimiter=",", names=True)
+    assert np.abs(t - a["t_s"]).max() < 1e-12
+    assert np.array_equal(q[:, :10], np.column_stack([a[c] for c in ROS2_MACHINE]))
+
+
+def test_plan_ros2(work):
+    out, y = work / "ros2.csv", work / "ros2.yaml"
+    r = run("plan", work / "line.csv", "--out", out, "--ros2", y, "--no-approach", *FAST)
+    assert r.exit_code == 0, r.output
+    _assert_ros2_is_csv(y.read_text(), out)
+    r = run("plan", work / "line.csv", "--ros2", work / "nothing.yaml", "--dry-run", *FAST)
+    assert r.exit_code == 0 and "--ros2" in r.output and not (work / "nothing.yaml").exists(), r.output
+
+
+def test_export_urdf(work):
+    import pinocchio as pin
+    out = work / "iwr.urdf"
+    r = run("export", "urdf", "--robot", "iwr", "--out", out)
+    assert r.exit_code == 0 and "wrote" in r.output, r.output
+    m = pin.buildModelFromUrdf(str(out))
+    assert m.nq == 10 and m.existFrame("tool")
+    r = run("export", "urdf", "--robot", ROOT / "dynamics" / "robots" / "iwr.toml", "--out", work / "iwr2.urdf")
+    assert r.exit_code == 0 and (work / "iwr2.urdf").read_text().count("<joint ") == 12, r.output
+
+
 # -------------------------------------------------------------------------------- serve + submit
 def test_serve_builds_the_compiled_functions_before_it_listens(tmp_path):
     """``stiffplan serve`` with the cache on compiles first (service.cli_service._build_before_serving):
@@ -411,7 +451,10 @@ def test_serve_builds_the_compiled_functions_before_it_listens(tmp_path):
 
 def test_serve_submit_round_trip(work):
     """``stiffplan serve`` (one worker, SQLite) and ``stiffplan submit --wait --out``: the job's
-    trajectory is the one ``plan`` writes for the same request in this process."""
+    trajectory is the one ``plan`` writes for the same request in this process; its ROS 2 form
+    (Accept: application/yaml) carries the job's CSV columns."""
+    import httpx
+
     from tests.service_support import Server
     srv = Server(f"sqlite:///{work}/jobs.db", workers=1, env={"STIFFPLAN_CACHE_DIR": "off"},
                  log=work / "server.log").start()
@@ -420,10 +463,15 @@ def test_serve_submit_round_trip(work):
         r = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(work / "line.csv"), "--server", srv.url,
                             "--options", '{"seed": 0, "spacing": 5, "approach": false}', "--wait", "--out", str(out)],
                            cwd=ROOT, env=_sub_env(), capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stdout + r.stderr
+        job = json.loads(r.stdout.splitlines()[-1])
+        ros2 = httpx.get(f"{srv.url}/v1/plans/{job['id']}/trajectory", headers={"Accept": "application/yaml"},
+                         timeout=120)
     finally:
         srv.stop()
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert json.loads(r.stdout.splitlines()[-1])["state"] == "succeeded"
+    assert job["state"] == "succeeded"
+    assert ros2.status_code == 200 and ros2.headers["content-type"].startswith("application/yaml"), ros2.text[:500]
+    _assert_ros2_is_csv(ros2.text, out / "trajectory.csv")  # the served document is the job's CSV
     local = work / "local.csv"
     assert run("plan", work / "line.csv", "--out", local, "--no-approach", *FAST).exit_code == 0
     a = np.genfromtxt(out / "trajectory.csv", delimiter=",", names=True)
@@ -435,11 +483,18 @@ def test_serve_submit_round_trip(work):
 @pytest.mark.parametrize("script,args", [
     ("premise_milling.py", ["--path", "LINE"]),
     ("workspace_deformation.py", ["--samples", "5"]),
-], ids=["premise_milling", "workspace_deformation"])
+    ("python_api.py", ["LINE"]),
+], ids=["premise_milling", "workspace_deformation", "python_api"])
 def test_examples_run(work, script, args):
-    extra = ["--out", str(work / "wd")] if script == "workspace_deformation.py" else []
+    extra = ["--out", str(work / script.removesuffix(".py"))] if script != "premise_milling.py" else []
     (work / "line2.csv").write_text(HEADER + "1490,1000,0,150,0,-150,10\n1510,1000,0,150,0,-150,10\n")
     args = [str(work / "line2.csv") if a == "LINE" else a for a in args]  # 20 mm: the example's 250-sample lead-in
     r = subprocess.run([sys.executable, str(ROOT / "examples" / script), *args, *extra], cwd=ROOT, env=_sub_env(),
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-3000:]
+    if script == "python_api.py":  # plan, validate, export, plot
+        d = work / "python_api"
+        assert "validation passed" in r.stdout, r.stdout
+        assert (d / "iwr.urdf").exists() and (d / "index_along_path.png").exists()
+        names, t, q = _ros2_points((d / "trajectory.yaml").read_text())
+        assert len(names) == 16 and q.shape == (len(t), 16) and np.all(np.diff(t) > 0)

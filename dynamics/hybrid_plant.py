@@ -22,7 +22,7 @@ from pydantic import Field, PrivateAttr, ValidationError
 from dynamics.description import RobotDescription, RobotDescriptionError, _format_errors, read_description
 from dynamics.hydraulics import Friction, HydraulicCylinder, ServoValve, Supply
 from dynamics.hydraulics.supply import ATMOSPHERE_PA
-from dynamics.kinematics import build_model, serial_fk
+from dynamics.kinematics import serial_fk_cols
 from dynamics.mechanics.rigid_body import RigidBody, combine
 from dynamics.mechanics.stewart_dynamics import GRAVITY, StewartModel
 from dynamics.servo_axis import ServoAxis
@@ -164,15 +164,11 @@ def iwr_plant(robot: RobotDescription, dyn: PlatformDynamics, payload: RigidBody
 
 
 def base_poses(robot: RobotDescription, q_serial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Stewart base frame X4 in the global frame for each row of serial joints: R4 (K,3,3), p4 (K,3).
-    Consecutive equal rows (the carriage locked on the path) are computed once."""
+    """Stewart base frame X4 in the global frame for each row of serial joints: R4 (K,3,3), p4 (K,3)
+    (the serial forward kinematics, dynamics.kinematics.serial_fk_cols, over all rows at once)."""
     q = np.atleast_2d(np.asarray(q_serial, float))
-    sm = build_model(robot)
-    change = np.ones(len(q), bool)
-    change[1:] = np.any(np.abs(np.diff(q, axis=0)) > 0, axis=1)
-    idx = np.cumsum(change) - 1
-    R_u, p_u = serial_fk(sm, q[change])
-    return R_u[idx], p_u[idx]
+    R9, p3 = serial_fk_cols(robot, q)
+    return R9.T.reshape(-1, 3, 3), np.ascontiguousarray(p3.T)
 
 
 def hybrid_reference(robot: RobotDescription, model: StewartModel, traj: Trajectory,

@@ -58,9 +58,11 @@ from dynamics import interrupt
 from dynamics.errors import SolverError
 from dynamics.hydraulics import (HydraulicCylinder, ServoValve, Supply, piston_force, pressure_rates, spool_rhs,
                                  valve_flows)
-from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, leg_kinematics, matrix_to_quat,
-                                                 quat_rate, quat_to_matrix, inverse_dynamics_legs)
-from dynamics.stewart import forward_kinematics, inverse_kinematics, kinematic_jacobian
+from dynamics.mechanics.stewart_dynamics import (StewartModel, forward_dynamics, inverse_dynamics_legs,
+                                                 leg_acceleration_bias, leg_kinematics, matrix_to_quat, quat_rate,
+                                                 quat_to_matrix)
+from dynamics.batch import Batched
+from dynamics.stewart import forward_kinematics, kinematic_jacobian
 from dynamics.stewart import forward_kinematics_batch as _fk_batch
 
 if TYPE_CHECKING:
@@ -219,6 +221,33 @@ def forward_kinematics_batch(a: ArrayLike, b: ArrayLike, legs: ArrayLike, R0: Ar
     return R, p
 
 
+_MODEL_BATCHES: dict = {}  # (id(model), kind) -> (model, Batched)
+
+
+def _model_batch(model: StewartModel, kind: str) -> Batched:
+    """The platform's CasADi expressions evaluated over numpy rows (dynamics.batch.Batched), one
+    model for the simulation and its post-processing: "samples": (q [w,x,y,z], p, xd) -> (R
+    (column-major 9), legs L (6), leg rates J xd (6)) by quat_to_matrix and leg_kinematics (Eq.
+    37-40); "bias": (R (column-major 9), p, xd) -> J' xd (leg_acceleration_bias, seed 001 Eq. A2b)."""
+    hit = _MODEL_BATCHES.get((id(model), kind))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    p, xd = ca.SX.sym("p", 3), ca.SX.sym("xd", 6)
+    if kind == "samples":
+        q = ca.SX.sym("q", 4)
+        R = quat_to_matrix(q)
+        L, _, _, J = leg_kinematics(model, R, p)
+        f = ca.Function("sim_samples", [q, p, xd], [ca.reshape(R, 9, 1), L, J @ xd])
+    else:
+        r9 = ca.SX.sym("R", 9)
+        f = ca.Function("leg_bias", [r9, p, xd], [leg_acceleration_bias(model, ca.reshape(r9, 3, 3), p, xd)])
+    if len(_MODEL_BATCHES) > 32:
+        _MODEL_BATCHES.clear()
+    b = Batched(f, chunk=4096)
+    _MODEL_BATCHES[(id(model), kind)] = (model, b)
+    return b
+
+
 def reference_from_legs(model: StewartModel, t: ArrayLike, legs: ArrayLike, ld: ArrayLike, ldd: ArrayLike,
                         g: ArrayLike) -> Reference:
     """Reference of a leg trajectory: platform poses by forward kinematics, twists from the legs
@@ -229,15 +258,7 @@ def reference_from_legs(model: StewartModel, t: ArrayLike, legs: ArrayLike, ld: 
     R, p = forward_kinematics_batch(model.a, model.b, legs)
     J = kinematic_jacobian(model.a, model.b, R, p)
     xd = np.linalg.solve(J, ld[..., None])[..., 0]
-    # J' xd in closed form (dynamics.mechanics.leg_acceleration_bias), vectorised
-    Rb = np.einsum("kij,nj->kni", R, model.b)
-    r = p[:, None, :] + Rb - model.a[None]
-    L = np.linalg.norm(r, axis=2)
-    s = r / L[..., None]
-    w = xd[:, None, 3:]
-    rd = xd[:, None, :3] + np.cross(w, Rb)
-    ldc = np.sum(s * rd, axis=2)
-    bias = np.sum(s * np.cross(w, np.cross(w, Rb)), axis=2) + (np.sum(rd * rd, axis=2) - ldc ** 2) / L
+    bias = _model_batch(model, "bias")(R.transpose(0, 2, 1).reshape(-1, 9), p, xd)[0]  # J' xd
     xdd = np.linalg.solve(J, (ldd - bias)[..., None])[..., 0]
     return Reference(t=t, l=legs, ld=ld, ldd=ldd, R=R, p=p, xd=xd, xdd=xdd, g=g)
 
@@ -722,21 +743,13 @@ _BUILT: dict = {}  # compiled closed loops, reused when the same plant/controlle
 def _result(plant, X, U, ref, wall, ok, msg, name, build_time=0.0, settings=None) -> SimResult:
     sp = StatePacking(plant)
     k = len(X)
-    q = X[:, sp.q]
-    q = q / np.linalg.norm(q, axis=1, keepdims=True) if k else q
-    w, xq, yq, zq = (q[:, i] for i in range(4)) if k else (np.zeros(0),) * 4
-    R = np.stack([np.stack([1 - 2 * (yq ** 2 + zq ** 2), 2 * (xq * yq - w * zq), 2 * (xq * zq + w * yq)], -1),
-                  np.stack([2 * (xq * yq + w * zq), 1 - 2 * (xq ** 2 + zq ** 2), 2 * (yq * zq - w * xq)], -1),
-                  np.stack([2 * (xq * zq - w * yq), 2 * (yq * zq + w * xq), 1 - 2 * (xq ** 2 + yq ** 2)], -1)], -2) \
-        if k else np.zeros((0, 3, 3))
     p = X[:, sp.p]
     m = plant.model
-    if k:
-        L, s = inverse_kinematics(m.a, m.b, R, p)
-        J = kinematic_jacobian(m.a, m.b, R, p)
-        ld = np.einsum("kij,kj->ki", J, X[:, sp.xd])
+    if k:  # the plant's own expressions (quat_to_matrix, leg_kinematics) over the samples
+        R9, L, ld = _model_batch(m, "samples")(X[:, sp.q], p, X[:, sp.xd])
+        R = R9.reshape(-1, 3, 3).transpose(0, 2, 1)
     else:
-        L = ld = np.zeros((0, 6))
+        R, L, ld = np.zeros((0, 3, 3)), np.zeros((0, 6)), np.zeros((0, 6))
     wf = np.zeros(k)
     if plant.wall is not None and k:
         wl = plant.wall

@@ -5,7 +5,7 @@ import pytest
 
 from dynamics import stewart
 from dynamics.hybrid import UnreachableError
-from dynamics.kinematics import serial_fk, serial_fk_casadi, serial_jacobian
+from dynamics.kinematics import serial_chain_function, serial_fk, serial_fk_casadi, serial_fk_cols, serial_jacobian
 from dynamics.spatial import matrix_to_rpy, rpy_to_matrix, skew
 from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
@@ -35,6 +35,43 @@ def test_casadi_chain_matches_pinocchio(robot, kin):
         # linear part of pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian = d p4 / dq
         J = serial_jacobian(kin.serial, qk)
         np.testing.assert_allclose(Jp, J[:3], atol=1e-12)
+
+
+def test_one_serial_fk_for_numpy_and_casadi_matches_pinocchio(robot, kin):
+    """Issue 17 item 3: one forward kinematics (the SX Function serial_chain_function), evaluated
+    on numpy rows (serial_fk_cols, the batched map), as SX expressions (serial_fk_casadi) and as
+    an MX call, all within 1e-12 of pinocchio (the serial-kinematics reference) on 200 random
+    configurations over the joint ranges; the world axes and origins it returns against
+    pinocchio's joint placements (oMi)."""
+    import pinocchio as pin
+    f = serial_chain_function(robot)
+    assert serial_chain_function(robot) is f  # one per description
+    q = random_q(robot, 200, seed=11)
+    R9, p3 = serial_fk_cols(robot, q)
+    qs, qm = ca.SX.sym("q", robot.n_serial), ca.MX.sym("q", robot.n_serial)
+    Rs, ps, axes, origins = serial_fk_casadi(robot, qs)
+    g_sx = ca.Function("g_sx", [qs], [Rs, ps, ca.horzcat(*axes), ca.horzcat(*origins)])
+    Rm, pm, _, _ = serial_fk_casadi(robot, qm)
+    g_mx = ca.Function("g_mx", [qm], [Rm, pm])
+    data = kin.serial.model.createData()
+    for k, qk in enumerate(q):
+        Rp, pp = serial_fk(kin.serial, qk)
+        np.testing.assert_allclose(R9[:, k].reshape(3, 3), Rp, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(p3[:, k], pp, rtol=0, atol=1e-12)
+        Rc, pc, A, O = (np.asarray(v) for v in g_sx(qk))
+        np.testing.assert_allclose(Rc, Rp, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(pc.ravel(), pp, rtol=0, atol=1e-12)
+        Rx, px = (np.asarray(v) for v in g_mx(qk))
+        np.testing.assert_allclose(Rx, Rp, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(px.ravel(), pp, rtol=0, atol=1e-12)
+        pin.forwardKinematics(kin.serial.model, data, qk)
+        for j, (jid, jd) in enumerate(zip(kin.serial.joint_ids, robot.serial.joints)):
+            M = data.oMi[jid]
+            ax = np.asarray(jd.axis, float)
+            np.testing.assert_allclose(A[:, j], M.rotation @ ax, rtol=0, atol=1e-12)
+            # the joint's origin before its own motion: oMi moved back along the axis (prismatic)
+            o = M.translation - (M.rotation @ ax) * qk[j] if jd.type == "prismatic" else M.translation
+            np.testing.assert_allclose(O[:, j], o, rtol=0, atol=1e-12)
 
 
 def test_pinocchio_jacobian_finite_differences(robot, kin):

@@ -365,6 +365,17 @@ def test_validate_suite(tmp_path, name, args):
         assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("case,flags", [("sine", ["--json"]), ("second-order", ["--plots", "plots"])])
+def test_identify(tmp_path, case, flags):
+    r = run("identify", case, *[str(tmp_path / f) if f == "plots" else f for f in flags])
+    assert r.exit_code == 0, r.output
+    if "--json" in flags:
+        d = json.loads(r.stdout)
+        assert d["case"] == case and d["rms_validation"] < 0.01 and d["written"] == []
+    else:
+        assert (tmp_path / "plots" / f"{case}.png").exists() and "wrote" in r.output
+
+
 # -------------------------------------------------------------------------------- cache, version
 def test_cache_info_clear(tmp_path):
     """``cache info`` and ``cache clear`` on a cache directory of this test (nothing compiles);

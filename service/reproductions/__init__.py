@@ -4,7 +4,8 @@
 - ``thesis_stiffness``: thesis Tables 2-6, Eq. 36, Fig. 18;
 - ``thesis_planning``: the planner against the thesis's DE, Figs 22-24;
 - ``hydraulics``: the hydraulic components' closed forms and seed 000 / seed 001 ratings;
-- ``seed001``: seed 001's Stewart platform (Table 2) and its simulated cases (Figs 10-13).
+- ``seed001``: seed 001's Stewart platform (Table 2) and its simulated cases (Figs 10-13);
+- ``identification``: the thesis's chapter 4 identification (sec. 4.3.3 A and B), source "identification".
 
 ``stiffplan validate`` (service.cli_validate) and tests/test_reproductions.py run the same cases.
 The registry lives in service/ because it reaches every lower layer (planner, stiffness, dynamics)
@@ -21,8 +22,9 @@ from service.reproductions.case import Case, CaseResult, run_case
 
 def all_cases() -> tuple[Case, ...]:
     """Every case, in report order (names unique)."""
-    from service.reproductions import hydraulics, seed001, thesis_planning, thesis_stiffness
-    cases = thesis_stiffness.CASES + thesis_planning.CASES + hydraulics.CASES + seed001.CASES
+    from service.reproductions import hydraulics, identification, seed001, thesis_planning, thesis_stiffness
+    cases = (thesis_stiffness.CASES + thesis_planning.CASES + hydraulics.CASES + seed001.CASES
+             + identification.CASES)
     names = [c.name for c in cases]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

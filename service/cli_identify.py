@@ -1,0 +1,85 @@
+"""``stiffplan identify CASE [--json] [--plots DIR]``: the thesis's chapter 4 identification case
+studies (sec. 4.3.3 A ``sine``, B ``second-order``): a BP network for the unknown part trained on
+the whole system's data by the modified Levenberg-Marquardt method (dynamics.identification)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+CASES = ("sine", "second-order")
+
+
+def register(app: typer.Typer) -> None:
+    """Add the identify command to the CLI."""
+
+    from service.cli import JsonCommand
+
+    @app.command("identify", cls=JsonCommand)
+    def identify(
+        case: str = typer.Argument(..., metavar="CASE", help="The case study: sine (thesis sec. 4.3.3 A) or "
+                                                              "second-order (sec. 4.3.3 B)."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON object: the training and the validation."),
+        plots: Path = typer.Option(None, "--plots", metavar="DIR", help="Write the training and validation plot "
+                                                                         "DIR/<case>.png."),
+    ) -> None:
+        """Identify the unknown part of one of the thesis's chapter 4 systems and report the training
+        (RMS per iteration, the damping's stop) and the validation inside and outside the training domain."""
+        from service.cli import _run
+        _run(lambda: _go(case, as_json, plots), as_json=as_json)
+
+
+def identify_report(case: str) -> tuple[dict, bytes]:
+    """(the JSON object, the PNG) of a case (SI units: the sine case's output is dimensionless,
+    the second-order case's errors are in N)."""
+    from dynamics.errors import InputError
+    from service.reproductions import identification as idn
+    if case not in CASES:
+        raise InputError(f"CASE {case!r}: unknown case study; allowed: {', '.join(CASES)}", field="CASE")
+    if case == "sine":
+        a = idn.sine()
+        r = a.training
+        obj = {"rms_validation": a.rms_valid, "validation_inputs": len(a.t_valid),
+               "rms_outside_domain": a.rms_outside, "outside_domain": [float(a.t_outside[0]), float(a.t_outside[-1])]}
+        png = idn.sine_plot(a)
+        seed, restarts = a.seed, a.restart_rms
+    else:
+        b = idn.second_order()
+        r = b.training
+        obj = {"c_estimate_n_s_m": b.c_estimate, "k_estimate_n_m": b.k_estimate, "rms_train_n": b.rms_train,
+               "validation": [{"excitation": n, "rms_n": v} for n, _, v in b.validation]}
+        png = idn.second_order_plot(b)
+        seed, restarts = b.seed, b.restart_rms
+    head = {"case": case, "success": bool(r.success), "message": r.message, "iterations": r.nit, "seed": seed,
+            "restart_final_rms": list(restarts), "network": {"inputs": r.network.shape.n_in,
+                                                             "hidden": r.network.shape.n_hidden,
+                                                             "outputs": r.network.shape.n_out},
+            "rms_per_iteration": r.rms.tolist(), "mu_per_iteration": r.mu.tolist()}
+    return {**head, **obj}, png
+
+
+def _go(case: str, as_json: bool, plots: Path | None) -> None:
+    import json
+
+    from rich.console import Console
+    from rich.text import Text
+
+    from service.writers import check_directory_target, write_all
+    if plots is not None:
+        check_directory_target("--plots", plots)
+    obj, png = identify_report(case)
+    written = [str(p) for p in write_all({plots / f"{case}.png": png})] if plots is not None else []
+    if as_json:
+        print(json.dumps({**obj, "written": written}))
+        return
+    out = Console(highlight=False, soft_wrap=True)
+    rms = obj["rms_per_iteration"]
+    out.print(Text(f"{case}: {obj['message']}; {obj['iterations']} iterations (seed {obj['seed']}), batch RMS "
+                   f"{rms[0]:.3g} -> {rms[-1]:.3g}"))
+    for k, v in obj.items():
+        if k.startswith(("rms_validation", "rms_outside", "c_estimate", "k_estimate", "rms_train")):
+            out.print(Text(f"  {k}: {v:.6g}"))
+    for v in obj.get("validation", []):
+        out.print(Text(f"  validation {v['excitation']}: RMS {v['rms_n']:.3g} N"))
+    for p in written:
+        out.print(Text(f"  wrote {p}"))

@@ -1,0 +1,86 @@
+"""dynamics.identification (thesis Eq. 81-92) against independent routes: the network's
+Jacobians against finite differences, the modified LM's chain rule (Eq. 89) against the plain LM
+on the same problem, the damping's 1e15 stop; and ``stiffplan identify``. The thesis's case
+studies themselves are cases of the validation suite (tests/test_reproductions.py)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from dynamics.identification.lm import LMSettings, train_indirect
+from dynamics.identification.network import (Network, NetworkShape, forward, initial_weights, input_jacobian,
+                                             output_jacobian)
+from service.cli import app
+
+SHAPE = NetworkShape(3, 5, 2)
+
+
+def test_output_jacobian_is_the_finite_difference_of_the_outputs():
+    rng = np.random.default_rng(0)
+    w = initial_weights(SHAPE, 4)
+    xs = rng.uniform(-1, 1, (7, 3))
+    J = output_jacobian(SHAPE, w, xs)
+    h = 1e-6
+    fd = np.stack([(forward(SHAPE, w + h * e, xs) - forward(SHAPE, w - h * e, xs)) / (2 * h)
+                   for e in np.eye(SHAPE.n_weights)], axis=-1)
+    np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-9)
+    assert J.shape == (7, 2, SHAPE.n_weights) and SHAPE.n_weights == 5 * 4 + 2 * 6
+
+
+def test_input_jacobian_is_the_finite_difference_in_raw_units():
+    net = Network(SHAPE, initial_weights(SHAPE, 1), np.array([2.0, 0.5, 10.0]))
+    x = np.random.default_rng(2).uniform(-1, 1, (4, 3)) * net.x_scale
+    h = 1e-6 * net.x_scale
+    fd = np.stack([(net(x + h[i] * e) - net(x - h[i] * e)) / (2 * h[i]) for i, e in enumerate(np.eye(3))], axis=-1)
+    np.testing.assert_allclose(input_jacobian(net, x), fd, rtol=1e-6, atol=1e-9)
+
+
+def test_chain_rule_through_a_linear_known_part_is_the_plain_lm():
+    """Known part o = 2 y + c (dy/do = 2): training on o^t = 2 g(x) + c must give the same weights
+    as the plain LM on y^t = g(x) (its errors are half, its Jacobian half, Eq. 85 vs Eq. 88: the
+    step (4 J^T J + mu I)^-1 2 J^T E differs only by the damping's scale; with mu scaled by 4 the
+    two runs are the same), and the central-difference M (no analytic derivative) the same again."""
+    x = np.linspace(-1, 1, 40)[:, None]
+    g = np.sin(2 * x)
+    shape = NetworkShape(1, 6, 1)
+    plain = train_indirect(shape, x, g, lambda y: y, lambda y: np.ones((len(y), 1, 1)), seed=3,
+                           settings=LMSettings(mu0=1e-3, max_iter=15))
+    chain = train_indirect(shape, x, 2 * g + 0.7, lambda y: 2 * y + 0.7, lambda y: np.full((len(y), 1, 1), 2.0),
+                           seed=3, settings=LMSettings(mu0=4e-3, max_iter=15))
+    fd = train_indirect(shape, x, 2 * g + 0.7, lambda y: 2 * y + 0.7, None, seed=3,
+                        settings=LMSettings(mu0=4e-3, max_iter=15))
+    np.testing.assert_allclose(chain.network.weights, plain.network.weights, rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(fd.network.weights, chain.network.weights, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(chain.rms, 2 * plain.rms, rtol=1e-6)
+    assert plain.rms[-1] < 1e-2 * plain.rms[0] and np.all(np.diff(plain.rms) < 0)  # each taken step lowers it
+
+
+def test_damping_stops_at_1e15_when_no_step_lowers_the_error():
+    """A known part that ignores the network (do/dy = 0): J_o = 0, no step helps, mu grows by 10
+    from 1e-3 until it passes the thesis's maximum 1e15 and training stops there."""
+    x = np.linspace(0, 1, 10)[:, None]
+    r = train_indirect(NetworkShape(1, 3, 1), x, np.ones((10, 1)), lambda y: 0.0 * y, None, seed=0)
+    assert r.nit == 0 and "1e+15" in r.message and r.success
+    assert r.rms[0] == pytest.approx(1.0)
+
+
+def run(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def test_identify_cli_json_plots_and_bad_case(tmp_path):
+    r = run("identify", "second-order", "--json", "--plots", tmp_path / "p")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.stdout)
+    assert d["case"] == "second-order" and d["network"] == {"inputs": 2, "hidden": 10, "outputs": 1}
+    assert d["c_estimate_n_s_m"] == pytest.approx(5.0, rel=1e-3) and d["k_estimate_n_m"] == pytest.approx(10, rel=1e-3)
+    assert len(d["rms_per_iteration"]) == d["iterations"] + 1
+    assert d["written"] == [str(tmp_path / "p" / "second-order.png")]
+    assert (tmp_path / "p" / "second-order.png").read_bytes()[:4] == b"\x89PNG"
+    r = run("identify", "sine")
+    assert r.exit_code == 0 and "rms_validation" in r.output, r.output
+    r = run("identify", "capaman", "--json")
+    assert r.exit_code == 2 and json.loads(r.stdout)["error"]["field"] == "CASE"

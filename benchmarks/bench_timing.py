@@ -4,8 +4,8 @@ For joint paths q(s) that the planner builds for the IWR (smoothing on, seed 3):
 (200 mm along x through point A at 1 mm spacing), the arc example (examples/paths/arc_example.json),
 an orientation-changing path (40 mm along x while roll +8 deg, pitch +5 deg) and a 1 m line along
 x through A (5 mm spacing, carriage l1 free: with it locked the legs cannot reach the ends), it
-times each path twice with planner.timing.time_parameterise_path: acceleration-only (toppra,
-j_max=None) and jerk-limited (j_max = the description's jerk limits), at the thesis feed 2 mm/s
+times each path twice with planner.timing: time_optimal_path, acceleration-only (toppra), and
+jerk_limited_path (the description's jerk limits), at the thesis feed 2 mm/s
 and at 20 mm/s, where the joint limits bind. Prints both durations, the cost of jerk limiting,
 the solve times, and the peak jerk ratio of the toppra timing (third differences, planner.verify).
 Then times planner.verify.verify_trajectory on 100 s at 2 ms with 10 joints.
@@ -15,7 +15,7 @@ rest it needs a whole interval (1 mm, 5 mm on the 1 m line) to reach the feed, a
 at each end at 2 mm/s; the jerk-limited S-curve ramps in tens of ms. There jerk limiting is
 faster (negative cost). Where the joint limits bind (20 mm/s) it costs a few per cent: zero path
 acceleration at the piece junctions and the fixed split of the acceleration and jerk budgets
-(time_parameterise_path, Notes).
+(planner.timing.scurve_path).
 
     python benchmarks/bench_timing.py
 """
@@ -35,7 +35,7 @@ from dynamics.description import load_robot  # noqa: E402
 from dynamics.trajectory import MotionLimits, Trajectory  # noqa: E402
 from planner.paths import ToolPath, discretise, load_path, thesis_line  # noqa: E402
 from planner.plan import PlanSettings, path_parameter, plan_path  # noqa: E402
-from planner.timing import time_parameterise_path  # noqa: E402
+from planner.timing import jerk_limited_path, time_optimal_path  # noqa: E402
 from planner.verify import verify_trajectory  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +64,7 @@ def timed(fn):
 def main() -> None:
     robot = load_robot("iwr")
     lim = robot.limits()
-    time_parameterise_path(np.linspace(0, 1, 3), np.zeros((3, 1)), [1.0], [1.0], 1.0)  # import toppra once
+    time_optimal_path(np.linspace(0, 1, 3), np.zeros((3, 1)), [1.0], [1.0], 1.0)  # import toppra once
     print(f"{'path':22s} {'N':>5s} {'feed':>7s} | {'toppra [s]':>11s} {'solve':>7s} {'jerk':>9s} | "
           f"{'jerk-lim. [s]':>13s} {'solve':>7s} {'pieces':>6s} {'tries':>5s} | {'cost':>8s}")
     for name, path, settings in paths():
@@ -75,9 +75,8 @@ def main() -> None:
         s = path_parameter(res.path, settings.angle_length)
         Q = np.hstack([res.q, res.legs])
         for feed in (0.002, 0.02):
-            r0, t0 = timed(lambda: time_parameterise_path(s, Q, lim.velocity, lim.acceleration, feed))
-            r1, t1 = timed(lambda: time_parameterise_path(s, Q, lim.velocity, lim.acceleration, feed,
-                                                          j_max=lim.jerk))
+            r0, t0 = timed(lambda: time_optimal_path(s, Q, lim.velocity, lim.acceleration, feed))
+            r1, t1 = timed(lambda: jerk_limited_path(s, Q, lim.velocity, lim.acceleration, lim.jerk, feed))
             nan = np.full(r0.t.size, np.nan)
             tr = Trajectory(dt=r0.dt, duration=r0.duration, t=r0.t, q=r0.q, qd=r0.qd, qdd=r0.qdd,
                             segment=np.zeros(r0.t.size, int), s=nan, sd=nan, sdd=nan,

@@ -13,7 +13,7 @@ from planner.pose import Method, PoseResult
 from planner.settings import PlanSettings
 from planner.smoothing import SmoothingResult
 from planner.spline_bounds import BoundedJoints
-from planner.timing import PathTiming
+from planner.timing.results import PathTiming
 
 
 class PlanStatus(str, Enum):

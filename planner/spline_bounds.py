@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
-BC_TYPE = "not-a-knot"  # as planner.timing.time_parameterise_path's default
+BC_TYPE = "not-a-knot"  # as planner.timing's default (planner.timing.interpolation.joint_spline)
 LIFT = 1.5  # move by this multiple of the excess
 MAX_ROUNDS = 50
 TOL = 1e-12  # [m | rad] excess below this is float rounding (planner.verify allows 1e-9)

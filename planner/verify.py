@@ -66,7 +66,7 @@ class Tolerances:
 
     position: float = 1e-9
     velocity: float = 1e-6
-    acceleration: float = 1e-3  # as planner.timing.A_TOL (toppra holds a_max at gridpoints only)
+    acceleration: float = 1e-3  # as planner.timing.constraints.A_TOL (toppra holds a_max at gridpoints only)
     jerk: float = 1e-3
     # ASSUMPTION: 1e-3 for the FK tool speed: the joint path is a spline through the waypoints, so
     # the tool leaves the straight polyline between them by a little, and the speed with it.

@@ -258,18 +258,18 @@ def test_dwell_without_approach_is_refused():
 
 
 def test_cut_ramp_limits_the_path_jerk():
-    """planner.timing's path_jerk_max caps d3s/dt3 (finite differences of the sampled path
+    """planner.timing.jerk_limited_path's path_jerk_max caps d3s/dt3 (finite differences of the sampled path
     coordinate) and a rest-to-feed S-curve at jerk J without plateau takes 2 sqrt(v / J): with
     J = 4 v / T^2 (PlanSettings.path_jerk_max) the feed is reached after T, not before."""
-    from planner.timing import time_parameterise_path
+    from planner.timing import jerk_limited_path
     s = np.linspace(0.0, 0.01, 11)
     q = np.column_stack([s, 2 * s])
     v, T = 0.002, 1.5
     J = PlanSettings(cut_ramp=T).path_jerk_max(v)
     assert J == pytest.approx(4 * v / T ** 2)
     lim = np.full(2, 1.0)
-    free = time_parameterise_path(s, q, lim, lim, v, dt=0.002, j_max=np.full(2, 10.0))
-    ramp = time_parameterise_path(s, q, lim, lim, v, dt=0.002, j_max=np.full(2, 10.0), path_jerk_max=J)
+    free = jerk_limited_path(s, q, lim, lim, np.full(2, 10.0), v, dt=0.002)
+    ramp = jerk_limited_path(s, q, lim, lim, np.full(2, 10.0), v, dt=0.002, path_jerk_max=J)
     assert free.success and ramp.success
     t_reach = [float(p.t[np.argmax(p.sd >= 0.999 * v)]) for p in (free, ramp)]
     # the S-curve's last part: v - sd = J (T - t)^2 / 2, so 99.9 % of v at T (1 - sqrt(5e-4))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from planner.timing import concatenate, point_to_point, time_parameterise_path
+from planner.timing import concatenate, point_to_point, time_optimal_path
 
 DT = 0.002
 L = 0.2  # [m] path length
@@ -24,7 +24,7 @@ def curved_q(s):
 
 @pytest.fixture(scope="module")
 def curved():
-    return time_parameterise_path(S, curved_q(S), V, A, FEED, dt=DT)
+    return time_optimal_path(S, curved_q(S), V, A, FEED, dt=DT)
 
 
 def fd_vel(x, dt=DT):
@@ -97,7 +97,7 @@ def trapezoid_time(length, v, a):
 def test_feed_binding_duration_is_length_over_feed():
     u = np.array([1.0, 0.5, -0.25])
     v, a, feed = np.array([1.0, 1.0, 1.0]), np.array([0.5, 0.5, 0.5]), 0.02
-    r = time_parameterise_path(S, straight_line(u), v, a, feed, dt=DT)
+    r = time_optimal_path(S, straight_line(u), v, a, feed, dt=DT)
     assert r.success, r.message
     a_path = np.min(a / np.abs(u))  # 0.5 m/s^2, path acceleration allowed by the joints
     assert r.duration == pytest.approx(trapezoid_time(L, feed, a_path), rel=0.01)
@@ -108,7 +108,7 @@ def test_feed_binding_duration_is_length_over_feed():
 def test_joint_velocity_binding_gives_trapezoid_minimum_time():
     u = np.array([1.0, 4.0, 0.5])  # joint 1 travels 0.8 rad, the binding one
     v, a, feed = np.array([1.0, 0.2, 1.0]), np.array([10.0, 0.4, 10.0]), 1.0
-    r = time_parameterise_path(S, straight_line(u), v, a, feed, dt=DT)
+    r = time_optimal_path(S, straight_line(u), v, a, feed, dt=DT)
     assert r.success, r.message
     expected = trapezoid_time(u[1] * L, v[1], a[1])  # 0.8/0.2 + 0.2/0.4 = 4.5 s
     assert r.duration == pytest.approx(expected, rel=0.02)
@@ -120,7 +120,7 @@ def test_locked_joint_with_infinite_velocity_limit():
     q = curved_q(S)
     q[:, 1] = 0.7  # locked joint
     v = np.array([0.05, np.inf, 0.1])
-    r = time_parameterise_path(S, q, v, A, FEED, dt=DT)
+    r = time_optimal_path(S, q, v, A, FEED, dt=DT)
     assert r.success, r.message
     np.testing.assert_allclose(r.q[:, 1], 0.7, atol=1e-12)
     assert np.all(np.abs(fd_vel(r.q)) <= v * (1 + 1e-6))
@@ -128,7 +128,7 @@ def test_locked_joint_with_infinite_velocity_limit():
 
 
 def test_coarse_grid_is_repaired_by_retries():
-    r = time_parameterise_path(S, curved_q(S), V, A, FEED, dt=DT, grid_points=50)
+    r = time_optimal_path(S, curved_q(S), V, A, FEED, dt=DT, grid_points=50)
     assert r.success, r.message
     assert np.all(np.abs(fd_vel(r.q)) <= V * (1 + 1e-6))
     assert np.all(np.abs(fd_acc(r.q)) <= A * (1 + 1e-3))
@@ -138,11 +138,11 @@ def test_coarse_grid_is_repaired_by_retries():
 def test_path_input_validation():
     q = curved_q(S)
     with pytest.raises(ValueError, match="strictly increasing"):
-        time_parameterise_path(S[::-1], q, V, A, FEED)
+        time_optimal_path(S[::-1], q, V, A, FEED)
     with pytest.raises(ValueError, match=r"a_max\[2\]"):
-        time_parameterise_path(S, q, V, [0.2, 1.0, 0.0], FEED)
+        time_optimal_path(S, q, V, [0.2, 1.0, 0.0], FEED)
     with pytest.raises(ValueError, match="path_speed_max"):
-        time_parameterise_path(S, q, V, A, -1.0)
+        time_optimal_path(S, q, V, A, -1.0)
 
 
 # ---------------------------------------------------------------------------- ruckig
@@ -234,21 +234,3 @@ def test_concatenation_rejects_position_gap(curved):
     approach = point_to_point(home, curved.q[0] + 1e-6, V, A, J, dt=DT)
     with pytest.raises(ValueError, match="position discontinuity"):
         concatenate([approach, curved])
-
-
-def test_vectorised_ruckig_sampling_matches_at_time():
-    """The vectorised sampling of the jerk profiles equals ruckig's own at_time."""
-    from ruckig import InputParameter, Result, Ruckig, Trajectory
-    from planner.timing import sample_ruckig
-    inp = InputParameter(3)
-    inp.current_position, inp.target_position = [0.0, 1.0, -0.5], [0.7, 0.2, 0.4]
-    inp.current_velocity, inp.target_velocity = [0.05, 0.0, 0.0], [0.0, 0.0, 0.0]
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = [0.3, 0.2, 0.4], [0.5, 0.3, 0.6], [2.0, 1.0, 3.0]
-    tr = Trajectory(3)
-    assert Ruckig(3).calculate(inp, tr) in (Result.Working, Result.Finished)
-    t, q, qd, qdd = sample_ruckig(tr, 0.002, 3)
-    for k in range(0, len(t), 97):
-        p, v, a = tr.at_time(float(t[k]))[:3]
-        np.testing.assert_allclose(q[k], p, atol=1e-12)
-        np.testing.assert_allclose(qd[k], v, atol=1e-12)
-        np.testing.assert_allclose(qdd[k], a, atol=1e-10)

@@ -1,4 +1,4 @@
-"""Jerk-limited path timing (time_parameterise_path with j_max): finite differences of the
+"""Jerk-limited path timing (planner.timing.jerk_limited_path): finite differences of the
 sampled output against the limits, on synthetic paths with a closed-form optimum and on joint
 paths the planner builds for the IWR (the arc example and an orientation-changing path),
 including the seams with the Ruckig approach / retreat moves.
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner.timing import concatenate, point_to_point, time_parameterise_path
+from planner.timing import concatenate, jerk_limited_path, point_to_point, time_optimal_path
 
 DT = 0.002
 TOL_V, TOL_A, TOL_J, TOL_F = 1e-6, 1e-3, 1e-3, 1e-6
@@ -65,7 +65,7 @@ def test_linear_joint_path_gives_the_closed_form_scurve_time(feed):
     c = np.array([0.5, -2.0, 0.0, 1.0])
     q = np.array([1.0, 0.2, 0.3, 0.7]) + s[:, None] * c
     v, a, j = np.array([0.05, 0.1, 0.1, 0.2]), np.array([0.1, 0.3, 0.1, 0.5]), np.array([1.0, 2.0, 1.0, 3.0])
-    r = time_parameterise_path(s, q, v, a, feed, dt=DT, j_max=j)
+    r = jerk_limited_path(s, q, v, a, j, feed, dt=DT)
     assert r.success, r.message
     assert r.method == "jerk-scurve" and r.n_pieces == 1
     nz = c != 0
@@ -89,7 +89,7 @@ def curved_q(s):
 
 @pytest.mark.parametrize("feed", [0.05, 0.002])
 def test_curved_path_within_all_limits_and_at_rest_with_zero_acceleration(feed):
-    r = time_parameterise_path(S, curved_q(S), V3, A3, feed, dt=DT, j_max=J3)
+    r = jerk_limited_path(S, curved_q(S), V3, A3, J3, feed, dt=DT)
     assert r.success, r.message
     rv, ra, rj = assert_within(r.q, V3, A3, J3)
     assert max(rv.max(), ra.max(), rj.max(), np.max(np.diff(r.s)) / DT / feed) > 0.93  # a limit binds
@@ -100,7 +100,7 @@ def test_curved_path_within_all_limits_and_at_rest_with_zero_acceleration(feed):
 
 
 def test_seams_with_ruckig_moves_are_jerk_limited():
-    path = time_parameterise_path(S, curved_q(S), V3, A3, 0.05, dt=DT, j_max=J3)
+    path = jerk_limited_path(S, curved_q(S), V3, A3, J3, 0.05, dt=DT)
     home = np.array([0.0, 0.1, -0.05])
     segs = [point_to_point(home, path.q[0], V3, A3, J3, dt=DT), path,
             point_to_point(path.q[-1], home, V3, A3, J3, dt=DT)]
@@ -113,12 +113,9 @@ def test_seams_with_ruckig_moves_are_jerk_limited():
         assert np.all(np.abs(jerk) <= J3 * (1 + TOL_J))
 
 
-def test_without_j_max_the_toppra_timing_is_unchanged():
-    a = time_parameterise_path(S, curved_q(S), V3, A3, 0.05, dt=DT)
-    b = time_parameterise_path(S, curved_q(S), V3, A3, 0.05, dt=DT, j_max=None)
-    assert a.method == b.method == "toppra" and a.j_max is None and a.peak_ratio_j is None
-    assert a.duration == b.duration
-    np.testing.assert_array_equal(a.q, b.q)
+def test_the_toppra_timing_is_not_jerk_limited():
+    a = time_optimal_path(S, curved_q(S), V3, A3, 0.05, dt=DT)
+    assert a.method == "toppra" and a.j_max is None and a.peak_ratio_j is None
     # the acceleration-only profile is not jerk-limited: its acceleration jumps
     jerk = padded_differences(a.q)[2]
     assert np.max(np.abs(jerk) / J3) > 10
@@ -126,7 +123,7 @@ def test_without_j_max_the_toppra_timing_is_unchanged():
 
 def test_j_max_validation():
     with pytest.raises(ValueError, match=r"j_max\[1\]"):
-        time_parameterise_path(S, curved_q(S), V3, A3, 0.05, j_max=[1.0, -1.0, 1.0])
+        jerk_limited_path(S, curved_q(S), V3, A3, [1.0, -1.0, 1.0], 0.05)
 
 
 # ---------------------------------------------------------------------------- the IWR, planned paths
@@ -154,7 +151,7 @@ def planned(robot):
 def test_planned_paths_jerk_limited_with_seams(robot, kin, planned, name, feed):
     lim = robot.limits()
     res, s, Q = planned[name]
-    r = time_parameterise_path(s, Q, lim.velocity, lim.acceleration, feed, dt=DT, j_max=lim.jerk)
+    r = jerk_limited_path(s, Q, lim.velocity, lim.acceleration, lim.jerk, feed, dt=DT)
     assert r.success, r.message
     home = np.asarray(robot.home, float)
     segs = [point_to_point(home, Q[0], lim.velocity, lim.acceleration, lim.jerk, dt=DT), r,
@@ -189,7 +186,7 @@ def _tool(robot, kin, q):
 def test_too_coarse_bound_grid_is_repaired_by_retries():
     """With 3 gridpoints the derivative bounds come from 9 points only and underestimate the
     path's curvature: the check on the sampled output fails and shrunk limits repair it."""
-    r = time_parameterise_path(S, curved_q(S), V3, A3, 0.05, dt=DT, grid_points=3, j_max=J3)
+    r = jerk_limited_path(S, curved_q(S), V3, A3, J3, 0.05, dt=DT, grid_points=3)
     assert r.success, r.message
     assert r.n_tries > 1
     assert np.any(r.j_max_used < J3) or np.any(r.a_max_used < A3) or np.any(r.v_max_used < V3)

@@ -9,7 +9,7 @@ import pytest
 
 from dynamics.errors import LimitViolation
 from dynamics.trajectory import MotionLimits, SegmentKind, Trajectory
-from planner.timing import concatenate, point_to_point, time_parameterise_path
+from planner.timing import concatenate, jerk_limited_path, point_to_point, time_optimal_path
 from planner.verify import Tolerances, verify_trajectory
 
 DT = 0.002
@@ -133,7 +133,7 @@ def curved_q(s):
 
 @pytest.fixture(scope="module")
 def timed():
-    path = time_parameterise_path(S, curved_q(S), V, A, FEED, dt=DT)
+    path = time_optimal_path(S, curved_q(S), V, A, FEED, dt=DT)
     assert path.success, path.message
     q0 = np.array([0.0, 0.0, 0.55])
     approach = point_to_point(q0, path.q[0], V, A, J, dt=DT)
@@ -175,7 +175,7 @@ def test_timed_example_jerk_breaks_only_on_the_acceleration_limited_path(timed):
 
 
 def test_jerk_limited_timed_example_passes_every_check():
-    path = time_parameterise_path(S, curved_q(S), V, A, FEED, dt=DT, j_max=J)
+    path = jerk_limited_path(S, curved_q(S), V, A, J, FEED, dt=DT)
     assert path.success, path.message
     q0 = np.array([0.0, 0.0, 0.55])
     tr = concatenate([point_to_point(q0, path.q[0], V, A, J, dt=DT), path,

@@ -32,7 +32,8 @@ from planner.stages.problem import PlanProblem
 from planner.stages.relocation import RelocationPath, relocation_path
 from planner.stages.smooth import smooth
 from planner.stages.sweep import SweepContext, sweep
-from planner.stages.timelaw import path_feed, path_parameter
+from planner.stages.timelaw import path_feed, path_parameter, stretches, time_stretches
+from planner.timing import P2PTiming, concatenate, jerk_limited_path, point_to_point, time_optimal_path
 from planner.warm import Planner
 
 log = logging.getLogger(__name__)
@@ -163,7 +164,6 @@ def combine(problem: PlanProblem, pw: PiecewisePlan) -> tuple[AnchorResult, Swee
 def _as_move(pt, v_max, a_max, j_max):
     """A timed relocation as a joint-space move (no path parameter in the trajectory: the tool is
     not on the cut; concatenate then labels it between two path pieces)."""
-    from planner.timing import P2PTiming
     return P2PTiming(pt.success, pt.message, pt.duration, pt.dt, pt.t, pt.q, pt.qd, pt.qdd, v_max, a_max, j_max, 0.0)
 
 
@@ -171,8 +171,6 @@ def time_pieces(problem: PlanProblem, pw: PiecewisePlan, feed: float | None = No
     """approach, path piece 1, relocation, path piece 2, ..., retreat (jerk-limited by default);
     returns the TimingResult and the relocations' durations [s]. ``feed`` [m/s] overrides the
     path's feed (see planner.stages.timelaw.time_law)."""
-    from planner.timing import concatenate, point_to_point, time_parameterise_path
-    from planner.stages.timelaw import stretches, time_stretches
     t0 = time.perf_counter()
     robot, s = problem.robot, problem.settings
     sigma = path_parameter(problem.path, s.angle_length)
@@ -188,7 +186,8 @@ def time_pieces(problem: PlanProblem, pw: PiecewisePlan, feed: float | None = No
             r = pw.relocations[i - 1]
             Qr = r.q.copy()
             Qr[0], Qr[-1] = prev_end, Q[0]  # the pieces' own end states (IK of the same pose)
-            rt = time_parameterise_path(r.sigma, Qr, vmax, amax, np.inf, dt=s.dt, j_max=jm)
+            rt = (time_optimal_path(r.sigma, Qr, vmax, amax, np.inf, dt=s.dt) if jm is None
+                  else jerk_limited_path(r.sigma, Qr, vmax, amax, jm, np.inf, dt=s.dt))
             if not rt.success:
                 return TimingResult(False, f"relocation at waypoint {r.waypoint}: {rt.message}", feed, first_path,
                                     None, time.perf_counter() - t0), ()

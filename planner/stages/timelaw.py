@@ -1,6 +1,6 @@
 """Stage 4: the time law -- the path timed under joint velocity, acceleration and (by default)
-jerk limits and the tool feed (planner.timing: toppra, then a jerk-limited re-timing of the path
-coordinate with ruckig), and ruckig jerk-limited moves from the start state to the path and from
+jerk limits and the tool feed (planner.timing: the jerk-limited S-curves of the path coordinate,
+or toppra without jerk limits), and ruckig jerk-limited moves from the start state to the path and from
 it to the end."""
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from planner.fidelity import corner_waypoints, spline_pieces
 from planner.paths import ToolPath, relative_angles
 from planner.result import SmoothResult, TimingResult
 from planner.stages.problem import PlanProblem
+from planner.timing import concatenate, jerk_limited_path, point_to_point, time_optimal_path, with_dwell
 
 
 def path_parameter(path: ToolPath, angle_length: float) -> np.ndarray:
@@ -50,13 +51,17 @@ def time_stretches(sigma: np.ndarray, Q: np.ndarray, ranges: tuple[tuple[int, in
                    amax: np.ndarray, jmax: np.ndarray | None, feed: float, dt: float,
                    pad: tuple[int, int] = (0, 0), path_jerk_max: float = float("inf")) -> list:
     """planner.timing.PathTiming of each stretch of the joint path Q (N, m) over sigma (N,), in order;
-    the list stops at the first that fails. ``pad`` as time_parameterise_path's pad_rows (one stretch)."""
-    from planner.timing import time_parameterise_path
+    the list stops at the first that fails. The algorithm: planner.timing.jerk_limited_path with the
+    jerk limits ``jmax``, planner.timing.time_optimal_path (toppra) when ``jmax`` is None. ``pad`` as
+    jerk_limited_path's pad_rows (one stretch)."""
     out = []
     for a, b in ranges:
         interrupt.check()  # a cancelled job stops between stretches (dynamics.interrupt.cancellable)
-        pt = time_parameterise_path(sigma[a:b], Q[a:b], vmax, amax, feed, dt=dt, j_max=jmax,
-                                    pad_rows=pad if len(ranges) == 1 else (0, 0), path_jerk_max=path_jerk_max)
+        if jmax is None:
+            pt = time_optimal_path(sigma[a:b], Q[a:b], vmax, amax, feed, dt=dt)
+        else:
+            pt = jerk_limited_path(sigma[a:b], Q[a:b], vmax, amax, jmax, feed, dt=dt,
+                                   pad_rows=pad if len(ranges) == 1 else (0, 0), path_jerk_max=path_jerk_max)
         out.append(pt)
         if not pt.success:
             break
@@ -70,7 +75,6 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     at each corner. ``feed`` [m/s] overrides the path's feed (the plan lowers it when the tool
     speed from forward kinematics, which follows the joint spline between waypoints, exceeds the
     path speed)."""
-    from planner.timing import concatenate, point_to_point, with_dwell
     t0 = time.perf_counter()
     robot, s, wp = problem.robot, problem.settings, problem.path
     Q = np.hstack([sm.q, sm.legs])  # (N, n + 6)

@@ -28,6 +28,7 @@ from planner.stages.timelaw import path_parameter
 
 if TYPE_CHECKING:
     import polars as pl
+    from matplotlib.figure import Figure
 
     from planner.fidelity import PathDeviation
 
@@ -378,7 +379,7 @@ def _shade_path(ax: object, tr: object) -> None:
         ax.axvspan(tr.t[a], tr.t[b - 1], color="0.85", alpha=0.5, lw=0, label="path" if n == 0 else None)
 
 
-def figure_png(fig) -> bytes:
+def figure_png(fig: Figure) -> bytes:
     """The figure as PNG bytes; a cancelled job (dynamics.interrupt.cancellable) stops before and
     after the slow part (layout and rasterising, 0.2-1 s a figure)."""
     interrupt.check()

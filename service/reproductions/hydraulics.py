@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -17,11 +18,16 @@ QN, DPN = 6.9e-3 / 60, 35e5  # seed 000: Moog 30-417, 6.9 l/min [m^3/s] at 35 ba
 PS, PT = 140e5, 0.0  # seed 000: 140 bar supply, tank at 0 gauge [Pa]
 
 
+def _scalar(x: Any) -> float:
+    """A numeric result of a function over numpy-or-CasADi values (dynamics.expr.ArrayOrExpr) as a float."""
+    return float(x)
+
+
 def _valve_rating(plot: bool) -> Outcome:
     from dynamics.hydraulics import ServoValve, valve_flows
     v = ServoValve(QN, DPN)
-    qa, qb = valve_flows(v, 1.0, PS, PT, PS - DPN, PT + DPN)
-    qa_r, qb_r = valve_flows(v, -1.0, PS, PT, PT + DPN, PS - DPN)
+    qa, qb = map(_scalar, valve_flows(v, 1.0, PS, PT, PS - DPN, PT + DPN))
+    qa_r, qb_r = map(_scalar, valve_flows(v, -1.0, PS, PT, PT + DPN, PS - DPN))
     tol = 1e-5  # the regularisation of sqrt near dp = 0 (dynamics.hydraulics.signed_sqrt)
     lpm = 60e3
     def edge(item: str, q: float, sign: float) -> Detail:
@@ -42,8 +48,8 @@ def _pressure_gain(plot: bool) -> Outcome:
     from dynamics.hydraulics import ServoValve, valve_flows
     lk = 0.012 / (math.sqrt(1.4 / 0.6) - 1)
     v = ServoValve(QN, DPN, leakage=2 * lk)
-    pa = brentq(lambda p: valve_flows(v, 0.012, PS, 0.0, p, 0.0)[0], 0, PS, xtol=1e-6)
-    pb = brentq(lambda p: valve_flows(v, 0.012, PS, 0.0, 0.0, p)[1], 0, PS, xtol=1e-6)
+    pa = brentq(lambda p: _scalar(valve_flows(v, 0.012, PS, 0.0, p, 0.0)[0]), 0, PS, xtol=1e-6)
+    pb = brentq(lambda p: _scalar(valve_flows(v, 0.012, PS, 0.0, 0.0, p)[1]), 0, PS, xtol=1e-6)
     return Outcome((pa - pb) / PS, 0.4, (Detail("null leakage that gives it [% of Q_N]", "< 4-5 (seed 000)",
                                                 f"{200 * lk:.2f}", bool(abs(2 * lk - 0.0455) <= 5e-4)),))
 
@@ -52,14 +58,14 @@ def _friction(plot: bool) -> Outcome:
     from dynamics.hydraulics import Friction, friction_force
     f = Friction()
     vs = np.linspace(1e-5, 0.01, 20001)
-    peak = float(max(friction_force(f, v) for v in vs))
-    slide = float(friction_force(f, 1.0))
-    back = float(friction_force(f, -0.5))
+    peak = max(_scalar(friction_force(f, v)) for v in vs)
+    slide = _scalar(friction_force(f, 1.0))
+    back = _scalar(friction_force(f, -0.5))
+    jump = _scalar(friction_force(f, 1e-9)) - _scalar(friction_force(f, -1e-9))
     details = (Detail("sliding at 1 m/s: b v + F_c0 [N]", "831", f"{slide:.6g}",
                       bool(abs(slide - 831.0) <= 1e-9 * 831)),
                Detail("at -0.5 m/s [N]", "-451", f"{back:.6g}", bool(abs(back + 451.0) <= 1e-9 * 451)),
-               Detail("continuous through v = 0 [N]", "0", f"{friction_force(f, 1e-9) - friction_force(f, -1e-9):.2e}",
-                      bool(abs(friction_force(f, 1e-9) - friction_force(f, -1e-9)) < 1e-3)))
+               Detail("continuous through v = 0 [N]", "0", f"{jump:.2e}", bool(abs(jump) < 1e-3)))
     return Outcome(peak, 245.0, details, note="the break-away peak near v = 0 (Stribeck curve)")
 
 
@@ -69,7 +75,7 @@ def _spool(plot: bool) -> Outcome:
     from dynamics.hydraulics import ServoValve, spool_rhs
     v = ServoValve(QN, DPN, spool_frequency_hz=120.0, spool_damping=0.6)
     s, sd, c = ca.SX.sym("s"), ca.SX.sym("sd"), ca.SX.sym("c")
-    f = ca.vertcat(*spool_rhs(v, s, sd, c))
+    f = ca.vertcat(*spool_rhs(v, s, sd, c))  # type: ignore[arg-type]  # SX in, SX out
     J = np.array(ca.evalf(ca.substitute(ca.jacobian(f, ca.vertcat(s, sd)), ca.vertcat(s, sd, c), ca.DM.zeros(3))))
     lam = np.linalg.eigvals(J)
     zeta = -lam.real / np.abs(lam)
@@ -88,7 +94,7 @@ def _hose(plot: bool) -> Outcome:
     A = math.pi * 0.01**2 / 4
     R, Ind, C = 128 * 1e-3 * 2.0 / (math.pi * 1e-8), 998 * 2.0 / A, A * 2.0 / 1e9
     p, q = ca.SX.sym("p"), ca.SX.sym("q")
-    f = ca.vertcat(*supply_line_rhs(h, 1e7, p, q, 0.0))
+    f = ca.vertcat(*supply_line_rhs(h, 1e7, p, q, 0.0))  # type: ignore[arg-type]  # SX in, SX out
     J = np.array(ca.evalf(ca.substitute(ca.jacobian(f, ca.vertcat(p, q)), ca.vertcat(p, q), ca.DM([1e7, 0]))))
     lam = np.linalg.eigvals(J)
     w_hand = 1.0 / math.sqrt(Ind * C)

@@ -130,7 +130,7 @@ def report_html(rep: ValidationReport, plots: dict[str, bytes]) -> str:
     e = html.escape
     rows = []
     for k, c in enumerate(rep.cases, 1):
-        fig = f'<a href="#{e(c.name)}">{e(c.figure)}</a>' if c.plot else (e(c.figure) if c.figure else "")
+        fig = f'<a href="#{e(c.name)}">{e(c.figure or "")}</a>' if c.plot else e(c.figure or "")
         rows.append(
             f"<tr><td>{k}</td><td><a href=\"#{e(c.name)}\">{e(c.name)}</a></td><td>{e(c.source)}</td>"
             f"<td>{e(c.quantity)}</td><td class=num>{e(_fmt(c.reference, c.unit))}</td>"
@@ -177,9 +177,12 @@ def report_html(rep: ValidationReport, plots: dict[str, bytes]) -> str:
 
 def report_files(out_dir: Path, results: tuple[CaseResult, ...], rep: ValidationReport) -> dict[Path, bytes]:
     """Every file of the report (for service.writers.write_all): report.json, report.html and the PNGs."""
-    plots = {plot_name(r): r.outcome.plot for r in results if plot_name(r) is not None and r.outcome is not None
-             and r.outcome.plot is not None}
+    plots: dict[str, bytes] = {}
+    for r in results:
+        name = plot_name(r)
+        if name is not None and r.outcome is not None and r.outcome.plot is not None:
+            plots[name] = r.outcome.plot
     files: dict[Path, bytes] = {out_dir / "report.json": report_json(rep).encode(),
                                 out_dir / "report.html": report_html(rep, plots).encode()}
-    files.update({out_dir / name: data for name, data in plots.items() if name is not None})
+    files.update({out_dir / name: data for name, data in plots.items()})
     return files

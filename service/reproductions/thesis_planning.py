@@ -63,11 +63,14 @@ def _thesis_de(plot: bool) -> Outcome:
         raise RuntimeError(f"the thesis-settings DE failed at point A: {de.message}")
     plan = thesis_plan()
     an = plan.anchor_nlp
+    if an is None:
+        raise RuntimeError("the thesis plan has no anchor result")
     q = an.q
     printed = THESIS_OPTIMUM
     shown = (q[0], q[1], math.degrees(q[2]), math.degrees(q[3]))
     units = ("m", "m", "deg", "deg")
-    details = (Detail("thesis-settings DE iterations", "about 50 (thesis Fig. 21)", f"{de.nit}", None),)
+    details: tuple[Detail, ...] = (Detail("thesis-settings DE iterations", "about 50 (thesis Fig. 21)", f"{de.nit}",
+                                          None),)
     details += tuple(Detail(f"{n} at A (planner) vs the thesis's optimum [{u}]", f"{p:g}", f"{v:.4f}", None)
                      for n, p, v, u in zip(("l1", "l2", "a3", "a4"), printed, shown, units))
     details += (Detail("the anchor is the path's middle waypoint", f"{plan.path.n // 2}", f"{plan.anchor_index}",
@@ -130,19 +133,27 @@ def _plan_plots() -> dict[str, bytes]:
     return render_plots(thesis_plan(), _robot())
 
 
-def _fig23(plot: bool) -> Outcome:
+def _plan_arrays() -> tuple[PlanResult, np.ndarray, np.ndarray]:
+    """The thesis plan with its planned index and the frozen-joint baseline per waypoint [N/m]."""
     plan = thesis_plan()
+    if plan.index is None or plan.index_fixed is None:
+        raise RuntimeError("the thesis plan carries no index along the path")
+    return plan, plan.index, plan.index_fixed
+
+
+def _fig23(plot: bool) -> Outcome:
+    plan, index, fixed = _plan_arrays()
     s = plan.path.s
-    k = int(np.nanargmax(plan.index))
+    k = int(np.nanargmax(index))
     offset = (s[k] - s[plan.anchor_index]) * 1e3
     spacing = float(np.diff(s).max() * 1e3)
-    frozen = np.isfinite(plan.index_fixed)
-    not_worse = bool(np.all(plan.index[frozen] >= plan.index_fixed[frozen] * (1 - 1e-9)))
+    frozen = np.isfinite(fixed)
+    not_worse = bool(np.all(index[frozen] >= fixed[frozen] * (1 - 1e-9)))
     details = (Detail("planned index >= joints frozen at A (every waypoint the frozen joints reach)",
                       "all", "all" if not_worse else "not all", not_worse),
                Detail("waypoint spacing [mm]", "-", f"{spacing:.3g}", None),
                Detail("index at A, at the ends [N/m]", "-",
-                      f"{plan.index[plan.anchor_index]:.4g}, {plan.index[0]:.4g}, {plan.index[-1]:.4g}", None))
+                      f"{index[plan.anchor_index]:.4g}, {index[0]:.4g}, {index[-1]:.4g}", None))
     img = _plan_plots()["index_along_path"] if plot else None
     return Outcome(float(offset), 0.0, details, img)
 
@@ -150,9 +161,14 @@ def _fig23(plot: bool) -> Outcome:
 def _fig24(plot: bool) -> Outcome:
     plan = thesis_plan()
     tr = plan.trajectory
+    if tr is None:
+        raise RuntimeError("the thesis plan has no trajectory")
     on = tr.segment == 1
     l1 = tr.q[on, 0]
+    from planner.verify import VerificationResult
     ver = plan.verification
+    if not isinstance(ver, VerificationResult):
+        raise RuntimeError("the thesis plan was not verified")
     details = (Detail("the timed trajectory passes the verify stage (limits, jerk by finite differences)", "passed",
                       "passed" if ver.success else f"failed: {ver.message}", bool(ver.success)),)
     img = _plan_plots()["joint_trajectories"] if plot else None

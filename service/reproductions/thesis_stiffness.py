@@ -176,8 +176,7 @@ def _eq36(plot: bool) -> Outcome:
     C1 = (A1 * x + V01 + Vh1) / Bw + (A1 * x + V01) / Bc + Vh1 / Bh
     C2 = (A2 * (s - x) + V02 + Vh2) / Bw + (A2 * (s - x) + V02) / Bc + Vh2 / Bh
     hand = A1**2 / C1 + A2**2 / C2
-    k0, ks = float(cylinder_stiffness(c, 0.0)), float(cylinder_stiffness(c, s))
-    mid = float(cylinder_stiffness(c, x))
+    k0, ks, mid = (float(np.asarray(cylinder_stiffness(c, xx), float)) for xx in (0.0, s, x))
     return Outcome(mid, hand, (Detail("mid stroke softer than both ends", f"< min({k0:.4g}, {ks:.4g})",
                                       f"{mid:.4g}", bool(mid < min(k0, ks))),),
                    note=f"iwr leg: bore {c.bore * 1e3:g} mm, rod {c.rod * 1e3:g} mm, stroke {s * 1e3:g} mm")

@@ -1,13 +1,22 @@
-"""Benchmark: what a user waits for a cut longer than one carriage position (issue 7 item 3).
+"""Benchmark: long cuts cost per waypoint what short ones do (issue 7 item 3, issue 19 item 1).
 
-Lines along the track through point A's orientation (1 m and 2 m, feed 2 mm/s as the thesis's
-line), planned with the carriage l1 locked per piece and relocated between pieces (the default),
-and with l1 unlocked (continuous motion: ``--unlock l1``), at 5 mm and at the CLI's default 1 mm
-spacing. One warm planner (the model built once, as a service would hold it); the first plan
-builds the solvers. Prints the plan's wall time with its stages, the pieces, the relocations and
-the index against the carriage-free optimum. Single-threaded BLAS.
+One warm planner (the model built once, as a service holds it; a first plan of the example builds
+the solvers), then in one run, each case planned ``--repeat`` times (median reported):
 
-    python benchmarks/bench_relocation.py [--spacing-mm 5 1] [--lengths 1 2]
+- the thesis example (examples/paths/thesis_line.csv: 200 mm through point A, 201 waypoints);
+- lines along the track through point A's orientation (1 m and 2 m at feed 2 mm/s, 1001 and 2001
+  waypoints at the CLI's default 1 mm spacing);
+
+each with the carriage l1 locked per piece and relocated between pieces (the default) and with
+l1 unlocked (``--unlock l1``). Printed: wall and process CPU time per plan with its stages, the
+ratios t(1 m) / t(200 mm) and t(2 m) / t(200 mm) (goal <= 8 and <= 16, both modes; the CPU-time
+ratios are the steadier figures on a shared machine), the pieces and relocations, and the
+per-waypoint index of the resolution (stage 2, before the smoothing trades up to
+PlanSettings.smoothing_loss of it) against a global search (DE, thesis settings, refined by IPOPT;
+planner.global_search) with the same carriage position at ``--samples`` waypoints of the 2 m
+relocated plan (goal >= 0.998). Single-threaded BLAS.
+
+    python benchmarks/bench_relocation.py [--repeat 3] [--lengths 1 2] [--samples 20] [--seed 0]
 """
 from __future__ import annotations
 
@@ -20,54 +29,98 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from common import EXAMPLE  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
-from planner.paths import THESIS_POINT_A, ToolPath, discretise  # noqa: E402
+from planner.paths import THESIS_POINT_A, ToolPath, discretise, load_path  # noqa: E402
 from planner.plan import Planner, PlanSettings, plan_path  # noqa: E402
+from planner.redundancy import index_against_global_search  # noqa: E402
 
 
 def line(length: float) -> ToolPath:
+    """A line of ``length`` [m] along the track (x) centred on point A at its orientation, feed 2 mm/s."""
     a, rpy = THESIS_POINT_A
     pos = np.tile(a, (2, 1))
     pos[:, 0] = a[0] + np.array([-0.5, 0.5]) * length
     return ToolPath.from_poses(pos, np.tile(rpy, (2, 1)), 2e-3, source=f"{length} m line along the track")
 
 
+def timed_plans(planner: Planner, robot, wp, settings: PlanSettings, repeat: int):
+    """(median wall [s], median CPU [s], all walls, last result) of ``repeat`` plans."""
+    walls, cpus, res = [], [], None
+    for _ in range(repeat):
+        t, c = time.perf_counter(), time.process_time()
+        res = plan_path(wp, robot, settings, planner=planner, discretised=True)
+        walls.append(time.perf_counter() - t)
+        cpus.append(time.process_time() - c)
+    return float(np.median(walls)), float(np.median(cpus)), walls, res
+
+
+def describe(res) -> list[str]:
+    st = res.stage_times
+    out = [f"      stages [s]: anchor {st.anchor_s:.2f}, sweep {st.sweep_s:.2f}, smoothing {st.smoothing_s:.2f}, "
+           f"timing {st.timing_s:.2f}, verify {st.verify_s:.2f}"]
+    c = res.carriage
+    if c is not None and c.success:
+        out.append(f"      {c.n_pieces} pieces: " + "; ".join(
+            f"waypoints {p.first}-{p.last} at l1 = {p.position:.4f} m" for p in c.pieces))
+        out.append("      relocations: " + "; ".join(
+            f"waypoint {r.waypoint}: {r.position_from:.4f} -> {r.position_to:.4f} m in {r.duration_s:.1f} s"
+            for r in c.relocations) + f"; carriage stages {c.time_s:.2f} s")
+    if res.success:
+        out.append(f"      index min {res.index_min:.6g}, mean {res.index_mean:.6g}; trajectory "
+                   f"{res.trajectory.duration:.1f} s")
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--spacing-mm", type=float, nargs="+", default=[5.0, 1.0])
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 2.0])
+    ap.add_argument("--samples", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     robot = load_robot("iwr")
     t0 = time.perf_counter()
     planner = Planner(robot, PlanSettings().resolution())
-    print(f"planner built in {time.perf_counter() - t0:.2f} s")
-    for sp in args.spacing_mm:
+    example = load_path(EXAMPLE)
+    plan_path(example, robot, PlanSettings(seed=args.seed), planner=planner)  # builds the solvers
+    plan_path(example, robot, PlanSettings(seed=args.seed, locked=()), planner=planner)
+    print(f"planner built and first plans in {time.perf_counter() - t0:.2f} s; load average "
+          f"{', '.join(f'{x:.1f}' for x in os.getloadavg())}; median of {args.repeat} plans per case, 1 mm spacing")
+    cases = [("200 mm example", example)] + [(f"{L:g} m line", line(L)) for L in args.lengths]
+    results = {}
+    for locked, mode in ((("l1",), "relocated"), ((), "unlock l1")):
+        s = PlanSettings(seed=args.seed, locked=locked)
+        for name, path in cases:
+            wp = discretise(path, s.spacing, s.angle_spacing)
+            wall, cpu, walls, res = timed_plans(planner, robot, wp, s, args.repeat)
+            results[mode, name] = (wall, cpu, res, wp)
+            print(f"  {name} ({wp.n} waypoints), {mode}: {res.status.value}; wall {wall:.2f} s "
+                  f"({', '.join(f'{w:.2f}' for w in walls)}), CPU {cpu:.2f} s")
+            for line_ in describe(res):
+                print(line_)
+    print("ratios to the 200 mm example (goal: 1 m <= 8, 2 m <= 16):")
+    goals = {1.0: 8.0, 2.0: 16.0}
+    for mode in ("relocated", "unlock l1"):
+        w0, c0 = results[mode, "200 mm example"][:2]
         for L in args.lengths:
-            for locked in (("l1",), ()):
-                s = PlanSettings(spacing=sp * 1e-3, locked=locked)
-                wp = discretise(line(L), s.spacing, s.angle_spacing)
-                t = time.perf_counter()
-                res = plan_path(wp, robot, s, planner=planner, discretised=True)
-                wall = time.perf_counter() - t
-                st = res.stage_times
-                head = (f"{L:.0f} m at {sp:g} mm ({wp.n} waypoints), l1 {'locked' if locked else 'unlocked'}: "
-                        f"{res.status.value} in {wall:.1f} s (sweep {st.sweep_s:.1f}, smoothing {st.smoothing_s:.1f}, "
-                        f"timing {st.timing_s:.1f}, verify {st.verify_s:.1f} s)")
-                print(head)
-                c = res.carriage
-                if c is not None and c.success:
-                    print(f"    {c.n_pieces} pieces: " + "; ".join(
-                        f"waypoints {p.first}-{p.last} at l1 = {p.position:.4f} m (index min {p.index_min:.4g}, "
-                        f"mean {p.index_mean:.4g})" for p in c.pieces))
-                    print("    relocations: " + "; ".join(
-                        f"waypoint {r.waypoint}: {r.position_from:.4f} -> {r.position_to:.4f} m in {r.duration_s:.1f} s"
-                        for r in c.relocations))
-                    print(f"    index / carriage-free index: worst {c.index_cost.ratio_min:.3f}, mean "
-                          f"{c.index_cost.ratio_mean:.3f}; carriage stages {c.time_s:.1f} s")
-                if res.success:
-                    print(f"    index min {res.index_min:.6g}, mean {res.index_mean:.6g}; trajectory "
-                          f"{res.trajectory.duration:.1f} s")
+            w, c, res, wp = results[mode, f"{L:g} m line"]
+            goal = goals.get(L, 8.0 * L)
+            verdict = "PASS" if c / c0 <= goal and res.success else "MISS"
+            print(f"  {mode:10s} {L:g} m: wall {w / w0:5.1f}x, CPU {c / c0:5.1f}x (goal <= {goal:g}; by CPU: {verdict})")
+    # the per-waypoint index against DE with the same carriage position
+    L = max(args.lengths)
+    _, _, res, wp = results["relocated", f"{L:g} m line"]
+    if res.success:
+        t = time.perf_counter()
+        chk = index_against_global_search(planner.ev, planner.nlp, res.path.positions, res.path.rotations, res.sweep.q,
+                                          res.sweep.index, (0,), args.samples, seed=args.seed)
+        print(f"per-waypoint index of the {L:g} m relocated plan's resolution / global search (DE + IPOPT, the same "
+              f"carriage position) at {len(chk.waypoints)} waypoints: min {chk.ratio.min():.5f}, mean "
+              f"{chk.ratio.mean():.5f} (goal >= 0.998: {'PASS' if chk.ratio.min() >= 0.998 else 'MISS'}); "
+              f"{time.perf_counter() - t:.1f} s")
+        print("  waypoints: " + ", ".join(f"{k}: {r:.5f}" for k, r in zip(chk.waypoints, chk.ratio)))
 
 
 if __name__ == "__main__":

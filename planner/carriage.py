@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
+from dynamics.batch import Batched
 from dynamics.function_keys import model_key
 from dynamics.function_source import function_source
 from dynamics.solver_status import ipopt_outcome
@@ -124,6 +125,7 @@ class ReachSolver:
         self._warm = cache.nlpsol_keyed("carriage_reach_warm", "nlp_reach", key, problem, wopts)
         self.nit = 0
         self._g = cache.derived("reach_g", key, lambda: ca.Function("reach_g", sym.inputs, [_reach_constraints(sym)]))
+        self._g_batch: Batched | None = None  # _g mapped over configurations (built on first use)
 
     def violation(self, q: np.ndarray, p: np.ndarray, R: np.ndarray) -> float:
         """Largest constraint violation of q at the pose (legs [m], determinant ratio [-], bounds)."""
@@ -131,6 +133,16 @@ class ReachSolver:
         rob = self.planner.robot
         return float(max(np.max(self._lbg - g), np.max(g - self._ubg), np.max(rob.lower - q), np.max(q - rob.upper),
                          0.0))
+
+    def violations(self, Q: np.ndarray, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """:meth:`violation` of each row of Q (M, n) at one pose, in one mapped call (M,)."""
+        if self._g_batch is None:
+            self._g_batch = Batched(self._g)
+        Q = np.atleast_2d(np.asarray(Q, float))
+        g = self._g_batch(Q, np.asarray(p, float)[None], rot_cols(R)[0][None])[0]
+        rob = self.planner.robot
+        worst = np.max(np.concatenate([self._lbg - g, g - self._ubg, rob.lower - Q, Q - rob.upper], axis=1), axis=1)
+        return np.maximum(worst, 0.0)
 
     def extreme(self, q0: np.ndarray, p: np.ndarray, R: np.ndarray, lower: np.ndarray, upper: np.ndarray,
                 sign: float, warm: tuple | None = None) -> tuple[bool, np.ndarray, tuple]:
@@ -270,12 +282,10 @@ def cover(lo: np.ndarray, hi: np.ndarray, margin: float) -> tuple[Piece, ...]:
     pieces = []
     i = 0
     while True:
-        ca_, cb = a[i], b[i]
-        j = i
-        while j + 1 < N and max(ca_, a[j + 1]) <= min(cb, b[j + 1]):
-            j += 1
-            ca_, cb = max(ca_, a[j]), min(cb, b[j])
-        pieces.append(Piece(i, j, float(ca_), float(cb)))
+        # the run from i extends while the running intersection [max a, min b] is not empty
+        lo_run, hi_run = np.maximum.accumulate(a[i:]), np.minimum.accumulate(b[i:])
+        j = i + int(np.argmin(lo_run <= hi_run)) - 1 if not np.all(lo_run <= hi_run) else N - 1
+        pieces.append(Piece(i, j, float(lo_run[j - i]), float(hi_run[j - i])))
         if j == N - 1:
             return tuple(pieces)
         if j == i:

@@ -3,12 +3,19 @@ thesis's settings (thesis section 3.3, Eq. 59-60; publication IV: NP = 40 for 4 
 F = 0.8, CR = 0.7, tolerance 1e-5), vectorised objective, seeded."""
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics import interrupt
 from planner.evaluator import IndexEvaluator
 from planner.pose import Method, PoseResult
+
+if TYPE_CHECKING:
+    from planner.nlp import NLPRefiner
 
 
 def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lower: ArrayLike, upper: ArrayLike,
@@ -72,3 +79,48 @@ def _stop_on_interrupt(intermediate_result) -> None:
     """scipy's per-generation callback: stop the search once a signal arrived (dynamics.interrupt)."""
     if interrupt.requested():
         raise StopIteration
+
+
+@dataclass(frozen=True, eq=False)
+class GlobalCheck:
+    """A plan's per-waypoint index against a global search at sample waypoints (SI index units).
+
+    waypoints (m,): the samples; planned, reference (m,): the plan's index and the best of DE and
+    IPOPT from DE's result with the plan's locked joints (the carriage) at the plan's values;
+    ratio = planned / reference (NaN where the global search found nothing feasible); q_reference
+    (m, n): the configurations of the reference (NaN rows where none)."""
+
+    waypoints: np.ndarray
+    planned: np.ndarray
+    reference: np.ndarray
+    ratio: np.ndarray
+    q_reference: np.ndarray
+    time_s: float
+
+
+def index_against_global_search(ev: IndexEvaluator, nlp: NLPRefiner, positions: np.ndarray, rotations: np.ndarray,
+                                q: np.ndarray, index: np.ndarray, locked: tuple[int, ...], samples: int,
+                                seed: int) -> GlobalCheck:
+    """The index of the planned joints ``q`` (N, n) at ``samples`` waypoints spread evenly over
+    the path (both ends included) against a global search there (thesis Eq. 59-60 at the thesis's
+    settings, seed ``seed + k``) over the free joints' full ranges with the joints ``locked`` fixed
+    at the plan's values, refined by IPOPT from its result (planner.nlp); the larger counts."""
+    t0 = time.perf_counter()
+    N = len(q)
+    ks = np.unique(np.round(np.linspace(0, N - 1, min(samples, N))).astype(int))
+    lo, hi = ev.robot.lower, ev.robot.upper
+    ref = np.full(len(ks), np.nan)
+    q_ref = np.full((len(ks), q.shape[1]), np.nan)
+    for i, k in enumerate(ks):
+        fixed = {j: float(q[k, j]) for j in locked}
+        d = global_search(ev, positions[k], rotations[k], lo, hi, seed=seed + int(k), fixed=fixed)
+        if not d.success:
+            continue
+        blo, bhi = lo.copy(), hi.copy()
+        for j, v in fixed.items():
+            blo[j] = bhi[j] = v
+        r = nlp.solve(d.q, positions[k], rotations[k], blo, bhi)
+        best = r if r.success and r.index > d.index else d
+        ref[i], q_ref[i] = best.index, best.q
+    planned = np.asarray(index, float)[ks]
+    return GlobalCheck(ks, planned, ref, planned / ref, q_ref, time.perf_counter() - t0)

@@ -46,7 +46,24 @@ log = logging.getLogger(__name__)
 # the packages whose code builds the NLP's graphs (its cache key fingerprints their source)
 SOURCE_PACKAGES = ("dynamics", "stiffness", "planner")
 ACTIVE = 1e-5  # |multiplier| above which a constraint or bound counts as active in the Newton step
+# A constraint counts as active only where its multiplier dominates its slack: slack <= COMPLEMENTARITY
+# |multiplier|. An interior-point solution leaves mu / slack on every inactive constraint (1e-4 at a
+# leg 1 cm from its stroke end with IPOPT's warm barrier 1e-6), above ACTIVE; taken as active, the
+# Newton system is overdetermined (more active constraints than free joints) and the step diverges.
+COMPLEMENTARITY = 1e-2
 _SLACK = 1e-9  # feasibility slack of the Newton step's verification (NLPRefiner._verified)
+
+
+def active_multipliers(lam: np.ndarray, value: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The multipliers ``lam`` (CasADi's sign convention: > 0 at the upper bound, < 0 at the lower)
+    with those of constraints or bounds away from the bound they point at zeroed: kept where the
+    slack to that bound is at most COMPLEMENTARITY |lam| (strict complementarity at an
+    interior-point solution, where slack x multiplier = mu). An equality (lower = upper) keeps its
+    multiplier."""
+    lam = np.asarray(lam, float)
+    slack = np.where(lam > 0, upper - value, value - lower)
+    keep = (lower == upper) | (np.nan_to_num(slack, nan=np.inf, posinf=np.inf) <= COMPLEMENTARITY * np.abs(lam))
+    return np.where(keep, lam, 0.0)
 
 
 def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -255,11 +272,12 @@ class NLPRefiner:
         return Lc[np.tril_indices(self.m)], t0
 
     def solve(self, q0: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike, lower: ArrayLike, upper: ArrayLike,
-              warm: WarmStart | None = None, exact: bool = True) -> PoseResult:
+              warm: WarmStart | None = None, exact: bool = True, retry_cold: bool = True) -> PoseResult:
         """Refine from q0 within [lower, upper] (set lower = upper to lock a joint).
 
         ``warm`` (a neighbour's ``PoseResult.warm``) warm-starts the multipliers and the
-        epigraph variables; on failure the solve is repeated cold from q0.
+        epigraph variables; on failure the solve is repeated cold from q0 (unless ``retry_cold``
+        is False: the warm solve's result is returned).
         """
         ev = self.ev
         q0 = np.clip(np.asarray(q0, float), lower, upper)
@@ -276,7 +294,7 @@ class NLPRefiner:
             p = np.concatenate([p_tool, Rv, [warm.kref]])
             res = self._run(self.warm_solver, x0, p, lbx, ubx, warm.kref, p_tool, R_tool, exact=exact,
                             lam_g0=warm.lam_g, lam_x0=warm.lam_x)
-            if res.success:
+            if res.success or not retry_cold:
                 return res
             log.info("warm-started IPOPT ended with %s; solving cold", res.status)
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv)[0])
@@ -324,9 +342,9 @@ class NLPRefiner:
         lbx = np.concatenate([lower, self._free_lo])
         ubx = np.concatenate([upper, self._free_hi])
         thr = ACTIVE
-        lamx = warm.lam_x
+        lamx = warm.active_x
         fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
-        st = self._structure(warm.lam_g > thr, warm.lam_g < -thr, fixed)
+        st = self._structure(warm.active_g > thr, warm.active_g < -thr, fixed)
         ia, fidx, nq, nf = st.ia, st.fidx, st.nq, st.nf
         xb = np.where(lamx > thr, ubx, lbx)
         x[fixed] = xb[fixed]
@@ -396,12 +414,12 @@ class NLPRefiner:
         thr = ACTIVE
         lbx = np.concatenate([lower, np.broadcast_to(self._free_lo, (m, self._free_lo.size))], axis=1)
         ubx = np.concatenate([upper, np.broadcast_to(self._free_hi, (m, self._free_hi.size))], axis=1)
-        lamx = like.lam_x
+        lamx = like.active_x
         fixed = (lbx == ubx) | ((lamx < -thr) & np.isfinite(lbx)) | ((lamx > thr) & np.isfinite(ubx))
         fixed_any = fixed[0]
         if not np.all(fixed == fixed_any):
             return np.zeros(m, bool), [None] * m
-        st = self._structure(like.lam_g > thr, like.lam_g < -thr, fixed_any)
+        st = self._structure(like.active_g > thr, like.active_g < -thr, fixed_any)
         ia, fidx, nq, nf = st.ia, st.fidx, st.nq, st.nf
         na = len(ia)
         x, lam = np.array(x0, float), np.array(lam0, float)
@@ -521,8 +539,9 @@ class NLPRefiner:
     def active_set(warm: WarmStart) -> tuple:
         """Hashable active set of a solution: the signs of its active multipliers and its k_ref
         (solutions with equal active sets share one :meth:`continuation_batch`)."""
-        return ((warm.lam_g > ACTIVE).tobytes(), (warm.lam_g < -ACTIVE).tobytes(),
-                (warm.lam_x > ACTIVE).tobytes(), (warm.lam_x < -ACTIVE).tobytes(), warm.kref)
+        ag, ax = warm.active_g, warm.active_x
+        return ((ag > ACTIVE).tobytes(), (ag < -ACTIVE).tobytes(), (ax > ACTIVE).tobytes(), (ax < -ACTIVE).tobytes(),
+                warm.kref)
 
     def _mapped(self, key: object, f: ca.Function) -> MappedNonzeros:
         b = self._batches.get(key)
@@ -613,7 +632,9 @@ class NLPRefiner:
                 f = float(sol["f"])
                 idx = np.array([self.ev.index.index_from_objective(f * kref, self.ev.settings.tool_load)])
         ok = converged and viol[0] <= 1e-6 and np.isfinite(idx[0])
-        warm = WarmStart(x=x, lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
-                         kref=kref)
+        lam_g, lam_x = np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
+        act_g = active_multipliers(lam_g, np.asarray(sol["g"]).ravel(), self._lbg, self._ubg)
+        act_x = active_multipliers(lam_x, x, lbx, ubx)
+        warm = WarmStart(x=x, lam_g=lam_g, lam_x=lam_x, kref=kref, act_g=act_g, act_x=act_x)
         return PoseResult(ok, status, q, float(idx[0]), L[0], Method.NLP,
                           nit=int(st.get("iter_count", 0)), status=status, warm=warm)

@@ -28,6 +28,21 @@ class WarmStart:
     lam_g: np.ndarray
     lam_x: np.ndarray
     kref: float
+    # the multipliers with those of constraints / bounds away from their bound zeroed (None: lam_g,
+    # lam_x as they are, e.g. a Newton point whose inactive multipliers are exactly zero): the
+    # continuation reads its active set from these (planner.nlp.active_multipliers)
+    act_g: np.ndarray | None = None
+    act_x: np.ndarray | None = None
+
+    @property
+    def active_g(self) -> np.ndarray:
+        """Constraint multipliers that decide the active set (nonzero only at a bound)."""
+        return self.lam_g if self.act_g is None else self.act_g
+
+    @property
+    def active_x(self) -> np.ndarray:
+        """Bound multipliers that decide the active set (nonzero only at a bound)."""
+        return self.lam_x if self.act_x is None else self.act_x
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,8 +10,9 @@ modules and gathered here:
 both evaluate candidates with :class:`planner.evaluator.IndexEvaluator`.
 """
 from planner.evaluator import IndexEvaluator, ResolutionSettings
-from planner.global_search import global_search
+from planner.global_search import GlobalCheck, global_search, index_against_global_search
 from planner.nlp import NLPRefiner
 from planner.pose import Method, PoseResult, WarmStart
 
-__all__ = ["IndexEvaluator", "ResolutionSettings", "global_search", "NLPRefiner", "Method", "PoseResult", "WarmStart"]
+__all__ = ["IndexEvaluator", "ResolutionSettings", "global_search", "index_against_global_search", "GlobalCheck",
+           "NLPRefiner", "Method", "PoseResult", "WarmStart"]

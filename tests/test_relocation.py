@@ -214,3 +214,76 @@ def test_global_search_before_unreachable(robot):
     print(f"x = 1.06 m: planned index {res.index_resolved[0]:.6g}, random search {best:.6g}; "
           f"jumps at {res.sweep.jumps}")
     assert np.isfinite(best) and res.index_resolved[0] >= 0.98 * best
+
+
+def test_resolved_index_against_a_global_search_with_the_same_carriage(robot, plans):
+    """Issue 19 item 1: the relocated 1 m plan's per-waypoint index (the resolution, before the
+    smoothing trades up to 1 % of it) against a global search (DE at the thesis's settings, refined
+    by IPOPT) with the carriage at the plan's position, at 8 waypoints spread over the path (both
+    pieces, both ends). Where the global optimum lies on the plan's branch (every serial joint
+    within 0.1 rad or 0.05 m of the plan) the plan is >= 0.998 of it. Where it does not, the
+    optimum is in another basin that a continuous path reaches only by a swing of a joint: at the
+    line's first waypoint the global optimum has a4 at its bound, 0.5 rad from the plan's, for
+    0.36 % more index (the sweep follows one branch; not done: switching to it)."""
+    from planner.redundancy import NLPRefiner, index_against_global_search
+    res = plans[1.0]
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    nlp = NLPRefiner(ev)
+    chk = index_against_global_search(ev, nlp, res.path.positions, res.path.rotations, res.sweep.q,
+                                      res.sweep.index, (0,), samples=8, seed=3)
+    print("resolved / global search:", dict(zip(chk.waypoints.tolist(), np.round(chk.ratio, 5).tolist())))
+    assert np.all(np.isfinite(chk.ratio))
+    assert np.all(chk.ratio <= 1 + 1e-6)  # a plan's index is never above the global search's IPOPT optimum
+    on_branch = 0
+    for k, ratio, q_best in zip(chk.waypoints, chk.ratio, chk.q_reference):
+        dq = np.abs(q_best - res.sweep.q[k])
+        if np.all(dq[1:2] < 0.05) and np.all(dq[2:] < 0.1):
+            assert ratio >= 0.998, f"waypoint {k}: {ratio:.5f} of the global search on the plan's own branch"
+            on_branch += 1
+        else:
+            assert ratio >= 0.99, f"waypoint {k}: {ratio:.5f} of the global search in another basin ({dq})"
+    assert on_branch >= 6
+
+
+def test_newton_continuation_reads_the_active_set_from_complementarity(robot):
+    """An interior-point solution leaves mu / slack on every inactive constraint; taken as active
+    (|multiplier| > ACTIVE) they overdetermined the Newton step of the sweep wherever a leg came
+    near its stroke end (on long cuts: most waypoints went to IPOPT). With the active set read from
+    complementarity (slack <= 1e-2 |multiplier|), the Newton step from an IPOPT solution at a
+    waypoint with a leg within a few millimetres of its stroke end verifies at the next waypoint and
+    gives the index a cold IPOPT solve finds there (a second method)."""
+    from planner.nlp import ACTIVE, active_multipliers
+    from planner.redundancy import NLPRefiner, WarmStart
+    # the closed form: kept where the multiplier dominates the slack, equalities always
+    lam = np.array([1e-4, 0.5, -0.3, -2e-3, 0.7])
+    g = np.array([0.99, 1.0 - 1e-8, 2e-7, 0.1, 0.0])
+    np.testing.assert_array_equal(active_multipliers(lam, g, np.array([0, 0, 0, 0, 0.0]),
+                                                     np.array([1, 1, 1, 1, 0.0])), [0, 0.5, -0.3, 0, 0.7])
+    ev = IndexEvaluator(robot, ResolutionSettings())
+    nlp = NLPRefiner(ev)
+    path = along_track(0.14, x0=1.50)  # the carriage at 1.5266 m: the legs come within 2-40 mm of their strokes
+    lo, hi = robot.lower.copy(), robot.upper.copy()
+    lo[0] = hi[0] = 1.5266
+    P, R = path.positions, path.rotations
+    prev = nlp.solve(np.array([1.5266, 0.2, 0.0, 0.0]), P[0], R[0], lo, hi)
+    assert prev.success
+    checked = raw_failed = 0
+    for k in range(1, path.n - 1):
+        r = nlp.solve(prev.q, P[k], R[k], lo, hi, warm=prev.warm)
+        assert r.success, r.message
+        spurious = (np.abs(r.warm.lam_g) > ACTIVE) & (r.warm.active_g == 0)
+        cold = nlp.solve(r.q, P[k + 1], R[k + 1], lo, hi)
+        assert cold.success, cold.message
+        if spurious.any() and nlp.active_set(cold.warm)[:4] == nlp.active_set(r.warm)[:4]:
+            # the same active set at the next waypoint: the Newton step must verify and agree
+            step = nlp.solve_continuation(r.warm, None, P[k + 1], R[k + 1], lo, hi)
+            assert step is not None, f"waypoint {k + 1}: the Newton step did not verify"
+            assert step.index == pytest.approx(cold.index, rel=1e-6)
+            np.testing.assert_allclose(step.q, cold.q, atol=1e-5)
+            raw = WarmStart(r.warm.x, r.warm.lam_g, r.warm.lam_x, r.warm.kref)  # the multipliers as IPOPT left them
+            raw_failed += nlp.solve_continuation(raw, None, P[k + 1], R[k + 1], lo, hi) is None
+            checked += 1
+        prev = r
+    print(f"{checked} Newton steps from IPOPT solutions with spurious active multipliers verified; "
+          f"{raw_failed} of them did not from the raw multipliers")
+    assert checked >= 10 and raw_failed >= 0.8 * checked

@@ -119,7 +119,7 @@ def relocation_path(planner: Planner, p: np.ndarray, R: np.ndarray, qa: np.ndarr
         # monotone cubic (PCHIP) through the configurations: smooth, and never beyond two neighbouring
         # configurations (so within the joint bounds)
         Q = PchipInterpolator(lam_k, q_k, axis=0)(lam)
-        viol = np.array([check.violation(q, p, R) for q in Q])
+        viol = check.violations(Q, p, R)
         bad = np.flatnonzero(viol > CHORD_TOL)
         if bad.size == 0:
             break

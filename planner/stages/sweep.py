@@ -97,7 +97,18 @@ def sweep(ctx: SweepContext, anchor: AnchorResult, progress: Progress | None = N
         with interrupt.cancellable(cancel_test):
             return _fill_gaps(ctx, _sweep_direction(ctx, d, ev, nlp, tick, stride=stride), d, ev, nlp)
 
-    if s.threads > 1:
+    if ctx.fail_fast:
+        # the strided passes first, one direction after the other: a waypoint the step window
+        # cannot serve ends the sweep before the gaps (or the other direction) are resolved, work
+        # the plan would discard (it then solves the carriage's reach)
+        outs = []
+        for d, (ev, nlp) in jobs:
+            outs.append(_sweep_direction(ctx, d, ev, nlp, tick, stride=stride))
+            if outs[-1].unreachable:
+                break
+        if not any(o.unreachable for o in outs):
+            outs = [_fill_gaps(ctx, o, d, ev, nlp) for o, (d, (ev, nlp)) in zip(outs, jobs)]
+    elif s.threads > 1:
         with ThreadPoolExecutor(max_workers=2) as pool:
             outs = list(pool.map(run, jobs))
     else:
@@ -187,7 +198,10 @@ def _sweep_direction(ctx: SweepContext, direction: int, ev: IndexEvaluator, nlp:
                                        prev2_warm=prev3.warm if quad else None)
         if r is None:
             log.debug("waypoint %d: Newton step did not verify; warm IPOPT", k)
-            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False)
+            # failing fast, a waypoint the warm solve cannot serve goes to the global search in the
+            # window at once (a cold IPOPT there runs to its iteration limit at an infeasible pose;
+            # a false stop only makes the plan solve the carriage's reach)
+            r = nlp.solve(guess, P[k], R[k], wlo, whi, warm=prev.warm, exact=False, retry_cold=not ctx.fail_fast)
         nit += r.nit
         method = Method.NLP
         # Exact index of the NLP's joints and of the frozen anchor joints (one batched call)

@@ -87,7 +87,7 @@ def submit_latency(url: str, c: httpx.Client, clients: int = 50, per_client: int
 
 
 def map_throughput(c: httpx.Client, grid: int) -> tuple[float, int, float]:
-    r = c.post("/v1/stiffness-maps", json={"points_per_side": grid, "chunk_size": 4})
+    r = c.post("/v1/stiffness-maps", json={"points_per_side": grid, "tile": max(1, (grid + 1) // 2)})
     assert r.status_code == 202, r.text
     st = wait_final(c, r.headers["location"], timeout=1800, every=0.2)
     assert st["state"] == "succeeded", st

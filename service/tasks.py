@@ -7,14 +7,13 @@ process: the compiled CasADi model and solvers are built once per robot and inde
 Task kinds:
 - ``plan``: ``service.usecases.plan_job`` on the stored request; returns (summary, artefacts).
 - ``map_anchor``: the 10-DOF optimum at the centre of a stiffness map (thesis Fig. 21).
-- ``map_chunk``: the best index at a slice of the map's grid points (thesis Fig. 22).
+- ``map_chunk``: the best index over one tile of the map's grid (thesis Fig. 22).
 """
 from __future__ import annotations
 
 import base64
 import threading
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,7 +23,7 @@ from service.executors.messages import Artefact, JobOutput, MapAnchorOutput, Map
 if TYPE_CHECKING:
     from dynamics.description import RobotDescription
     from planner.paths import ToolPath
-    from planner.warm import Planner, PlannerCache
+    from planner.warm import PlannerCache
     from service.usecases import PathInput, PlanArtefacts, PlanRequest
 
 ProgressFn = Callable[[str, float], None]
@@ -118,12 +117,6 @@ def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[f
     return stiffness_report(robot, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load).to_dict()
 
 
-def map_planner(robot: str | dict, index: str, load: float) -> AbstractContextManager[Planner]:
-    """Check out a warm planner for a stiffness map (context manager of the process's cache)."""
-    from planner.evaluator import ResolutionSettings
-    return plan_cache().checkout(resolve_robot(robot), ResolutionSettings(index=index, tool_load=load))
-
-
 def plan_artefacts(art: PlanArtefacts) -> tuple[Artefact, ...]:
     """PlanArtefacts -> the artefacts the store keeps (CSV, metadata, plots, report)."""
     from service.report import render_report
@@ -144,37 +137,32 @@ def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn
     return JobOutput(art.summary.model_dump(mode="json"), plan_artefacts(art))
 
 
-def _map_pose(payload: dict):
-    from dynamics.spatial import rpy_to_matrix
-    c = np.asarray(payload["center_mm"], float) * 1e-3
-    R = rpy_to_matrix(np.radians(np.asarray(payload["rpy_deg"], float)))
-    return c, R
-
-
 def run_map_anchor(payload: dict, progress: ProgressFn | None = None,
                    cancel: CancelFn | None = None) -> MapAnchorOutput:
-    from planner.stiffness_map import map_anchor
-    c, R = _map_pose(payload)
-    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
-        a = map_anchor(pl, c, R, seed=payload["seed"], locked=tuple(payload["lock"]))
-    return MapAnchorOutput(bool(a.success), str(a.message), tuple(a.q.tolist()), float(a.index),
-                           tuple(a.locked))
+    """The optimum at the map's centre (service.maps.run_anchor)."""
+    from service.maps import anchor_output, job_from_request, resolution_settings, run_anchor
+    job = job_from_request(_map_request(payload))
+    with plan_cache().checkout(job.robot, resolution_settings(job)) as pl:
+        return anchor_output(run_anchor(pl, job))
 
 
 def run_map_chunk(payload: dict, progress: ProgressFn | None = None,
                   cancel: CancelFn | None = None) -> MapChunkOutput:
-    """payload: the map request plus "anchor" (from run_map_anchor) and "first", "count"."""
-    from planner.stiffness_map import MapAnchor, grid_points, stiffness_map
-    c, R = _map_pose(payload)
-    pts = grid_points(c, payload["size_mm"] * 1e-3, payload["points_per_side"])
-    first, count = payload["first"], payload["count"]
-    a = payload["anchor"]
-    anchor = MapAnchor(True, a["message"], np.asarray(a["q"]), a["index"], tuple(a["locked"]))
-    with map_planner(payload["robot"], payload["index"], payload["load"]) as pl:
-        r = stiffness_map(pl, pts[first:first + count], R, anchor, seed=payload["seed"], first=first, cancel=cancel)
-    return MapChunkOutput(first, tuple(None if not np.isfinite(v) else float(v) for v in r.index),
-                          tuple(tuple(None if not np.isfinite(v) else float(v) for v in row) for row in r.q),
-                          tuple(str(m) for m in r.method), int(r.nfev))
+    """payload: the map request plus "anchor" (from run_map_anchor) and "box" (iy0, iy1, ix0, ix1):
+    one tile of the map (planner.stiffness_map.stiffness_map_tile)."""
+    from planner.stiffness_map import stiffness_map_tile
+    from service.maps import anchor_from_json, job_from_request, resolution_settings, tile_output
+    job = job_from_request(_map_request(payload))
+    box = tuple(int(v) for v in payload["box"])
+    with plan_cache().checkout(job.robot, resolution_settings(job)) as pl:
+        r = stiffness_map_tile(pl, job.grid, anchor_from_json(payload["anchor"]), (box[0], box[1], box[2], box[3]),
+                               job.settings, cancel=cancel)
+    return tile_output(r)
+
+
+def _map_request(payload: dict) -> dict:
+    """The stored map request without the task's own keys."""
+    return {k: v for k, v in payload.items() if k not in ("anchor", "box")}
 
 
 def check_simulation_options(controller: str, disturbance: str, prefix: str = "") -> None:

@@ -1,23 +1,22 @@
 """Stiffness maps split into tasks: a Dask LocalCluster gives the same map as the worker pool.
 
-The same stored job (a 3 x 3 grid of 200 mm around point A, l1 locked, chunks of 3 points) runs
-once through the Supervisor on a ProcessBackend (2 worker processes) and once on a DaskBackend
-(LocalCluster, 2 worker processes); the grids must be identical, and equal to the library's
-stiffness_map over the whole grid in one call (the split changes nothing).
+The same stored job (a 3 x 3 grid of 20 mm around point A, l1 locked, tiles of 2 points per side:
+4 tasks) runs once through the Supervisor on a ProcessBackend (2 worker processes) and once on a
+DaskBackend (LocalCluster, 2 worker processes); the grids must be identical, and equal to the
+library's stiffness_map over the whole grid in one call (the split changes nothing).
 """
 from __future__ import annotations
 
 import json
 import time
 
-import numpy as np
 import pytest
 
 from service.executors import DaskBackend, ProcessBackend, Supervisor
 from service.maps import StiffnessMapRequest
 from service.store import JobStore, sqlite_url
 
-REQ = StiffnessMapRequest(points_per_side=3, chunk_size=3, seed=2).model_dump(mode="json")
+REQ = StiffnessMapRequest(points_per_side=3, size_mm=20.0, tile=2, seed=2).model_dump(mode="json")
 
 
 def _run_map(store, backend, timeout=300.0):
@@ -57,21 +56,20 @@ def test_dask_equals_pool(pool_map, tmp_path):
             st.close()
     pjob, pdoc = pool_map
     assert doc["index"] == pdoc["index"] and doc["joints_si"] == pdoc["joints_si"]
-    assert job.summary == pjob.summary
+    untimed = lambda s: {k: v for k, v in s.items() if k != "time_s"}  # noqa: E731 - the tiles' compute time
+    assert untimed(job.summary) == untimed(pjob.summary)
     assert job.progress == 1.0 and st is not None
 
 
 def test_pool_equals_library(pool_map):
-    from dynamics.spatial import rpy_to_matrix
-    from planner.evaluator import ResolutionSettings
-    from planner.stiffness_map import grid_points, map_anchor, stiffness_map
+    from planner.stiffness_map import stiffness_map
     from planner.warm import Planner
-    from service.tasks import resolve_robot
+    from service.maps import job_from_request, resolution_settings, run_anchor
     _, doc = pool_map
-    pl = Planner(resolve_robot("iwr"), ResolutionSettings())
-    R = rpy_to_matrix(np.radians(REQ["rpy_deg"]))
-    c = np.asarray(REQ["center_mm"]) * 1e-3
-    a = map_anchor(pl, c, R, seed=REQ["seed"])
-    r = stiffness_map(pl, grid_points(c, REQ["size_mm"] * 1e-3, 3), R, a, seed=REQ["seed"])
+    job = job_from_request(REQ)
+    pl = Planner(job.robot, resolution_settings(job))
+    a = run_anchor(pl, job)
+    r = stiffness_map(pl, job.grid, a, job.settings)
     assert [v for row in doc["index"] for v in row] == r.index.tolist()
+    assert doc["joints_si"] == r.q.tolist()
     assert doc["anchor"]["q_si"] == a.q.tolist()

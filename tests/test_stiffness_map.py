@@ -1,18 +1,22 @@
 """planner.stiffness_map: the best index over a grid of tool positions (thesis Fig. 22).
 
-Facts: the grid is row-major around the centre; at the centre the locked-l1 search recovers the
-10-DOF optimum it was locked at; splitting the grid into tasks changes no value (bit for bit);
-every point is at least as stiff as the anchor's joints frozen there (a feasible candidate);
-as in the thesis's Fig. 22 the stiffness falls along the track (x) away from A and changes much
-less across it (y).
+Facts checked by a second route: the grid is row-major around the centre; at the centre the
+locked-l1 map recovers the 10-DOF optimum it was locked at; the continuation's index at sampled
+points is >= 0.998 of an independent DE (thesis settings) there and its joints are those of a
+fresh cold IPOPT solve from the DE's result; every point is at least as stiff as the anchor's
+joints frozen there (a feasible candidate); a tile's values do not depend on the other tiles or
+their order (the service splits maps into tiles); as in Fig. 22 the stiffness falls along the
+track (x) away from A and changes much less across it (y).
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from planner.stiffness_map import grid_points, map_anchor, stiffness_map
 from dynamics.spatial import rpy_to_matrix
+from planner.global_search import global_search
+from planner.stiffness_map import (MapGrid, MapSettings, grid_points, join_tiles, map_anchor, stiffness_map,
+                                   stiffness_map_tile, tiles)
 
 POINT_A_P = np.array([1.5, 1.0, 0.0])  # thesis point A [m], rpy [150, 0, -150] deg
 POINT_A_R = rpy_to_matrix(np.radians([150.0, 0.0, -150.0]))
@@ -33,11 +37,10 @@ def anchor(planner):
 
 
 @pytest.fixture(scope="module")
-def cross(planner, anchor):
-    """A, A +- 100 mm in x, A +- 100 mm in y."""
-    d = 0.1
-    pts = POINT_A_P + np.array([[0, 0, 0], [-d, 0, 0], [d, 0, 0], [0, -d, 0], [0, d, 0]])
-    return pts, stiffness_map(planner, pts, POINT_A_R, anchor, seed=0)
+def small(planner, anchor):
+    """5 x 5 points at 5 mm (the CLI's step) around A, one tile, a global check at every 2nd point."""
+    g = MapGrid.create(POINT_A_P, POINT_A_R, 0.02, 5)
+    return g, stiffness_map(planner, g, anchor, MapSettings(check_every=2))
 
 
 def test_grid_layout():
@@ -49,27 +52,70 @@ def test_grid_layout():
     assert np.all(pts[:, 2] == 0.2)
 
 
-def test_centre_recovers_anchor(cross, anchor):
-    pts, r = cross
-    assert r.success[0]
-    assert r.index[0] == pytest.approx(anchor.index, rel=1e-6)
-    assert r.q[0][0] == anchor.q[0]  # l1 locked at the anchor's value
+def test_tiles_cover_the_grid_once():
+    for n, t in ((5, 0), (5, 2), (7, 3), (201, 41)):
+        cover = np.zeros((n, n), int)
+        for y0, y1, x0, x1 in tiles(n, t):
+            cover[y0:y1, x0:x1] += 1
+        assert np.all(cover == 1)
+    assert len(tiles(201, 41)) == 25
 
 
-def test_split_changes_nothing(planner, anchor, cross):
-    pts, whole = cross
-    a = stiffness_map(planner, pts[:2], POINT_A_R, anchor, seed=0, first=0)
-    b = stiffness_map(planner, pts[2:], POINT_A_R, anchor, seed=0, first=2)
-    np.testing.assert_array_equal(np.concatenate([a.index, b.index]), whole.index)
-    np.testing.assert_array_equal(np.vstack([a.q, b.q]), whole.q)
+def test_centre_recovers_anchor(small, anchor):
+    g, r = small
+    k = 2 * 5 + 2
+    assert r.success[k] and r.method[k] == "seed"
+    assert r.index[k] == pytest.approx(anchor.index, rel=1e-6)
+    assert np.all(r.q[:, 0] == anchor.q[0])  # l1 locked at the anchor's value everywhere
 
 
-def test_not_worse_than_frozen_joints(planner, anchor, cross):
-    pts, r = cross
-    frozen = [planner.ev(anchor.q[None], p, POINT_A_R) for p in pts]
-    idx = np.array([f[0][0] for f in frozen])
-    ok = np.array([f[2][0] <= 1e-6 for f in frozen])  # feasible (1 um: the NLP's own tolerance)
-    assert ok[0] and idx[0] == pytest.approx(anchor.index, rel=1e-9)
-    assert np.all(r.index[ok] >= idx[ok] * (1 - 1e-6))
+def test_continuation_matches_de_and_a_fresh_solve(planner, anchor, small):
+    """At 3 points: the map's index >= 0.998 of the thesis's DE (its own seed) and equal (1e-6)
+    to a cold IPOPT solve from the DE's joints, with the same joints (1e-5)."""
+    g, r = small
+    assert r.success.all() and r.n_newton >= 20  # the continuation did the work, not global searches
+    lo, hi = planner.robot.lower.copy(), planner.robot.upper.copy()
+    lo[0] = hi[0] = anchor.q[0]
+    for k in (0, 8, 19):  # a corner, an inner point, an edge point
+        p = g.points[k]
+        de = global_search(planner.ev, p, POINT_A_R, lo, hi, seed=100 + k, fixed={0: float(anchor.q[0])})
+        assert de.success
+        assert r.index[k] >= 0.998 * de.index
+        fresh = planner.nlp.solve(de.q, p, POINT_A_R, lo, hi)
+        assert fresh.success
+        assert r.index[k] == pytest.approx(fresh.index, rel=1e-6)
+        np.testing.assert_allclose(r.q[k], fresh.q, atol=1e-5)
 
+
+def test_outputs_are_exact(planner, small):
+    """The reported index, legs and stroke margin are the evaluator's at the reported joints."""
+    g, r = small
+    idx, L, viol, _ = planner.ev(r.q, g.points, np.broadcast_to(POINT_A_R, (25, 3, 3)))
+    np.testing.assert_allclose(r.index, idx, rtol=1e-12)
+    np.testing.assert_allclose(r.legs, L, rtol=1e-12)
+    assert np.all(viol <= 1e-6)
+    leg = planner.robot.stewart.leg
+    np.testing.assert_allclose(r.stroke_margin, np.min(np.minimum(L - leg.length_min, leg.length_max - L), axis=1))
+    assert np.all(r.stroke_margin >= planner.ev.margin - 1e-6)  # the planning margin holds
+
+
+def test_not_worse_than_frozen_joints(planner, anchor, small):
+    g, r = small
+    idx, _, viol, _ = planner.ev(np.broadcast_to(anchor.q, (25, 4)), g.points, np.broadcast_to(POINT_A_R, (25, 3, 3)))
+    ok = viol <= 1e-6
+    assert ok.any()
+    assert np.all(r.index[ok] >= idx[ok] * (1 - 1e-9))
+
+
+def test_tiles_are_independent(planner, anchor):
+    """Tiles of 3 on a 5 x 5 grid: one tile computed alone equals the same tile in the map, and
+    the tiles joined in reverse order give the same map (a split over processes changes nothing)."""
+    g = MapGrid.create(POINT_A_P, POINT_A_R, 0.02, 5)
+    s = MapSettings(tile=3, check_every=0, seed=4)
+    whole = stiffness_map(planner, g, anchor, s)
+    parts = [stiffness_map_tile(planner, g, anchor, b, s) for b in reversed(tiles(5, 3))]
+    again = join_tiles(parts, 5)
+    np.testing.assert_array_equal(again.index, whole.index)
+    np.testing.assert_array_equal(again.q, whole.q)
+    assert whole.method.count("seed") == 4 and whole.success.all()
 

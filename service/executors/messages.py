@@ -13,7 +13,7 @@ Task outputs: :class:`JobOutput` (a plan or simulation: summary + artefacts),
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 
@@ -52,17 +52,32 @@ class MapAnchorOutput:
 
 @dataclass(frozen=True)
 class MapChunkOutput:
-    """The best index (None: unreachable) and joints (SI) at grid points first .. first + n - 1."""
+    """One tile of a stiffness map (planner.stiffness_map.stiffness_map_tile), per point of the
+    tile (its global grid numbers ``points``, row-major): the best index (None: unreachable), the
+    joints (SI), the legs [m], the least stroke margin [m], success, how found; counts, time [s]."""
 
-    first: int
+    first: int  # the tile's first global grid number (its key)
+    points: tuple[int, ...]
     index: tuple[float | None, ...]
     q: tuple[tuple[float | None, ...], ...]
+    legs: tuple[tuple[float | None, ...], ...]
+    stroke_margin: tuple[float | None, ...]
+    success: tuple[bool, ...]
     method: tuple[str, ...]
+    message: str
     nfev: int
+    n_newton: int
+    n_ipopt: int
+    n_de: int
+    n_checks: int
+    n_improved: int
+    time_s: float
 
     def to_payload(self) -> dict[str, Any]:
-        return {"first": self.first, "index": list(self.index), "q": [list(r) for r in self.q],
-                "method": list(self.method), "nfev": self.nfev}
+        """The JSON form (service.maps.tile_from_json reads it)."""
+        d = asdict(self)
+        return {k: [list(r) for r in v] if k in ("q", "legs") else list(v) if isinstance(v, tuple) else v
+                for k, v in d.items()}
 
 
 Output = JobOutput | MapAnchorOutput | MapChunkOutput

@@ -1,7 +1,7 @@
 """The supervisor: a thread in the server process that owns all job-store writes of running jobs.
 
 It claims queued jobs, splits them into :class:`~service.executors.messages.Task` s (a plan or a
-simulation is one task; a stiffness map is one anchor task, then chunks of grid points), hands them
+simulation is one task; a stiffness map is one anchor task, then one task per tile of its grid), hands them
 to a :class:`Backend` (the worker pool or Dask) and records the backend's events (progress, outputs,
 errors, cancellations) in the store.
 
@@ -50,7 +50,7 @@ class _Active:
     cancelling: bool = False
     n_tasks: int = 0
     anchor: MapAnchorOutput | None = None
-    chunks: dict[int, MapChunkOutput] = field(default_factory=dict)  # first -> chunk result
+    chunks: dict[int, MapChunkOutput] = field(default_factory=dict)  # first point -> tile result
     t_cancel: float = 0.0
 
 
@@ -218,12 +218,11 @@ class Supervisor:
             self._finish_error(a, error_dict("unreachable", f"stiffness map: {anchor.message}", "center_mm"))
             return
         a.anchor = anchor
-        total = p["points_per_side"] ** 2
-        size = max(1, int(p.get("chunk_size", 8)))
-        for first in range(0, total, size):
-            a.pending.append(Task(f"{a.job_id}.{a.attempt}.{first}", a.job_id, "map_chunk",
-                                  {**p, "anchor": anchor.to_payload(), "first": first,
-                                   "count": min(size, total - first)}))
+        from planner.stiffness_map import tiles
+        n = p["points_per_side"]
+        for box in tiles(n, int(p.get("tile", 0))):  # one task per tile (service.maps)
+            a.pending.append(Task(f"{a.job_id}.{a.attempt}.{box[0] * n + box[2]}", a.job_id, "map_chunk",
+                                  {**p, "anchor": anchor.to_payload(), "box": list(box)}))
         a.n_tasks = 1 + len(a.pending)
         self.store.set_progress(a.job_id, "grid", 1.0 / a.n_tasks)
 

@@ -82,14 +82,14 @@ def _thesis_de(plot: bool) -> Outcome:
 def _map():
     from dynamics.reference import POINT_A_P, POINT_A_R
     from planner.evaluator import ResolutionSettings
-    from planner.stiffness_map import grid_points, map_anchor, stiffness_map
+    from planner.stiffness_map import MapGrid, MapSettings, map_anchor, stiffness_map
     from planner.warm import Planner
     pl = Planner(_robot(), ResolutionSettings())
     anchor = map_anchor(pl, POINT_A_P, POINT_A_R, seed=MAP_SEED)
     if not anchor.success:
         raise RuntimeError(f"the map's centre failed: {anchor.message}")
-    pts = grid_points(POINT_A_P, MAP_SIDE, MAP_N)
-    return pts, stiffness_map(pl, pts, POINT_A_R, anchor, seed=MAP_SEED), anchor
+    grid = MapGrid.create(POINT_A_P, POINT_A_R, MAP_SIDE, MAP_N)  # the engine of `stiffplan map`
+    return grid.points, stiffness_map(pl, grid, anchor, MapSettings(seed=MAP_SEED)), anchor
 
 
 def _fig22(plot: bool) -> Outcome:

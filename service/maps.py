@@ -23,6 +23,7 @@ from dynamics.errors import InputError
 
 if TYPE_CHECKING:
     from dynamics.description import RobotDescription
+    from planner.evaluator import ResolutionSettings
     from planner.stiffness_map import MapAnchor, MapGrid, MapSettings, StiffnessMapResult
     from planner.warm import Planner
     from service.executors.messages import MapAnchorOutput, MapChunkOutput
@@ -177,7 +178,8 @@ def job_from_request(req: StiffnessMapRequest | dict) -> MapJob:
                    r.lock, r.seed, r.tile, r.check_every, style="api")
 
 
-def resolution_settings(job: MapJob):
+def resolution_settings(job: MapJob) -> ResolutionSettings:
+    """The planner's settings a map needs (its index and tool load)."""
     from planner.evaluator import ResolutionSettings
     return ResolutionSettings(index=job.index, tool_load=job.load)
 

@@ -305,6 +305,77 @@ def test_stiffness(work):
     assert r.exit_code == 0 and "3000" in r.output, r.output
 
 
+MAP_TINY = ["--size-mm", "10", "--step-mm", "5"]  # 3 x 3 points around point A
+
+
+def _map_csv(path: Path) -> tuple[list[str], np.ndarray]:
+    lines = path.read_text().splitlines()
+    return lines[0].split(","), np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
+
+
+def test_map_csv_plot_json(work):
+    """map --out --plot --json --seed --check-every: the CSV's columns and SI units against the
+    flags (mm -> m around --center's default, point A), its centre row against the summary's anchor,
+    the PNG, the summary's echo of the flags."""
+    csv_path, png = work / "map.csv", work / "map.png"
+    r = run("map", *MAP_TINY, "--out", csv_path, "--plot", png, "--json", "--seed", "1", "--check-every", "1")
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    cols, M = _map_csv(csv_path)
+    assert cols == ["x_m", "y_m", "z_m", "l1_m", "l2_m", "a3_rad", "a4_rad", "index", "stroke_margin_m"]
+    assert M.shape == (9, 9)
+    np.testing.assert_allclose(M[:3, 0], [1.495, 1.5, 1.505])  # x fastest, in m
+    np.testing.assert_allclose(M[::3, 1], [0.995, 1.0, 1.005])
+    assert np.all(M[:, 2] == 0.0) and np.all(M[:, 3] == d["anchor_joints"][0])  # l1 locked at the anchor's
+    np.testing.assert_allclose(M[4, 3:7], d["anchor_joints"], atol=1e-6)  # the centre: the anchor (rad)
+    assert M[4, 7] == pytest.approx(d["anchor_index"], rel=1e-6)
+    assert np.all(M[:, 8] >= 0.005 - 1e-6)  # the IWR's planning stroke margin holds
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert d["settings"]["size_mm"] == 10 and d["settings"]["step_mm"] == 5 and d["seed"] == 1
+    assert d["settings"]["check_every"] == 1 and d["counts"]["checks"] == 8 and d["counts"]["points"] == 9
+    assert d["index_max"] == pytest.approx(M[:, 7].max()) and d["package_versions"]["numpy"]
+    assert d["written"] == [str(csv_path), str(png)]
+
+
+def test_map_lock_value_index_load(work):
+    """map --center --index --lock l1=VALUE --load --robot --quiet: l1 held at the value given
+    (mm) everywhere, and the CSV's index is the deflection index that `stiffness` reports for the
+    CSV's joints (a second route: the report's deflection under the same load)."""
+    from dynamics.description import load_robot
+    from dynamics.spatial import rpy_to_matrix
+    from stiffness.report import stiffness_report
+    csv_path = work / "map_lock.csv"
+    r = run("map", "--center", "1500,1000,0,150,0,-150", *MAP_TINY, "--index", "deflection", "--lock", "l1=1760",
+            "--load", "3000", "--robot", "iwr", "--quiet", "--out", csv_path)
+    assert r.exit_code == 0, r.output
+    _, M = _map_csv(csv_path)
+    assert np.all(M[:, 3] == 1.76)
+    rep = stiffness_report(load_robot("iwr"), M[0, 3:7], M[0, :3], rpy_to_matrix(np.radians([150, 0, -150])),
+                           tool_load=3000.0)
+    assert M[0, 7] == pytest.approx(3000.0 / rep.deflection_m, rel=1e-9)
+
+
+def test_map_text_verbose(work):
+    r = run("map", *MAP_TINY, "--check-every", "0", "--verbose")
+    assert r.exit_code == 0, r.output
+    assert "map of 9 points (3 x 3 at 5 mm, min-eig)" in r.output and "0 global checks" in r.output
+
+
+@pytest.mark.parametrize("args,flag", [
+    (["--step-mm", "3"], "--step-mm"), (["--size-mm", "-5"], "--size-mm"), (["--center", "1500,1000,0"], "--center"),
+    (["--center", "1500,1000,0,150,0,x"], "--center"), (["--lock", "l9"], "--lock"), (["--lock", "l1=99999"], "--lock"),
+    (["--index", "stiffest"], "--index"), (["--check-every", "-1"], "--check-every"), (["--seed", "-1"], "--seed"),
+    (["--load", "0", "--index", "deflection"], "--load")])
+def test_map_user_mistakes(work, args, flag):
+    """A user's mistake: exit 2, the message and the JSON error name the flag; nothing written."""
+    out = work / "never.csv"
+    r = run("map", *MAP_TINY, *args, "--out", out, "--json")
+    assert r.exit_code == 2, r.output
+    err = json.loads(r.stdout.splitlines()[0])["error"]
+    assert err["field"] == flag and flag in err["message"], err
+    assert not out.exists()
+
+
 def test_check_robot():
     r = run("check-robot", "iwr")
     assert r.exit_code == 0, r.output

@@ -35,7 +35,7 @@ import numpy as np
 
 from dynamics.errors import Cancelled
 from planner.global_search import global_search
-from planner.pose import PoseResult
+from planner.pose import PoseResult, WarmStart
 
 if TYPE_CHECKING:
     from planner.warm import Planner
@@ -249,18 +249,24 @@ class _Tile:
         return c
 
     # -- step 2: spreading -----------------------------------------------------------------
-    def _predecessor(self, c: tuple[int, int], among: dict) -> list[PoseResult] | None:
-        """A solved neighbour a of c and the solved points beyond it in line (b, then d) that share
-        a's active set: [a], [a, b] or [a, b, d] for a constant, linear or quadratic predictor."""
+    def _predecessor(self, c: tuple[int, int], among: dict) -> list[tuple[PoseResult, WarmStart]] | None:
+        """A solved neighbour a of c and the solved points beyond it in line (b, then d) that
+        share a's active set, each with its primal-dual point: [a], [a, b] or [a, b, d] for a
+        constant, linear or quadratic predictor."""
         nlp = self.pl.nlp
-        best: list[PoseResult] | None = None
+        best: list[tuple[PoseResult, WarmStart]] | None = None
         for dy, dx in _NEIGHBOURS:
-            chain: list[PoseResult] = []
+            chain: list[tuple[PoseResult, WarmStart]] = []
+            first: tuple | None = None
             for k in (1, 2, 3):
                 r = among.get((c[0] + k * dy, c[1] + k * dx))
-                if r is None or r.warm is None or (chain and nlp.active_set(r.warm) != nlp.active_set(chain[0].warm)):
+                if r is None or r.warm is None:
                     break
-                chain.append(r)
+                act = nlp.active_set(r.warm)
+                if first is not None and act != first:
+                    break
+                first = act if first is None else first
+                chain.append((r, r.warm))
             if chain and (best is None or len(chain) > len(best)):
                 best = chain
         return best
@@ -274,21 +280,21 @@ class _Tile:
         for c in front:
             chain = self._predecessor(c, among)
             if chain is not None:
-                groups.setdefault(nlp.active_set(chain[0].warm), []).append((c, chain))
+                groups.setdefault(nlp.active_set(chain[0][1]), []).append((c, chain))
         out: dict[tuple[int, int], PoseResult | None] = {c: None for c in front}
         # the predictor's weights on a, b, d (equally spaced, in line): constant, linear, quadratic
         weights = {1: (1.0,), 2: (2.0, -1.0), 3: (3.0, -3.0, 1.0)}
         for members in groups.values():
-            like = members[0][1][0].warm
-            x0 = [sum(w * r.warm.x for w, r in zip(weights[len(ch)], ch)) for _, ch in members]
-            l0 = [sum(w * r.warm.lam_g for w, r in zip(weights[len(ch)], ch)) for _, ch in members]
+            like = members[0][1][0][1]
+            x0 = [sum(w * ws.x for w, (_, ws) in zip(weights[len(ch)], ch)) for _, ch in members]
+            l0 = [sum(w * ws.lam_g for w, (_, ws) in zip(weights[len(ch)], ch)) for _, ch in members]
             m = len(members)
             P = np.array([self.P[c] for c, _ in members])
             ok, res = nlp.continuation_batch(np.array(x0), np.array(l0), like, P, np.broadcast_to(self.R, (m, 3, 3)),
                                              np.broadcast_to(self.lo, (m, self.lo.size)),
                                              np.broadcast_to(self.hi, (m, self.hi.size)))
             for (c, ch), r in zip(members, res):
-                if r is not None and r.index >= (1.0 - self.s.fallback_drop) * ch[0].index:
+                if r is not None and r.index >= (1.0 - self.s.fallback_drop) * ch[0][0].index:
                     out[c] = r
         return out
 
@@ -318,17 +324,20 @@ class _Tile:
             self._tick()
 
     def _fallback(self, c: tuple[int, int]) -> None:
-        """Warm IPOPT from the predecessor, then DE + NLP (the stiffest success wins)."""
+        """Warm IPOPT from the predecessor; where it fails (or there is none), DE + NLP (the
+        stiffest success wins). A large index change between neighbours is real on a map (the
+        index falls away from the centre), so IPOPT's success is not second-guessed here: the
+        global checks catch a lost basin."""
         chain = self._predecessor(c, self.sol)
         cands: list[PoseResult] = []
         how = "ipopt"
         if chain is not None:
-            ra = chain[0]
-            r = self.pl.nlp.solve(ra.q, self.P[c], self.R, self.lo, self.hi, warm=ra.warm, exact=False)
+            ra, wa = chain[0]
+            r = self.pl.nlp.solve(ra.q, self.P[c], self.R, self.lo, self.hi, warm=wa, exact=False)
             self.counts["ipopt"] += 1
             if r.success:
                 cands.append(r)
-            if not r.success:
+            else:
                 cands += self._global(c)
                 how = "de"
         else:
@@ -425,9 +434,9 @@ def stiffness_map_tile(planner: Planner, grid: MapGrid, anchor: MapAnchor, box: 
     methods = tuple(tl.method[c] if ok[k] else "unreachable" for k, c in enumerate(cells))
     n_bad = int(len(cells) - ok.sum())
     msg = f"{len(cells)} points, {n_bad} unreachable" if n_bad else f"{len(cells)} points"
-    c = tl.counts
-    return StiffnessMapResult(ids, idx, Q, legs, margin, ok, methods, msg, planner.ev.nfev - nfev0, c["newton"],
-                              c["ipopt"], c["de"], c["checks"], c["improved"], time.perf_counter() - t0)
+    cnt = tl.counts
+    return StiffnessMapResult(ids, idx, Q, legs, margin, ok, methods, msg, planner.ev.nfev - nfev0, cnt["newton"],
+                              cnt["ipopt"], cnt["de"], cnt["checks"], cnt["improved"], time.perf_counter() - t0)
 
 
 def join_tiles(parts: list[StiffnessMapResult], n: int) -> StiffnessMapResult:

@@ -119,7 +119,7 @@ def parse_locks(specs: list[str], robot: RobotDescription, style: Style = "cli"
                              f"{unit}", field=flag)
         locked[nm] = si
     order = tuple(nm for nm in names if nm in locked)
-    return order, tuple((nm, float(v)) for nm in order if (v := locked[nm]) is not None)
+    return order, tuple((nm, float(val_si)) for nm in order if (val_si := locked[nm]) is not None)
 
 
 def points_per_side(size_mm: float, step_mm: float, style: Style = "cli") -> int:
@@ -242,9 +242,9 @@ def map_plot_png(grid: MapGrid, res: StiffnessMapResult, index_name: str, locked
     off = np.linspace(-grid.size / 2, grid.size / 2, n) if n > 1 else np.zeros(1)
     x = (grid.center[0] + off) * 1e3
     y = (grid.center[1] + off) * 1e3
-    V = np.full(n * n, np.nan)
-    V[res.points] = res.index
-    V = V.reshape(n, n)
+    flat = np.full(n * n, np.nan)
+    flat[res.points] = res.index
+    V = flat.reshape(n, n)
     idx = get_index(index_name)
     fig = Figure(figsize=(7, 5.5), dpi=100)
     title = f"Optimum stiffness over the {grid.size * 1e3:g} x {grid.size * 1e3:g} mm square"

@@ -213,7 +213,8 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: Ca
     return JobOutput(summary, tuple(arts))
 
 
-TASKS = {"plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk, "simulation": run_simulation}
+TASKS: dict[str, Callable[..., JobOutput | MapAnchorOutput | MapChunkOutput]] = {
+    "plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk, "simulation": run_simulation}
 
 
 def run_task(kind: str, payload: dict, progress: ProgressFn | None = None,

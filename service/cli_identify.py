@@ -1,5 +1,5 @@
 """``stiffplan identify CASE [--json] [--plots DIR]``: the thesis's chapter 4 identification case
-studies (sec. 4.3.3 A ``sine``, B ``second-order``): a BP network for the unknown part trained on
+studies (sec. 4.3.3 A ``sine``, B ``second-order``, C ``capaman``): a BP network for the unknown part trained on
 the whole system's data by the modified Levenberg-Marquardt method (dynamics.identification)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-CASES = ("sine", "second-order")
+CASES = ("sine", "second-order", "capaman")
 
 
 def register(app: typer.Typer) -> None:
@@ -17,8 +17,8 @@ def register(app: typer.Typer) -> None:
 
     @app.command("identify", cls=JsonCommand)
     def identify(
-        case: str = typer.Argument(..., metavar="CASE", help="The case study: sine (thesis sec. 4.3.3 A) or "
-                                                              "second-order (sec. 4.3.3 B)."),
+        case: str = typer.Argument(..., metavar="CASE", help="The case study: sine (thesis sec. 4.3.3 A), "
+                                                              "second-order (B) or capaman (C)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object: the training and the validation."),
         plots: Path = typer.Option(None, "--plots", metavar="DIR", help="Write the training and validation plot "
                                                                          "DIR/<case>.png."),
@@ -43,6 +43,14 @@ def identify_report(case: str) -> tuple[dict, bytes]:
                "rms_outside_domain": a.rms_outside, "outside_domain": [float(a.t_outside[0]), float(a.t_outside[-1])]}
         png = idn.sine_plot(a)
         seed, restarts = a.seed, a.restart_rms
+    elif case == "capaman":
+        c = idn.capaman()
+        r = c.training
+        obj = {"rms_model_n_m": c.rms_model, "rms_without_friction_n_m": c.rms_rigid, "rms_true_n_m": c.rms_true,
+               "rms_noise_n_m": c.rms_noise, "rms_outside_n_m": c.rms_outside,
+               "rms_outside_without_friction_n_m": c.rms_outside_rigid}
+        png = idn.capaman_plot(c)
+        seed, restarts = c.seed, c.restart_rms
     else:
         b = idn.second_order()
         r = b.training
@@ -77,7 +85,8 @@ def _go(case: str, as_json: bool, plots: Path | None) -> None:
     out.print(Text(f"{case}: {obj['message']}; {obj['iterations']} iterations (seed {obj['seed']}), batch RMS "
                    f"{rms[0]:.3g} -> {rms[-1]:.3g}"))
     for k, v in obj.items():
-        if k.startswith(("rms_validation", "rms_outside", "c_estimate", "k_estimate", "rms_train")):
+        if k.startswith(("rms_validation", "rms_outside", "c_estimate", "k_estimate", "rms_train", "rms_model",
+                         "rms_without", "rms_true", "rms_noise")):
             out.print(Text(f"  {k}: {v:.6g}"))
     for v in obj.get("validation", []):
         out.print(Text(f"  validation {v['excitation']}: RMS {v['rms_n']:.3g} N"))

@@ -436,13 +436,18 @@ def test_validate_suite(tmp_path, name, args):
         assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("case,flags", [("sine", ["--json"]), ("second-order", ["--plots", "plots"])])
+@pytest.mark.parametrize("case,flags", [("sine", ["--json"]), ("second-order", ["--plots", "plots"]),
+                                        ("capaman", ["--json"])])
 def test_identify(tmp_path, case, flags):
     r = run("identify", case, *[str(tmp_path / f) if f == "plots" else f for f in flags])
     assert r.exit_code == 0, r.output
     if "--json" in flags:
         d = json.loads(r.stdout)
-        assert d["case"] == case and d["rms_validation"] < 0.01 and d["written"] == []
+        assert d["case"] == case and d["written"] == []
+        if case == "sine":
+            assert d["rms_validation"] < 0.01
+        else:
+            assert d["rms_model_n_m"] < 0.5 * d["rms_without_friction_n_m"]
     else:
         assert (tmp_path / "plots" / f"{case}.png").exists() and "wrote" in r.output
 

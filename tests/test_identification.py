@@ -82,5 +82,55 @@ def test_identify_cli_json_plots_and_bad_case(tmp_path):
     assert (tmp_path / "p" / "second-order.png").read_bytes()[:4] == b"\x89PNG"
     r = run("identify", "sine")
     assert r.exit_code == 0 and "rms_validation" in r.output, r.output
-    r = run("identify", "capaman", "--json")
+    r = run("identify", "capaman-2", "--json")
     assert r.exit_code == 2 and json.loads(r.stdout)["error"]["field"] == "CASE"
+
+
+# --- CaPaMan (thesis sec. 4.2.1, 4.3.3 C) -------------------------------------------------------
+
+def _cranks(t):
+    from dynamics.identification.cases import capaman_cranks
+    return capaman_cranks()(t)
+
+
+def test_capaman_kinematics_close_every_loop_and_invert():
+    """Forward kinematics satisfies Eq. 62-67, and the crank angles read back from the pose by the
+    closed-form inverse (theta_i = atan2(z.(C_i - O_i) - bar, t_i.(C_i - O_i))) are the inputs."""
+    from dynamics.identification.capaman import CaPaMan, constraints, forward_kinematics
+    from dynamics.spatial import rpy_to_matrix
+    cp = CaPaMan()
+    th = _cranks(np.linspace(0.0, 4.0, 9))
+    pose = forward_kinematics(cp, th)
+    assert np.abs(constraints(cp, pose, th)).max() < 1e-12
+    O, r, t, A = cp.frames()
+    C = pose[:, None, :3] + np.einsum("nij,kj->nki", rpy_to_matrix(pose[:, 3:]), A)
+    back = np.arctan2((C - O)[..., 2] - cp.bar, np.einsum("nki,ki->nk", C - O, t))
+    np.testing.assert_allclose(back, th, atol=1e-12)
+    assert np.ptp(pose[:, 1]) > 0.05 and np.ptp(pose[:, 0]) < 1e-12  # legs 1, 2 move the platform along y
+
+
+def test_capaman_inverse_dynamics_balances_power():
+    """Independent of the Jacobian transposes: tau . theta' = dE/dt - F_e . v_P + F_f . s' with the
+    energy E from every body's own velocity and height (dE/dt by central differences in time)."""
+    from dynamics.identification.capaman import (CaPaMan, energy, friction_forces, friction_torques, motion,
+                                                 rigid_torques, slider_normal_forces)
+    cp = CaPaMan()
+    t = np.linspace(0.1, 3.9, 12)
+    d = 1e-3
+    m, mp, mm = (motion(cp, _cranks, t + k) for k in (0.0, d, -d))
+    f = friction_forces(cp, slider_normal_forces(cp, m), m.vel.s)
+    tau = rigid_torques(cp, m) + friction_torques(m, f)
+    p_in = np.sum(tau * m.theta_d, axis=1)
+    p_out = (energy(cp, mp) - energy(cp, mm)) / (2 * d) - m.vel.P @ np.asarray(cp.payload_n) + np.sum(f * m.vel.s, 1)
+    np.testing.assert_allclose(p_in, p_out, atol=1e-4 * np.abs(p_in).max())
+    assert np.abs(p_in).max() > 0.1  # a real load, not a trivial balance
+
+
+def test_capaman_slider_forces_carry_the_load():
+    """A vertical payload on the level symmetric platform: each leg carries a third of payload plus
+    platform weight."""
+    from dynamics.identification.capaman import G, CaPaMan, motion, slider_normal_forces
+    cp = CaPaMan()
+    m = motion(cp, lambda t: np.full((len(np.atleast_1d(t)), 3), np.pi / 2), np.array([0.0]))
+    N = slider_normal_forces(cp, m)
+    np.testing.assert_allclose(N, (50.0 + cp.platform_mass * G) / 3, rtol=1e-12)

@@ -13,10 +13,12 @@ B. Second-order system M x'' + C x' + K x = F with M = 1 kg known and C = 5 N s/
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from dynamics.identification.capaman import CaPaMan, Motion
 from dynamics.identification.lm import LMSettings, TrainingResult, train_indirect
 from dynamics.identification.network import Network, NetworkShape
 
@@ -165,3 +167,106 @@ def identify_second_order(seed: int = 0, iterations: int = 60) -> SecondOrderIde
     rms_train = float(np.sqrt(np.mean((_inverse_force(best.network, r0) - r0.force) ** 2)))
     return SecondOrderIdentification(best, s, r0, float(c), float(k), rms_train, tuple(val),
                                      tuple(float(r.rms[-1]) for r in runs))
+
+
+CAPAMAN_PERIOD_S, CAPAMAN_AMPLITUDE = 4.0, 0.3  # ASSUMPTION: the crank motion of thesis Fig. 48 (not printed)
+CAPAMAN_SAMPLES = 200  # thesis
+CAPAMAN_NOISE_N_M = 0.05  # ASSUMPTION: RMS of the torque measurement noise (the thesis's data came from ADAMS)
+
+
+def capaman_cranks(period: float = CAPAMAN_PERIOD_S,
+                   amplitude: float = CAPAMAN_AMPLITUDE) -> Callable[[np.ndarray], np.ndarray]:
+    """Crank angles theta(t) (N, 3) [rad]: legs 1 and 2 driven in opposition about pi/2 by
+    ``amplitude`` sin(2 pi t / period) (the platform moves along y), leg 3 still (thesis sec. 4.3.3 C)."""
+    def theta(t: np.ndarray) -> np.ndarray:
+        d = amplitude * np.sin(2 * np.pi * np.asarray(t, float) / period)
+        return np.column_stack([np.pi / 2 + d, np.pi / 2 - d, np.full_like(d, np.pi / 2)])
+    return theta
+
+
+@dataclass(frozen=True)
+class CaPaManData:
+    """One experiment on CaPaMan: the motion, the network's inputs (N, 4) [N, N, m/s, m/s], the
+    measured torques of actuators 1 and 2 (N, 2) [N m] (the true torques plus the measurement
+    noise), the true ones (rigid dynamics plus the sliders' friction) and the frictionless model's
+    torques (N, 2)."""
+
+    motion: Motion
+    inputs: np.ndarray
+    measured: np.ndarray
+    true: np.ndarray
+    rigid: np.ndarray
+
+
+def capaman_experiment(cp: CaPaMan, period: float = CAPAMAN_PERIOD_S, amplitude: float = CAPAMAN_AMPLITUDE,
+                       samples: int = CAPAMAN_SAMPLES, noise: float = CAPAMAN_NOISE_N_M, seed: int = 0) -> CaPaManData:
+    """Sample one period of the crank motion: the torques the true system needs (simulated
+    experiment: the inverse dynamics with the true friction), measured with Gaussian noise of RMS
+    ``noise`` [N m] (seeded), and the network's inputs (the sliding joints' normal forces and
+    velocities of legs 1 and 2)."""
+    from dynamics.identification.capaman import (friction_forces, friction_torques, motion, rigid_torques,
+                                                 slider_normal_forces)
+    t = np.linspace(0.0, period, samples, endpoint=False)
+    m = motion(cp, capaman_cranks(period, amplitude), t)
+    normal = slider_normal_forces(cp, m)
+    rigid = rigid_torques(cp, m)
+    true = (rigid + friction_torques(m, friction_forces(cp, normal, m.vel.s)))[:, :2]
+    x = np.column_stack([normal[:, :2], m.vel.s[:, :2]])
+    measured = true + np.random.default_rng(seed).normal(0.0, noise, true.shape)
+    return CaPaManData(m, x, measured, true, rigid[:, :2])
+
+
+@dataclass(frozen=True)
+class CaPaManIdentification:
+    """Case C identified: the training; the torque RMS [N m] against the measured torques of the
+    model with the identified friction (``rms_model``) and without any (``rms_rigid``), and against
+    the true torques (``rms_true``); the same against the true torques of a faster motion
+    (outside the training domain)."""
+
+    training: TrainingResult
+    seed: int
+    data: CaPaManData
+    rms_model: float
+    rms_rigid: float
+    rms_true: float
+    rms_noise: float
+    outside: CaPaManData
+    rms_outside: float
+    rms_outside_rigid: float
+    restart_rms: tuple[float, ...]
+
+
+def capaman_model(net: Network, d: CaPaManData) -> np.ndarray:
+    """Torques (N, 2) [N m] of the inverse dynamics with the network's friction of sliders 1, 2."""
+    Js = d.motion.jac.s[:, :2, :2]  # d s_l / d theta_k (l slider, k crank)
+    return d.rigid + np.einsum("nlk,nl->nk", Js, net(d.inputs))
+
+
+def identify_capaman(seed: int = 0, iterations: int = 30, cp: CaPaMan | None = None) -> CaPaManIdentification:
+    """Thesis sec. 4.3.3 C: 4 inputs (normal forces and velocities of sliders 1, 2), 10 neurons, 2
+    outputs (their friction forces), 200 samples, 30 iterations (the thesis stopped at about 30);
+    the whole system's outputs are the torques of actuators 1 and 2, o = tau_rigid + J_s^T y (the
+    known part, M = -J_s^T analytically). Outside the domain: the same motion in half the period
+    (twice the slider speeds), against its true torques."""
+    cp = cp or CaPaMan()
+    d = capaman_experiment(cp)
+    Js = d.motion.jac.s[:, :2, :2]
+
+    def known(y):
+        return d.rigid + np.einsum("nlk,nl->nk", Js, y)
+
+    def jac(y):
+        return np.swapaxes(Js, 1, 2)  # do_k / dy_l = J_s[l, k]
+
+    runs = [train_indirect(NetworkShape(4, 10, 2), d.inputs, d.measured, known, jac, seed=seed + i,
+                           settings=LMSettings(max_iter=iterations)) for i in range(RESTARTS)]
+    best, s = _best(runs, seed)
+    out = capaman_experiment(cp, period=CAPAMAN_PERIOD_S / 2, noise=0.0)
+
+    def rms(a, b):
+        return float(np.sqrt(np.mean((a - b) ** 2)))
+
+    model = capaman_model(best.network, d)
+    return CaPaManIdentification(best, s, d, rms(model, d.measured), rms(d.rigid, d.measured), rms(model, d.true),
+                                 rms(d.measured, d.true), out, rms(capaman_model(best.network, out), out.true),
+                                 rms(out.rigid, out.true), tuple(float(r.rms[-1]) for r in runs))

@@ -76,8 +76,9 @@ class Wall:
     """A stiff environment (seed 001 Fig. 10, Eq. 19): the plane n . c = offset, c the platform
     centre of mass in X4; beyond it (penetration d = n . c - offset > 0) it pushes back along -n
     with K_env d, never pulling. A pure spring, as Eq. 19 (F_env = K_env (l_env - l)): the seed's
-    environment model has no damping, and none is added here (tests/test_davliakos.py shows what
-    the seed's impedance does against it, Fig. 10)."""
+    environment model has no damping, and none is added here (the validation case
+    seed001-fig10-wall, service/reproductions/seed001.py, shows what the seed's impedance does
+    against it, Fig. 10)."""
 
     normal: tuple[float, float, float]
     offset_m: float

@@ -76,14 +76,16 @@ def test_validate_writes_a_report_a_reviewer_can_read(tmp_path):
 
 
 def test_validate_plot_beside_its_figure(tmp_path):
-    r = run("validate", "--only", "thesis-fig18*", "--out", tmp_path)
+    r = run("validate", "--only", "identification-sine", "--out", tmp_path)
     assert r.exit_code == 0, r.output
     rep = ValidationReport.model_validate_json((tmp_path / "report.json").read_text())
-    (case,) = rep.cases
-    assert case.figure == "Fig. 18" and case.plot == "thesis-fig18-deformation.png"
+    case, outside = rep.cases  # the substring matches both sine cases; only the first has a figure
+    assert case.figure == "Figs 39-41" and case.plot == "identification-sine.png" and outside.plot is None
     assert (tmp_path / case.plot).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["identification-sine.png", "report.html", "report.json"]
     page = (tmp_path / "report.html").read_text()
-    assert "data:image/png;base64," in page and "Fig. 18" in page
+    assert page.count("data:image/png;base64,") == 1 and "Figs 39-41" in page
+    assert rep.cases[0].source.startswith("identification")
 
 
 def test_validate_no_matching_case_is_a_users_mistake(tmp_path):

@@ -438,12 +438,15 @@ def read_description(robot: str | Path, builtins: dict[str, str], what: str = "r
 # the pure Stewart-platform descriptions (dynamics.stewart_robot's own format and built-ins)
 STEWART_BUILTIN = {"davliakos": "davliakos_stewart.toml", "davliakos_stewart": "davliakos_stewart.toml"}
 STEWART_ONLY_SECTIONS = frozenset({"geometry", "platform", "leg"})
+# seed 000's CMM/SCEE (dynamics.cmm's own format: two closed-chain 2-DOF systems)
+CMM_BUILTIN = {"cmm": "cmm.toml"}
+CMM_ONLY_SECTIONS = frozenset({"dh", "cylinder", "poses"})
 
 
 def _not_a_planning_robot(key: str, data: dict | None, source: str) -> RobotDescriptionError | None:
     """The error for a pure Stewart-platform description (dynamics.stewart_robot's format, e.g. the
-    seed 001 platform ``davliakos_stewart``), which the commands cannot plan with: no serial
-    joints, no stiffness model. None for anything else."""
+    seed 001 platform ``davliakos_stewart``) or seed 000's CMM (dynamics.cmm's format), which the
+    commands cannot plan with: no serial joints, no stiffness model. None for anything else."""
     if key in STEWART_BUILTIN or (data is not None and "serial" not in data
                                   and STEWART_ONLY_SECTIONS <= set(data)):
         name = key if key in STEWART_BUILTIN else source
@@ -452,6 +455,14 @@ def _not_a_planning_robot(key: str, data: dict | None, source: str) -> RobotDesc
             f"platform of seed 001, Tables 2-3, used by the closed-loop simulation's tests), not a planning robot: "
             f"plan, stiffness, simulate and check-robot need a hybrid robot description (serial joints, a Stewart "
             f"platform and its stiffness model; built-ins: {', '.join(BUILTIN)})", source=source)
+    if key in CMM_BUILTIN or (data is not None and "serial" not in data and CMM_ONLY_SECTIONS <= set(data)):
+        name = key if key in CMM_BUILTIN else source
+        return RobotDescriptionError(
+            f"robot '{name}': seed 000's water-hydraulic CMM/SCEE (dynamics/cmm/: two closed-chain 2-DOF joint "
+            f"systems under joint-space control), not a planning robot: plan, stiffness, simulate and check-robot "
+            f"need a hybrid robot description (serial joints, a Stewart platform and its stiffness model; "
+            f"built-ins: {', '.join(BUILTIN)}); use 'stiffplan tune cmm' and 'stiffplan validate --only cmm'",
+            source=source)
     return None
 
 

@@ -509,12 +509,13 @@ def cache_clear() -> None:
 def _register_commands() -> None:
     """Commands that live in their own modules (each defines ``register(app)``)."""
     from service import (cli_axis, cli_export, cli_identify, cli_map, cli_robot, cli_service, cli_simulate,
-                         cli_validate)
+                         cli_tune, cli_validate)
     cli_axis.register(app)
     cli_export.register(app)
     cli_map.register(app)
     cli_robot.register(app)
     cli_simulate.register(app)
+    cli_tune.register(app)
     cli_service.register(app)
     cli_validate.register(app)
     cli_identify.register(app)

@@ -5,7 +5,9 @@
 - ``thesis_planning``: the planner against the thesis's DE, Figs 22-24;
 - ``hydraulics``: the hydraulic components' closed forms and seed 000 / seed 001 ratings;
 - ``seed001``: seed 001's Stewart platform (Table 2) and its simulated cases (Figs 10-13);
-- ``identification``: the thesis's chapter 4 identification (sec. 4.3.3 A and B), source "identification".
+- ``identification``: the thesis's chapter 4 identification (sec. 4.3.3 A and B), source "identification";
+- ``seed000``: seed 000's CMM/SCEE (built-in robot ``cmm``): gain rules, modes, static forces,
+  decoupling, acceleration feedback, steps (cases ``cmm-*``).
 
 ``stiffplan validate`` (service.cli_validate) and tests/test_reproductions.py run the same cases.
 The registry lives in service/ because it reaches every lower layer (planner, stiffness, dynamics)
@@ -22,9 +24,9 @@ from service.reproductions.case import Case, CaseResult, run_case
 
 def all_cases() -> tuple[Case, ...]:
     """Every case, in report order (names unique)."""
-    from service.reproductions import hydraulics, identification, seed001, thesis_planning, thesis_stiffness
+    from service.reproductions import hydraulics, identification, seed000, seed001, thesis_planning, thesis_stiffness
     cases = (thesis_stiffness.CASES + thesis_planning.CASES + hydraulics.CASES + seed001.CASES
-             + identification.CASES)
+             + identification.CASES + seed000.CASES)
     names = [c.name for c in cases]
     dup = {n for n in names if names.count(n) > 1}
     if dup:

@@ -383,6 +383,23 @@ def test_check_robot():
     assert r.exit_code == 0, r.output
 
 
+@pytest.mark.parametrize("robot", ["cmm", ROOT / "dynamics" / "robots" / "cmm.toml"], ids=["builtin", "file"])
+def test_tune(robot):
+    """tune ROBOT (text) and --json: the seed's rule-of-thumb gains beside the model's, the same
+    numbers in both forms; check-robot refuses the cmm (exit 2)."""
+    r = run("tune", robot)
+    assert r.exit_code == 0, r.output
+    rows = {line.split()[0]: line.split() for line in r.stdout.splitlines()[3:7]}
+    j = run("tune", robot, "--json")
+    assert j.exit_code == 0, j.output
+    d = json.loads(j.stdout)
+    assert d["robot"] == "cmm" and [x["joint"] for x in d["joints"]] == ["lift", "tilt", "cro", "hro"]
+    for x in d["joints"]:
+        assert float(rows[x["joint"]][4]) == pytest.approx(x["kp_rule_ma_deg"], rel=5e-3)  # printed to 3 digits
+        assert float(rows[x["joint"]][5]) == x["seed_kp_rule_ma_deg"]
+    assert run("check-robot", robot).exit_code == 2
+
+
 def test_axis(work):
     out, plots = work / "axis.csv", work / "axis_plots"
     r = run("axis", ROOT / "examples" / "axis" / "moog_30_417.toml", "--duration", "0.5", "--out", out,

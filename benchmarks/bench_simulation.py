@@ -28,8 +28,19 @@ Cases (one function each; add new ones to CASES):
                       --no-approach: the path planned from rest): max leg / tool error, pressure
                       extremes, the stick-slip ripple, wall time and real-time factor (one run each).
 
+- --command: the whole `stiffplan simulate TRAJ.csv --json` of the planned example (131.4 s with
+                      approach and retreat; the example planned here once, or --traj) as a user runs it,
+                      in new processes (``command_table``): with the compiled-function cache off (every
+                      Function on CasADi's virtual machine: the state before issue 19) and with a cache
+                      directory (a temporary one) holding the simulation's plant step compiled by
+                      planner.validate.simulation_functions + FunctionSource.build (what `stiffplan cache
+                      build` does; its gcc time printed). Per row: wall and CPU time of the process
+                      (getrusage of the child), the real-time factor on each, and the integration's own
+                      wall time from the JSON (``wall_time_s``); --repeat runs each, best printed.
+
 Run:  python benchmarks/bench_simulation.py [--duration 3] [--repeat 5] [--case axis-cvodes ...] [--former]
       python benchmarks/bench_simulation.py --convergence [--window 0,4 | --window all] [--no-approach]
+      python benchmarks/bench_simulation.py --command [--repeat 1] [--traj CSV]
 """
 from __future__ import annotations
 
@@ -237,6 +248,53 @@ def _iwr_setup_no_approach():
     return robot, csv
 
 
+def command_table(traj_csv: str | None, repeat: int) -> None:
+    """The whole ``stiffplan simulate`` command in new processes, without and with the compiled
+    plant step (see the module doc)."""
+    import json
+    import resource
+    import subprocess
+    import sys
+    import tempfile
+    robot, csv = _iwr_setup(traj_csv)
+    root = Path(__file__).resolve().parents[1]
+    cache = Path(tempfile.mkdtemp(prefix="stiffplan-bench-cache-"))
+    env = dict(os.environ, PYTHONPATH=str(root), STIFFPLAN_CACHE_DIR=str(cache))
+    t0 = time.perf_counter()
+    build = ("from dynamics.description import load_robot; from planner.validate import simulation_functions; "
+             "from dynamics.function_source import function_source; simulation_functions(load_robot('iwr')); "
+             "print(function_source().build().message)")
+    msg = subprocess.run([sys.executable, "-c", build], env=env, capture_output=True, text=True, check=True).stdout
+    print(f"compiled the plant step in {time.perf_counter() - t0:.1f} s (gcc {' '.join(_cflags())}): {msg.strip()}")
+    print(f"{'cache':10s} {'wall [s]':>9s} {'RTF wall':>9s} {'CPU [s]':>8s} {'RTF CPU':>8s} {'integration [s]':>16s} "
+          f"{'max leg um':>10s} {'max tool um':>11s}   (load average at the start)")
+    for label, cache_env in (("off (VM)", "off"), ("compiled", str(cache))):
+        best = None
+        for _ in range(max(1, repeat)):
+            load = os.getloadavg()[0]
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            w0 = time.perf_counter()
+            p = subprocess.run([sys.executable, "-m", "service.cli", "simulate", csv, "--json"],
+                               env=dict(env, STIFFPLAN_CACHE_DIR=cache_env), capture_output=True, text=True)
+            wall = time.perf_counter() - w0
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+            d = json.loads(p.stdout)
+            if best is None or wall < best[0]:
+                best = (wall, cpu, d, load)
+        wall, cpu, d, load = best
+        sim_s = d["simulated_s"]
+        print(f"{label:10s} {wall:9.2f} {sim_s / wall:9.2f} {cpu:8.2f} {sim_s / cpu:8.2f} {d['wall_time_s']:16.2f} "
+              f"{d['max_leg_error_m'] * 1e6:10.3f} {d['max_tool_error_m'] * 1e6:11.3f}   ({load:.1f})", flush=True)
+    import shutil
+    shutil.rmtree(cache, ignore_errors=True)
+
+
+def _cflags() -> tuple[str, ...]:
+    from dynamics.function_keys import CFLAGS
+    return CFLAGS
+
+
 CASES = {
     "iwr-line": bench_iwr_line,
     "iwr-line-milling": bench_iwr_line_milling,
@@ -249,7 +307,7 @@ CASES = {
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=3.0, help="simulated time per run [s]")
-    ap.add_argument("--repeat", type=int, default=5, help="runs per case (warm = best of them)")
+    ap.add_argument("--repeat", type=int, default=None, help="runs per case (warm = best of them; default 5, --command 1)")
     ap.add_argument("--case", action="append", choices=sorted(CASES), help="cases to run (default: all)")
     ap.add_argument("--traj", default=None, help="IWR cases: trajectory CSV (default: plan the example line)")
     ap.add_argument("--former", action="store_true", help="iwr cases: the integration before issue 16 (4 substeps, "
@@ -257,18 +315,23 @@ def main() -> None:
     ap.add_argument("--convergence", action="store_true", help="print the convergence table (CONVERGENCE) instead")
     ap.add_argument("--window", default="0,4", help="convergence: START,END [s] of the trajectory, or 'all'")
     ap.add_argument("--no-approach", action="store_true", help="convergence: the line planned with --no-approach")
+    ap.add_argument("--command", action="store_true", help="the whole `stiffplan simulate` of the example, without "
+                    "and with the compiled plant step (new processes)")
     a = ap.parse_args()
     print(f"python {platform.python_version()}, casadi {casadi.__version__}, {platform.processor() or platform.machine()}")
     if a.former:
         _IWR_SETTINGS.update(substeps=4, jacobian="chunk")
+    if a.command:
+        command_table(a.traj, a.repeat or 1)
+        return
     if a.convergence:
         win = None if a.window == "all" else tuple(float(v) for v in a.window.split(","))
         convergence_table(a.traj, win, a.no_approach)
         return
     print(f"{'case':22s} {'sim [s]':>8s} {'cold [s]':>9s} {'RTF cold':>9s} {'warm [s]':>9s} {'RTF warm':>9s}")
     for name in a.case or list(CASES):
-        r = (CASES[name](a.duration, max(1, a.repeat), a.traj) if name.startswith("iwr")
-             else CASES[name](a.duration, max(1, a.repeat)))
+        r = (CASES[name](a.duration, max(1, a.repeat or 5), a.traj) if name.startswith("iwr")
+             else CASES[name](a.duration, max(1, a.repeat or 5)))
         print(f"{r.case:22s} {r.simulated_s:8.2f} {r.cold_s:9.4f} {r.rtf_cold:9.1f} {r.warm_s:9.4f} {r.rtf_warm:9.1f}"
               f"   ({r.note}; warm = best of {r.repeats})")
 

@@ -38,8 +38,16 @@ CVODES on the approach of examples/paths/thesis_line.csv (first 4 s): max leg an
 and the pressure extremes within 0.5 %, the ripple at 127 Hz (CVODES 128 Hz); 8 substeps with
 2 iterations give the same maxima but miss a single leg's energy balance by 1.3 % on a slow
 10 mm move (16: 0.04 %; tests/test_convergence.py). The convergence table (8/16/32/64
-substeps, CVODES, wall time and real-time factor): benchmarks/bench_simulation.py --case
-iwr-convergence. The chamber pressures' minimum over every step of each period is returned for
+substeps, CVODES, wall time and real-time factor): benchmarks/bench_simulation.py
+--convergence; on the whole planned example (131.4 s) the default is within 1.8 % (leg) and 3.5 %
+(tool) of CVODES, and those maxima, set by the phase of a sustained stick-slip, are the figures
+most sensitive to any perturbation (docs/validation.md says why and how much).
+
+Compiled code: the plant's period step (``plant_step``: everything but the controller, so that it
+does not depend on the trajectory) comes through the function seam (dynamics.function_source):
+compiled by ``stiffplan cache build`` (planner.validate.simulation_functions), loaded from the
+cache directory when there, else CasADi's virtual machine; the same values from both.
+The chamber pressures' minimum over every step of each period is returned for
 the cavitation check (``SimResult.p_step_min``).
 """
 from __future__ import annotations
@@ -565,14 +573,36 @@ def _period_function_frozen(plant: StewartPlant, ctx: ControlContext, controller
     return one, jac
 
 
-def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
-                     settings: SimSettings):
+def plant_step(plant: StewartPlant, load: ToolLoad, settings: SimSettings) -> ca.Function:
+    """The plant's default integration over one control period, ``trapezoid_period`` of the plant
+    (everything but the controller: it depends on the plant, the tool load and the settings, not
+    on the trajectory), named ``sim_step``: step(x, y, c, g) -> (x_next, y_next, min pressures)."""
     sp = StatePacking(plant)
-    nz = controller.n_state()
     rhs = plant_rhs(plant, load)
     spool = spool_transition(plant.valve, settings.period / settings.substeps) if sp.spool else None
     step = trapezoid_period(rhs, settings.period, settings.substeps, settings.newton_iterations, settings.jit, spool,
                             slice(sp.p1.start, sp.p2.stop))
+    ins = step.mx_in()
+    return ca.Function("sim_step", ins, step(*ins), ["x", "y", "c", "g"], ["xf", "yf", "low"])
+
+
+def compiled_plant_step(plant: StewartPlant, load: ToolLoad, settings: SimSettings) -> ca.Function:
+    """:func:`plant_step` through the function seam (dynamics.function_source): the library
+    compiled by ``stiffplan cache build`` when the cache holds it (about 2.5x faster, the same
+    values: generated from this very Function), else the plain Function (recorded as wanted).
+    With ``settings.jit`` CasADi's own jit serves instead (nothing is looked up)."""
+    step = plant_step(plant, load, settings)
+    if settings.jit:
+        return step
+    from dynamics.function_source import function_source
+    return function_source().function(step)
+
+
+def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                     settings: SimSettings):
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    step = compiled_plant_step(plant, load, settings)
     X, Z, Rr, NL, NP, U, Uraw, Zn = _controlled_period(plant, ctx, controller, load, sp.n, nz)
     Xc, Yn, low = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
     Xn = ca.vertcat(Xc, Yn)

@@ -55,7 +55,7 @@ from dynamics.hydraulics.supply import CavitationReport, cavitation
 from dynamics.oscillation import STICK_SLIP_MIN_AMPLITUDE_M, Oscillation, sustained_oscillation
 from dynamics.hybrid_plant import base_poses, hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
-from dynamics.simulate import SimResult, SimSettings, StatePacking, StewartPlant, simulate
+from dynamics.simulate import SimResult, SimSettings, StatePacking, StewartPlant, compiled_plant_step, simulate
 from dynamics.servo_axis import simulate_servo_axes
 from dynamics.spatial import rot_cols
 from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Trajectory
@@ -389,6 +389,16 @@ class _SubResult:
 
 def _first_time(t: np.ndarray, mask: np.ndarray) -> float:
     return float(t[int(np.argmax(mask))]) if mask.any() else math.nan
+
+
+def simulation_functions(robot: RobotDescription, settings: ValidationSettings = ValidationSettings()) -> tuple:
+    """The plant steps a validation of ``robot`` with ``settings`` asks the function seam for
+    (dynamics.simulate.compiled_plant_step; what ``stiffplan cache build`` compiles for the
+    simulation): the plant without a tool load, whose Function does not depend on the trajectory.
+    A milling load's step carries the trajectory's path window, so it is not prepared here (it
+    runs on the virtual machine unless compiled for that trajectory)."""
+    plant = iwr_plant(robot, load_platform_dynamics(robot.origin), payload=settings.payload)
+    return (compiled_plant_step(plant, ToolLoad(), settings.sim),)
 
 
 def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,

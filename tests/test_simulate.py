@@ -172,6 +172,17 @@ def test_trajectory_csv_reader(tmp_path, iwr):
     assert [k.value for k in tr.segment_kinds] == ["approach", "path", "retreat"]
     np.testing.assert_allclose(tr.qd[:, -6:], 0.05)
     np.testing.assert_allclose(tr.q[3, -6:], np.array(robot.home[-6:]) + 3e-4)
+    # the whole-table parse (plain rows) and the line-by-line reader (a comment and a blank line
+    # among the rows send the file there) read the same numbers; the lines of the samples follow
+    from dynamics.trajectory_io import read_trajectory_file
+    lines = p.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("t_s"))
+    q = tmp_path / "q.csv"
+    q.write_text("\n".join(lines[:k + 3] + ["# a note", ""] + lines[k + 3:]) + "\n")
+    fast, slow = (read_trajectory_file(f, robot.full_joint_names, types) for f in (p, q))
+    for name in ("t", "q", "qd", "qdd"):
+        np.testing.assert_array_equal(getattr(fast.trajectory, name), getattr(slow.trajectory, name))
+    assert fast.lines[:3] == (k + 2, k + 3, k + 4) and slow.lines[:3] == (k + 2, k + 3, k + 6)
     _write_csv(p, robot, bad_line=7)
     with pytest.raises(TrajectoryFileError, match=r"line 10: value 'abc'"):
         read_trajectory_csv(p, robot.full_joint_names, types)
@@ -229,3 +240,42 @@ def test_milling_force_of_publication_I():
     Fw = tool_force_numeric(load, t)
     assert np.all(Fw[t < 0.2] == 0) and np.all(Fw[t > 0.6] == 0)
     np.testing.assert_allclose(Fw[(t >= 0.2) & (t <= 0.6)], F[(t >= 0.2) & (t <= 0.6)])
+
+
+def test_compiled_plant_step_through_the_function_seam(tmp_path, monkeypatch, iwr):
+    """Issue 19 item 4: the simulation's plant step comes from the function seam
+    (dynamics.function_source): plain (the virtual machine) and recorded as wanted until a build
+    compiles it (gcc; here a 1-substep, 1-iteration step, whose C compiles in seconds), then loaded
+    from the cache directory; the closed loop gives the same states from both sources (the library
+    is generated from the same Function); the key does not depend on the trajectory (a validation
+    of another trajectory finds the library simulation_functions prepared)."""
+    from dynamics.control.registry import make_controller
+    from dynamics.function_source import function_source
+    from dynamics.hybrid_plant import hybrid_reference
+    from dynamics.simulate import SimSettings, simulate
+    from planner.validate import ValidationSettings, simulation_functions, validate_trajectory
+    from tests.test_convergence import leg_move
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(cache))
+    sim = SimSettings(substeps=1, newton_iterations=1, period=0.002)
+    robot, plant = iwr
+    ref, _, _ = hybrid_reference(robot, plant.model, leg_move(robot, K=60, dl=0.004, dur=0.1))
+    ctrl = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0])
+    src = function_source()
+    assert src.directory == cache and not src.wanted
+    plain = simulate(plant, ctrl, ref, settings=sim)
+    assert [p.name.split("-")[0] for p in src.wanted] == ["sim_step"] and src.hits == 0
+    result = src.build()
+    assert result.compiled and (cache / result.compiled[0]).is_file()
+    ctrl2 = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0])  # a new loop is built
+    compiled = simulate(plant, ctrl2, ref, settings=sim)
+    assert src.hits == 1 and plain.success and compiled.success
+    np.testing.assert_allclose(compiled.x, plain.x, rtol=1e-12, atol=1e-12 * np.abs(plain.x).max())
+    assert np.abs(plain.leg_error).max() > 1e-6  # the loop did move the legs
+    # the validation's plant (description -> plant, no tool load) has the key of simulation_functions
+    vs = ValidationSettings(sim=sim, check_input=False, servo=False, compliance=False)
+    step = simulation_functions(robot, vs)[0]
+    assert src.hits == 2 and "External" in repr(step)
+    other = leg_move(robot, K=40, dl=-0.003, dur=0.05)
+    rep = validate_trajectory(robot, other, vs)
+    assert src.hits == 3 and rep.sim.success

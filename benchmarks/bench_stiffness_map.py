@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -42,23 +43,30 @@ def load() -> str:
     return f"load average {one:.2f} {five:.2f} {fifteen:.2f}"
 
 
-def whole_command(repeat: int) -> tuple[list[float], dict]:
-    """Wall times [s] of ``stiffplan map --out --plot --json`` in fresh processes; the last summary."""
-    times, summary = [], {}
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def whole_command(repeat: int) -> tuple[list[float], list[float], dict]:
+    """Wall and CPU times [s] of ``stiffplan map --out --plot --json`` in fresh processes; the last
+    summary and CSV."""
+    times, cpu, summary = [], [], {}
     env = command_env(PYTHONPATH=str(ROOT), STIFFPLAN_CACHE_DIR=os.environ.get("STIFFPLAN_CACHE_DIR", "off"),
                       MPLBACKEND="Agg")
     with tempfile.TemporaryDirectory(prefix="stiffplan-map-") as d:
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), _children_cpu()
             r = subprocess.run([sys.executable, "-m", "service.cli", "map", "--size-mm", "200", "--step-mm", "5",
                                 "--out", f"{d}/map.csv", "--plot", f"{d}/map.png", "--json"],
                                capture_output=True, text=True, env=env, cwd=ROOT, check=False)
             times.append(time.perf_counter() - t0)
+            cpu.append(_children_cpu() - c0)
             if r.returncode != 0:
                 raise SystemExit(f"stiffplan map failed ({r.returncode}): {r.stderr[-2000:]}")
             summary = json.loads(r.stdout)
         rows = np.genfromtxt(f"{d}/map.csv", delimiter=",", names=True)
-    return times, {"summary": summary, "csv": rows}
+    return times, cpu, {"summary": summary, "csv": rows}
 
 
 def de_reference(samples: int, csv_rows) -> dict:
@@ -77,17 +85,18 @@ def de_reference(samples: int, csv_rows) -> dict:
     rng = np.random.default_rng(19)
     ks = rng.choice(len(csv_rows), size=samples, replace=False)
     global_search(pl.ev, np.array([1.5, 1.0, 0.0]), R, lo, hi, seed=0, fixed={0: l1})  # warm the model
-    t_de, r_de, r_nlp = [], [], []
+    t_de, c_de, r_de, r_nlp = [], [], [], []
     for k in ks:
         p = np.array([csv_rows["x_m"][k], csv_rows["y_m"][k], csv_rows["z_m"][k]])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         d = global_search(pl.ev, p, R, lo, hi, seed=int(k), fixed={0: l1})
         t_de.append(time.perf_counter() - t0)
+        c_de.append(time.process_time() - c0)
         n = pl.nlp.solve(d.q, p, R, lo, hi)
         best = max(d.index, n.index if n.success else -np.inf)
         r_de.append(csv_rows["index"][k] / d.index)
         r_nlp.append(csv_rows["index"][k] / best)
-    return {"t_de": t_de, "ratio_de": r_de, "ratio_de_nlp": r_nlp, "points": ks.tolist()}
+    return {"t_de": t_de, "c_de": c_de, "ratio_de": r_de, "ratio_de_nlp": r_nlp, "points": ks.tolist()}
 
 
 def dask_speedup(n_tiles: int | None) -> None:
@@ -128,18 +137,21 @@ def main() -> None:
     ap.add_argument("--dask-tiles", type=int, default=None)
     a = ap.parse_args()
     print(f"({load()} at the start; 2 cores)")
-    times, got = whole_command(a.repeat)
+    times, cpu, got = whole_command(a.repeat)
     npts = 41 * 41
-    med = statistics.median(times)
+    med, cmed = statistics.median(times), statistics.median(cpu)
     s = got["summary"]
-    print(f"1. stiffplan map, 41 x 41 at 5 mm, whole command in a fresh process: median {med:.2f} s of {len(times)} "
-          f"(best {min(times):.2f} s) = {med / npts * 1e3:.2f} ms per point; in-process map {s['time_s']:.2f} s; "
-          f"counts {s['counts']} ({load()})")
+    print(f"1. stiffplan map, 41 x 41 at 5 mm, whole command in a fresh process (cold): median of {len(times)} "
+          f"{med:.2f} s wall (best {min(times):.2f}), {cmed:.2f} s CPU = {med / npts * 1e3:.2f} ms wall, "
+          f"{cmed / npts * 1e3:.2f} ms CPU per point; in-process anchor + map {s['time_s']:.2f} s; counts "
+          f"{s['counts']} ({load()})")
     ref = de_reference(a.samples, got["csv"])
-    de = statistics.median(ref["t_de"])
-    print(f"2. thesis DE per point (NP 30, tol 1e-5, warm model) at {a.samples} sampled points: median {de * 1e3:.0f} ms "
-          f"(min {min(ref['t_de']) * 1e3:.0f}, max {max(ref['t_de']) * 1e3:.0f}) ({load()})")
-    print(f"3. cost ratio DE per point / command per point: {de / (med / npts):.1f}x (goal >= 25)")
+    de, cde = statistics.median(ref["t_de"]), statistics.median(ref["c_de"])
+    print(f"2. thesis DE per point (NP 30, tol 1e-5, warm model) at {a.samples} sampled points: median "
+          f"{de * 1e3:.0f} ms wall (min {min(ref['t_de']) * 1e3:.0f}, max {max(ref['t_de']) * 1e3:.0f}), "
+          f"{cde * 1e3:.0f} ms CPU ({load()})")
+    print(f"3. cost ratio DE per point / command per point: {de / (med / npts):.1f}x wall, "
+          f"{cde / (cmed / npts):.1f}x CPU (goal >= 25)")
     print(f"   index of the map / DE at the sampled points: min {min(ref['ratio_de']):.6f}, median "
           f"{statistics.median(ref['ratio_de']):.6f} (goal >= 0.998); / (DE + NLP): min "
           f"{min(ref['ratio_de_nlp']):.6f}")

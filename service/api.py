@@ -668,18 +668,14 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
         """Queue a stiffness map: the best index over a grid of tool positions with l1 locked at
         the centre's optimum (thesis Fig. 22); split into tasks across the workers."""
         from dynamics.errors import StiffplanError
-        from service.tasks import resolve_robot
+        from service.maps import job_from_request
         if req.points_per_side ** 2 > limits.max_map_points:
             raise ApiError(422, "too_large", f"points_per_side: {req.points_per_side}^2 points; at most "
                            f"{limits.max_map_points}", "points_per_side")
         try:
-            rb = resolve_robot(req.robot)
+            job_from_request(req)  # the map's own checks (service.maps): robot, lock names and values
         except StiffplanError as e:
             raise _stiffplan_error(e) from None
-        bad = [n for n in req.lock if n not in rb.joint_names]
-        if bad:
-            raise ApiError(422, "invalid_input", f"lock: {bad[0]!r} is not a joint of {rb.name} "
-                           f"({', '.join(rb.joint_names)})", "lock")
         return create("stiffness_map", req.model_dump(mode="json"), idempotency_key, "/v1/stiffness-maps")
 
     @app.get("/v1/stiffness-maps/{job_id}", tags=["stiffness maps"], response_model=JobStatus,

@@ -206,6 +206,10 @@ def test_errors_name_the_field(client):
     assert r.status_code == 422
     r = client.post("/v1/plans", json={"path": LINE20, "options": {"spacing": 1e-4}}, headers=H)
     assert r.status_code == 422 and r.json()["field"] == "options.spacing", r.json()  # waypoint limit
+    r = client.post("/v1/stiffness-maps", json={"lock": ["l1=99999"]}, headers=H)  # service.maps.parse_locks
+    assert r.status_code == 422 and r.json()["field"] == "lock" and "outside its range" in r.json()["message"]
+    r = client.post("/v1/stiffness-maps", json={"lock": ["l9"]}, headers=H)
+    assert r.status_code == 422 and r.json()["field"] == "lock", r.json()
     big = b"x" * 6_000_000
     r = client.post("/v1/plans", content=big, headers={**H, "content-type": "application/json"})
     assert r.status_code == 413 and r.json()["code"] == "too_large"

@@ -7,7 +7,8 @@ For each joint of the CMM (lift, tilt, CRO, HRO): the model's omega_n (Eq. 12, t
 and K_qa, the damping delta_n (ASSUMPTION, cmm.toml), the rule of thumb KP = 2 delta_n omega_n /
 (3 K_qa) beside the seed's 13, 18, 1.6, 15 mA/deg, Eq. 14's phase-lag KP_p / KP_n beside Table 2,
 Eq. 19's K_a for the effective damping 0.5 and the damping Table 2's K_a gives; Eq. 13's KP_des.
-``--json`` prints one object: ``robot``, ``kp_des_ma_deg``, ``seed_kp_des_ma_deg`` and ``joints``
+``--json`` prints one object: ``robot``, ``kp_des_ma_deg``, ``seed_kp_des_ma_deg``,
+``rated_current_ma``, ``pressure_gain_bar_ma`` (section 4.1's K_pg) and ``joints``
 (one object per joint with the fields of dynamics.cmm.gains.JointGains). Exit 2 for a robot
 that is not a CMM description (the message says which robots are).
 """
@@ -34,6 +35,8 @@ def _table_text(t) -> str:
                      f"{f'{r.seed_kp_p_ma_deg:.3g} / {r.seed_kp_n_ma_deg:.3g}':>12}"
                      f"{r.ka_eq19_ma_s2_deg:>11.3g}{r.seed_ka_ma_s2_deg:>9.3g}")
     lines.append(f"KP_des (Eq. 13): {t.kp_des_ma_deg:.3g} mA/deg (seed: {t.seed_kp_des_ma_deg:g} mA/deg)")
+    lines.append(f"servo valve: rated current {t.rated_current_ma:g} mA, pressure gain K_pg = 0.4 p_s / (1.2 % u_max) "
+                 f"= {t.pressure_gain_bar_ma:.4g} bar/mA")
     lines.append("delta_n is an ASSUMPTION chosen to reproduce the seed's rule-of-thumb gains; omega_n and K_qa "
                  "come from the model (docs/validation.md)")
     return "\n".join(lines)
@@ -56,7 +59,8 @@ def register(app: typer.Typer) -> None:
             t = gain_table(load_cmm(robot))
             if as_json:
                 print(json.dumps({"robot": t.robot, "kp_des_ma_deg": t.kp_des_ma_deg,
-                                  "seed_kp_des_ma_deg": t.seed_kp_des_ma_deg, "joints": table_rows_json(t)}))
+                                  "seed_kp_des_ma_deg": t.seed_kp_des_ma_deg, "rated_current_ma": t.rated_current_ma,
+                                  "pressure_gain_bar_ma": t.pressure_gain_bar_ma, "joints": table_rows_json(t)}))
             else:
                 print(_table_text(t))
         _run(body, as_json=as_json)

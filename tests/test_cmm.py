@@ -119,6 +119,8 @@ def test_tune_prints_the_seeds_values_beside_the_rules():
     out = json.loads(r.stdout)
     kp = {j["joint"]: (j["kp_rule_ma_deg"], j["seed_kp_rule_ma_deg"]) for j in out["joints"]}
     assert {k: v[1] for k, v in kp.items()} == {"lift": 18.0, "tilt": 13.0, "cro": 1.6, "hro": 15.0}
+    # section 4.1: K_pg = 0.4 p_s / (1.2 % u_max) = 0.4 * 140 bar / 0.12 mA
+    assert out["pressure_gain_bar_ma"] == pytest.approx(0.4 * 140 / 0.12, rel=1e-12) and out["rated_current_ma"] == 10
     text = run("tune", "cmm")
     assert text.exit_code == 0 and "KP_des (Eq. 13)" in text.stdout and "ASSUMPTION" in text.stdout
 
@@ -140,3 +142,13 @@ def test_a_bad_cmm_file_names_the_field(tmp_path):
     bad.write_text(text.replace("bore_m = 0.125", "bore_m = -0.125", 1))
     r = run("tune", bad)
     assert r.exit_code == 2 and "bore_m" in r.output and "-0.125" in r.output
+
+
+def test_validate_only_cmm_selects_the_seed000_cases():
+    """``stiffplan validate --only cmm`` runs the eight seed 000 cases (the registry's cmm-*)."""
+    from service.reproductions import select
+    cases = select("cmm")
+    assert [c.name for c in cases] == ["cmm-kp-rule", "cmm-modes", "cmm-static-forces", "cmm-velocity-gain-ratio",
+                                       "cmm-decoupling", "cmm-cro-acc-feedback", "cmm-step-tilt", "cmm-step-lift"]
+    assert all(c.source.startswith("seed 000") for c in cases)
+    assert {c.figure for c in cases if c.figure} == {"Fig. 14", "Fig. 15", "Fig. 20", "Fig. 22"}

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import casadi as ca
 import numpy as np
@@ -73,17 +73,21 @@ class JointPairController(Controller):
 
     def law(self, ctx: HasPeriod, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         T = ctx.period
-        q, qd, qr, qdr = meas[0:2], meas[2:4], ref[0:2], ref[2:4]
-        u, y_next = [], []
+        m: Any = meas  # SX or MX: CasADi's stubs do not type their operators across the union
+        r: Any = ref
+        zz: Any = z
+        q, qd, qr, qdr = m[0:2], m[2:4], r[0:2], r[2:4]
+        u: list[Any] = []
+        y_next: list[Any] = []
         for j, g in enumerate(self.gains):
             e = qr[j] - q[j]
             kp = ca.if_else(e >= 0, g.kp_p, g.kp_n)
             a = math.exp(-T / g.tau) if g.tau > 0 else 0.0
-            y = a * z[j] + (1.0 - a) * kp * e
-            uj = y + g.kd * qdr[j] - g.ka * (qd[j] - z[2 + j]) / T
+            y = a * zz[j] + (1.0 - a) * kp * e
+            uj = y + g.kd * qdr[j] - g.ka * (qd[j] - zz[2 + j]) / T
             u.append(uj)
             y_next.append(y)
         if self.decouple is not None:  # Eq. 18 on the tilt (second) joint
-            A = self.decouple.ah_fun(q)
+            A: Any = self.decouple.ah_fun(q)
             u[1] = u[1] + A[1, 0] / self.k_qa_cyl * qdr[0]
         return ca.vertcat(*u), ca.vertcat(*y_next, qd)

@@ -54,11 +54,14 @@ class JointGains:
 
 @dataclass(frozen=True)
 class GainTable:
-    """The rows in the order lift, tilt, CRO, HRO, and Eq. 13's KP_des [mA/deg] beside the seed's 3."""
+    """The rows in the order lift, tilt, CRO, HRO, Eq. 13's KP_des [mA/deg] beside the seed's 3, the
+    valve's rated current [mA] and its pressure gain K_pg [bar/mA] (section 4.1)."""
 
     robot: str
     rows: tuple[JointGains, ...]
     kp_des_ma_deg: float
+    rated_current_ma: float
+    pressure_gain_bar_ma: float
     seed_kp_des_ma_deg: float = 3.0
 
     def row(self, joint: str) -> JointGains:
@@ -95,7 +98,7 @@ def gain_table(desc: CmmDescription) -> GainTable:
         rows.append(JointGains(j, w / (2 * math.pi), dn, kqa / DEG / u_max, kp * DEG * u_max, c.kp_rule_ma_deg[j],
                                kp_p * DEG * u_max, kp_n * DEG * u_max, c.kp_p_ma_deg[j], c.kp_n_ma_deg[j], tau,
                                ka * DEG * u_max, c.ka_ma_s2_deg[j], dn + kqa * ka_seed * w / 2))
-    return GainTable(desc.name, tuple(rows), kp_des_ma_deg(desc))
+    return GainTable(desc.name, tuple(rows), kp_des_ma_deg(desc), u_max, pressure_gain_bar_ma(desc))
 
 
 def kp_des_ma_deg(desc: CmmDescription, load_force: float = 0.0) -> float:
@@ -106,6 +109,13 @@ def kp_des_ma_deg(desc: CmmDescription, load_force: float = 0.0) -> float:
     kp = kp_desired(v.kp_des_hysteresis_percent, dy, load_force, desc.hydraulic_cylinder("cro"),
                     desc.hydraulic_supply(), v.rated_current_ma)
     return float(kp * DEG)
+
+
+def pressure_gain_bar_ma(desc: CmmDescription) -> float:
+    """Seed 000 section 4.1: K_pg = (0.4 p_s) / (1.2 % u_max) [bar/mA] (467 bar/mA at 140 bar, 10 mA).
+    The valve model reproduces it with a null leakage of 4.55 % (validate case seed000-pressure-gain);
+    the CMM's simulated valve is critically centred without leakage (ASSUMPTION, cmm.toml)."""
+    return 0.4 * desc.supply.pressure_pa / 1e5 / (0.012 * desc.valve.rated_current_ma)
 
 
 def table_rows_json(table: GainTable) -> list[dict[str, float | str]]:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import casadi as ca
 import numpy as np
@@ -156,7 +156,7 @@ def static_forces(pair: JointPair, q: Num) -> np.ndarray:
 def oil_stiffness(pair: JointPair, q: Num) -> np.ndarray:
     """K_hj (2,) [N/m]: n (A1^2/C1 + A2^2/C2) of each joint's n cylinders at their stroke position."""
     x = pair.stroke_position(q)
-    return np.array([float(hydraulic_stiffness(pair.cylinder(k), float(x[k]))) for k in range(2)]) * pair.counts()
+    return np.array([cast(float, hydraulic_stiffness(pair.cylinder(k), float(x[k]))) for k in range(2)]) * pair.counts()
 
 
 def stiffness_matrix(pair: JointPair, q: Num) -> np.ndarray:
@@ -215,7 +215,7 @@ def velocity_gains(pair: JointPair, q: Num) -> VelocityGains:
     desc = pair.desc
     valve, supply = desc.servo_valve(), desc.hydraulic_supply()
     F = static_forces(pair, q)
-    out = np.array([float(velocity_gain(pair.cylinder(k), valve, supply, F[k], True)) for k in range(2)])
-    inn = np.array([float(velocity_gain(pair.cylinder(k), valve, supply, F[k], False)) for k in range(2)])
+    out = np.array([cast(float, velocity_gain(pair.cylinder(k), valve, supply, F[k], True)) for k in range(2)])
+    inn = np.array([cast(float, velocity_gain(pair.cylinder(k), valve, supply, F[k], False)) for k in range(2)])
     d = np.abs(np.diag(pair.jacobian(q)))
     return VelocityGains(out, inn, out / d, inn / d)

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -52,7 +53,11 @@ def plant_rhs(pair: JointPair) -> ca.Function:
     A = pair.ah_fun(q)
     vs = A @ qd
     damping = plant_damping(pair)
-    out_p1, out_p2, out_s, out_sd, force = [], [], [], [], []
+    out_p1: list[Any] = []
+    out_p2: list[Any] = []
+    out_s: list[Any] = []
+    out_sd: list[Any] = []
+    force: list[Any] = []
     for k in range(2):
         cyl = pair.cylinder(k)
         qa, qb = valve_flows(valve, s[k], supply.pressure_pa, supply.tank_pressure_pa, p1[k], p2[k])
@@ -123,10 +128,14 @@ def _loop(pair: JointPair, controller: JointPairController, n: int, period: floa
     play = pair.desc.valve.hysteresis_percent / 100.0
     step = period_step(plant_rhs(pair), period, 1, Trapezoid(substeps=substeps))
     ctx = PlantContext(period)
-    x, z, w, r = ca.MX.sym("x", 12), ca.MX.sym("z", controller.n_state()), ca.MX.sym("w", 2), ca.MX.sym("r", 4)
+    x: Any = ca.MX.sym("x", 12)
+    z: Any = ca.MX.sym("z", controller.n_state())
+    w: Any = ca.MX.sym("w", 2)
+    r: Any = ca.MX.sym("r", 4)
     q_meas = ca.floor(x[0:2] / res + 0.5) * res
     meas = ca.vertcat(q_meas, x[2:4])
-    u, z_next = controller.law(ctx, z, meas, r)
+    law: tuple[Any, Any] = controller.law(ctx, z, meas, r)
+    u, z_next = law
     w_next = ca.fmin(ca.fmax(w, u - play / 2), u + play / 2)  # the play of the module doc
     cmd = ca.fmin(ca.fmax(w_next, -1.0), 1.0)
     xf, _ = step(x, cmd, ca.MX(0, 1))

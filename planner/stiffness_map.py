@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dynamics import interrupt
 from dynamics.errors import Cancelled
 from planner.global_search import global_search
 from planner.pose import PoseResult, WarmStart
@@ -206,6 +207,8 @@ class _Tile:
         return self.s.seed + (self.y0 + c[0]) * self.grid.n + (self.x0 + c[1])
 
     def _tick(self) -> None:
+        """Between fronts and checks: stop on a signal or a cancelled job; report progress."""
+        interrupt.check()  # a Newton front calls no solver that would check it
         if self.cancel is not None and self.cancel():
             raise Cancelled("stiffness map cancelled")
         if self.progress is not None:

@@ -73,7 +73,7 @@ def _go(center, size_mm, step_mm, index, lock, robot, load, seed, check_every, o
     pose = _floats(center, "--center", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["mm"] * 3 + ["deg"] * 3)
     n = points_per_side(size_mm, step_mm)
     targets = {flag: p for flag, p in (("--out", out_csv), ("--plot", plot)) if p is not None}
-    check_targets(targets)
+    check_targets(targets, inputs=[Path(robot)] if Path(robot).is_file() else [])  # never over the robot file
     rb = resolve_robot(robot)
     job = map_job(rb, pose[:3], pose[3:], size_mm, n, index=index, load=load, lock=lock, seed=seed,
                   check_every=check_every)

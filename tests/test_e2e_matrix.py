@@ -361,6 +361,15 @@ def test_map_text_verbose(work):
     assert "map of 9 points (3 x 3 at 5 mm, min-eig)" in r.output and "0 global checks" in r.output
 
 
+def test_map_unreachable_centre(work):
+    """A centre the robot cannot reach (x = 5 m, beyond the legs' strokes): exit 2, one message
+    naming --center, nothing written."""
+    out = work / "far.csv"
+    r = run("map", "--center", "5000,1000,0,150,0,-150", *MAP_TINY, "--out", out)
+    assert r.exit_code == 2 and "--center: centre unreachable" in r.output, r.output
+    assert "Traceback" not in r.output and not out.exists()
+
+
 @pytest.mark.parametrize("args,flag", [
     (["--step-mm", "3"], "--step-mm"), (["--size-mm", "-5"], "--size-mm"), (["--center", "1500,1000,0"], "--center"),
     (["--center", "1500,1000,0,150,0,x"], "--center"), (["--lock", "l9"], "--lock"), (["--lock", "l1=99999"], "--lock"),

@@ -21,7 +21,10 @@ def register(app: typer.Typer) -> None:
                                       "or a part of the name (fig1)."),
         out_dir: Path = typer.Option(None, "--out", metavar="DIR",
                                      help="Write DIR/report.html, DIR/report.json and the plots DIR/<case>.png."),
-        as_json: bool = typer.Option(False, "--json", help="Print the report (every case) as one JSON object."),
+        as_json: bool = typer.Option(False, "--json",
+                                     help="Print the cases as a JSON array of objects (name, source, quantity, "
+                                          "reference, value, tolerance, passed, ...); the counts and package "
+                                          "versions are in DIR/report.json."),
     ) -> None:
         """Run every reproduction of the seeds' numbers (thesis Tables 2-6, Eq. 36, Figs 18 and
         22-24, the planner against the thesis's DE, the hydraulic closed forms, seed 001's Table 2
@@ -40,7 +43,7 @@ def _go(only: str | None, out_dir: Path | None, as_json: bool) -> bool:
     from rich.text import Text
 
     from service.reproductions import CaseResult, run_cases, select
-    from service.reproductions.report import build_report, report_files, report_json
+    from service.reproductions.report import build_report, cases_json, report_files
     from service.writers import check_directory_target, check_targets, write_all
     if out_dir is not None:
         check_directory_target("--out", out_dir)
@@ -58,7 +61,7 @@ def _go(only: str | None, out_dir: Path | None, as_json: bool) -> bool:
     if out_dir is not None:
         write_all(report_files(out_dir, results, rep))
     if as_json:
-        print(report_json(rep), end="")
+        print(cases_json(rep), end="")
     else:
         where = f"; report in {out_dir / 'report.html'}" if out_dir is not None else ""
         out.print(Text(f"{rep.passed} of {len(results)} cases passed in {rep.seconds:.1f} s{where}"))

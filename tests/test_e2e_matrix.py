@@ -444,13 +444,13 @@ VALIDATE_SUITE_ROWS = [  # (id, flags): the fast cases (tables, closed forms), e
 @pytest.mark.parametrize("name,args", VALIDATE_SUITE_ROWS, ids=[r[0] for r in VALIDATE_SUITE_ROWS])
 def test_validate_suite(tmp_path, name, args):
     from service.reproductions import select
-    from service.reproductions.report import ValidationReport
+    from service.reproductions.report import CaseRecord, ValidationReport
     r = run("validate", *[str(tmp_path / a) if a == "rep" else a for a in args])
     assert r.exit_code == 0, r.output
     names = [c.name for c in select(args[1])]
     if "--json" in args:
-        printed = ValidationReport.model_validate(json.loads(r.stdout))
-        assert [c.name for c in printed.cases] == names and printed.success
+        printed = [CaseRecord.model_validate(c) for c in json.loads(r.stdout)]  # a JSON array of the cases
+        assert [c.name for c in printed] == names and all(c.passed for c in printed)
     else:
         assert f"{len(names)} of {len(names)} cases passed" in r.output
     if "--out" in args:

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from service.cli import app
 from service.reproductions import all_cases, run_case, select
 from service.reproductions.case import Case, Outcome, Tolerance
-from service.reproductions.report import ValidationReport
+from service.reproductions.report import CaseRecord, ValidationReport
 
 
 @pytest.mark.parametrize("case", all_cases(), ids=lambda c: c.name)
@@ -61,16 +61,17 @@ def test_validate_writes_a_report_a_reviewer_can_read(tmp_path):
     out = tmp_path / "rep"
     r = run("validate", "--only", "thesis-t*", "--out", out, "--json")
     assert r.exit_code == 0, r.output
-    printed = ValidationReport.model_validate(json.loads(r.stdout))
+    printed = json.loads(r.stdout)  # the list of cases (issue 20 item 1), each as in report.json
     written = ValidationReport.model_validate_json((out / "report.json").read_text())
-    assert [c.name for c in written.cases] == [c.name for c in select("thesis-t*")] == [c.name for c in printed.cases]
+    assert isinstance(printed, list)
+    assert [CaseRecord.model_validate(c) for c in printed] == written.cases
+    assert [c.name for c in written.cases] == [c.name for c in select("thesis-t*")]
     assert written.success and written.passed == len(written.cases) and written.only == "thesis-t*"
     page = (out / "report.html").read_text()
     for c in written.cases:
         assert f'id="{c.name}"' in page and c.source in page
         assert c.reference is not None and c.value is not None
-        assert set(json.loads(r.stdout)["cases"][0]) >= {"name", "source", "quantity", "reference", "value",
-                                                        "tolerance", "passed"}
+        assert set(printed[0]) >= {"name", "source", "quantity", "reference", "value", "tolerance", "passed"}
     assert "Table 2" in page and "9.751958551684694e+08" in page  # a printed entry beside its computed value
     assert written.versions["numpy"]
 
@@ -105,5 +106,6 @@ def test_a_failing_case_gives_exit_3_and_the_report(tmp_path, monkeypatch):
     assert r.exit_code == 3, r.output
     rep = ValidationReport.model_validate_json((tmp_path / "report.json").read_text())
     assert not rep.success and rep.failed == 2
+    assert [(c["name"], c["passed"]) for c in json.loads(r.stdout)] == [("demo-fails", False), ("demo-raises", False)]
     assert rep.cases[1].error.startswith("ZeroDivisionError") and rep.cases[1].value is None
     assert "FAIL" in (tmp_path / "report.html").read_text()

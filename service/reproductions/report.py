@@ -52,7 +52,8 @@ class CaseRecord(BaseModel):
 
 
 class ValidationReport(BaseModel):
-    """report.json, and what ``stiffplan validate --json`` prints."""
+    """report.json: the counts, the package versions and every case (``stiffplan validate --json``
+    prints only its ``cases``, :func:`cases_json`)."""
 
     model_config = ConfigDict(extra="forbid")
     success: bool
@@ -95,7 +96,14 @@ def build_report(results: tuple[CaseResult, ...], seconds: float, only: str | No
 
 
 def report_json(rep: ValidationReport) -> str:
+    """report.json's text: the whole report."""
     return json.dumps(rep.model_dump(), indent=1) + "\n"
+
+
+def cases_json(rep: ValidationReport) -> str:
+    """What ``stiffplan validate --json`` prints (issue 20 item 1): the JSON array of the case
+    objects, each as in report.json's ``cases``."""
+    return json.dumps([c.model_dump() for c in rep.cases], indent=1) + "\n"
 
 
 def _fmt(x: float | None, unit: str) -> str:

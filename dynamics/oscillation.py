@@ -57,25 +57,34 @@ def _moving_average(x: np.ndarray, n: int) -> np.ndarray:
     return (c[n:] - c[:-n]) / n
 
 
-def _peak(y: np.ndarray, dt: float, pad: int = 8) -> tuple[float, float]:
-    """(frequency [Hz] of the spectral peak of y (Hann window, zero-padded ``pad`` times,
-    parabolic interpolation), share of the power within +-15 % of it)."""
-    n = len(y)
+def _peaks(Y: np.ndarray, dt: float, pad: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """For each row y of Y (m, n): (frequency [Hz] of the spectral peak of y (Hann window,
+    zero-padded ``pad`` times, parabolic interpolation of the log power), share of the power
+    within +-15 % of it), all rows at once."""
+    Y = np.atleast_2d(Y)
+    rows, n = Y.shape
     m = pad * n
-    S = np.abs(np.fft.rfft((y - y.mean()) * np.hanning(n), m)) ** 2
+    S = np.abs(np.fft.rfft((Y - Y.mean(axis=1, keepdims=True)) * np.hanning(n), m, axis=1)) ** 2
     f = np.fft.rfftfreq(m, dt)
-    S[0] = 0.0
-    k = int(np.argmax(S))
-    if 0 < k < len(S) - 1:
-        a, b, c = np.log(S[k - 1:k + 2] + 1e-300)
-        den = a - 2 * b + c
-        off = 0.5 * (a - c) / den if den < 0 else 0.0
-    else:
-        off = 0.0
+    S[:, 0] = 0.0
+    k = np.argmax(S, axis=1)
+    inner = (k > 0) & (k < S.shape[1] - 1)
+    kk = np.clip(k, 1, S.shape[1] - 2)
+    r = np.arange(rows)
+    a, b, c = (np.log(S[r, kk + d] + 1e-300) for d in (-1, 0, 1))
+    den = a - 2 * b + c
+    off = np.where(inner & (den < 0), 0.5 * (a - c) / np.where(den < 0, den, -1.0), 0.0)
     fk = (k + off) * (f[1] - f[0])
-    band = (f > 0.85 * fk) & (f < 1.15 * fk)
-    total = S.sum()
-    return float(fk), float(S[band].sum() / total) if total > 0 else 0.0
+    band = (f[None, :] > 0.85 * fk[:, None]) & (f[None, :] < 1.15 * fk[:, None])
+    total = S.sum(axis=1)
+    share = np.where(total > 0, (S * band).sum(axis=1) / np.where(total > 0, total, 1.0), 0.0)
+    return fk, share
+
+
+def _peak(y: np.ndarray, dt: float, pad: int = 8) -> tuple[float, float]:
+    """:func:`_peaks` of one signal y (n,): (frequency [Hz], share of the power around it)."""
+    fk, share = _peaks(np.asarray(y, float)[None, :], dt, pad)
+    return float(fk[0]), float(share[0])
 
 
 def sustained_oscillation(t: np.ndarray, signals: np.ndarray, min_amplitude: float,
@@ -97,11 +106,11 @@ def sustained_oscillation(t: np.ndarray, signals: np.ndarray, min_amplitude: flo
     starts = np.arange(0, len(t) - w + 1, hop)
     best = None
     for j in range(x.shape[1]):
-        on = []
-        for s0 in starts:
-            y = hp[s0:s0 + w, j]
-            amp = math.sqrt(2.0) * float(np.std(y))
-            on.append(amp >= min_amplitude and _peak(y, dt)[1] >= tonality)
+        Y = np.lib.stride_tricks.sliding_window_view(hp[:, j], w)[starts]  # (windows, w), no copy
+        loud = math.sqrt(2.0) * np.std(Y, axis=1) >= min_amplitude
+        on = np.zeros(len(starts), bool)
+        if loud.any():
+            on[loud] = _peaks(Y[loud], dt)[1] >= tonality
         k = 0
         while k < len(on):
             if not on[k]:

@@ -119,3 +119,25 @@ def test_tiles_are_independent(planner, anchor):
     np.testing.assert_array_equal(again.q, whole.q)
     assert whole.method.count("seed") == 4 and whole.success.all()
 
+
+
+def test_checks_replace_a_worse_branch_and_respread(planner, anchor):
+    """The global checks (step 3): with every solved point but the seed made to look 10 % less
+    stiff than it is, the checks' DE + NLP find the true optimum stiffer and spread it back over
+    the grid (the respread's batched steps): every point ends as found by a check, at its index."""
+    from dataclasses import replace
+
+    from planner.stiffness_map import _Tile
+    g = MapGrid.create(POINT_A_P, POINT_A_R, 0.02, 5)
+    tl = _Tile(planner, g, anchor, (0, 5, 0, 5), MapSettings(check_every=2), None, None)
+    tl._seed_c = tl.seed()
+    tl.spread()
+    true = {c: r.index for c, r in tl.sol.items()}
+    for c, r in list(tl.sol.items()):
+        if c != tl._seed_c:
+            tl.sol[c] = replace(r, index=0.9 * r.index)
+    tl.check()  # the lattice: every 2nd point in x and y, aligned on the centre (8 besides it)
+    assert tl.counts["checks"] == 8 and tl.counts["improved"] >= 1  # the first check's respread reaches far
+    assert all(tl.method[c] == "check" for c in tl.sol if c != tl._seed_c)
+    for c, r in tl.sol.items():
+        assert r.index == pytest.approx(true[c], rel=1e-6)

@@ -95,10 +95,8 @@ def environment(tree: Path, cache: str | None) -> dict[str, str]:
 
 def cold(tree: Path, out: Path, cache: str | None) -> float:
     """Wall time of the whole plan command in a new process run in ``tree``."""
-    code = (f"import sys; sys.argv = ['stiffplan', 'plan', {EXAMPLE!r}, '--out', {str(out)!r}]\n"
-            "import service.cli; service.cli.main()")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], cwd=tree, env=environment(tree, cache), check=True,
+    t0 = time.perf_counter()  # python -m service.cli: the command's entry in every tree, old and new
+    subprocess.run([sys.executable, "-m", "service.cli", "plan", EXAMPLE, "--out", str(out)], cwd=tree, env=environment(tree, cache), check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - t0
 

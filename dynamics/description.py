@@ -358,19 +358,6 @@ class RobotDescription(_Model):
         """Names of the full joint vector: the serial joints, then leg1..leg6."""
         return self.joint_names + [f"leg{i + 1}" for i in range(6)]
 
-    def reach_radius(self) -> tuple[np.ndarray, float]:
-        """(centre [m], radius [m]) of a ball that contains every tool position the robot can take:
-        the serial chain's base-frame origins over the corners of the joint ranges, plus the
-        longest leg, the platform radius and the tool offset (a coarse bound for input checks)."""
-        from itertools import product
-
-        from dynamics.kinematics import serial_fk_cols
-        pts = serial_fk_cols(self, np.array(list(product(*zip(self.lower, self.upper)))))[1].T
-        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-        arm = self.stewart.leg.length_max + float(np.max(np.linalg.norm(self.stewart.b, axis=1))) \
-            + float(np.linalg.norm(self.tool.origin))
-        return centre, float(np.max(np.linalg.norm(pts - centre, axis=1)) + arm)
-
     def limits(self) -> MotionLimits:
         """Position (joint ranges, leg strokes), velocity, acceleration and jerk limits (SI) of the
         full joint vector (serial joints, then the six legs)."""

@@ -18,6 +18,7 @@ along/about its axis; the Stewart base frame X4 is a fixed frame on the last joi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import product
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -211,3 +212,14 @@ def chain_frame_cols(robot: RobotDescription, q: ArrayLike, R_rel: np.ndarray, p
         for c in range(3):
             R_out[3 * r + c] = Rc[3 * r] * R_rel[c] + Rc[3 * r + 1] * R_rel[3 + c] + Rc[3 * r + 2] * R_rel[6 + c]
         p_out[r] = pc[r] + Rc[3 * r] * p_rel[0] + Rc[3 * r + 1] * p_rel[1] + Rc[3 * r + 2] * p_rel[2]
+
+
+def reach_radius(robot: RobotDescription) -> tuple[np.ndarray, float]:
+    """(centre [m], radius [m]) of a ball that contains every tool position the robot can take:
+    the serial chain's base-frame origins over the corners of the joint ranges, plus the
+    longest leg, the platform radius and the tool offset (a coarse bound for input checks)."""
+    pts = serial_fk_cols(robot, np.array(list(product(*zip(robot.lower, robot.upper)))))[1].T
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    arm = robot.stewart.leg.length_max + float(np.max(np.linalg.norm(robot.stewart.b, axis=1))) \
+        + float(np.linalg.norm(robot.tool.origin))
+    return centre, float(np.max(np.linalg.norm(pts - centre, axis=1)) + arm)

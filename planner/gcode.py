@@ -57,19 +57,16 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.spatial import rpy_to_matrix
-from planner.paths import (GCODE_EXTENSIONS, SAME_ANGLE_TOL, SAME_POSITION_TOL, PathError, ToolPath, _assemble,
-                           _check_spacing, _n_steps, _orient, _rotate, relative_angles)
-
-if TYPE_CHECKING:
-    from planner.paths import _Piece
+from planner.toolpath import (SAME_ANGLE_TOL, SAME_POSITION_TOL, PathError, Piece, ToolPath, assemble, check_spacing,
+                              n_steps, orient, relative_angles, rotate)
 
 __all__ = ["GCODE_EXTENSIONS", "GCODE_LENGTH_UNITS", "read_gcode"]
+GCODE_EXTENSIONS = (".nc", ".gcode", ".ngc", ".tap")
 GCODE_LENGTH_UNITS = {"mm": 1e-3, "in": 25.4e-3}  # m per program length unit
 # ASSUMPTION: 0.01 mm allowed difference between start and end radius of an I J K arc (CAM output
 # rounded to 3 decimals in mm or 4 in inch stays well inside; LinuxCNC uses a tolerance of this
@@ -206,9 +203,9 @@ def _arc_points(where: str, state: _State, words: dict[str, float], p0: np.ndarr
     if sweep < 1e-12:
         sweep = 2.0 * math.pi  # end == start: a full circle
     sweep = sweep if ccw else -sweep
-    k = _n_steps(max(r0, r1) * abs(sweep), ang, spacing, angle_spacing)
+    k = n_steps(max(r0, r1) * abs(sweep), ang, spacing, angle_spacing)
     t = np.arange(1, k + 1) / k
-    pos = c + _rotate(u0, nrm, sweep * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
+    pos = c + rotate(u0, nrm, sweep * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
     pos[-1] = p1
     return pos, t, c, nrm
 
@@ -229,7 +226,7 @@ def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy: ArrayLike |
 
     Raises PathError naming the file, the line (1-based) and the word.
     """
-    _check_spacing(spacing, angle_spacing)
+    check_spacing(spacing, angle_spacing)
     fixed = None
     if orientation_rpy is not None:
         fixed = np.asarray(orientation_rpy, dtype=float)
@@ -256,10 +253,10 @@ def read_gcode(text: str, name: str = "<gcode>", *, orientation_rpy: ArrayLike |
             raise
     if not pieces:
         raise PathError(f"{name}: no cutting move (G1, G2 or G3) in the program")
-    return _assemble(pieces, name)
+    return assemble(pieces, name)
 
 
-def _block(where: str, line: str, st: _State, fixed: np.ndarray | None, length_unit: str | None, pieces: list[_Piece],
+def _block(where: str, line: str, st: _State, fixed: np.ndarray | None, length_unit: str | None, pieces: list[Piece],
            spacing: float, angle_spacing: float) -> str | None:
     """Interpret one block; appends (pos, rpy, R, feed) pieces; returns 'end' at M2/M30."""
     words: dict[str, float] = {}
@@ -364,14 +361,14 @@ def _block(where: str, line: str, st: _State, fixed: np.ndarray | None, length_u
         st.cutting = True
     arc = None
     if st.motion == 1:
-        k = _n_steps(dist, ang, spacing, angle_spacing)
+        k = n_steps(dist, ang, spacing, angle_spacing)
         t = np.arange(1, k + 1) / k
         pos = p0 + (p1 - p0) * t[:, None]
         pos[-1] = p1
     else:
         pos, t, c, nrm = _arc_points(where, st, words, p0, p1, st.motion == 3, spacing, angle_spacing, ang)
         arc = (c, nrm)
-    rpy, rot = _orient(a0, a1, R0, R1, t)
+    rpy, rot = orient(a0, a1, R0, R1, t)
     pieces.append((pos, rpy, rot, np.full(len(t), st.feed), arc))
     st.pos, st.rpy = p1, rpy[-1]
     return None

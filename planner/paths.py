@@ -24,15 +24,16 @@ import json
 import math
 import re
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation, Slerp
 
-from dynamics.errors import InputError
-from dynamics.spatial import matrix_to_rpy, rotation_angle, rpy_to_matrix
+from dynamics.spatial import rpy_to_matrix
+from planner.toolpath import (SAME_ANGLE_TOL, SAME_POSITION_TOL, PathError, ToolPath, assemble,
+                              check_spacing, n_steps, orient, relative_angles, rotate)
+from planner.gcode import GCODE_EXTENSIONS, read_gcode
 
 POSE_FIELDS = ("x", "y", "z", "roll", "pitch", "yaw")
 LENGTH_FIELDS, ANGLE_FIELDS = POSE_FIELDS[:3], POSE_FIELDS[3:]
@@ -40,85 +41,14 @@ LENGTH_UNITS = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 FEED_UNITS = {"m/s": 1.0, "mm/s": 1e-3}
 _FEED_ALIASES = {"m_s": "m/s", "mm_s": "mm/s"}
-SAME_POSITION_TOL = 1e-9   # m: consecutive points closer than this (and ...)
-SAME_ANGLE_TOL = 1e-9      # rad: ... with orientations closer than this are repeats
 MIN_MAX_JUMP = 1e-6        # m: floor of the default jump limit
 ARC_TOL = 1e-6             # m: allowed radius mismatch / out-of-plane offset of arc endpoints
-_STEP_RTOL = 1e-9          # relative slack in step counting so float noise adds no sub-step
 _COLUMN_RE = re.compile(r"^(x|y|z|roll|pitch|yaw|feed)(?:\[\s*([^\]]*?)\s*\]|_(.+))?$", re.I)
 _POSE_HINT = "x, y, z, roll, pitch, yaw"
-# annotation aliases: (length, angle, feed or None) unit names; (position [m], rpy [rad], feed [m/s] or None);
-# a discretised piece (positions, rpy, rotations, feed or None)
+# annotation aliases: (length, angle, feed or None) unit names; (position [m], rpy [rad], feed [m/s] or None)
 _Units = tuple[str, str, str | None]
 _Pose = tuple[np.ndarray, np.ndarray, float | None]
-_Piece = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
 
-
-class PathError(InputError):
-    """Invalid path file or path data; the message names file, line/index, field and value."""
-
-
-@dataclass(frozen=True, eq=False)
-class ToolPath:
-    """Sampled tool path in SI: positions (N,3) m, rpy (N,3) rad, rotations (N,3,3),
-    feed (N,) m/s or None, s (N,) cumulative polyline arc length in m, source (file name)."""
-
-    positions: np.ndarray
-    rpy: np.ndarray
-    rotations: np.ndarray
-    feed: np.ndarray | None
-    s: np.ndarray
-    source: str = ""
-    labels: tuple = ()  # where each sample came from ("line 7", "waypoint 3"), when read from a file
-    # (N-1, 3) each interval's arc centre [m] and unit normal, NaN rows for a straight interval;
-    # None: every interval straight (the polyline). Read from arc segments and G2/G3 moves.
-    arc_centres: np.ndarray | None = None
-    arc_normals: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        n = len(self.positions)
-        shapes = {"positions": (n, 3), "rpy": (n, 3), "rotations": (n, 3, 3), "s": (n,)}
-        if self.feed is not None:
-            shapes["feed"] = (n,)
-        if (self.arc_centres is None) != (self.arc_normals is None):
-            raise ValueError("ToolPath.arc_centres and arc_normals are given together")
-        if self.arc_centres is not None:
-            shapes["arc_centres"] = shapes["arc_normals"] = (max(n - 1, 0), 3)
-        for name, shape in shapes.items():
-            arr = np.array(getattr(self, name), dtype=float)
-            if arr.shape != shape:
-                raise ValueError(f"ToolPath.{name} has shape {arr.shape}, expected {shape}")
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-
-    @property
-    def n(self) -> int:
-        """Number of samples."""
-        return self.positions.shape[0]
-
-    @classmethod
-    def from_poses(cls, positions: ArrayLike, rpy: ArrayLike, feed: ArrayLike | None = None,
-                   source: str = "") -> ToolPath:
-        """Build from positions (N,3) m, rpy (N,3) rad and feed (N,) or scalar m/s (or None)."""
-        positions = np.asarray(positions, dtype=float)
-        rpy = np.asarray(rpy, dtype=float)
-        if feed is not None:
-            feed = np.broadcast_to(np.asarray(feed, dtype=float), positions.shape[:1])
-        return cls(positions, rpy, rpy_to_matrix(rpy), feed, arc_length(positions), source)
-
-
-def arc_length(positions: ArrayLike) -> np.ndarray:
-    """Cumulative polyline length [m] of positions (N,3), starting at 0."""
-    d = np.linalg.norm(np.diff(np.asarray(positions, dtype=float), axis=0), axis=1)
-    return np.concatenate([[0.0], np.cumsum(d)])
-
-
-def relative_angles(Ra: ArrayLike, Rb: ArrayLike) -> np.ndarray:
-    """Angle [rad] of Ra^T Rb, batched (dynamics.spatial.rotation_angle), at least 1-D."""
-    return np.atleast_1d(rotation_angle(Ra, Rb))
-
-
-# ----------------------------------------------------------------------------- parsing helpers
 
 def _number(value: object, where: str, field: str, unit: str, text: bool = False) -> float:
     """A finite float from a JSON number (or, if text, a CSV string), else PathError."""
@@ -328,58 +258,13 @@ def _build_waypoints(name: str, labels: Sequence[str], poses: Sequence[_Pose], u
 # ----------------------------------------------------------------------------- resampling
 
 MAX_MAGNITUDE = 1e9  # in the file's unit: larger numbers are typing errors, not coordinates
-MAX_STEPS = 5_000_000  # sub-steps of one segment: beyond this the spacing is surely a mistake
-
-
-def _n_steps(dist: float, angle: float, spacing: float, angle_spacing: float) -> int:
-    """Sub-steps so that dist/n <= spacing and angle/n <= angle_spacing (up to float noise)."""
-    k = 1.0 - _STEP_RTOL
-    n = max(dist / spacing * k, angle / angle_spacing * k, 1.0)
-    if not n <= MAX_STEPS:
-        raise PathError(f"a segment of {dist:.6g} m and {math.degrees(angle):.6g} deg at {spacing * 1e3:g} mm / "
-                        f"{math.degrees(angle_spacing):g} deg spacing would need {n:.3g} waypoints (limit "
-                        f"{MAX_STEPS:,}); use a larger spacing")
-    return max(math.ceil(dist / spacing * k), math.ceil(angle / angle_spacing * k), 1)
-
-
-def _orient(rpy0: np.ndarray, rpy1: np.ndarray, R0: np.ndarray, R1: np.ndarray,
-            t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slerp R0 -> R1 at t in (0, 1]; rpy unwrapped from rpy0; t == 1 gives rpy1, R1 exactly."""
-    R = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([R0, R1])))(t).as_matrix()
-    rpy = np.unwrap(np.vstack([rpy0, matrix_to_rpy(R)]), axis=0)[1:]
-    R[-1], rpy[-1] = R1, rpy1
-    return rpy, R
-
-
-def _check_spacing(spacing: float, angle_spacing: float) -> None:
-    for name, v in (("spacing", spacing), ("angle_spacing", angle_spacing)):
-        if not (isinstance(v, (int, float, np.floating)) and math.isfinite(v) and v > 0):
-            raise PathError(f"argument {name}={v!r} must be a finite number > 0 (m / rad)")
-
-
-def _assemble(pieces: Sequence[tuple], source: str) -> ToolPath:
-    """Concatenate [(pos, rpy, R, feed|None[, arc])] pieces into a ToolPath; ``arc`` = (centre (3,),
-    unit normal (3,)) of a piece on an arc (its points and the interval into its first point), or
-    None (a line). Without any arc the path has no arc data."""
-    pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*[p[:4] for p in pieces]))
-    arcs = [p[4] if len(p) > 4 else None for p in pieces]
-    centres = normals = None
-    if any(a is not None for a in arcs):
-        rows = [np.full((len(p[0]), 3), np.nan) if a is None else np.tile(a[0], (len(p[0]), 1))
-                for p, a in zip(pieces, arcs)]
-        nrows = [np.full((len(p[0]), 3), np.nan) if a is None else np.tile(a[1], (len(p[0]), 1))
-                 for p, a in zip(pieces, arcs)]
-        centres, normals = np.concatenate(rows)[1:], np.concatenate(nrows)[1:]  # per interval: of its end point
-    return ToolPath(pos, rpy, R, feed, arc_length(pos), source, arc_centres=centres, arc_normals=normals)
-
-
 def discretise(path: ToolPath, spacing: float = 1e-3,
                angle_spacing: float = np.radians(0.5)) -> ToolPath:
     """Resample in SE(3): positions piecewise linear (on its arc, for an interval of an arc),
     orientation slerp between waypoints, feed linear. Each interval gets max(ceil(dist/spacing),
     ceil(angle/angle_spacing), 1) equal sub-steps, so every step is <= spacing [m] and <=
     angle_spacing [rad]; waypoints kept exactly."""
-    _check_spacing(spacing, angle_spacing)
+    check_spacing(spacing, angle_spacing)
     P, A, R, F = path.positions, path.rpy, path.rotations, path.feed
     d = np.linalg.norm(np.diff(P, axis=0), axis=1)
     ang = relative_angles(R[:-1], R[1:])
@@ -388,20 +273,20 @@ def discretise(path: ToolPath, spacing: float = 1e-3,
     labels = [src[0]] if src else []
     counts = []
     for i in range(path.n - 1):
-        k = _n_steps(d[i], ang[i], spacing, angle_spacing)
+        k = n_steps(d[i], ang[i], spacing, angle_spacing)
         counts.append(k)
         if src:  # where each new sample lies in the file: "line 7", or "between line 7 and line 8"
             inner = src[i + 1] if src[i] == src[i + 1] else f"between {src[i]} and {src[i + 1]}"
             labels += [inner] * (k - 1) + [src[i + 1]]
         t = np.arange(1, k + 1) / k
         pos = _interval_points(path, i, t)
-        rpy, rot = _orient(A[i], A[i + 1], R[i], R[i + 1], t)
+        rpy, rot = orient(A[i], A[i + 1], R[i], R[i + 1], t)
         feed = None
         if F is not None:
             feed = F[i] + (F[i + 1] - F[i]) * t
             feed[-1] = F[i + 1]
         pieces.append((pos, rpy, rot, feed))
-    return replace(_with_arcs(_assemble(pieces, path.source), path, counts), labels=tuple(labels))
+    return replace(_with_arcs(assemble(pieces, path.source), path, counts), labels=tuple(labels))
 
 
 def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
@@ -418,7 +303,7 @@ def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
         u0, u1 = a - c, b - c
         phi = math.atan2(float(nrm @ np.cross(u0, u1)), float(u0 @ u1))
         r0, r1 = float(np.linalg.norm(u0)), float(np.linalg.norm(u1))
-        pos = c + _rotate(u0, nrm, phi * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
+        pos = c + rotate(u0, nrm, phi * t) * (1.0 + (r1 / r0 - 1.0) * t)[:, None]
     pos[-1] = b
     return pos
 
@@ -454,7 +339,7 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
         if k == path.n - 1:
             break
         half = np.array([0.5, 1.0])
-        a, r = _orient(A[k], A[k + 1], R[k], R[k + 1], half)
+        a, r = orient(A[k], A[k + 1], R[k], R[k + 1], half)
         pos.append(_interval_points(path, k, half))
         rpy.append(a)
         rot.append(r)
@@ -465,7 +350,7 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
             inner = b if a == b or b.startswith("between") else a if a.startswith("between") else f"between {a} and {b}"
             labels += [inner, b]
         prev = k + 1
-    out = _assemble(list(zip(pos, rpy, rot, feed if F is not None else [None] * len(pos))), path.source)
+    out = assemble(list(zip(pos, rpy, rot, feed if F is not None else [None] * len(pos))), path.source)
     counts = np.ones(path.n - 1, int)
     counts[ks] = 2
     out = _with_arcs(out, path, counts)
@@ -473,12 +358,6 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
 
 
 # ----------------------------------------------------------------------------- segment files
-
-def _rotate(v: np.ndarray, axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rodrigues: rotate vector v (3,) about unit axis by angles (k,) [rad] -> (k, 3)."""
-    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    return v * c + np.cross(axis, v) * s + axis * (axis @ v) * (1.0 - c)
-
 
 def _arc(where: str, seg: dict, p0: np.ndarray, p1: np.ndarray,
          unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
@@ -514,7 +393,7 @@ def _arc(where: str, seg: dict, p0: np.ndarray, p1: np.ndarray,
 def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: str | None, spacing: float,
                    angle_spacing: float) -> ToolPath:
     """Discretised ToolPath from a JSON segment document."""
-    _check_spacing(spacing, angle_spacing)
+    check_spacing(spacing, angle_spacing)
     _check_keys(doc, name, ("start", "segments"), ("units", "feed", "description"))
     units = _json_units(name, doc, length_unit, angle_unit, "feed" in doc)
     _check_keys(doc["start"], f"{name} start", POSE_FIELDS)
@@ -544,20 +423,20 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
         if kind == "line":
             _check_repeats(name, ["start" if i == 0 else f"segments[{i - 1}]", f"segments[{i}]"],
                            np.stack([p0, p1]), np.stack([R0, R1]))
-            t = np.arange(1, _n_steps(np.linalg.norm(p1 - p0), ang, spacing, angle_spacing) + 1)
+            t = np.arange(1, n_steps(np.linalg.norm(p1 - p0), ang, spacing, angle_spacing) + 1)
             t = t / t[-1]
             pos = p0 + (p1 - p0) * t[:, None]
         else:
             c, nrm, u0, r, sweep = _arc(where, seg, p0, p1, units[0])
-            t = np.arange(1, _n_steps(r * abs(sweep), ang, spacing, angle_spacing) + 1)
+            t = np.arange(1, n_steps(r * abs(sweep), ang, spacing, angle_spacing) + 1)
             t = t / t[-1]
-            pos = c + _rotate(u0, nrm, sweep * t)
+            pos = c + rotate(u0, nrm, sweep * t)
         pos[-1] = p1
-        rpy, rot = _orient(a0, a1, R0, R1, t)
+        rpy, rot = orient(a0, a1, R0, R1, t)
         pieces.append((pos, rpy, rot, None, (c, nrm) if kind == "arc" else None))
         labels += [f"segments[{i}]"] * len(pos)
         p0, a0, R0 = p1, a1, R1
-    path = _assemble(pieces, name)
+    path = assemble(pieces, name)
     if feed is not None:
         path = ToolPath(path.positions, path.rpy, path.rotations, np.full(path.n, feed), path.s, name,
                         arc_centres=path.arc_centres, arc_normals=path.arc_normals)
@@ -567,7 +446,6 @@ def _read_segments(name: str, doc: dict, length_unit: str | None, angle_unit: st
 # ----------------------------------------------------------------------------- entry points
 
 PATH_EXTENSIONS = (".csv", ".json")
-GCODE_EXTENSIONS = (".nc", ".gcode", ".ngc", ".tap")  # read by planner.gcode
 
 
 def read_text_file(file: str | Path, what: str = "path file") -> str:
@@ -617,7 +495,6 @@ def parse_path_text(text: str, name: str, ext: str, length_unit: str | None = No
     ``name`` is used in messages. See :func:`load_path`."""
     ext = ext.lower()
     if ext in GCODE_EXTENSIONS:
-        from planner.gcode import read_gcode
         if angle_unit not in (None, "deg"):
             raise PathError(f"{name}: angle unit {angle_unit!r} is not allowed for G-code "
                             f"(A B C words are in degrees: deg)", source=name)

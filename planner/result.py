@@ -14,6 +14,7 @@ from planner.settings import PlanSettings
 from planner.smoothing import SmoothingResult
 from planner.spline_bounds import BoundedJoints
 from planner.timing.results import PathTiming
+from planner.verify import VerificationResult, tool_speed
 
 
 class PlanStatus(str, Enum):
@@ -205,7 +206,7 @@ class PlanResult:
     smooth: SmoothResult | None = field(default=None, repr=False)
     timing_stage: TimingResult | None = field(default=None, repr=False)
     tool: ToolPoseSamples | None = field(default=None, repr=False)  # tool pose of every sample (FK)
-    verification: object = field(default=None, repr=False)  # planner.verify.VerificationResult
+    verification: VerificationResult | None = field(default=None, repr=False)
     carriage: CarriageResult | None = field(default=None, repr=False)  # pieces and relocations (None: one cut)
     compensation: object = field(default=None, repr=False)  # planner.compensation.CompensationResult or None
     fidelity: PathDeviation | None = field(default=None, repr=False)  # the tool's deviation from the path
@@ -295,7 +296,6 @@ class PlanResult:
 
     def tool_speed(self) -> np.ndarray:
         """(K,) tool speed [m/s] per sample from the forward-kinematics tool poses."""
-        from planner.stages.verify import tool_speed
         return tool_speed(self.tool, self.trajectory)
 
     @property

@@ -47,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics.batch import Batched
-from dynamics.control.registry import make_controller
+from dynamics.control.registry import UnknownControllerError, controller_names, make_controller
 from dynamics.description import RobotDescription
 from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, tool_force_numeric
 from dynamics.errors import InputError, LimitViolation
@@ -61,9 +61,21 @@ from dynamics.spatial import rot_cols
 from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Trajectory
 from planner.verify import VerificationResult, verify_trajectory
 from stiffness.foot import foot_constants
-from stiffness.model import stiffness_expressions
+from stiffness.expressions import stiffness_expressions
 
 DISTURBANCES = ("none", "milling")
+
+
+def check_simulation_options(controller: str, disturbance: str, prefix: str = "") -> None:
+    """The controller and disturbance of a simulation job are known names; raises InputError
+    naming the field (``prefix`` + name: ``--controller`` on the command line) and the allowed
+    values (the CLI and the API before queueing, the task before running)."""
+    if controller not in controller_names():
+        raise UnknownControllerError(f"{prefix}controller: {controller!r} is not a controller; allowed: "
+                                     f"{', '.join(controller_names())}", field=f"{prefix}controller")
+    if disturbance not in DISTURBANCES:
+        raise InputError(f"{prefix}disturbance: {disturbance!r} is not a disturbance; allowed: "
+                         f"{', '.join(DISTURBANCES)}", field=f"{prefix}disturbance")
 
 
 @dataclass(frozen=True)

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from dynamics.errors import LimitViolation, num
-from dynamics.trajectory import MotionLimits, SegmentKind, Trajectory
+from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Trajectory
 
 KINDS = ("position", "velocity", "acceleration", "jerk", "feed")
 _ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
@@ -213,6 +213,13 @@ def _runs(mask: np.ndarray, ratio_of: _RatioOf) -> tuple[np.ndarray, np.ndarray,
     worst = cols[order][np.searchsorted(run_id[order], np.arange(run_id[-1] + 1))]
     lengths = np.diff(np.append(first_of_run, rows.size))
     return rows[first_of_run], cols[first_of_run], worst, lengths
+
+
+def tool_speed(tool: ToolPoseSamples, trajectory: Trajectory) -> np.ndarray:
+    """(K,) tool speed [m/s]: |p_k - p_(k-1)| / dt (0 at the first sample)."""
+    v = np.zeros(tool.n)
+    v[1:] = np.linalg.norm(np.diff(tool.positions, axis=0), axis=1) / trajectory.dt
+    return v
 
 
 def verify_trajectory(trajectory: Trajectory, limits: MotionLimits, *, feed: ArrayLike | None = None,

@@ -628,7 +628,8 @@ def create_app(config: ServiceConfig, backend: ProcessBackend | DaskBackend | No
     def submit_simulation(sub: SimulationSubmission, idempotency_key: str | None = Header(None)):
         """Queue a closed-loop simulation (`stiffplan simulate`) of a plan's trajectory."""
         from dynamics.errors import StiffplanError
-        from service.tasks import check_simulation_options, resolve_robot
+        from planner.validate import check_simulation_options
+        from service.tasks import resolve_robot
         if (sub.plan_id is None) == (sub.trajectory_csv is None):
             raise ApiError(422, "invalid_input", "give exactly one of plan_id and trajectory_csv", "plan_id")
         try:

@@ -19,33 +19,10 @@ from rich.console import Console
 from rich.text import Text
 
 from dynamics.errors import InputError
-
-from typer.core import TyperCommand  # noqa: E402
-
-
-class JsonCommand(TyperCommand):
-    """A command with ``--json``: the command line's own usage errors (a flag's value of the wrong
-    type, an unknown flag, a missing argument: exit 2 from the parser, before the command runs)
-    print the one JSON error object too (service.errors.error_json's form, kind "usage_error")."""
-
-    def make_context(self, info_name: str | None, args: list[str], parent: typer.Context | None = None,
-                     **extra: object) -> typer.Context:
-        wants_json = "--json" in args
-        try:
-            return super().make_context(info_name, args, parent=parent, **extra)
-        except Exception as e:  # noqa: BLE001 - the parser's UsageError (typer's own click); re-raised
-            if wants_json and getattr(e, "exit_code", None) == 2 and callable(getattr(e, "format_message", None)):
-                param = getattr(e, "param", None)
-                field = None if param is None else (param.opts[0] if getattr(param, "opts", None) else param.name)
-                print(json.dumps({"success": False, "error": {"kind": "usage_error", "message": e.format_message(),
-                                                              "field": field, "line": None, "exit_code": 2}}),
-                      flush=True)
-            raise
-
+from service.cli_base import QUIET_HELP, VERBOSE_HELP, JsonCommand, err, run
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
-err = Console(stderr=True, soft_wrap=True)
 out = Console(width=150)
 
 
@@ -104,50 +81,6 @@ def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     return _floats(text, flag, len(names), names, units)
 
 
-def _run(fn, verbose: bool = False, as_json: bool = False, quiet: bool = False):
-    """Run a command body; the library's errors become one message and an exit status
-    (service.errors decides both); a traceback only for a bug. With ``as_json`` (the command's
-    --json) a failure also prints one JSON object on stdout, ``{"success": false, "error": {"kind",
-    "message", "field", "line", "exit_code"}}`` (service.errors.error_json), before the same exit."""
-    from service import errors
-    try:
-        _logging(verbose, quiet)
-        return fn()
-    except typer.Exit:
-        raise
-    except BaseException as e:  # noqa: BLE001 - mapped below, re-raised when not a user's error
-        from dynamics.interrupt import as_interrupt
-        e = as_interrupt(e)  # a signal came: whatever it turned into on its way is the interrupt
-        if as_json:
-            print(json.dumps(errors.error_json(e)), flush=True)
-        if not errors.is_user_error(e):
-            raise
-        if errors.is_interrupt(e):  # one line, no "error:" (service.errors.message)
-            err.print(Text(errors.message(e)))
-        else:
-            err.print(Text("error: ", style="bold red") + Text(errors.message(e)))
-        raise typer.Exit(errors.exit_code(e)) from None
-
-
-QUIET_HELP = "Do not print the library's warnings (logged WARNING records and Python warnings); errors still show."
-VERBOSE_HELP = "Log what the library does (cache hits, fallbacks)."
-
-
-def _logging(verbose: bool, quiet: bool) -> None:
-    """The command's logging, as its flags ask: by default nothing is configured, so the library's
-    WARNING records reach stderr through Python's last-resort handler; --verbose shows INFO records
-    too; --quiet shows only errors and ignores Python warnings (both: a user's mistake)."""
-    import logging
-    if verbose and quiet:
-        raise InputError("--verbose and --quiet exclude each other: give one of them", field="--quiet")
-    if verbose:
-        logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
-    elif quiet:
-        import warnings
-        logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
-        warnings.simplefilter("ignore")
-
-
 @app.command(cls=JsonCommand)
 def stiffness(
     joints: str = typer.Option(..., "--joints", help="Serial joints l1,l2,a3,a4: prismatic in m, revolute in deg "
@@ -180,7 +113,7 @@ def stiffness(
             return
         _print_report(rep, rb)
 
-    _run(go, verbose, as_json, quiet)
+    run(go, verbose, as_json, quiet)
 
 
 def _print_report(rep, rb):
@@ -367,7 +300,7 @@ def plan(
         _print_plan(art, rb, path_file, written, plots)
         return art
 
-    art = _run(go, verbose, as_json, quiet)
+    art = run(go, verbose, as_json, quiet)
     rep = getattr(art, "validation", None)
     if rep is not None and not rep.passed:  # a plan that fails its validation is not a success
         from service.errors import EXIT_VALIDATION
@@ -473,7 +406,7 @@ def cache_build(
                                                                                    description=name))
         out.print(Text(result.message))
 
-    _run(go, verbose, quiet=quiet)
+    run(go, verbose, quiet=quiet)
 
 
 @cache_app.command("info")
@@ -522,10 +455,3 @@ def _register_commands() -> None:
 
 
 _register_commands()
-
-
-def main() -> None:
-    """Run the command line (service.entry.main: the signal handlers of dynamics.interrupt are
-    installed while it runs)."""
-    from service.entry import main as entry
-    entry()

@@ -104,7 +104,7 @@ def _summary(res, spec, spec_path: str, duration: float) -> dict:
 def register(app: typer.Typer) -> None:
     """Add the ``axis`` command to ``app``."""
 
-    from service.cli import JsonCommand
+    from service.cli_base import JsonCommand
 
     @app.command("axis", cls=JsonCommand)
     def axis(

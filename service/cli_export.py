@@ -25,7 +25,7 @@ def register(app: typer.Typer) -> None:
         Stewart base frame, the platform as six virtual joints platform_x/y/z (prismatic) and
         platform_roll/pitch/yaw (revolute, the path files' roll-pitch-yaw) ending in the link 'tool'
         at the TCP; plates and anchors as simple shapes (the legs close loops: not in the tree)."""
-        from service.cli import _run
+        from service.cli_base import run
 
         def go() -> None:
             from dynamics.urdf import urdf_text
@@ -38,4 +38,4 @@ def register(app: typer.Typer) -> None:
             out.print(Text(f"wrote {', '.join(str(p) for p in written)} ({rb.name}: "
                            f"{rb.n_serial} serial joints, 6 virtual platform joints, frame 'tool' at the TCP)"))
 
-        _run(go)
+        run(go)

@@ -13,7 +13,7 @@ CASES = ("sine", "second-order", "capaman")
 def register(app: typer.Typer) -> None:
     """Add the identify command to the CLI."""
 
-    from service.cli import JsonCommand
+    from service.cli_base import JsonCommand
 
     @app.command("identify", cls=JsonCommand)
     def identify(
@@ -25,8 +25,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Identify the unknown part of one of the thesis's chapter 4 systems and report the training
         (RMS per iteration, the damping's stop) and the validation inside and outside the training domain."""
-        from service.cli import _run
-        _run(lambda: _go(case, as_json, plots), as_json=as_json)
+        from service.cli_base import run
+        run(lambda: _go(case, as_json, plots), as_json=as_json)
 
 
 def identify_report(case: str) -> tuple[dict, bytes]:

@@ -26,7 +26,7 @@ MIN_REACHABLE_FRACTION = 0.05
 def register(app: typer.Typer) -> None:
     """Add the check-robot command to the CLI."""
 
-    from service.cli import JsonCommand
+    from service.cli_base import JsonCommand
 
     @app.command("check-robot", cls=JsonCommand)
     def check_robot(
@@ -35,7 +35,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Validate a robot description; print its joints, legs, limits, derived speeds and the
         tool positions reachable from its home state (a map in the home tool plane)."""
-        from service.cli import _run
+        from service.cli_base import run
 
         def go() -> None:
             import json
@@ -54,7 +54,7 @@ def register(app: typer.Typer) -> None:
                 raise InputError(f"{rb.provenance['source']}: not a usable robot description: {problem}",
                                  source=rb.provenance["source"], field="stewart.stroke_margin")
 
-        _run(go, as_json=as_json)
+        run(go, as_json=as_json)
 
 
 def home_workspace(rb: RobotDescription) -> dict:

@@ -18,7 +18,7 @@ out = Console(width=150)
 def register(app: typer.Typer) -> None:
     """Add the ``simulate`` command to ``app``."""
 
-    from service.cli import JsonCommand
+    from service.cli_base import JsonCommand
 
     @app.command(cls=JsonCommand)
     def simulate(
@@ -43,8 +43,8 @@ def register(app: typer.Typer) -> None:
     ):
         """Simulate a planned trajectory in closed loop (six valve-controlled legs on the platform) and
         report tracking, tool error, valve saturation, pressures and flow, pass or fail."""
-        from service.cli import _run  # the one error -> message, exit status (and --json object) map
-        passed = _run(lambda: _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator,
+        from service.cli_base import run  # the one error -> message, exit status (and --json object) map
+        passed = run(lambda: _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, integrator,
                                   substeps), as_json=as_json)
         if not passed:  # the report (and files) are out; the status says the validation failed
             from service.errors import EXIT_VALIDATION
@@ -59,7 +59,7 @@ def _go(trajectory, robot, controller, disturbance, out_csv, plots, as_json, int
                                   validate_trajectory_file, validation_json_text)
     from service.usecases import output_paths
     from service.writers import check_directory_target, check_targets, write_all
-    from service.tasks import check_simulation_options
+    from planner.validate import check_simulation_options
     from dynamics.simulate import sim_settings
     check_simulation_options(controller, disturbance, prefix="--")
     sim = sim_settings(integrator, substeps)

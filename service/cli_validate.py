@@ -12,7 +12,7 @@ import typer
 def register(app: typer.Typer) -> None:
     """Add the validate command to the CLI."""
 
-    from service.cli import JsonCommand
+    from service.cli_base import JsonCommand
 
     @app.command("validate", cls=JsonCommand)
     def validate(
@@ -29,8 +29,8 @@ def register(app: typer.Typer) -> None:
         """Run every reproduction of the seeds' numbers (thesis Tables 2-6, Eq. 36, Figs 18 and
         22-24, the planner against the thesis's DE, the hydraulic closed forms, seed 001's Table 2
         and Figs 10-13) and report each against its reference and tolerance."""
-        from service.cli import _run
-        passed = _run(lambda: _go(only, out_dir, as_json), as_json=as_json)
+        from service.cli_base import run
+        passed = run(lambda: _go(only, out_dir, as_json), as_json=as_json)
         if not passed:
             from service.errors import EXIT_VALIDATION
             raise typer.Exit(EXIT_VALIDATION)

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from dynamics.description import RobotDescription
     from planner.result import PlanResult
     from planner.verify import VerificationResult
-    from service.usecases import PlanArtefacts
+    from service.artefacts import PlanArtefacts
 
 PLOT_TITLES = {
     "index_along_path": "Stiffness index along the path (cf. thesis Fig. 23)",

@@ -24,7 +24,8 @@ if TYPE_CHECKING:
     from dynamics.description import RobotDescription
     from planner.paths import ToolPath
     from planner.warm import PlannerCache
-    from service.usecases import PathInput, PlanArtefacts, PlanRequest
+    from service.artefacts import PlanArtefacts
+    from service.usecases import PathInput, PlanRequest
 
 ProgressFn = Callable[[str, float], None]
 CancelFn = Callable[[], bool]
@@ -165,21 +166,6 @@ def _map_request(payload: dict) -> dict:
     return {k: v for k, v in payload.items() if k not in ("anchor", "box")}
 
 
-def check_simulation_options(controller: str, disturbance: str, prefix: str = "") -> None:
-    """The controller and disturbance of a simulation job are known names; raises InputError
-    naming the field (``prefix`` + name: ``--controller`` on the command line) and the allowed
-    values (the CLI and the API before queueing, the task before running)."""
-    from dynamics.control.registry import UnknownControllerError, controller_names
-    from dynamics.errors import InputError
-    from planner.validate import DISTURBANCES
-    if controller not in controller_names():
-        raise UnknownControllerError(f"{prefix}controller: {controller!r} is not a controller; allowed: "
-                                     f"{', '.join(controller_names())}", field=f"{prefix}controller")
-    if disturbance not in DISTURBANCES:
-        raise InputError(f"{prefix}disturbance: {disturbance!r} is not a disturbance; allowed: "
-                         f"{', '.join(DISTURBANCES)}", field=f"{prefix}disturbance")
-
-
 def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> JobOutput:
     """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
     ``simulate --json``, [validation.json, plots])."""
@@ -187,8 +173,8 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: Ca
     import tempfile
     from pathlib import Path
 
-    from planner.validate import (ValidationSettings, render_validation_plots, validate_trajectory_file,
-                                  validation_json_text)
+    from planner.validate import (ValidationSettings, check_simulation_options, render_validation_plots,
+                                  validate_trajectory_file, validation_json_text)
     check_simulation_options(payload["controller"], payload["disturbance"])
     rb = resolve_robot(payload["robot"])
     settings = ValidationSettings(controller=payload["controller"], disturbance=payload["disturbance"])

@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 from collections.abc import Callable, Mapping
@@ -22,15 +21,17 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dynamics.description import RobotDescription, load_robot, parse_robot
 from dynamics.errors import Cancelled, InputError, UnreachableError
+from dynamics.kinematics import reach_radius
 from planner.compensation import CompensationSpec
 from planner.paths import ToolPath, decode_text, parse_path_document, parse_path_text, read_text_file
 from planner.result import PlanResult
 from planner.settings import PlanSettings
 from planner.warm import PlannerCache
+from service.artefacts import PlanArtefacts, PlanSummary, ros2_yaml
 from stiffness.indices import INDEX_NAMES, get_index
 
 if TYPE_CHECKING:
-    import polars as pl
+    pass
 
 log = logging.getLogger(__name__)
 
@@ -173,78 +174,6 @@ class PlanRequest:
     allow_robot_files: bool = True  # False for the HTTP service: input never names a server file
 
 
-class PlanSummary(BaseModel):
-    """The plan's summary: ``stiffplan plan --json`` prints it; the HTTP API returns it."""
-
-    model_config = ConfigDict(frozen=True)
-
-    success: bool
-    status: str
-    message: str
-    robot: str
-    robot_sha256: str
-    waypoints: int
-    index: str
-    index_unit: str
-    index_min: float
-    index_mean: float
-    anchor_waypoint: int
-    anchor_joints: list[float]
-    duration_s: float
-    segment_durations_s: list[float]
-    segment_kinds: list[str]
-    feed_m_s: float
-    plan_time_s: float
-    n_fallback: int
-    seed: int
-    locked_joints: list[str]  # held at their anchor value along the cut (--lock, --unlock)
-    default_locked_joints: list[str]  # what the robot locks unless told otherwise (the IWR: l1)
-    limit_check: str
-    # the largest distance [m] of a sampled tool position from the path and its tolerance (planner.fidelity)
-    path_deviation_m: float | None = None
-    path_tolerance_m: float | None = None
-    validation: dict | None = None  # the closed-loop validation's figures (``--validate``)
-
-
-@dataclass(frozen=True, eq=False)
-class PlanArtefacts:
-    """A finished plan: the result, its summary and its rendered files."""
-
-    result: PlanResult
-    robot: RobotDescription
-    summary: PlanSummary
-    metadata_json: bytes = field(repr=False)
-    validation: object = field(default=None, repr=False)  # planner.validate.ValidationReport or None
-
-    @cached_property
-    def trajectory_csv(self) -> bytes:
-        """The trajectory CSV's bytes (rendered on first use; a file is better written directly by
-        :meth:`write_trajectory_csv`)."""
-        from planner.output import trajectory_csv_text
-        return trajectory_csv_text(self.result, self.robot).encode()
-
-    def write_trajectory_csv(self, path: Path) -> None:
-        """Write the trajectory CSV to ``path`` (planner.output.write_trajectory_csv), the same
-        bytes as :attr:`trajectory_csv` without holding them in memory."""
-        from planner.output import write_trajectory_csv
-        write_trajectory_csv(self.result, self.robot, path)
-
-    def ros2_yaml(self) -> bytes:
-        """The trajectory as a ROS 2 JointTrajectory YAML document (planner.ros2), from the same
-        rounded table as the CSV."""
-        from planner.output import trajectory_frame
-        return _ros2_yaml(trajectory_frame(self.result, self.robot), self.robot)
-
-    def render_plots(self) -> dict[str, bytes]:
-        """PNG plots, name -> bytes (rendered on demand: ~1 s); with a validation, its plots too."""
-        from planner.output import render_plots
-        plots = render_plots(self.result, self.robot)
-        if self.validation is not None:
-            from planner.validate import render_validation_plots
-            plots.update({f"validation_{name}": png for name, png in render_validation_plots(self.validation).items()})
-        return plots
-
-
 def resolve_robot(robot: str | Path | dict | RobotDescription, allow_files: bool = True) -> RobotDescription:
     """A robot description from a built-in name, a TOML file (if allowed) or a dict."""
     if isinstance(robot, RobotDescription):
@@ -339,7 +268,7 @@ def check_combination(options: PlanOptions, style: Style = "cli") -> None:
                 state = f"with {other_label} {str(getattr(options, needs)).lower()}"
             raise InputError(f"{label}: does nothing {state} ({why}); {hint} or leave {label} out", field=label)
     if {"controller", "disturbance"} & given:
-        from service.tasks import check_simulation_options
+        from planner.validate import check_simulation_options
         check_simulation_options(options.controller, options.disturbance,
                                  prefix="--" if style == "cli" else "options.")
 
@@ -437,8 +366,8 @@ def size_guard_error(path: ToolPath, settings: PlanSettings, opts: PlanOptions, 
 
 def check_path(path: ToolPath, robot: RobotDescription, settings: PlanSettings, style: Style = "cli") -> None:
     """Checks before any planning: every point within the machine's reach (a coarse bound: the
-    ball of :meth:`RobotDescription.reach_radius`), a feed from the file or the options."""
-    centre, radius = robot.reach_radius()
+    ball of :func:`dynamics.kinematics.reach_radius`), a feed from the file or the options."""
+    centre, radius = reach_radius(robot)
     d = np.linalg.norm(path.positions - centre, axis=1)
     far = np.flatnonzero(~(d <= radius))
     if far.size:
@@ -462,7 +391,7 @@ def estimated_waypoints(path: ToolPath, settings: PlanSettings) -> int:
 def waypoint_counts(path: ToolPath, settings: PlanSettings) -> dict[str, float]:
     """The three lower bounds of the discretisation's waypoint count: length / spacing, turn /
     angle spacing and the input points (kept as waypoints)."""
-    from planner.paths import relative_angles
+    from planner.toolpath import relative_angles
     length = float(np.sum(np.linalg.norm(np.diff(path.positions, axis=0), axis=1)))
     turn = float(np.sum(relative_angles(path.rotations[:-1], path.rotations[1:]))) if path.n > 1 else 0.0
     return {"length": length / settings.spacing, "turn": turn / settings.angle_spacing, "points": float(path.n)}
@@ -656,19 +585,13 @@ def output_paths(out_csv: Path, label: str = "--out") -> tuple[Path, Path]:
     return out_csv, meta
 
 
-def _ros2_yaml(table: pl.DataFrame, robot: RobotDescription) -> bytes:
-    """The JointTrajectory YAML (planner.ros2) of a trajectory CSV's table."""
-    from planner.ros2 import joint_trajectory, joint_trajectory_yaml
-    return joint_trajectory_yaml(joint_trajectory(table, robot)).encode()
-
-
 def ros2_yaml_from_csv(csv_bytes: bytes, robot: RobotDescription) -> bytes:
     """The ROS 2 JointTrajectory YAML of a trajectory CSV this library wrote (the service's stored
     CSV), for ``robot``: the same document as ``stiffplan plan --ros2``."""
     import io
 
     import polars as pl
-    return _ros2_yaml(pl.read_csv(io.BytesIO(csv_bytes), comment_prefix="#"), robot)
+    return ros2_yaml(pl.read_csv(io.BytesIO(csv_bytes), comment_prefix="#"), robot)
 
 
 def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None = None,

@@ -3,7 +3,7 @@
 In the manner of pinocchio's CasADi examples: the configuration is a set of named CasADi
 symbols (``q`` serial joints [m, rad], ``p_tool`` [m], ``R_tool`` the tool rotation as 9
 column-major entries), the expressions of the hybrid IK and of the system-wide stiffness are
-built once over them (:func:`stiffness.model.stiffness_expressions`, thesis Eq. 36-55), and
+built once over them (:func:`stiffness.expressions.stiffness_expressions`, thesis Eq. 36-55), and
 the quantities are exposed as named ``casadi.Function`` objects with named inputs and outputs:
 
 =================  ==================================================================
@@ -42,7 +42,7 @@ from dynamics.description import RobotDescription
 from dynamics.hybrid import stewart_singularity_measure_casadi
 from dynamics.stewart import length_scale, nominal_pose, singularity_measure
 from stiffness.foot import FootConstants, foot_constants
-from stiffness.model import StiffnessExpressions, stiffness_expressions
+from stiffness.expressions import StiffnessExpressions, stiffness_expressions
 
 INPUT_NAMES = ("q", "p_tool", "R_tool")
 FUNCTION_OUTPUTS = {

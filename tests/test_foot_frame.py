@@ -7,7 +7,7 @@ by its frame b, the U-joint by its frame u, which turns about the shaft with the
 shaft is a rigid body tying the U-joint's clamp (ground g0 of the U-joint table) to bearing-house
 node 3 (thesis: "the shaft ... can be regarded as rigid", Eq. 23-24), and the model is condensed
 onto the translations of U-joint node 6 (zero moments there: the leg applies a pure force). Its
-3x3 compliance is compared with the system model's foot compliance (stiffness.model.
+3x3 compliance is compared with the system model's foot compliance (stiffness.expressions.
 foot_compliance_casadi, the virtual-joint composition of the condensed k_u and k_m, Eq. 30-35).
 
 The whole-foot MSA encodes the two load assumptions the thesis makes when it condenses the parts,
@@ -32,7 +32,7 @@ import pytest
 
 from dynamics.spatial import block_rotation
 from stiffness.foot import foot_constants, load_foot_specs, ujoint_frame, ujoint_stiffness
-from stiffness.model import foot_frames, foot_compliance_casadi
+from stiffness.expressions import foot_frames, foot_compliance_casadi
 from stiffness.msa import Element, assemble, condense, section_from_spec
 from stiffness.vjm import transport
 

@@ -219,7 +219,8 @@ def test_hybrid_kinematics_and_a_plan_do_not_import_pinocchio():
             "robot = load_robot('iwr')\n"
             "kin = HybridKinematics(robot)\n"
             "P, R, res = kin.tool_poses([robot.home])\n"
-            "robot.reach_radius()\n"
+            "from dynamics.kinematics import reach_radius\n"
+            "reach_radius(robot)\n"
             "assert 'pinocchio' not in sys.modules, 'pinocchio imported'\n"
             "kin.serial\n"
             "assert 'pinocchio' in sys.modules\n")

@@ -4,6 +4,7 @@ library and the CSV writer are imported by the commands that need them, not by `
 fresh interpreter, not a timing."""
 from __future__ import annotations
 
+import ast
 import json
 import os
 import subprocess
@@ -57,7 +58,7 @@ def test_the_command_line_leaves_the_interpreter_as_python_made_it():
     )
     plain = _probe(state)
     run = ("import sys\nsys.argv = ['stiffplan', 'stiffness', '--joints', '1.749,0.356,28.8,-77.1', '--pose', "
-           "'1.5,1.0,0,150,0,-150', '--json']\nimport service.cli\ntry:\n    service.cli.main()\n"
+           "'1.5,1.0,0,150,0,-150', '--json']\nimport service.cli, service.entry\ntry:\n    service.entry.main()\n"
            "except SystemExit:\n    pass\n")
     assert _probe(run + state) == plain
     assert plain["exec"] is False and plain["lazy"] == [] and plain["handlers"] == []
@@ -98,8 +99,8 @@ def test_plots_keep_the_users_matplotlib_backend_and_do_not_load_pyplot(tmp_path
         "import json, sys\n"
         f"sys.argv = ['stiffplan', 'axis', 'examples/axis/moog_30_417.toml', '--duration', '0.05', '--out', "
         f"{str(tmp_path / 'a.csv')!r}, '--plots', {str(tmp_path / 'plots')!r}]\n"
-        "import service.cli\n"
-        "try:\n    service.cli.main()\nexcept SystemExit as e:\n    code = e.code\n"
+        "import service.cli, service.entry\n"
+        "try:\n    service.entry.main()\nexcept SystemExit as e:\n    code = e.code\n"
         "import matplotlib\n"
         "print(json.dumps({'code': code, 'backend': matplotlib.get_backend(), 'pyplot': 'matplotlib.pyplot' in sys.modules}))"
     )
@@ -110,3 +111,135 @@ def test_plots_keep_the_users_matplotlib_backend_and_do_not_load_pyplot(tmp_path
     assert got == {"code": 0, "backend": "svg", "pyplot": False}, out.stderr
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert len(pngs) == 4 and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+# ----------------------------------------------------------------------------- the import graph
+
+PACKAGES = ("dynamics", "stiffness", "planner", "service")  # the layers, lowest first
+
+
+def _package_modules() -> dict[str, Path]:
+    """module name -> file of every module of the four packages."""
+    out = {}
+    for pkg in PACKAGES:
+        for f in sorted((ROOT / pkg).rglob("*.py")):
+            parts = list(f.relative_to(ROOT).with_suffix("").parts)
+            out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    return out
+
+
+def _imports(name: str, path: Path, modules: dict[str, Path]) -> list[tuple[str, int, bool]]:
+    """(imported module of the packages, line, under ``if TYPE_CHECKING``) for every import
+    statement of the module, at any depth (function-level imports too). ``from a import b`` is an
+    import of module a.b when that is a module, else of a; a name outside the modules is taken as
+    its closest enclosing module. A ``if __name__ == "__main__":`` block is skipped (it runs only
+    as the script ``__main__``, another module than ``name``)."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    found: list[tuple[str, int, bool]] = []
+
+    def add(target: str, line: int, typing_only: bool) -> None:
+        while target and target not in modules:
+            target = target.rpartition(".")[0]
+        if target and target != name:
+            found.append((target, line, typing_only))
+
+    def visit(node: ast.AST, typing_only: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and ast.unparse(child.test) == "__name__ == '__main__'":
+                continue
+            if isinstance(child, ast.If) and ast.unparse(child.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+                for c in child.body:
+                    visit_statement(c, True)
+                for c in child.orelse:
+                    visit_statement(c, typing_only)
+                continue
+            visit_statement(child, typing_only)
+
+    def visit_statement(child: ast.AST, typing_only: bool) -> None:
+        if isinstance(child, ast.Import):
+            for alias in child.names:
+                add(alias.name, child.lineno, typing_only)
+        elif isinstance(child, ast.ImportFrom):
+            base = ".".join(package[:len(package) - child.level + 1] + [child.module or ""]).strip(".") \
+                if child.level else (child.module or "")
+            for alias in child.names:
+                sub = f"{base}.{alias.name}"
+                add(sub if sub in modules else base, child.lineno, typing_only)
+        visit(child, typing_only)
+
+    visit(tree, False)
+    return found
+
+
+def import_graph() -> dict[str, list[tuple[str, int, bool]]]:
+    modules = _package_modules()
+    return {m: _imports(m, p, modules) for m, p in modules.items()}
+
+
+def import_cycles(graph: dict[str, list[tuple[str, int, bool]]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def strong(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w, _, _ in graph[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            strong(v)
+    return cycles
+
+
+def layer_violations(graph: dict[str, list[tuple[str, int, bool]]]) -> list[str]:
+    """Imports against service -> planner -> stiffness -> dynamics (a lower package importing a
+    higher one), typing-only imports included."""
+    rank = {p: i for i, p in enumerate(PACKAGES)}
+    return [f"{m} line {line} imports {t}" for m, edges in graph.items() for t, line, _ in edges
+            if rank[t.split(".")[0]] > rank[m.split(".")[0]]]
+
+
+def test_the_four_packages_import_without_cycles_and_downwards_only():
+    """No module of dynamics, stiffness, planner and service imports itself through others
+    (function-level and typing-only imports count: a cycle of types is a cycle of modules), and no
+    package imports one above it."""
+    graph = import_graph()
+    assert len(graph) > 100 and sum(map(len, graph.values())) > 300  # the graph was read
+    cycles = import_cycles(graph)
+    detail = [f"{' <-> '.join(c)}: " + "; ".join(f"{m}:{line} -> {t}" for m in c for t, line, _ in graph[m] if t in c)
+              for c in cycles]
+    assert not cycles, "import cycles:\n" + "\n".join(detail)
+    assert not layer_violations(graph)
+
+
+def test_the_graph_finds_a_function_level_cycle_and_a_layer_violation(tmp_path):
+    """The checks themselves on a made-up graph: a -> b at module level, b -> a inside a function
+    is a cycle; dynamics importing planner is a violation."""
+    g = {"planner.a": [("planner.b", 3, False)], "planner.b": [("planner.a", 9, False)],
+         "dynamics.c": [("planner.a", 1, True)]}
+    assert import_cycles(g) == [["planner.a", "planner.b"]]
+    assert layer_violations(g) == ["dynamics.c line 1 imports planner.a"]
+    (tmp_path / "m.py").write_text("import json\n\ndef f():\n    from planner import plan\n    return plan\n")
+    mods = {"planner": ROOT / "planner/__init__.py", "planner.plan": ROOT / "planner/plan.py", "planner.m": tmp_path / "m.py"}
+    assert _imports("planner.m", tmp_path / "m.py", mods) == [("planner.plan", 4, False)]

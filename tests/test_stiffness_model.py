@@ -17,7 +17,7 @@ from dynamics.spatial import rpy_to_matrix, skew
 from stiffness import indices
 from stiffness.foot import ujoint_frame
 from stiffness.limb import crank_geometry, crank_joint_stiffness, cylinder_stiffness
-from stiffness.model import foot_frames
+from stiffness.expressions import foot_frames
 from dynamics.reference import POINT_A_P, POINT_A_R, Q_A
 
 

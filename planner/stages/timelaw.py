@@ -12,7 +12,7 @@ from dynamics import interrupt
 from dynamics.errors import InputError
 from dynamics.trajectory import SegmentKind
 from planner.fidelity import corner_waypoints, spline_pieces
-from planner.paths import ToolPath, relative_angles
+from planner.toolpath import ToolPath, relative_angles
 from planner.result import SmoothResult, TimingResult
 from planner.stages.problem import PlanProblem
 from planner.timing import concatenate, jerk_limited_path, point_to_point, time_optimal_path, with_dwell

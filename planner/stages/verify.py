@@ -11,11 +11,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from dynamics.trajectory import ToolPoseSamples, Trajectory
+from dynamics.trajectory import ToolPoseSamples
 from planner.result import TimingResult
 from planner.stages.problem import PlanProblem
 from planner.stages.timelaw import path_feed
-from planner.verify import VerificationResult, verify_trajectory
+from planner.verify import VerificationResult, tool_speed, verify_trajectory
 from planner.warm import Planner
 
 FK_TOLERANCE = 1e-9  # m: leg-length residual of the FK below which the tool poses are exact enough
@@ -26,13 +26,6 @@ def tool_poses(planner: Planner, problem: PlanProblem, timing: TimingResult) -> 
     sampled legs, in time order: dynamics.hybrid.HybridKinematics.tool_poses)."""
     P, R, res = planner.kin.tool_poses(timing.trajectory.q)
     return ToolPoseSamples(positions=P, rotations=R, residual=res)
-
-
-def tool_speed(tool: ToolPoseSamples, trajectory: Trajectory) -> np.ndarray:
-    """(K,) tool speed [m/s]: |p_k - p_(k-1)| / dt (0 at the first sample)."""
-    v = np.zeros(tool.n)
-    v[1:] = np.linalg.norm(np.diff(tool.positions, axis=0), axis=1) / trajectory.dt
-    return v
 
 
 def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) -> VerificationResult:

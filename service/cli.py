@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.text import Text
 
 from dynamics.errors import InputError
-from service.cli_base import QUIET_HELP, VERBOSE_HELP, JsonCommand, err, run
+from service.cli_base import QUIET_HELP, VERBOSE_HELP, JsonCommand, err, floats, run
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Stiffness-maximum trajectory planning for redundant hybrid robots (IWR).")
@@ -53,32 +53,12 @@ def _cache_disabled() -> str:
     return unusable_reason() or "the cache is disabled (STIFFPLAN_CACHE_DIR=off)"
 
 
-def _floats(text: str, flag: str, n: int | None, names: list[str], units: list[str]) -> list[float]:
-    """Comma-separated numbers of a flag; InputError names the flag, the entry and its unit."""
-    parts = [p.strip() for p in text.split(",")]
-    if n is not None and len(parts) != n:
-        raise InputError(f"{flag}: expected {n} comma-separated values "
-                         f"({', '.join(f'{a} [{u}]' for a, u in zip(names, units))}), got {len(parts)}: {text!r}",
-                         field=flag)
-    vals = []
-    for k, p in enumerate(parts):
-        name, unit = (names[k], units[k]) if k < len(names) else (f"value {k + 1}", "")
-        try:
-            v = float(p)
-        except ValueError:
-            raise InputError(f"{flag}: {name} = {p!r} is not a number (expected {unit})", field=flag) from None
-        if not np.isfinite(v):
-            raise InputError(f"{flag}: {name} = {p!r} must be finite (expected {unit})", field=flag)
-        vals.append(v)
-    return vals
-
-
 def _state_values(text: str | None, flag: str, rb) -> list[float] | None:
     if text is None:
         return None
     names = rb.full_joint_names
     units = ["m" if j.type == "prismatic" else "deg" for j in rb.serial.joints] + ["m"] * 6
-    return _floats(text, flag, len(names), names, units)
+    return floats(text, flag, len(names), names, units)
 
 
 @app.command(cls=JsonCommand)
@@ -102,9 +82,9 @@ def stiffness(
         rb = resolve_robot(robot)
         names = rb.joint_names
         units = ["m" if j.type == "prismatic" else "deg" for j in rb.serial.joints]
-        qv = _floats(joints, "--joints", rb.n_serial, names, units)
+        qv = floats(joints, "--joints", rb.n_serial, names, units)
         q = np.array([v if j.type == "prismatic" else np.radians(v) for v, j in zip(qv, rb.serial.joints)])
-        pv = np.array(_floats(pose, "--pose", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["m"] * 3 + ["deg"] * 3))
+        pv = np.array(floats(pose, "--pose", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["m"] * 3 + ["deg"] * 3))
         if not 0 < load < 1e9:
             raise InputError(f"--load: {load} must be a positive force in N (below 1e9)", field="--load")
         rep = stiffness_report(rb, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load)
@@ -256,7 +236,7 @@ def plan(
             lock=lock or None, unlock=unlock or None, approach=approach, force=force, validate=validate,
             controller=controller, disturbance=disturbance, compensate=compensate, integrator=integrator,
             substeps=substeps, dwell=dwell, cut_ramp=cut_ramp,
-            orientation=None if orientation is None else _floats(orientation, "--orientation", 3,
+            orientation=None if orientation is None else floats(orientation, "--orientation", 3,
                                                                  ["roll", "pitch", "yaw"], ["deg"] * 3))))
         from stiffness.indices import get_index
         if _is_given(ctx, "load") and not get_index(options.index, "--index").uses_load:

@@ -8,6 +8,7 @@ import json
 from collections.abc import Callable
 from typing import TypeVar
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.text import Text
@@ -81,3 +82,23 @@ def configure_logging(verbose: bool, quiet: bool) -> None:
         import warnings
         logging.basicConfig(level=logging.ERROR, format="%(name)s: %(message)s")
         warnings.simplefilter("ignore")
+
+
+def floats(text: str, flag: str, n: int | None, names: list[str], units: list[str]) -> list[float]:
+    """Comma-separated numbers of a flag; InputError names the flag, the entry and its unit."""
+    parts = [p.strip() for p in text.split(",")]
+    if n is not None and len(parts) != n:
+        raise InputError(f"{flag}: expected {n} comma-separated values "
+                         f"({', '.join(f'{a} [{u}]' for a, u in zip(names, units))}), got {len(parts)}: {text!r}",
+                         field=flag)
+    vals = []
+    for k, p in enumerate(parts):
+        name, unit = (names[k], units[k]) if k < len(names) else (f"value {k + 1}", "")
+        try:
+            v = float(p)
+        except ValueError:
+            raise InputError(f"{flag}: {name} = {p!r} is not a number (expected {unit})", field=flag) from None
+        if not np.isfinite(v):
+            raise InputError(f"{flag}: {name} = {p!r} must be finite (expected {unit})", field=flag)
+        vals.append(v)
+    return vals

@@ -24,7 +24,7 @@ POINT_A = "1500,1000,0,150,0,-150"  # thesis point A [mm, deg]
 def register(app: typer.Typer) -> None:
     """Add the ``map`` command to ``app``."""
 
-    from service.cli import QUIET_HELP, VERBOSE_HELP, JsonCommand
+    from service.cli_base import QUIET_HELP, VERBOSE_HELP, JsonCommand
 
     @app.command("map", cls=JsonCommand)
     def map_command(
@@ -57,20 +57,20 @@ def register(app: typer.Typer) -> None:
         tool's height and orientation held and the carriage locked (thesis Fig. 22): continuation
         from neighbouring points with batched Newton steps, global searches at the seed, where the
         continuation fails and on a sparse lattice. The files appear together or not at all."""
-        from service.cli import _run
-        _run(lambda: _go(center, size_mm, step_mm, index, lock, robot, load, seed, check_every, out_csv, plot,
+        from service.cli_base import run
+        run(lambda: _go(center, size_mm, step_mm, index, lock, robot, load, seed, check_every, out_csv, plot,
                          as_json, quiet), verbose, as_json, quiet)
 
 
 def _go(center, size_mm, step_mm, index, lock, robot, load, seed, check_every, out_csv, plot, as_json, quiet):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from service.cli import _floats
+    from service.cli_base import floats
     from service.maps import (map_csv_text, map_job, map_plot_png, map_summary, points_per_side,
                               resolution_settings, run_map)
     from service.usecases import resolve_robot
     from service.writers import check_targets, write_all
-    pose = _floats(center, "--center", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["mm"] * 3 + ["deg"] * 3)
+    pose = floats(center, "--center", 6, ["x", "y", "z", "roll", "pitch", "yaw"], ["mm"] * 3 + ["deg"] * 3)
     n = points_per_side(size_mm, step_mm)
     targets = {flag: p for flag, p in (("--out", out_csv), ("--plot", plot)) if p is not None}
     check_targets(targets, inputs=[Path(robot)] if Path(robot).is_file() else [])  # never over the robot file

@@ -172,10 +172,10 @@ def _default_lock(robot: RobotDescription) -> list[str]:
 
 def job_from_request(req: StiffnessMapRequest | dict) -> MapJob:
     """The service's request (or its stored JSON payload) -> MapJob."""
-    from service.tasks import resolve_robot
+    from service.usecases import resolve_robot
     r = req if isinstance(req, StiffnessMapRequest) else StiffnessMapRequest.model_validate(req)
-    return map_job(resolve_robot(r.robot), r.center_mm, r.rpy_deg, r.size_mm, r.points_per_side, r.index, r.load,
-                   r.lock, r.seed, r.tile, r.check_every, style="api")
+    return map_job(resolve_robot(r.robot, allow_files=False), r.center_mm, r.rpy_deg, r.size_mm, r.points_per_side,
+                   r.index, r.load, r.lock, r.seed, r.tile, r.check_every, style="api")
 
 
 def resolution_settings(job: MapJob) -> ResolutionSettings:

@@ -43,7 +43,7 @@ def _table_text(t) -> str:
 
 
 def register(app: typer.Typer) -> None:
-    from service.cli import _run
+    from service.cli_base import run
 
     @app.command()
     def tune(robot: str = typer.Argument(..., help=ROBOT_HELP),
@@ -63,4 +63,4 @@ def register(app: typer.Typer) -> None:
                                   "pressure_gain_bar_ma": t.pressure_gain_bar_ma, "joints": table_rows_json(t)}))
             else:
                 print(_table_text(t))
-        _run(body, as_json=as_json)
+        run(body, as_json=as_json)

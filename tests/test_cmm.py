@@ -64,6 +64,18 @@ def test_dh_chain_is_a_rigid_motion_and_travel_translates(desc):
     assert np.allclose(np.asarray(f(q)), T, atol=1e-12)
 
 
+def test_cartesian_jacobian_against_finite_differences(desc):
+    """Eq. 3: J(theta) of the DH chain against central differences of Eq. 1's position; the
+    travel's column is the base z axis."""
+    from dynamics.cmm.kinematics import cartesian_jacobian
+    q = np.array([0.1, 0.17, -0.26, 0.7, -0.35])
+    h = 1e-6
+    fd = np.column_stack([(forward_kinematics(desc, q + h * e)[:3, 3] - forward_kinematics(desc, q - h * e)[:3, 3])
+                          / (2 * h) for e in np.eye(5)])
+    J = cartesian_jacobian(desc, q)
+    assert np.allclose(J, fd, atol=1e-8) and np.allclose(J[:, 0], [0, 0, 1])
+
+
 def test_modes_by_a_second_solver(desc):
     """Eq. 12 (eig of M^-1 K) against scipy's generalised symmetric solver of Eq. 10."""
     for name in ("lift-tilt", "cro-hro"):

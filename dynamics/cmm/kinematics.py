@@ -1,7 +1,7 @@
 """Kinematics of the CMM/SCEE (seed 000 section 2 and the appendix).
 
 - ``dh_transform``, ``forward_kinematics``: Eq. 2 and Eq. 1 over Table 1 (travel d1, lift,
-  tilt, CRO, HRO).
+  tilt, CRO, HRO); ``cartesian_jacobian``: Eq. 3's J(theta) of the end-effector's position.
 - ``lift_tilt_lengths`` / ``cro_hro_lengths``: the joint-to-actuator maps z = h_2(theta)
   (Eq. 4; Eq. 20 and Eq. 23); ``actuator_jacobian``: A_h = dz/dtheta (Eq. 5), which reproduces
   the closed forms of Eq. 22 and 25 (tests/test_cmm.py checks both against each other and
@@ -47,6 +47,14 @@ def forward_kinematics(desc: CmmDescription, q: Num) -> ca.SX | np.ndarray:
         A = dh_transform(row.a_m, row.alpha_rad, d, theta)
         T = T @ A if numeric else ca.mtimes(T, A)
     return T
+
+
+def cartesian_jacobian(desc: CmmDescription, q: Num) -> np.ndarray:
+    """Seed 000 Eq. 3: v = J(theta) theta' for the end-effector origin, J = d p / d q (3 x 5) [m/m,
+    m/rad] at q = (d1, lift, tilt, CRO, HRO), by CasADi's differentiation of Eq. 1."""
+    s = ca.SX.sym("q", 5)
+    p = forward_kinematics(desc, s)[0:3, 3]
+    return np.asarray(ca.Function("cmm_jacobian", [s], [ca.jacobian(p, s)])(np.asarray(q, float)))
 
 
 def _a2(desc: CmmDescription) -> float:

@@ -137,7 +137,12 @@ def test_tune_prints_the_seeds_values_beside_the_rules():
     assert text.exit_code == 0 and "KP_des (Eq. 13)" in text.stdout and "ASSUMPTION" in text.stdout
 
 
-def test_commands_refuse_the_cmm_and_tune_refuses_the_iwr():
+def test_commands_refuse_the_cmm_and_tune_refuses_the_iwr(tmp_path):
+    path = tmp_path / "line.csv"
+    path.write_text("x_mm,y_mm,z_mm,roll_deg,pitch_deg,yaw_deg,feed_mm_s\n1495,1000,0,150,0,-150,10\n"
+                    "1505,1000,0,150,0,-150,10\n")
+    r = run("plan", path, "--robot", "cmm", "--out", tmp_path / "out.csv")
+    assert r.exit_code == 2 and "not a planning robot" in r.output and not (tmp_path / "out.csv").exists()
     r = run("check-robot", "cmm")
     assert r.exit_code == 2 and "not a planning robot" in r.output and "stiffplan tune cmm" in r.output
     r = run("tune", "iwr")

@@ -168,4 +168,4 @@ def test_validate_only_cmm_selects_the_seed000_cases():
     assert [c.name for c in cases] == ["cmm-kp-rule", "cmm-modes", "cmm-static-forces", "cmm-velocity-gain-ratio",
                                        "cmm-decoupling", "cmm-cro-acc-feedback", "cmm-step-tilt", "cmm-step-lift"]
     assert all(c.source.startswith("seed 000") for c in cases)
-    assert {c.figure for c in cases if c.figure} == {"Fig. 14", "Fig. 15", "Fig. 20", "Fig. 22"}
+    assert {c.figure for c in cases if c.figure} == {"Figs 3-4", "Figs 5, 7", "Fig. 14", "Fig. 15", "Fig. 20", "Fig. 22"}

@@ -64,9 +64,42 @@ def _modes(plot: bool) -> Outcome:
                       f"{m_ch.hz[0]:.3g}", bool(abs(m_ch.hz[0] - 1.0) <= 0.2)),
                Detail("second natural frequencies lift-tilt / CRO-HRO [Hz] (Figs 6, 8)", "(plots only)",
                       f"{m_lt.hz[1]:.3g} / {m_ch.hz[1]:.3g}"))
-    return Outcome(float(m_lt.hz[0]), 5.0, details,
+    pic = _modes_plot(lt, ch) if plot else None
+    return Outcome(float(m_lt.hz[0]), 5.0, details, pic,
                    note="the hose volumes and the bulk modulus of water in hoses are ASSUMPTIONs chosen for "
                         "these two frequencies (cmm.toml)")
+
+
+def _within(pair, q: np.ndarray) -> bool:
+    """Both cylinders of the pair within their strokes at q [rad]."""
+    x = pair.stroke_position(q)
+    return bool(np.all(x >= 0) and np.all(x <= [pair.cylinder(k).stroke_m for k in range(2)]))
+
+
+def _first_hz(pair, q_deg: list[float]) -> float:
+    """The first natural frequency [Hz] at q [deg], NaN where a cylinder is beyond its stroke."""
+    from dynamics.cmm.mechanics import vibration_modes
+    q = np.radians(q_deg)
+    return float(vibration_modes(pair, q).hz[0]) if _within(pair, q) else math.nan
+
+
+def _modes_plot(lt, ch) -> bytes:
+    """First natural frequencies over the joints' ranges within the strokes (the seed's Figs 5, 7)."""
+    fig, (a, b) = figure(1, 2, figsize=(10, 4))
+    for tilt in (-25.0, -15.0, -5.0):
+        lifts = np.arange(0.0, 20.5, 1.0)
+        a.plot(lifts, [_first_hz(lt, [x, tilt]) for x in lifts], label=f"tilt {tilt:g} deg")
+    for hro in (-20.0, 0.0, 20.0):
+        cros = np.arange(0.0, 80.5, 2.0)
+        b.plot(cros, [_first_hz(ch, [x, hro]) for x in cros], label=f"HRO {hro:g} deg")
+    a.set_xlabel("lift [deg]")
+    b.set_xlabel("CRO [deg]")
+    for ax, title in ((a, "lift-tilt (seed 000 Fig. 5)"), (b, "CRO-HRO (seed 000 Fig. 7)")):
+        ax.set_ylabel("first natural frequency [Hz]")
+        ax.set_title(title, fontsize=9)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    return png(fig)
 
 
 def _static_forces(plot: bool) -> Outcome:
@@ -75,21 +108,34 @@ def _static_forces(plot: bool) -> Outcome:
     from dynamics.cmm.mechanics import joint_pair, static_forces
     d = _desc()
     p = joint_pair(d, "lift-tilt")
-    strokes = np.array([p.cylinder(k).stroke_m for k in range(2)])
     F = []
     for lift in np.arange(0.0, 20.5, 1.0):
         for tilt in np.arange(-30.0, 0.5, 1.0):
             q = np.radians([lift, tilt])
-            x = p.stroke_position(q)
-            if np.all(x >= 0) and np.all(x <= strokes):
+            if _within(p, q):
                 F.append(static_forces(p, q) * p.counts())
     Fa = np.array(F) / 1e3
     lo, hi = Fa.min(axis=0), Fa.max(axis=0)
+    pic = None
+    if plot:
+        fig, axes = figure(1, 2, figsize=(10, 4))
+        for k, (ax, name, fig_no) in enumerate(zip(axes, ("lift", "tilt"), ("3", "4"))):
+            for tilt in (-25.0, -15.0, -5.0):
+                lifts = np.arange(0.0, 20.5, 1.0)
+                ax.plot(lifts, [static_forces(p, np.radians([x, tilt]))[k] * p.counts()[k] / 1e3
+                                if _within(p, np.radians([x, tilt])) else math.nan for x in lifts],
+                        label=f"tilt {tilt:g} deg")
+            ax.set_xlabel("lift [deg]")
+            ax.set_ylabel(f"static {name} cylinder force [kN]")
+            ax.set_title(f"{name} (seed 000 Fig. {fig_no})", fontsize=9)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+        pic = png(fig)
     details = (Detail("least lift cylinder force [kN] (Fig. 3)", "115", f"{lo[0]:.4g}",
                       bool(abs(lo[0] - 115) <= 0.1 * 115)),
                Detail("tilt cylinder force range [kN] (Fig. 4; a departure, docs/validation.md)", "138 - 199",
                       f"{lo[1]:.4g} - {hi[1]:.4g}"))
-    return Outcome(float(hi[0]), 143.0, details,
+    return Outcome(float(hi[0]), 143.0, details, pic,
                    note=f"{len(F)} poses within both strokes; both cylinders of a joint together")
 
 
@@ -165,11 +211,11 @@ CASES = (
          Tolerance("rel", 0.02, "mA/deg"), _kp_rule),
     Case("cmm-modes", "seed 000 Eq. 10-12 (Figs 5-8)", "lowest natural frequency of lift-tilt at its test pose", "Hz",
          "printed in the seed", "'the lowest natural frequency is around 5 Hz' (lift-tilt), 'around 1 Hz' (CRO-HRO)",
-         Tolerance("rel", 0.2, "Hz"), _modes),
+         Tolerance("rel", 0.2, "Hz"), _modes, figure="Figs 5, 7"),
     Case("cmm-static-forces", "seed 000 section 3.2 (Figs 3-4, Eq. 7, 20-29)",
          "largest static lift cylinder force over the working range", "kN", "printed in the seed",
          "115-143 kN for the lift (Fig. 3), 138-199 kN for the tilt (Fig. 4)", Tolerance("rel", 0.1, "kN"),
-         _static_forces),
+         _static_forces, figure="Figs 3-4"),
     Case("cmm-velocity-gain-ratio", "seed 000 section 3.2 (K_qa_cyl, seed 001 Eq. 25)",
          "retracting over extending cylinder velocity gain, mean of lift and tilt", "-", "printed in the seed",
          "'in retraction direction around 1.4 times bigger than that of extension direction for both joints'",

@@ -15,8 +15,10 @@ The thesis runs one DE per grid point. Here the optimum is followed over the gri
    front's points take one batched Newton KKT step (:meth:`planner.nlp.NLPRefiner.continuation_batch`)
    from the linear extrapolation of two solved points in line (primal and dual), grouped by the
    active set of their predecessor; a point whose step does not verify, or loses more than
-   ``fallback_drop`` of its predecessor's index, takes warm IPOPT and then a DE (+ NLP);
-3. a sparse lattice of global searches (DE + NLP, ``check_every`` points apart) catches local
+   ``fallback_drop`` of its predecessor's index, takes warm IPOPT from the predecessor, and a DE
+   (+ NLP) where that fails;
+3. a sparse lattice of global searches (DE + NLP, ``check_every`` points apart, aligned on the
+   tile's seed; by default half the tile's side: its corners and edge midpoints) catches local
    optima: where a check is stiffer than the continuation, its solution spreads again over the
    points it improves (the same batched steps, kept only where they are stiffer).
 
@@ -81,15 +83,17 @@ class MapGrid:
 @dataclass(frozen=True)
 class MapSettings:
     """How the map is computed. ``tile``: points per side of a square tile (0: the whole grid
-    in one tile); ``check_every``: grid spacing of the global checks in points (0: none);
+    in one tile); ``check_every``: grid spacing of the global checks in points, aligned on the
+    tile's seed (0: none; None: half the tile's longer side, i.e. a 3 x 3 lattice: the corners and
+    the edge midpoints of a centred tile);
     ``check_tol``: scipy's relative tolerance of a check's DE (the NLP polishes its result, so the
-    basin suffices); ``fallback_drop``: the index fraction a step may lose against its
+    basin suffices); ``fallback_drop``: the index fraction a Newton step may lose against its
     predecessor before it counts as failed (as planner.settings.PlanSettings.fallback_drop);
     ``popsize``: the DE's population multiplier (thesis: NP = 30 for the 3 free joints)."""
 
     seed: int = 0
     tile: int = 0
-    check_every: int = 20
+    check_every: int | None = None
     check_tol: float = 1e-3
     fallback_drop: float = 0.02
     popsize: int = 10
@@ -351,14 +355,16 @@ class _Tile:
 
     # -- step 3: the global checks ---------------------------------------------------------
     def check(self) -> None:
-        """DE + NLP on the lattice of points ``check_every`` apart (in global grid numbers,
-        aligned on the centre); a stiffer result spreads over the points it improves."""
+        """DE + NLP on the lattice of points ``check_every`` apart, aligned on the tile's seed (so a
+        tile's checks depend on the tile only); a stiffer result spreads over the points it improves."""
         k = self.s.check_every
+        if k is None:
+            k = max(1, (max(self.ny, self.nx) - 1) // 2)
         if k <= 0:
             return
-        cy, cx = self.grid.centre_index
+        cy, cx = self._seed_c
         lattice = [(iy, ix) for iy in range(self.ny) for ix in range(self.nx)
-                   if (self.y0 + iy - cy) % k == 0 and (self.x0 + ix - cx) % k == 0 and (iy, ix) != self._seed_c]
+                   if (iy - cy) % k == 0 and (ix - cx) % k == 0 and (iy, ix) != self._seed_c]
         for c in lattice:
             self._tick()
             self.counts["checks"] += 1

@@ -43,8 +43,10 @@ def register(app: typer.Typer) -> None:
         robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
         load: float = typer.Option(5000.0, "--load", help="Tool load in N along the tool axis (deflection index)."),
         seed: int = typer.Option(0, "--seed", help="Seed of every random step (differential evolution), 0..2^32-1."),
-        check_every: int = typer.Option(20, "--check-every", help="Spacing in grid points of the global searches "
-                                        "that check the continuation for better local optima (0: none)."),
+        check_every: int | None = typer.Option(None, "--check-every", help="Spacing in grid points of the global "
+                                               "searches that check the continuation for better local optima "
+                                               "(0: none; default half the side: a 3 x 3 lattice, the corners "
+                                               "and edge midpoints)."),
         out_csv: Path | None = typer.Option(None, "--out", help="Write the map as CSV (one row per point, SI: "
                                             "x_m, y_m, z_m, the joints, index, stroke_margin_m)."),
         plot: Path | None = typer.Option(None, "--plot", help="Write the map's surface plot (PNG, as thesis "

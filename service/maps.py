@@ -52,9 +52,10 @@ class StiffnessMapRequest(BaseModel):
     tile: int = Field(default=21, ge=0, le=MAX_POINTS_PER_SIDE,
                       description="Points per side of a square tile: one task each, the continuation runs "
                               "within a tile (0: the whole grid in one task).")
-    check_every: int = Field(default=20, ge=0, le=MAX_POINTS_PER_SIDE,
-                             description="Spacing in grid points of the global checks (DE) against local "
-                                         "optima (0: none).")
+    check_every: int | None = Field(default=None, ge=0, le=MAX_POINTS_PER_SIDE,
+                                    description="Spacing in grid points of the global checks (DE) against "
+                                                "local optima, aligned on each tile's seed (0: none; null: "
+                                                "half the tile's side, a 3 x 3 lattice).")
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,7 @@ def points_per_side(size_mm: float, step_mm: float, style: Style = "cli") -> int
 
 def map_job(robot: RobotDescription, center_mm: list[float], rpy_deg: list[float], size_mm: float, n: int,
             index: str = "min-eig", load: float = 5000.0, lock: list[str] | None = None, seed: int = 0,
-            tile: int = 0, check_every: int = 20, style: Style = "cli") -> MapJob:
+            tile: int = 0, check_every: int | None = None, style: Style = "cli") -> MapJob:
     """Validate a map's inputs (errors name the flag or field, the value and what is allowed)."""
     from dynamics.spatial import rpy_to_matrix
     from planner.stiffness_map import MapGrid, MapSettings
@@ -152,7 +153,7 @@ def map_job(robot: RobotDescription, center_mm: list[float], rpy_deg: list[float
                          field=_label("load", style))
     if not 0 <= seed <= 2**32 - 1:
         raise InputError(f"{_label('seed', style)}: {seed} must be in 0..2^32-1", field=_label("seed", style))
-    for nm, v in (("tile", tile), ("check_every", check_every)):
+    for nm, v in (("tile", tile), ("check_every", 0 if check_every is None else check_every)):
         if not 0 <= v <= MAX_POINTS_PER_SIDE:
             raise InputError(f"{_label(nm, style)}: {v} must be in 0..{MAX_POINTS_PER_SIDE} (0: off)",
                              field=_label(nm, style))
@@ -162,7 +163,8 @@ def map_job(robot: RobotDescription, center_mm: list[float], rpy_deg: list[float
     grid = MapGrid.create(np.asarray(center_mm, float) * 1e-3, R, size, n)
     return MapJob(robot, grid, tuple(map(float, center_mm)), tuple(map(float, rpy_deg)),
                   size_mm / (n - 1) if n > 1 else 0.0, str(index), float(load), locked, values,
-                  MapSettings(seed=int(seed), tile=int(tile), check_every=int(check_every)))
+                  MapSettings(seed=int(seed), tile=int(tile),
+                              check_every=None if check_every is None else int(check_every)))
 
 
 def _default_lock(robot: RobotDescription) -> list[str]:
@@ -256,8 +258,7 @@ def map_plot_png(grid: MapGrid, res: StiffnessMapResult, index_name: str, locked
         surf = ax.plot_surface(X, Y, Vm, cmap="jet", linewidth=0, antialiased=True, rstride=1, cstride=1)
         lo = float(np.nanmin(V))
         ax.contour(X, Y, Vm, zdir="z", offset=lo - 0.05 * (float(np.nanmax(V)) - lo), cmap="jet")
-        fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, label=f"{idx.name} [{idx.unit}]")
-        ax.set_zlabel(f"best index [{idx.unit}]")
+        fig.colorbar(surf, ax=ax, shrink=0.6, pad=0.1, label=f"best index {idx.name} [{idx.unit}]")
     else:
         ax = fig.add_subplot(111)
         ax.plot(x, y, "o")

@@ -212,12 +212,21 @@ def carriage_reach(planner: Planner, positions: np.ndarray, rotations: np.ndarra
     for direction in (-1, 1):
         guess = [np.asarray(q_start, float)] * 2  # (smallest, largest) configurations of the neighbour
         warm = [None, None]
+        before = None  # (sigma, configurations) of the waypoint solved before the neighbour
+        last = None  # (sigma, configurations) of the neighbour
         order = checked[i0::-1] if direction == -1 else checked[i0 + 1:]
         for k in order:
             p, R = positions[k], rotations[k]
             found = [None, None]
+            # the warm solve starts from the linear extrapolation of the last two solutions in the
+            # path parameter (on a line along the track the extreme configurations translate with
+            # the tool: the prediction is then exact and IPOPT needs fewer iterations)
+            pred = guess
+            if before is not None and last is not None and last[0] != before[0]:
+                f = (sigma[k] - last[0]) / (last[0] - before[0])
+                pred = [np.clip(a + f * (a - b), lower, upper) for a, b in zip(last[1], before[1])]
             for i, sign in ((0, 1.0), (1, -1.0)):
-                for g0, w0 in ((guess[i], warm[i]), (guess[i], None), (guess[1 - i], None)):
+                for g0, w0 in ((pred[i], warm[i]), (guess[i], None), (guess[1 - i], None)):
                     ok, q, w = solver.extreme(g0, p, R, lower, upper, sign, w0)
                     n_solves += 1
                     if ok:
@@ -228,9 +237,11 @@ def carriage_reach(planner: Planner, positions: np.ndarray, rotations: np.ndarra
                 qlo[k], qhi[k] = found
                 lo[k], hi[k] = found[0][joint], found[1][joint]
                 guess = found
+                before, last = last, (sigma[k], found)
             else:
                 log.info("waypoint %d: no feasible carriage position found", k)
                 warm = [None, None]
+                before = last = None
     ok_checked = np.isfinite(lo[checked])
     reachable = np.isfinite(lo)
     if len(checked) < N:

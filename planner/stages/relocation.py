@@ -28,6 +28,7 @@ from scipy.interpolate import PchipInterpolator
 from dynamics import interrupt
 
 from planner.carriage import reach_solver
+from planner.pose import WarmStart
 
 if TYPE_CHECKING:
     from planner.warm import Planner
@@ -41,6 +42,15 @@ FEAS_TOL = 1e-6  # m: as the sweep's own feasibility (the NLP holds the strokes 
 CHORD_TOL = 1e-4
 RAMP = 5  # continuation steps over which the ends' smoothing offsets fade
 INSET = 1e-5  # m | rad kept from the joint bounds by the intermediate configurations
+
+
+def _predicted(last: WarmStart | None, before: WarmStart | None) -> WarmStart | None:
+    """The warm start of the next continuation step: the linear extrapolation of the last two
+    primal-dual solutions (the carriage steps are equal), or the last one alone."""
+    if last is None or before is None or last.kref != before.kref:
+        return last
+    return WarmStart(x=2.0 * last.x - before.x, lam_g=2.0 * last.lam_g - before.lam_g,
+                     lam_x=2.0 * last.lam_x - before.lam_x, kref=last.kref)
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,18 +87,23 @@ def relocation_path(planner: Planner, p: np.ndarray, R: np.ndarray, qa: np.ndarr
     # from the first piece's position to the next piece's (both ends included)
     span = qb[joint] - qa[joint]
     m = max(int(np.ceil(abs(span) / step[joint])), 1)
-    prev = None
+    prev = prev2 = None
     guess = qa.copy()
     cont = []
     for i in range(0, m + 1):
         # bounds inset by INSET: the timing's cubic spline through a path that hugs a bound would
         # ring across it
         lo, hi = np.array(lower, float) + INSET, np.array(upper, float) - INSET
+        warm = None if prev is None else _predicted(prev.warm, None if prev2 is None else prev2.warm)
+        if warm is not None and prev2 is not None:
+            guess = warm.x[:n].copy()
         lo[joint] = hi[joint] = guess[joint] = qa[joint] + span * i / m
-        r = planner.nlp.solve(guess, p, R, lo, hi, warm=None if prev is None else prev.warm, exact=False)
+        r = planner.nlp.solve(guess, p, R, lo, hi, warm=warm, exact=False)
         if r.success and check.violation(r.q, p, R) <= FEAS_TOL:
             cont.append((i / m, r.q))
-            prev, guess = r, r.q.copy()
+            prev2, prev, guess = prev, r, r.q.copy()
+        else:
+            prev2 = None
     # The pieces' own configurations are smoothed (planner.stages.smooth), so they differ a little
     # from the stiffest ones: the continuation is shifted by the two differences, each fading out
     # linearly over RAMP continuation steps, so that the path starts and ends exactly at them

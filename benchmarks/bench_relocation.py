@@ -16,7 +16,12 @@ PlanSettings.smoothing_loss of it) against a global search (DE, thesis settings,
 planner.global_search) with the same carriage position at ``--samples`` waypoints of the 2 m
 relocated plan (goal >= 0.998). Single-threaded BLAS.
 
-    python benchmarks/bench_relocation.py [--repeat 3] [--lengths 1 2] [--samples 20] [--seed 0]
+With ``--sector-joint`` it also times the real cut of issue 19 item 2 as a user runs it, in a new
+process: ``stiffplan plan examples/paths/sector_joint.csv --validate`` (3 m along the vessel's wall,
+3001 waypoints, the closed-loop validation of the whole trajectory), its wall and CPU time and the
+plan's and the validation's figures from its JSON summary.
+
+    python benchmarks/bench_relocation.py [--repeat 3] [--lengths 1 2] [--samples 20] [--seed 0] [--sector-joint]
 """
 from __future__ import annotations
 
@@ -26,10 +31,16 @@ import os
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
+import json  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-from common import EXAMPLE  # noqa: E402
+from common import EXAMPLE, command_env  # noqa: E402
 
 from dynamics.description import load_robot  # noqa: E402
 from planner.paths import THESIS_POINT_A, ToolPath, discretise, load_path  # noqa: E402
@@ -73,12 +84,44 @@ def describe(res) -> list[str]:
     return out
 
 
+SECTOR_JOINT = Path(__file__).resolve().parents[1] / "examples" / "paths" / "sector_joint.csv"
+
+
+def sector_joint_command() -> None:
+    """``stiffplan plan examples/paths/sector_joint.csv --validate --json`` in a new process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "service.cli", "plan", str(SECTOR_JOINT), "--validate", "--json",
+                               "--out", f"{tmp}/sector_joint.csv"], env=command_env(), cwd=SECTOR_JOINT.parents[2],
+                              capture_output=True, text=True)
+        wall = time.perf_counter() - t
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    print(f"stiffplan plan examples/paths/sector_joint.csv --validate: exit {done.returncode}, wall {wall:.1f} s, "
+          f"CPU {cpu:.1f} s (new process, imports and writing included)")
+    if done.returncode not in (0, 3):
+        print(done.stderr[-2000:])
+        return
+    summary = json.loads(done.stdout.strip().splitlines()[-1])
+    v = summary.get("validation") or {}
+    kinds = summary["segment_kinds"]
+    print(f"  plan: {summary['status']}, {summary['waypoints']} waypoints planned in {summary['plan_time_s']:.1f} s, "
+          f"{kinds.count('path')} path segment(s), {kinds.count('relocation')} relocation(s), trajectory "
+          f"{summary['duration_s']:.1f} s; index min {summary['index_min']:.6g}, mean {summary['index_mean']:.6g}; "
+          f"path deviation {summary['path_deviation_m']}")
+    print("  validation: " + ", ".join(f"{k} {v[k]}" for k in ("passed", "max_leg_error_m", "max_tool_error_m",
+                                                                "max_tool_error_path_m", "real_time_factor")
+                                       if k in v))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--lengths", type=float, nargs="+", default=[1.0, 2.0])
     ap.add_argument("--samples", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sector-joint", action="store_true", help="also time the sector joint example's command")
     args = ap.parse_args()
     robot = load_robot("iwr")
     t0 = time.perf_counter()
@@ -121,6 +164,8 @@ def main() -> None:
               f"{chk.ratio.mean():.5f} (goal >= 0.998: {'PASS' if chk.ratio.min() >= 0.998 else 'MISS'}); "
               f"{time.perf_counter() - t:.1f} s")
         print("  waypoints: " + ", ".join(f"{k}: {r:.5f}" for k, r in zip(chk.waypoints, chk.ratio)))
+    if args.sector_joint:
+        sector_joint_command()
 
 
 if __name__ == "__main__":

@@ -15,10 +15,9 @@ from pathlib import Path
 import numpy as np
 from typer.testing import CliRunner
 
-from dynamics import stewart
-from dynamics.kinematics import serial_fk
 from dynamics.spatial import rpy_to_matrix
 from service.cli import app
+from tests.test_relocation import _tool
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "sector_joint.csv"
 CENTRE = np.array([2.0, -5.0, 0.0])  # m, the header's C
@@ -54,16 +53,6 @@ def test_the_file_is_the_headers_arc_with_the_tool_normal_to_the_wall():
     assert abs(arc.sum() - 3.0) < 1e-5
     axis = rpy_to_matrix(np.radians(t[:, 3:6]))[:, :, 2]
     np.testing.assert_allclose(axis, _tool_axis_on_wall(p), atol=3e-6)  # the file's 1e-4 deg rounding
-
-
-def _tool(robot, kin, q_full):
-    """Tool pose from pinocchio's serial FK and the Newton Stewart FK of the legs."""
-    st = robot.stewart
-    R4, p4 = serial_fk(kin.serial, q_full[:4])
-    fk = stewart.forward_kinematics(st.a, st.b, q_full[4:])
-    assert fk.success, fk.message
-    R5, p5 = R4 @ fk.R, p4 + R4 @ fk.p
-    return p5 + R5 @ np.asarray(robot.tool.origin), R5 @ rpy_to_matrix(robot.tool.rpy)
 
 
 def test_a_slice_plans_and_validates_with_the_tool_on_the_wall(robot, kin, tmp_path):

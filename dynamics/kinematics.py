@@ -109,12 +109,11 @@ def serial_jacobian(sm: SerialModel, q: ArrayLike) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # The one forward kinematics: a CasADi Function, evaluated symbolically or on numpy arrays
 # ---------------------------------------------------------------------------------------------
-def _rot_axis_casadi(axis: ArrayLike, angle: Expr) -> ca.DM | ca.SX | ca.MX:
+def _rot_axis_casadi(axis: ArrayLike, angle: ca.SX) -> ca.SX:
     """Rodrigues rotation about a fixed unit axis by a symbolic angle,
     R(u, q) = I + sin q [u]x + (1 - cos q) [u]x^2."""
-    k = ca.DM(np.asarray(axis, float))
-    K = ca.skew(k)
-    return ca.DM.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
+    K = ca.DM(ca.skew(ca.DM(np.asarray(axis, float))))
+    return ca.SX.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
 
 
 def _chain_expressions(robot: RobotDescription, q: ca.SX, mount: bool) -> tuple[ca.SX, ca.SX, list, list]:

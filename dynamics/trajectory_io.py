@@ -116,11 +116,12 @@ def read_trajectory_file(path: str | Path, joint_names: list[str], joint_types: 
                                       source=src, line=header_line, field=c)
         pos_cols.append(col[c])
         vel_cols.append(col.get(f"{name}_{unit}_s"))
-    A = _fast_table(lines[k + 1:], len(header))
-    rows, row_lines = [], []
-    if A is not None:  # every data line a plain row of numbers: parsed at once
-        rows, row_lines = A, list(range(header_line + 1, header_line + 1 + len(A)))
-    for j, line in enumerate(lines[k + 1:] if A is None else [], start=header_line + 1):
+    table = _fast_table(lines[k + 1:], len(header))
+    rows: list[list[float]] = []
+    row_lines: list[int] = []
+    if table is not None:  # every data line a plain row of numbers: parsed at once
+        row_lines = list(range(header_line + 1, header_line + 1 + len(table)))
+    for j, line in enumerate(lines[k + 1:] if table is None else [], start=header_line + 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         row_lines.append(j)
@@ -133,9 +134,10 @@ def read_trajectory_file(path: str | Path, joint_names: list[str], joint_types: 
         except ValueError:
             bad = next(c for c in cells if not _is_float(c))
             raise TrajectoryFileError(f"{src}, line {j}: value {bad!r} is not a number", source=src, line=j) from None
-    if len(rows) < 2:
-        raise TrajectoryFileError(f"{src}: needs at least 2 samples, found {len(rows)}", source=src)
-    A = np.asarray(rows, float)
+    n_rows = len(rows) if table is None else len(table)
+    if n_rows < 2:
+        raise TrajectoryFileError(f"{src}: needs at least 2 samples, found {n_rows}", source=src)
+    A = np.asarray(rows, float) if table is None else table
     t = A[:, col["t_s"]]
     dts = np.diff(t)
     if not np.all(np.isfinite(t)) or np.any(dts <= 0):

@@ -403,7 +403,8 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> float:
     return float(t[int(np.argmax(mask))]) if mask.any() else math.nan
 
 
-def simulation_functions(robot: RobotDescription, settings: ValidationSettings = ValidationSettings()) -> tuple:
+def simulation_functions(robot: RobotDescription,
+                         settings: ValidationSettings = ValidationSettings()) -> tuple[ca.Function, ...]:
     """The plant steps a validation of ``robot`` with ``settings`` asks the function seam for
     (dynamics.simulate.compiled_plant_step; what ``stiffplan cache build`` compiles for the
     simulation): the plant without a tool load, whose Function does not depend on the trajectory.

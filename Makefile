@@ -20,6 +20,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	.ci/test-deps
 	$(BIN)/ruff check .
+	$(BIN)/python .ci/mypy-check
 	MPLBACKEND=Agg $(BIN)/python -m pytest
 
 test-deps:  # the Debian packages of the service tests (PostgreSQL, Chromium, chromedriver)

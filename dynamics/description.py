@@ -14,7 +14,7 @@ import math
 import os
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import hashlib
@@ -194,25 +194,32 @@ class Joint(_Model):
     def _scale(self) -> float:
         return 1.0 if self.type == "prismatic" else math.pi / 180.0
 
+    def _given(self, si: str, deg: str) -> Any:
+        """The field the joint's type takes (si for prismatic, deg for revolute; the validator
+        guarantees it is given)."""
+        value = getattr(self, si if self.type == "prismatic" else deg)
+        assert value is not None, f"{si}/{deg} checked by _units_match_type"
+        return value
+
     @property
     def lower(self) -> float:
-        return (self.limits or self.limits_deg)[0] * self._scale
+        return float(self._given("limits", "limits_deg")[0]) * self._scale
 
     @property
     def upper(self) -> float:
-        return (self.limits or self.limits_deg)[1] * self._scale
+        return float(self._given("limits", "limits_deg")[1]) * self._scale
 
     @property
     def vmax(self) -> float:
-        return (self.velocity_max or self.velocity_max_deg_s) * self._scale
+        return float(self._given("velocity_max", "velocity_max_deg_s")) * self._scale
 
     @property
     def amax(self) -> float:
-        return (self.acceleration_max or self.acceleration_max_deg_s2) * self._scale
+        return float(self._given("acceleration_max", "acceleration_max_deg_s2")) * self._scale
 
     @property
     def jmax(self) -> float:
-        return (self.jerk_max or self.jerk_max_deg_s3) * self._scale
+        return float(self._given("jerk_max", "jerk_max_deg_s3")) * self._scale
 
     @property
     def rpy(self) -> np.ndarray:

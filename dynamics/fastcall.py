@@ -29,12 +29,12 @@ class BufferedFunction:
         self._in = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
         self._out = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
         for i, a in enumerate(self._in):
-            self._buf.set_arg(i, memoryview(a))
+            self._buf.set_arg(i, memoryview(a.data))
         for i, a in enumerate(self._out):
-            self._buf.set_res(i, memoryview(a))
+            self._buf.set_res(i, memoryview(a.data))
         self._shapes = [f.sparsity_out(i).shape for i in range(f.n_out())]
         self.dense_outputs = all(f.sparsity_out(i).is_dense() for i in range(f.n_out()))
-        self._scatter = []
+        self._scatter: list[tuple[np.ndarray, np.ndarray] | None] = []
         for i in range(f.n_out()):
             sp = f.sparsity_out(i)
             if sp.is_dense():

@@ -104,6 +104,13 @@ class FunctionSource:
         return self.directory is not None
 
     @property
+    def _dir(self) -> Path:
+        """The cache directory of an enabled source."""
+        if self.directory is None:
+            raise BuildError("the cache is disabled (STIFFPLAN_CACHE_DIR=off)")
+        return self.directory
+
+    @property
     def wanted(self) -> tuple[Path, ...]:
         """The libraries this source looked for and handed out plain instead (what a build compiles)."""
         with self._lock:
@@ -112,7 +119,7 @@ class FunctionSource:
     def _directory_present(self) -> bool:
         """Whether the directory exists (checked once: CacheDirectoryError if it is not safe)."""
         if self._present is None:
-            self._present = check_directory(self.directory)
+            self._present = check_directory(self._dir)
         return self._present
 
     def _load(self, so: Path, load: Callable[[str], ca.Function]) -> ca.Function | None:
@@ -145,7 +152,7 @@ class FunctionSource:
         named ``name``), wanted. With ``key`` None nothing is looked up or wanted."""
         if not self.enabled or key is None:
             return build()
-        so = self.directory / f"{name}-{key}.so"
+        so = self._dir / f"{name}-{key}.so"
         g = self._load(so, lambda path: ca.external(name, path))
         if g is not None:
             return g
@@ -171,7 +178,7 @@ class FunctionSource:
         nothing is looked up or wanted."""
         if not self.enabled or key is None:
             return ca.nlpsol(name, "ipopt", _named_nlp(build()), options)
-        so = self.directory / f"nlp_{label}-{key}.so"
+        so = self._dir / f"nlp_{label}-{key}.so"
         s = self._load(so, lambda path: ca.nlpsol(name, "ipopt", path, options))
         if s is not None:
             return s
@@ -209,16 +216,16 @@ class FunctionSource:
                                  "machine still serves every command)")
             if not sources_unchanged():  # the graphs may be of code older than their keys say
                 raise BuildError("the model's source changed while this process ran; run the build again")
-        prepare_directory(self.directory)
+        prepare_directory(self._dir)
         self._present = True
         compiled, skipped = _compile_all(pending, jobs, progress)
         with self._lock:
             for t in compiled:
                 self._wanted.pop(t, None)
-        pruned = prune(self.directory, CACHE_CAP_BYTES)
+        pruned = prune(self._dir, CACHE_CAP_BYTES)
         return BuildResult(compiled=tuple(t.name for t in compiled), skipped=tuple(t.name for t in skipped),
-                           pruned=pruned, size_bytes=sum(p.stat().st_size for p in libraries(self.directory)),
-                           directory=self.directory)
+                           pruned=pruned, size_bytes=sum(p.stat().st_size for p in libraries(self._dir)),
+                           directory=self._dir)
 
 
 def _named_nlp(problem: ca.Function) -> ca.Function:

@@ -29,18 +29,18 @@ from dynamics.stewart_path import forward_kinematics_path
 class HybridIKExpressions:
     """CasADi expressions of the hybrid IK of one configuration (see :func:`hybrid_ik_casadi`)."""
 
-    R4: object
-    p4: object
-    R45: object
-    p45: object
-    r: object
-    L: object
-    s: object
-    rb_tool: object
-    p_tool4: object
+    R4: Expr
+    p4: Expr
+    R45: Expr
+    p45: Expr
+    r: Expr
+    L: Expr
+    s: Expr
+    rb_tool: Expr
+    p_tool4: Expr
     axes: list
     origins: list
-    RB: object
+    RB: Expr
 
 
 def hybrid_ik_casadi(robot: RobotDescription, q: Expr, p_tool: Expr, R_tool: Expr) -> HybridIKExpressions:

@@ -159,7 +159,7 @@ def read_trajectory_file(path: str | Path, joint_names: list[str], joint_types: 
                                   source=src, line=header_line + 1 + j)
     has_vel = all(v is not None for v in vel_cols)
     if has_vel:
-        qd = A[:, vel_cols]
+        qd = A[:, [int(v) for v in vel_cols if v is not None]]
         qd = np.where(np.isfinite(qd), qd, np.gradient(q, dt, axis=0))
     else:
         qd = np.gradient(q, dt, axis=0)

@@ -104,7 +104,7 @@ def _gauss_newton(kin, robot, q, p_tool, R_tool, w, lo, hi, n, iterations) -> np
 
 def move_estimates(robot: RobotDescription, path_positions: np.ndarray, path_rotations: np.ndarray,
                    start: np.ndarray | None, end: np.ndarray | None, locked: tuple[int, ...] = (),
-                   anchor: int | None = None) -> tuple[float, float]:
+                   anchor: int | None = None) -> tuple[float, float, bool]:
     """Estimated durations [s] of the approach (``start`` -> the first path configuration) and the
     retreat (the last -> ``end``), 0 for a move without its state (None), and whether both
     estimated configurations put the tool within REACHED_TOL of the path's ends (if not, the

@@ -48,7 +48,7 @@ def trajectory_column_list(result: PlanResult, robot: RobotDescription) -> tuple
     velocity and acceleration (serial joints, then legs); index (the planned waypoint index
     interpolated in the path parameter, NaN off the path); each leg's stroke margin.
     """
-    tr = result.trajectory
+    tr = result.timed()
     names = joint_labels(result, robot)
     sigma_wp = path_parameter(result.path, result.settings.angle_length)
     idx = np.full(len(tr.t), np.nan)
@@ -199,7 +199,7 @@ def metadata(result: PlanResult, robot: RobotDescription) -> dict:
         return {"success": bool(r.success), "message": str(r.message), "q_si": r.q.tolist(), "index": r.index,
                 "legs_m": r.legs.tolist(), "method": r.method.value, "nit": r.nit, "nfev": r.nfev}
 
-    tr = result.trajectory
+    tr = result.timed()
     st = asdict(result.settings)
     return {
         "stiffplan": result.versions.get("stiffplan"),
@@ -315,7 +315,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     ax.grid(alpha=0.3)
     files["index_along_path"] = figure_png(fig)
 
-    tr = result.trajectory
+    tr = result.timed()
     k = max(1, len(tr.t) // PLOT_POINTS)  # every k-th sample: legible, and fast to draw
     t, q, qd = tr.t[::k], tr.q[::k], tr.qd[::k]
     fig, axs = _subplots(3, 1, figsize=(10, 8), sharex=True)

@@ -219,8 +219,9 @@ def _result(problem, planner: Planner, nfev0: int, t_start: float, status: PlanS
             anchor=None, sweep=None, smooth=None, timing_stage=None, tool=None, verification=None,
             verify_s=0.0, carriage=None, compensation=None, fidelity=None) -> PlanResult:
     s = problem.settings
-    times = StageTimes(*(0.0 if st is None else st.time_s for st in (anchor, sweep, smooth, timing_stage)),
-                       verify_s=verify_s)
+    t_anchor, t_sweep, t_smooth, t_timing = (0.0 if st is None else st.time_s for st in (anchor, sweep, smooth,
+                                                                                          timing_stage))
+    times = StageTimes(t_anchor, t_sweep, t_smooth, t_timing, verify_s=verify_s)
     res = PlanResult(success=status is PlanStatus.SUCCESS, status=status, message=message or "",
                      robot=problem.robot.name, settings=s, seed=s.seed, versions=package_versions(),
                      path=problem.path, anchor=anchor, sweep=sweep, smooth=smooth, timing_stage=timing_stage,

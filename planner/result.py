@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from planner.smoothing import SmoothingResult
 from planner.spline_bounds import BoundedJoints
 from planner.timing.results import PathTiming
 from planner.verify import VerificationResult, tool_speed
+
+if TYPE_CHECKING:
+    from planner.compensation import CompensationResult
 
 
 class PlanStatus(str, Enum):
@@ -104,6 +108,13 @@ class TimingResult:
     path: PathTiming | None
     trajectory: Trajectory | None
     time_s: float
+
+    def timed(self) -> Trajectory:
+        """The trajectory of a successful time law; ValueError when there is none (a failed stage's
+        result handed on)."""
+        if self.trajectory is None:
+            raise ValueError(f"the time law produced no trajectory: {self.message}")
+        return self.trajectory
 
 
 @dataclass(frozen=True)
@@ -208,7 +219,7 @@ class PlanResult:
     tool: ToolPoseSamples | None = field(default=None, repr=False)  # tool pose of every sample (FK)
     verification: VerificationResult | None = field(default=None, repr=False)
     carriage: CarriageResult | None = field(default=None, repr=False)  # pieces and relocations (None: one cut)
-    compensation: object = field(default=None, repr=False)  # planner.compensation.CompensationResult or None
+    compensation: CompensationResult | None = field(default=None, repr=False)
     fidelity: PathDeviation | None = field(default=None, repr=False)  # the tool's deviation from the path
     nfev: int = 0  # stiffness evaluations
     plan_time_s: float = 0.0
@@ -274,6 +285,13 @@ class PlanResult:
     @property
     def trajectory(self) -> Trajectory | None:
         return None if self.timing_stage is None else self.timing_stage.trajectory
+
+    def timed(self) -> Trajectory:
+        """The trajectory of a plan that was timed; ValueError for one that was not (renderers and
+        checks of a finished plan take it from here)."""
+        if self.timing_stage is None:
+            raise ValueError(f"the plan was not timed: {self.message}")
+        return self.timing_stage.timed()
 
     @property
     def nit(self) -> int:

@@ -120,7 +120,8 @@ def assemble(pieces: Sequence[tuple], source: str) -> ToolPath:
     """Concatenate [(pos, rpy, R, feed|None[, arc])] pieces into a ToolPath; ``arc`` = (centre (3,),
     unit normal (3,)) of a piece on an arc (its points and the interval into its first point), or
     None (a line). Without any arc the path has no arc data."""
-    pos, rpy, R, feed = (np.concatenate(x) if x[0] is not None else None for x in zip(*[p[:4] for p in pieces]))
+    pos, rpy, R = (np.concatenate([p[k] for p in pieces]) for k in range(3))
+    feed = np.concatenate([p[3] for p in pieces]) if pieces[0][3] is not None else None
     arcs = [p[4] if len(p) > 4 else None for p in pieces]
     centres = normals = None
     if any(a is not None for a in arcs):

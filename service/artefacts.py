@@ -16,6 +16,8 @@ from planner.result import PlanResult
 if TYPE_CHECKING:
     import polars as pl
 
+    from planner.validate import ValidationReport
+
 
 class PlanSummary(BaseModel):
     """The plan's summary: ``stiffplan plan --json`` prints it; the HTTP API returns it."""
@@ -58,7 +60,7 @@ class PlanArtefacts:
     robot: RobotDescription
     summary: PlanSummary
     metadata_json: bytes = field(repr=False)
-    validation: object = field(default=None, repr=False)  # planner.validate.ValidationReport or None
+    validation: ValidationReport | None = field(default=None, repr=False)
 
     @cached_property
     def trajectory_csv(self) -> bytes:

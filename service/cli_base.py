@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import typer
@@ -25,16 +25,17 @@ class JsonCommand(TyperCommand):
     type, an unknown flag, a missing argument: exit 2 from the parser, before the command runs)
     print the one JSON error object too (service.errors.error_json's form, kind "usage_error")."""
 
-    def make_context(self, info_name: str | None, args: list[str], parent: typer.Context | None = None,
-                     **extra: object) -> typer.Context:
+    # parent and the result are the Context of typer's own (vendored) click, not typer.Context
+    def make_context(self, info_name: str | None, args: list[str], parent: Any = None, **extra: Any) -> Any:
         wants_json = "--json" in args
         try:
             return super().make_context(info_name, args, parent=parent, **extra)
         except Exception as e:  # noqa: BLE001 - the parser's UsageError (typer's own click); re-raised
-            if wants_json and getattr(e, "exit_code", None) == 2 and callable(getattr(e, "format_message", None)):
+            format_message = getattr(e, "format_message", None)
+            if wants_json and getattr(e, "exit_code", None) == 2 and callable(format_message):
                 param = getattr(e, "param", None)
                 field = None if param is None else (param.opts[0] if getattr(param, "opts", None) else param.name)
-                print(json.dumps({"success": False, "error": {"kind": "usage_error", "message": e.format_message(),
+                print(json.dumps({"success": False, "error": {"kind": "usage_error", "message": format_message(),
                                                               "field": field, "line": None, "exit_code": 2}}),
                       flush=True)
             raise

@@ -31,7 +31,7 @@ from service.artefacts import PlanArtefacts, PlanSummary, ros2_yaml
 from stiffness.indices import INDEX_NAMES, get_index
 
 if TYPE_CHECKING:
-    pass
+    from planner.validate import ValidationReport
 
 log = logging.getLogger(__name__)
 
@@ -147,19 +147,21 @@ class PathInput:
 
     def load(self, options: PlanOptions) -> ToolPath:
         """The path (segments discretised at the options' spacing)."""
-        kw = dict(spacing=options.spacing * 1e-3, angle_spacing=math.radians(options.angle_spacing))
-        if options.orientation is not None:
-            kw["orientation_rpy"] = np.radians(options.orientation)
-        units = (options.length_unit, options.angle_unit)
+        spacing, angle_spacing = options.spacing * 1e-3, math.radians(options.angle_spacing)
+        rpy = None if options.orientation is None else np.radians(options.orientation)
+        lu, au = options.length_unit, options.angle_unit
         if self.document is not None:
-            if "orientation_rpy" in kw:
+            if rpy is not None:
                 raise InputError("options.orientation applies to G-code paths only", field="options.orientation")
-            return parse_path_document(self.document, self.name, *units, **kw)
+            return parse_path_document(self.document, self.name, lu, au, spacing=spacing, angle_spacing=angle_spacing)
         if self.data is not None:
-            text = decode_text(self.data, self.name)
-            return parse_path_text(text, self.name, Path(self.name).suffix, *units, **kw)
-        text = read_text_file(self.file)
-        return parse_path_text(text, self.file.name, self.file.suffix, *units, **kw)
+            text, name, ext = decode_text(self.data, self.name), self.name, Path(self.name).suffix
+        elif self.file is not None:
+            text, name, ext = read_text_file(self.file), self.file.name, self.file.suffix
+        else:
+            raise InputError(f"{self.name}: no path given (a file, a document or the file's bytes)", field="path")
+        return parse_path_text(text, name, ext, lu, au, spacing=spacing, angle_spacing=angle_spacing,
+                               orientation_rpy=rpy)
 
 
 @dataclass(frozen=True)
@@ -520,7 +522,7 @@ def plan_job(request: PlanRequest, progress: Callable[[str, float], None] | None
 
 def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions,
                   progress: Callable[[str, float], None] | None = None,
-                  cancel: Callable[[], bool] | None = None) -> object:
+                  cancel: Callable[[], bool] | None = None) -> ValidationReport:
     """Simulate the planned trajectory in closed loop (planner.validate); the report."""
     from planner.validate import ValidationSettings, validate_trajectory
 
@@ -538,20 +540,20 @@ def validate_plan(res: PlanResult, robot: RobotDescription, options: PlanOptions
         from planner.compensation import sample_offsets
         from planner.stages.timelaw import path_parameter
         offset = sample_offsets(res.compensation, path_parameter(res.path, res.settings.angle_length),
-                                res.trajectory.s)
+                                res.timed().s)
         from dataclasses import replace
         from planner.validate import CompensationSummary
         sp = res.compensation.spec
         model = (f"{sp.kind} (force x{sp.force_scale:g}, compliance x{sp.compliance_scale:g})")
         settings = replace(settings, compensation=CompensationSummary.from_offsets(
             model, res.compensation.offsets, getattr(res.compensation, "nit", 0)))
-    return validate_trajectory(robot, res.trajectory, settings, progress=prog, planned_tool=res.tool,
+    return validate_trajectory(robot, res.timed(), settings, progress=prog, planned_tool=res.tool,
                                target_offset=offset)
 
 
-def summarise(res: PlanResult, robot: RobotDescription, validation: object = None) -> PlanSummary:
+def summarise(res: PlanResult, robot: RobotDescription, validation: ValidationReport | None = None) -> PlanSummary:
     index = get_index(res.settings.index)
-    tr = res.trajectory
+    tr = res.timed()
     return PlanSummary(success=res.success, status=res.status.value, message=res.message, robot=robot.name,
                        robot_sha256=robot.provenance["sha256"], waypoints=res.path.n, index=index.name,
                        index_unit=index.unit, index_min=res.index_min, index_mean=res.index_mean,

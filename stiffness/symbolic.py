@@ -34,6 +34,7 @@ import hashlib
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import casadi as ca
 import numpy as np
@@ -44,6 +45,7 @@ from dynamics.stewart import length_scale, nominal_pose, singularity_measure
 from stiffness.foot import FootConstants, foot_constants
 from stiffness.expressions import StiffnessExpressions, stiffness_expressions
 
+T = TypeVar("T")
 INPUT_NAMES = ("q", "p_tool", "R_tool")
 FUNCTION_OUTPUTS = {
     "stiffness": ("K", "K_stw", "L", "k_hy", "k_joint"),
@@ -107,7 +109,7 @@ class SymbolicModel:
         self._functions: dict[str, ca.Function] = {}
         self._lock = threading.RLock()
 
-    def _once(self, attr: str, build: Callable[[], object]) -> object:
+    def _once(self, attr: str, build: Callable[[], T]) -> T:
         """The attribute ``attr``, set to ``build()`` under the lock when it is still None."""
         with self._lock:
             if getattr(self, attr) is None:

@@ -61,7 +61,9 @@ def slow_ipopt() -> ca.Function:
 @pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_ipopt_swallows_a_signal_and_the_status_check_raises_it(sig, status):
     solver = slow_ipopt()
+    before = signal.getsignal(sig)
     with interrupt.handlers():
+        assert signal.getsignal(sig) is not before  # the handlers' own
         t0 = time.perf_counter()
         with signal_soon(sig):
             solver(x0=1, lbg=-0.1, ubg=0.1)  # returns: CasADi caught the handler's exception
@@ -72,7 +74,7 @@ def test_ipopt_swallows_a_signal_and_the_status_check_raises_it(sig, status):
             ipopt_outcome(stats, "the test NLP")
     assert e.value.signum == sig and e.value.exit_status == status
     assert took < 2.0  # stopped at the signal, not after the solve's ~7 s
-    assert signal.getsignal(sig) is not interrupt._handler  # restored
+    assert signal.getsignal(sig) is before  # restored
 
 
 def test_an_aborted_ipopt_is_a_solver_error_without_the_handlers():
@@ -257,7 +259,7 @@ def test_handlers_restore_the_previous_ones_and_keep_an_ignored_signal_ignored()
         before = signal.getsignal(signal.SIGINT)
         with interrupt.handlers():
             assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
-            assert signal.getsignal(signal.SIGINT) is interrupt._handler
+            assert signal.getsignal(signal.SIGINT) is not before  # the handlers' own
         assert signal.getsignal(signal.SIGINT) is before and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGTERM, old)

@@ -6,7 +6,7 @@ Commands are fractions of the rated valve current (u in [-1, 1]); gains are per 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -17,6 +17,9 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
     from dynamics.expr import ArrayOrExpr
+
+
+T = TypeVar("T", float, np.ndarray)  # a gain or a vector of gains
 
 
 def velocity_gain(cyl: HydraulicCylinder, valve: ServoValve, supply: Supply, load_force: ArrayOrExpr,
@@ -60,9 +63,9 @@ def kp_rule_of_thumb(damping: ArrayLike, omega_n: ArrayLike, k_qa: ArrayLike) ->
     return 2.0 * damping * omega_n / (3.0 * k_qa)
 
 
-def phase_lag_design(omega_n_min: float, k_qa: float) -> tuple[float, float]:
+def phase_lag_design(omega_n_min: float, k_qa: T) -> tuple[T, float]:
     """Seed 000 Eq. 14: C(s) = KP / (tau s + 1), tau = 2 / omega_n,min, KP = 1 / (K_qa 5 tau).
-    Returns (KP [1/m], tau [s])."""
+    Returns (KP [1/m], tau [s]); KP per leg for a vector of gains K_qa."""
     tau = 2.0 / omega_n_min
     return 1.0 / (k_qa * 5.0 * tau), tau
 

@@ -35,7 +35,7 @@ class RigidBody:
     @staticmethod
     def box(mass: float, size: ArrayLike, com: ArrayLike = (0.0, 0.0, 0.0)) -> RigidBody:
         """Solid box of edge lengths ``size`` (3,) [m] centred at ``com``."""
-        a, b, c = size
+        a, b, c = (float(v) for v in np.asarray(size, float).reshape(3))
         inertia = mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
         return RigidBody(mass, np.asarray(com, float), inertia)
 
@@ -52,6 +52,6 @@ class RigidBody:
 def combine(*bodies: RigidBody) -> RigidBody:
     """One rigid body equivalent to several bodies fixed together (e.g. platform + payload)."""
     m = sum(b.mass for b in bodies)
-    com = sum(b.mass * b.com for b in bodies) / m
-    inertia = sum(b.inertia_about(com) for b in bodies)
+    com = np.sum([b.mass * b.com for b in bodies], axis=0) / m
+    inertia = np.sum([b.inertia_about(com) for b in bodies], axis=0)
     return RigidBody(m, com, inertia)

@@ -36,7 +36,7 @@ from dynamics.mechanics.rigid_body import RigidBody
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from dynamics.expr import ArrayOrExpr, Expr
+    from dynamics.expr import Expr, VectorOrExpr
 
 GRAVITY = 9.80665  # m/s^2
 
@@ -65,7 +65,7 @@ class StewartModel:
 # ---------------------------------------------------------------------------------------------
 # Kinematics (casadi)
 # ---------------------------------------------------------------------------------------------
-def quat_to_matrix(q: ArrayOrExpr) -> Expr:
+def quat_to_matrix(q: VectorOrExpr) -> Expr:
     """Rotation matrix of a unit quaternion q = [w, x, y, z] (normalised here)."""
     q = q / ca.norm_2(q)
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -95,13 +95,13 @@ def matrix_to_quat(R: ArrayLike) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def quat_rate(q: ArrayOrExpr, w: ArrayOrExpr) -> Expr:
+def quat_rate(q: VectorOrExpr, w: VectorOrExpr) -> Expr:
     """dq/dt for the angular velocity w (3,) given in the base frame: qdot = 1/2 [0; w] (x) q."""
     qw, qv = q[0], q[1:4]
     return 0.5 * ca.vertcat(-ca.dot(w, qv), qw * w + ca.cross(w, qv))
 
 
-def leg_kinematics(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr) -> tuple[Expr, Expr, Expr, Expr]:
+def leg_kinematics(model: StewartModel, R: VectorOrExpr, p: VectorOrExpr) -> tuple[Expr, Expr, Expr, Expr]:
     """Leg lengths L (6,), unit vectors s (3, 6), upper-joint arms R b_i (3, 6) and the Jacobian
     J (6, 6) of ldot = J xdot (thesis Eq. 37-40, seed 001 Eq. A1, C1)."""
     A = ca.DM(model.a.T)
@@ -113,7 +113,7 @@ def leg_kinematics(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr) -> tuple
     return L, s, RB, J
 
 
-def leg_acceleration_bias(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: ArrayOrExpr) -> Expr:
+def leg_acceleration_bias(model: StewartModel, R: VectorOrExpr, p: VectorOrExpr, xdot: VectorOrExpr) -> Expr:
     """Jdot xdot (6,): the leg accelerations at zero platform acceleration (seed 001 Eq. A2b).
 
     For l = |r|, r = p + R b - a: ldd = s . rdd + (|rd|^2 - ld^2) / l with
@@ -132,7 +132,7 @@ def leg_acceleration_bias(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, x
 # ---------------------------------------------------------------------------------------------
 # Platform dynamics (casadi)
 # ---------------------------------------------------------------------------------------------
-def mass_matrix(body: RigidBody, R: ArrayOrExpr) -> Expr:
+def mass_matrix(body: RigidBody, R: VectorOrExpr) -> Expr:
     """6x6 mass matrix M(R) about the origin of X5, X4 axes (seed 001 Eq. 1, D1 in twist form)."""
     c = R @ ca.DM(body.com)
     C = ca.skew(c)
@@ -141,7 +141,7 @@ def mass_matrix(body: RigidBody, R: ArrayOrExpr) -> Expr:
     return ca.vertcat(ca.horzcat(m * ca.DM.eye(3), -m * C), ca.horzcat(m * C, Ic - m * (C @ C)))
 
 
-def bias_forces(body: RigidBody, R: ArrayOrExpr, w: ArrayOrExpr) -> Expr:
+def bias_forces(body: RigidBody, R: VectorOrExpr, w: VectorOrExpr) -> Expr:
     """Centrifugal and Coriolis wrench h(R, w) (6,) (seed 001 Eq. 1 V, D3 in twist form)."""
     c = R @ ca.DM(body.com)
     Ic = R @ ca.DM(body.inertia) @ R.T
@@ -149,21 +149,21 @@ def bias_forces(body: RigidBody, R: ArrayOrExpr, w: ArrayOrExpr) -> Expr:
     return ca.vertcat(body.mass * wwc, ca.cross(w, Ic @ w) + body.mass * ca.cross(c, wwc))
 
 
-def gravity_wrench(body: RigidBody, R: ArrayOrExpr, g: ArrayOrExpr) -> Expr:
+def gravity_wrench(body: RigidBody, R: VectorOrExpr, g: VectorOrExpr) -> Expr:
     """Gravity wrench [f; n about the X5 origin] (6,) for gravity g (3,) [m/s^2] in X4 axes."""
     c = R @ ca.DM(body.com)
     f = body.mass * g
     return ca.vertcat(f, ca.cross(c, f))
 
 
-def wrench_at_origin(R: ArrayOrExpr, point: ArrayLike, f: ArrayOrExpr, n: ArrayOrExpr) -> Expr:
+def wrench_at_origin(R: VectorOrExpr, point: ArrayLike, f: VectorOrExpr, n: VectorOrExpr) -> Expr:
     """A force f and moment n applied at ``point`` (3,) of X5, as a wrench about the X5 origin."""
     r = R @ ca.DM(np.asarray(point, float))
     return ca.vertcat(f, n + ca.cross(r, f))
 
 
-def forward_dynamics(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: ArrayOrExpr, F: ArrayOrExpr,
-                     g: ArrayOrExpr, w_ext: ArrayOrExpr) -> Expr:
+def forward_dynamics(model: StewartModel, R: VectorOrExpr, p: VectorOrExpr, xdot: VectorOrExpr, F: VectorOrExpr,
+                     g: VectorOrExpr, w_ext: VectorOrExpr) -> Expr:
     """Platform acceleration xddot (6,) from the leg forces F (6,) [N, + pushes the platform away
     from the base], gravity g (3,) in X4 and an external wrench w_ext (6,) about the X5 origin.
 
@@ -179,8 +179,9 @@ def forward_dynamics(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: 
     return ca.vertcat(vd, wd)
 
 
-def inverse_dynamics_legs(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: ArrayOrExpr, xddot: ArrayOrExpr,
-                          g: ArrayOrExpr, w_ext: ArrayOrExpr) -> Expr:
+def inverse_dynamics_legs(model: StewartModel, R: VectorOrExpr, p: VectorOrExpr, xdot: VectorOrExpr,
+                          xddot: VectorOrExpr,
+                          g: VectorOrExpr, w_ext: VectorOrExpr) -> Expr:
     """Leg forces F (6,) that produce xddot against gravity and w_ext (seed 001 Eq. 4, thesis
     Eq. 74): J^T F = M xddot + h - w_g - w_ext."""
     _, _, _, J = leg_kinematics(model, R, p)
@@ -189,8 +190,8 @@ def inverse_dynamics_legs(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, x
     return ca.solve(J.T, wr)
 
 
-def leg_space_terms(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: ArrayOrExpr,
-                    g: ArrayOrExpr) -> tuple[Expr, Expr, Expr]:
+def leg_space_terms(model: StewartModel, R: VectorOrExpr, p: VectorOrExpr, xdot: VectorOrExpr,
+                    g: VectorOrExpr) -> tuple[Expr, Expr, Expr]:
     """Seed 001 Eq. 5a-c: M* (6x6), V* (6,), G* (6,) of M* lddot + V* + G* = F."""
     _, _, _, J = leg_kinematics(model, R, p)
     body = model.body
@@ -202,11 +203,11 @@ def leg_space_terms(model: StewartModel, R: ArrayOrExpr, p: ArrayOrExpr, xdot: A
     return Ms, Vs, Gs
 
 
-def kinetic_energy(body: RigidBody, R: ArrayOrExpr, xdot: ArrayOrExpr) -> Expr:
+def kinetic_energy(body: RigidBody, R: VectorOrExpr, xdot: VectorOrExpr) -> Expr:
     """1/2 xdot^T M xdot [J]."""
     return 0.5 * ca.dot(xdot, mass_matrix(body, R) @ xdot)
 
 
-def potential_energy(body: RigidBody, R: ArrayOrExpr, p: ArrayOrExpr, g: ArrayOrExpr) -> Expr:
+def potential_energy(body: RigidBody, R: VectorOrExpr, p: VectorOrExpr, g: VectorOrExpr) -> Expr:
     """-m g . (p + R com) [J] (zero at the X4 origin)."""
     return -body.mass * ca.dot(g, p + R @ ca.DM(body.com))

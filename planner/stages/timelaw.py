@@ -91,7 +91,8 @@ def time_law(problem: PlanProblem, sm: SmoothResult, feed: float | None = None) 
     if s.approach and end is not None:
         retreat = point_to_point(Q[-1], np.asarray(end, float), vmax, amax, jmax, dt=s.dt)
     interrupt.check()
-    pad = tuple(max(0, len(m.t) - 1) if m is not None else 0 for m in (approach, retreat))
+    pad = (max(0, len(approach.t) - 1) if approach is not None else 0,
+           max(0, len(retreat.t) - 1) if retreat is not None else 0)
     ranges = stretches(problem)
     parts = time_stretches(sigma, Q, ranges, vmax, amax, jmax if s.jerk_limit else None, feed, s.dt, pad,
                            s.path_jerk_max(feed))

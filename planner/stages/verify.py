@@ -24,7 +24,7 @@ FK_TOLERANCE = 1e-9  # m: leg-length residual of the FK below which the tool pos
 def tool_poses(planner: Planner, problem: PlanProblem, timing: TimingResult) -> ToolPoseSamples:
     """Tool poses of every sample by forward kinematics (serial FK + Newton Stewart FK of the
     sampled legs, in time order: dynamics.hybrid.HybridKinematics.tool_poses)."""
-    P, R, res = planner.kin.tool_poses(timing.trajectory.q)
+    P, R, res = planner.kin.tool_poses(timing.timed().q)
     return ToolPoseSamples(positions=P, rotations=R, residual=res)
 
 
@@ -32,12 +32,13 @@ def verify(problem: PlanProblem, timing: TimingResult, tool: ToolPoseSamples) ->
     """Check the timed trajectory (positions, velocity, acceleration, jerk, the tool speed on the
     path against the feed). A forward-kinematics residual above 1 nm fails the check too."""
     limits = problem.robot.limits()
-    res = verify_trajectory(timing.trajectory, limits, feed=path_feed(problem),  # the requested feed
-                            tool_speed=tool_speed(tool, timing.trajectory))
-    worst = float(np.max(tool.residual)) if tool.n else 0.0
+    tr = timing.timed()
+    res = verify_trajectory(tr, limits, feed=path_feed(problem),  # the requested feed
+                            tool_speed=tool_speed(tool, tr))
+    residual = tool.residual if tool.residual is not None else np.zeros(tool.n)
+    worst = float(np.max(residual)) if tool.n else 0.0
     if not worst <= FK_TOLERANCE:  # NaN fails too
-        k = int(np.nanargmax(np.where(np.isnan(tool.residual), np.inf, tool.residual)))
-        tr = timing.trajectory
+        k = int(np.nanargmax(np.where(np.isnan(residual), np.inf, residual)))
         seg = int(tr.segment[k])
         kind = tr.segment_kinds[seg].value if seg < len(tr.segment_kinds) else "?"
         res = replace(res, success=False,

@@ -82,7 +82,7 @@ def concatenate(segments: Sequence[Segment], kinds: Sequence[SegmentKind] | None
     offsets = np.concatenate([[0.0], np.cumsum(durations)[:-1]])
     ranges = _kept_ranges(segments)
     rows = np.concatenate([[0], np.cumsum([b - a for a, b in ranges])])  # first output row of each segment
-    parts = {k: [] for k in ("t", "segment", "s", "sd", "sdd")}
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "segment", "s", "sd", "sdd")}
     for i, (seg, (a, b)) in enumerate(zip(segments, ranges)):
         parts["t"].append(offsets[i] + seg.t[a:b])
         parts["segment"].append(np.full(b - a, i, dtype=int))

@@ -117,3 +117,20 @@ class Trajectory:
         """(K,) bool: samples that belong to a segment of this kind."""
         kinds = np.array([k == kind for k in self.segment_kinds] + [False])
         return kinds[np.clip(self.segment, 0, len(self.segment_kinds))]
+
+
+def leg_move(home: np.ndarray, n_serial: int, joint_names: tuple[str, ...], t: np.ndarray, s: np.ndarray,
+             sd: np.ndarray, sdd: np.ndarray, direction: np.ndarray, dt: float) -> Trajectory:
+    """A trajectory from the joint vector ``home`` with the serial joints fixed and the six legs
+    moved by ``direction`` (6,) [m] times the scalar profile s(t) (with its rates sd, sdd) at the
+    sample times t [s] (one approach segment, no path parameter)."""
+    n, K = n_serial, len(t)
+    home = np.asarray(home, float)
+    d = np.asarray(direction, float)
+    q = np.hstack([np.tile(home[:n], (K, 1)), home[n:] + np.outer(s, d)])
+    qd = np.hstack([np.zeros((K, n)), np.outer(sd, d)])
+    qdd = np.hstack([np.zeros((K, n)), np.outer(sdd, d)])
+    nan = np.full(K, np.nan)
+    return Trajectory(dt=dt, duration=float(t[-1]), t=t, q=q, qd=qd, qdd=qdd, segment=np.zeros(K, int), s=nan,
+                      sd=nan, sdd=nan, segment_durations=np.array([t[-1]]), segment_kinds=(SegmentKind.APPROACH,),
+                      joint_names=tuple(joint_names))

@@ -39,15 +39,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import pickle
 from pathlib import Path
 from dataclasses import dataclass, field
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from dynamics.batch import Batched
-from dynamics.control.registry import UnknownControllerError, controller_names, make_controller
+from dynamics.control.registry import UnknownControllerError, controller_names, make_controller, uses_identified_model
 from dynamics.description import RobotDescription
 from dynamics.disturbances import MeasurementNoise, MillingForce, ToolLoad, tool_force_numeric
 from dynamics.errors import InputError, LimitViolation
@@ -62,6 +64,9 @@ from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Traj
 from planner.verify import VerificationResult, verify_trajectory
 from stiffness.foot import foot_constants
 from stiffness.expressions import stiffness_expressions
+
+if TYPE_CHECKING:
+    from dynamics.identification.leg_friction import FrictionIdentification, IdentifiedFriction
 
 DISTURBANCES = ("none", "milling")
 
@@ -414,6 +419,31 @@ def simulation_functions(robot: RobotDescription,
     return (compiled_plant_step(plant, ToolLoad(), settings.sim),)
 
 
+_IDENTIFIED: dict[tuple, FrictionIdentification] = {}  # per process: the same plant and pose identify once
+
+
+def leg_friction_identification(plant: StewartPlant, legs0: np.ndarray, g: np.ndarray) -> FrictionIdentification:
+    """The legs' seal friction identified by the thesis's chapter 4 network on a seeded simulated
+    experiment of ``plant`` at the legs ``legs0`` (6,) [m] under the gravity ``g`` (3,)
+    (dynamics.identification.leg_friction, seed 0); kept per process for the same plant and pose."""
+    from dynamics.identification.leg_friction import identify_leg_friction
+    legs0, g = np.asarray(legs0, float), np.asarray(g, float)
+    m = plant.model
+    key = (pickle.dumps((plant.cylinder, plant.valve, plant.supply, plant.length_min, plant.spool_dynamics,
+                         np.asarray(m.a), np.asarray(m.b), m.body, np.asarray(m.tool), legs0, g)),)
+    if key not in _IDENTIFIED:
+        if len(_IDENTIFIED) >= 4:
+            _IDENTIFIED.clear()
+        _IDENTIFIED[key] = identify_leg_friction(plant, legs0, g, seed=0)
+    return _IDENTIFIED[key]
+
+
+def identified_friction(plant: StewartPlant, legs0: np.ndarray, g: np.ndarray) -> IdentifiedFriction:
+    """The ``+nn`` controllers' unknown-dynamics term (``leg_friction_identification``)."""
+    from dynamics.identification.leg_friction import IdentifiedFriction
+    return IdentifiedFriction.of(leg_friction_identification(plant, legs0, g))
+
+
 def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
                         settings: ValidationSettings = ValidationSettings(),
                         progress: Callable[[int, int], None] | None = None,
@@ -453,8 +483,9 @@ def validate_trajectory(robot: RobotDescription, trajectory: Trajectory,
     load = settings.load(window)
     ref, R4, p4 = hybrid_reference(robot, plant.model, trajectory)
     ctx = plant.context(settings.sim.period)
+    unknown = identified_friction(plant, ref.l[0], ref.g[0]) if uses_identified_model(settings.controller) else None
     ctrl = make_controller(settings.controller, ctx, ref.packed()[:, 0], load_model=load,
-                           ff_source=settings.ff_source, ff_gain=settings.ff_gain)
+                           ff_source=settings.ff_source, ff_gain=settings.ff_gain, unknown_force=unknown)
     res = simulate(plant, ctrl, ref, load=load, noise=settings.noise, settings=settings.sim, progress=progress)
     K = len(res.t)
     idx = np.minimum(np.arange(1, K + 1), ref.n - 1)  # reference sample at the end of each period

@@ -27,7 +27,10 @@ def register(app: typer.Typer) -> None:
         robot: str = typer.Option("iwr", "--robot", help="Robot description: built-in name or TOML file."),
         controller: str = typer.Option("phase-lag", "--controller",
                                        help="Leg controller: p, phase-lag, acc-fb, decoupled, model-based, pd; "
-                                            "append '+ff' for the tool-force feedforward (e.g. phase-lag+ff)."),
+                                            "append '+ff' for the tool-force feedforward (e.g. phase-lag+ff); "
+                                            "p, phase-lag and acc-fb take '+nn' (before '+ff') for the seal "
+                                            "friction identified by the thesis's ch. 4 network in the load "
+                                            "feedforward (e.g. phase-lag+nn, phase-lag+nn+ff)."),
         disturbance: str = typer.Option("none", "--disturbance",
                                         help="Tool load: milling (publication I's cutter, 51 Hz) or none."),
         integrator: str = typer.Option("trapezoid", "--integrator",

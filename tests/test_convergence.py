@@ -17,7 +17,7 @@ from dynamics.hydraulics.supply import cavitation
 from dynamics.mechanics.rigid_body import RigidBody
 from dynamics.oscillation import sustained_oscillation
 from dynamics.simulate import SimSettings, spool_transition, trapezoid_period, trapezoid_period_frozen
-from dynamics.trajectory import SegmentKind, Trajectory
+from dynamics.trajectory import leg_move as home_leg_move
 from planner.validate import ValidationSettings, validate_trajectory
 
 T = 0.002
@@ -37,16 +37,8 @@ def leg_move(robot, K=400, dl=0.01, dur=0.6, payload_kg=0.0):
     s = np.clip(t / dur, 0, 1)
     sh, shd = s ** 3 * (10 - 15 * s + 6 * s ** 2), 30 * s ** 2 * (1 - s) ** 2 / dur
     shdd = 60 * s * (1 - s) * (1 - 2 * s) / dur ** 2
-    d = np.array([1.0, -0.5, 0.8, -1.0, 0.3, 0.6]) * dl
-    n = robot.n_serial
-    home = np.asarray(robot.home, float)
-    q = np.hstack([np.tile(home[:n], (K, 1)), home[n:] + np.outer(sh, d)])
-    qd = np.hstack([np.zeros((K, n)), np.outer(shd, d)])
-    qdd = np.hstack([np.zeros((K, n)), np.outer(shdd, d)])
-    nan = np.full(K, np.nan)
-    return Trajectory(dt=T, duration=float(t[-1]), t=t, q=q, qd=qd, qdd=qdd, segment=np.zeros(K, int), s=nan,
-                      sd=nan, sdd=nan, segment_durations=np.array([t[-1]]), segment_kinds=(SegmentKind.APPROACH,),
-                      joint_names=tuple(robot.full_joint_names))
+    return home_leg_move(robot.home, robot.n_serial, robot.full_joint_names, t, sh, shd, shdd,
+                    np.array([1.0, -0.5, 0.8, -1.0, 0.3, 0.6]) * dl, T)
 
 
 @pytest.fixture(scope="module")

@@ -199,7 +199,9 @@ def test_plan_dry_run_writes_nothing(work):
 
 
 # ------------------------------------------------------------------- plan --validate, simulate
-VALIDATE_ROWS = [(c, d) for c in controller_names() for d in ("none", "milling")]
+# the +nn controllers each run an identification experiment first (about 10 s): one row of them
+# (test_simulate_identified_feedforward), the registry's own tests cover the names
+VALIDATE_ROWS = [(c, d) for c in controller_names() if "+nn" not in c for d in ("none", "milling")]
 
 
 def _expect_verdict(r, report: dict) -> None:
@@ -284,6 +286,15 @@ def test_simulate_text_robot_controller(path_only):
     r = run("simulate", path_only, "--robot", "iwr", "--controller", "p")
     assert r.exit_code in (0, 3) and ("PASSED" in r.output) == (r.exit_code == 0), r.output
     assert "controller p" in r.output
+
+
+def test_simulate_identified_feedforward(path_only):
+    """--controller phase-lag+nn: the seal friction identified on the plant (thesis ch. 4) in the
+    load feedforward; the report names the controller."""
+    r = run("simulate", path_only, "--controller", "phase-lag+nn", "--json")
+    obj = json.loads(r.output.strip().splitlines()[-1])
+    _expect_verdict(r, obj)
+    assert obj["controller"] == "phase-lag+nn" and obj["max_leg_error_m"] > 0
 
 
 def test_simulate_user_mistake(work, path_only):

@@ -134,3 +134,57 @@ def test_capaman_slider_forces_carry_the_load():
     m = motion(cp, lambda t: np.full((len(np.atleast_1d(t)), 3), np.pi / 2), np.array([0.0]))
     N = slider_normal_forces(cp, m)
     np.testing.assert_allclose(N, (50.0 + cp.platform_mass * G) / 3, rtol=1e-12)
+
+
+# ---------------------------------------------- the identified friction as the IWR feedforward's term
+def test_network_expr_is_the_numpy_network_and_clips_to_the_domain():
+    """dynamics.identification.leg_friction.network_expr (CasADi, inside the controller) gives the
+    numpy network's outputs (network.forward, a second implementation) and clips its input."""
+    import casadi as ca
+
+    from dynamics.identification.leg_friction import IdentifiedFriction, network_expr
+    shape = NetworkShape(1, 10, 1)
+    net = Network(shape, initial_weights(shape, 3), np.array([0.02]))
+    v = np.linspace(-0.05, 0.05, 13)
+    got = np.asarray(ca.evalf(network_expr(net, ca.DM(v)))).ravel()
+    np.testing.assert_allclose(got, net(v[:, None])[:, 0], rtol=1e-12, atol=1e-12)
+    term = IdentifiedFriction(net, 0.03)
+    clipped = np.asarray(ca.evalf(term(ca.DM(v)))).ravel()
+    np.testing.assert_allclose(clipped, net(np.clip(v, -0.03, 0.03)[:, None])[:, 0], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="1-input"):
+        network_expr(Network(SHAPE, initial_weights(SHAPE, 0), np.ones(3)), ca.DM(v))
+
+
+def test_nn_controllers_add_the_term_to_the_load_feedforward():
+    """``phase-lag+nn``: the load feedforward F_d is the plain controller's plus the term at the
+    desired leg speeds, nothing else changes; the names are registered, a ``+nn`` without a term
+    or on a controller without the load feedforward is refused."""
+    import casadi as ca
+
+    from dynamics.control.base import reference_view
+    from dynamics.control.registry import UnknownControllerError, controller_names, make_controller
+    from dynamics.description import load_robot
+    from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics
+    from dynamics.identification.leg_friction import IdentifiedFriction
+    from service.reproductions.identification import short_leg_path
+    robot = load_robot("iwr")
+    plant = iwr_plant(robot, load_platform_dynamics(robot.origin))
+    ref, _, _ = hybrid_reference(robot, plant.model, short_leg_path(robot))
+    ctx = plant.context(0.002)
+    r0 = ref.packed()[:, 250]  # legs moving (t = 0.5 s)
+    shape = NetworkShape(1, 10, 1)
+    term = IdentifiedFriction(Network(shape, initial_weights(shape, 1), np.array([0.02])), 0.04)
+    plain = make_controller("phase-lag", ctx, ref.packed()[:, 0])
+    nn = make_controller("phase-lag+nn", ctx, ref.packed()[:, 0], unknown_force=term)
+    assert nn.name == "phase-lag+nn" and {"phase-lag+nn", "acc-fb+nn+ff"} <= set(controller_names())
+    r = reference_view(ca.DM(r0))
+    diff = np.asarray(ca.evalf(nn.load_force(ctx, r) - plain.load_force(ctx, r))).ravel()
+    ld = np.asarray(ref.ld[250])
+    assert np.max(np.abs(ld)) > 1e-3
+    np.testing.assert_allclose(diff, term.network(ld[:, None])[:, 0], rtol=1e-9, atol=1e-9)
+    assert np.array_equal(nn.kp_out, plain.kp_out) and nn.tau == plain.tau
+    assert make_controller("phase-lag+nn+ff", ctx, ref.packed()[:, 0], unknown_force=term).name == "phase-lag+nn+ff"
+    with pytest.raises(ValueError, match="unknown-dynamics term"):
+        make_controller("phase-lag+nn", ctx, ref.packed()[:, 0])
+    with pytest.raises(UnknownControllerError):
+        make_controller("model-based+nn", ctx, ref.packed()[:, 0], unknown_force=term)

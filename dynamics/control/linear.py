@@ -34,7 +34,9 @@ The second term supplies the compressibility flow the inertial and gravity load 
 model-based controller's Eq. 24 is left to the loop: the smoothed law is steep at the slow,
 reversing leg speeds of a cut (tanh width, Stribeck branch), and fed forward it excited the
 legs' stick-slip (a 10 mm leg move: the tool error then moved 4 % with the integration step
-instead of < 0.1 %, tests/test_convergence.py).
+instead of < 0.1 %, tests/test_convergence.py). ``unknown_force`` (the ``+nn`` controllers) adds
+a model of it to F_d instead: the network identified on the plant by the thesis's chapter 4
+method (dynamics.identification.leg_friction; what it changes: docs/validation.md).
 No lead of the velocity term for the spool lag and the hold (l'_d + d l''_d, d = T/2 +
 2 zeta_v / omega_v = 3.2 ms): it cut the lag of the example's path end by 3 um, but the leg
 move of tests/test_convergence.py then had its largest tool error in the stick-slip ripple,
@@ -42,6 +44,7 @@ which moved 5 % with the integration step.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -109,12 +112,17 @@ class LinearLegController(Controller):
     kp_out/kp_in (6,) [1/m]; tau [s] (0 = plain P); kff_out/kff_in (6,) [s/m] velocity
     feedforward gains (1 / K_qa); ka [s^2/m] acceleration feedback gain: (6,) per leg or (6, 6)
     a leg-space matrix (the modal feedback Phi diag(K_a,i) Phi^-1 of ``phase_lag_controller``).
+    ``unknown_force``: with ``load_ff``, a model of the leg forces the rigid-body F_d leaves out,
+    called on the desired leg speeds l'_d (6,) [m/s], returning (6,) [N] added to F_d (the
+    identified seal friction of dynamics.identification.leg_friction); None: left to the loop.
     """
 
     def __init__(self, name: str, kp_out: ArrayLike, kp_in: ArrayLike, tau: float, kff_out: ArrayLike,
-                 kff_in: ArrayLike, ka: ArrayLike | None = None, load_ff: bool = False):
+                 kff_in: ArrayLike, ka: ArrayLike | None = None, load_ff: bool = False,
+                 unknown_force: Callable[[Expr], Expr] | None = None):
         self.name = name
         self.load_ff = bool(load_ff)
+        self.unknown_force = unknown_force
         self.kp_out = np.broadcast_to(np.asarray(kp_out, float), (6,)).copy()
         self.kp_in = np.broadcast_to(np.asarray(kp_in, float), (6,)).copy()
         self.tau = float(tau)
@@ -136,11 +144,11 @@ class LinearLegController(Controller):
             z.append(np.asarray(ca.evalf(self.load_force(ctx, reference_view(ca.DM(np.asarray(ref0, float)))))).ravel())
         return np.concatenate(z)
 
-    @staticmethod
-    def load_force(ctx: ControlContext, r: _View) -> Expr:
-        """F_d (6,) [N]: the leg forces of the reference motion without tool load and without the
-        seal friction (module doc)."""
-        return inverse_dynamics_legs(ctx.model, r.R, r.p, r.xd, r.xdd, r.g, ca.DM.zeros(6))
+    def load_force(self, ctx: ControlContext, r: _View) -> Expr:
+        """F_d (6,) [N]: the leg forces of the reference motion without tool load (seed 001 Eq. 4,
+        24), without the seal friction or with its model ``unknown_force`` (module doc)."""
+        F = inverse_dynamics_legs(ctx.model, r.R, r.p, r.xd, r.xdd, r.g, ca.DM.zeros(6))
+        return F if self.unknown_force is None else F + self.unknown_force(r.ld)
 
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)

@@ -2,18 +2,28 @@
 
 A name may end in ``+ff``: the base controller plus the feedforward rejection of the tool load
 through the inverse dynamics (dynamics.control.force_rejection), e.g. ``phase-lag+ff``.
+``+nn`` (before ``+ff`` when both: ``phase-lag+nn+ff``; for the linear leg controllers ``p``,
+``phase-lag``, ``acc-fb``): the load feedforward's unknown-dynamics term, the legs' seal friction,
+by a network identified on the plant (thesis ch. 4, dynamics.identification.leg_friction; the
+caller identifies it and passes ``unknown_force``, planner.validate does so for ``+nn``).
 """
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dynamics.control.base import ControlContext, Controller
 from dynamics.control.decoupled import decoupled_controller
 from dynamics.control.force_rejection import ForceRejection
-from dynamics.control.linear import p_controller, phase_lag_controller
+from dynamics.control.linear import LinearLegController, p_controller, phase_lag_controller
 from dynamics.control.model_based import model_based_controller, pd_controller
 from dynamics.disturbances import ToolLoad
 from dynamics.errors import InputError
+
+if TYPE_CHECKING:
+    from dynamics.expr import Expr
 
 CONTROLLERS = {
     "p": "P + velocity feedforward, KP by the rule of thumb 2 delta omega / (3 K_qa) (seed 000)",
@@ -25,8 +35,17 @@ CONTROLLERS = {
 }
 
 
+NN_BASES = ("p", "phase-lag", "acc-fb")  # the controllers with the load feedforward F_d (control.linear)
+
+
 def controller_names() -> list[str]:
-    return list(CONTROLLERS) + [f"{n}+ff" for n in CONTROLLERS]
+    return (list(CONTROLLERS) + [f"{n}+ff" for n in CONTROLLERS] + [f"{n}+nn" for n in NN_BASES]
+            + [f"{n}+nn+ff" for n in NN_BASES])
+
+
+def uses_identified_model(name: str) -> bool:
+    """Whether the controller ``name`` needs the identified unknown-dynamics term (``+nn``)."""
+    return "+nn" in name
 
 
 class UnknownControllerError(InputError):
@@ -34,14 +53,19 @@ class UnknownControllerError(InputError):
 
 
 def make_controller(name: str, ctx: ControlContext, ref0: np.ndarray, load_model: ToolLoad | None = None,
-                    ff_source: str = "model", ff_gain: float = 1.0) -> Controller:
+                    ff_source: str = "model", ff_gain: float = 1.0,
+                    unknown_force: Callable[[Expr], Expr] | None = None) -> Controller:
     """Build the controller ``name`` for the plant context and the first reference sample
     (gain rules use the start pose). ``+ff`` adds the tool-load feedforward with the controller's
-    load model ``load_model`` (``ff_source`` "model" or "measured", ``ff_gain`` its scale)."""
-    base, _, suffix = name.partition("+")
-    if base not in CONTROLLERS or suffix not in ("", "ff"):
+    load model ``load_model`` (``ff_source`` "model" or "measured", ``ff_gain`` its scale);
+    ``+nn`` the unknown-dynamics term ``unknown_force`` (leg speeds (6,) -> leg forces (6,) [N])
+    to the load feedforward (module doc)."""
+    if name not in controller_names():
         raise UnknownControllerError(f"--controller: {name!r} is not a controller; allowed: "
                                      f"{', '.join(controller_names())}", source="--controller")
+    base, _, suffix = name.partition("+")
+    if uses_identified_model(name) and unknown_force is None:
+        raise ValueError(f"controller {name!r} needs the identified unknown-dynamics term (unknown_force)")
     if base == "p":
         c = p_controller(ctx, ref0)
     elif base == "phase-lag":
@@ -54,7 +78,10 @@ def make_controller(name: str, ctx: ControlContext, ref0: np.ndarray, load_model
         c = model_based_controller(ctx, ref0)
     else:
         c = pd_controller()
-    if suffix == "ff":
+    if uses_identified_model(name) and isinstance(c, LinearLegController):
+        c.unknown_force = unknown_force
+        c.name = f"{c.name}+nn"
+    if suffix.endswith("ff"):
         if ff_source == "model" and (load_model is None or load_model.is_zero):
             ff_source = "measured"
         c = ForceRejection(c, load_model, source=ff_source, gain=ff_gain)

@@ -4,6 +4,7 @@ Levenberg-Marquardt method (dynamics.identification), and the thesis's finding (
 the identified model is accurate only inside the training domain."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -185,4 +186,122 @@ CASES = (
          "RMS against the true torques, the motion twice as fast over the training motion", "x",
          "printed in the seed", "the thesis: accuracy 'started to degenerate' outside the training range "
          "(read as at least 3x: ASSUMPTION)", Tolerance("at_least", 0.0), _capaman_outside),
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# The identified model as the IWR feedforward's unknown-dynamics term (issue 20 item 3, last part)
+# ----------------------------------------------------------------------------------------------
+SHORT_PATH_S, SHORT_PATH_AMPLITUDE_M = 2.0, 0.002  # ASSUMPTION: the short leg path of the case
+FEEDFORWARD_GAIN_BOUND = 0.75  # ASSUMPTION: "worth having" read as a max tool error at least 25 % smaller
+SHORT_PATH_SHAPE = (1.0, -0.6, 0.8, -1.0, 0.4, 0.7)  # the six legs' share of the amplitude
+
+
+def short_leg_path(robot: Any, period: float = 0.002) -> Any:
+    """A short path from the robot's home (serial joints fixed): each leg moves out and back by
+    SHORT_PATH_AMPLITUDE_M x SHORT_PATH_SHAPE along s = (1 - cos(w t))^2 / 4, w = 2 pi / D, over
+    D = SHORT_PATH_S (peak leg speed 4 mm/s, the planned example's path legs' order, reversing at
+    D/2; speed, acceleration and jerk zero at both ends, the jerk below w^3 A 1.6 = 0.1 m/s^3),
+    then holds 0.4 s.
+    A dynamics.trajectory.Trajectory sampled at ``period``."""
+    from dynamics.trajectory import leg_move
+    t = np.arange(0.0, SHORT_PATH_S + 0.4, period)
+    w = 2 * np.pi / SHORT_PATH_S
+    on = t <= SHORT_PATH_S
+    c, si = np.cos(w * t), np.sin(w * t)
+    s = np.where(on, 0.25 * (1 - c) ** 2, 0.0)
+    sd = np.where(on, 0.5 * w * (1 - c) * si, 0.0)
+    sdd = np.where(on, 0.5 * w * w * (si * si + (1 - c) * c), 0.0)
+    return leg_move(robot.home, robot.n_serial, robot.full_joint_names, t, s, sd, sdd,
+                    SHORT_PATH_AMPLITUDE_M * np.asarray(SHORT_PATH_SHAPE), period)
+
+
+@dataclass(frozen=True)
+class FeedforwardComparison:
+    """The short path validated under ``phase-lag`` and ``phase-lag+nn`` (the identified seal
+    friction in the load feedforward), and the identification itself (dynamics.identification.
+    leg_friction)."""
+
+    without: Any  # planner.validate.ValidationReport
+    with_nn: Any
+    identification: Any  # dynamics.identification.leg_friction.FrictionIdentification
+
+
+@lru_cache(maxsize=1)
+def feedforward_comparison() -> FeedforwardComparison:
+    from dynamics.description import load_robot
+    from dynamics.hybrid_plant import hybrid_reference, iwr_plant, load_platform_dynamics
+    from planner.validate import ValidationSettings, leg_friction_identification, validate_trajectory
+    robot = load_robot("iwr")
+    tr = short_leg_path(robot)
+    plant = iwr_plant(robot, load_platform_dynamics(robot.origin))
+    ref, _, _ = hybrid_reference(robot, plant.model, tr)
+    ident = leg_friction_identification(plant, ref.l[0], ref.g[0])  # what validate_trajectory uses for +nn
+    a = validate_trajectory(robot, tr, ValidationSettings(controller="phase-lag"))
+    b = validate_trajectory(robot, tr, ValidationSettings(controller="phase-lag+nn"))
+    return FeedforwardComparison(a, b, ident)
+
+
+def feedforward_plot(c: FeedforwardComparison) -> bytes:
+    """The identified friction against the plant's law (left) and the leg tracking error of the
+    short path's leg 1 without and with it in the feedforward (right)."""
+    import casadi as ca
+
+    from dynamics.hydraulics import friction_force
+    fig, (ax1, ax2) = figure(1, 2, figsize=(11, 4))
+    i = c.identification
+    dom = i.domain_m_s
+    v = np.linspace(-2 * dom, 2 * dom, 401)
+    from dynamics.description import load_robot
+    from dynamics.hybrid_plant import iwr_plant, load_platform_dynamics
+    robot = load_robot("iwr")
+    cyl = iwr_plant(robot, load_platform_dynamics(robot.origin)).cylinder
+    ax1.plot(i.data.v.ravel() * 1e3, (i.data.hydraulic - i.data.rigid).ravel(), ".", ms=2, color="0.6",
+             label="experiment: A1 p1 - A2 p2 - F_rigid")
+    ax1.plot(v * 1e3, np.asarray(friction_force(cyl.friction, ca.DM(v))).ravel(), "-", color="0.2", lw=1,
+             label="plant's friction law")
+    ax1.plot(v * 1e3, i.network(v[:, None])[:, 0], "--", label="identified network")
+    ax1.axvspan(-dom * 1e3, dom * 1e3, color="0.93")
+    _label(ax1, "leg speed [mm/s]", "seal friction [N]", "Identified leg friction (training domain shaded)")
+    for rep, name in ((c.without, "phase-lag"), (c.with_nn, "phase-lag+nn")):
+        ax2.plot(rep.sim.t, rep.sim.leg_error[:, 0] * 1e6, lw=0.8, label=name)
+    _label(ax2, "time [s]", "leg 1 tracking error [um]", "Short leg path: leg 1 error without / with the term")
+    return png(fig)
+
+
+def _feedforward(plot: bool) -> Outcome:
+    c = feedforward_comparison()
+    a, b, i = c.without, c.with_nn, c.identification
+    static = 300.0  # N, the IWR's static seal friction (dynamics/robots/iwr_dynamics.toml)
+    details = (
+        Detail("max tool error without / with the identified term [um]", "-",
+               f"{a.max_tool_error_m * 1e6:.3g} / {b.max_tool_error_m * 1e6:.3g}", None),
+        Detail("max leg error without / with the identified term [um]", "-",
+               f"{a.max_leg_error_m * 1e6:.3g} / {b.max_leg_error_m * 1e6:.3g}", None),
+        Detail("both validations pass", "passed", f"{a.passed} / {b.passed}", bool(a.passed and b.passed)),
+        Detail("experiment: A1 p1 - A2 p2 - F_rigid against the plant's friction law F_fr(l'), largest "
+               "difference [N] (the data the network sees hold seed 001 Eq. 9c, 4)", "< 1e-6",
+               f"{np.max(np.abs(i.data.hydraulic - i.data.rigid - i.data.true_friction)):.3g}",
+               bool(np.max(np.abs(i.data.hydraulic - i.data.rigid - i.data.true_friction)) < 1e-6)),
+        Detail("RMS of the identified friction against the plant's law inside the training domain "
+               f"(|v| <= {i.domain_m_s * 1e3:.3g} mm/s) [N]", f"< 1 % of the static friction ({static:g} N)",
+               f"{i.rms_true_inside:.3g}", bool(i.rms_true_inside < 0.01 * static)),
+        Detail("the same outside the domain (|v| up to 3x the domain) over inside [x]",
+               f">= {OUTSIDE_FACTOR:g} (thesis sec. 4.4)", f"{i.rms_true_outside / i.rms_true_inside:.3g}",
+               bool(i.rms_true_outside >= OUTSIDE_FACTOR * i.rms_true_inside)),
+        Detail("training: whole-system RMS force error with / without the network [N]", "-",
+               f"{i.rms_model:.3g} / {i.rms_rigid:.3g} after {i.training.nit} iterations", None),
+    )
+    return Outcome(b.max_tool_error_m / a.max_tool_error_m, FEEDFORWARD_GAIN_BOUND, details,
+                   feedforward_plot(c) if plot else None,
+                   note="the excitation, its speed band and the short path are ASSUMPTION values "
+                        "(dynamics/identification/leg_friction.py, service/reproductions/identification.py)")
+
+
+CASES = CASES + (
+    Case("identification-iwr-feedforward", "identification (thesis ch. 4, Eq. 81-92, as the IWR load feedforward's "
+         "unknown-dynamics term)", "max tool error of a short slow leg path, phase-lag+nn (the identified seal "
+         "friction fed forward) over phase-lag (the friction left to the loop)", "x", "independent model",
+         "the same closed-loop simulation without the identified term (ratio 1: no change); the bound 0.75, "
+         "at least 25 % smaller, is ASSUMPTION", Tolerance("at_most", 0.0), _feedforward, figure="cf. Fig. 49"),
 )

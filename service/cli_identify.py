@@ -1,13 +1,15 @@
 """``stiffplan identify CASE [--json] [--plots DIR]``: the thesis's chapter 4 identification case
 studies (sec. 4.3.3 A ``sine``, B ``second-order``, C ``capaman``): a BP network for the unknown part trained on
-the whole system's data by the modified Levenberg-Marquardt method (dynamics.identification)."""
+the whole system's data by the modified Levenberg-Marquardt method (dynamics.identification); and
+``iwr-friction``, the IWR legs' seal friction identified the same way and used as the load
+feedforward's unknown-dynamics term (the ``+nn`` controllers) on a short leg path."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import typer
 
-CASES = ("sine", "second-order", "capaman")
+CASES = ("sine", "second-order", "capaman", "iwr-friction")
 
 
 def register(app: typer.Typer) -> None:
@@ -18,7 +20,8 @@ def register(app: typer.Typer) -> None:
     @app.command("identify", cls=JsonCommand)
     def identify(
         case: str = typer.Argument(..., metavar="CASE", help="The case study: sine (thesis sec. 4.3.3 A), "
-                                                              "second-order (B) or capaman (C)."),
+                                                              "second-order (B), capaman (C) or iwr-friction (the "
+                                                              "IWR legs' friction, fed forward by phase-lag+nn)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON object: the training and the validation."),
         plots: Path = typer.Option(None, "--plots", metavar="DIR", help="Write the training and validation plot "
                                                                          "DIR/<case>.png."),
@@ -43,6 +46,18 @@ def identify_report(case: str) -> tuple[dict, bytes]:
                "rms_outside_domain": a.rms_outside, "outside_domain": [float(a.t_outside[0]), float(a.t_outside[-1])]}
         png = idn.sine_plot(a)
         seed, restarts = a.seed, a.restart_rms
+    elif case == "iwr-friction":
+        f = idn.feedforward_comparison()
+        i = f.identification
+        r = i.training
+        obj = {"domain_m_s": i.domain_m_s, "samples": int(i.data.v.size), "rms_model_n": i.rms_model,
+               "rms_without_friction_n": i.rms_rigid, "rms_true_inside_n": i.rms_true_inside,
+               "rms_true_outside_n": i.rms_true_outside,
+               "short_path": {name: {"controller": rep.controller, "passed": bool(rep.passed),
+                                     "max_leg_error_m": rep.max_leg_error_m, "max_tool_error_m": rep.max_tool_error_m}
+                              for name, rep in (("without", f.without), ("with", f.with_nn))}}
+        png = idn.feedforward_plot(f)
+        seed, restarts = i.seed, i.restart_rms
     elif case == "capaman":
         c = idn.capaman()
         r = c.training
@@ -86,9 +101,12 @@ def _go(case: str, as_json: bool, plots: Path | None) -> None:
                    f"{rms[0]:.3g} -> {rms[-1]:.3g}"))
     for k, v in obj.items():
         if k.startswith(("rms_validation", "rms_outside", "c_estimate", "k_estimate", "rms_train", "rms_model",
-                         "rms_without", "rms_true", "rms_noise")):
+                         "rms_without", "rms_true", "rms_noise", "domain")):
             out.print(Text(f"  {k}: {v:.6g}"))
     for v in obj.get("validation", []):
         out.print(Text(f"  validation {v['excitation']}: RMS {v['rms_n']:.3g} N"))
+    for sp in obj.get("short_path", {}).values():
+        out.print(Text(f"  short leg path, {sp['controller']}: max leg error {sp['max_leg_error_m'] * 1e6:.3g} um, "
+                       f"max tool error {sp['max_tool_error_m'] * 1e6:.3g} um"))
     for p in written:
         out.print(Text(f"  wrote {p}"))

@@ -474,7 +474,7 @@ def test_validate_suite(tmp_path, name, args):
 
 
 @pytest.mark.parametrize("case,flags", [("sine", ["--json"]), ("second-order", ["--plots", "plots"]),
-                                        ("capaman", ["--json"])])
+                                        ("capaman", ["--json"]), ("iwr-friction", ["--json"])])
 def test_identify(tmp_path, case, flags):
     r = run("identify", case, *[str(tmp_path / f) if f == "plots" else f for f in flags])
     assert r.exit_code == 0, r.output
@@ -483,6 +483,11 @@ def test_identify(tmp_path, case, flags):
         assert d["case"] == case and d["written"] == []
         if case == "sine":
             assert d["rms_validation"] < 0.01
+        elif case == "iwr-friction":  # the identified friction fed forward (phase-lag+nn) on a short leg path
+            assert d["rms_true_inside_n"] < 0.01 * d["rms_without_friction_n"]
+            sp = d["short_path"]
+            assert sp["with"]["controller"] == "phase-lag+nn" and sp["without"]["controller"] == "phase-lag"
+            assert sp["with"]["max_tool_error_m"] < sp["without"]["max_tool_error_m"]
         else:
             assert d["rms_model_n_m"] < 0.5 * d["rms_without_friction_n_m"]
     else:

@@ -4,15 +4,15 @@ controllers leaves out (dynamics.control.linear, ``load_ff``: F_d = M* l''_d + V
 friction).
 
 Simulated experiment (the "measured" data): the closed loop (the plant with the ``phase-lag``
-controller, dynamics.simulate) at the robot's home pose, each leg driven by a seeded sum of
-``N_SINES`` sines (random frequencies in ``FREQ_HZ``, phases, and amplitudes scaled so that the
-leg's peak speed is ``V_MAX_M_S``). At ``SAMPLES`` evenly spaced control samples the "sensors"
-give the leg speeds l', the chamber pressures p1, p2 and the platform's pose, twist and
-acceleration (the acceleration of the plant's own equations at the sampled state, as an
-accelerometer would). The whole system's output is the hydraulic leg force A1 p1 - A2 p2 (seed 001
-Eq. 9c); its known part is the rigid-body leg force F_rigid = J^-T (M x'' + h - w_g) (seed 001
-Eq. 4 on the controller's platform model); the unknown part y = NN(l') (one input, 10 tanh
-neurons, one output, shared by the six identical legs), so
+controller, dynamics.simulate) at a given pose (planner.validate: the trajectory's first), each
+leg driven by a seeded sum of ``N_SINES`` sines (random frequencies in ``FREQ_HZ``, phases, and
+amplitudes scaled so that the leg's peak reference speed is ``V_MAX_M_S``). At ``SAMPLES`` evenly
+spaced control samples the "sensors" give the leg speeds l', the chamber pressures p1, p2 and the
+platform's pose, twist and acceleration (the acceleration of the plant's own equations at the
+sampled state, as an accelerometer would). The whole system's output is the hydraulic leg force A1
+p1 - A2 p2 (seed 001 Eq. 9c); its known part is the rigid-body leg force F_rigid = J^-T (M x'' + h
+- w_g) (seed 001 Eq. 4 on the controller's platform model); the unknown part y = NN(l') (one
+input, 10 tanh neurons, one output, shared by the six identical legs), so
     A1 p1 - A2 p2 = F_rigid + NN(l')                        (seed 001 Eq. 9c, 4 with F_fr = NN)
 and the network is trained by the modified Levenberg-Marquardt method of thesis Eq. 88-92
 (dynamics.identification.lm.train_indirect, dF/dNN = 1), exactly as the thesis's case B.
@@ -113,7 +113,8 @@ class FrictionIdentification:
     """The identified friction: the training (best of the seeded restarts), its data, the
     training domain (largest |l'| of the samples) [m/s], the RMS of the whole system's force
     error [N] after training and without the network (the known part alone), the RMS against the
-    plant's true friction inside the domain and on |v| in (domain, 3 domain] outside it [N]."""
+    plant's true friction inside the domain and on |v| in (domain, 3 domain] outside it [N]; the
+    initial-weight seed of the best restart."""
 
     training: TrainingResult
     data: FrictionData
@@ -123,6 +124,7 @@ class FrictionIdentification:
     rms_true_inside: float
     rms_true_outside: float
     restart_rms: tuple[float, ...]
+    seed: int
 
     @property
     def network(self) -> Network:
@@ -147,7 +149,8 @@ def identify_leg_friction(plant: StewartPlant, legs0: np.ndarray, g: np.ndarray,
     runs = [train_indirect(NetworkShape(1, NEURONS, 1), x, target, known, jac, seed=seed + i,
                            settings=LMSettings(max_iter=ITERATIONS), x_scale=np.array([V_MAX_M_S]))
             for i in range(RESTARTS)]
-    best = runs[int(np.argmin([r.rms[-1] for r in runs]))]
+    k = int(np.argmin([r.rms[-1] for r in runs]))
+    best = runs[k]
     net = best.network
 
     def rms(a: np.ndarray) -> float:
@@ -163,7 +166,7 @@ def identify_leg_friction(plant: StewartPlant, legs0: np.ndarray, g: np.ndarray,
 
     return FrictionIdentification(best, d, dom, rms(known(net(x)) - target), rms(rigid - target),
                                   rms(net(vi[:, None])[:, 0] - true(vi)), rms(net(vo[:, None])[:, 0] - true(vo)),
-                                  tuple(float(r.rms[-1]) for r in runs))
+                                  tuple(float(r.rms[-1]) for r in runs), seed + k)
 
 
 def network_expr(net: Network, v: Expr, clip: float | None = None) -> Expr:

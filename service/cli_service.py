@@ -15,19 +15,22 @@ from service.config import default_db_path  # not service.store: sqlalchemy is i
 
 
 def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: str | None,
-           api_key_file: Path | None, cors: list[str], max_body: int, insecure: bool, log_level: str) -> None:
+           api_key_file: Path | None, cors: list[str], max_body: int, insecure: bool, log_level: str,
+           extra_hosts: list[str]) -> None:
     import uvicorn
     from service.api import create_app
-    from service.config import Limits, ServiceConfig, is_loopback, load_key_hashes, sqlite_url
+    from service.config import Limits, ServiceConfig, allowed_hosts, is_loopback, load_keys, sqlite_url
     from rich.console import Console
+    from rich.markup import escape
     err = Console(stderr=True)
     try:
-        hashes = load_key_hashes(api_key_file)
+        keys = load_keys(api_key_file)
     except (OSError, ValueError) as e:
-        err.print(f"[bold red]error:[/] API keys: {e}")
+        err.print(f"[bold red]error:[/] API keys: {escape(str(e))}")
         raise typer.Exit(2) from None
-    if not hashes and not is_loopback(host) and not insecure:
-        err.print(f"[bold red]error:[/] --host {host} is not a loopback address and no API key is configured; "
+    if not keys.hashes and not is_loopback(host) and not insecure:
+        err.print(f"[bold red]error:[/] --host {escape(repr(host))} is not a loopback address (the empty host and "
+                  "the wildcards 0.0.0.0, :: listen on every interface) and no API key is configured; "
                   "set STIFFPLAN_API_KEYS or --api-key-file (or --insecure-no-auth)")
         raise typer.Exit(2)
     if workers < 1:
@@ -35,8 +38,9 @@ def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: s
         raise typer.Exit(2)
     _build_before_serving(err)
     url = db or sqlite_url(default_db_path())
-    cfg = ServiceConfig(db_url=url, workers=workers, dask_scheduler=dask_scheduler, api_key_hashes=hashes,
-                        cors_origins=tuple(cors), limits=Limits(max_body_bytes=max_body))
+    cfg = ServiceConfig(db_url=url, workers=workers, dask_scheduler=dask_scheduler, api_key_hashes=keys.hashes,
+                        admin_key_hashes=keys.admin, cors_origins=tuple(cors), limits=Limits(max_body_bytes=max_body),
+                        allowed_hosts=allowed_hosts(host, extra_hosts))
     app = create_app(cfg)
     from dynamics import interrupt
     with interrupt.suspended():  # uvicorn handles SIGINT/SIGTERM itself (graceful shutdown)
@@ -86,16 +90,21 @@ def register(app: typer.Typer) -> None:
         dask_scheduler: str | None = typer.Option(None, "--dask-scheduler", help="Run jobs on this Dask "
                                                      "distributed scheduler (tcp://host:8786) instead."),
         api_key_file: Path | None = typer.Option(None, "--api-key-file", help="API keys, one a line "
-                                                    "(plaintext or sha256:<hex>); also $STIFFPLAN_API_KEYS "
+                                                    "(plaintext or sha256:<hex>; 'admin ' before a key that sees "
+                                                    "every job); also $STIFFPLAN_API_KEYS, $STIFFPLAN_ADMIN_KEYS "
                                                     "(comma-separated) and $STIFFPLAN_API_KEY_FILE."),
         cors: list[str] = typer.Option([], "--cors-origin", help="Allow this browser origin (CORS is off "
                                        "unless given; repeatable)."),
         max_body: int = typer.Option(5_000_000, "--max-body", help="Largest request body in bytes."),
         insecure: bool = typer.Option(False, "--insecure-no-auth", help="Allow a non-loopback bind without keys."),
+        extra_hosts: list[str] = typer.Option([], "--allowed-host", help="A name clients reach the server by "
+                                              "(the Host header; loopback names and the bound address are "
+                                              "allowed already; '*' allows any; repeatable)."),
         log_level: str = typer.Option("info", "--log-level", help="uvicorn log level."),
     ):
         """Run the planning service (HTTP API under /v1, web page at /)."""
-        _serve(host, port, db, workers, dask_scheduler, api_key_file, cors, max_body, insecure, log_level)
+        _serve(host, port, db, workers, dask_scheduler, api_key_file, cors, max_body, insecure, log_level,
+               extra_hosts)
 
     @app.command()
     def submit(

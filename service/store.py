@@ -2,15 +2,17 @@
 
 Tables (schema created and upgraded by Alembic, ``service/migrations``):
 - ``jobs``: one row per job (plan, stiffness map, simulation): kind, state, progress and stage,
-  timestamps, the stored input (JSON), the idempotency key and a hash of its request, the number
+  timestamps, the stored input (JSON), the owner (the SHA-256 of the API key that submitted it, ""
+  without keys), the idempotency scope (SHA-256 of owner and Idempotency-Key) and a hash of its request, the number
   of attempts (restart recovery), the cancel flag, the summary or the error (JSON).
 - ``artefacts``: the large results of a job (trajectory CSV, metadata JSON, plot PNGs, the HTML
   report), stored IN the database as binary rows (so a result is written in the same
   transaction as its job's ``succeeded`` state: after a kill -9 a job is either finished with
   all its artefacts or not finished at all).
-- ``batches``: a group of plan jobs submitted together.
+- ``batches``: a group of plan jobs submitted together (its owner and idempotency scope as a job's).
 
-States: queued -> running -> succeeded | failed | cancelled; queued -> cancelled.
+States (service.jobs): queued -> running -> succeeded | failed | cancelled; queued -> cancelled.
+A row is read as the one job model, :class:`service.jobs.Job`, which the API answers with.
 Recovery (:meth:`JobStore.recover`): a job found ``running`` at start-up ran in a server that
 died; it is queued again once, and marked failed (with the reason) when it was already retried.
 """
@@ -19,22 +21,22 @@ from __future__ import annotations
 import hashlib
 import json
 import uuid
-from dataclasses import dataclass
 from datetime import datetime, UTC
 from pathlib import Path
-from typing import Any
-from collections.abc import Iterable
+from typing import Any, TypeVar
+from collections.abc import Callable, Iterable
 
 from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine,
                         event, func, select, update)
 from sqlalchemy.engine import Engine
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
 from service.errors import error_dict
+from service.jobs import FINAL_STATES, STATES, Job  # noqa: F401 (the job model, re-exported)
 
-STATES = ("queued", "running", "succeeded", "failed", "cancelled")
-FINAL_STATES = ("succeeded", "failed", "cancelled")
+R = TypeVar("R")
 MAX_ATTEMPTS = 2  # a job whose server died twice while running it is failed, not retried again
 
 
@@ -67,6 +69,7 @@ class BatchRow(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))
     idempotency_key: Mapped[str | None] = mapped_column(String(200), unique=True, nullable=True)
     request_hash: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    owner: Mapped[str] = mapped_column(String(64), default="", server_default="")
 
 
 class JobRow(Base):
@@ -88,6 +91,7 @@ class JobRow(Base):
     summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     error_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     batch_id: Mapped[str | None] = mapped_column(String(32), ForeignKey("batches.id"), nullable=True, index=True)
+    owner: Mapped[str] = mapped_column(String(64), default="", server_default="", index=True)  # key hash
 
 
 class ArtefactRow(Base):
@@ -98,38 +102,22 @@ class ArtefactRow(Base):
     data: Mapped[bytes] = mapped_column(LargeBinary)
 
 
-@dataclass(frozen=True)
-class Job:
-    """A snapshot of one job row (what the API and the executors read)."""
-
-    id: str
-    kind: str
-    state: str
-    progress: float
-    stage: str | None
-    created_at: str | None
-    started_at: str | None
-    finished_at: str | None
-    updated_at: str | None
-    input: dict
-    attempts: int
-    cancel_requested: bool
-    summary: dict | None
-    error: dict | None
-    batch_id: str | None
-
-    @property
-    def final(self) -> bool:
-        return self.state in FINAL_STATES
-
-
 def _snap(r: JobRow) -> Job:
+    """The job model (service.jobs.Job) of a row."""
     return Job(id=r.id, kind=r.kind, state=r.state, progress=float(r.progress or 0.0), stage=r.stage,
                created_at=iso(r.created_at), started_at=iso(r.started_at), finished_at=iso(r.finished_at),
                updated_at=iso(r.updated_at), input=json.loads(r.input_json), attempts=int(r.attempts or 0),
                cancel_requested=bool(r.cancel_requested),
                summary=json.loads(r.summary_json) if r.summary_json else None,
-               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id)
+               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id, owner=r.owner or "")
+
+
+def idempotency_scope(owner: str, key: str | None) -> str | None:
+    """What the unique ``idempotency_key`` columns store: SHA-256 of the owner and the client's
+    key, so that each API key has its own Idempotency-Keys (None without a key)."""
+    if key is None:
+        return None
+    return hashlib.sha256(f"{owner}\n{key}".encode()).hexdigest()
 
 
 def request_hash(payload: Any) -> str:
@@ -190,62 +178,73 @@ class JobStore:
         return True
 
     # ------------------------------------------------------------------ creation
-    def create(self, kind: str, payload: dict, idempotency_key: str | None = None,
-               batch_id: str | None = None, session: Session | None = None) -> tuple[Job, bool]:
-        """Insert a queued job; with an idempotency key seen before return (that job, False)."""
+    def create(self, kind: str, payload: dict, idempotency_key: str | None = None, owner: str = ""
+               ) -> tuple[Job, bool]:
+        """Insert a queued job of ``owner`` (the hash of its API key; "" without keys); with an
+        idempotency key this owner used before, return (that job, False) (IdempotencyConflict for
+        another request). Concurrent submissions with one key make one job."""
         h = request_hash({"kind": kind, **payload})
-        own = session is None
-        s = session or self._session()
-        try:
-            if idempotency_key is not None:
-                old = s.scalar(select(JobRow).where(JobRow.idempotency_key == idempotency_key))
-                if old is not None:
-                    if old.request_hash != h:
-                        raise IdempotencyConflict(idempotency_key)
-                    return _snap(old), False
-            t = now()
-            row = JobRow(id=uuid.uuid4().hex, kind=kind, state="queued", progress=0.0, stage="queued",
-                         created_at=t, updated_at=t, input_json=json.dumps(payload), attempts=0,
-                         idempotency_key=idempotency_key, request_hash=h, cancel_requested=False,
-                         batch_id=batch_id)
-            s.add(row)
-            if own:
-                try:
-                    s.commit()
-                except Exception:  # a concurrent request with the same key won the race
-                    s.rollback()
-                    if idempotency_key is None:
-                        raise
-                    old = s.scalar(select(JobRow).where(JobRow.idempotency_key == idempotency_key))
-                    if old is None:
-                        raise
-                    if old.request_hash != h:
-                        raise IdempotencyConflict(idempotency_key) from None
-                    return _snap(old), False
-            else:
-                s.flush()
-            return _snap(row), True
-        finally:
-            if own:
-                s.close()
 
-    def create_batch(self, items: list[tuple[str, dict]], idempotency_key: str | None = None
+        def insert(s: Session) -> Job:
+            row = self._job_row(kind, payload, h, idempotency_scope(owner, idempotency_key), owner, None)
+            s.add(row)
+            s.flush()
+            return _snap(row)
+
+        return self._once(JobRow, owner, idempotency_key, h, insert, _snap)
+
+    def create_batch(self, items: list[tuple[str, dict]], idempotency_key: str | None = None, owner: str = ""
                      ) -> tuple[str, list[Job], bool]:
-        """A batch of jobs [(kind, payload)] in one transaction; returns (batch id, jobs, created)."""
+        """A batch of jobs [(kind, payload)] of ``owner`` in one transaction; returns (batch id,
+        jobs, created); idempotency as :meth:`create`."""
         h = request_hash([[k, p] for k, p in items])
-        with self._session() as s:
-            if idempotency_key is not None:
-                old = s.scalar(select(BatchRow).where(BatchRow.idempotency_key == idempotency_key))
-                if old is not None:
-                    if old.request_hash != h:
-                        raise IdempotencyConflict(idempotency_key)
-                    return old.id, self.batch_jobs(old.id), False
-            b = BatchRow(id=uuid.uuid4().hex, created_at=now(), idempotency_key=idempotency_key, request_hash=h)
+
+        def insert(s: Session) -> tuple[str, list[Job]]:
+            b = BatchRow(id=uuid.uuid4().hex, created_at=now(), request_hash=h, owner=owner,
+                         idempotency_key=idempotency_scope(owner, idempotency_key))
             s.add(b)
             s.flush()
-            jobs = [self.create(k, p, batch_id=b.id, session=s)[0] for k, p in items]
-            s.commit()
-            return b.id, jobs, True
+            rows = [self._job_row(k, p, request_hash({"kind": k, **p}), None, owner, b.id) for k, p in items]
+            s.add_all(rows)
+            s.flush()
+            return b.id, [_snap(r) for r in rows]
+
+        def replay(old: BatchRow) -> tuple[str, list[Job]]:
+            return old.id, self.batch_jobs(old.id)
+
+        (bid, jobs), created = self._once(BatchRow, owner, idempotency_key, h, insert, replay)
+        return bid, jobs, created
+
+    @staticmethod
+    def _job_row(kind: str, payload: dict, h: str, scope: str | None, owner: str, batch_id: str | None) -> JobRow:
+        t = now()
+        return JobRow(id=uuid.uuid4().hex, kind=kind, state="queued", progress=0.0, stage="queued", created_at=t,
+                      updated_at=t, input_json=json.dumps(payload), attempts=0, idempotency_key=scope,
+                      request_hash=h, cancel_requested=False, batch_id=batch_id, owner=owner)
+
+    def _once(self, table: type[JobRow] | type[BatchRow], owner: str, key: str | None, h: str,
+              insert: Callable[[Session], R], replay: Callable[[Any], R]) -> tuple[R, bool]:
+        """Run ``insert`` in a transaction unless the owner's idempotency key is stored already
+        (then ``replay`` of that row). A concurrent insert of the same key makes the database
+        refuse the second (unique scope column): the loser reads the winner's row."""
+        scope = idempotency_scope(owner, key)
+        for attempt in range(2):
+            with self._session() as s:
+                if scope is not None:
+                    old = s.scalar(select(table).where(table.idempotency_key == scope))
+                    if old is not None:
+                        if old.request_hash != h:
+                            raise IdempotencyConflict(key)
+                        return replay(old), False
+                try:
+                    out = insert(s)
+                    s.commit()
+                    return out, True
+                except IntegrityError:
+                    s.rollback()
+                    if scope is None or attempt:
+                        raise
+        raise AssertionError("unreachable")  # pragma: no cover
 
     # ------------------------------------------------------------------ reads
     def get(self, job_id: str) -> Job | None:
@@ -253,16 +252,21 @@ class JobStore:
             r = s.get(JobRow, job_id)
             return _snap(r) if r is not None else None
 
-    def list_jobs(self, limit: int = 100, kind: str | None = None) -> list[Job]:
+    def list_jobs(self, limit: int = 100, kind: str | None = None, owner: str | None = None) -> list[Job]:
+        """The newest jobs (of ``kind``; of ``owner`` unless None), newest first."""
         with self._session() as s:
             q = select(JobRow).order_by(JobRow.created_at.desc()).limit(limit)
             if kind is not None:
                 q = q.where(JobRow.kind == kind)
+            if owner is not None:
+                q = q.where(JobRow.owner == owner)
             return [_snap(r) for r in s.scalars(q)]
 
-    def batch_exists(self, batch_id: str) -> bool:
+    def batch_owner(self, batch_id: str) -> str | None:
+        """The owner of a batch (None: no such batch)."""
         with self._session() as s:
-            return s.get(BatchRow, batch_id) is not None
+            b = s.get(BatchRow, batch_id)
+            return b.owner if b is not None else None
 
     def batch_jobs(self, batch_id: str) -> list[Job]:
         with self._session() as s:

@@ -22,13 +22,17 @@ form{border:1px solid #ccc;padding:1em;margin:1em 0}label{margin-right:1em}#msg{
 <th>result</th><th></th></tr></thead><tbody></tbody></table>
 <script>
 const keyBox = document.getElementById('apikey');
-keyBox.value = localStorage.getItem('stiffplan-key') || '';
+keyBox.value = sessionStorage.getItem('stiffplan-key') || '';
 function headers() { const k = keyBox.value.trim(); return k ? {'X-API-Key': k} : {}; }
 const ENT = {'&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;'};
 function esc(s) { return String(s ?? '').replace(/[&<>"']/g, c => ENT[c]); }
 async function refresh() {
   try {
-    const r = await fetch('v1/plans?limit=50');
+    const r = await fetch('v1/plans?limit=50', {headers: headers()});
+    if (!r.ok) {
+      document.getElementById('msg').textContent = 'job list: ' + ((await r.json()).message || r.status);
+      return;
+    }
     const jobs = (await r.json()).jobs;
     const rows = jobs.map(j => {
       const link = j.state !== 'succeeded' ? ''
@@ -48,6 +52,13 @@ async function refresh() {
   } catch (e) { /* server restarting: try again */ }
 }
 document.addEventListener('click', async ev => {
+  if (ev.target.matches('a.report, a.sim, a.map')) {  // results need the key: fetched, then shown
+    ev.preventDefault();
+    const r = await fetch(ev.target.getAttribute('href'), {headers: headers()});
+    if (!r.ok) { document.getElementById('msg').textContent = 'error: ' + (await r.json()).message; return; }
+    location.href = URL.createObjectURL(await r.blob());
+    return;
+  }
   if (!ev.target.classList.contains('cancel')) return;
   const base = {plan: 'v1/plans/', simulation: 'v1/simulations/'}[ev.target.dataset.kind] || 'v1/stiffness-maps/';
   await fetch(base + ev.target.dataset.id, {method: 'DELETE', headers: headers()});
@@ -55,7 +66,7 @@ document.addEventListener('click', async ev => {
 });
 document.getElementById('submit-form').addEventListener('submit', async ev => {
   ev.preventDefault();
-  localStorage.setItem('stiffplan-key', keyBox.value.trim());
+  sessionStorage.setItem('stiffplan-key', keyBox.value.trim());
   const fd = new FormData();
   fd.append('file', document.getElementById('file').files[0]);
   fd.append('options', JSON.stringify({spacing: Number(document.getElementById('spacing').value),

@@ -33,7 +33,7 @@ def server(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client(server):
-    with httpx.Client(base_url=server.url, timeout=60) as c:
+    with httpx.Client(base_url=server.url, timeout=60, headers=H) as c:  # every endpoint needs the key
         yield c
 
 
@@ -164,7 +164,7 @@ def test_twenty_clients(server):
 
     def one(k):
         try:
-            with httpx.Client(base_url=server.url, timeout=60) as c:
+            with httpx.Client(base_url=server.url, timeout=60, headers=H) as c:
                 r = c.post("/v1/plans", json={"path": line(2.0, 1480.0 + 2.0 * k),
                                                  "options": {"seed": k, "period": 50.0}}, headers=H)
                 assert r.status_code == 202, r.text
@@ -216,13 +216,17 @@ def test_errors_name_the_field(client):
     assert client.get("/v1/plans/0123").status_code == 404
 
 
-def test_api_keys(client):
-    r = client.post("/v1/plans", json={"path": LINE20})
-    assert r.status_code == 401 and r.json()["code"] == "unauthorized"
-    r = client.post("/v1/plans", json={"path": LINE20}, headers={"Authorization": "Bearer wrong"})
-    assert r.status_code == 401
-    assert client.get("/v1/robots").status_code == 200  # reads need no key
-    assert "access-control-allow-origin" not in client.get("/healthz", headers={"Origin": "http://x"}).headers
+def test_api_keys(server, line_job):
+    with httpx.Client(base_url=server.url, timeout=60) as anon:
+        r = anon.post("/v1/plans", json={"path": LINE20})
+        assert r.status_code == 401 and r.json()["code"] == "unauthorized"
+        r = anon.post("/v1/plans", json={"path": LINE20}, headers={"Authorization": "Bearer wrong"})
+        assert r.status_code == 401
+        for read in ("/v1/robots", "/v1/plans", f"/v1/plans/{line_job['id']}", f"/v1/plans/{line_job['id']}/trajectory"):
+            assert anon.get(read).status_code == 401, read  # reads need the key too
+        assert anon.get(f"/v1/plans/{line_job['id']}", headers={"Authorization": f"Bearer {KEY}"}).status_code == 200
+        assert anon.get("/healthz").status_code == 200  # the probes do not
+        assert "access-control-allow-origin" not in anon.get("/healthz", headers={"Origin": "http://x"}).headers
 
 
 def test_stiffness_equals_library(client):

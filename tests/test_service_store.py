@@ -50,7 +50,7 @@ def test_migration_at_head(store):
     cfg.set_main_option("script_location", str(Path(mod.__file__).with_name("migrations")))
     head = ScriptDirectory.from_config(cfg).get_current_head()
     with store.engine.connect() as c:
-        assert MigrationContext.configure(c).get_current_revision() == head == "0001"
+        assert MigrationContext.configure(c).get_current_revision() == head == "0002"
     JobStore(store.url).close()  # a second start migrates nothing and does not fail
 
 
@@ -122,7 +122,7 @@ def test_recovery_after_one_and_two_deaths(store):
     store.claim(job.id)  # attempt 2 ... dies again
     assert store.recover() == ([], [job.id])
     j = store.get(job.id)
-    assert j.state == "failed" and j.error["code"] == "server_died" and "2 times" in j.error["message"]
+    assert j.state == "failed" and j.error.code == "server_died" and "2 times" in j.error.message
 
 
 def test_batch(store):

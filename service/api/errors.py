@@ -1,0 +1,89 @@
+"""The API's error (an HTTP status and the JSON body ``{"code", "message", "field", "line"}``) and
+the exception handlers that turn every failure into that body: a user's mistake is a 4xx naming
+the field, never a 500."""
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from pydantic_core import ErrorDetails
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from dynamics.errors import StiffplanError
+from service.errors import error_body, error_dict, http_status
+
+log = logging.getLogger("stiffplan.service")
+
+
+class ApiError(Exception):
+    """An answer other than success: ``status`` and the error body's fields."""
+
+    def __init__(self, status: int, code: str, message: str, field: str | None = None, line: int | None = None,
+                 headers: dict[str, str] | None = None):
+        super().__init__(message)
+        self.status, self.code, self.message, self.field, self.line = status, code, message, field, line
+        self.headers = headers
+
+
+def not_found(what: str, field: str = "id") -> ApiError:
+    return ApiError(404, "not_found", f"no {what}", field)
+
+
+def idempotency_conflict() -> ApiError:
+    return ApiError(409, "idempotency_conflict", "this Idempotency-Key was used with a different request",
+                    "Idempotency-Key")
+
+
+def stiffplan_error(e: StiffplanError) -> ApiError:
+    """A library error as the API's error (status and body from service.errors)."""
+    b = error_body(e)
+    return ApiError(http_status(e), b["code"], b["message"], b["field"], b["line"])
+
+
+def _loc(e: ErrorDetails | dict) -> str | None:
+    return ".".join(str(x) for x in e.get("loc", ()) if x != "body") or None
+
+
+def validation_error(err: ValidationError, prefix: str) -> ApiError:
+    """A pydantic error of a part of the request (``prefix``: where it sits) as a 422 naming the
+    first field, with up to five messages and the values that were refused."""
+    errs = err.errors()
+    loc = ".".join(str(x) for x in errs[0].get("loc", ()))
+    field = f"{prefix}.{loc}" if loc else prefix
+
+    def one(e: ErrorDetails) -> str:
+        where = ".".join([prefix] + [str(x) for x in e.get("loc", ())])
+        got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], (dict, list)) else ""
+        return f"{where}: {e['msg']}{got}"
+
+    return ApiError(422, "invalid_input", "; ".join(one(e) for e in errs[:5]), field)
+
+
+def install_handlers(app: FastAPI) -> None:
+    """Register the handlers: ApiError, request validation (422), HTTP errors (404, 405) and the
+    last resort for a bug (500, logged)."""
+
+    @app.exception_handler(ApiError)
+    async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
+        return JSONResponse(error_dict(exc.code, exc.message, exc.field, exc.line), status_code=exc.status,
+                            headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _req_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errs = exc.errors()
+        msg = "; ".join(f"{_loc(e) or 'body'}: {e.get('msg')}" for e in errs[:5])
+        return JSONResponse(error_dict("invalid_input", msg, _loc(errs[0]) if errs else None), status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        return JSONResponse(error_dict(code, str(exc.detail)), status_code=exc.status_code,
+                            headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:  # pragma: no cover - a bug, logged
+        log.exception("internal error on %s", request.url.path)
+        return JSONResponse(error_dict("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)

@@ -16,7 +16,7 @@ from service.config import default_db_path  # not service.store: sqlalchemy is i
 
 def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: str | None,
            api_key_file: Path | None, cors: list[str], max_body: int, insecure: bool, log_level: str,
-           extra_hosts: list[str]) -> None:
+           extra_hosts: list[str], body_timeout: float) -> None:
     import uvicorn
     from service.api import create_app
     from service.config import Limits, ServiceConfig, allowed_hosts, is_loopback, load_keys, sqlite_url
@@ -33,6 +33,9 @@ def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: s
                   "the wildcards 0.0.0.0, :: listen on every interface) and no API key is configured; "
                   "set STIFFPLAN_API_KEYS or --api-key-file (or --insecure-no-auth)")
         raise typer.Exit(2)
+    if not body_timeout > 0:
+        err.print(f"[bold red]error:[/] --body-timeout: {body_timeout} must be > 0 seconds")
+        raise typer.Exit(2)
     if workers < 1:
         err.print(f"[bold red]error:[/] --workers: {workers} must be >= 1")
         raise typer.Exit(2)
@@ -40,7 +43,7 @@ def _serve(host: str, port: int, db: str | None, workers: int, dask_scheduler: s
     url = db or sqlite_url(default_db_path())
     cfg = ServiceConfig(db_url=url, workers=workers, dask_scheduler=dask_scheduler, api_key_hashes=keys.hashes,
                         admin_key_hashes=keys.admin, cors_origins=tuple(cors), limits=Limits(max_body_bytes=max_body),
-                        allowed_hosts=allowed_hosts(host, extra_hosts))
+                        allowed_hosts=allowed_hosts(host, extra_hosts), body_timeout_s=body_timeout)
     app = create_app(cfg)
     from dynamics import interrupt
     with interrupt.suspended():  # uvicorn handles SIGINT/SIGTERM itself (graceful shutdown)
@@ -96,6 +99,8 @@ def register(app: typer.Typer) -> None:
         cors: list[str] = typer.Option([], "--cors-origin", help="Allow this browser origin (CORS is off "
                                        "unless given; repeatable)."),
         max_body: int = typer.Option(5_000_000, "--max-body", help="Largest request body in bytes."),
+        body_timeout: float = typer.Option(30.0, "--body-timeout", help="Seconds a request's body may take to "
+                                           "arrive (then 408 and the connection is closed)."),
         insecure: bool = typer.Option(False, "--insecure-no-auth", help="Allow a non-loopback bind without keys."),
         extra_hosts: list[str] = typer.Option([], "--allowed-host", help="A name clients reach the server by "
                                               "(the Host header; loopback names and the bound address are "
@@ -104,7 +109,7 @@ def register(app: typer.Typer) -> None:
     ):
         """Run the planning service (HTTP API under /v1, web page at /)."""
         _serve(host, port, db, workers, dask_scheduler, api_key_file, cors, max_body, insecure, log_level,
-               extra_hosts)
+               extra_hosts, body_timeout)
 
     @app.command()
     def submit(

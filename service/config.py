@@ -148,6 +148,7 @@ class ServiceConfig:
     allowed_hosts: tuple[str, ...] = LOOPBACK_NAMES  # Host header names (config.allowed_hosts); "*": any
     limits: Limits = Limits()
     warm: bool = True
+    body_timeout_s: float = 30.0  # a request body must have arrived this long after the request started
 
     @property
     def auth(self) -> bool:

@@ -566,6 +566,20 @@ def test_export_urdf(work):
 
 
 # -------------------------------------------------------------------------------- serve + submit
+def test_serve_refuses_bad_service_flags(tmp_path):
+    """--body-timeout must be positive; an empty --host is not loopback (needs keys); an empty
+    --api-key-file is refused: exit 2 naming the flag before anything is opened."""
+    db = f"sqlite:///{tmp_path}/jobs.db"
+    r = run("serve", "--port", "1", "--db", db, "--body-timeout", "0", env={"STIFFPLAN_CACHE_DIR": "off"})
+    assert r.exit_code == 2 and "--body-timeout" in r.output, r.output
+    r = run("serve", "--port", "1", "--db", db, "--host", "", env={"STIFFPLAN_CACHE_DIR": "off"})
+    assert r.exit_code == 2 and "not a loopback address" in r.output, r.output
+    (tmp_path / "keys").write_text("# none yet\n")
+    r = run("serve", "--port", "1", "--db", db, "--api-key-file", tmp_path / "keys", env={"STIFFPLAN_CACHE_DIR": "off"})
+    assert r.exit_code == 2 and "no API key" in r.output, r.output
+    assert not (tmp_path / "jobs.db").exists()
+
+
 def test_serve_builds_the_compiled_functions_before_it_listens(tmp_path):
     """``stiffplan serve`` with the cache on compiles first (service.cli_service._build_before_serving):
     a cache directory others may write stops it with exit 2 and the reason before any socket is
@@ -586,8 +600,11 @@ def test_serve_submit_round_trip(work):
 
     from tests.service_support import Server
     srv = Server(f"sqlite:///{work}/jobs.db", workers=1, env={"STIFFPLAN_CACHE_DIR": "off"},
-                 log=work / "server.log").start()
+                 log=work / "server.log", extra=["--allowed-host", "planner.shop", "--body-timeout", "20"]).start()
     try:
+        # --allowed-host: a request by that name is served, one by another name is refused (400)
+        assert httpx.get(f"{srv.url}/healthz", headers={"Host": "planner.shop:8000"}).status_code == 200
+        assert httpx.get(f"{srv.url}/healthz", headers={"Host": "rebound.example"}).status_code == 400
         out = work / "submitted"
         r = subprocess.run([sys.executable, "-m", "service.cli", "submit", str(work / "line.csv"), "--server", srv.url,
                             "--options", '{"seed": 0, "spacing": 5, "approach": false}', "--wait", "--out", str(out)],

@@ -156,3 +156,118 @@ def test_state_changing_requests_need_json_or_multipart_from_this_origin(tmp_pat
         assert c.delete(f"/v1/plans/{jid}", headers={"Origin": "https://cam.shop"}).status_code == 200  # configured
         submit(c, {})  # no Origin (a command-line client): accepted
         assert c.get("/v1/plans", headers={"Origin": "http://evil.example"}).status_code == 200  # reads: CORS decides
+
+
+@pytest.fixture
+def open_client(tmp_path):
+    with make_client(tmp_path) as c:
+        yield c
+
+
+def _post_raw(c: TestClient, path: str, text: str | bytes):
+    return c.post(path, content=text, headers={"content-type": "application/json"})
+
+
+def test_bodies_that_broke_the_parser_are_422_naming_the_field(open_client):
+    c = open_client
+    import json
+    wp = json.dumps(LINE20["waypoints"][0])
+    cases = {  # body -> the field the answer must name
+        "[" * 100_000: "body",
+        '{"path": ' + '{"a": ' * 50_000 + "1" + "}" * 50_000 + "}": "body",
+        '{"path": {"waypoints": [' + wp[:-1] + ', "x": ' + "9" * 401 + '}]}}': "path.waypoints[0].x",
+        '{"path": {"waypoints": [' + wp[:-1] + ', "y": 1e999}]}}': "path.waypoints[0].y",
+        '{"path": {"waypoints": [' + wp + "]}, \"options\": {\"seed\": NaN}}": "options.seed",
+        '{"path": {"waypoints": [' + wp + ']}, "options": {"seed": 18446744073709551617}}': "options.seed",
+        '{"path": {"units": {"\\ud800": 1}}}': "path.units",
+        '{"path": {"name": "\\udfff"}}': "path.name",
+        '{"robot": "iwr", "path": ' + "[" * 40 + "]" * 40 + "}": "path" + "[0]" * 31,
+    }
+    for body, field in cases.items():
+        for endpoint in ("/v1/plans", "/v1/batches", "/v1/stiffness"):
+            r = _post_raw(c, endpoint, body)
+            assert r.status_code == 422, (endpoint, body[:60], r.status_code, r.text[:200])
+            assert r.json()["code"] == "invalid_input" and r.json()["field"] == field, (body[:60], r.json())
+    # invalid UTF-8 bytes, and the connection still serves the next request
+    r = _post_raw(c, "/v1/plans", b'{"path": "\xff\xfe"}')
+    assert r.status_code == 422 and r.json()["field"] == "body"
+    assert c.get("/healthz").status_code == 200
+    # a deep JSON path file uploaded as multipart: the same check, naming the part
+    r = c.post("/v1/plans", files={"file": ("deep.json", b"[" * 100_000)})
+    assert r.status_code == 422 and r.json()["field"] == "file", r.text
+    r = c.post("/v1/plans", files={"file": ("p.json", json.dumps(LINE20).encode())},
+               data={"options": '{"seed": ' + "7" * 401 + "}"})
+    assert r.status_code == 422 and r.json()["field"] == "options.seed", r.text
+
+
+def test_concurrent_submissions_with_one_key_make_one_job(keyed):
+    import threading
+    answers: list = []
+
+    def post(path: str, body: dict) -> None:
+        answers.append(keyed.post(path, json=body, headers={**A, "Idempotency-Key": "same"}))
+
+    for path, body in (("/v1/batches", {"paths": [LINE20, LINE20]}), ("/v1/plans", {"path": LINE20})):
+        answers.clear()
+        ts = [threading.Thread(target=post, args=(path, body)) for _ in range(20)]
+        [t.start() for t in ts]
+        [t.join() for t in ts]
+        assert sorted(r.status_code for r in answers) == [202] * 20, [r.text for r in answers if r.status_code != 202]
+        assert len({r.json()["id"] for r in answers}) == 1
+        assert sum("idempotent-replayed" not in r.headers for r in answers) == 1  # one created, 19 replays
+    assert len(keyed.get("/v1/plans", headers=A).json()["jobs"]) == 3  # the batch's two and the plan
+
+
+def test_no_exception_text_in_answers_and_a_request_id(tmp_path, caplog):
+    with make_client(tmp_path) as c:
+        r = c.get("/healthz")
+        assert len(r.headers["x-request-id"]) == 32
+        assert c.get("/healthz", headers={"X-Request-ID": "abc-123"}).headers["x-request-id"] == "abc-123"
+        assert c.get("/healthz", headers={"X-Request-ID": "bad id\t"}).headers["x-request-id"] != "bad id\t"
+        # the database is unreachable: a 500 without SQL or exception text; the log has it by the request id
+        from service.api.deps import get_store
+        broken = JobStore("sqlite:////nonexistent-dir/jobs.db", run_migrations=False)
+        c.app.dependency_overrides[get_store] = lambda: broken
+        with caplog.at_level("ERROR", logger="stiffplan.service"):
+            r = c.get("/v1/plans")
+        assert r.status_code == 500 and r.json()["code"] == "internal_error"
+        rid = r.headers["x-request-id"]
+        assert rid in r.json()["message"]
+        for leak in ("select", "sqlite", "operationalerror", "nonexistent", "jobs."):
+            assert leak not in r.text.lower(), leak
+        assert any(rid in rec.getMessage() and rec.exc_info for rec in caplog.records)
+        r = c.get("/readyz")
+        assert r.status_code == 503 and "sqlite" not in r.text.lower() and "nonexistent" not in r.text
+        assert r.headers["x-request-id"] in r.json()["message"]
+
+
+def test_a_stalled_body_is_dropped(tmp_path):
+    """Content-Length announced, the body never sent: 408 after the timeout (a real socket)."""
+    import socket
+    import threading
+    import time
+    import uvicorn
+    from tests.service_support import free_port
+    port = free_port()
+    app = create_app(ServiceConfig(db_url=f"sqlite:///{tmp_path}/jobs.db", body_timeout_s=0.5),
+                     executor=lambda store: NullExecutor())
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    th = threading.Thread(target=srv.run, daemon=True)
+    th.start()
+    try:
+        t_end = time.monotonic() + 20
+        while not srv.started and time.monotonic() < t_end:
+            time.sleep(0.05)
+        with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+            s.sendall(b"POST /v1/plans HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                      b"Content-Length: 100\r\n\r\n{\"pa")
+            t0 = time.monotonic()
+            data = b""
+            while chunk := s.recv(65536):
+                data += chunk
+            dt = time.monotonic() - t0
+        assert data.startswith(b"HTTP/1.1 408"), data[:200]
+        assert b"body_timeout" in data and 0.4 < dt < 5.0, dt  # answered, and the connection closed
+    finally:
+        srv.should_exit = True
+        th.join(10)

@@ -132,3 +132,29 @@ def test_batch(store):
     assert bid2 == bid and not created2 and sorted(j.id for j in jobs2) == sorted(j.id for j in jobs)
     assert {j.batch_id for j in store.batch_jobs(bid)} == {bid}
     assert [j.id for j in store.queued()][:3] == [j.id for j in store.batch_jobs(bid)]
+
+
+def test_concurrent_submissions_with_one_idempotency_key(store):
+    """20 threads submit one batch (and one job) with the same key: one is created, 19 replay it
+    (the unique scope column decides the race; before, the losers' IntegrityError was a 500)."""
+    items = [("plan", {"path": k}) for k in range(3)]
+    out: list = []
+
+    def batch() -> None:
+        out.append(store.create_batch(items, idempotency_key="race", owner="o1"))
+
+    def job() -> None:
+        out.append(store.create("plan", {"path": "one"}, idempotency_key="race", owner="o1"))
+
+    for target in (batch, job):
+        out.clear()
+        ts = [threading.Thread(target=target) for _ in range(20)]
+        [t.start() for t in ts]
+        [t.join() for t in ts]
+        assert len(out) == 20
+        ids = {(r[0] if target is batch else r[0].id) for r in out}
+        assert len(ids) == 1 and sum(r[-1] for r in out) == 1
+    assert store.count() == 3 + 1
+    # the same Idempotency-Key of another owner is another scope
+    other, created = store.create("plan", {"path": "one"}, idempotency_key="race", owner="o2")
+    assert created and other.id not in ids

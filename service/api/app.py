@@ -16,7 +16,8 @@ from fastapi.middleware.cors import CORSMiddleware
 
 from service.api.deps import Executor
 from service.api.errors import install_handlers
-from service.api.middleware import BodyLimit, RequestGuard
+from service.api.body import BodyGuard
+from service.api.middleware import RequestGuard, RequestId
 from service.api.routes import batches, health, maps, page, plans, robots, simulations, stiffness
 from service.api.schemas import ErrorBody
 from service.config import ServiceConfig
@@ -65,11 +66,13 @@ def create_app(config: ServiceConfig, backend: Any = None, executor: ExecutorFac
                               "submitted it (an admin key sees all).",
                   responses={422: {"model": ErrorBody}, 401: {"model": ErrorBody}, 413: {"model": ErrorBody}})
     app.state.config = config
-    app.add_middleware(BodyLimit, limit=config.limits.max_body_bytes)
+    # middleware, innermost first: the body (size, time, JSON checks), Host/Origin/Content-Type, CORS, request id
+    app.add_middleware(BodyGuard, limit=config.limits.max_body_bytes, timeout_s=config.body_timeout_s)
     app.add_middleware(RequestGuard, allowed=config.allowed_hosts, origins=config.cors_origins)
     if config.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(config.cors_origins), allow_methods=["*"],
-                           allow_headers=["*"], expose_headers=["Location"])
+                           allow_headers=["*"], expose_headers=["Location", "X-Request-ID"])
+    app.add_middleware(RequestId)
     install_handlers(app)
     for r in (page, health, robots, stiffness, plans, batches, simulations, maps):
         app.include_router(r.router)

@@ -34,11 +34,12 @@ def check_plan_request(robot: str | dict[str, Any], path_payload: dict[str, Any]
         if err.field in PlanOptions.model_fields:  # a bare option name: say where it is in the request
             err.field = f"options.{err.field}"
         raise err from None
-    except (ValueError, TypeError, KeyError, AttributeError, IndexError) as e:
-        # input the library's checks did not name (a bug to fix there), still the user's input: 422
+    except (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError) as e:
+        # input the library's checks did not name (a bug to fix there), still the user's input: 422;
+        # the exception's text goes to the log, not to the client
         log.warning("unnamed input error in a plan request: %r", e)
-        raise ApiError(422, "invalid_input", f"path or options not understood: {type(e).__name__}: {e}",
-                       "path") from None
+        raise ApiError(422, "invalid_input", "path or options not understood (the path file or an option has a "
+                       "value the planner cannot use)", "path") from None
     length = float(wp.s[-1])
     if length > limits.max_path_length_m:
         raise ApiError(422, "too_large", f"path: {length:.4g} m long; at most {limits.max_path_length_m:g} m are "

@@ -28,6 +28,11 @@ class ApiError(Exception):
         self.headers = headers
 
 
+def request_id(request: Request) -> str:
+    """The id service.api.middleware.RequestId gave this request."""
+    return str(getattr(request.state, "request_id", "-"))
+
+
 def not_found(what: str, field: str = "id") -> ApiError:
     return ApiError(404, "not_found", f"no {what}", field)
 
@@ -84,6 +89,10 @@ def install_handlers(app: FastAPI) -> None:
                             headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
-    async def _internal(request: Request, exc: Exception) -> JSONResponse:  # pragma: no cover - a bug, logged
-        log.exception("internal error on %s", request.url.path)
-        return JSONResponse(error_dict("internal_error", f"{type(exc).__name__}: {exc}"), status_code=500)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        # a bug or an unreachable database: logged with the request id; the answer tells no
+        # exception text, SQL or parameters
+        rid = request_id(request)
+        log.error("internal error, request %s, %s %s", rid, request.method, request.url.path, exc_info=exc)
+        return JSONResponse(error_dict("internal_error", f"internal error (request id {rid}; the server log has "
+                                       "the details)"), status_code=500, headers={"X-Request-ID": rid})

@@ -1,54 +1,37 @@
-"""ASGI middleware of the API: the request body limit, the Host, Origin and Content-Type guard."""
+"""ASGI middleware of the API: the request id, the Host, Origin and Content-Type guard (the body: service.api.body)."""
 from __future__ import annotations
 
 import json
+import uuid
 from typing import Any
 
 from service.errors import error_dict
 
 
-class _TooLarge(Exception):
-    pass
+_REQUEST_ID_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 
 
-class BodyLimit:
-    """Refuse bodies over ``limit`` bytes (declared by Content-Length or streamed) with 413; an
-    unreadable Content-Length with 400."""
+class RequestId:
+    """Give every request an id (the client's ``X-Request-ID`` when it is 1..64 of [A-Za-z0-9-_.],
+    else a new one) in ``request.state.request_id`` and the response's ``X-Request-ID`` header;
+    the server log names it with every internal error."""
 
-    def __init__(self, app: Any, limit: int):
-        self.app, self.limit = app, limit
+    def __init__(self, app: Any):
+        self.app = app
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        for k, v in scope.get("headers", ()):
-            if k == b"content-length":
-                try:
-                    n = int(v)
-                except ValueError:
-                    n = -1
-                if n > self.limit or n < 0:
-                    return await self._refuse(send, n)
-        seen = [0]
+        given = dict(scope.get("headers", ())).get(b"x-request-id", b"").decode("latin-1")
+        rid = given if 0 < len(given) <= 64 and set(given) <= _REQUEST_ID_CHARS else uuid.uuid4().hex
+        scope.setdefault("state", {})["request_id"] = rid
 
-        async def rcv() -> dict:
-            msg = await receive()
-            if msg["type"] == "http.request":
-                seen[0] += len(msg.get("body", b""))
-                if seen[0] > self.limit:
-                    raise _TooLarge()
-            return msg
+        async def send_with_id(msg: dict) -> None:
+            if msg["type"] == "http.response.start":
+                msg = {**msg, "headers": [*msg.get("headers", ()), (b"x-request-id", rid.encode())]}
+            await send(msg)
 
-        try:
-            await self.app(scope, rcv, send)
-        except _TooLarge:
-            await self._refuse(send, seen[0])
-
-    async def _refuse(self, send: Any, n: int) -> None:
-        if n >= 0:
-            await send_error(send, 413, "too_large", f"request body of {n} bytes; at most {self.limit} are accepted")
-        else:
-            await send_error(send, 400, "invalid_input", "invalid Content-Length", "Content-Length")
+        await self.app(scope, receive, send_with_id)
 
 
 UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})

@@ -13,6 +13,7 @@ Task outputs: :class:`JobOutput` (a plan or simulation: summary + artefacts),
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -150,4 +151,8 @@ def error_of(exc: BaseException) -> dict[str, Any]:
     from service.errors import error_body, error_dict
     if isinstance(exc, StiffplanError):
         return error_body(exc)
-    return error_dict("internal_error", f"{type(exc).__name__}: {exc}")
+    # a bug (or a lost Dask worker): the traceback goes to the log of the process that caught it,
+    # the job's error (which the API answers with) tells no exception text
+    logging.getLogger("stiffplan.service").error("task failed with an internal error", exc_info=exc)
+    return error_dict("internal_error", f"internal error while running the job ({type(exc).__name__}; the "
+                      "server log has the details)")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import base64
 import csv
-import json
 import math
 from typing import Any
 
@@ -14,6 +13,7 @@ from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from service.api import jobs
+from service.api.body import BodyRejected, parse_json
 from service.api.checks import check_plan_request
 from service.api.deps import Authorized, Exec, Settings, Store
 from service.api.errors import ApiError, validation_error
@@ -42,11 +42,7 @@ async def submit_plan(request: Request, caller: Authorized, settings: Settings, 
     if request.headers.get("content-type", "").startswith("multipart/form-data"):
         robot, path_payload, options = await _multipart(request, limits)
     else:
-        raw = await request.body()
-        try:
-            doc = json.loads(raw)
-        except (ValueError, UnicodeDecodeError) as e:
-            raise ApiError(422, "invalid_input", f"body: not JSON ({e})", "body") from None
+        doc = await run_in_threadpool(_json_part, await request.body(), "body")
         try:
             sub = PlanSubmission.model_validate(doc)
         except ValidationError as e:
@@ -70,19 +66,15 @@ async def _multipart(request: Request, limits: Limits) -> tuple[str | dict[str, 
         raise ApiError(422, "invalid_input", "multipart body: a 'file' part with the path file is required", "file")
     data = await up.read()
     name = (up.filename or "upload").replace("\\", "/").rsplit("/", 1)[-1][:200] or "upload"
+    if name.lower().endswith(".json"):  # the planner parses it: checked as a JSON body is
+        await run_in_threadpool(_json_part, data, "file")
     robot: Any = form.get("robot") or "iwr"
     if isinstance(robot, str) and robot.strip().startswith("{"):
-        try:
-            robot = json.loads(robot)
-        except ValueError as e:
-            raise ApiError(422, "invalid_input", f"robot: not JSON ({e})", "robot") from None
+        robot = await run_in_threadpool(_json_part, robot, "robot")
     elif not isinstance(robot, str):
         raise ApiError(422, "invalid_input", "robot: expected text", "robot")
     opts_text = form.get("options") or "{}"
-    try:
-        options = json.loads(opts_text) if isinstance(opts_text, str) else None
-    except ValueError as e:
-        raise ApiError(422, "invalid_input", f"options: not JSON ({e})", "options") from None
+    options = await run_in_threadpool(_json_part, opts_text, "options") if isinstance(opts_text, str) else None
     if not isinstance(options, dict):
         raise ApiError(422, "invalid_input", "options: expected a JSON object", "options")
     return robot, {"bytes_b64": base64.b64encode(data).decode(), "filename": name}, options
@@ -93,6 +85,14 @@ def list_plans(caller: Authorized, store: Store, limit: int = Query(50, ge=1, le
     """The caller's newest jobs (plans, stiffness maps, simulations; an admin key: everyone's), newest first."""
     return JobList(jobs=store.list_jobs(limit=limit, owner=caller.scope))
 
+
+
+def _json_part(data: bytes | str, field: str) -> Any:
+    """A JSON part of the request, parsed and checked (service.api.body.parse_json), else 422."""
+    try:
+        return parse_json(data, field)
+    except BodyRejected as e:
+        raise ApiError(422, "invalid_input", e.message, e.field) from None
 
 
 def csv_to_json(data: bytes) -> dict[str, Any]:

@@ -23,7 +23,7 @@ import json
 import uuid
 from datetime import datetime, UTC
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 from collections.abc import Callable, Iterable
 
 from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine,
@@ -34,7 +34,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sess
 
 from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
 from service.errors import error_dict
-from service.jobs import FINAL_STATES, STATES, Job  # noqa: F401 (the job model, re-exported)
+from service.jobs import FINAL_STATES, STATES, Job, Kind, State  # noqa: F401 (the job model, re-exported)
 
 R = TypeVar("R")
 MAX_ATTEMPTS = 2  # a job whose server died twice while running it is failed, not retried again
@@ -104,7 +104,8 @@ class ArtefactRow(Base):
 
 def _snap(r: JobRow) -> Job:
     """The job model (service.jobs.Job) of a row."""
-    return Job(id=r.id, kind=r.kind, state=r.state, progress=float(r.progress or 0.0), stage=r.stage,
+    return Job(id=r.id, kind=cast(Kind, r.kind), state=cast(State, r.state), progress=float(r.progress or 0.0),
+               stage=r.stage,
                created_at=iso(r.created_at), started_at=iso(r.started_at), finished_at=iso(r.finished_at),
                updated_at=iso(r.updated_at), input=json.loads(r.input_json), attempts=int(r.attempts or 0),
                cancel_requested=bool(r.cancel_requested),
@@ -222,7 +223,7 @@ class JobStore:
                       updated_at=t, input_json=json.dumps(payload), attempts=0, idempotency_key=scope,
                       request_hash=h, cancel_requested=False, batch_id=batch_id, owner=owner)
 
-    def _once(self, table: type[JobRow] | type[BatchRow], owner: str, key: str | None, h: str,
+    def _once(self, table: Any, owner: str, key: str | None, h: str,
               insert: Callable[[Session], R], replay: Callable[[Any], R]) -> tuple[R, bool]:
         """Run ``insert`` in a transaction unless the owner's idempotency key is stored already
         (then ``replay`` of that row). A concurrent insert of the same key makes the database

@@ -11,11 +11,13 @@ Prints, measured in one run:
    the map's index over DE's (goal >= 0.998; also over DE refined by the NLP);
 4. with --dask: a 201 x 201 map (200 mm at 1 mm) split into 41 x 41 tiles, --dask-tiles of them
    (default all 25) computed on a dask LocalCluster of 1 and then 2 worker processes (each worker
-   warmed up on one tile first, so the planner build is not timed), the speed-up 1 -> 2.
+   warmed up on one tile first, so the planner build is not timed), the speed-up 1 -> 2, and each
+   worker's CPU time over the tiles (their sum over the largest: the speed-up that two free cores
+   would give; the wall-time speed-up needs a core that the machine's other load leaves free).
 
 The load average of the machine (os.getloadavg) is printed with each figure.
 
-    python benchmarks/bench_stiffness_map.py [--repeat 3] [--samples 12] [--dask] [--dask-tiles 25]
+    python benchmarks/bench_stiffness_map.py [--repeat 3] [--samples 12] [--dask] [--dask-tiles 25] [--dask-only]
 """
 from __future__ import annotations
 
@@ -120,12 +122,16 @@ def dask_speedup(n_tiles: int | None) -> None:
                 Client(cl) as client:
             ws = list(client.scheduler_info()["workers"])
             client.gather([client.submit(run_task, "map_chunk", warm, workers=[w], pure=False) for w in ws])
+            cpu0 = client.run(time.process_time)
             t0 = time.perf_counter()
             out = client.gather([client.submit(run_task, "map_chunk", p, pure=False) for p in payloads])
             times[workers] = time.perf_counter() - t0
+            cpu = [v - cpu0[w] for w, v in client.run(time.process_time).items()]
             ok = sum(sum(o.success) for o in out)
         print(f"4. dask, {workers} worker(s): {len(subset)} of 25 tiles (41 x 41) of the 201 x 201 map, {points} "
-              f"points ({ok} reachable) in {times[workers]:.1f} s = {points / times[workers]:.0f} points/s ({load()})")
+              f"points ({ok} reachable) in {times[workers]:.1f} s = {points / times[workers]:.0f} points/s; "
+              f"CPU per worker {', '.join(f'{c:.1f}' for c in cpu)} s (the work's split: total / largest "
+              f"{sum(cpu) / max(cpu):.2f}) ({load()})")
     print(f"   speed-up 1 -> 2 workers: {times[1] / times[2]:.2f}x")
 
 
@@ -135,8 +141,12 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--dask", action="store_true")
     ap.add_argument("--dask-tiles", type=int, default=None)
+    ap.add_argument("--dask-only", action="store_true", help="only item 4")
     a = ap.parse_args()
     print(f"({load()} at the start; 2 cores)")
+    if a.dask_only:
+        dask_speedup(a.dask_tiles)
+        return
     times, cpu, got = whole_command(a.repeat)
     npts = 41 * 41
     med, cmed = statistics.median(times), statistics.median(cpu)

@@ -139,7 +139,7 @@ def _strip_comments(line: str, where: str) -> str:
     return "".join(out)
 
 
-def _pick_length_unit(program_unit: str | None, argument: str | None, where: str, word: str) -> str:
+def _pick_length_unit(program_unit: str | None, argument: str | None, where: str, word: str) -> str | None:
     if argument is not None and argument not in GCODE_LENGTH_UNITS:
         raise PathError(f"argument length_unit={argument!r} is not allowed for G-code (allowed: mm, in)")
     if program_unit and argument and program_unit != argument:
@@ -149,7 +149,8 @@ def _pick_length_unit(program_unit: str | None, argument: str | None, where: str
 
 
 def _arc_points(where: str, state: _State, words: dict[str, float], p0: np.ndarray, p1: np.ndarray, ccw: bool,
-                spacing: float, angle_spacing: float, ang: float) -> tuple[np.ndarray, np.ndarray]:
+                spacing: float, angle_spacing: float, ang: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Positions (k, 3) [m] of an arc p0 -> p1 (last row == p1), its parameter t (k,), its centre
     [m] and unit normal (3,)."""
     (ia, ib), inorm, offset_letters = _PLANES[state.plane]

@@ -33,7 +33,7 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
     fixed = fixed or {}
     free = [k for k in range(n) if k not in fixed]
     lo, hi = np.asarray(lower, float), np.asarray(upper, float)
-    scale = [None]
+    scale: list[float | None] = [None]
 
     def full(xf: np.ndarray) -> np.ndarray:
         X = np.empty((xf.shape[1], n))
@@ -45,10 +45,11 @@ def global_search(ev: IndexEvaluator, p_tool: ArrayLike, R_tool: ArrayLike, lowe
     def objective(xf: np.ndarray) -> np.ndarray:
         X = full(np.atleast_2d(xf) if xf.ndim == 2 else xf[:, None])
         idx, _, viol, _ = ev(X, p_tool, R_tool)
-        if scale[0] is None:
+        s0 = scale[0]
+        if s0 is None:
             good = idx[(viol == 0) & np.isfinite(idx) & (idx > 0)]
-            scale[0] = float(np.median(good)) if good.size else 1.0
-        return np.where((viol == 0) & np.isfinite(idx), -idx / scale[0], 1.0 + viol)
+            s0 = scale[0] = float(np.median(good)) if good.size else 1.0
+        return np.where((viol == 0) & np.isfinite(idx), -idx / s0, 1.0 + viol)
 
     nfev0 = ev.nfev
     if not free:  # every joint locked: the one configuration there is (no search space)

@@ -21,13 +21,14 @@ import numpy as np
 from dynamics import interrupt
 from dynamics.description import RobotDescription
 from dynamics.spatial import matrix_to_rpy
-from dynamics.trajectory import SegmentKind
+from dynamics.trajectory import SegmentKind, Trajectory
 from planner.carriage_output import carriage_metadata
 from planner.result import PlanResult
 from planner.stages.timelaw import path_parameter
 
 if TYPE_CHECKING:
     import polars as pl
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from planner.fidelity import PathDeviation
@@ -153,12 +154,13 @@ def trajectory_frame(result: PlanResult, robot: RobotDescription) -> pl.DataFram
 
     header, columns = trajectory_column_list(result, robot)
     decimals = csv_decimals(header, columns, position_decimals(result, robot))
-    frame = {}
+    frame: dict[str, np.ndarray] = {}
     for name, col, d in zip(header, columns, decimals):
-        finite = np.abs(col[np.isfinite(col)]) if d is not None else None
         if d is None:
             frame[name] = np.asarray(col).astype(np.int64)
-        elif finite.size and float(finite.max()) * 10.0**d >= EXACT_LIMIT:  # finer than a double: as it is
+            continue
+        finite = np.abs(col[np.isfinite(col)])
+        if finite.size and float(finite.max()) * 10.0**d >= EXACT_LIMIT:  # finer than a double: as it is
             frame[name] = np.asarray(col, dtype=float) + 0.0
         else:  # np.round(x, d), one contiguous column at a time; + 0.0 turns -0.0 into 0.0
             scale = 10.0 ** d
@@ -371,7 +373,7 @@ def render_plots(result: PlanResult, robot: RobotDescription) -> dict[str, bytes
     return files
 
 
-def _shade_path(ax: object, tr: object) -> None:
+def _shade_path(ax: Axes, tr: Trajectory) -> None:
     """Shade each path piece of the time axis (label once: 'path')."""
     on = tr.is_kind(SegmentKind.PATH)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))

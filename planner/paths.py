@@ -130,7 +130,8 @@ def _units(where: str, declared: dict, length_arg: str | None, angle_arg: str | 
                                               if f in ANGLE_FIELDS + ("angle",)], angle_arg, where, af)
     feed = None
     if has_feed:
-        feed = _FEED_ALIASES.get(declared.get("feed"), declared.get("feed")) or f"{length}/s"
+        given = declared.get("feed")
+        feed = (_FEED_ALIASES.get(given, given) if given is not None else None) or f"{length}/s"
         if feed not in FEED_UNITS:
             raise PathError(f"{where}, field 'feed': unknown feed unit {declared['feed']!r} "
                             f"(allowed: m/s, mm/s, m_s, mm_s)")
@@ -225,7 +226,7 @@ def _read_json_waypoints(name: str, doc: dict, length_unit: str | None, angle_un
 def _check_repeats(name: str, labels: Sequence[str], positions: np.ndarray, rotations: np.ndarray) -> None:
     d = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     ang = relative_angles(rotations[:-1], rotations[1:])
-    for i in np.flatnonzero((d <= SAME_POSITION_TOL) & (ang <= SAME_ANGLE_TOL)):
+    for i in np.flatnonzero((d <= SAME_POSITION_TOL) & (ang <= SAME_ANGLE_TOL)).tolist():
         raise PathError(f"{name} {labels[i + 1]}, fields {_quoted(POSE_FIELDS)}: pose repeats {labels[i]} "
                         f"(consecutive points must differ by > {SAME_POSITION_TOL:g} m in position "
                         f"or > {SAME_ANGLE_TOL:g} rad in orientation)")
@@ -245,9 +246,9 @@ def _build_waypoints(name: str, labels: Sequence[str], poses: Sequence[_Pose], u
     _check_repeats(name, labels, path.positions, path.rotations)
     d = np.diff(path.s)
     default = max_jump is None
-    limit = max(10.0 * float(np.median(d)), MIN_MAX_JUMP) if default else float(max_jump)
+    limit = max(10.0 * float(np.median(d)), MIN_MAX_JUMP) if max_jump is None else float(max_jump)
     scale = LENGTH_UNITS[unit]
-    for i in np.flatnonzero(d > limit):
+    for i in np.flatnonzero(d > limit).tolist():
         how = "default: 10 x median waypoint spacing" if default else "max_jump argument"
         raise PathError(f"{name} {labels[i + 1]}, fields {_quoted(LENGTH_FIELDS)}: jump of {d[i] / scale:.6g} "
                         f"{unit} from {labels[i]} to {labels[i + 1]} exceeds the allowed maximum "
@@ -295,11 +296,12 @@ def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
     radius blended from start to end as planner.gcode's arcs)."""
     P = path.positions
     a, b = P[i], P[i + 1]
-    c = None if path.arc_centres is None else path.arc_centres[i]
-    if c is None or not np.all(np.isfinite(c)):
+    centres, normals = path.arc_centres, path.arc_normals
+    c = None if centres is None else centres[i]
+    if c is None or normals is None or not np.all(np.isfinite(c)):
         pos = a + (b - a) * t[:, None]
     else:
-        nrm = path.arc_normals[i]
+        nrm = normals[i]
         u0, u1 = a - c, b - c
         phi = math.atan2(float(nrm @ np.cross(u0, u1)), float(u0 @ u1))
         r0, r1 = float(np.linalg.norm(u0)), float(np.linalg.norm(u1))
@@ -308,9 +310,9 @@ def _interval_points(path: ToolPath, i: int, t: np.ndarray) -> np.ndarray:
     return pos
 
 
-def _with_arcs(out: ToolPath, path: ToolPath, counts: Sequence[int]) -> ToolPath:
+def _with_arcs(out: ToolPath, path: ToolPath, counts: Sequence[int] | np.ndarray) -> ToolPath:
     """``out`` with the arcs of ``path`` whose interval i became counts[i] intervals of ``out``."""
-    if path.arc_centres is None:
+    if path.arc_centres is None or path.arc_normals is None:
         return out
     return replace(out, arc_centres=np.repeat(path.arc_centres, counts, axis=0),
                    arc_normals=np.repeat(path.arc_normals, counts, axis=0))
@@ -326,7 +328,8 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
         return path
     P, A, R, F = path.positions, path.rpy, path.rotations, path.feed
     src = path.labels
-    pos, rpy, rot, feed, labels = [P[:1]], [A[:1]], [R[:1]], None if F is None else [F[:1]], list(src[:1])
+    pos, rpy, rot, labels = [P[:1]], [A[:1]], [R[:1]], list(src[:1])
+    feed: list[np.ndarray] = [] if F is None else [F[:1]]
     prev = 0
     for k in ks + [path.n - 1]:
         if prev < k:  # the waypoints prev+1 .. k unchanged
@@ -350,7 +353,8 @@ def refine(path: ToolPath, intervals: Iterable[int]) -> ToolPath:
             inner = b if a == b or b.startswith("between") else a if a.startswith("between") else f"between {a} and {b}"
             labels += [inner, b]
         prev = k + 1
-    out = assemble(list(zip(pos, rpy, rot, feed if F is not None else [None] * len(pos))), path.source)
+    feeds: list[np.ndarray | None] = list(feed) if F is not None else [None] * len(pos)
+    out = assemble(list(zip(pos, rpy, rot, feeds)), path.source)
     counts = np.ones(path.n - 1, int)
     counts[ks] = 2
     out = _with_arcs(out, path, counts)

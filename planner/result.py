@@ -314,7 +314,9 @@ class PlanResult:
 
     def tool_speed(self) -> np.ndarray:
         """(K,) tool speed [m/s] per sample from the forward-kinematics tool poses."""
-        return tool_speed(self.tool, self.trajectory)
+        if self.tool is None:
+            raise ValueError(f"the plan has no tool poses: {self.message}")
+        return tool_speed(self.tool, self.timed())
 
     @property
     def index_min(self) -> float:

@@ -17,8 +17,9 @@ from dynamics.spatial import matrix_to_rpy, rotation_angle, rpy_to_matrix
 SAME_POSITION_TOL = 1e-9   # m: consecutive points closer than this (and ...)
 SAME_ANGLE_TOL = 1e-9      # rad: ... with orientations closer than this are repeats
 STEP_RTOL = 1e-9          # relative slack in step counting so float noise adds no sub-step
-# a discretised piece (positions, rpy, rotations, feed or None)
-Piece = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
+# a discretised piece (positions, rpy, rotations, feed or None[, arc: (centre, unit normal) or None])
+Piece = (tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
+         | tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, tuple[np.ndarray, np.ndarray] | None])
 
 
 class PathError(InputError):

@@ -34,7 +34,7 @@ import hashlib
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Generic, TypeVar, overload
 
 import casadi as ca
 import numpy as np
@@ -70,14 +70,14 @@ def description_digest(robot: RobotDescription) -> str:
 class _Graph:
     """The symbols and expressions of a SymbolicModel (built together, on first need)."""
 
-    q: object
-    p_tool: object
-    R_tool: object
-    R: object
+    q: ca.SX
+    p_tool: ca.SX
+    R_tool: ca.SX
+    R: ca.SX
     expr: StiffnessExpressions
 
 
-class _GraphPart:
+class _GraphPart(Generic[T]):
     """A read-only attribute of a SymbolicModel's graph (:class:`_Graph`), built on first access."""
 
     def __init__(self, doc: str):
@@ -86,18 +86,25 @@ class _GraphPart:
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
 
-    def __get__(self, model: SymbolicModel | None, owner: type | None = None) -> object:
+    @overload
+    def __get__(self, model: None, owner: type | None = None) -> _GraphPart[T]: ...
+
+    @overload
+    def __get__(self, model: SymbolicModel, owner: type | None = None) -> T: ...
+
+    def __get__(self, model: SymbolicModel | None, owner: type | None = None) -> T | _GraphPart[T]:
         return self if model is None else getattr(model._built(), self.name)
 
 
 class SymbolicModel:
     """CasADi symbols, expressions and named Functions of one robot description (built lazily)."""
 
-    q = _GraphPart("Serial joints (n x 1) [m, rad].")
-    p_tool = _GraphPart("Tool position (3 x 1) [m].")
-    R_tool = _GraphPart("Tool rotation, 9 column-major entries.")
-    R = _GraphPart("Tool rotation as a 3 x 3 expression of R_tool.")
-    expr = _GraphPart("The stiffness expressions over (q, p_tool, R) (stiffness.model, thesis Eq. 36-55).")
+    q = _GraphPart[ca.SX]("Serial joints (n x 1) [m, rad].")
+    p_tool = _GraphPart[ca.SX]("Tool position (3 x 1) [m].")
+    R_tool = _GraphPart[ca.SX]("Tool rotation, 9 column-major entries.")
+    R = _GraphPart[ca.SX]("Tool rotation as a 3 x 3 expression of R_tool.")
+    expr = _GraphPart[StiffnessExpressions](
+        "The stiffness expressions over (q, p_tool, R) (stiffness.expressions, thesis Eq. 36-55).")
 
     def __init__(self, robot: RobotDescription):
         self.robot = robot

@@ -325,7 +325,8 @@ def test_strided_sweep_with_batched_gaps_equals_the_one_by_one_sweep(robot):
 
 def test_batched_newton_step_matches_the_single_steps(robot):
     """NLPRefiner.continuation_batch from points interpolated between two solved waypoints 4 apart
-    verifies at every waypoint between them and equals the one-by-one Newton/IPOPT solutions."""
+    (their IPOPT solutions from the sweep's joints: the warm starts) verifies at every waypoint
+    between them and equals the one-by-one sweep's Newton/IPOPT solutions."""
     from planner.paths import discretise
     from planner.stages import sweep as sw
     from planner.stages.anchor import resolve_anchor
@@ -337,10 +338,19 @@ def test_batched_newton_step_matches_the_single_steps(robot):
     prob = make_problem(path, robot, s)
     anchor = resolve_anchor(planner, prob)
     ctx = sw.SweepContext.create(planner, prob, anchor)
-    o = sw._sweep_direction(ctx, 1, planner.ev, planner.nlp, lambda: None)
-    by_k = {k: r for k, r, _ in o.entries}
+    swept = sw.sweep(ctx, anchor)  # sweep_stride 0: every waypoint one by one
+    assert swept.success and swept.q is not None and swept.index is not None
     k0, k1 = 130, 134
-    w0, w1 = by_k[k0].warm, by_k[k1].warm
+
+    def solved(k):
+        q = swept.q[k]
+        r = planner.nlp.solve(q, prob.positions[k], prob.rotations[k], np.maximum(ctx.lower, q - prob.step),
+                              np.minimum(ctx.upper, q + prob.step))
+        assert r.success and r.warm is not None
+        np.testing.assert_allclose(r.q, q, atol=1e-7)  # the sweep's optimum
+        return r.warm
+
+    w0, w1 = solved(k0), solved(k1)
     f = (np.arange(k0 + 1, k1) - k0)[:, None] / (k1 - k0)
     x0, l0 = (1 - f) * w0.x + f * w1.x, (1 - f) * w0.lam_g + f * w1.lam_g
     js = np.arange(k0 + 1, k1)
@@ -349,8 +359,8 @@ def test_batched_newton_step_matches_the_single_steps(robot):
     ok, res = planner.nlp.continuation_batch(x0, l0, w0, prob.positions[js], prob.rotations[js], lo, hi)
     assert ok.all()
     for j, r in zip(js, res):
-        np.testing.assert_allclose(r.q, by_k[j].q, atol=1e-7)
-        assert r.index == pytest.approx(by_k[j].index, rel=1e-7)
+        np.testing.assert_allclose(r.q, swept.q[j], atol=1e-7)
+        assert r.index == pytest.approx(swept.index[j], rel=1e-7)
         # the batch's own legs are the hybrid IK of its joints
         np.testing.assert_allclose(r.legs, planner.kin.legs(r.q[None], prob.positions[j], prob.rotations[j])[0],
                                    atol=1e-9)

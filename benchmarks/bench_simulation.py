@@ -291,8 +291,8 @@ def command_table(traj_csv: str | None, repeat: int) -> None:
 
 
 def _cflags() -> tuple[str, ...]:
-    from dynamics.function_keys import CFLAGS
-    return CFLAGS
+    from dynamics.function_keys import CFLAGS_FAST
+    return CFLAGS_FAST
 
 
 CASES = {

@@ -44,14 +44,24 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 CFLAGS = ("-O1", "-fPIC", "-shared")
+# the flags of a Function that asks for more optimisation (``FunctionSource.function(f, fast=True)``: the
+# closed-loop simulation, where gcc's -O2 takes 20 % off the plant step and keeps its values to the
+# bit, no FMA contraction without -march; the planner's NLPs keep -O1: their C takes minutes already)
+CFLAGS_FAST = ("-O2", "-fPIC", "-shared")
+
+
+def cflags(fast: bool = False) -> tuple[str, ...]:
+    """The gcc flags of a library (:data:`CFLAGS`, or :data:`CFLAGS_FAST` with ``fast``)."""
+    return CFLAGS_FAST if fast else CFLAGS
 SOURCE_SUFFIXES = (".py", ".pyc", ".toml")  # the files of a package that source_fingerprint reads
 _IMPORTED_NS = time.time_ns()  # a source file modified after this: the code may differ from the running one
 
 
-def function_key(f: ca.Function, kind: str = "function") -> str:
-    """Content key of a Function: SHA-256 of the CasADi version, the kind and the serialisation."""
+def function_key(f: ca.Function, kind: str = "function", fast: bool = False) -> str:
+    """Content key of a Function: SHA-256 of the CasADi version, the kind, the gcc flags
+    (``cflags(fast)``) and the serialisation."""
     h = hashlib.sha256()
-    h.update(f"{ca.__version__}|{kind}|{' '.join(CFLAGS)}|".encode())
+    h.update(f"{ca.__version__}|{kind}|{' '.join(cflags(fast))}|".encode())
     h.update(f.serialize().encode())
     return h.hexdigest()[:32]
 

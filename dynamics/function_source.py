@@ -44,7 +44,7 @@ import casadi as ca
 
 from dynamics.cache_dir import check_directory, default_directory, prepare_directory
 from dynamics.errors import StiffplanError
-from dynamics.function_keys import CFLAGS, derived_key, function_key, sources_unchanged
+from dynamics.function_keys import cflags, derived_key, function_key, sources_unchanged
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +86,7 @@ class BuildResult:
 class _Wanted:
     kind: str  # "function" or "nlpsol"
     function: ca.Function  # the Function to compile (an NLP problem named "nlp" for kind "nlpsol")
+    fast: bool = False  # compiled with dynamics.function_keys.CFLAGS_FAST
 
 
 class FunctionSource:
@@ -141,15 +142,17 @@ class FunctionSource:
             pass
         return g
 
-    def function(self, f: ca.Function) -> ca.Function:
+    def function(self, f: ca.Function, fast: bool = False) -> ca.Function:
         """The compiled version of a built ``f`` when there (keyed by its serialisation,
-        dynamics.function_keys.function_key), else ``f`` itself (and wanted)."""
-        return self.keyed(f.name(), function_key(f) if self.enabled else None, lambda: f)
+        dynamics.function_keys.function_key), else ``f`` itself (and wanted); ``fast``: compiled
+        with dynamics.function_keys.CFLAGS_FAST."""
+        return self.keyed(f.name(), function_key(f, fast=fast) if self.enabled else None, lambda: f, fast)
 
-    def keyed(self, name: str, key: str | None, build: Callable[[], ca.Function]) -> ca.Function:
+    def keyed(self, name: str, key: str | None, build: Callable[[], ca.Function], fast: bool = False) -> ca.Function:
         """The Function ``name`` whose key (dynamics.function_keys.model_key) is known without its
         graph: the library when there, without calling ``build``; else ``build()`` (a Function
-        named ``name``), wanted. With ``key`` None nothing is looked up or wanted."""
+        named ``name``), wanted (``fast``: to be compiled with CFLAGS_FAST, which the key must
+        cover). With ``key`` None nothing is looked up or wanted."""
         if not self.enabled or key is None:
             return build()
         so = self._dir / f"{name}-{key}.so"
@@ -159,7 +162,7 @@ class FunctionSource:
         f = build()
         if f.name() != name:
             raise ValueError(f"function {f.name()!r} must be named {name!r}")
-        self._want(so, _Wanted("function", f))
+        self._want(so, _Wanted("function", f, fast))
         return f
 
     def derived(self, name: str, base_key: str | None, build: Callable[[], ca.Function]) -> ca.Function:
@@ -305,8 +308,8 @@ def generate_c(kind: str, f: ca.Function, directory: Path) -> str:
     return c
 
 
-def _gcc(c: str, cwd: Path) -> None:
-    r = subprocess.run(["gcc", *CFLAGS, c, "-o", "lib.so", "-lm"], cwd=cwd, capture_output=True, text=True)
+def _gcc(c: str, cwd: Path, fast: bool = False) -> None:
+    r = subprocess.run(["gcc", *cflags(fast), c, "-o", "lib.so", "-lm"], cwd=cwd, capture_output=True, text=True)
     if r.returncode != 0:
         raise BuildError(f"gcc failed on {c} (status {r.returncode}): {r.stderr.strip()[-2000:]}")
 
@@ -318,7 +321,7 @@ def _compile_all(pending: dict[Path, _Wanted], jobs: int,
     total = len(pending)
     done = 0
     compiled, skipped = [], []
-    work: list[tuple[Path, Path, Path, str]] = []  # (target, lock, temporary directory, C file)
+    work: list[tuple[Path, Path, Path, str, bool]] = []  # (target, lock, temporary directory, C file, fast)
     try:
         for target, w in pending.items():
             lock = None if target.exists() else _lock(target)
@@ -329,10 +332,10 @@ def _compile_all(pending: dict[Path, _Wanted], jobs: int,
                     progress(done, total, target.name)
                 continue
             tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
-            work.append((target, lock, tmp, ""))
-            work[-1] = (target, lock, tmp, generate_c(w.kind, w.function, tmp))
+            work.append((target, lock, tmp, "", w.fast))
+            work[-1] = (target, lock, tmp, generate_c(w.kind, w.function, tmp), w.fast)
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_gcc, c, tmp): (target, tmp) for target, _, tmp, c in work}
+            futures = {pool.submit(_gcc, c, tmp, fast): (target, tmp) for target, _, tmp, c, fast in work}
             for fut in as_completed(futures):
                 target, tmp = futures[fut]
                 fut.result()  # BuildError: the other jobs finish, the temporary files go (finally)
@@ -342,7 +345,7 @@ def _compile_all(pending: dict[Path, _Wanted], jobs: int,
                 if progress is not None:
                     progress(done, total, target.name)
     finally:
-        for _, lock, tmp, _ in work:
+        for _, lock, tmp, _, _ in work:
             shutil.rmtree(tmp, ignore_errors=True)
             lock.unlink(missing_ok=True)
     return compiled, skipped

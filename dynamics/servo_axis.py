@@ -16,7 +16,8 @@ e = (1 - k_a) a / w^2, and a step of the command appears in e in full and decays
 The seeds give no drive data: the values in ``<robot>_dynamics.toml`` are ASSUMPTIONs.
 
 :func:`simulate_servo_axes` integrates (1) exactly for inputs linear between the samples (first-
-order hold, the matrix exponential of the augmented system), vectorised over the joints.
+order hold, the matrix exponential of the augmented system), every sample at once (a prefix scan of
+the linear recursion, :func:`affine_scan`).
 """
 from __future__ import annotations
 
@@ -91,12 +92,25 @@ def simulate_servo_axes(axes: tuple[ServoAxis, ...], dt: float, q_cmd: np.ndarra
         Ad, B0, B1 = _foh_matrices(ax, dt)
         u = np.column_stack([q_cmd[:, j], qd_cmd[:, j], qdd_cmd[:, j]])
         drive = u[:-1] @ B0.T + u[1:] @ B1.T  # (K-1, 2)
-        (a, b), (c, d) = Ad.tolist()
-        x0, x1 = float(q_cmd[0, j]), float(qd_cmd[0, j])
-        qs, vs = [x0], [x1]
-        for d0, d1 in drive.tolist():  # scalar recursion: ~0.3 us a step (numpy 2x2 products cost 10x)
-            x0, x1 = a * x0 + b * x1 + d0, c * x0 + d * x1 + d1
-            qs.append(x0)
-            vs.append(x1)
-        q[:, j], qd[:, j] = qs, vs
+        x0 = np.array([q_cmd[0, j], qd_cmd[0, j]])
+        if K > 1:
+            drive[0] += Ad @ x0
+        x = affine_scan(Ad, drive)
+        q[0, j], qd[0, j] = x0
+        q[1:, j], qd[1:, j] = x[:, 0], x[:, 1]
     return ServoResult(q=q, qd=qd, error=q_cmd - q)
+
+
+def affine_scan(A: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """All states of the recursion x_{k+1} = A x_k + d_k from x_0 = 0 at once: returns
+    y (K, m) with y_k = sum_{i <= k} A^(k - i) d_i (= x_{k+1}), for A (m, m) and d (K, m), by a
+    prefix scan (Hillis-Steele: log2 K vectorised steps y_k += A^s y_{k-s}, s = 1, 2, 4, ...)
+    instead of K scalar steps."""
+    y = np.array(d, float)
+    P = np.asarray(A, float)
+    s = 1
+    while s < len(y):
+        y[s:] = y[s:] + y[:-s] @ P.T
+        P = P @ P
+        s *= 2
+    return y

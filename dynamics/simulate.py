@@ -589,13 +589,13 @@ def plant_step(plant: StewartPlant, load: ToolLoad, settings: SimSettings) -> ca
 def compiled_plant_step(plant: StewartPlant, load: ToolLoad, settings: SimSettings) -> ca.Function:
     """:func:`plant_step` through the function seam (dynamics.function_source): the library
     compiled by ``stiffplan cache build`` when the cache holds it (about 2.5x faster, the same
-    values: generated from this very Function), else the plain Function (recorded as wanted).
+    values: generated from this very Function, gcc -O2), else the plain Function (recorded as wanted).
     With ``settings.jit`` CasADi's own jit serves instead (nothing is looked up)."""
     step = plant_step(plant, load, settings)
     if settings.jit:
         return step
     from dynamics.function_source import function_source
-    return function_source().function(step)
+    return function_source().function(step, fast=True)
 
 
 def _period_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
@@ -623,9 +623,11 @@ def _controlled_period(plant: StewartPlant, ctx: ControlContext, controller: Con
     return X, Z, Rr, NL, NP, U, Uraw, Zn
 
 
-def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller,
-                         load: ToolLoad) -> ca.Function:
-    """The sampled controller ctrl(x, z, r, nl, np) -> (u saturated, u_raw, z_next) (SX)."""
+def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                         gains: bool = False) -> ca.Function:
+    """The sampled controller ctrl(x, z, r, nl, np) -> (u saturated, u_raw, z_next) (SX); with
+    ``gains`` a sixth input, the vector of ``controller.gains(ctx)`` (its law from
+    ``controller.with_gains``: the constants that depend on the trajectory are then an input)."""
     sp = StatePacking(plant)
     nz = controller.n_state()
     x = ca.SX.sym("x", sp.n)
@@ -633,10 +635,55 @@ def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: C
     r = ca.SX.sym("r", REF_N)
     nl = ca.SX.sym("nl", 6)
     npr = ca.SX.sym("np", 12)
+    ins = [x, z, r, nl, npr]
+    law = controller
+    if gains:
+        values = controller.gains(ctx)
+        if values is None:
+            raise ValueError(f"controller {controller.name!r} offers no gains vector")
+        gs = ca.SX.sym("gains", len(values))
+        law, ins = controller.with_gains(gs), ins + [gs]
     meas = measurement_expr(plant, load, x, nl, npr)
-    u_raw, z_next = controller.law(ctx, z, meas, r)
+    u_raw, z_next = law.law(ctx, z, meas, r)
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
-    return ca.Function("ctrl", [x, z, r, nl, npr], [u, u_raw, ca.vertcat(z_next) if nz else ca.DM.zeros(0)])
+    return ca.Function("ctrl", ins, [u, u_raw, ca.vertcat(z_next) if nz else ca.DM.zeros(0)])
+
+
+def closed_loop_block(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                      settings: SimSettings, chunk: int) -> ca.Function:
+    """``chunk`` control periods of the default closed loop (the controller with its gains an
+    input, ``_controller_function``, then :func:`plant_step`) run by ``Function.mapaccum`` as one
+    Function, named ``sim_block``: block(xz, r (REF_N x chunk), nl (6 x chunk), np (12 x chunk),
+    gains) -> (xz after each period (nx + nz, chunk), [u; u_raw; min pressures] (24, chunk)).
+    It depends on the plant, the tool load, the settings, the chunk and the controller's law, not
+    on the trajectory (its gains are an input), so one compiled library (``stiffplan cache
+    build``) serves every trajectory; its values are those of ``_period_function``'s loop (the
+    same operations)."""
+    sp = StatePacking(plant)
+    nz = controller.n_state()
+    ctrl = _controller_function(plant, ctx, controller, load, gains=True)
+    step = plant_step(plant, load, settings)
+    ng = ctrl.size1_in(5)
+    X, Z, Rr = ca.MX.sym("x", sp.n), ca.MX.sym("z", nz), ca.MX.sym("r", REF_N)
+    NL, NP, G = ca.MX.sym("nl", 6), ca.MX.sym("np", 12), ca.MX.sym("gains", ng)
+    U, Uraw, Zn = ctrl(X, Z, Rr, NL, NP, G)
+    Xc, Yn, low = step(X[0:sp.n_core], X[sp.n_core:sp.n], U, Rr[REF_INDEX["g"][0]:REF_INDEX["g"][1]])
+    one = ca.Function("period", [ca.vertcat(X, Z), Rr, NL, NP, G], [ca.vertcat(Xc, Yn, Zn), ca.vertcat(U, Uraw, low)])
+    acc = one.mapaccum("periods", chunk, [0], [0])
+    XZ0, Rb = ca.MX.sym("xz", sp.n + nz), ca.MX.sym("r", REF_N, chunk)
+    NLb, NPb, Gb = ca.MX.sym("nl", 6, chunk), ca.MX.sym("np", 12, chunk), ca.MX.sym("gains", ng)
+    XZ, Us = acc(XZ0, Rb, NLb, NPb, ca.repmat(Gb, 1, chunk))
+    return ca.Function("sim_block", [XZ0, Rb, NLb, NPb, Gb], [XZ, Us], ["xz", "r", "nl", "np", "gains"],
+                       ["xz_next", "u"])
+
+
+def compiled_closed_loop(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+                         settings: SimSettings, chunk: int) -> ca.Function:
+    """:func:`closed_loop_block` through the function seam (dynamics.function_source): the
+    library ``stiffplan cache build`` compiled when the cache holds it, else the plain Function
+    (recorded as wanted)."""
+    from dynamics.function_source import function_source
+    return function_source().function(closed_loop_block(plant, ctx, controller, load, settings, chunk), fast=True)
 
 
 def full_rhs(plant: StewartPlant, load: ToolLoad) -> ca.Function:
@@ -695,19 +742,26 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     t_start = time.perf_counter()
     frozen = settings.jacobian == "chunk" and settings.integrator == "trapezoid"
     K = ref.n
-    chunk = max(1, min(settings.chunk, K))
+    gains = (controller.gains(ctx) if settings.integrator == "trapezoid" and not frozen and not settings.jit
+             else None)
+    # the block of a gains vector always has settings.chunk periods (the last one padded): one key
+    chunk = settings.chunk if gains is not None else max(1, min(settings.chunk, K))
     key = (id(plant), id(controller), id(controller_model), load, settings, chunk)
     hit = _BUILT.get(key)
     if hit is not None and hit[0] is plant and hit[1] is controller and hit[2] is controller_model:
         acc, jac = hit[3], hit[4]
     else:
-        if settings.integrator == "cvodes":
+        if gains is not None:  # one Function over the chunk, its library trajectory-independent
+            one, jac = None, None
+            acc = compiled_closed_loop(plant, ctx, controller, load, settings, chunk)
+        elif settings.integrator == "cvodes":
             one, jac = _period_function_cvodes(plant, ctx, controller, load, settings), None
         elif frozen:
             one, jac = _period_function_frozen(plant, ctx, controller, load, settings)
         else:
             one, jac = _period_function(plant, ctx, controller, load, settings), None
-        acc = one.mapaccum("chunk", chunk, [0], [0])
+        if one is not None:
+            acc = one.mapaccum("chunk", chunk, [0], [0])
         if len(_BUILT) > 16:
             _BUILT.clear()
         _BUILT[key] = (plant, controller, controller_model, acc, jac)
@@ -735,6 +789,8 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
             return a if pad == 0 else np.hstack([a, np.repeat(a[:, -1:], pad, axis=1)])
 
         args = [y, padded(Rp[:, cols]), padded(nlz[cols].T), padded(npz[cols].T)]
+        if gains is not None:
+            args.append(gains)
         if frozen:
             opening = y[sp.s] if sp.spool else np.zeros(6)
             A = np.asarray(jac(y[:sp.n_core], np.concatenate([opening, Rp[REF_INDEX["g"][0]:REF_INDEX["g"][1], done]])))

@@ -57,7 +57,9 @@ from dynamics.hydraulics.supply import CavitationReport, cavitation
 from dynamics.oscillation import STICK_SLIP_MIN_AMPLITUDE_M, Oscillation, sustained_oscillation
 from dynamics.hybrid_plant import base_poses, hybrid_reference, iwr_plant, load_platform_dynamics, tool_poses
 from dynamics.mechanics.rigid_body import RigidBody
-from dynamics.simulate import SimResult, SimSettings, StatePacking, StewartPlant, compiled_plant_step, simulate
+from dynamics.mechanics.stewart_dynamics import GRAVITY
+from dynamics.simulate import (SimResult, SimSettings, StatePacking, StewartPlant, compiled_closed_loop,
+                               compiled_plant_step, reference_from_legs, simulate)
 from dynamics.servo_axis import simulate_servo_axes
 from dynamics.spatial import rot_cols
 from dynamics.trajectory import MotionLimits, SegmentKind, ToolPoseSamples, Trajectory
@@ -410,13 +412,27 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> float:
 
 def simulation_functions(robot: RobotDescription,
                          settings: ValidationSettings = ValidationSettings()) -> tuple[ca.Function, ...]:
-    """The plant steps a validation of ``robot`` with ``settings`` asks the function seam for
-    (dynamics.simulate.compiled_plant_step; what ``stiffplan cache build`` compiles for the
-    simulation): the plant without a tool load, whose Function does not depend on the trajectory.
-    A milling load's step carries the trajectory's path window, so it is not prepared here (it
-    runs on the virtual machine unless compiled for that trajectory)."""
+    """The Functions a validation of ``robot`` with ``settings`` asks the function seam for (what
+    ``stiffplan cache build`` compiles for the simulation), for the plant without a tool load:
+    the closed loop's block of periods (dynamics.simulate.compiled_closed_loop) of
+    ``settings.controller`` when it offers its gains as an input (its Function then does not
+    depend on the trajectory: the controller is built here at mid-stroke only for its law's
+    structure), and the plant step (dynamics.simulate.compiled_plant_step) that serves the
+    controllers which do not. A milling load's Functions carry the trajectory's path window, so
+    they are not prepared here (they run on the virtual machine)."""
     plant = iwr_plant(robot, load_platform_dynamics(robot.origin), payload=settings.payload)
-    return (compiled_plant_step(plant, ToolLoad(), settings.sim),)
+    out = [compiled_plant_step(plant, ToolLoad(), settings.sim)]
+    ctx = plant.context(settings.sim.period)
+    leg = robot.stewart.leg
+    mid = np.full((1, 6), 0.5 * (leg.length_min + leg.length_max))
+    ref0 = reference_from_legs(plant.model, [0.0], mid, np.zeros((1, 6)), np.zeros((1, 6)),
+                               (0.0, 0.0, -GRAVITY)).packed()[:, 0]
+    ctrl = make_controller(settings.controller, ctx, ref0, load_model=ToolLoad(), ff_source=settings.ff_source,
+                           ff_gain=settings.ff_gain)
+    sim = settings.sim
+    if ctrl.gains(ctx) is not None and sim.integrator == "trapezoid" and sim.jacobian == "period" and not sim.jit:
+        out.append(compiled_closed_loop(plant, ctx, ctrl, ToolLoad(), settings.sim, settings.sim.chunk))
+    return tuple(out)
 
 
 _IDENTIFIED: dict[tuple, FrictionIdentification] = {}  # per process: the same plant and pose identify once

@@ -243,12 +243,15 @@ def test_milling_force_of_publication_I():
 
 
 def test_compiled_plant_step_through_the_function_seam(tmp_path, monkeypatch, iwr):
-    """Issue 19 item 4: the simulation's plant step comes from the function seam
+    """Issue 19 item 4: the simulation's compiled Functions come from the function seam
     (dynamics.function_source): plain (the virtual machine) and recorded as wanted until a build
-    compiles it (gcc; here a 1-substep, 1-iteration step, whose C compiles in seconds), then loaded
-    from the cache directory; the closed loop gives the same states from both sources (the library
-    is generated from the same Function); the key does not depend on the trajectory (a validation
-    of another trajectory finds the library simulation_functions prepared)."""
+    compiles them (gcc; here a 1-substep, 1-iteration period, whose C compiles in seconds), then
+    loaded from the cache directory. A controller with a gains vector (phase-lag) runs as one
+    block of periods (``sim_block``: the controller and the plant step), one without
+    (phase-lag+ff) on the plant step (``sim_step``) with the controller on the virtual machine; each
+    closed loop gives the same states from both sources (the libraries are generated from the
+    same Functions). The keys do not depend on the trajectory (a validation of another trajectory
+    finds the libraries simulation_functions prepared)."""
     from dynamics.control.registry import make_controller
     from dynamics.function_source import function_source
     from dynamics.hybrid_plant import hybrid_reference
@@ -257,25 +260,64 @@ def test_compiled_plant_step_through_the_function_seam(tmp_path, monkeypatch, iw
     from tests.test_convergence import leg_move
     cache = tmp_path / "cache"
     monkeypatch.setenv("STIFFPLAN_CACHE_DIR", str(cache))
-    sim = SimSettings(substeps=1, newton_iterations=1, period=0.002)
+    sim = SimSettings(substeps=1, newton_iterations=1, period=0.002, chunk=25)
     robot, plant = iwr
     ref, _, _ = hybrid_reference(robot, plant.model, leg_move(robot, K=60, dl=0.004, dur=0.1))
-    ctrl = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0])
+
+    def run(name):
+        return simulate(plant, make_controller(name, plant.context(0.002), ref.packed()[:, 0]), ref, settings=sim)
+
     src = function_source()
     assert src.directory == cache and not src.wanted
-    plain = simulate(plant, ctrl, ref, settings=sim)
-    assert [p.name.split("-")[0] for p in src.wanted] == ["sim_step"] and src.hits == 0
-    result = src.build()
-    assert result.compiled and (cache / result.compiled[0]).is_file()
-    ctrl2 = make_controller("phase-lag", plant.context(0.002), ref.packed()[:, 0])  # a new loop is built
-    compiled = simulate(plant, ctrl2, ref, settings=sim)
-    assert src.hits == 1 and plain.success and compiled.success
-    np.testing.assert_allclose(compiled.x, plain.x, rtol=1e-12, atol=1e-12 * np.abs(plain.x).max())
+    plain, plain_ff = run("phase-lag"), run("phase-lag+ff")
+    assert sorted(p.name.split("-")[0] for p in src.wanted) == ["sim_block", "sim_step"] and src.hits == 0
+    result = src.build(jobs=2)
+    assert len(result.compiled) == 2 and all((cache / c).is_file() for c in result.compiled)
+    compiled, compiled_ff = run("phase-lag"), run("phase-lag+ff")  # new controllers: new loops are built
+    assert src.hits == 2 and plain.success and compiled.success and compiled_ff.success
+    for a, b in ((compiled, plain), (compiled_ff, plain_ff)):
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-12, atol=1e-12 * np.abs(b.x).max())
     assert np.abs(plain.leg_error).max() > 1e-6  # the loop did move the legs
-    # the validation's plant (description -> plant, no tool load) has the key of simulation_functions
+    # the validation's plant (description -> plant, no tool load) has the keys of simulation_functions
     vs = ValidationSettings(sim=sim, check_input=False, servo=False, compliance=False)
-    step = simulation_functions(robot, vs)[0]
-    assert src.hits == 2 and "External" in repr(step)
+    fs = simulation_functions(robot, vs)
+    assert src.hits == 4 and [f.name() for f in fs] == ["sim_step", "sim_block"]
+    assert all("External" in repr(f) for f in fs)
     other = leg_move(robot, K=40, dl=-0.003, dur=0.05)
     rep = validate_trajectory(robot, other, vs)
-    assert src.hits == 3 and rep.sim.success
+    assert src.hits == 5 and rep.sim.success
+
+
+def test_controller_gains_as_an_input_give_the_same_law(iwr):
+    """The linear leg controllers' trajectory-dependent numbers (dynamics.control.linear
+    ``gains``) as a Function input: the law evaluates to exactly the law with them as constants
+    on random states, the closed loop to exactly the loop with the controller's constants, and the
+    closed-loop block's serialisation (its cache key) is the same for controllers designed at two
+    different start poses, whose gains differ."""
+    from dynamics.control.base import REF_N
+    from dynamics.control.registry import make_controller
+    from dynamics.function_keys import function_key
+    from dynamics.simulate import SimSettings, _controller_function, closed_loop_block
+    robot, plant = iwr
+    ctx = plant.context(0.002)
+    leg = robot.stewart.leg
+    refs = [_rest_reference(plant, np.full(6, leg.length_min + f * (leg.length_max - leg.length_min)), K=1)
+            for f in (0.3, 0.7)]
+    rng = np.random.default_rng(5)
+    sp = StatePacking(plant)
+    sim = SimSettings(substeps=1, newton_iterations=1, chunk=3)
+    scale = np.r_[np.ones(13), np.full(12, 1e6), 1.0, np.ones(sp.n - 26)]
+    for name in ("p", "phase-lag", "acc-fb"):
+        c0, c1 = (make_controller(name, ctx, r.packed()[:, 0]) for r in refs)
+        assert not np.allclose(c0.gains(ctx), c1.gains(ctx))
+        fixed = _controller_function(plant, ctx, c1, ToolLoad())
+        param = _controller_function(plant, ctx, c1, ToolLoad(), gains=True)
+        x = initial_state(plant, refs[1])
+        for _ in range(3):
+            args = [x + rng.normal(0, 1e-3, sp.n) * scale, rng.normal(0, 1e-3, c1.n_state()),
+                    refs[1].packed()[:, 0] + rng.normal(0, 1e-3, REF_N), rng.normal(0, 1e-5, 6),
+                    rng.normal(0, 1e3, 12)]
+            for a, b in zip(fixed(*args), param(*args, c1.gains(ctx))):
+                assert np.array_equal(np.asarray(a), np.asarray(b))
+        keys = {function_key(closed_loop_block(plant, ctx, c, ToolLoad(), sim, 3)) for c in (c0, c1)}
+        assert len(keys) == 1

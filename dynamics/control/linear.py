@@ -44,6 +44,7 @@ which moved 5 % with the integration step.
 """
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -130,6 +131,7 @@ class LinearLegController(Controller):
         self.kff_in = np.broadcast_to(np.asarray(kff_in, float), (6,)).copy()
         ka = np.zeros(6) if ka is None else np.asarray(ka, float)
         self.ka = np.diag(np.broadcast_to(ka, (6,))) if ka.ndim < 2 else ka.reshape(6, 6).copy()
+        self._symbolic: Expr | None = None  # the gains vector of ``with_gains`` (None: the numbers above)
 
     def n_state(self) -> int:
         # phase-lag filter output (6), previous sampled leg velocity (6), previous reference velocity (6),
@@ -150,12 +152,43 @@ class LinearLegController(Controller):
         F = inverse_dynamics_legs(ctx.model, r.R, r.p, r.xd, r.xdd, r.g, ca.DM.zeros(6))
         return F if self.unknown_force is None else F + self.unknown_force(r.ld)
 
+    _GAIN_SIZES = (("kp_out", 6), ("kp_in", 6), ("a", 1), ("kff_out", 6), ("kff_in", 6), ("ka", 36))
+
+    def gains(self, ctx: ControlContext) -> np.ndarray | None:
+        """[kp_out (6), kp_in (6), a = exp(-T / tau) (1; T = ctx.period, 0 for plain P), kff_out
+        (6), kff_in (6), ka (36, column-major)]; the structure (tau > 0, any ka, load_ff) stays in
+        the law. None with ``unknown_force`` (the ``+nn`` controllers: the identified network's
+        weights, identified at the trajectory's start pose, stay constants of the law)."""
+        if self.unknown_force is not None:
+            return None
+        a = float(np.exp(-ctx.period / self.tau)) if self.tau > 0 else 0.0
+        return np.concatenate([self.kp_out, self.kp_in, [a], self.kff_out, self.kff_in, self.ka.ravel(order="F")])
+
+    def with_gains(self, g: Expr) -> LinearLegController:
+        c = copy.copy(self)
+        c._symbolic = g
+        return c
+
+    def _terms(self, ctx: ControlContext) -> tuple:
+        """(kp_out, kp_in, a, kff_out, kff_in, ka): constants, or the slices of the gains vector
+        of :meth:`with_gains`."""
+        g = self._symbolic
+        if g is None:
+            a = float(np.exp(-ctx.period / self.tau)) if self.tau > 0 else 0.0
+            return ca.DM(self.kp_out), ca.DM(self.kp_in), a, ca.DM(self.kff_out), ca.DM(self.kff_in), ca.DM(self.ka)
+        out, k = [], 0
+        for _, n in self._GAIN_SIZES:
+            out.append(g[k:k + n])
+            k += n
+        out[5] = ca.reshape(out[5], 6, 6)
+        return tuple(out)
+
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         m, r = measurement_view(meas), reference_view(ref)
+        kp_out, kp_in, a, kff_out, kff_in, ka = self._terms(ctx)
         e = r.l - m.l
-        kp = _dir(e, ca.DM(self.kp_out), ca.DM(self.kp_in))
+        kp = _dir(e, kp_out, kp_in)
         if self.tau > 0:
-            a = float(np.exp(-ctx.period / self.tau))
             y = a * z[0:6] + (1.0 - a) * kp * e
         else:
             y = kp * e
@@ -164,11 +197,11 @@ class LinearLegController(Controller):
             ff = steady_command(ctx.cylinder, ctx.valve, ctx.supply, r.ld, F)
             ff = ff + _leg_force_rate_command(ctx, m, (F - z[18:24]) / ctx.period, m.l)
         else:
-            ff = r.ld * _dir(r.ld, ca.DM(self.kff_out), ca.DM(self.kff_in))
+            ff = r.ld * _dir(r.ld, kff_out, kff_in)
         u = y + ff
         if np.any(self.ka):
             acc_err = ((m.ld - z[6:12]) - (r.ld - z[12:18])) / ctx.period
-            u = u - ca.DM(self.ka) @ acc_err
+            u = u - ka @ acc_err
         z_next = ca.vertcat(y, m.ld, r.ld, F) if self.load_ff else ca.vertcat(y, m.ld, r.ld)
         return u, z_next
 

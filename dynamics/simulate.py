@@ -626,8 +626,8 @@ def _controlled_period(plant: StewartPlant, ctx: ControlContext, controller: Con
 def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
                          gains: bool = False) -> ca.Function:
     """The sampled controller ctrl(x, z, r, nl, np) -> (u saturated, u_raw, z_next) (SX); with
-    ``gains`` a sixth input, the vector of ``controller.gains(ctx)`` (its law from
-    ``controller.with_gains``: the constants that depend on the trajectory are then an input)."""
+    ``gains`` a sixth input, the vector of ``controller.gain_vector(ctx)`` (its law from
+    ``controller.with_gain_vector``: the constants that depend on the trajectory are then an input)."""
     sp = StatePacking(plant)
     nz = controller.n_state()
     x = ca.SX.sym("x", sp.n)
@@ -638,11 +638,11 @@ def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: C
     ins = [x, z, r, nl, npr]
     law = controller
     if gains:
-        values = controller.gains(ctx)
+        values = controller.gain_vector(ctx)
         if values is None:
             raise ValueError(f"controller {controller.name!r} offers no gains vector")
         gs = ca.SX.sym("gains", len(values))
-        law, ins = controller.with_gains(gs), ins + [gs]
+        law, ins = controller.with_gain_vector(gs), ins + [gs]
     meas = measurement_expr(plant, load, x, nl, npr)
     u_raw, z_next = law.law(ctx, z, meas, r)
     u = ca.fmin(ca.fmax(u_raw, -1.0), 1.0)
@@ -742,7 +742,7 @@ def simulate(plant: StewartPlant, controller: Controller, ref: Reference, load: 
     t_start = time.perf_counter()
     frozen = settings.jacobian == "chunk" and settings.integrator == "trapezoid"
     K = ref.n
-    gains = (controller.gains(ctx) if settings.integrator == "trapezoid" and not frozen and not settings.jit
+    gains = (controller.gain_vector(ctx) if settings.integrator == "trapezoid" and not frozen and not settings.jit
              else None)
     # the block of a gains vector always has settings.chunk periods (the last one padded): one key
     chunk = settings.chunk if gains is not None else max(1, min(settings.chunk, K))

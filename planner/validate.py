@@ -422,6 +422,8 @@ def simulation_functions(robot: RobotDescription,
     they are not prepared here (they run on the virtual machine)."""
     plant = iwr_plant(robot, load_platform_dynamics(robot.origin), payload=settings.payload)
     out = [compiled_plant_step(plant, ToolLoad(), settings.sim)]
+    if uses_identified_model(settings.controller):  # its law carries the network identified per trajectory
+        return tuple(out)
     ctx = plant.context(settings.sim.period)
     leg = robot.stewart.leg
     mid = np.full((1, 6), 0.5 * (leg.length_min + leg.length_max))
@@ -430,7 +432,7 @@ def simulation_functions(robot: RobotDescription,
     ctrl = make_controller(settings.controller, ctx, ref0, load_model=ToolLoad(), ff_source=settings.ff_source,
                            ff_gain=settings.ff_gain)
     sim = settings.sim
-    if ctrl.gains(ctx) is not None and sim.integrator == "trapezoid" and sim.jacobian == "period" and not sim.jit:
+    if ctrl.gain_vector(ctx) is not None and sim.integrator == "trapezoid" and sim.jacobian == "period" and not sim.jit:
         out.append(compiled_closed_loop(plant, ctx, ctrl, ToolLoad(), settings.sim, settings.sim.chunk))
     return tuple(out)
 

@@ -290,7 +290,7 @@ def test_compiled_plant_step_through_the_function_seam(tmp_path, monkeypatch, iw
 
 def test_controller_gains_as_an_input_give_the_same_law(iwr):
     """The linear leg controllers' trajectory-dependent numbers (dynamics.control.linear
-    ``gains``) as a Function input: the law evaluates to exactly the law with them as constants
+    ``gain_vector``) as a Function input: the law evaluates to exactly the law with them as constants
     on random states, the closed loop to exactly the loop with the controller's constants, and the
     closed-loop block's serialisation (its cache key) is the same for controllers designed at two
     different start poses, whose gains differ."""
@@ -309,7 +309,7 @@ def test_controller_gains_as_an_input_give_the_same_law(iwr):
     scale = np.r_[np.ones(13), np.full(12, 1e6), 1.0, np.ones(sp.n - 26)]
     for name in ("p", "phase-lag", "acc-fb"):
         c0, c1 = (make_controller(name, ctx, r.packed()[:, 0]) for r in refs)
-        assert not np.allclose(c0.gains(ctx), c1.gains(ctx))
+        assert not np.allclose(c0.gain_vector(ctx), c1.gain_vector(ctx))
         fixed = _controller_function(plant, ctx, c1, ToolLoad())
         param = _controller_function(plant, ctx, c1, ToolLoad(), gains=True)
         x = initial_state(plant, refs[1])
@@ -317,7 +317,7 @@ def test_controller_gains_as_an_input_give_the_same_law(iwr):
             args = [x + rng.normal(0, 1e-3, sp.n) * scale, rng.normal(0, 1e-3, c1.n_state()),
                     refs[1].packed()[:, 0] + rng.normal(0, 1e-3, REF_N), rng.normal(0, 1e-5, 6),
                     rng.normal(0, 1e3, 12)]
-            for a, b in zip(fixed(*args), param(*args, c1.gains(ctx))):
+            for a, b in zip(fixed(*args), param(*args, c1.gain_vector(ctx))):
                 assert np.array_equal(np.asarray(a), np.asarray(b))
         keys = {function_key(closed_loop_block(plant, ctx, c, ToolLoad(), sim, 3)) for c in (c0, c1)}
         assert len(keys) == 1

@@ -102,14 +102,14 @@ class Controller(ABC):
     def law(self, ctx: ControlContext, z: Expr, meas: Expr, ref: Expr) -> tuple[Expr, Expr]:
         """(u (6,), z_next) from the controller state z, the packed measurement and reference."""
 
-    def gains(self, ctx: ControlContext) -> np.ndarray | None:
+    def gain_vector(self, ctx: ControlContext) -> np.ndarray | None:
         """The controller's numbers that depend on the trajectory (gain rules at its first sample)
         for the plant context ``ctx``, as one vector, for a closed loop that takes them as an input
         (dynamics.simulate: its compiled library then serves every trajectory); None: not offered
         (the loop is built with them as constants, the controller on the virtual machine)."""
         return None
 
-    def with_gains(self, g: Expr) -> Controller:
-        """A copy whose ``law`` reads the numbers of :meth:`gains` from the vector ``g`` (same
+    def with_gain_vector(self, g: Expr) -> Controller:
+        """A copy whose ``law`` reads the numbers of :meth:`gain_vector` from the vector ``g`` (same
         layout, e.g. a CasADi symbol); the same law otherwise, the same operations."""
         raise NotImplementedError(f"controller {self.name!r} offers no gains vector")

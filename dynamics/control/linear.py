@@ -131,7 +131,7 @@ class LinearLegController(Controller):
         self.kff_in = np.broadcast_to(np.asarray(kff_in, float), (6,)).copy()
         ka = np.zeros(6) if ka is None else np.asarray(ka, float)
         self.ka = np.diag(np.broadcast_to(ka, (6,))) if ka.ndim < 2 else ka.reshape(6, 6).copy()
-        self._symbolic: Expr | None = None  # the gains vector of ``with_gains`` (None: the numbers above)
+        self._symbolic: Expr | None = None  # the gains vector of ``with_gain_vector`` (None: the numbers above)
 
     def n_state(self) -> int:
         # phase-lag filter output (6), previous sampled leg velocity (6), previous reference velocity (6),
@@ -154,7 +154,7 @@ class LinearLegController(Controller):
 
     _GAIN_SIZES = (("kp_out", 6), ("kp_in", 6), ("a", 1), ("kff_out", 6), ("kff_in", 6), ("ka", 36))
 
-    def gains(self, ctx: ControlContext) -> np.ndarray | None:
+    def gain_vector(self, ctx: ControlContext) -> np.ndarray | None:
         """[kp_out (6), kp_in (6), a = exp(-T / tau) (1; T = ctx.period, 0 for plain P), kff_out
         (6), kff_in (6), ka (36, column-major)]; the structure (tau > 0, any ka, load_ff) stays in
         the law. None with ``unknown_force`` (the ``+nn`` controllers: the identified network's
@@ -164,14 +164,14 @@ class LinearLegController(Controller):
         a = float(np.exp(-ctx.period / self.tau)) if self.tau > 0 else 0.0
         return np.concatenate([self.kp_out, self.kp_in, [a], self.kff_out, self.kff_in, self.ka.ravel(order="F")])
 
-    def with_gains(self, g: Expr) -> LinearLegController:
+    def with_gain_vector(self, g: Expr) -> LinearLegController:
         c = copy.copy(self)
         c._symbolic = g
         return c
 
     def _terms(self, ctx: ControlContext) -> tuple:
         """(kp_out, kp_in, a, kff_out, kff_in, ka): constants, or the slices of the gains vector
-        of :meth:`with_gains`."""
+        of :meth:`with_gain_vector`."""
         g = self._symbolic
         if g is None:
             a = float(np.exp(-ctx.period / self.tau)) if self.tau > 0 else 0.0

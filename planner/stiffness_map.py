@@ -179,8 +179,11 @@ def map_anchor(planner: Planner, p_center: np.ndarray, R: np.ndarray, seed: int,
     return MapAnchor(True, best.message, best.q, float(best.index), locked)
 
 
-class _Tile:
-    """The continuation over one tile (module docstring, steps 1-3): mutable working state."""
+class TileContinuation:
+    """The continuation over one tile (module docstring, steps 1-3), its mutable working state:
+    ``sol`` {(i_y, i_x) in the tile: PoseResult}, ``method`` (how each was found), ``counts``,
+    ``seed_point``. :func:`stiffness_map_tile` runs it and returns the frozen result; the steps
+    are public for tests that start step 3 from a doctored state."""
 
     def __init__(self, planner: Planner, grid: MapGrid, anchor: MapAnchor, box: tuple[int, int, int, int],
                  settings: MapSettings, cancel: Callable[[], bool] | None,
@@ -202,6 +205,7 @@ class _Tile:
         self.method: dict[tuple[int, int], str] = {}
         self.tried: set[tuple[int, int]] = set()
         self.counts = {"newton": 0, "ipopt": 0, "de": 0, "checks": 0, "improved": 0}
+        self.seed_point: tuple[int, int] = (0, 0)  # set by seed()
 
     # -- helpers ---------------------------------------------------------------------------
     def _inside(self, c: tuple[int, int]) -> bool:
@@ -313,7 +317,7 @@ class _Tile:
             front = [c for c in front if self._inside(c)]
             if not front:  # the rest is cut off by unreachable points: a global search at the nearest
                 c = min(((iy, ix) for iy in range(self.ny) for ix in range(self.nx) if (iy, ix) not in self.tried),
-                        key=lambda c: abs(c[0] - self._seed_c[0]) + abs(c[1] - self._seed_c[1]))
+                        key=lambda c: abs(c[0] - self.seed_point[0]) + abs(c[1] - self.seed_point[1]))
                 self.tried.add(c)
                 cands = self._global(c)
                 if cands:
@@ -362,9 +366,9 @@ class _Tile:
             k = max(1, (max(self.ny, self.nx) - 1) // 2)
         if k <= 0:
             return
-        cy, cx = self._seed_c
+        cy, cx = self.seed_point
         lattice = [(iy, ix) for iy in range(self.ny) for ix in range(self.nx)
-                   if (iy - cy) % k == 0 and (ix - cx) % k == 0 and (iy, ix) != self._seed_c]
+                   if (iy - cy) % k == 0 and (ix - cx) % k == 0 and (iy, ix) != self.seed_point]
         for c in lattice:
             self._tick()
             self.counts["checks"] += 1
@@ -402,7 +406,7 @@ class _Tile:
                 return
 
     def run(self) -> None:
-        self._seed_c = self.seed()
+        self.seed_point = self.seed()
         self._tick()
         self.spread()
         self.check()
@@ -417,7 +421,7 @@ def stiffness_map_tile(planner: Planner, grid: MapGrid, anchor: MapAnchor, box: 
     ``progress(done, total)`` reports the tile's points tried."""
     t0 = time.perf_counter()
     nfev0 = planner.ev.nfev
-    tl = _Tile(planner, grid, anchor, box, settings, cancel, progress)
+    tl = TileContinuation(planner, grid, anchor, box, settings, cancel, progress)
     tl.run()
     n, nq = grid.n, planner.robot.n_serial
     cells = [(iy, ix) for iy in range(tl.ny) for ix in range(tl.nx)]

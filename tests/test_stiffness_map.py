@@ -127,17 +127,17 @@ def test_checks_replace_a_worse_branch_and_respread(planner, anchor):
     the grid (the respread's batched steps): every point ends as found by a check, at its index."""
     from dataclasses import replace
 
-    from planner.stiffness_map import _Tile
+    from planner.stiffness_map import TileContinuation
     g = MapGrid.create(POINT_A_P, POINT_A_R, 0.02, 5)
-    tl = _Tile(planner, g, anchor, (0, 5, 0, 5), MapSettings(check_every=2), None, None)
-    tl._seed_c = tl.seed()
+    tl = TileContinuation(planner, g, anchor, (0, 5, 0, 5), MapSettings(check_every=2), None, None)
+    tl.seed_point = tl.seed()
     tl.spread()
     true = {c: r.index for c, r in tl.sol.items()}
     for c, r in list(tl.sol.items()):
-        if c != tl._seed_c:
+        if c != tl.seed_point:
             tl.sol[c] = replace(r, index=0.9 * r.index)
     tl.check()  # the lattice: every 2nd point in x and y, aligned on the centre (8 besides it)
     assert tl.counts["checks"] == 8 and tl.counts["improved"] >= 1  # the first check's respread reaches far
-    assert all(tl.method[c] == "check" for c in tl.sol if c != tl._seed_c)
+    assert all(tl.method[c] == "check" for c in tl.sol if c != tl.seed_point)
     for c, r in tl.sol.items():
         assert r.index == pytest.approx(true[c], rel=1e-6)

@@ -34,7 +34,7 @@ from dynamics.batch import Batched
 from dynamics.function_keys import model_key
 from dynamics.function_source import function_source
 from dynamics.solver_status import ipopt_outcome
-from dynamics.spatial import rot_cols
+from dynamics.spatial import rot_cols, rpy_to_matrix
 from planner.nlp import SOURCE_PACKAGES
 
 if TYPE_CHECKING:
@@ -261,6 +261,31 @@ def carriage_reach(planner: Planner, positions: np.ndarray, rotations: np.ndarra
     solved = np.isin(np.arange(N), checked)
     return ReachResult(bool(reachable.all()), msg, joint, lo, hi, qlo, qhi, reachable, n_solves,
                        time.perf_counter() - t0, solved)
+
+
+def exceeds_one_position(planner: Planner, positions: np.ndarray, rotations: np.ndarray, joint: int,
+                         lower: np.ndarray, upper: np.ndarray, start: int, q_start: np.ndarray) -> bool:
+    """Whether the path is predicted to need more than one carriage position: the locked joint is
+    the chain's first joint and prismatic (moving it translates the whole robot along its axis e,
+    so on a path at a constant orientation each waypoint's reach is the start's shifted by the
+    waypoint's travel along e) and the path's extent along e exceeds the width of the reach at
+    waypoint ``start`` (two reach NLPs from ``q_start``, feasible there). A prediction only: the
+    plan then solves the reach at every waypoint, which decides (one position or pieces); a path
+    predicted to fit is swept with the carriage at the anchor's value first, as before. False when
+    the joint is not such a carriage or a reach NLP fails."""
+    robot = planner.robot
+    jt = robot.serial.joints[joint]
+    if joint != 0 or jt.type != "prismatic":
+        return False
+    e = rpy_to_matrix(np.radians(jt.rpy_deg)) @ np.asarray(jt.axis, float)
+    travel = np.asarray(positions, float) @ e
+    solver = reach_solver(planner, joint)
+    p, R = positions[start], rotations[start]
+    ok_lo, q_lo, _ = solver.extreme(q_start, p, R, lower, upper, 1.0)
+    ok_hi, q_hi, _ = solver.extreme(q_start, p, R, lower, upper, -1.0)
+    if not (ok_lo and ok_hi):
+        return False
+    return bool(np.ptp(travel) > q_hi[joint] - q_lo[joint])
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from planner.fidelity import path_deviation
 from planner.paths import ToolPath, discretise, refine
 from planner.result import PlanResult, PlanStatus, StageTimes
 from planner.settings import PlanSettings
-from planner.carriage import carriage_reach
+from planner.carriage import carriage_reach, exceeds_one_position
 from planner.result import SweepResult
 from planner.stages.anchor import resolve_anchor
 from planner.stages.compensate import compensate
@@ -92,6 +92,12 @@ def _plan_once(wp: ToolPath, robot: RobotDescription, s: PlanSettings, progress,
     if not anchor.success:
         return done(PlanStatus.UNREACHABLE, anchor.message, anchor=anchor)
     joint = carriage_joint(problem)
+    if joint is not None and exceeds_one_position(planner, problem.positions, problem.rotations, joint, problem.lower,
+                                                  problem.upper, problem.anchor, anchor.best.q):
+        # a path longer along the track than the carriage's reach at the anchor is wide: the
+        # sweep at the anchor's position would stop far out, its work discarded
+        log.info("the path's travel along the carriage exceeds its reach at the anchor; solving its reach")
+        return _plan_by_reach(planner, problem, anchor, joint, progress, cancel, done)
     # A one-piece sweep with the carriage locked at the anchor's position serves most cuts; only
     # when it stops is the carriage's reach along the path solved, to choose one position or pieces.
     resolved = sweep(SweepContext.create(planner, problem, anchor, fail_fast=joint is not None), anchor, progress,

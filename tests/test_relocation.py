@@ -287,3 +287,26 @@ def test_newton_continuation_reads_the_active_set_from_complementarity(robot):
     print(f"{checked} Newton steps from IPOPT solutions with spurious active multipliers verified; "
           f"{raw_failed} of them did not from the raw multipliers")
     assert checked >= 10 and raw_failed >= 0.8 * checked
+
+
+def test_the_prediction_of_pieces_agrees_with_the_reach(robot):
+    """planner.carriage.exceeds_one_position (the path's travel along the track against the reach's
+    width at the anchor: two NLPs) predicts what the reach at every waypoint decides (a second
+    route: one carriage position lies in every waypoint's interval or none does) on lines along
+    the track at point A's orientation, 0.6 m (one position) and 1.2 m (pieces)."""
+    from planner.carriage import carriage_reach, exceeds_one_position
+    from planner.warm import Planner
+    planner = Planner(robot, ResolutionSettings())
+    for length, expected in ((0.6, False), (1.2, True)):
+        path = along_track(length)
+        k = path.n // 2
+        lo, hi = robot.lower, robot.upper
+        start = planner.nlp.solve(np.array([1.749, 0.356, 0.503, -1.346]), path.positions[k], path.rotations[k], lo, hi)
+        assert start.success, start.message
+        predicted = exceeds_one_position(planner, path.positions, path.rotations, 0, lo, hi, k, start.q)
+        reach = carriage_reach(planner, path.positions, path.rotations, 0, lo, hi, k, start.q, stride=0.0)
+        assert reach.success, reach.message
+        needs_pieces = bool(np.max(reach.lo) > np.min(reach.hi))
+        print(f"{length} m: reach width {np.min(reach.hi - reach.lo):.4f} m, common interval "
+              f"[{np.max(reach.lo):.4f}, {np.min(reach.hi):.4f}] m; predicted pieces {predicted}")
+        assert needs_pieces is expected and predicted is expected

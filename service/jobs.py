@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, computed_field
 
 State = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 Kind = Literal["plan", "stiffness_map", "simulation"]
+RenderState = Literal["pending", "done", "failed"]  # a succeeded plan's plots and report
 STATES: tuple[str, ...] = get_args(State)
 FINAL_STATES: tuple[str, ...] = ("succeeded", "failed", "cancelled")
 
@@ -58,6 +59,9 @@ class Job(BaseModel):
     input: dict[str, Any] = Field(default_factory=dict, exclude=True)  # the request as stored
     cancel_requested: bool = Field(False, exclude=True)
     owner: str = Field("", exclude=True)  # SHA-256 of the submitting API key ("" when the server has none)
+    claimed_by: str | None = Field(None, exclude=True)  # the server running it (service.executors.supervisor)
+    render_state: RenderState | None = Field(
+        None, description="A succeeded plan's plots and report, rendered after the job succeeded")
 
     @property
     def final(self) -> bool:

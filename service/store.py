@@ -13,31 +13,37 @@ Tables (schema created and upgraded by Alembic, ``service/migrations``):
 
 States (service.jobs): queued -> running -> succeeded | failed | cancelled; queued -> cancelled.
 A row is read as the one job model, :class:`service.jobs.Job`, which the API answers with.
-Recovery (:meth:`JobStore.recover`): a job found ``running`` at start-up ran in a server that
-died; it is queued again once, and marked failed (with the reason) when it was already retried.
+Leases (replicas: several servers on one database): a server claims a job under its id
+(``claimed_by``) with a lease of :data:`LEASE_S` that its supervisor renews (:meth:`JobStore.heartbeat`)
+while it runs the job; every write of a running job's progress and outcome is conditional on that
+claim. A job whose lease has expired ran in a server that died: :meth:`JobStore.expire_leases`
+(every server, every few seconds) queues it again once, and marks it failed (with the reason) when
+it was already retried. So a job is re-queued only when its lease has expired.
+ASSUMPTION: the replicas' clocks agree to well within the lease (NTP); the times are the servers'.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import uuid
-from datetime import datetime, UTC
+from datetime import datetime, timedelta, UTC
 from pathlib import Path
 from typing import Any, TypeVar, cast
 from collections.abc import Callable, Iterable
 
 from sqlalchemy import (Boolean, DateTime, Float, ForeignKey, Integer, LargeBinary, String, Text, create_engine,
-                        event, func, select, update)
+                        event, func, or_, select, update)
 from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column, sessionmaker
 
 from service.config import default_db_path, sqlite_url  # noqa: F401 (the store's URL helpers, re-exported)
 from service.errors import error_dict
-from service.jobs import FINAL_STATES, STATES, Job, Kind, State  # noqa: F401 (the job model, re-exported)
+from service.jobs import FINAL_STATES, STATES, Job, Kind, RenderState, State  # noqa: F401 (the job model, re-exported)
 
 R = TypeVar("R")
 MAX_ATTEMPTS = 2  # a job whose server died twice while running it is failed, not retried again
+LEASE_S = 10.0  # [s] a claim's lease; the supervisor renews it every HEARTBEAT_S (service.executors.supervisor)
 
 
 def normalise_url(url: str) -> str:
@@ -91,6 +97,9 @@ class JobRow(Base):
     summary_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     error_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     batch_id: Mapped[str | None] = mapped_column(String(32), ForeignKey("batches.id"), nullable=True, index=True)
+    claimed_by: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)  # the running server
+    lease_expires: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    render_state: Mapped[str | None] = mapped_column(String(16), nullable=True)
     owner: Mapped[str] = mapped_column(String(64), default="", server_default="", index=True)  # key hash
 
 
@@ -110,7 +119,8 @@ def _snap(r: JobRow) -> Job:
                updated_at=iso(r.updated_at), input=json.loads(r.input_json), attempts=int(r.attempts or 0),
                cancel_requested=bool(r.cancel_requested),
                summary=json.loads(r.summary_json) if r.summary_json else None,
-               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id, owner=r.owner or "")
+               error=json.loads(r.error_json) if r.error_json else None, batch_id=r.batch_id, owner=r.owner or "",
+               claimed_by=r.claimed_by, render_state=cast(RenderState | None, r.render_state))
 
 
 def idempotency_scope(owner: str, key: str | None) -> str | None:
@@ -298,31 +308,63 @@ class JobStore:
                                   .order_by(ArtefactRow.name)))
 
     # ------------------------------------------------------------------ transitions
-    def claim(self, job_id: str) -> Job | None:
-        """queued -> running (atomically; None when another claimer won or it was cancelled)."""
+    def claim(self, job_id: str, claimed_by: str = "", lease_s: float = LEASE_S) -> Job | None:
+        """queued -> running for ``claimed_by`` with a lease of ``lease_s`` (atomically; None when another
+        claimer won or it was cancelled)."""
         t = now()
         with self._session() as s:
             n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "queued")
                           .values(state="running", started_at=t, updated_at=t, stage="starting", progress=0.0,
-                                  attempts=JobRow.attempts + 1)).rowcount
+                                  attempts=JobRow.attempts + 1, claimed_by=claimed_by,
+                                  lease_expires=t + timedelta(seconds=lease_s))).rowcount
             s.commit()
             return _snap(s.get(JobRow, job_id)) if n == 1 else None
 
-    def set_progress(self, job_id: str, stage: str, fraction: float) -> None:
+    def heartbeat(self, claimed_by: str, job_ids: Iterable[str], lease_s: float = LEASE_S) -> set[str]:
+        """Renew ``claimed_by``'s leases of its running jobs (and pending renders) ``job_ids``; the ids it
+        still holds (a job missing from the answer was finished, cancelled or taken over after its
+        lease expired)."""
+        ids = list(job_ids)
+        if not ids:
+            return set()
+        mine = (JobRow.id.in_(ids), JobRow.claimed_by == claimed_by,
+                or_(JobRow.state == "running", JobRow.render_state == "pending"))
         with self._session() as s:
-            s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
+            s.execute(update(JobRow).where(*mine).values(lease_expires=now() + timedelta(seconds=lease_s)))
+            s.commit()
+            return set(s.scalars(select(JobRow.id).where(*mine)))
+
+    @staticmethod
+    def _running(job_id: str, claimed_by: str | None) -> tuple:
+        """The condition of a write to a running job (by its claimed_by, when one is given)."""
+        cond = (JobRow.id == job_id, JobRow.state == "running")
+        return cond + ((JobRow.claimed_by == claimed_by,) if claimed_by is not None else ())
+
+    def set_progress(self, job_id: str, stage: str, fraction: float, claimed_by: str | None = None) -> None:
+        with self._session() as s:
+            s.execute(update(JobRow).where(*self._running(job_id, claimed_by))
                       .values(stage=stage[:64], progress=min(max(float(fraction), 0.0), 1.0), updated_at=now()))
             s.commit()
 
-    def succeed(self, job_id: str, summary: dict, artefacts: Iterable[tuple[str, str, bytes]]) -> bool:
+    def succeed(self, job_id: str, summary: dict, artefacts: Iterable[tuple[str, str, bytes]],
+                claimed_by: str | None = None, render_pending: bool = False, lease_s: float = LEASE_S) -> bool:
         """running -> succeeded with its summary and artefacts [(name, media type, data)], in one
-        transaction; False (nothing written) when the job is no longer running (cancelled)."""
+        transaction; False (nothing written) when the job is no longer running (cancelled) or,
+        with ``claimed_by``, no longer that claimed_by's. ``render_pending``: the plots and report come
+        later (:meth:`rendered`); the claimed_by keeps a lease on that render."""
         t = now()
+        return self._update_with_artefacts(
+            job_id, self._running(job_id, claimed_by), artefacts, state="succeeded", progress=1.0, stage="done",
+            finished_at=t, updated_at=t, summary_json=json.dumps(summary),
+            render_state="pending" if render_pending else None,
+            lease_expires=t + timedelta(seconds=lease_s) if render_pending else None)
+
+    def _update_with_artefacts(self, job_id: str, cond: tuple, artefacts: Iterable[tuple[str, str, bytes]],
+                               **values: Any) -> bool:
+        """One transaction: the job row updated with ``values`` where ``cond`` holds, and the
+        artefacts stored; nothing written (False) when the condition does not hold."""
         with self._session() as s:
-            n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state == "running")
-                          .values(state="succeeded", progress=1.0, stage="done", finished_at=t, updated_at=t,
-                                  summary_json=json.dumps(summary))).rowcount
-            if n != 1:
+            if s.execute(update(JobRow).where(*cond).values(**values)).rowcount != 1:
                 s.rollback()
                 return False
             for name, media, data in artefacts:
@@ -330,13 +372,40 @@ class JobStore:
             s.commit()
             return True
 
-    def fail(self, job_id: str, error: dict, state: str = "failed") -> bool:
-        """running|queued -> failed (or cancelled) with the error body."""
+    def claim_renders(self, claimed_by: str, lease_s: float = LEASE_S, limit: int = 10) -> list[Job]:
+        """Succeeded plan jobs whose render is pending under an expired lease (the server that
+        planned them died before rendering): taken over by ``claimed_by`` with a new lease."""
         t = now()
+        out = []
         with self._session() as s:
-            n = s.execute(update(JobRow).where(JobRow.id == job_id, JobRow.state.in_(("running", "queued")))
+            q = (select(JobRow).where(JobRow.render_state == "pending", JobRow.state == "succeeded",
+                                      or_(JobRow.lease_expires.is_(None), JobRow.lease_expires < t))
+                 .limit(limit).with_for_update(skip_locked=True))
+            for r in s.scalars(q):
+                r.claimed_by, r.lease_expires = claimed_by, t + timedelta(seconds=lease_s)
+                out.append(r)
+            s.commit()
+            return [_snap(r) for r in out]
+
+    def rendered(self, job_id: str, artefacts: Iterable[tuple[str, str, bytes]], claimed_by: str | None = None,
+                 ok: bool = True) -> bool:
+        """A pending render done (its artefacts stored with the state ``done``, in one transaction)
+        or failed (``ok`` False: state ``failed``); False when it is not pending (for ``claimed_by``)."""
+        cond = (JobRow.id == job_id, JobRow.render_state == "pending") + (
+            (JobRow.claimed_by == claimed_by,) if claimed_by is not None else ())
+        return self._update_with_artefacts(job_id, cond, artefacts, render_state="done" if ok else "failed",
+                                           lease_expires=None, updated_at=now())
+
+    def fail(self, job_id: str, error: dict, state: str = "failed", claimed_by: str | None = None) -> bool:
+        """running|queued -> failed (or cancelled) with the error body (with ``claimed_by``: only while
+        it is that claimed_by's running job)."""
+        t = now()
+        cond = self._running(job_id, claimed_by) if claimed_by is not None else (
+            JobRow.id == job_id, JobRow.state.in_(("running", "queued")))
+        with self._session() as s:
+            n = s.execute(update(JobRow).where(*cond)
                           .values(state=state, finished_at=t, updated_at=t, error_json=json.dumps(error),
-                                  stage=state)).rowcount
+                                  stage=state, lease_expires=None)).rowcount
             s.commit()
             return n == 1
 
@@ -354,13 +423,13 @@ class JobStore:
             r = s.get(JobRow, job_id)
             return _snap(r) if r is not None else None
 
-    def cancel_requested(self) -> list[str]:
-        """Ids of running jobs whose cancellation was asked for."""
+    def cancel_requested(self, claimed_by: str | None = None) -> list[str]:
+        """Ids of running jobs (of ``claimed_by``, when given) whose cancellation was asked for."""
+        q = select(JobRow.id).where(JobRow.state == "running", JobRow.cancel_requested.is_(True))
         with self._session() as s:
-            return list(s.scalars(select(JobRow.id).where(JobRow.state == "running",
-                                                          JobRow.cancel_requested.is_(True))))
+            return list(s.scalars(q.where(JobRow.claimed_by == claimed_by) if claimed_by is not None else q))
 
-    def retry(self, job_id: str, reason: str) -> str | None:
+    def retry(self, job_id: str, reason: str, claimed_by: str | None = None) -> str | None:
         """running -> queued again after the process running it died (its worker, or a replica's
         server), as :meth:`recover` does after a server death: failed with ``reason`` once it
         has had :data:`MAX_ATTEMPTS`, cancelled if its cancellation was asked for. Returns the new
@@ -368,8 +437,9 @@ class JobStore:
         t = now()
         with self._session() as s:
             r = s.get(JobRow, job_id, with_for_update=True)
-            if r is None or r.state != "running":
+            if r is None or r.state != "running" or (claimed_by is not None and r.claimed_by != claimed_by):
                 return None
+            r.claimed_by, r.lease_expires = None, None
             if r.cancel_requested:
                 r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
                 r.error_json = json.dumps(error_dict("cancelled", "cancelled by the client"))
@@ -385,13 +455,25 @@ class JobStore:
             s.commit()
             return state
 
-    def recover(self) -> tuple[list[str], list[str]]:
-        """At start-up: jobs left ``running`` by a dead server are queued again (first death) or
-        failed (second death). Returns (requeued ids, failed ids)."""
+    def expire_leases(self) -> tuple[list[str], list[str]]:
+        """Running jobs whose lease has expired (their server died) are queued again or failed, as
+        :meth:`recover`; returns (requeued ids, failed ids)."""
+        return self.recover(expired_before=now())
+
+    def recover(self, expired_before: datetime | None = None) -> tuple[list[str], list[str]]:
+        """Jobs left ``running`` by a dead server are queued again (first death) or failed (second
+        death): all of them (one server on the database, at its start-up), or with
+        ``expired_before`` those whose lease expired before then (or that have none). Rows are
+        locked (PostgreSQL: FOR UPDATE SKIP LOCKED), so two servers never both take one over.
+        Returns (requeued ids, failed ids)."""
         requeued, failed = [], []
         t = now()
+        q = select(JobRow).where(JobRow.state == "running")
+        if expired_before is not None:
+            q = q.where(or_(JobRow.lease_expires.is_(None), JobRow.lease_expires < expired_before))
         with self._session() as s:
-            for r in s.scalars(select(JobRow).where(JobRow.state == "running")):
+            for r in s.scalars(q.with_for_update(skip_locked=True)):
+                r.claimed_by, r.lease_expires = None, None
                 if r.cancel_requested:
                     r.state, r.stage, r.finished_at = "cancelled", "cancelled", t
                     r.error_json = json.dumps(error_dict("cancelled", "cancelled (the server stopped while the job "

@@ -5,13 +5,17 @@ touches the job store. A process keeps its warm planners in module-level caches 
 process: the compiled CasADi model and solvers are built once per robot and index).
 
 Task kinds:
-- ``plan``: ``service.usecases.plan_job`` on the stored request; returns (summary, artefacts).
+- ``plan``: ``service.usecases.plan_job`` on the stored request; returns the summary, the CSV and
+  the metadata (the job succeeds with them) and keeps the plan in this process for ``render``.
+- ``render``: a plan job's plots and report, from the plan kept by the worker that ran it (or,
+  in another process, from the same seeded plan again).
 - ``map_anchor``: the 10-DOF optimum at the centre of a stiffness map (thesis Fig. 21).
 - ``map_chunk``: the best index over one tile of the map's grid (thesis Fig. 22).
 """
 from __future__ import annotations
 
 import base64
+import collections
 import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -75,8 +79,10 @@ def warm_up() -> None:
     artefacts, so that the built-in robot's planner (model, solvers) is built and cached and the
     plotting library loaded before the first job."""
     from service.usecases import PathInput, PlanRequest, plan_job
-    plan_artefacts(plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
-                                        allow_robot_files=False), cache=plan_cache()))
+    art = plan_job(PlanRequest("iwr", PathInput.from_document(WARM_UP_PATH, "warm-up"), style="api",
+                               allow_robot_files=False), cache=plan_cache())
+    result_artefacts(art)  # the CSV writer and the plotting library loaded too
+    rendered_artefacts(art)
 
 
 def path_input(path_payload: dict) -> PathInput:
@@ -102,6 +108,19 @@ def check_plan(payload: dict) -> ToolPath:
     return prepare(plan_request(payload))[1]
 
 
+def check_plan_input(payload: dict) -> tuple[ToolPath, int]:
+    """The cheap checks of a plan request, made when it is submitted: the robot by name (or its
+    description), the options, the path parsed (its schema, units, values); returns the path (not
+    discretised) and its estimated waypoint count (usecases.estimated_waypoints). The reach and the
+    discretisation are checked by the worker before it plans (usecases.prepare), failing the job
+    with the same error body (:func:`run_plan`)."""
+    from service.usecases import estimated_waypoints, plan_settings
+    req = plan_request(payload)
+    assert not isinstance(req.robot, (str, dict))  # resolved by plan_request
+    path = req.path.load(req.options)
+    return path, estimated_waypoints(path, plan_settings(req.options, req.robot, "api"))
+
+
 def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[float], load: float) -> dict:
     """What ``stiffplan stiffness --json`` prints, from the same inputs in the same units
     (serial joints: prismatic m, revolute deg; pose x, y, z m and roll, pitch, yaw deg; load N)."""
@@ -118,28 +137,61 @@ def stiffness_summary(robot: RobotDescription, joints: list[float], pose: list[f
     return stiffness_report(robot, q, pv[:3], rpy_to_matrix(np.radians(pv[3:])), tool_load=load).to_dict()
 
 
-def plan_artefacts(art: PlanArtefacts) -> tuple[Artefact, ...]:
-    """PlanArtefacts -> the artefacts the store keeps (CSV, metadata, plots, report)."""
+def result_artefacts(art: PlanArtefacts) -> tuple[Artefact, ...]:
+    """The artefacts a plan job succeeds with: the trajectory CSV and the metadata JSON."""
+    return (Artefact("trajectory.csv", "text/csv", art.trajectory_csv),
+            Artefact("metadata.json", "application/json", art.metadata_json))
+
+
+def rendered_artefacts(art: PlanArtefacts) -> tuple[Artefact, ...]:
+    """The artefacts rendered after a plan job succeeded: the PNG plots and the HTML report."""
     from service.report import render_report
     plots = art.render_plots()
-    out = [Artefact("trajectory.csv", "text/csv", art.trajectory_csv),
-           Artefact("metadata.json", "application/json", art.metadata_json)]
-    out += [Artefact(f"plots/{name}.png", "image/png", data) for name, data in plots.items()]
+    out = [Artefact(f"plots/{name}.png", "image/png", data) for name, data in plots.items()]
     out.append(Artefact("report.html", "text/html", render_report(art, plots=plots).encode("utf-8")))
     return tuple(out)
 
 
-def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> JobOutput:
-    """Plan job: the summary (the keys of ``plan --json``) and the artefacts."""
+KEEP_PLANS = 8  # plans kept per worker process for their render task (most recent first out)
+_kept: collections.OrderedDict[str, PlanArtefacts] = collections.OrderedDict()
+
+
+def run_plan(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+             job_id: str | None = None) -> JobOutput:
+    """Plan job: the summary (the keys of ``plan --json``), the CSV and the metadata; the plan is
+    kept for the job's ``render`` task (:func:`run_render`)."""
+    from dynamics.errors import InputError
+    from service.usecases import PlanOptions, plan_job
+    try:
+        art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
+    except InputError as e:  # the same body as the submission's checks give: an option by its place in the request
+        if e.field in PlanOptions.model_fields:
+            e.field = f"options.{e.field}"
+        raise
+    if job_id is not None:
+        with _lock:
+            _kept[job_id] = art
+            while len(_kept) > KEEP_PLANS:
+                _kept.popitem(last=False)
+    return JobOutput(art.summary.model_dump(mode="json"), result_artefacts(art))
+
+
+def run_render(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+               job_id: str | None = None) -> JobOutput:
+    """A succeeded plan job's plots and report: from the plan this process kept, else from the
+    same plan again (seeded: the same trajectory, so the plots show the stored CSV)."""
     from service.usecases import plan_job
-    art = plan_job(plan_request(payload), progress=progress, cancel=cancel, cache=plan_cache())
+    with _lock:
+        art = _kept.pop(job_id, None) if job_id is not None else None
+    if art is None:
+        art = plan_job(plan_request(payload), cancel=cancel, cache=plan_cache())
     if progress is not None:
-        progress("rendering", 0.98)
-    return JobOutput(art.summary.model_dump(mode="json"), plan_artefacts(art))
+        progress("rendering", 0.0)
+    return JobOutput({}, rendered_artefacts(art))
 
 
-def run_map_anchor(payload: dict, progress: ProgressFn | None = None,
-                   cancel: CancelFn | None = None) -> MapAnchorOutput:
+def run_map_anchor(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+                   job_id: str | None = None) -> MapAnchorOutput:
     """The optimum at the map's centre (service.maps.run_anchor)."""
     from service.maps import anchor_output, job_from_request, resolution_settings, run_anchor
     job = job_from_request(_map_request(payload))
@@ -147,8 +199,8 @@ def run_map_anchor(payload: dict, progress: ProgressFn | None = None,
         return anchor_output(run_anchor(pl, job))
 
 
-def run_map_chunk(payload: dict, progress: ProgressFn | None = None,
-                  cancel: CancelFn | None = None) -> MapChunkOutput:
+def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+                  job_id: str | None = None) -> MapChunkOutput:
     """payload: the map request plus "anchor" (from run_map_anchor) and "box" (iy0, iy1, ix0, ix1):
     one tile of the map (planner.stiffness_map.stiffness_map_tile)."""
     from planner.stiffness_map import stiffness_map_tile
@@ -166,7 +218,8 @@ def _map_request(payload: dict) -> dict:
     return {k: v for k, v in payload.items() if k not in ("anchor", "box")}
 
 
-def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None) -> JobOutput:
+def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+                   job_id: str | None = None) -> JobOutput:
     """Closed-loop simulation of a stored trajectory (``stiffplan simulate``): (the keys of
     ``simulate --json``, [validation.json, plots])."""
     import json
@@ -200,14 +253,14 @@ def run_simulation(payload: dict, progress: ProgressFn | None = None, cancel: Ca
 
 
 TASKS: dict[str, Callable[..., JobOutput | MapAnchorOutput | MapChunkOutput]] = {
-    "plan": run_plan, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk, "simulation": run_simulation}
+    "plan": run_plan, "render": run_render, "map_anchor": run_map_anchor, "map_chunk": run_map_chunk,
+    "simulation": run_simulation}
 
-
-def run_task(kind: str, payload: dict, progress: ProgressFn | None = None,
-             cancel: CancelFn | None = None) -> JobOutput | MapAnchorOutput | MapChunkOutput:
+def run_task(kind: str, payload: dict, progress: ProgressFn | None = None, cancel: CancelFn | None = None,
+             job_id: str | None = None) -> JobOutput | MapAnchorOutput | MapChunkOutput:
     """Run the task ``kind`` (a key of :data:`TASKS`) on its stored payload. ``cancel()`` returning
     True stops it with Cancelled at the next check: between waypoints, after every solver call and
     between the steps of the other long stages (dynamics.interrupt.cancellable)."""
     from dynamics import interrupt
     with interrupt.cancellable(cancel):
-        return TASKS[kind](payload, progress=progress, cancel=cancel)
+        return TASKS[kind](payload, progress=progress, cancel=cancel, job_id=job_id)

@@ -32,12 +32,12 @@ def _inside(name: str):
     return test
 
 
-def _cancel_in(stage_fn: str, path: dict, options: dict) -> list[str]:
-    """Run a plan task whose cancel test fires inside ``stage_fn``; the stages reported before."""
+def _cancel_in(stage_fn: str, path: dict, options: dict, kind: str = "plan") -> list[str]:
+    """Run a plan (or render) task whose cancel test fires inside ``stage_fn``; the stages reported before."""
     from service import tasks
     stages: list[str] = []
     with pytest.raises(Cancelled) as ei:
-        tasks.run_task("plan", {"robot": "iwr", "path": {"document": path}, "options": options},
+        tasks.run_task(kind, {"robot": "iwr", "path": {"document": path}, "options": options},
                        progress=lambda s, f: stages.append(s), cancel=_inside(stage_fn))
     frames = [f.name for f in traceback.extract_tb(ei.value.__traceback__)]
     assert stage_fn in frames, f"Cancelled raised outside {stage_fn}: {frames}"
@@ -51,7 +51,8 @@ ORDER = ["anchor", "waypoints", "smoothing", "timing", "verify", "writing", "ren
     ("resolve_anchor", "anchor"), ("sweep", "waypoints"), ("smooth", "smoothing"), ("time_law", "timing"),
     ("render_plots", "rendering")])
 def test_cancelled_inside_each_stage(stage_fn, last_stage):
-    stages = _cancel_in(stage_fn, LINE20, {"seed": 1})
+    # the plots and the report are a plan job's render task, after the job succeeded
+    stages = _cancel_in(stage_fn, LINE20, {"seed": 1}, "render" if last_stage == "rendering" else "plan")
     later = ORDER[ORDER.index(last_stage) + 1:]
     assert stages and not set(stages) & set(later), stages
 

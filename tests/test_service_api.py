@@ -150,13 +150,22 @@ def test_cancel_running_between_waypoints(client):
     assert client.delete(loc, headers=H).status_code == 409  # already finished
 
 
-def test_cancel_running_while_rendering(client):
-    loc = _submit_long(client, 0.5)  # rendering the plots takes about a second (a check per plot)
-    r, st, dt = _cancel_when(client, loc, "rendering")
-    assert r.status_code == 200 and st["state"] == "cancelled" and dt < 1.0, (st, dt)
-    # the pool keeps working (the worker stopped at its next check: dynamics.interrupt.cancellable)
-    r = client.post("/v1/plans", json={"path": line(3.0, 1502.0), "options": {"period": 20.0}}, headers=H)
-    assert wait_final(client, r.headers["location"])["state"] == "succeeded"
+def test_succeeded_before_rendering(client):
+    """A plan job succeeds once its trajectory and metadata are stored; its plots and report are
+    rendered after, with their own state: the CSV is there while they are pending, a request for the
+    report waits for them, then the state is done (issue 18 item 5)."""
+    loc = _submit_long(client, 0.5)
+    t_end = time.monotonic() + 120
+    while (st := client.get(loc).json())["state"] != "succeeded":
+        assert st["state"] in ("queued", "running") and time.monotonic() < t_end, st
+        time.sleep(0.02)
+    assert st["render_state"] == "pending", st  # rendering 4 plots and the report takes seconds
+    assert client.get(f"{loc}/trajectory").status_code == 200
+    assert client.delete(loc, headers=H).status_code == 409  # the job is finished
+    r = client.get(f"{loc}/report")
+    assert r.status_code == 200 and r.text.startswith("<!DOCTYPE html>"), r.text[:200]
+    assert client.get(loc).json()["render_state"] == "done"
+    assert len(client.get(f"{loc}/plots").json()["plots"]) == 4
 
 
 def test_twenty_clients(server):
@@ -214,6 +223,25 @@ def test_errors_name_the_field(client):
     r = client.post("/v1/plans", content=big, headers={**H, "content-type": "application/json"})
     assert r.status_code == 413 and r.json()["code"] == "too_large"
     assert client.get("/v1/plans/0123").status_code == 404
+
+
+def test_reach_is_checked_by_the_worker(client):
+    """Submission makes only the cheap checks (issue 18 item 5): a path beyond the robot's reach is
+    accepted (202) and its job fails with the body the library's own check gives (usecases.prepare,
+    service.errors.error_body), naming the point and the field."""
+    from dynamics.errors import InputError
+    from service.errors import error_body
+    from service.tasks import plan_request
+    from service.usecases import prepare
+    far = json.loads(json.dumps(LINE20))
+    far["waypoints"][1]["x"] = 9000.0  # 7.5 m along the track: beyond the reach ball
+    r = client.post("/v1/plans", json={"path": far}, headers=H)
+    assert r.status_code == 202, r.text
+    st = wait_final(client, r.headers["location"])
+    with pytest.raises(InputError) as ei:
+        prepare(plan_request({"robot": "iwr", "path": {"document": far, "name": "request"}, "options": {}}))  # as stored
+    assert st["state"] == "failed" and st["error"] == error_body(ei.value), st
+    assert st["error"]["field"] == "x,y,z" and "beyond the reach" in st["error"]["message"]
 
 
 def test_api_keys(server, line_job):

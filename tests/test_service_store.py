@@ -4,7 +4,8 @@ Facts checked: the Alembic migration creates the schema at its head revision; an
 returns the same job and refuses a different request; a job is claimed by exactly one of many
 concurrent claimers; a result is stored with its job's state in one transaction (a cancelled job
 gets no result); a job left running by a dead server is queued again once and failed after its
-second death; cancelling a queued job is immediate.
+second death; with leases (replicas), only a job whose lease expired is taken over, and a server
+that lost its lease can no longer write the job; cancelling a queued job is immediate.
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ def test_migration_at_head(store):
     cfg.set_main_option("script_location", str(Path(mod.__file__).with_name("migrations")))
     head = ScriptDirectory.from_config(cfg).get_current_head()
     with store.engine.connect() as c:
-        assert MigrationContext.configure(c).get_current_revision() == head == "0002"
+        assert MigrationContext.configure(c).get_current_revision() == head == "0003"
     JobStore(store.url).close()  # a second start migrates nothing and does not fail
 
 
@@ -123,6 +124,28 @@ def test_recovery_after_one_and_two_deaths(store):
     assert store.recover() == ([], [job.id])
     j = store.get(job.id)
     assert j.state == "failed" and j.error.code == "server_died" and "2 times" in j.error.message
+
+
+def test_leases_expire_and_guard_the_writes(store):
+    import time
+    live, _ = store.create("plan", {"p": 6})
+    dead, _ = store.create("plan", {"p": 7})
+    assert store.claim(live.id, "server-a", lease_s=30.0).claimed_by == "server-a"
+    assert store.claim(dead.id, "server-b", lease_s=0.05) is not None
+    time.sleep(0.1)
+    assert store.heartbeat("server-a", [live.id, dead.id], lease_s=30.0) == {live.id}  # b's job is not a's
+    assert store.expire_leases() == ([dead.id], [])  # only the expired lease is taken over
+    assert store.get(live.id).state == "running" and store.get(dead.id).state == "queued"
+    assert store.claim(dead.id, "server-c") is not None
+    # server b comes back from its stall: its writes to the job it lost are refused
+    assert store.heartbeat("server-b", [dead.id]) == set()
+    assert not store.succeed(dead.id, {}, [("trajectory.csv", "text/csv", b"x")], claimed_by="server-b")
+    assert not store.fail(dead.id, {"code": "x", "message": "x"}, claimed_by="server-b")
+    assert store.succeed(dead.id, {"ok": 1}, [], claimed_by="server-c")
+    j = store.get(dead.id)
+    assert j.state == "succeeded" and j.attempts == 2 and j.summary == {"ok": 1}
+    store.request_cancel(live.id)
+    assert store.cancel_requested(claimed_by="server-b") == [] and store.cancel_requested(claimed_by="server-a") == [live.id]
 
 
 def test_batch(store):

@@ -12,11 +12,12 @@ log = logging.getLogger("stiffplan.service")
 
 def check_plan_request(robot: str | dict[str, Any], path_payload: dict[str, Any], options: dict[str, Any],
                        limits: Limits) -> dict[str, Any]:
-    """Check a plan request before it is queued, as the library does before planning (robot,
-    options, path, size guard), plus the service's limits; returns the options as stored.
-    ``force`` cannot lift the service's limits (the check runs without it). Raises ApiError."""
+    """The cheap checks of a plan request before it is queued (robot, options, the path parsed:
+    service.tasks.check_plan_input) and the service's limits on its length and estimated waypoints;
+    returns the options as stored. The reach and the discretisation are the worker's (the job fails
+    with the same error body). ``force`` cannot lift the service's limits. Raises ApiError."""
     from dynamics.errors import StiffplanError
-    from service.tasks import check_plan
+    from service.tasks import check_plan_input
     if not isinstance(options, dict):
         raise ApiError(422, "invalid_input", "options: expected an object", "options")
     doc = path_payload.get("document")
@@ -27,7 +28,7 @@ def check_plan_request(robot: str | dict[str, Any], path_payload: dict[str, Any]
                            f"{limits.max_input_waypoints} are accepted", "path")
     check = {k: v for k, v in options.items() if k != "force"}
     try:
-        wp = check_plan({"robot": robot, "path": path_payload, "options": check})
+        path, n_est = check_plan_input({"robot": robot, "path": path_payload, "options": check})
     except StiffplanError as e:
         err = stiffplan_error(e)
         from service.usecases import PlanOptions
@@ -40,11 +41,11 @@ def check_plan_request(robot: str | dict[str, Any], path_payload: dict[str, Any]
         log.warning("unnamed input error in a plan request: %r", e)
         raise ApiError(422, "invalid_input", "path or options not understood (the path file or an option has a "
                        "value the planner cannot use)", "path") from None
-    length = float(wp.s[-1])
+    length = float(path.s[-1])
     if length > limits.max_path_length_m:
         raise ApiError(422, "too_large", f"path: {length:.4g} m long; at most {limits.max_path_length_m:g} m are "
                        "accepted", "path")
-    if wp.n > limits.max_waypoints:
-        raise ApiError(422, "too_large", f"path: {wp.n} waypoints at the requested spacing; at most "
+    if n_est > limits.max_waypoints:
+        raise ApiError(422, "too_large", f"path: about {n_est} waypoints at the requested spacing; at most "
                        f"{limits.max_waypoints} are accepted (increase options.spacing)", "options.spacing")
     return dict(options)

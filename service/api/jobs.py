@@ -39,6 +39,24 @@ def artefact(store: JobStore, caller: Caller, job_id: str, kind: str, name: str)
     return a
 
 
+RENDER_WAIT_S = 60.0  # [s] how long a request for a plan's plots or report waits for their render
+
+
+def rendered(store: JobStore, caller: Caller, job_id: str) -> None:
+    """A succeeded plan whose plots and report are still being rendered (service.executors.supervisor):
+    wait for them, in this thread-pool thread polling the store (the event loop stays free), up to
+    :data:`RENDER_WAIT_S`; 409 when they are still pending then, or failed."""
+    t_end = time.monotonic() + RENDER_WAIT_S
+    j = get_job(store, caller, job_id, "plan")
+    while j.state == "succeeded" and j.render_state == "pending" and time.monotonic() < t_end:
+        time.sleep(0.1)
+        j = get_job(store, caller, job_id, "plan")
+    if j.render_state == "pending":
+        raise ApiError(409, "not_ready", f"job {job_id}: its plots and report are still being rendered", "id")
+    if j.render_state == "failed":
+        raise ApiError(409, "render_failed", f"job {job_id}: rendering its plots and report failed", "id")
+
+
 def served(store: JobStore, caller: Caller, job_id: str, kind: str, name: str) -> Response:
     """A succeeded job's artefact as a response of the media type it was stored with."""
     media, data = artefact(store, caller, job_id, kind, name)

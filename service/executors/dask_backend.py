@@ -49,7 +49,8 @@ def _dask_run(task: Task) -> Done | Failed | Stopped:
         return bool(last[2])
 
     try:
-        return Done(task.id, tasks.run_task(task.kind, task.payload, progress=progress, cancel=cancel))
+        return Done(task.id, tasks.run_task(task.kind, task.payload, progress=progress, cancel=cancel,
+                                            job_id=task.job_id))
     except Cancelled:
         return Stopped(task.id)
     except Exception as e:  # noqa: BLE001 - transported as the job's error

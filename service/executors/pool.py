@@ -13,6 +13,7 @@ planning is CPU-bound Python.
 """
 from __future__ import annotations
 
+import collections
 import ctypes
 import logging
 import multiprocessing as mp
@@ -88,7 +89,8 @@ def worker_main(conn: Connection, cancel_event: EventType, warm: bool) -> None:
             return cancel_event.is_set() or os.getppid() != ppid
 
         try:
-            send(Done(task.id, tasks.run_task(task.kind, task.payload, progress=progress, cancel=cancel)))
+            send(Done(task.id, tasks.run_task(task.kind, task.payload, progress=progress, cancel=cancel,
+                                              job_id=task.job_id)))
         except Cancelled:
             send(Stopped(task.id))
         except StiffplanError as e:
@@ -109,6 +111,7 @@ class _Worker:
         self.proc.start()
         child.close()
         self.task: Task | None = None
+        self.recent: collections.deque[str] = collections.deque(maxlen=8)  # job ids it ran (kept plans)
         self.ready = False
         self.deadline: float | None = None
 
@@ -157,7 +160,9 @@ class ProcessBackend:
                 "busy": sum(w.task is not None for w in self.workers)}
 
     def submit(self, task: Task) -> None:
-        w = self._idle()[0]
+        idle = self._idle()
+        w = next((w for w in idle if task.job_id in w.recent), idle[0])  # a render: where its plan is kept
+        w.recent.append(task.job_id)
         w.cancel_event.clear()
         w.task, w.deadline = task, None
         w.conn.send(task)

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import base64
 import csv
+import json
 import math
+from collections.abc import Iterator
 from typing import Any
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi.responses import HTMLResponse, JSONResponse, Response
+from fastapi.responses import HTMLResponse, Response, StreamingResponse
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -95,18 +97,27 @@ def _json_part(data: bytes | str, field: str) -> Any:
         raise ApiError(422, "invalid_input", e.message, e.field) from None
 
 
-def csv_to_json(data: bytes) -> dict[str, Any]:
-    """A trajectory CSV as ``{"comment", "columns", "rows"}`` (NaN and infinities as null)."""
-    text = data.decode()
-    comments = [ln[1:].strip() for ln in text.splitlines() if ln.startswith("#")]
-    rows = list(csv.reader(ln for ln in text.splitlines() if ln and not ln.startswith("#")))
-    header, body = rows[0], rows[1:]
+JSON_ROWS_PER_CHUNK = 500  # rows per piece of a streamed JSON trajectory (a few ms of work each)
+
+
+def csv_to_json_chunks(data: bytes) -> Iterator[bytes]:
+    """A trajectory CSV as the JSON document ``{"comment", "columns", "rows"}`` (NaN and
+    infinities as null), produced in pieces: a streaming response sends each as it is made, so no
+    request holds the interpreter for the whole document (a 37 MB trajectory took seconds as one dump)."""
+    lines = data.decode().splitlines()
+    comments = [ln[1:].strip() for ln in lines if ln.startswith("#")]
+    rows = [ln for ln in lines if ln and not ln.startswith("#")]
+    header = next(csv.reader(rows[:1]))
 
     def num(s: str) -> float | None:
         v = float(s)
         return v if math.isfinite(v) else None
 
-    return {"comment": "\n".join(comments), "columns": header, "rows": [[num(x) for x in r] for r in body]}
+    yield (json.dumps({"comment": "\n".join(comments), "columns": header})[:-1] + ', "rows": [').encode()
+    for k in range(1, len(rows), JSON_ROWS_PER_CHUNK):
+        part = [[num(x) for x in r] for r in csv.reader(rows[k:k + JSON_ROWS_PER_CHUNK])]
+        yield ((", " if k > 1 else "") + json.dumps(part)[1:-1]).encode()
+    yield b"]}"
 
 
 @router.get("/{job_id}/trajectory",
@@ -123,7 +134,7 @@ def trajectory(job_id: str, caller: Authorized, store: Store, accept: str | None
         robot = resolve_robot(jobs.get_job(store, caller, job_id, "plan").input["robot"])
         return Response(ros2_yaml_from_csv(data, robot), media_type="application/yaml")
     if accept and "application/json" in accept and "text/csv" not in accept:
-        return JSONResponse(csv_to_json(data))
+        return StreamingResponse(csv_to_json_chunks(data), media_type="application/json")
     return Response(data, media_type="text/csv")
 
 
@@ -135,8 +146,9 @@ def plan_metadata(job_id: str, caller: Authorized, store: Store) -> Response:
 
 @router.get("/{job_id}/plots")
 def plot_list(job_id: str, caller: Authorized, store: Store) -> dict[str, Any]:
-    """Names of the plan's plots."""
+    """Names of the plan's plots (rendered after the job succeeded: this waits for them)."""
     jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")
+    jobs.rendered(store, caller, job_id)
     names = [n[6:-4] for n in store.artefact_names(job_id) if n.startswith("plots/")]
     return {"plots": names, "links": {n: f"/v1/plans/{job_id}/plots/{n}.png" for n in names}}
 
@@ -144,12 +156,16 @@ def plot_list(job_id: str, caller: Authorized, store: Store) -> dict[str, Any]:
 @router.get("/{job_id}/plots/{name}.png", responses={200: {"content": {"image/png": {}}}, 404: _ERR})
 def plot(job_id: str, name: str, caller: Authorized, store: Store) -> Response:
     """One plot (PNG)."""
+    jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")
+    jobs.rendered(store, caller, job_id)
     return jobs.served(store, caller, job_id, "plan", f"plots/{name}.png")
 
 
 @router.get("/{job_id}/report", response_class=HTMLResponse, responses={404: _ERR})
 def report(job_id: str, caller: Authorized, store: Store) -> Response:
     """The plan's report (HTML)."""
+    jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")
+    jobs.rendered(store, caller, job_id)
     return jobs.served(store, caller, job_id, "plan", "report.html")
 
 

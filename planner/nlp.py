@@ -37,7 +37,7 @@ from dynamics.solver_status import ipopt_outcome
 from dynamics.spatial import rot_cols
 from planner.evaluator import IndexEvaluator, ResolutionSettings
 from planner.pose import Method, PoseResult, WarmStart
-from stiffness.indices import EigenvalueIndex, tool_wrench, tool_wrench_casadi
+from stiffness.indices import EigenvalueIndex, SmoothIndex, StiffnessIndex, tool_wrench, tool_wrench_casadi
 
 if TYPE_CHECKING:
     from stiffness.symbolic import SymbolicModel
@@ -71,6 +71,20 @@ def _solve_or_nan(K: np.ndarray, r: np.ndarray) -> np.ndarray:
         return np.linalg.solve(K, r)
     except np.linalg.LinAlgError:
         return np.full(r.shape, np.nan)
+
+
+def _eigen(index: StiffnessIndex) -> EigenvalueIndex:
+    """The index of an NLP in the epigraph form (m > 0: the least eigenvalue of M(K))."""
+    if not isinstance(index, EigenvalueIndex):
+        raise TypeError(f"{index!r} is not an eigenvalue index")
+    return index
+
+
+def _smooth(index: StiffnessIndex) -> SmoothIndex:
+    """The index of an NLP that minimises a smooth objective (m == 0)."""
+    if not isinstance(index, SmoothIndex):
+        raise TypeError(f"{index!r} is not a smooth index")
+    return index
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,7 +140,7 @@ class _NLPGraph:
         K = sym.expr.K
         g_extra = [sym.expr.L, sym.det_ratio]
         if m:
-            M = index.matrix(K)
+            M = _eigen(index).matrix(K)
             nl = m * (m + 1) // 2
             t = ca.SX.sym("t")
             Lv = ca.SX.sym("L", nl)
@@ -145,7 +159,7 @@ class _NLPGraph:
             w = tool_wrench_casadi(sym.R, s.tool_load)
             x = q
             # kref holds the reference objective (e.g. deflection^2) so the objective is O(1)
-            f = index.nlp_objective(K, w) / kref
+            f = _smooth(index).nlp_objective(K, w) / kref
             g = ca.vertcat(*g_extra)
         lam = ca.SX.sym("lam", g.shape[0])
         return _NLPGraph(x=x, p=ca.vertcat(pt, Rv, kref), f=f, g=g, q=q, lam=lam, lag=f + ca.dot(lam, g))
@@ -265,7 +279,7 @@ class NLPRefiner:
     def _initial_factor(self, K: np.ndarray, kref: float) -> tuple[np.ndarray, float]:
         if self.m == 0:
             return np.zeros(0), 0.0
-        M = self.ev.index.matrix(K) / kref
+        M = _eigen(self.ev.index).matrix(K) / kref
         lam = np.linalg.eigvalsh(M)[0]
         t0 = lam - 1e-3 * abs(lam) - 1e-9 if lam > 0 else lam - 1e-3
         Lc = np.linalg.cholesky(M - t0 * np.eye(self.m))
@@ -299,14 +313,14 @@ class NLPRefiner:
             log.info("warm-started IPOPT ended with %s; solving cold", res.status)
         K0 = np.asarray(self.K_fun(q0, p_tool, Rv)[0])
         if self.m:
-            M0 = self.ev.index.matrix(K0)
+            M0 = _eigen(self.ev.index).matrix(K0)
             lam0 = float(np.linalg.eigvalsh(M0)[0])
             kref = abs(lam0) if lam0 > 0 else float(np.trace(M0) / self.m)
             Lv0, t0 = self._initial_factor(K0, kref)
             x0 = np.concatenate([q0, [t0], Lv0])
         else:
             w = tool_wrench(np.asarray(R_tool, float), ev.settings.tool_load)
-            f0 = float(ev.index.nlp_objective(ca.DM(K0), ca.DM(w)))
+            f0 = float(_smooth(ev.index).nlp_objective(ca.DM(K0), ca.DM(w)))
             kref = f0 if f0 > 0 else 1.0
             x0 = q0
         p = np.concatenate([p_tool, Rv, [kref]])
@@ -630,7 +644,7 @@ class NLPRefiner:
                 idx = np.array([x[self.n] * kref])
             else:
                 f = float(sol["f"])
-                idx = np.array([self.ev.index.index_from_objective(f * kref, self.ev.settings.tool_load)])
+                idx = np.array([_smooth(self.ev.index).index_from_objective(f * kref, self.ev.settings.tool_load)])
         ok = converged and viol[0] <= 1e-6 and np.isfinite(idx[0])
         lam_g, lam_x = np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
         act_g = active_multipliers(lam_g, np.asarray(sol["g"]).ravel(), self._lbg, self._ubg)

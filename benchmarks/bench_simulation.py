@@ -32,9 +32,10 @@ Cases (one function each; add new ones to CASES):
                       approach and retreat; the example planned here once, or --traj) as a user runs it,
                       in new processes (``command_table``): with the compiled-function cache off (every
                       Function on CasADi's virtual machine: the state before issue 19) and with a cache
-                      directory (a temporary one) holding the simulation's plant step compiled by
+                      directory (a temporary one) holding the simulation's Functions compiled by
                       planner.validate.simulation_functions + FunctionSource.build (what `stiffplan cache
-                      build` does; its gcc time printed). Per row: wall and CPU time of the process
+                      build` does: the closed-loop block of the phase-lag controller and the plant step,
+                      gcc -O2; its gcc time printed). Per row: wall and CPU time of the process
                       (getrusage of the child), the real-time factor on each, and the integration's own
                       wall time from the JSON (``wall_time_s``); --repeat runs each, best printed.
 
@@ -265,7 +266,8 @@ def command_table(traj_csv: str | None, repeat: int) -> None:
              "from dynamics.function_source import function_source; simulation_functions(load_robot('iwr')); "
              "print(function_source().build().message)")
     msg = subprocess.run([sys.executable, "-c", build], env=env, capture_output=True, text=True, check=True).stdout
-    print(f"compiled the plant step in {time.perf_counter() - t0:.1f} s (gcc {' '.join(_cflags())}): {msg.strip()}")
+    print(f"compiled the simulation's functions in {time.perf_counter() - t0:.1f} s (gcc {' '.join(_cflags())}): "
+          f"{msg.strip()}")
     print(f"{'cache':10s} {'wall [s]':>9s} {'RTF wall':>9s} {'CPU [s]':>8s} {'RTF CPU':>8s} {'integration [s]':>16s} "
           f"{'max leg um':>10s} {'max tool um':>11s}   (load average at the start)")
     for label, cache_env in (("off (VM)", "off"), ("compiled", str(cache))):

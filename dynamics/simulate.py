@@ -43,10 +43,17 @@ substeps, CVODES, wall time and real-time factor): benchmarks/bench_simulation.p
 (tool) of CVODES, and those maxima, set by the phase of a sustained stick-slip, are the figures
 most sensitive to any perturbation (docs/validation.md says why and how much).
 
-Compiled code: the plant's period step (``plant_step``: everything but the controller, so that it
-does not depend on the trajectory) comes through the function seam (dynamics.function_source):
-compiled by ``stiffplan cache build`` (planner.validate.simulation_functions), loaded from the
-cache directory when there, else CasADi's virtual machine; the same values from both.
+Compiled code, through the function seam (dynamics.function_source; compiled by ``stiffplan cache
+build``, planner.validate.simulation_functions, gcc -O2; loaded from the cache directory when
+there, else CasADi's virtual machine; the same values from both, to the bit):
+- a controller that offers its trajectory-dependent numbers as a vector
+  (``Controller.gain_vector``: the linear leg controllers p, phase-lag, acc-fb) runs with the plant
+  as one Function over a block of ``SimSettings.chunk`` periods (``closed_loop_block``, named
+  ``sim_block``: the controller with those numbers an input, then the plant step, by
+  ``Function.mapaccum``), so its key does not depend on the trajectory and Python calls it once
+  per block;
+- any other controller runs on the virtual machine beside the plant's period step
+  (``plant_step``, ``sim_step``: everything but the controller).
 The chamber pressures' minimum over every step of each period is returned for
 the cavitation check (``SimResult.p_step_min``).
 """

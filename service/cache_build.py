@@ -4,8 +4,9 @@ serve`` (before it starts answering) call.
 :func:`build_functions` asks the process's :class:`dynamics.function_source.FunctionSource` for
 every Function a plan of the robot uses -- the symbolic model's evaluators (stiffness, legs, leg
 Jacobian, singularity: seconds of gcc) and, unless ``only_model``, the planner's NLPs and their
-Newton-step functions (minutes of gcc and 1.3-1.5 GB per job for the IWR) and the simulation's plant
-step (planner.validate.simulation_functions, about 40 s of gcc) -- and then compiles
+Newton-step functions (minutes of gcc and 1.3-1.5 GB per job for the IWR) and the simulation's
+closed-loop block of the default controller and its plant step (planner.validate.simulation_functions,
+gcc -O2: both in 39 s at two jobs and load 15 here, 193 s at load 20-24) -- and then compiles
 those not on disk yet (dynamics.function_source: bounded parallel gcc jobs, the size cap).
 """
 from __future__ import annotations
@@ -46,5 +47,5 @@ def build_functions(robot: RobotDescription, index: str = "min-eig", only_model:
         free = tuple(k for k in range(robot.n_serial) if k not in locked)
         planner.nlp.hessian_free(free)  # the Newton step's Hessian with the default locked joints
         from planner.validate import simulation_functions
-        simulation_functions(robot)  # the closed-loop simulation's plant step (dynamics.simulate)
+        simulation_functions(robot)  # the closed-loop simulation's block and plant step (dynamics.simulate)
     return source.build(jobs=jobs, progress=progress)

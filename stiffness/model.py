@@ -57,4 +57,5 @@ class StiffnessModel:
 
     def stiffness(self, q: ArrayLike, p_tool: ArrayLike, R_tool: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Only (K (N,6,6), legs (N,6)): the planner's hot path."""
-        return tuple(self._K_only(q, p_tool, rot_cols(R_tool)))
+        K, legs = self._K_only(q, p_tool, rot_cols(R_tool))
+        return K, legs

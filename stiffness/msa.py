@@ -47,7 +47,7 @@ class Element:
     ref: tuple[float, float, float]
 
 
-def _ground_index(end: str) -> int:
+def _ground_index(end: object) -> int:
     if not (isinstance(end, str) and len(end) > 1 and end[0] == "g" and end[1:].isdigit()):
         raise ValueError(f"element end {end!r} is neither a node index nor a ground name 'g<k>'")
     return int(end[1:])
@@ -138,17 +138,16 @@ def node_dofs(node: int, which: Sequence[int] = range(6)) -> list[int]:
 
 def section_from_spec(sec: Section) -> SectionProps:
     """SectionProps from a ``dynamics.structures`` section model (rect/circle/tube/generic)."""
-    shape = sec.shape
     J = getattr(sec, "J", None)
-    if shape == "rect":
+    if sec.shape == "rect":
         return rect_section(sec.b, sec.h, J)
-    if shape == "circle":
+    if sec.shape == "circle":
         return circle_section(sec.d, J)
-    if shape == "tube":
+    if sec.shape == "tube":
         return tube_section(sec.d_out, sec.d_in, J)
-    if shape == "generic":
+    if sec.shape == "generic":
         return generic_section(sec.A, sec.Iy, sec.Iz, sec.J)
-    raise ValueError(f"unknown section shape {shape!r}")
+    raise ValueError(f"unknown section shape {sec.shape!r}")
 
 
 def frame_from_spec(spec: BeamFrameSpec) -> tuple[np.ndarray, list[Element], np.ndarray]:

@@ -36,17 +36,17 @@ def get_index(index: str | StiffnessIndex, field: str = "index") -> StiffnessInd
 
 def eigenvalues(K: ArrayLike) -> np.ndarray:
     """Ascending eigenvalues (..., 6) of symmetric K (..., 6, 6) (thesis Eq. 56)."""
-    return np.linalg.eigvalsh(K)
+    return np.linalg.eigvalsh(np.asarray(K, float))
 
 
 def min_eig(K: ArrayLike) -> np.ndarray:
     """Least eigenvalue of K (thesis Eq. 57)."""
-    return MinEigIndex().value(K)
+    return MinEigIndex().value(np.asarray(K, float))
 
 
 def translational(K: ArrayLike) -> np.ndarray:
     """Least eigenvalue [N/m] of the translational Schur complement."""
-    return TranslationalIndex().value(K)
+    return TranslationalIndex().value(np.asarray(K, float))
 
 
 __all__ = ["DEFAULT_TOOL_LOAD", "INDICES", "INDEX_NAMES", "StiffnessIndex", "EigenvalueIndex", "SmoothIndex",

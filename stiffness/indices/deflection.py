@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
 def deflection(K: ArrayLike, wrench: ArrayLike) -> np.ndarray:
     """TCP translational deflection |d| [m] under the wrench: [d; theta] = K^-1 w."""
-    u = np.linalg.solve(K, np.asarray(wrench, float)[..., None])[..., 0]
+    u = np.linalg.solve(np.asarray(K, float), np.asarray(wrench, float)[..., None])[..., 0]
     return np.linalg.norm(u[..., :3], axis=-1)
 
 

@@ -69,6 +69,15 @@ class Job(BaseModel):
 
     @computed_field  # type: ignore[prop-decorator]
     @property
+    def file_name(self) -> str | None:
+        """The name of the uploaded path file (a multipart ``file``, as sent; the web page's
+        column), None for a JSON body."""
+        path = self.input.get("path")
+        name = path.get("filename") if isinstance(path, dict) else None
+        return name if isinstance(name, str) else None
+
+    @computed_field  # type: ignore[prop-decorator]
+    @property
     def links(self) -> dict[str, str]:
         """``self`` and, once succeeded, the results of its kind."""
         base = f"{RESOURCE[self.kind]}/{self.id}"

@@ -17,7 +17,9 @@ Helpers adding a flag: add a row to PLAN_ROWS (or a test beside the command's).
 from __future__ import annotations
 
 import json
+import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -167,7 +169,16 @@ def test_plan_json_plots_report(work):
     assert summary["success"] and summary["trajectory_csv"] == str(out)
     pngs = sorted(plots.glob("*.png"))
     assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
-    assert report.read_text().lstrip().lower().startswith("<!doctype html")
+    page = report.read_text()
+    assert page.lstrip().lower().startswith("<!doctype html")
+    # the report's download links are the files written beside it (resolved from the report's folder)
+    hrefs = re.findall(r"<a href='([^']+)' data-artefact=", page)
+    assert sorted((report.parent / h).resolve() for h in hrefs) == sorted(
+        p.resolve() for p in [out, out.with_suffix(".json"), *pngs])
+    # the summary at the display's units: the anchor's l1 (prismatic) in mm, a3 (revolute) in deg
+    q = summary["anchor_joints"]
+    assert f"l1 {q[0] * 1e3:.6g} mm" in page and f"a3 {math.degrees(q[2]):.6g} deg" in page
+    assert "<td>yes</td>" in page and not re.search(r"<td>(True|False|None)</td>", page)
 
 
 def test_plan_units_and_other_formats(work):

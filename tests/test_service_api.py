@@ -346,16 +346,11 @@ def test_simulation_equals_cli(client, tmp_path):
     assert client.post("/v1/simulations", json={}, headers=H).status_code == 422
 
 
-def test_web_page_in_chromium(server, tmp_path):
-    """The web page in a real headless Chromium: submit a path file, wait, open the report,
-    and the plots are there (decoded images); a screenshot is kept in pytest's tmp dir."""
+def _chromium(tmp_path):
+    """Headless Chromium under selenium (its profile and downloads in ``tmp_path``)."""
     import shutil
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service as ChromeService
-    from selenium.common.exceptions import StaleElementReferenceException
-    from selenium.webdriver.common.by import By
-    from selenium.webdriver.support import expected_conditions as EC
-    from selenium.webdriver.support.ui import WebDriverWait
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     driver_bin = shutil.which("chromedriver") or "/usr/bin/chromedriver"
     assert chromium, "Chromium is not installed (apt-get install chromium chromium-driver; .ci/run does it)"
@@ -363,41 +358,165 @@ def test_web_page_in_chromium(server, tmp_path):
     opts.binary_location = chromium
     for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
               "--disable-background-networking", "--disable-component-update", "--disable-sync",
-              "--disable-dev-shm-usage", f"--user-data-dir={tmp_path / 'chromium-profile'}", "--window-size=1200,1600"):
+              "--disable-dev-shm-usage", f"--user-data-dir={tmp_path / 'chromium-profile'}", "--window-size=1400,1600"):
         opts.add_argument(a)
+    (tmp_path / "downloads").mkdir()
+    opts.add_experimental_option("prefs", {"download.default_directory": str(tmp_path / "downloads"),
+                                           "download.prompt_for_download": False})
+    drv = webdriver.Chrome(service=ChromeService(executable_path=driver_bin), options=opts)
+    drv.execute_cdp_cmd("Page.setDownloadBehavior", {"behavior": "allow", "downloadPath": str(tmp_path / "downloads")})
+    return drv
+
+
+def _png(data: bytes):
+    """A screenshot as an RGB array (checked to be a PNG)."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+
+def test_web_page_in_chromium(server, client, tmp_path):
+    """The web page in a real headless Chromium, as an engineer uses it: a wrong key is refused
+    visibly (401 on submit and on cancel); a path file submitted with the right key shows its file
+    name, a short id, a relative time and, once succeeded, its downloads (the CSV downloaded equals
+    the API's) and the report (mm, deg, the index's unit, yes/no, its download links, the plots
+    decoded); the row is the same element from queued to succeeded and a refresh writes none of
+    its cells but the time; failed and cancelled jobs have no progress bar; an error is one line
+    until clicked (element screenshots: one line high, then taller, pixels changed); the key is
+    in sessionStorage only; the favicon is inline and nothing is loaded from elsewhere."""
+    import re
+
+    import numpy as np
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support import expected_conditions as EC
+    from selenium.webdriver.support.ui import WebDriverWait
+    # a long plan to cancel and a simulation that fails in its worker (a CSV without the time column)
+    loc_long = _submit_long(client, 0.02)  # 10 000 waypoints: a minute in the sweep unless cancelled
+    r = client.post("/v1/simulations", json={"trajectory_csv": "t,l1,l2\n0,1,2\n"}, headers=H)
+    assert r.status_code == 202, r.text
+    bad = wait_final(client, r.headers["location"])
+    assert bad["state"] == "failed" and len(bad["error"]["message"]) > 60, bad
+    long_id, bad_id = loc_long.rsplit("/", 1)[1], bad["id"]
     pf = tmp_path / "line6.json"
     pf.write_text(json.dumps(line(6.0, 1496.0)))
-    drv = webdriver.Chrome(service=ChromeService(executable_path=driver_bin), options=opts)
+    drv = _chromium(tmp_path)
     try:
+        wait = WebDriverWait(drv, 60, poll_frequency=0.1)
         drv.get(server.url + "/")
-        drv.find_element(By.ID, "apikey").send_keys(KEY)
+        js = drv.execute_script
+        box = drv.find_element(By.ID, "apikey")
+        box.send_keys(KEY)
+        cancel = (By.CSS_SELECTOR, f"#job-{long_id} button.cancel")
+        wait.until(EC.element_to_be_clickable(cancel))
+        # a wrong key: the submit, the cancel and the list are refused, visibly (401)
+        box.clear()
+        box.send_keys("wrong-key")
         drv.find_element(By.ID, "file").send_keys(str(pf))
         drv.find_element(By.ID, "submit").click()
-        # the page re-renders its job list while it polls: an element found in one rendering may be
-        # gone (stale) by the next call, so every wait finds its elements again
-        wait = WebDriverWait(drv, 120, poll_frequency=0.2, ignored_exceptions=(StaleElementReferenceException,))
-        wait.until(lambda d: (d.find_element(By.ID, "msg").get_attribute("data-id") or "") != "")
-        jid = drv.find_element(By.ID, "msg").get_attribute("data-id")
-        # the list updates without a reload until the job has succeeded and offers its report
-        wait.until(EC.element_to_be_clickable((By.CSS_SELECTOR, f"#job-{jid} a.report")))
-        wait.until(lambda d: d.find_element(By.CSS_SELECTOR, f"#job-{jid}").get_attribute("data-state") == "succeeded")
-        drv.save_screenshot(str(tmp_path / "jobs.png"))
-
-        def click_report(d) -> bool:
-            d.find_element(By.CSS_SELECTOR, f"#job-{jid} a.report").click()
-            return True
-
-        wait.until(click_report)
-        wait.until(EC.presence_of_element_located((By.ID, "summary")))
-        imgs = drv.find_elements(By.CSS_SELECTOR, "figure.plot img")
-        assert len(imgs) >= 3
-        for img in imgs:  # decoded by the browser: a real image with pixels
-            assert drv.execute_script("return arguments[0].complete && arguments[0].naturalWidth", img) > 100
-        ids = {f.get_attribute("id") for f in drv.find_elements(By.CSS_SELECTOR, "figure.plot")}
-        assert {"plot-index_along_path", "plot-joint_trajectories", "plot-leg_lengths"} <= ids
-        assert drv.find_elements(By.ID, "limits")
-        drv.save_screenshot(str(tmp_path / "report.png"))
-        assert (tmp_path / "report.png").stat().st_size > 10_000
+        msg = drv.find_element(By.ID, "msg")
+        wait.until(lambda d: "401" in msg.text)
+        assert msg.is_displayed() and msg.get_attribute("class") == "error" and "API key" in msg.text
+        assert msg.text.startswith("submit: 401") and msg.get_attribute("data-id") == ""
+        wait.until(EC.element_to_be_clickable(cancel)).click()
+        wait.until(lambda d: msg.text.startswith(f"cancel {long_id[:8]}: 401"))
+        assert msg.is_displayed() and client.get(loc_long, headers=H).json()["state"] in ("queued", "running")
+        list_msg = drv.find_element(By.ID, "list-msg")
+        wait.until(lambda d: list_msg.text.startswith("job list: 401"))
+        assert list_msg.is_displayed()
+        box.clear()
+        box.send_keys(KEY)
+        wait.until(lambda d: list_msg.text == "")
+        # cancel with the right key: the long job is cancelled and loses its bar
+        long_row = drv.find_element(By.ID, f"job-{long_id}")
+        assert long_row.find_elements(By.TAG_NAME, "progress")
+        wait.until(EC.element_to_be_clickable((By.CSS_SELECTOR, f"#job-{long_id} button.cancel"))).click()
+        wait.until(lambda d: long_row.get_attribute("data-state") == "cancelled")
+        assert not long_row.find_elements(By.TAG_NAME, "progress") and msg.get_attribute("class") == "ok"
+        drv.find_element(By.ID, "submit").click()
+        wait.until(lambda d: (msg.get_attribute("data-id") or "") != "")
+        jid = msg.get_attribute("data-id")
+        assert js("return sessionStorage.getItem('stiffplan-key')") == KEY
+        assert js("return localStorage.length") == 0
+        row = wait.until(EC.presence_of_element_located((By.ID, f"job-{jid}")))
+        js("arguments[0].__mark = 'first seen ' + arguments[0].dataset.state", row)
+        wait.until(lambda d: row.get_attribute("data-state") == "succeeded")
+        wait.until(lambda d: row.find_elements(By.CSS_SELECTOR, "a.report"))
+        assert js("return arguments[0].__mark", row) in ("first seen queued", "first seen running")
+        job = client.get(f"/v1/plans/{jid}").json()
+        cell = {c: row.find_element(By.CSS_SELECTOR, f"td.c-{c}") for c in ("created", "id", "file", "progress")}
+        assert cell["file"].text == "line6.json" and job["file_name"] == "line6.json"
+        assert cell["id"].text == jid[:8] and jid in cell["id"].find_element(By.TAG_NAME, "code").get_attribute("title")
+        # the time cell is rewritten as the time goes by: read at once
+        ago, iso = js("const s = arguments[0].querySelector('span'); return [s.textContent, s.title]", cell["created"])
+        assert re.fullmatch(r"\d+ s ago", ago) and iso == job["created_at"], (ago, iso)
+        assert not row.find_elements(By.TAG_NAME, "progress")
+        # rows are updated in place: the same element, and a refresh writes no cell but the time
+        js("""const tr = arguments[0]; window.__mutations = 0;
+              new MutationObserver(ms => { window.__mutations += ms.filter(m => !m.target.closest ||
+                  !(m.target.closest('td.c-created'))).length; })
+                .observe(tr, {subtree: true, childList: true, attributes: true, characterData: true});""", row)
+        n_req = js("return performance.getEntriesByType('resource').length")
+        wait.until(lambda d: js("return performance.getEntriesByType('resource').length") >= n_req + 2)
+        assert js("return window.__mutations") == 0
+        assert js("return document.getElementById(arguments[0]).__mark", f"job-{jid}").startswith("first seen")
+        # the failed job: no bar, its error one line until clicked
+        bad_row = drv.find_element(By.ID, f"job-{bad_id}")
+        assert bad_row.get_attribute("data-state") == "failed" and not bad_row.find_elements(By.TAG_NAME, "progress")
+        err = bad_row.find_element(By.CSS_SELECTOR, "details.err")
+        line_px = js("return parseFloat(getComputedStyle(arguments[0]).lineHeight) || 20", err)
+        closed = _png(err.screenshot_as_png)
+        assert closed.shape[0] < 1.8 * line_px and closed.shape[1] > 50, closed.shape
+        assert bad_row.size["height"] < 3 * line_px
+        err.find_element(By.TAG_NAME, "summary").click()
+        wait.until(lambda d: err.get_attribute("open") is not None)
+        opened = _png(err.screenshot_as_png)
+        assert opened.shape[0] > 2 * closed.shape[0] and opened.shape[1] == closed.shape[1]
+        assert np.any(opened[: closed.shape[0]] != closed)  # the line wraps: its pixels change
+        assert bad["error"]["message"][-20:] in err.text
+        time.sleep(1.2)  # a refresh later the error is still open (its cell was not rewritten)
+        assert err.get_attribute("open") is not None
+        page = _png(drv.get_screenshot_as_png())
+        assert page.shape[1] == js("return window.innerWidth") and page.shape[0] == js("return window.innerHeight")
+        colours = (page[..., 0].astype(np.int32) << 16) | (page[..., 1].astype(np.int32) << 8) | page[..., 2]
+        assert len(np.unique(colours)) > 20  # text, state colours, bars: not a blank page
+        (tmp_path / "jobs.png").write_bytes(drv.get_screenshot_as_png())
+        # downloads: the CSV through the page equals the API's bytes
+        row.find_element(By.CSS_SELECTOR, "a.csv").click()
+        f = tmp_path / "downloads" / f"trajectory-{jid[:8]}.csv"
+        wait.until(lambda d: f.exists() and f.stat().st_size > 0)
+        assert f.read_bytes() == client.get(f"/v1/plans/{jid}/trajectory", headers=H).content
+        assert {a.text for a in row.find_elements(By.CSS_SELECTOR, "td.c-links a")} == {"CSV", "metadata", "plots",
+                                                                                          "report"}
+        # the report in the page
+        row.find_element(By.CSS_SELECTOR, "a.report").click()
+        frame = wait.until(EC.visibility_of_element_located((By.ID, "report-frame")))
+        drv.switch_to.frame(frame)
+        try:
+            wait.until(EC.presence_of_element_located((By.ID, "summary")))
+            summary = drv.find_element(By.ID, "summary").text
+            assert " mm" in summary and " deg" in summary and job["summary"]["index_unit"] in summary
+            assert re.search(r"\bsuccess yes\b", summary), summary
+            assert not re.search(r"\b(True|False|None)\b", summary)
+            hrefs = {a.get_attribute("data-artefact") for a in drv.find_elements(By.CSS_SELECTOR, "#downloads a")}
+            assert {"trajectory", "metadata", "plots/index_along_path.png"} <= hrefs
+            imgs = drv.find_elements(By.CSS_SELECTOR, "figure.plot img")
+            assert len(imgs) >= 3 and all(js("return arguments[0].complete && arguments[0].naturalWidth", i) > 100
+                                          for i in imgs)
+            drv.find_element(By.CSS_SELECTOR, "#downloads a[data-artefact=metadata]").click()
+        finally:
+            drv.switch_to.default_content()
+        meta = tmp_path / "downloads" / "trajectory.json"
+        wait.until(lambda d: meta.exists() and meta.stat().st_size > 0)
+        assert meta.read_bytes() == client.get(f"/v1/plans/{jid}/metadata", headers=H).content
+        report = _png(drv.get_screenshot_as_png())
+        assert report.shape == page.shape and np.mean(np.any(report != page, axis=2)) > 0.05
+        # the favicon is inline; every resource the page loaded is this server's
+        assert js("return document.querySelector('link[rel=icon]').href").startswith("data:image/svg+xml")
+        names = js("return performance.getEntriesByType('resource').map(e => e.name)")
+        assert names and all(n.startswith(server.url) for n in names), names
     finally:
         drv.quit()
 

@@ -605,16 +605,15 @@ def write_plan_outputs(art: PlanArtefacts, out_csv: Path, plots_dir: Path | None
     files: dict[Path, bytes | Callable[[Path], None]] = {csv_path: art.write_trajectory_csv,
                                                          meta_path: art.metadata_json}
     plots = art.render_plots() if plots_dir is not None or report is not None else {}
-    if plots_dir is not None:
-        for name, png in plots.items():
-            files[Path(plots_dir) / f"{name}.png"] = png
+    plot_files = {f"{name} (PNG)": Path(plots_dir) / f"{name}.png" for name in plots} if plots_dir is not None else {}
+    for f, png in zip(plot_files.values(), plots.values()):
+        files[f] = png
     if report is not None:
         import os
         from service.report import render_report
         here = Path(report).absolute().parent
         links = {label: Path(os.path.relpath(Path(f).absolute(), here)).as_posix() for label, f in
-                 [("trajectory CSV", csv_path), ("metadata JSON", meta_path)]
-                 + [(f"{n} (PNG)", Path(plots_dir) / f"{n}.png") for n in (plots if plots_dir is not None else ())]}
+                 {"trajectory CSV": csv_path, "metadata JSON": meta_path, **plot_files}.items()}
         files[Path(report)] = render_report(art, plots=plots, links=links).encode()
     if ros2 is not None:
         files[Path(ros2)] = art.ros2_yaml()

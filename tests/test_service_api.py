@@ -442,9 +442,14 @@ def test_web_page_in_chromium(server, client, tmp_path):
         assert js("return localStorage.length") == 0
         row = wait.until(EC.presence_of_element_located((By.ID, f"job-{jid}")))
         js("arguments[0].__mark = 'first seen ' + arguments[0].dataset.state", row)
+        # plots and report are linked only once rendered: never a report link beside "rendering plots"
+        js("""const tr = arguments[0]; window.__early = 0;
+              new MutationObserver(() => { if (tr.querySelector('span.rendering') && tr.querySelector('a.report'))
+                  window.__early += 1; }).observe(tr, {subtree: true, childList: true});""", row)
         wait.until(lambda d: row.get_attribute("data-state") == "succeeded")
         wait.until(lambda d: row.find_elements(By.CSS_SELECTOR, "a.report"))
         assert js("return arguments[0].__mark", row) in ("first seen queued", "first seen running")
+        assert js("return window.__early") == 0
         job = client.get(f"/v1/plans/{jid}").json()
         cell = {c: row.find_element(By.CSS_SELECTOR, f"td.c-{c}") for c in ("created", "id", "file", "progress")}
         assert cell["file"].text == "line6.json" and job["file_name"] == "line6.json"

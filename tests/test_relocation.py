@@ -65,7 +65,7 @@ def reach_width(robot):
     return float(f.min()), float(f.max())
 
 
-def _tool(robot, kin, q_full):
+def tool_pose(robot, kin, q_full):
     """Tool pose from the serial FK and the Newton Stewart FK of the legs."""
     st = robot.stewart
     R4, p4 = serial_fk(kin.serial, q_full[:4])
@@ -110,14 +110,14 @@ def test_waypoints_reproduced_by_forward_kinematics(robot, kin, plans):
     for res in plans.values():
         wp = res.path
         for k in range(wp.n):
-            p, R = _tool(robot, kin, np.concatenate([res.q[k], res.legs[k]]))
+            p, R = tool_pose(robot, kin, np.concatenate([res.q[k], res.legs[k]]))
             assert np.linalg.norm(p - wp.positions[k]) < 1e-6
             assert rotation_angle(R, wp.rotations[k]) < 1e-6
         tr = res.trajectory
         paths = [i for i, kd in enumerate(tr.segment_kinds) if kd is SegmentKind.PATH]
         for i, r in zip(paths[1:], res.carriage.relocations):
             first = np.flatnonzero(tr.segment == i)[0]
-            p, R = _tool(robot, kin, tr.q[first])
+            p, R = tool_pose(robot, kin, tr.q[first])
             assert np.linalg.norm(p - wp.positions[r.waypoint]) < 1e-6
 
 
@@ -145,7 +145,7 @@ def test_carriage_locked_on_each_piece_and_tool_held_while_it_moves(robot, kin, 
             target = res.path.positions[r.waypoint]
             Rt = res.path.rotations[r.waypoint]
             for k in on[::10]:
-                p, R = _tool(robot, kin, tr.q[k])
+                p, R = tool_pose(robot, kin, tr.q[k])
                 worst = max(worst, float(np.linalg.norm(p - target)))
                 assert rotation_angle(R, Rt) < 1e-5
         print(f"tool position held within {worst * 1e6:.2f} um during the relocations")

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from dynamics.spatial import rpy_to_matrix
 from service.cli import app
-from tests.test_relocation import _tool
+from tests.test_relocation import tool_pose
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "paths" / "sector_joint.csv"
 CENTRE = np.array([2.0, -5.0, 0.0])  # m, the header's C
@@ -76,7 +76,7 @@ def test_a_slice_plans_and_validates_with_the_tool_on_the_wall(robot, kin, tmp_p
     names = ["l1_m", "l2_m", "a3_rad", "a4_rad"] + [f"leg{i}_m" for i in range(1, 7)]
     worst_r = worst_axis = 0.0
     for k in on_path[::50]:
-        p, R = _tool(robot, kin, np.array([table[n][k] for n in names]))
+        p, R = tool_pose(robot, kin, np.array([table[n][k] for n in names]))
         worst_r = max(worst_r, abs(np.linalg.norm((p - CENTRE)[:2]) - RADIUS), abs(p[2]))
         worst_axis = max(worst_axis, float(np.linalg.norm(R[:, 2] - _tool_axis_on_wall(p))))
     print(f"tool off the 6 m circle by {worst_r * 1e6:.2f} um at most, axis off the wall normal by "

@@ -154,7 +154,11 @@ def main() -> None:
     ap.add_argument("--maps", action="store_true", help="also the stiffness-map throughput (pool and Dask)")
     ap.add_argument("--grid", type=int, default=7, help="points per side of the stiffness map")
     a = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="stiffplan-bench-"))
+    with tempfile.TemporaryDirectory(prefix="stiffplan-bench-") as d:  # the databases and logs go with it
+        run(a, Path(d))
+
+
+def run(a: argparse.Namespace, tmp: Path) -> None:
     print(f"load average at the start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     srv = Server(f"sqlite:///{tmp}/jobs.db", workers=a.workers, log=tmp / "server.log").start()
     try:

@@ -65,7 +65,7 @@ class ServoResult:
         return np.abs(self.error).max(axis=0) if len(self.error) else np.zeros(self.error.shape[1])
 
 
-def _foh_matrices(axis: ServoAxis, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def foh_matrices(axis: ServoAxis, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact discretisation of Eq. (1) with inputs u = (q_c, q_c', q_c'') linear over a period:
     x_{k+1} = Ad x_k + B0 u_k + B1 u_{k+1} (x = (q, q'))."""
     w, z = axis.omega, axis.damping
@@ -89,7 +89,7 @@ def simulate_servo_axes(axes: tuple[ServoAxis, ...], dt: float, q_cmd: np.ndarra
         raise ValueError(f"{len(axes)} servo axes for {n} joints")
     q, qd = np.empty((K, n)), np.empty((K, n))
     for j, ax in enumerate(axes):
-        Ad, B0, B1 = _foh_matrices(ax, dt)
+        Ad, B0, B1 = foh_matrices(ax, dt)
         u = np.column_stack([q_cmd[:, j], qd_cmd[:, j], qdd_cmd[:, j]])
         drive = u[:-1] @ B0.T + u[1:] @ B1.T  # (K-1, 2)
         x0 = np.array([q_cmd[0, j], qd_cmd[0, j]])

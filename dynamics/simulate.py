@@ -626,11 +626,11 @@ def _controlled_period(plant: StewartPlant, ctx: ControlContext, controller: Con
     Rr = ca.MX.sym("r", REF_N)
     NL = ca.MX.sym("nl", 6)
     NP = ca.MX.sym("np", 12)
-    U, Uraw, Zn = _controller_function(plant, ctx, controller, load)(X, Z, Rr, NL, NP)
+    U, Uraw, Zn = controller_function(plant, ctx, controller, load)(X, Z, Rr, NL, NP)
     return X, Z, Rr, NL, NP, U, Uraw, Zn
 
 
-def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
+def controller_function(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
                          gains: bool = False) -> ca.Function:
     """The sampled controller ctrl(x, z, r, nl, np) -> (u saturated, u_raw, z_next) (SX); with
     ``gains`` a sixth input, the vector of ``controller.gain_vector(ctx)`` (its law from
@@ -659,7 +659,7 @@ def _controller_function(plant: StewartPlant, ctx: ControlContext, controller: C
 def closed_loop_block(plant: StewartPlant, ctx: ControlContext, controller: Controller, load: ToolLoad,
                       settings: SimSettings, chunk: int) -> ca.Function:
     """``chunk`` control periods of the default closed loop (the controller with its gains an
-    input, ``_controller_function``, then :func:`plant_step`) run by ``Function.mapaccum`` as one
+    input, ``controller_function``, then :func:`plant_step`) run by ``Function.mapaccum`` as one
     Function, named ``sim_block``: block(xz, r (REF_N x chunk), nl (6 x chunk), np (12 x chunk),
     gains) -> (xz after each period (nx + nz, chunk), [u; u_raw; min pressures] (24, chunk)).
     It depends on the plant, the tool load, the settings, the chunk and the controller's law, not
@@ -668,7 +668,7 @@ def closed_loop_block(plant: StewartPlant, ctx: ControlContext, controller: Cont
     same operations)."""
     sp = StatePacking(plant)
     nz = controller.n_state()
-    ctrl = _controller_function(plant, ctx, controller, load, gains=True)
+    ctrl = controller_function(plant, ctx, controller, load, gains=True)
     step = plant_step(plant, load, settings)
     ng = ctrl.size1_in(5)
     X, Z, Rr = ca.MX.sym("x", sp.n), ca.MX.sym("z", nz), ca.MX.sym("r", REF_N)

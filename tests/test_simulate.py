@@ -297,7 +297,7 @@ def test_controller_gains_as_an_input_give_the_same_law(iwr):
     from dynamics.control.base import REF_N
     from dynamics.control.registry import make_controller
     from dynamics.function_keys import function_key
-    from dynamics.simulate import SimSettings, _controller_function, closed_loop_block
+    from dynamics.simulate import SimSettings, controller_function, closed_loop_block
     robot, plant = iwr
     ctx = plant.context(0.002)
     leg = robot.stewart.leg
@@ -310,8 +310,8 @@ def test_controller_gains_as_an_input_give_the_same_law(iwr):
     for name in ("p", "phase-lag", "acc-fb"):
         c0, c1 = (make_controller(name, ctx, r.packed()[:, 0]) for r in refs)
         assert not np.allclose(c0.gain_vector(ctx), c1.gain_vector(ctx))
-        fixed = _controller_function(plant, ctx, c1, ToolLoad())
-        param = _controller_function(plant, ctx, c1, ToolLoad(), gains=True)
+        fixed = controller_function(plant, ctx, c1, ToolLoad())
+        param = controller_function(plant, ctx, c1, ToolLoad(), gains=True)
         x = initial_state(plant, refs[1])
         for _ in range(3):
             args = [x + rng.normal(0, 1e-3, sp.n) * scale, rng.normal(0, 1e-3, c1.n_state()),

@@ -280,8 +280,8 @@ def test_servo_affine_scan_equals_the_step_by_step_recursion():
     """dynamics.servo_axis.affine_scan (the prefix scan the servo axes run on) against the plain
     recursion x_{k+1} = A x_k + d_k, step by step, for a stable 2 x 2 A (a servo axis's FOH
     matrix) and K = 5000, and for K = 1 and 2."""
-    from dynamics.servo_axis import _foh_matrices, affine_scan
-    A, _, _ = _foh_matrices(ServoAxis(8.0, 0.9), 0.002)
+    from dynamics.servo_axis import foh_matrices, affine_scan
+    A, _, _ = foh_matrices(ServoAxis(8.0, 0.9), 0.002)
     rng = np.random.default_rng(3)
     for K in (1, 2, 5000):
         d = rng.normal(size=(K, 2))

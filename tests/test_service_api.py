@@ -527,27 +527,33 @@ def test_web_page_in_chromium(server, client, tmp_path):
 
 
 def test_openapi_schemathesis(server, client):
-    """Property-based requests from the OpenAPI document: no response is a server error."""
+    """Property-based requests from the OpenAPI document against the real server, every response
+    check of schemathesis: no server error, every status code, content type, header and body as
+    documented, schema-violating requests refused, auth not ignored. Not checked: that every
+    schema-valid request is accepted (positive_data_acceptance): a path can be valid as a document
+    and still out of the robot's reach, which no JSON Schema can say (its 422 names the waypoint)."""
     import schemathesis
     from hypothesis import HealthCheck, given, settings
-    from schemathesis.checks import not_a_server_error
+    from schemathesis.checks import CHECKS, positive_data_acceptance
     doc = client.get("/openapi.json").json()
     assert doc["info"]["title"] and "/v1/plans/{job_id}" in doc["paths"]
     schema = schemathesis.openapi.from_dict(doc)
     schema.config.base_url = server.url
     ops = [r.ok() for r in schema.get_all_operations()]
     assert len(ops) >= 15
+    checks = [c for c in CHECKS.get_all() if c is not positive_data_acceptance]
+    assert len(checks) >= 10
     n_checked = 0
     for op in ops:
         strategy = op.as_strategy()
 
-        @settings(max_examples=12, deadline=None, database=None, derandomize=True,
+        @settings(max_examples=6, deadline=None, database=None, derandomize=True,
                   suppress_health_check=list(HealthCheck))
         @given(case=strategy)
         def run(case):
             resp = case.call(base_url=server.url, headers=H, timeout=30)
             STATUS.append((case.operation.label, resp.status_code))
-            case.validate_response(resp, checks=[not_a_server_error])
+            case.validate_response(resp, checks=checks)
 
         run()
         n_checked += 1

@@ -271,3 +271,58 @@ def test_a_stalled_body_is_dropped(tmp_path):
     finally:
         srv.should_exit = True
         th.join(10)
+
+
+def test_the_path_schema_is_the_path_files_model():
+    """The request's path model (service.api.schemas.PathDocument) accepts every JSON path file of
+    examples/ (which the library plans), and what it refuses the library refuses too."""
+    import copy
+    import json
+    from pathlib import Path
+
+    from pydantic import TypeAdapter, ValidationError
+
+    from planner.paths import parse_path_document
+    from planner.paths import PathError
+    from service.api.schemas import PathDocument
+    model = TypeAdapter(PathDocument)
+    files = sorted((Path(__file__).resolve().parents[1] / "examples" / "paths").glob("*.json"))
+    assert len(files) >= 3
+    for f in files:
+        doc = json.loads(f.read_text())
+        model.validate_python(doc)
+        parse_path_document(doc, f.name)  # the library reads it too
+    wp = json.loads(files[[f.name for f in files].index("thesis_line.json")].read_text())
+    bad = []
+    for mutate in (lambda d: d["waypoints"][0].pop("x"), lambda d: d["waypoints"][1].update(q=1.0),
+                   lambda d: d.update(units={"length": "inch"}), lambda d: d.update(waypoints=d["waypoints"][:1]),
+                   lambda d: d["waypoints"][0].update(y="abc")):
+        d = copy.deepcopy(wp)
+        mutate(d)
+        bad.append(d)
+    for d in bad:
+        with pytest.raises(ValidationError):
+            model.validate_python(d)
+        with pytest.raises(PathError):
+            parse_path_document(d, "mutated")
+
+
+def test_405_answers_name_every_method_of_the_path(keyed):
+    """Allow lists exactly the methods the OpenAPI document gives the path (the router alone
+    names only the first route's)."""
+    doc = keyed.get("/openapi.json").json()
+    assert {"APIKeyHeader", "HTTPBearer"} <= set(doc["components"]["securitySchemes"])
+    checked = 0
+    for path, ops in doc["paths"].items():
+        methods = sorted(m.upper() for m in ops)
+        concrete = path.replace("{job_id}", "0123").replace("{batch_id}", "0123").replace("{name}", "iwr")
+        for m in {"GET", "POST", "DELETE", "PUT", "PATCH"} - set(methods):
+            r = keyed.request(m, concrete, headers={**A, "content-type": "application/json"}, content=b"{}")
+            assert r.status_code == 405, (m, path, r.status_code)
+            assert sorted(x.strip() for x in r.headers["allow"].split(",")) == methods, (m, path, r.headers)
+            checked += 1
+        for m, op in ops.items():  # every operation documents the answers of the middleware and handlers
+            assert {"400", "500"} <= set(op["responses"]), (m, path)
+            if m == "post":
+                assert {"401", "403", "408", "413", "415", "422"} <= set(op["responses"]), path
+    assert checked > 40

@@ -7,7 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any, Protocol
 
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Request, Security
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 from service.api.errors import ApiError
 from service.config import ServiceConfig, hash_key, key_ok
@@ -60,21 +61,18 @@ class Caller:
         return None if self.admin else self.key_hash
 
 
-def presented_key(x_api_key: str | None, authorization: str | None) -> str | None:
-    """The key of a request: ``X-API-Key`` or ``Authorization: Bearer <key>``."""
-    if x_api_key is not None:
-        return x_api_key
-    if authorization and authorization.lower().startswith("bearer "):
-        return authorization[7:].strip()
-    return None
+# the two ways to present a key, as OpenAPI security schemes (either one)
+API_KEY_HEADER = APIKeyHeader(name="X-API-Key", auto_error=False, description="An API key of the server.")
+BEARER = HTTPBearer(auto_error=False, description="Authorization: Bearer <API key>.")
 
 
-def require_key(settings: Settings, x_api_key: str | None = Header(None, description="API key"),
-                authorization: str | None = Header(None, description="Bearer <API key>")) -> Caller:
-    """The caller, when the server has no keys or the request carries a valid one; else 401."""
+def require_key(settings: Settings, x_api_key: str | None = Security(API_KEY_HEADER),
+                bearer: HTTPAuthorizationCredentials | None = Security(BEARER)) -> Caller:
+    """The caller, when the server has no keys or the request carries a valid one (``X-API-Key``
+    or ``Authorization: Bearer <key>``); else 401."""
     if not settings.auth:
         return Caller("", admin=True)
-    key = presented_key(x_api_key, authorization)
+    key = x_api_key if x_api_key is not None else (bearer.credentials if bearer is not None else None)
     if key is None or not key_ok(key, settings.api_key_hashes):
         raise ApiError(401, "unauthorized", "a valid API key is required (header X-API-Key or "
                        "Authorization: Bearer <key>)", headers={"WWW-Authenticate": "Bearer"})
@@ -83,3 +81,34 @@ def require_key(settings: Settings, x_api_key: str | None = Header(None, descrip
 
 
 Authorized = Annotated[Caller, Depends(require_key)]
+
+
+BODY_TYPES = ("application/json", "multipart/form-data")  # what a POST may carry
+
+
+def same_site(request: Request, settings: Settings) -> None:
+    """What a browser on another site could send without asking (a form post, a ``no-cors``
+    fetch) is refused, after routing (an unknown method stays 405):
+
+    - a POST or DELETE whose ``Origin`` is neither this server's (the Host header's host and
+      port) nor one of ``settings.cors_origins``: 403 ``forbidden_origin``; a request without
+      Origin, as command-line clients send, passes;
+    - a POST whose Content-Type is not JSON or multipart: 415 ``unsupported_media_type``.
+    """
+    if request.method not in ("POST", "DELETE"):
+        return
+    origin = request.headers.get("origin")
+    if origin is not None and not _origin_ok(origin, request.headers.get("host", ""), settings.cors_origins):
+        raise ApiError(403, "forbidden_origin", f"requests from origin {origin!r} are not accepted (only this "
+                       "server's own; serve --cors-origin adds one)", "Origin")
+    ctype = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+    if request.method == "POST" and ctype not in BODY_TYPES:
+        raise ApiError(415, "unsupported_media_type", f"Content-Type {ctype or 'missing'}: a request body must "
+                       "be application/json or multipart/form-data", "Content-Type")
+
+
+def _origin_ok(origin: str, host: str, allowed: tuple[str, ...]) -> bool:
+    o = origin.rstrip("/").lower()
+    if o in {a.rstrip("/").lower() for a in allowed}:
+        return True
+    return "://" in o and o.split("://", 1)[1] == host.strip().lower()

@@ -48,21 +48,37 @@ def stiffplan_error(e: StiffplanError) -> ApiError:
     return ApiError(http_status(e), b["code"], b["message"], b["field"], b["line"])
 
 
+_TAGS = frozenset({"waypoint path", "segment path", "line", "arc"})  # union tags pydantic puts in a location
+
+
+def where(loc: tuple | list) -> str:
+    """A pydantic error location as the API names fields: ``paths[1].waypoints[0].x``."""
+    out = ""
+    for x in loc:
+        if x == "body" and not out or x in _TAGS:
+            continue
+        out += f"[{x}]" if isinstance(x, int) else (f".{x}" if out else str(x))
+    return out
+
+
 def _loc(e: ErrorDetails | dict) -> str | None:
-    return ".".join(str(x) for x in e.get("loc", ()) if x != "body") or None
+    return where(e.get("loc", ())) or None
 
 
 def validation_error(err: ValidationError, prefix: str) -> ApiError:
     """A pydantic error of a part of the request (``prefix``: where it sits) as a 422 naming the
     first field, with up to five messages and the values that were refused."""
     errs = err.errors()
-    loc = ".".join(str(x) for x in errs[0].get("loc", ()))
-    field = f"{prefix}.{loc}" if loc else prefix
+
+    def name(e: ErrorDetails) -> str:
+        loc = where(e.get("loc", ()))
+        return (f"{prefix}.{loc}" if prefix else loc) if loc else prefix or "body"
+
+    field = name(errs[0])
 
     def one(e: ErrorDetails) -> str:
-        where = ".".join([prefix] + [str(x) for x in e.get("loc", ())])
         got = f" (got {e['input']!r})" if "input" in e and not isinstance(e["input"], (dict, list)) else ""
-        return f"{where}: {e['msg']}{got}"
+        return f"{name(e)}: {e['msg']}{got}"
 
     return ApiError(422, "invalid_input", "; ".join(one(e) for e in errs[:5]), field)
 
@@ -85,8 +101,13 @@ def install_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
-        return JSONResponse(error_dict(code, str(exc.detail)), status_code=exc.status_code,
-                            headers=getattr(exc, "headers", None))
+        headers = dict(getattr(exc, "headers", None) or {})
+        message = str(exc.detail)
+        if exc.status_code == 405:  # Allow: every method of the path (the router names only the first route's)
+            methods = sorted({m for rx, ms in app.state.methods_by_path if rx.match(request.url.path) for m in ms})
+            headers["Allow"] = ", ".join(methods)
+            message = f"{request.method} is not allowed here (allowed: {', '.join(methods)})"
+        return JSONResponse(error_dict(code, message), status_code=exc.status_code, headers=headers or None)
 
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> JSONResponse:

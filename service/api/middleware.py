@@ -1,4 +1,4 @@
-"""ASGI middleware of the API: the request id, the Host, Origin and Content-Type guard (the body: service.api.body)."""
+"""ASGI middleware of the API: the request id and the Host check (the body: service.api.body)."""
 from __future__ import annotations
 
 import json
@@ -34,10 +34,6 @@ class RequestId:
         await self.app(scope, receive, send_with_id)
 
 
-UNSAFE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
-BODY_TYPES = ("application/json", "multipart/form-data")  # what a state-changing request may carry
-
-
 def host_name(host: str) -> str:
     """The name in a Host header or an origin's authority, without the port and brackets, lower case."""
     h = host.strip().lower()
@@ -46,50 +42,24 @@ def host_name(host: str) -> str:
     return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
 
 
-class RequestGuard:
-    """Refuse what a browser on another site, or a DNS-rebinding page, could send:
+class HostGuard:
+    """Refuse a request whose Host header does not name this server (``allowed``: names, ``*``
+    for any) with 400 ``invalid_host``: a page on another site that rebinds its DNS name to this
+    server's address cannot talk to it. (The Origin and Content-Type of state-changing requests
+    are checked after routing: service.api.deps.same_site.)"""
 
-    - a Host header not naming this server (``allowed``: names, ``*`` for any): 400 ``invalid_host``;
-    - a state-changing request (POST, PUT, PATCH, DELETE) whose ``Origin`` is neither this server's
-      (the same host and port as the Host header) nor one of ``origins``: 403 ``forbidden_origin``
-      (a request without Origin, as command-line clients send, passes);
-    - a POST/PUT/PATCH whose Content-Type is not JSON or multipart: 415 ``unsupported_media_type``
-      (the types an HTML form or a ``no-cors`` fetch can send without a preflight are refused).
-    """
-
-    def __init__(self, app: Any, allowed: tuple[str, ...], origins: tuple[str, ...] = ()):
+    def __init__(self, app: Any, allowed: tuple[str, ...]):
         self.app = app
         self.any_host = "*" in allowed
         self.allowed = frozenset(host_name(h) for h in allowed)
-        self.origins = frozenset(o.rstrip("/").lower() for o in origins)
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
-        if scope["type"] != "http":
-            return await self.app(scope, receive, send)
-        headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope.get("headers", ())}
-        host = headers.get("host", "")
-        if not self.any_host and host_name(host) not in self.allowed:
-            return await send_error(send, 400, "invalid_host", f"Host header {host!r} does not name this server "
-                                    "(serve --allowed-host adds names)", "Host")
-        method = scope.get("method", "GET")
-        if method in UNSAFE_METHODS:
-            origin = headers.get("origin")
-            if origin is not None and not self._origin_ok(origin, host):
-                return await send_error(send, 403, "forbidden_origin", f"requests from origin {origin!r} are not "
-                                        "accepted (only this server's own; serve --cors-origin adds one)", "Origin")
-            ctype = headers.get("content-type", "").split(";", 1)[0].strip().lower()
-            if method != "DELETE" and ctype not in BODY_TYPES:
-                return await send_error(send, 415, "unsupported_media_type", f"Content-Type {ctype or 'missing'}: "
-                                        "a request body must be application/json or multipart/form-data",
-                                        "Content-Type")
+        if scope["type"] == "http" and not self.any_host:
+            host = dict(scope.get("headers", ())).get(b"host", b"").decode("latin-1")
+            if host_name(host) not in self.allowed:
+                return await send_error(send, 400, "invalid_host", f"Host header {host!r} does not name this "
+                                        "server (serve --allowed-host adds names)", "Host")
         await self.app(scope, receive, send)
-
-    def _origin_ok(self, origin: str, host: str) -> bool:
-        o = origin.rstrip("/").lower()
-        if o in self.origins:
-            return True
-        authority = o.split("://", 1)[1] if "://" in o else None
-        return authority is not None and authority == host.strip().lower()
 
 
 async def send_error(send: Any, status: int, code: str, message: str, field: str | None = None,

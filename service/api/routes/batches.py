@@ -26,8 +26,8 @@ def submit_batch(sub: BatchSubmission, caller: Authorized, settings: Settings, s
         raise ApiError(422, "too_large", f"paths: {len(sub.paths)} paths; at most {limits.max_batch} per batch",
                        "paths")
     items = []
-    for k, doc in enumerate(sub.paths):
-        p = {"document": doc, "name": f"paths[{k}]"}
+    for k, path in enumerate(sub.paths):
+        p = {"document": path.model_dump(mode="json", exclude_unset=True), "name": f"paths[{k}]"}
         try:
             opts = check_plan_request(sub.robot, p, sub.options, limits)
         except ApiError as e:

@@ -40,7 +40,7 @@ def map_json(job_id: str, caller: Authorized, store: Store) -> Response:
     return jobs.served(store, caller, job_id, "stiffness_map", "map.json")
 
 
-@router.get("/{job_id}/map.png", responses={200: {"content": {"image/png": {}}}, 404: _ERR})
+@router.get("/{job_id}/map.png", responses={200: {"content": {"image/png": {}}}, 404: _ERR, 409: _ERR})
 def map_png(job_id: str, caller: Authorized, store: Store) -> Response:
     """The map as an image."""
     return jobs.served(store, caller, job_id, "stiffness_map", "map.png")

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi.responses import HTMLResponse, Response, StreamingResponse
+from fastapi.responses import Response, StreamingResponse
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
@@ -48,9 +48,9 @@ async def submit_plan(request: Request, caller: Authorized, settings: Settings, 
         try:
             sub = PlanSubmission.model_validate(doc)
         except ValidationError as e:
-            raise validation_error(e, "body") from None
+            raise validation_error(e, "") from None
         robot, options = sub.robot, sub.options
-        path_payload = {"document": sub.path, "name": "request"}
+        path_payload = {"document": doc["path"], "name": "request"}  # as sent (the model checked it)
     opts = await run_in_threadpool(check_plan_request, robot, path_payload, options, limits)
     payload = {"robot": robot, "path": path_payload, "options": opts}
     return await run_in_threadpool(jobs.create, store, executor, caller, "plan", payload, idempotency_key)
@@ -144,7 +144,7 @@ def plan_metadata(job_id: str, caller: Authorized, store: Store) -> Response:
     return jobs.served(store, caller, job_id, "plan", "metadata.json")
 
 
-@router.get("/{job_id}/plots")
+@router.get("/{job_id}/plots", responses={404: _ERR, 409: _ERR})
 def plot_list(job_id: str, caller: Authorized, store: Store) -> dict[str, Any]:
     """Names of the plan's plots (rendered after the job succeeded: this waits for them)."""
     jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")
@@ -153,7 +153,7 @@ def plot_list(job_id: str, caller: Authorized, store: Store) -> dict[str, Any]:
     return {"plots": names, "links": {n: f"/v1/plans/{job_id}/plots/{n}.png" for n in names}}
 
 
-@router.get("/{job_id}/plots/{name}.png", responses={200: {"content": {"image/png": {}}}, 404: _ERR})
+@router.get("/{job_id}/plots/{name}.png", responses={200: {"content": {"image/png": {}}}, 404: _ERR, 409: _ERR})
 def plot(job_id: str, name: str, caller: Authorized, store: Store) -> Response:
     """One plot (PNG)."""
     jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")
@@ -161,7 +161,7 @@ def plot(job_id: str, name: str, caller: Authorized, store: Store) -> Response:
     return jobs.served(store, caller, job_id, "plan", f"plots/{name}.png")
 
 
-@router.get("/{job_id}/report", response_class=HTMLResponse, responses={404: _ERR})
+@router.get("/{job_id}/report", responses={200: {"content": {"text/html": {}}}, 404: _ERR, 409: _ERR})
 def report(job_id: str, caller: Authorized, store: Store) -> Response:
     """The plan's report (HTML)."""
     jobs.artefact(store, caller, job_id, "plan", "trajectory.csv")

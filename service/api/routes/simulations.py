@@ -15,7 +15,7 @@ router = APIRouter(prefix="/v1/simulations", tags=["simulations"])
 _ERR = {"model": ErrorBody}
 
 
-@router.post("", status_code=202, response_model=JobAccepted, responses={409: _ERR, 422: _ERR})
+@router.post("", status_code=202, response_model=JobAccepted, responses={404: _ERR, 409: _ERR, 422: _ERR})
 def submit_simulation(sub: SimulationSubmission, caller: Authorized, store: Store, executor: Exec,
                       idempotency_key: str | None = Header(None)) -> JSONResponse:
     """Queue a closed-loop simulation (`stiffplan simulate`) of a plan's trajectory."""

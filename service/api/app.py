@@ -80,7 +80,7 @@ def create_app(config: ServiceConfig, backend: Any = None, executor: ExecutorFac
     for r in (page, health, robots, stiffness, plans, batches, simulations, maps):
         document_statuses(r.router)
         app.include_router(r.router)
-        table += [(route.path_regex, frozenset(route.methods)) for route in r.router.routes
+        table += [(route.path_regex, frozenset(route.methods or ())) for route in r.router.routes
                   if isinstance(route, APIRoute)]
     app.state.methods_by_path = table  # for the Allow header of a 405 (service.api.errors)
     return app
@@ -103,16 +103,17 @@ def document_statuses(router: APIRouter) -> None:
     for route in router.routes:
         if not isinstance(route, APIRoute) or not route.include_in_schema:
             continue
+        methods = route.methods or set()
         add = {400: "The Host header does not name this server (or a Content-Length is not a number)."}
         if _needs_key(route.dependant):
             add[401] = "No valid API key (X-API-Key or Authorization: Bearer)."
-        if route.methods & {"POST", "PUT", "PATCH", "DELETE"}:
+        if methods & {"POST", "PUT", "PATCH", "DELETE"}:
             add[403] = "The Origin is neither this server's nor a configured one."
             add[408] = "The request body did not arrive in time (serve --body-timeout)."
             add[413] = "The request body is over the limit (serve --max-body)."
-        if "POST" in route.methods:
+        if "POST" in methods:
             add[415] = "The body is neither application/json nor multipart/form-data."
-        if _has_params(route.dependant) or route.methods & {"POST", "PUT", "PATCH"}:
+        if _has_params(route.dependant) or methods & {"POST", "PUT", "PATCH"}:
             add[422] = "A parameter or the body is not accepted; the body names the field."
         add[500] = "An internal error (its request id in the message and X-Request-ID; no details)."
         for code, text in add.items():

@@ -210,7 +210,7 @@ class JobStore:
         jobs, created); idempotency as :meth:`create`."""
         h = request_hash([[k, p] for k, p in items])
 
-        def insert(s: Session) -> tuple[str, list[Job]]:
+        def insert(s: Session) -> tuple[str, list[Job] | None]:
             b = BatchRow(id=uuid.uuid4().hex, created_at=now(), request_hash=h, owner=owner,
                          idempotency_key=idempotency_scope(owner, idempotency_key))
             s.add(b)
@@ -220,11 +220,11 @@ class JobStore:
             s.flush()
             return b.id, [_snap(r) for r in rows]
 
-        def replay(old: BatchRow) -> tuple[str, list[Job]]:
-            return old.id, self.batch_jobs(old.id)
+        def replay(old: BatchRow) -> tuple[str, list[Job] | None]:
+            return old.id, None  # its jobs are read once this session has given its connection back
 
         (bid, jobs), created = self._once(BatchRow, owner, idempotency_key, h, insert, replay)
-        return bid, jobs, created
+        return bid, (self.batch_jobs(bid) if jobs is None else jobs), created
 
     @staticmethod
     def _job_row(kind: str, payload: dict, h: str, scope: str | None, owner: str, batch_id: str | None) -> JobRow:
@@ -236,8 +236,9 @@ class JobStore:
     def _once(self, table: Any, owner: str, key: str | None, h: str,
               insert: Callable[[Session], R], replay: Callable[[Any], R]) -> tuple[R, bool]:
         """Run ``insert`` in a transaction unless the owner's idempotency key is stored already
-        (then ``replay`` of that row). A concurrent insert of the same key makes the database
-        refuse the second (unique scope column): the loser reads the winner's row."""
+        (then ``replay`` of that row; it must not open another session: 20 concurrent replays
+        holding two connections each exhaust the pool). A concurrent insert of the same key makes
+        the database refuse the second (unique scope column): the loser reads the winner's row."""
         scope = idempotency_scope(owner, key)
         for attempt in range(2):
             with self._session() as s:

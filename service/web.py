@@ -24,8 +24,9 @@ text-align:left;vertical-align:top;overflow:hidden}th{background:#f3f3f3}
 code.jid{cursor:copy}progress{width:7em;vertical-align:middle}
 .failed{color:#b00}.succeeded{color:#060}.cancelled{color:#777}
 details.err summary{white-space:nowrap;overflow:hidden;text-overflow:ellipsis;cursor:pointer;color:#b00}
-details.err[open] summary{white-space:normal}details.err div{white-space:pre-wrap;font-size:90%;margin-top:.3em}
-.c-links a{margin-right:.6em}form{border:1px solid #ccc;padding:1em;margin:1em 0}label{margin-right:1em}
+details.err div{white-space:pre-wrap;font-size:90%;margin-top:.3em}
+.c-links a{margin-right:.6em;display:inline-block;overflow-wrap:anywhere}
+form{border:1px solid #ccc;padding:1em;margin:1em 0}label{margin-right:1em}
 #msg{min-height:1.4em;margin:.4em 0}#msg.error,#list-msg{color:#b00;font-weight:bold}
 #report-view{border:1px solid #ccc;margin:1em 0;padding:.5em}#report-frame{width:100%;height:80vh;border:0}
 </style></head><body>
@@ -192,7 +193,7 @@ async function showPlots(link) {  // the plot list -> one link per PNG, in place
   const id = link.closest('tr').id.slice(4), short = id.slice(0, 8);
   link.outerHTML = (await r.json()).plots.map(n =>
     `<a class="png" href="v1/plans/${esc(id)}/plots/${esc(n)}.png" data-name="${esc(n)}-${short}.png">` +
-    `${esc(n)}.png</a>`).join('');
+    `${esc(n)}.png</a>`).join(' ');
 }
 const view = document.getElementById('report-view'), frame = document.getElementById('report-frame');
 async function showReport(link) {  // the report (fetched with the key) in the page; its links fetched the same way

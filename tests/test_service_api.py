@@ -489,12 +489,21 @@ def test_web_page_in_chromium(server, client, tmp_path):
         assert len(np.unique(colours)) > 20  # text, state colours, bars: not a blank page
         (tmp_path / "jobs.png").write_bytes(drv.get_screenshot_as_png())
         # downloads: the CSV through the page equals the API's bytes
+        assert [a.text for a in row.find_elements(By.CSS_SELECTOR, "td.c-links a")] == ["CSV", "metadata", "plots",
+                                                                                         "report"]
         row.find_element(By.CSS_SELECTOR, "a.csv").click()
         f = tmp_path / "downloads" / f"trajectory-{jid[:8]}.csv"
         wait.until(lambda d: f.exists() and f.stat().st_size > 0)
         assert f.read_bytes() == client.get(f"/v1/plans/{jid}/trajectory", headers=H).content
-        assert {a.text for a in row.find_elements(By.CSS_SELECTOR, "td.c-links a")} == {"CSV", "metadata", "plots",
-                                                                                          "report"}
+        # plots: a click lists the PNGs (the API's list), each downloaded as the API serves it
+        row.find_element(By.CSS_SELECTOR, "a.plots").click()
+        names = client.get(f"/v1/plans/{jid}/plots").json()["plots"]
+        wait.until(lambda d: len(row.find_elements(By.CSS_SELECTOR, "a.png")) == len(names))
+        assert [a.text for a in row.find_elements(By.CSS_SELECTOR, "a.png")] == [f"{n}.png" for n in names]
+        row.find_element(By.CSS_SELECTOR, "a.png").click()
+        f = tmp_path / "downloads" / f"{names[0]}-{jid[:8]}.png"
+        wait.until(lambda d: f.exists() and f.stat().st_size > 0)
+        assert f.read_bytes() == client.get(f"/v1/plans/{jid}/plots/{names[0]}.png").content
         # the report in the page
         row.find_element(By.CSS_SELECTOR, "a.report").click()
         frame = wait.until(EC.visibility_of_element_located((By.ID, "report-frame")))

@@ -18,7 +18,7 @@ relocated plan (goal >= 0.998). Single-threaded BLAS.
 
 With ``--sector-joint`` it also times the real cut of issue 19 item 2 as a user runs it, in a new
 process: ``stiffplan plan examples/paths/sector_joint.csv --validate`` (3 m along the vessel's wall,
-3001 waypoints, the closed-loop validation of the whole trajectory), its wall and CPU time and the
+about 3200 waypoints, the closed-loop validation of the whole trajectory), its wall and CPU time and the
 plan's and the validation's figures from its JSON summary.
 
     python benchmarks/bench_relocation.py [--repeat 3] [--lengths 1 2] [--samples 20] [--seed 0] [--sector-joint]

@@ -304,7 +304,7 @@ def test_the_prediction_of_pieces_agrees_with_the_reach(robot):
         start = planner.nlp.solve(np.array([1.749, 0.356, 0.503, -1.346]), path.positions[k], path.rotations[k], lo, hi)
         assert start.success, start.message
         predicted = exceeds_one_position(planner, path.positions, path.rotations, 0, lo, hi, k, start.q)
-        reach = carriage_reach(planner, path.positions, path.rotations, 0, lo, hi, k, start.q, stride=0.0)
+        reach = carriage_reach(planner, path.positions, path.rotations, 0, lo, hi, k, start.q, sigma=path.s, stride=0.02)
         assert reach.success, reach.message
         needs_pieces = bool(np.max(reach.lo) > np.min(reach.hi))
         print(f"{length} m: reach width {np.min(reach.hi - reach.lo):.4f} m, common interval "

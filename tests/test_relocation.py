@@ -291,8 +291,8 @@ def test_newton_continuation_reads_the_active_set_from_complementarity(robot):
 
 def test_the_prediction_of_pieces_agrees_with_the_reach(robot):
     """planner.carriage.exceeds_one_position (the path's travel along the track against the reach's
-    width at the anchor: two NLPs) predicts what the reach at every waypoint decides (a second
-    route: one carriage position lies in every waypoint's interval or none does) on lines along
+    width at the anchor: two NLPs) predicts what the reach along the path decides (a second
+    route, solved 20 mm apart, exact between on a line: one carriage position lies in every waypoint's interval or none does) on lines along
     the track at point A's orientation, 0.6 m (one position) and 1.2 m (pieces)."""
     from planner.carriage import carriage_reach, exceeds_one_position
     from planner.warm import Planner

@@ -111,5 +111,7 @@ class Controller(ABC):
 
     def with_gain_vector(self, g: Expr) -> Controller:
         """A copy whose ``law`` reads the numbers of :meth:`gain_vector` from the vector ``g`` (same
-        layout, e.g. a CasADi symbol); the same law otherwise, the same operations."""
-        raise NotImplementedError(f"controller {self.name!r} offers no gains vector")
+        layout, e.g. a CasADi symbol); the same law otherwise, the same operations. Only for a
+        controller whose :meth:`gain_vector` is not None: calling it on another is a programming error."""
+        raise TypeError(f"controller {self.name!r} offers no gains vector (gain_vector() is None): "
+                        "build its loop with the gains as constants")

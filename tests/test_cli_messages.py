@@ -293,6 +293,7 @@ def test_an_unassembled_sample_is_named_with_its_time_and_segment(robot):
 
     from dynamics.hybrid import HybridKinematics
     from dynamics.trajectory import SegmentKind, ToolPoseSamples
+    from planner.result import TimingResult
     from planner.stages.verify import verify
     from planner.timing import concatenate, point_to_point
     home = np.asarray(robot.home, float)
@@ -304,7 +305,8 @@ def test_an_unassembled_sample_is_named_with_its_time_and_segment(robot):
     P, R, res = HybridKinematics(robot).tool_poses(tr.q)
     assert res[0] < 1e-12 and not res[-1] < 1e-9  # home assembles, the target does not (FK by its own route)
     problem = SimpleNamespace(robot=robot, settings=SimpleNamespace(feed=0.002), path=SimpleNamespace(feed=None))
-    out = verify(problem, SimpleNamespace(trajectory=tr), ToolPoseSamples(P, R, res))
+    timing = TimingResult(success=True, message="", feed=0.002, path=None, trajectory=tr, time_s=0.0)
+    out = verify(problem, timing, ToolPoseSamples(P, R, res))
     assert not out.success
     assert "the legs do not assemble the platform at sample" in out.message and "in the approach segment" in \
         out.message and "the joint limit check alone:" in out.message, out.message

@@ -221,16 +221,12 @@ def test_csv_carries_the_offsets_and_simulate_judges_against_the_path(tmp_path):
 
 def test_pieces_refuse_the_compensation(robot):
     """A cut in carriage pieces (the relocation moves at the uncompensated pose) is refused with
-    the reason, never planned half-compensated."""
-    from planner import plan as plan_mod
+    the reason, never planned half-compensated: a 1 m line along the track, wider than one
+    carriage position reaches, planned through the public plan_path."""
     from planner.result import PlanStatus
-    from planner.stages.problem import make_problem
-    from planner.warm import Planner
-    s = PlanSettings(compensate=CompensationSpec(), spacing=3e-3)
-    problem = make_problem(short_path(), robot, s)
-    planner = Planner(robot, s.resolution())
-    done = lambda status, message, **st: plan_mod._result(problem, planner, 0, 0.0, status, message, **st)  # noqa: E731
-    res = plan_mod._plan_relocated(planner, problem, None, None, None, done)
+    from tests.test_relocation import along_track
+    res = plan_path(along_track(1.0), robot, PlanSettings(compensate=CompensationSpec(), spacing=5e-3),
+                    discretised=True)
     assert res.status is PlanStatus.UNREACHABLE and not res.success and "carriage pieces" in res.message
 
 

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from planner.evaluator import ResolutionSettings
     from planner.stiffness_map import MapAnchor, MapGrid, MapSettings, StiffnessMapResult
     from planner.warm import Planner
-    from service.executors.messages import MapAnchorOutput, MapChunkOutput
+    from service.executors.messages import MapAnchorOutput
 
 MAX_POINTS_PER_SIDE = 401
 Style = Literal["cli", "api"]
@@ -299,33 +299,6 @@ def map_summary(out: MapOutcome, versions: dict | None = None) -> dict:
 
 
 # -- the service: tiles as tasks -------------------------------------------------------------
-def _clean(a: np.ndarray) -> tuple[float | None, ...]:
-    return tuple(None if not np.isfinite(v) else float(v) for v in np.ravel(a))
-
-
-def tile_output(res: StiffnessMapResult) -> MapChunkOutput:
-    """A tile's result as the task's output (JSON-able values; NaN as None)."""
-    from service.executors.messages import MapChunkOutput
-    return MapChunkOutput(int(res.points.min()), tuple(int(k) for k in res.points), _clean(res.index),
-                          tuple(_clean(row) for row in res.q), tuple(_clean(row) for row in res.legs),
-                          _clean(res.stroke_margin), tuple(bool(v) for v in res.success), tuple(res.method),
-                          res.message, int(res.nfev), res.n_newton, res.n_ipopt, res.n_de, res.n_checks,
-                          res.n_improved, float(res.time_s))
-
-
-def tile_from_json(d: dict) -> StiffnessMapResult:
-    from planner.stiffness_map import StiffnessMapResult
-
-    def arr(v: list) -> np.ndarray:
-        return np.array([[np.nan if x is None else x for x in row] for row in v] if v and isinstance(v[0], list)
-                        else [np.nan if x is None else x for x in v], float)
-
-    return StiffnessMapResult(np.array(d["points"], int), arr(d["index"]), arr(d["q"]), arr(d["legs"]),
-                              arr(d["stroke_margin"]), np.array(d["success"], bool), tuple(d["method"]),
-                              d["message"], d["nfev"], d["n_newton"], d["n_ipopt"], d["n_de"], d["n_checks"],
-                              d["n_improved"], d["time_s"])
-
-
 def anchor_output(a: MapAnchor) -> MapAnchorOutput:
     """The anchor as the task's output."""
     from service.executors.messages import MapAnchorOutput
@@ -339,12 +312,13 @@ def anchor_from_json(d: dict) -> MapAnchor:
                      tuple(d["locked"]))
 
 
-def assemble_map(payload: dict, anchor: dict, chunks: list[dict]) -> tuple[dict, list[tuple[str, str, bytes]]]:
+def assemble_map(payload: dict, anchor: dict,
+                 tiles: list[StiffnessMapResult]) -> tuple[dict, list[tuple[str, str, bytes]]]:
     """Join the tiles' results into the map; (summary, [map.json, map.csv, map.png])."""
     from planner.stiffness_map import join_tiles
     job = job_from_request(payload)
     n = job.grid.n
-    res = join_tiles([tile_from_json(c) for c in chunks], n)
+    res = join_tiles(tiles, n)
     a = anchor_from_json(anchor)
     out = MapOutcome(job, a, res, res.time_s)
     summary = map_summary(out)

@@ -204,13 +204,13 @@ def run_map_chunk(payload: dict, progress: ProgressFn | None = None, cancel: Can
     """payload: the map request plus "anchor" (from run_map_anchor) and "box" (iy0, iy1, ix0, ix1):
     one tile of the map (planner.stiffness_map.stiffness_map_tile)."""
     from planner.stiffness_map import stiffness_map_tile
-    from service.maps import anchor_from_json, job_from_request, resolution_settings, tile_output
+    from service.maps import anchor_from_json, job_from_request, resolution_settings
     job = job_from_request(_map_request(payload))
     box = tuple(int(v) for v in payload["box"])
     with plan_cache().checkout(job.robot, resolution_settings(job)) as pl:
         r = stiffness_map_tile(pl, job.grid, anchor_from_json(payload["anchor"]), (box[0], box[1], box[2], box[3]),
                                job.settings, cancel=cancel)
-    return tile_output(r)
+    return MapChunkOutput(r)
 
 
 def _map_request(payload: dict) -> dict:

@@ -14,8 +14,11 @@ Task outputs: :class:`JobOutput` (a plan or simulation: summary + artefacts),
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from planner.stiffness_map import StiffnessMapResult
 
 
 @dataclass(frozen=True)
@@ -51,34 +54,18 @@ class MapAnchorOutput:
                 "locked": list(self.locked)}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MapChunkOutput:
-    """One tile of a stiffness map (planner.stiffness_map.stiffness_map_tile), per point of the
-    tile (its global grid numbers ``points``, row-major): the best index (None: unreachable), the
-    joints (SI), the legs [m], the least stroke margin [m], success, how found; counts, time [s]."""
+    """One tile of a stiffness map: planner.stiffness_map.stiffness_map_tile's result as computed
+    (per point of the tile: the index, NaN where unreachable; joints SI; legs [m]; stroke margin [m];
+    how found; counts, time [s]). Its numpy arrays pickle across the worker's pipe or a Dask future."""
 
-    first: int  # the tile's first global grid number (its key)
-    points: tuple[int, ...]
-    index: tuple[float | None, ...]
-    q: tuple[tuple[float | None, ...], ...]
-    legs: tuple[tuple[float | None, ...], ...]
-    stroke_margin: tuple[float | None, ...]
-    success: tuple[bool, ...]
-    method: tuple[str, ...]
-    message: str
-    nfev: int
-    n_newton: int
-    n_ipopt: int
-    n_de: int
-    n_checks: int
-    n_improved: int
-    time_s: float
+    tile: StiffnessMapResult
 
-    def to_payload(self) -> dict[str, Any]:
-        """The JSON form (service.maps.tile_from_json reads it)."""
-        d = asdict(self)
-        return {k: [list(r) for r in v] if k in ("q", "legs") else list(v) if isinstance(v, tuple) else v
-                for k, v in d.items()}
+    @property
+    def first(self) -> int:
+        """The tile's first global grid number (its key)."""
+        return int(self.tile.points.min())
 
 
 Output = JobOutput | MapAnchorOutput | MapChunkOutput

@@ -312,7 +312,7 @@ class Supervisor:
         from service.maps import assemble_map
         assert a.anchor is not None
         summary, artefacts = assemble_map(a.payload, a.anchor.to_payload(),
-                                          [a.chunks[k].to_payload() for k in sorted(a.chunks)])
+                                          [a.chunks[k].tile for k in sorted(a.chunks)])
         self.store.succeed(a.job_id, summary, artefacts, claimed_by=self.server_id)
         self._drop(a)
 
